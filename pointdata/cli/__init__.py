@@ -1,0 +1,20 @@
+"""The ``pointdata`` command: a thin typer layer; each module registers one group of commands."""
+
+from __future__ import annotations
+
+import typer
+
+from . import core
+
+app = typer.Typer(
+    name="pointdata",
+    help="Build finger-pointing datasets: MoCap + webcam recordings -> labelled, validated, split datasets.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+core.register(app)
+
+
+def main() -> None:
+    app()

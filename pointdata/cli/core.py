@@ -1,0 +1,141 @@
+"""synth, probe, ingest, validate, demo: argument parsing only; the work is in the library."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+
+from ._common import EXIT_PROBLEMS, fail, friendly
+
+
+def _size(value: str) -> tuple[int, int]:
+    try:
+        h, w = (int(v) for v in value.lower().split("x"))
+        return h, w
+    except ValueError:
+        raise typer.BadParameter(f"expected HEIGHTxWIDTH such as 288x384, got {value!r}") from None
+
+
+def register(app: typer.Typer) -> None:
+    @app.command()
+    @friendly
+    def synth(
+        out_dir: Annotated[Path, typer.Argument(help="Folder to create (must be new or empty).")],
+        seconds: Annotated[float, typer.Option(help="Length of the recording.")] = 10.0,
+        fps: Annotated[float, typer.Option(help="Camera frame rate.")] = 30.0,
+        mocap_hz: Annotated[float, typer.Option(help="MoCap rate.")] = 120.0,
+        latency_s: Annotated[float, typer.Option(help="Camera latency: stamp - exposure time.")] = 0.045,
+        clock_offset_s: Annotated[float, typer.Option(help="Camera clock - MoCap clock.")] = 0.0,
+        jitter_s: Annotated[float, typer.Option(help="1-sigma irregularity of frame times.")] = 0.0,
+        mocap_noise_mm: Annotated[float, typer.Option(help="1-sigma MoCap position noise.")] = 0.0,
+        mocap_noise_deg: Annotated[float, typer.Option(help="1-sigma MoCap rotation noise.")] = 0.0,
+        dropouts: Annotated[int, typer.Option("--dropout", "--dropouts", help="Number of finger dropouts.")] = 0,
+        dropout_s: Annotated[float, typer.Option(help="Length of each dropout.")] = 0.3,
+        dropout_mode: Annotated[str, typer.Option(help="'nan' (NaN poses) or 'missing' (no messages).")] = "nan",
+        camera_motion: Annotated[float, typer.Option(help="Camera sway scale; 0 = static camera.")] = 1.0,
+        image_encoding: Annotated[str, typer.Option(help="jpeg, png (CompressedImage) or rgb8, bgr8, mono8 (Image).")] = "jpeg",
+        participant: Annotated[str, typer.Option()] = "P01",
+        environment: Annotated[str, typer.Option()] = "synth-lab",
+        tags: Annotated[str, typer.Option(help="Comma-separated tags.")] = "",
+        seed: Annotated[int, typer.Option(help="Random seed: same seed, same session.")] = 0,
+    ):
+        """Write a synthetic recording session with known ground truth (session.toml, recording.mcap, truth.parquet)."""
+        from tqdm.auto import tqdm
+
+        from ..synth import SynthConfig, synthesize
+
+        cfg = SynthConfig(
+            seconds=seconds, fps=fps, mocap_hz=mocap_hz, latency_s=latency_s, clock_offset_s=clock_offset_s,
+            jitter_s=jitter_s, mocap_noise_mm=mocap_noise_mm, mocap_noise_deg=mocap_noise_deg, dropouts=dropouts,
+            dropout_s=dropout_s, dropout_mode=dropout_mode, camera_motion=camera_motion, image_encoding=image_encoding,
+            participant=participant, environment=environment, tags=tuple(t for t in tags.split(",") if t), seed=seed,
+        )
+        with tqdm(total=int(seconds * fps), unit="frame", desc="synth") as bar:
+            s = synthesize(out_dir, cfg, progress=bar.update)
+        typer.echo(f"wrote {out_dir}/session.toml, recording.mcap, truth.parquet (session {s.name})")
+
+    @app.command()
+    @friendly
+    def probe(
+        path: Annotated[Path, typer.Argument(help="A recording file (.mcap), or a session folder.")],
+        as_json: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
+    ):
+        """Describe a recording: each topic's message type, count, rate and time span."""
+        from ..sources import probe as probe_fn
+
+        rep = probe_fn(path)
+        if as_json:
+            typer.echo(json.dumps(rep.to_dict(), indent=2))
+            return
+        d = rep.to_dict()
+        typer.echo(f"file:      {rep.path}")
+        typer.echo(f"format:    {rep.format}, {rep.size_bytes / 1e6:.1f} MB")
+        if rep.start_ns is not None:
+            typer.echo(f"duration:  {d['duration_s']:.3f} s  ({rep.start_ns} .. {rep.end_ns} ns)")
+        typer.echo(f"messages:  {rep.message_count}")
+        w = max([len(t.topic) for t in rep.topics] + [5])
+        wt = max([len(t.message_type) for t in rep.topics] + [4])
+        typer.echo(f"{'topic':<{w}}  {'type':<{wt}}  {'count':>7}  {'rate':>9}  {'span s':>8}")
+        for t in rep.topics:
+            rate = f"{t.rate_hz:.2f} Hz" if t.rate_hz else "-"
+            typer.echo(f"{t.topic:<{w}}  {t.message_type:<{wt}}  {t.count:>7}  {rate:>9}  {t.duration_s:>8.3f}")
+
+    @app.command()
+    @friendly
+    def ingest(
+        sessions: Annotated[list[Path], typer.Argument(help="Session folders (each with a session.toml).")],
+        out: Annotated[Path, typer.Option("--out", "-o", help="Dataset folder (created, or added to).")],
+        size: Annotated[str, typer.Option(help="Stored image size HEIGHTxWIDTH.")] = "288x384",
+        jpeg_quality: Annotated[int, typer.Option(min=1, max=100)] = 95,
+        workers: Annotated[Optional[int], typer.Option(help="Encoding threads (default: cores + 1).")] = None,
+        on_error: Annotated[str, typer.Option(help="'raise': stop, write nothing. 'skip': store what can be, list the rest.")] = "raise",
+        quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")] = False,
+    ):
+        """Turn sessions into a dataset: every frame a sample, labelled at its exposure time."""
+        from ..ingest import ingest as ingest_fn
+
+        if on_error not in ("raise", "skip"):
+            fail(f"--on-error must be 'raise' or 'skip', not {on_error!r}")
+        rep = ingest_fn(sessions, out, size_hw=_size(size), jpeg_quality=jpeg_quality, workers=workers,
+                        on_error=on_error, progress=not quiet)  # type: ignore[arg-type]
+        typer.echo(rep.summary())
+
+    @app.command()
+    @friendly
+    def validate(
+        dataset: Annotated[Path, typer.Argument(help="Dataset folder.")],
+        no_images: Annotated[bool, typer.Option("--no-images", help="Skip the image file checks.")] = False,
+        as_json: Annotated[bool, typer.Option("--json", help="Print problems as JSON.")] = False,
+    ):
+        """Check a dataset against its schema; exit 3 and list the problems if any."""
+        from ..dataset import validate as validate_fn
+        from ..dataset.validate import problems_json
+
+        problems = validate_fn(dataset, check_images=not no_images)
+        if as_json:
+            typer.echo(problems_json(problems))
+        elif not problems:
+            typer.echo(f"{dataset}: OK")
+        else:
+            typer.echo(f"{dataset}: {len(problems)} problems")
+            for p in problems:
+                typer.echo(f"  {p}")
+        if problems:
+            raise typer.Exit(EXIT_PROBLEMS)
+
+    @app.command()
+    @friendly
+    def demo(
+        out: Annotated[Path, typer.Option("--out", "-o", help="Folder for the demo's session and dataset.")] = Path("pointdata-demo"),
+        quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")] = False,
+    ):
+        """Synthesise a session, ingest, validate, and report the label error against the truth."""
+        from ..demo import run_demo
+
+        res = run_demo(out, progress=not quiet)
+        typer.echo(res.summary())
+        if res.problems:
+            raise typer.Exit(EXIT_PROBLEMS)

@@ -1,0 +1,125 @@
+"""Safe writes to a dataset folder: stage everything, then commit in a few renames.
+
+A failed or interrupted ingest leaves the dataset as it was (new datasets are built in a
+hidden sibling folder and renamed into place; existing ones get new session folders staged
+inside ``.staging-*`` and swapped in, with samples.parquet and pointdata.json replaced last).
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import tempfile
+import time
+from pathlib import Path
+
+import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from .. import __version__
+from ..errors import DatasetError
+from .schema import COLUMNS, IMAGES_DIR, INFO_FILE, SAMPLES_FILE, SCHEMA, DatasetInfo
+
+
+def now_iso() -> str:
+    return time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
+
+
+def is_dataset(path: Path) -> bool:
+    return (path / INFO_FILE).is_file()
+
+
+def check_target(out: Path) -> bool:
+    """True when ``out`` is an existing dataset, False when it is absent or an empty folder.
+
+    Anything else (a file, a folder holding other things) is refused: pointdata never writes
+    into a folder it did not create.
+    """
+    if not out.exists():
+        return False
+    if not out.is_dir():
+        raise DatasetError("exists and is not a folder", path=out)
+    if is_dataset(out):
+        DatasetInfo.load(out)  # schema version check
+        return True
+    if any(out.iterdir()):
+        raise DatasetError(
+            "folder holds something other than a pointdata dataset (no pointdata.json); "
+            "give a new or empty folder",
+            path=out,
+        )
+    return False
+
+
+def to_table(df: pd.DataFrame) -> pa.Table:
+    """samples DataFrame -> arrow table with the contract's schema (column order and types)."""
+    missing = [c for c in COLUMNS if c not in df.columns]
+    if missing:
+        raise DatasetError(f"samples lack columns {missing}")
+    extra = [c for c in df.columns if c not in COLUMNS]
+    schema = SCHEMA
+    for c in extra:  # columns added by later tools are kept, after the contract's
+        schema = schema.append(pa.field(c, pa.Table.from_pandas(df[[c]], preserve_index=False).schema.field(c).type))
+    return pa.Table.from_pandas(df[list(COLUMNS) + extra], schema=schema, preserve_index=False)
+
+
+def write_samples(path: Path, df: pd.DataFrame) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    pq.write_table(to_table(df), tmp)
+    os.replace(tmp, path)
+
+
+def write_info(dataset: Path, info: DatasetInfo) -> None:
+    info.pointdata_version = __version__
+    info.updated_at = now_iso()
+    tmp = dataset / (INFO_FILE + ".tmp")
+    tmp.write_text(info.to_json(), encoding="utf-8")
+    os.replace(tmp, dataset / INFO_FILE)
+
+
+class StagedWrite:
+    """Context manager: ``stage`` is where new files go; ``commit()`` publishes them atomically enough.
+
+    Without a commit (an exception, Ctrl-C) the staged files are removed and the dataset is untouched.
+    """
+
+    def __init__(self, out: Path):
+        self.out = Path(out)
+        self.existing = check_target(self.out)
+        parent = self.out if self.existing else self.out.resolve().parent
+        parent.mkdir(parents=True, exist_ok=True)
+        prefix = ".staging-" if self.existing else f".{self.out.name}.staging-"
+        self.stage = Path(tempfile.mkdtemp(prefix=prefix, dir=parent))
+        self.committed = False
+
+    def __enter__(self) -> StagedWrite:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if not self.committed:
+            shutil.rmtree(self.stage, ignore_errors=True)
+
+    def commit(self, samples: pd.DataFrame, info: DatasetInfo, sessions: list[str]) -> None:
+        if not self.existing:
+            info.created_at = info.created_at or now_iso()
+            write_samples(self.stage / SAMPLES_FILE, samples)
+            write_info(self.stage, info)
+            if self.out.exists():
+                self.out.rmdir()  # empty (checked)
+            os.rename(self.stage, self.out)
+        else:
+            old = self.stage / ".replaced"
+            old.mkdir()
+            (self.out / IMAGES_DIR).mkdir(exist_ok=True)
+            for s in sessions:
+                dst = self.out / IMAGES_DIR / s
+                if dst.exists():
+                    os.rename(dst, old / s)
+                src = self.stage / IMAGES_DIR / s
+                if src.exists():
+                    os.rename(src, dst)
+            write_samples(self.out / SAMPLES_FILE, samples)
+            write_info(self.out, info)
+            shutil.rmtree(self.stage, ignore_errors=True)
+        self.committed = True

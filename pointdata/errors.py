@@ -1,0 +1,42 @@
+"""Error types. Every message names the file and, where there is one, the item.
+
+The CLI prints ``str(err)`` on one line and exits non-zero; the library raises.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+
+class PointdataError(Exception):
+    """Base class: a problem with user input that pointdata can explain in one line."""
+
+    def __init__(self, message: str, *, path: str | Path | None = None, item: str | None = None):
+        self.path = str(path) if path is not None else None
+        self.item = item
+        self.detail = message
+        where = ""
+        if self.path:
+            where = f"{self.path}"
+            if item:
+                where += f" [{item}]"
+            where += ": "
+        elif item:
+            where = f"[{item}]: "
+        super().__init__(f"{where}{message}")
+
+
+class SessionError(PointdataError):
+    """session.toml is missing, malformed, or names something that is not there."""
+
+
+class SourceError(PointdataError):
+    """A recording cannot be read: corrupt file, missing topic, unknown encoding, bad pose."""
+
+
+class DatasetError(PointdataError):
+    """A dataset folder is not a pointdata dataset, or cannot be written safely."""
+
+
+class SyncError(PointdataError):
+    """Time alignment cannot be done as asked."""

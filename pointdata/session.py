@@ -1,0 +1,338 @@
+"""session.toml as typed dataclasses: load, validate, clear errors.
+
+The keys below are the public contract (see README "session.toml"). Unknown keys, missing
+required keys and wrong types are errors naming the key and the file.
+"""
+
+from __future__ import annotations
+
+import re
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .errors import SessionError
+
+SESSION_FILE = "session.toml"
+SESSION_NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
+QUATERNION_TOLERANCE = 1e-3  # |norm - 1| allowed before a quaternion is called non-unit
+
+
+@dataclass(frozen=True)
+class CameraIntrinsics:
+    """Pinhole intrinsics of the recorded images (pixels, OpenCV convention)."""
+
+    width: int
+    height: int
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    distortion: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0, 0.0)  # OpenCV k1 k2 p1 p2 k3
+
+    @property
+    def matrix(self) -> np.ndarray:
+        return np.array([[self.fx, 0, self.cx], [0, self.fy, self.cy], [0, 0, 1.0]])
+
+
+@dataclass(frozen=True)
+class RigidTransform:
+    """A pose ``A_in_B``: translation in metres, rotation as a unit quaternion xyzw."""
+
+    translation_m: tuple[float, float, float]
+    rotation_xyzw: tuple[float, float, float, float]
+
+
+@dataclass(frozen=True)
+class Calibration:
+    fingertip_offset_m: tuple[float, float, float]
+    finger_axis: tuple[float, float, float]  # unit, normalised on load
+    optical_in_camera_body: RigidTransform
+
+
+@dataclass(frozen=True)
+class SyncConfig:
+    clock_offset_s: float  # camera clock = MoCap clock + offset
+    latency_s: float  # camera stamp - exposure time
+    max_gap_s: float
+
+    def exposure_ns(self, stamp_ns: np.ndarray) -> np.ndarray:
+        """Camera stamps (camera clock, ns) -> exposure times in the MoCap clock (ns).
+
+        Convention: t = t_stamp - latency_s - clock_offset_s.
+        """
+        shift = int(round((self.latency_s + self.clock_offset_s) * 1e9))
+        return np.asarray(stamp_ns, dtype=np.int64) - shift
+
+
+@dataclass(frozen=True)
+class McapSourceConfig:
+    path: str
+    image_topic: str
+    camera_pose_topic: str
+    finger_pose_topic: str
+    kind: str = "mcap"
+
+
+SourceConfig = McapSourceConfig
+
+
+@dataclass(frozen=True)
+class Session:
+    """One recording session: who, where, the rig's constants, and where the data is."""
+
+    name: str
+    participant: str
+    environment: str
+    tags: tuple[str, ...]
+    camera: CameraIntrinsics
+    calibration: Calibration
+    sync: SyncConfig
+    source: SourceConfig
+    directory: Path = field(compare=False)
+
+    @property
+    def source_path(self) -> Path:
+        return (self.directory / self.source.path).resolve()
+
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON-ready record of the session (stored in pointdata.json)."""
+        from dataclasses import asdict
+
+        d = asdict(self)
+        d["directory"] = str(self.directory)
+        return d
+
+
+# --------------------------------------------------------------------------- loading
+
+
+class _Table:
+    """Reads one TOML table, tracking which keys were used so unknown keys can be reported."""
+
+    def __init__(self, data: dict, where: str, path: Path):
+        self.data, self.where, self.path = data, where, path
+        self.used: set[str] = set()
+
+    def _key(self, key: str) -> str:
+        return f"{self.where}.{key}" if self.where else key
+
+    def get(self, key: str, kind: type | tuple[type, ...], *, required: bool = True, default: Any = None) -> Any:
+        self.used.add(key)
+        if key not in self.data:
+            if required:
+                raise SessionError("missing required key", path=self.path, item=self._key(key))
+            return default
+        value = self.data[key]
+        if kind is float and isinstance(value, int) and not isinstance(value, bool):
+            value = float(value)
+        if isinstance(value, bool) and kind is not bool or not isinstance(value, kind):
+            want = kind.__name__ if isinstance(kind, type) else " or ".join(k.__name__ for k in kind)
+            raise SessionError(
+                f"expected {want}, got {type(value).__name__} {value!r}", path=self.path, item=self._key(key)
+            )
+        return value
+
+    def floats(self, key: str, n: int, *, required: bool = True, default: Any = None) -> tuple[float, ...] | None:
+        value = self.get(key, list, required=required, default=default)
+        if value is None or value is default:
+            return default
+        ok = len(value) == n and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)
+        if not ok:
+            raise SessionError(f"expected a list of {n} numbers, got {value!r}", path=self.path, item=self._key(key))
+        out = tuple(float(v) for v in value)
+        if not all(np.isfinite(out)):
+            raise SessionError(f"values must be finite, got {value!r}", path=self.path, item=self._key(key))
+        return out
+
+    def table(self, key: str) -> _Table:
+        value = self.get(key, dict)
+        return _Table(value, self._key(key), self.path)
+
+    def finish(self) -> None:
+        unknown = sorted(set(self.data) - self.used)
+        if unknown:
+            raise SessionError(
+                f"unknown key (known: {', '.join(sorted(self.used))})", path=self.path, item=self._key(unknown[0])
+            )
+
+
+def _positive(value: float, path: Path, item: str) -> float:
+    if not value > 0:
+        raise SessionError(f"must be > 0, got {value}", path=path, item=item)
+    return value
+
+
+def _unit_quaternion(q: tuple[float, ...], path: Path, item: str) -> tuple[float, float, float, float]:
+    n = float(np.linalg.norm(q))
+    if abs(n - 1.0) > QUATERNION_TOLERANCE:
+        raise SessionError(f"not a unit quaternion (norm {n:.6f}); give x, y, z, w with norm 1", path=path, item=item)
+    return tuple(float(v) / n for v in q)  # type: ignore[return-value]
+
+
+def _load_source(src: _Table, path: Path) -> SourceConfig:
+    kind = src.get("kind", str)
+    if kind != "mcap":
+        raise SessionError(f"unsupported source kind {kind!r} (supported: 'mcap')", path=path, item="source.kind")
+    cfg = McapSourceConfig(
+        path=src.get("path", str),
+        image_topic=src.get("image_topic", str),
+        camera_pose_topic=src.get("camera_pose_topic", str),
+        finger_pose_topic=src.get("finger_pose_topic", str),
+    )
+    src.finish()
+    return cfg
+
+
+def _sync_seconds(table: _Table, key: str) -> float:
+    value = table.get(key, (float, int, str))
+    if isinstance(value, str):
+        raise SessionError(
+            f"{value!r} is not supported by this version of pointdata: give the value in seconds",
+            path=table.path,
+            item=table._key(key),
+        )
+    if not np.isfinite(value):
+        raise SessionError("must be finite", path=table.path, item=table._key(key))
+    return float(value)
+
+
+def load_session(session_dir: str | Path) -> Session:
+    """Load ``SESSION_DIR/session.toml`` (or a path to the toml itself) into a :class:`Session`."""
+    p = Path(session_dir)
+    path = p if p.suffix == ".toml" else p / SESSION_FILE
+    if not path.is_file():
+        what = "session folder has no session.toml" if p.is_dir() else "no such session folder"
+        raise SessionError(what, path=path if p.is_dir() else p)
+    try:
+        raw = tomllib.loads(path.read_text(encoding="utf-8"))
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
+        raise SessionError(f"not valid TOML: {err}", path=path) from err
+
+    top = _Table(raw, "", path)
+    name = top.get("session", str, required=False, default=path.parent.resolve().name)
+    if not SESSION_NAME_RE.match(name):
+        raise SessionError(
+            f"session name {name!r} must be letters, digits, '.', '_' or '-' (set `session = \"...\"`)",
+            path=path,
+            item="session",
+        )
+    participant = top.get("participant", str)
+    environment = top.get("environment", str)
+    for key, v in (("participant", participant), ("environment", environment)):
+        if not v.strip():
+            raise SessionError("must not be empty", path=path, item=key)
+    tags = top.get("tags", list, required=False, default=[])
+    if not all(isinstance(t, str) for t in tags):
+        raise SessionError(f"expected a list of strings, got {tags!r}", path=path, item="tags")
+
+    cam = top.table("camera")
+    distortion = cam.get("distortion", list, required=False, default=None)
+    if distortion is not None:
+        if not (len(distortion) in (4, 5, 8, 12, 14) and all(isinstance(v, (int, float)) for v in distortion)):
+            raise SessionError(
+                f"expected 4, 5, 8, 12 or 14 OpenCV coefficients, got {distortion!r}", path=path, item="camera.distortion"
+            )
+        distortion = tuple(float(v) for v in distortion)
+    camera = CameraIntrinsics(
+        width=cam.get("width", int),
+        height=cam.get("height", int),
+        fx=_positive(cam.get("fx", float), path, "camera.fx"),
+        fy=_positive(cam.get("fy", float), path, "camera.fy"),
+        cx=cam.get("cx", float),
+        cy=cam.get("cy", float),
+        distortion=distortion or (0.0, 0.0, 0.0, 0.0, 0.0),
+    )
+    for key in ("width", "height"):
+        if getattr(camera, key) <= 0:
+            raise SessionError("must be > 0", path=path, item=f"camera.{key}")
+    cam.finish()
+
+    cal = top.table("calibration")
+    axis = cal.floats("finger_axis", 3)
+    norm = float(np.linalg.norm(axis))
+    if norm < 1e-9:
+        raise SessionError("must not be the zero vector", path=path, item="calibration.finger_axis")
+    oic = cal.table("optical_in_camera_body")
+    optical = RigidTransform(
+        translation_m=oic.floats("translation_m", 3),  # type: ignore[arg-type]
+        rotation_xyzw=_unit_quaternion(
+            oic.floats("rotation_xyzw", 4), path, "calibration.optical_in_camera_body.rotation_xyzw"
+        ),
+    )
+    oic.finish()
+    calibration = Calibration(
+        fingertip_offset_m=cal.floats("fingertip_offset_m", 3),  # type: ignore[arg-type]
+        finger_axis=tuple(float(v) / norm for v in axis),  # type: ignore[arg-type]
+        optical_in_camera_body=optical,
+    )
+    cal.finish()
+
+    sy = top.table("sync")
+    sync = SyncConfig(
+        clock_offset_s=_sync_seconds(sy, "clock_offset_s"),
+        latency_s=_sync_seconds(sy, "latency_s"),
+        max_gap_s=_positive(sy.get("max_gap_s", float), path, "sync.max_gap_s"),
+    )
+    sy.finish()
+
+    source = _load_source(top.table("source"), path)
+    top.finish()
+    return Session(
+        name=name,
+        participant=participant,
+        environment=environment,
+        tags=tuple(tags),
+        camera=camera,
+        calibration=calibration,
+        sync=sync,
+        source=source,
+        directory=path.parent.resolve(),
+    )
+
+
+def session_toml(session: Session) -> str:
+    """Render a :class:`Session` back to session.toml text (the inverse of :func:`load_session`)."""
+
+    def arr(v) -> str:
+        return "[" + ", ".join(repr(float(x)) for x in v) + "]"
+
+    c, cal, s, src = session.camera, session.calibration, session.sync, session.source
+    tags = ", ".join(f'"{t}"' for t in session.tags)
+    return f"""session = "{session.name}"
+participant = "{session.participant}"
+environment = "{session.environment}"
+tags = [{tags}]
+
+[camera]
+width = {c.width}
+height = {c.height}
+fx = {c.fx!r}
+fy = {c.fy!r}
+cx = {c.cx!r}
+cy = {c.cy!r}
+distortion = {arr(c.distortion)}
+
+[calibration]
+fingertip_offset_m = {arr(cal.fingertip_offset_m)}
+finger_axis = {arr(cal.finger_axis)}
+
+[calibration.optical_in_camera_body]
+translation_m = {arr(cal.optical_in_camera_body.translation_m)}
+rotation_xyzw = {arr(cal.optical_in_camera_body.rotation_xyzw)}
+
+[sync]
+clock_offset_s = {s.clock_offset_s!r}
+latency_s = {s.latency_s!r}
+max_gap_s = {s.max_gap_s!r}
+
+[source]
+kind = "{src.kind}"
+path = "{src.path}"
+image_topic = "{src.image_topic}"
+camera_pose_topic = "{src.camera_pose_topic}"
+finger_pose_topic = "{src.finger_pose_topic}"
+"""

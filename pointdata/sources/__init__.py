@@ -1,0 +1,49 @@
+"""Recording formats, one module each, behind :class:`~pointdata.sources.base.Recording`."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from ..errors import SourceError
+from ..session import Session
+from .base import Frame, PoseTrack, ProbeReport, Recording, TopicInfo, decode_frame
+from .mcap import McapRecording, probe_mcap
+
+__all__ = [
+    "Frame",
+    "PoseTrack",
+    "ProbeReport",
+    "Recording",
+    "TopicInfo",
+    "decode_frame",
+    "open_recording",
+    "probe",
+    "SOURCES",
+    "PROBES",
+]
+
+# source kind (session.toml [source] kind) -> reader class
+SOURCES = {"mcap": McapRecording}
+# file suffix -> probe function
+PROBES = {".mcap": probe_mcap}
+
+
+def open_recording(session: Session) -> Recording:
+    """Open the recording a session points at, with the reader its ``[source] kind`` names."""
+    cls = SOURCES[session.source.kind]
+    return cls(session.source_path, session.source)
+
+
+def probe(path: str | Path) -> ProbeReport:
+    """Describe any recording file pointdata reads (like ``mcap info`` / ``ros2 bag info``)."""
+    p = Path(path)
+    if p.is_dir() and (p / "session.toml").is_file():
+        from ..session import load_session
+
+        p = load_session(p).source_path
+    if not p.exists():
+        raise SourceError("no such file", path=p)
+    fn = PROBES.get(p.suffix.lower())
+    if fn is None:
+        raise SourceError(f"unknown recording format {p.suffix!r} (supported: {', '.join(PROBES)})", path=p)
+    return fn(p)

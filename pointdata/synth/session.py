@@ -1,0 +1,280 @@
+"""``pointdata synth``: write a recording session with known ground truth.
+
+OUT_DIR/session.toml, OUT_DIR/recording.mcap (ROS 2 CDR: PoseStamped for both bodies at
+``mocap_hz``, CompressedImage JPEG or raw Image frames at ``fps``) and OUT_DIR/truth.parquet
+(the exact label of every frame, from the continuous motion at its exposure time).
+"""
+
+from __future__ import annotations
+
+import shutil
+import tempfile
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Callable
+
+import cv2
+import numpy as np
+import pandas as pd
+from mcap_ros2.writer import Writer
+from scipy.spatial.transform import Rotation
+
+from ..errors import PointdataError
+from ..geometry import Poses, label_from_poses, to_optical
+from ..session import (
+    Calibration,
+    CameraIntrinsics,
+    McapSourceConfig,
+    RigidTransform,
+    Session,
+    SyncConfig,
+    session_toml,
+)
+from . import msgdefs
+from .render import Renderer
+from .rig import Rig
+
+EPOCH_NS = 1_765_000_000_000_000_000  # recordings start in Dec 2025 (MoCap clock)
+IMAGE_ENCODINGS = ("jpeg", "png", "rgb8", "bgr8", "mono8")
+
+
+@dataclass(frozen=True)
+class SynthConfig:
+    """Parameters of a synthetic session. Times in seconds; noise as 1-sigma."""
+
+    seconds: float = 10.0
+    fps: float = 30.0
+    mocap_hz: float = 120.0
+    latency_s: float = 0.045
+    clock_offset_s: float = 0.0
+    jitter_s: float = 0.0  # 1-sigma irregularity of the frame exposure times (stamps follow exactly)
+    mocap_noise_mm: float = 0.0
+    mocap_noise_deg: float = 0.0
+    dropouts: int = 0  # finger-body dropout windows
+    dropout_s: float = 0.3
+    dropout_mode: str = "nan"  # "nan": PoseStamped with NaN values; "missing": no messages
+    max_gap_s: float = 0.05
+    camera_motion: float = 1.0  # 0: static camera
+    seed: int = 0
+    image_encoding: str = "jpeg"
+    jpeg_quality: int = 90
+    participant: str = "P01"
+    environment: str = "synth-lab"
+    tags: tuple[str, ...] = ()
+    session: str | None = None
+    camera: CameraIntrinsics = field(
+        default_factory=lambda: CameraIntrinsics(640, 480, 610.0, 612.0, 318.5, 242.25, (0.0, 0.0, 0.0, 0.0, 0.0))
+    )
+
+    def validate(self) -> None:
+        checks = [
+            (self.seconds > 0, "seconds must be > 0"),
+            (self.fps > 0 and self.mocap_hz > 0, "fps and mocap_hz must be > 0"),
+            (self.latency_s >= 0, "latency_s must be >= 0"),
+            (self.jitter_s >= 0 and self.mocap_noise_mm >= 0 and self.mocap_noise_deg >= 0, "noise must be >= 0"),
+            (self.dropouts >= 0 and self.dropout_s > 0, "dropouts must be >= 0 and dropout_s > 0"),
+            (self.dropout_mode in ("nan", "missing"), f"dropout_mode must be 'nan' or 'missing', not {self.dropout_mode!r}"),
+            (self.image_encoding in IMAGE_ENCODINGS, f"image_encoding must be one of {IMAGE_ENCODINGS}"),
+        ]
+        for ok, msg in checks:
+            if not ok:
+                raise PointdataError(msg, item="synth")
+
+
+IMAGE_TOPIC = {"compressed": "/camera/image/compressed", "raw": "/camera/image_raw"}
+CAMERA_TOPIC = "/mocap/camera/pose"
+FINGER_TOPIC = "/mocap/finger/pose"
+
+
+def _exposure_times(cfg: SynthConfig, rng: np.random.Generator) -> np.ndarray:
+    """Exposure times (s from start, MoCap clock): ~fps with jitter, strictly increasing."""
+    n = int(np.floor(cfg.seconds * cfg.fps))
+    base = 0.5 + np.arange(n) / cfg.fps  # MoCap starts 0.5 s before the first frame
+    if cfg.jitter_s > 0:
+        base = base + np.clip(rng.normal(0, cfg.jitter_s, n), -0.4 / cfg.fps, 0.4 / cfg.fps)
+    return base
+
+
+def _dropout_windows(cfg: SynthConfig, rng: np.random.Generator) -> list[tuple[float, float]]:
+    out = []
+    for k in range(cfg.dropouts):  # spread over the session, one per slot
+        slot = (cfg.seconds - cfg.dropout_s) / max(cfg.dropouts, 1)
+        start = 0.5 + k * slot + rng.uniform(0.1, 0.9) * max(slot - cfg.dropout_s, 0.0)
+        out.append((start, start + cfg.dropout_s))
+    return out
+
+
+def _truth_ok(t_exp: np.ndarray, mocap_t: np.ndarray, tracked: np.ndarray, published: np.ndarray, max_gap_s: float):
+    """Which frames can be labelled, decided from the published MoCap samples (independent of sync.py)."""
+    t_pub, tr_pub = mocap_t[published], tracked[published]
+    ok = np.zeros(len(t_exp), bool)
+    for i, t in enumerate(t_exp):
+        at = np.flatnonzero(np.isclose(t_pub, t, atol=1e-10, rtol=0))
+        if at.size:
+            ok[i] = bool(tr_pub[at[0]])
+            continue
+        before, after = np.flatnonzero(t_pub < t), np.flatnonzero(t_pub > t)
+        if before.size and after.size:
+            a, b = before[-1], after[0]
+            ok[i] = bool(tr_pub[a] and tr_pub[b] and t_pub[b] - t_pub[a] <= max_gap_s + 1e-12)
+    return ok
+
+
+def synthesize(out_dir: str | Path, cfg: SynthConfig = SynthConfig(), *, progress: Callable | None = None) -> Session:
+    """Write a synthetic session to ``out_dir`` (created; must be empty or absent). Returns the Session."""
+    cfg.validate()
+    out = Path(out_dir)
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise PointdataError("output folder exists and is not empty", path=out)
+    rng = np.random.default_rng(cfg.seed)
+    rig = Rig.from_seed(cfg.seed, camera_motion=cfg.camera_motion)
+    name = cfg.session or out.resolve().name
+    raw = cfg.image_encoding in ("rgb8", "bgr8", "mono8")
+    session = Session(
+        name=name,
+        participant=cfg.participant,
+        environment=cfg.environment,
+        tags=tuple(cfg.tags),
+        camera=cfg.camera,
+        calibration=Calibration(
+            fingertip_offset_m=tuple(rig.fingertip_offset_m),
+            finger_axis=tuple(rig.finger_axis),
+            optical_in_camera_body=RigidTransform(
+                tuple(rig.optical_in_camera_body_t), tuple(rig.optical_in_camera_body_q)
+            ),
+        ),
+        sync=SyncConfig(clock_offset_s=cfg.clock_offset_s, latency_s=cfg.latency_s, max_gap_s=cfg.max_gap_s),
+        source=McapSourceConfig(
+            path="recording.mcap",
+            image_topic=IMAGE_TOPIC["raw" if raw else "compressed"],
+            camera_pose_topic=CAMERA_TOPIC,
+            finger_pose_topic=FINGER_TOPIC,
+        ),
+        directory=out.resolve(),
+    )
+
+    t_exp = _exposure_times(cfg, rng)
+    n_mocap = int(np.floor((cfg.seconds + 1.0) * cfg.mocap_hz)) + 1
+    mocap_t = np.arange(n_mocap) / cfg.mocap_hz
+    windows = _dropout_windows(cfg, rng)
+    finger_tracked = np.ones(n_mocap, bool)
+    for a, b in windows:
+        finger_tracked &= ~((mocap_t >= a) & (mocap_t <= b))
+    finger_published = finger_tracked | (cfg.dropout_mode == "nan")
+
+    # integer-ns clocks: MoCap stamps, exposure times and camera stamps
+    mocap_ns = EPOCH_NS + np.round(mocap_t * 1e9).astype(np.int64)
+    exp_ns = EPOCH_NS + np.round(t_exp * 1e9).astype(np.int64)
+    stamp_ns = exp_ns + int(round((cfg.latency_s + cfg.clock_offset_s) * 1e9))
+    t_exp = (exp_ns - EPOCH_NS) / 1e9  # what the stamps imply, exactly
+
+    # poses (continuous truth and the published, possibly noisy, samples)
+    cam_p, cam_r = rig.camera_body_in_world(mocap_t)
+    fin_p, fin_r = rig.finger_body_in_world(mocap_t)
+    if cfg.mocap_noise_mm > 0 or cfg.mocap_noise_deg > 0:
+        s_p, s_r = cfg.mocap_noise_mm / 1000.0, np.radians(cfg.mocap_noise_deg)
+        cam_p = cam_p + rng.normal(0, s_p, cam_p.shape)
+        fin_p = fin_p + rng.normal(0, s_p, fin_p.shape)
+        cam_r = Rotation.from_rotvec(rng.normal(0, s_r, (n_mocap, 3))) * cam_r
+        fin_r = Rotation.from_rotvec(rng.normal(0, s_r, (n_mocap, 3))) * fin_r
+    cam_q, fin_q = cam_r.as_quat(), fin_r.as_quat()
+
+    # the exact label at every exposure time
+    oic = Poses(rig.optical_in_camera_body_t[None], rig.optical_in_camera_body_q[None])
+    tc_p, tc_r = rig.camera_body_in_world(t_exp)
+    tf_p, tf_r = rig.finger_body_in_world(t_exp)
+    truth = label_from_poses(Poses(tc_p, tc_r.as_quat()), Poses(tf_p, tf_r.as_quat()), oic,
+                             rig.fingertip_offset_m, rig.finger_axis)
+    ok = _truth_ok(t_exp, mocap_t, finger_tracked, finger_published, cfg.max_gap_s)
+    uv, _ = cv2.projectPoints(to_optical(truth.p).reshape(-1, 1, 3), np.zeros(3), np.zeros(3), cfg.camera.matrix,
+                              np.array(cfg.camera.distortion))
+    design = rig.design(t_exp)
+
+    renderer = Renderer(cfg.camera, cfg.seed)
+    opt_p, opt_r = rig.optical_in_world(t_exp)
+    person = rig.person(t_exp)
+
+    tmp = Path(tempfile.mkdtemp(prefix=".synth-", dir=out.parent if out.parent.exists() else None))
+    try:
+        with open(tmp / "recording.mcap", "wb") as f:
+            w = Writer(f)
+            pose_schema = w.register_msgdef("geometry_msgs/msg/PoseStamped", msgdefs.POSE_STAMPED)
+            img_schema = (w.register_msgdef("sensor_msgs/msg/Image", msgdefs.IMAGE) if raw
+                          else w.register_msgdef("sensor_msgs/msg/CompressedImage", msgdefs.COMPRESSED_IMAGE))
+            # merge the two streams by log time (receive time): poses +2 ms, images +8 ms after stamp
+            events = [(int(mocap_ns[i]) + 2_000_000, 0, i) for i in range(n_mocap)]
+            events += [(int(stamp_ns[k]) + 8_000_000, 1, k) for k in range(len(t_exp))]
+            events.sort()
+            for log_ns, kind, i in events:
+                if kind == 0:
+                    _write_pose(w, pose_schema, CAMERA_TOPIC, "mocap", int(mocap_ns[i]), cam_p[i], cam_q[i], log_ns)
+                    if finger_published[i]:
+                        nan = not finger_tracked[i]
+                        _write_pose(w, pose_schema, FINGER_TOPIC, "mocap", int(mocap_ns[i]),
+                                    np.full(3, np.nan) if nan else fin_p[i], np.full(4, np.nan) if nan else fin_q[i],
+                                    log_ns)
+                else:
+                    pp = {k: v[i] for k, v in person.items()}
+                    img = renderer.render(pp, opt_p[i], opt_r[i], tf_p[i])
+                    _write_image(w, img_schema, session.source.image_topic, int(stamp_ns[i]), img, cfg, log_ns)
+                    if progress:
+                        progress(1)
+            w.finish()
+        (tmp / "session.toml").write_text(session_toml(session) + _synth_comment(cfg), encoding="utf-8")
+        pd.DataFrame({
+            "frame_index": np.arange(len(t_exp)),
+            "t_ns": stamp_ns,
+            "exposure_t_ns": exp_ns,
+            "x_m": truth.p[:, 0],
+            "y_m": truth.p[:, 1],
+            "z_m": truth.p[:, 2],
+            "yaw_deg": truth.yaw_deg,
+            "pitch_deg": truth.pitch_deg,
+            "distance_m": truth.distance_m,
+            "label_ok": ok,
+            "u_px": uv.reshape(-1, 2)[:, 0],
+            "v_px": uv.reshape(-1, 2)[:, 1],
+            "design_yaw_deg": design["yaw"],
+            "design_pitch_deg": design["pitch"],
+        }).to_parquet(tmp / "truth.parquet", index=False)
+        out.mkdir(parents=True, exist_ok=True)
+        for p in tmp.iterdir():
+            shutil.move(str(p), out / p.name)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return replace(session, directory=out.resolve())
+
+
+def _synth_comment(cfg: SynthConfig) -> str:
+    return (
+        f"\n# written by `pointdata synth`: seed={cfg.seed} seconds={cfg.seconds} fps={cfg.fps} mocap_hz={cfg.mocap_hz}"
+        f" jitter_s={cfg.jitter_s} mocap_noise_mm={cfg.mocap_noise_mm} mocap_noise_deg={cfg.mocap_noise_deg}"
+        f" dropouts={cfg.dropouts}x{cfg.dropout_s}s ({cfg.dropout_mode}); truth in truth.parquet\n"
+    )
+
+
+def _write_pose(w: Writer, schema, topic: str, frame_id: str, t_ns: int, p, q, log_ns: int) -> None:
+    w.write_message(topic, schema, {
+        "header": msgdefs.header(t_ns, frame_id),
+        "pose": {"position": {"x": float(p[0]), "y": float(p[1]), "z": float(p[2])},
+                 "orientation": {"x": float(q[0]), "y": float(q[1]), "z": float(q[2]), "w": float(q[3])}},
+    }, log_time=log_ns, publish_time=log_ns)
+
+
+def _write_image(w: Writer, schema, topic: str, t_ns: int, bgr: np.ndarray, cfg: SynthConfig, log_ns: int) -> None:
+    head = msgdefs.header(t_ns, "camera_optical")
+    if cfg.image_encoding in ("jpeg", "png"):
+        ext, params = (".jpg", [cv2.IMWRITE_JPEG_QUALITY, cfg.jpeg_quality]) if cfg.image_encoding == "jpeg" else (".png", [])
+        ok, buf = cv2.imencode(ext, bgr, params)
+        msg = {"header": head, "format": cfg.image_encoding, "data": buf.tobytes()}
+    else:
+        if cfg.image_encoding == "rgb8":
+            arr = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+        elif cfg.image_encoding == "mono8":
+            arr = cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY)
+        else:
+            arr = bgr
+        ch = 1 if arr.ndim == 2 else 3
+        msg = {"header": head, "height": arr.shape[0], "width": arr.shape[1], "encoding": cfg.image_encoding,
+               "is_bigendian": 0, "step": arr.shape[1] * ch, "data": arr.tobytes()}
+    w.write_message(topic, schema, msg, log_time=log_ns, publish_time=log_ns)

@@ -1,0 +1,35 @@
+#!/usr/bin/env bash
+# pointdata developer entry point.
+#   ./run.sh demo [ARGS]   set up .venv and run `pointdata demo` (synth -> ingest -> validate -> score)
+#   ./run.sh test [ARGS]   set up .venv and run the whole test suite (pytest ARGS)
+#   ./run.sh setup         only create / update .venv (pointdata command in .venv/bin/)
+#   ./run.sh bench         run the benchmarks (tests/bench, not part of the test suite)
+set -euo pipefail
+cd "$(dirname "$0")"
+PY=${PYTHON:-python3}
+VENV=.venv
+
+setup() {
+  if [ ! -x "$VENV/bin/python" ]; then
+    "$PY" -c 'import sys; sys.exit(sys.version_info < (3, 11))' || { echo "error: needs Python >= 3.11 (set PYTHON=...)" >&2; exit 1; }
+    "$PY" -m venv "$VENV"
+  fi
+  stamp="$VENV/.pointdata-installed"
+  want=$(sha256sum pyproject.toml | cut -d' ' -f1)
+  if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
+    "$VENV/bin/python" -m pip install -q --upgrade pip
+    # torch/torchvision are pinned in pyproject ([train] extra): pip takes the wheels on this disk
+    "$VENV/bin/python" -m pip install -q -e '.[all]'
+    echo "$want" > "$stamp"
+  fi
+}
+
+cmd=${1:-demo}
+shift || true
+case "$cmd" in
+  setup) setup ;;
+  demo) setup; exec "$VENV/bin/pointdata" demo "$@" ;;
+  test) setup; exec "$VENV/bin/python" -m pytest "$@" ;;
+  bench) setup; exec "$VENV/bin/python" -m pytest -m bench tests/bench -s "$@" ;;
+  *) echo "usage: ./run.sh {demo|test|setup|bench} [ARGS]" >&2; exit 2 ;;
+esac
