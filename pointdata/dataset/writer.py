@@ -55,8 +55,11 @@ def check_target(out: Path) -> bool:
 def to_table(df: pd.DataFrame) -> pa.Table:
     """samples DataFrame -> arrow table with the contract's schema (column order and types)."""
     missing = [c for c in COLUMNS if c not in df.columns]
-    if missing:
-        raise DatasetError(f"samples lack columns {missing}")
+    required = [c for c in missing if not COLUMNS[c][1]]
+    if required:
+        raise DatasetError(f"samples lack required columns {required}")
+    if missing:  # nullable columns added by a later schema: null until a tool sets them
+        df = df.assign(**{c: pd.Series([None] * len(df), dtype=object, index=df.index) for c in missing})
     extra = [c for c in df.columns if c not in COLUMNS]
     schema = SCHEMA
     for c in extra:  # columns added by later tools are kept, after the contract's
