@@ -8,6 +8,10 @@ CONVENTIONS.md). Examples::
     session == 'demo-P01' and label_ok and abs(yaw_deg) < 90
     S and not P
     environment.str.startswith('lab')
+    has_tag('gloves') and not has_tag('outdoor', 'sitting')
+
+``has_tag(name, ...)`` is true for samples carrying any of the given tags (the ``tags``
+list column). The full syntax, with examples per command: docs/query.md.
 """
 
 from __future__ import annotations
@@ -18,13 +22,24 @@ from .dataset.reader import sets
 from .errors import PointdataError
 
 
+def _functions(frame: pd.DataFrame) -> dict:
+    """Functions a query may call, bound to ``frame``: ``has_tag(name, ...)``."""
+    tags = frame["tags"] if "tags" in frame else pd.Series([()] * len(frame), index=frame.index, dtype=object)
+
+    def has_tag(*names: str) -> pd.Series:
+        want = set(names)
+        return tags.map(lambda t: t is not None and not isinstance(t, float) and not want.isdisjoint(t)).astype(bool)
+
+    return {"has_tag": has_tag}
+
+
 def select(samples: pd.DataFrame, where: str | None) -> pd.DataFrame:
     """Rows of ``samples`` matching ``where`` (all rows when None or empty). Index preserved."""
     if not where or not where.strip():
         return samples
     frame = pd.concat([samples, sets(samples)], axis=1) if "S" not in samples else samples
     try:
-        picked = frame.query(where, engine="python")
+        picked = frame.query(where, engine="python", resolvers=(_functions(frame),))
     except Exception as err:  # pandas raises many types for a bad expression
         cols = ", ".join(list(samples.columns) + ["S", "H", "P"])
         raise PointdataError(f"bad --where expression {where!r}: {type(err).__name__}: {err} (columns: {cols})") from err
