@@ -98,7 +98,9 @@ def validate(dataset: str | Path, *, check_images: bool = True, check_masks: boo
         problems += _rows(df, ok & ~np.isclose(dist, lab[:, 5], atol=1e-6), "range", "distance_m is not |(x, y, z)|")
         problems += _rows(df, ok & (lab[:, 5] <= 0), "range", "distance_m <= 0")
     intr = df[["fx", "fy"]].to_numpy(float)
-    problems += _rows(df, ~(intr > 0).all(axis=1), "range", "fx/fy not positive")
+    known = np.isfinite(intr).all(axis=1)  # null for still images without intrinsics (add-images)
+    problems += _rows(df, known & ~(intr > 0).all(axis=1), "range", "fx/fy not positive")
+    problems += _rows(df, ok & ~(known & df["t_ns"].notna().to_numpy()), "labels", "label_ok without intrinsics or t_ns")
     problems += _rows(df, ~((df["width"] > 0) & (df["height"] > 0)).to_numpy(), "range", "non-positive image size")
     size_off = (df["width"] != info.image_width) | (df["height"] != info.image_height)
     problems += _rows(df, size_off.to_numpy(), "images",
