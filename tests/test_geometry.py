@@ -1,0 +1,163 @@
+"""Conventions of CONVENTIONS.md pinned as tests, plus properties of the geometry module."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.spatial.transform import Rotation
+
+from pointdata.geometry import (
+    Poses,
+    angle_between_deg,
+    direction_from_yaw_pitch,
+    floor_target,
+    label_from_poses,
+    pointing_error,
+    project_optical,
+    scale_intrinsics,
+    to_camera,
+    to_optical,
+    yaw_pitch_from_direction,
+)
+
+IDENTITY = Poses(np.zeros((1, 3)), np.array([[0.0, 0.0, 0.0, 1.0]]))
+
+
+def pose(t, q) -> Poses:
+    return Poses(np.atleast_2d(np.asarray(t, float)), np.atleast_2d(np.asarray(q, float)))
+
+
+def label(finger_t, finger_q, axis=(1, 0, 0), offset=(0, 0, 0), cam=IDENTITY, oic=IDENTITY):
+    return label_from_poses(cam, pose(finger_t, finger_q), oic, np.array(offset, float), np.array(axis, float))
+
+
+def test_convention_to_camera_axes():
+    # optical: x right, y down, z forward -> camera: x forward, y left, z up
+    assert to_camera([0, 0, 1]).tolist() == [1, 0, 0]  # forward
+    assert to_camera([1, 0, 0]).tolist() == [0, -1, 0]  # right is -y (y is left)
+    assert to_camera([0, 1, 0]).tolist() == [0, 0, -1]  # down is -z (z is up)
+    v = np.random.default_rng(0).normal(size=(10, 3))
+    np.testing.assert_allclose(to_optical(to_camera(v)), v)
+
+
+def test_convention_yaw_pitch_signs():
+    # yaw: rotation about camera z; +90 = pointing left (+y). pitch: positive = pointing down.
+    assert yaw_pitch_from_direction(np.array([1.0, 0, 0])) == pytest.approx((0.0, 0.0))
+    assert yaw_pitch_from_direction(np.array([0, 1.0, 0]))[0] == pytest.approx(90.0)
+    assert yaw_pitch_from_direction(np.array([0, -1.0, 0]))[0] == pytest.approx(-90.0)
+    assert yaw_pitch_from_direction(np.array([1.0, 0, -1.0]))[1] == pytest.approx(45.0)  # down
+    assert yaw_pitch_from_direction(np.array([1.0, 0, 1.0]))[1] == pytest.approx(-45.0)  # up
+
+
+def test_convention_yaw_range_is_half_open():
+    yaw, _ = yaw_pitch_from_direction(np.array([[-1.0, 0.0, 0.0], [-1.0, -0.0, 0.0], [-1.0, -1e-12, 0.0]]))
+    assert yaw[0] == 180.0 and yaw[1] == 180.0  # -0.0 must not give -180
+    assert -180 < yaw[2] <= 180
+
+
+def test_convention_label_in_camera_frame_from_optical_poses():
+    # camera body = world, optical = camera body: a finger 2 m along the optical axis is x = 2 in O_c
+    lab = label([0, 0, 2.0], [0, 0, 0, 1], axis=(0, 0, 1))
+    np.testing.assert_allclose(lab.p, [[2.0, 0, 0]], atol=1e-12)
+    assert lab.yaw_deg[0] == pytest.approx(0.0) and lab.pitch_deg[0] == pytest.approx(0.0)
+    # finger axis along optical +y (image down) -> pitch +90 (pointing down)
+    assert label([0, 0, 2.0], [0, 0, 0, 1], axis=(0, 1, 0)).pitch_deg[0] == pytest.approx(90.0)
+    # finger axis along optical -x (image left) -> camera +y -> yaw +90
+    assert label([0, 0, 2.0], [0, 0, 0, 1], axis=(-1, 0, 0)).yaw_deg[0] == pytest.approx(90.0)
+
+
+def test_convention_fingertip_offset_is_in_finger_body_frame():
+    # finger body rotated 90 deg about optical z: its x axis is optical +y
+    q = Rotation.from_euler("z", 90, degrees=True).as_quat()
+    lab = label([0, 0, 2.0], q, axis=(1, 0, 0), offset=(0.1, 0, 0))
+    np.testing.assert_allclose(to_optical(lab.p), [[0, 0.1, 2.0]], atol=1e-12)
+    assert lab.pitch_deg[0] == pytest.approx(90.0)
+
+
+def test_convention_a_in_b_composition():
+    # optical_in_camera_body translates by +1 m along camera-body x; camera body at world origin.
+    oic = pose([1.0, 0, 0], [0, 0, 0, 1])
+    lab = label([1.0, 0, 3.0], [0, 0, 0, 1], axis=(0, 0, 1), oic=oic)
+    np.testing.assert_allclose(to_optical(lab.p), [[0, 0, 3.0]], atol=1e-12)
+    # camera body rotated 180 deg about world y: optical z points along world -z
+    cam = pose([0, 0, 0], Rotation.from_euler("y", 180, degrees=True).as_quat())
+    lab = label([0, 0, -2.0], [0, 0, 0, 1], axis=(0, 0, -1), cam=cam)
+    np.testing.assert_allclose(lab.p, [[2.0, 0, 0]], atol=1e-12)
+    assert lab.yaw_deg[0] == pytest.approx(0.0)
+
+
+unit = st.floats(-1, 1, allow_nan=False)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.floats(-179.9, 180), st.floats(-89.9, 89.9))
+def test_yaw_pitch_round_trip(yaw, pitch):
+    d = direction_from_yaw_pitch(yaw, pitch)
+    assert np.linalg.norm(d) == pytest.approx(1.0)
+    y2, p2 = yaw_pitch_from_direction(d)
+    assert p2 == pytest.approx(pitch, abs=1e-9)
+    assert ((y2 - yaw + 180) % 360 - 180) == pytest.approx(0.0, abs=1e-7)
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.tuples(unit, unit, unit).filter(lambda v: np.linalg.norm(v) > 0.1))
+def test_direction_round_trip(v):
+    d = np.array(v) / np.linalg.norm(v)
+    yaw, pitch = yaw_pitch_from_direction(d)
+    np.testing.assert_allclose(direction_from_yaw_pitch(yaw, pitch), d, atol=1e-9)
+
+
+def test_labels_do_not_depend_on_the_world_frame():
+    rng = np.random.default_rng(1)
+    n = 50
+    cam = Poses(rng.normal(size=(n, 3)), Rotation.random(n, random_state=rng).as_quat())
+    fin = Poses(rng.normal(size=(n, 3)) + 3, Rotation.random(n, random_state=rng).as_quat())
+    oic = pose(rng.normal(size=3) * 0.05, Rotation.random(random_state=rng).as_quat())
+    off, axis = rng.normal(size=3) * 0.05, rng.normal(size=3)
+    a = label_from_poses(cam, fin, oic, off, axis)
+    # re-express the world (e.g. Motive's Y-up vs Z-up): T_world'_from_world applied to both bodies
+    w_r, w_t = Rotation.random(random_state=rng), rng.normal(size=3) * 10
+    move = lambda p: Poses(w_r.apply(p.t) + w_t, (w_r * Rotation.from_quat(p.q)).as_quat())  # noqa: E731
+    b = label_from_poses(move(cam), move(fin), oic, off, axis)
+    np.testing.assert_allclose(a.p, b.p, atol=1e-9)
+    np.testing.assert_allclose(a.yaw_deg, b.yaw_deg, atol=1e-7)
+    np.testing.assert_allclose(a.pitch_deg, b.pitch_deg, atol=1e-7)
+
+
+def test_floor_target_known_case_and_error_zero_on_the_ray():
+    # finger 1 m up at (2, 0, 1) in O_c, camera on the floor at height H=0: pointing 45 deg down, straight ahead
+    g = floor_target(np.array([2.0, 0.0, 1.0]), 0.0, 45.0, robot_height_m=0.0)
+    np.testing.assert_allclose(g, [3.0, 0.0, 0.0], atol=1e-12)
+    # robot height H: the floor is at z = -H in the camera frame
+    g = floor_target(np.array([2.0, 0.0, 0.0]), 90.0, 45.0, robot_height_m=0.5)
+    np.testing.assert_allclose(g, [2.0, 0.5, -0.5], atol=1e-12)
+    assert np.isnan(floor_target(np.array([1.0, 0, 0]), 0.0, -10.0, 0.3)).all()  # pointing up: no floor hit
+    p = np.array([2.0, 0.3, 1.0])
+    v = direction_from_yaw_pitch(20.0, 30.0)
+    assert pointing_error(floor_target(p, 20.0, 30.0, 0.4), p, v) == pytest.approx(0.0, abs=1e-12)
+
+
+def test_floor_target_maps_through_a_rc():
+    # A_rc: camera 1 m above the robot origin, axes aligned. Then H is measured in the robot frame.
+    a = np.eye(4)
+    a[2, 3] = 1.0
+    g = floor_target(np.array([2.0, 0.0, 0.0]), 0.0, 45.0, robot_height_m=0.0, camera_in_robot=a)
+    np.testing.assert_allclose(g, [3.0, 0.0, 0.0], atol=1e-12)
+
+
+def test_pointing_error_known_case():
+    # target 1 m to the side of a ray along x: error 1 m, whatever the length of v
+    assert pointing_error(np.array([5.0, 1.0, 0]), np.zeros(3), np.array([3.0, 0, 0])) == pytest.approx(1.0)
+    assert angle_between_deg(np.array([1.0, 0, 0]), np.array([0, 1.0, 0])) == pytest.approx(90.0)
+
+
+def test_scale_intrinsics_maps_pixel_edges():
+    fx, fy, cx, cy = scale_intrinsics(610.0, 612.0, 318.5, 242.25, (640, 480), (384, 288))
+    assert (fx, fy) == pytest.approx((366.0, 367.2))
+    # the image centre (319.5, 239.5) of 640x480 maps to the centre (191.5, 143.5) of 384x288
+    _, _, c1, c2 = scale_intrinsics(1, 1, 319.5, 239.5, (640, 480), (384, 288))
+    assert (c1, c2) == pytest.approx((191.5, 143.5))
+    uv = project_optical(np.array([[0.0, 0.0, 2.0], [0, 0, -1.0]]), 500, 500, 10, 20)
+    assert uv[0].tolist() == [10, 20] and np.isnan(uv[1]).all()
