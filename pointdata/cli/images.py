@@ -1,0 +1,48 @@
+"""add-images: argument parsing only; the work is in pointdata.curation.images."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+
+from ._common import fail, friendly
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("add-images")
+    @friendly
+    def add_images(
+        folder: Annotated[Optional[Path], typer.Argument(help="Folder of images (searched recursively).")] = None,
+        dataset: Annotated[Path, typer.Option("--dataset", "-d", help="Dataset folder (created if absent).")] = Path("dataset"),
+        manifest: Annotated[Optional[Path], typer.Option(help="CSV: path[,participant,environment,tags,session] per image.")] = None,
+        participant: Annotated[Optional[str], typer.Option(help="Participant id (manifest cells override it).")] = None,
+        environment: Annotated[Optional[str], typer.Option(help="Environment (manifest cells override it).")] = None,
+        tags: Annotated[str, typer.Option(help="Comma-separated edge-case tags for every image.")] = "",
+        session: Annotated[Optional[str], typer.Option(help="Session name (default: the folder / manifest name).")] = None,
+        size: Annotated[Optional[str], typer.Option(help="HEIGHTxWIDTH of a new dataset (default 288x384).")] = None,
+        jpeg_quality: Annotated[int, typer.Option(help="JPEG quality of the stored images.")] = 95,
+        strict: Annotated[bool, typer.Option("--strict", help="Fail (write nothing) if any image is unreadable.")] = False,
+    ):
+        """Add an image collection without MoCap (for S and H) as one session of a dataset."""
+        from ..curation.images import add_images as run, read_manifest, scan_folder
+
+        if (folder is None) == (manifest is None):
+            fail("give a FOLDER or --manifest CSV (one of them)")
+        tag_list = tuple(t.strip() for t in tags.split(",") if t.strip())
+        size_hw = None
+        if size:
+            try:
+                h, w = (int(v) for v in size.lower().split("x"))
+                size_hw = (h, w)
+            except ValueError:
+                fail(f"--size: expected HEIGHTxWIDTH such as 288x384, got {size!r}")
+        if manifest is not None:
+            entries = read_manifest(manifest, participant=participant, environment=environment, tags=tag_list, session=session)
+        else:
+            if not participant or not environment:
+                fail("--participant and --environment are required with a FOLDER")
+            entries = scan_folder(folder, participant=participant, environment=environment, tags=tag_list, session=session)
+        rep = run(entries, dataset, size_hw=size_hw, jpeg_quality=jpeg_quality, strict=strict)
+        typer.echo(rep.summary())

@@ -1,0 +1,47 @@
+"""masks import / masks export: argument parsing only; the work is in pointdata.curation.masks."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+
+from ._common import EXIT_PROBLEMS, friendly
+
+
+def register(app: typer.Typer) -> None:
+    masks = typer.Typer(help="Arm masks (dataset S): import from annotation tools, export for correction.",
+                        no_args_is_help=True)
+    app.add_typer(masks, name="masks")
+
+    @masks.command("import")
+    @friendly
+    def import_(
+        dataset: Annotated[Path, typer.Argument(help="Dataset folder.")],
+        source: Annotated[Path, typer.Argument(help="Annotation file, or export folder.")],
+        fmt: Annotated[str, typer.Option("--format", "-f", help="coco | cvat-xml | cvat-png | labelstudio | png")],
+        label: Annotated[Optional[list[str]], typer.Option("--label", help="Annotation label that is an arm (repeat; default: all).")] = None,
+        strict: Annotated[bool, typer.Option("--strict", help="Fail (write nothing) on any bad input.")] = False,
+    ):
+        """Import arm masks; bad input is listed (and saved in DATASET/reports/), the rest imported."""
+        from ..curation.masks import import_masks
+
+        rep = import_masks(dataset, source, fmt=fmt, labels=label or None, strict=strict)
+        typer.echo(rep.summary())
+        if rep.issues:
+            raise typer.Exit(EXIT_PROBLEMS)
+
+    @masks.command("export")
+    @friendly
+    def export(
+        dataset: Annotated[Path, typer.Argument(help="Dataset folder.")],
+        out: Annotated[Path, typer.Argument(help="Output file (.json for coco, .xml for cvat-xml) or folder.")],
+        fmt: Annotated[str, typer.Option("--format", "-f", help="coco | cvat-xml")],
+        where: Annotated[Optional[str], typer.Option(help="Sample query (pointdata.query), e.g. \"S and environment == 'park-b'\".")] = None,
+        label: Annotated[str, typer.Option(help="Label name written for the arm.")] = "arm",
+    ):
+        """Export masks at the original image size, for correction in the annotation tool and re-import."""
+        from ..curation.masks import export_masks
+
+        typer.echo(export_masks(dataset, out, fmt=fmt, where=where, label=label).summary())

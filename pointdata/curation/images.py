@@ -1,0 +1,262 @@
+"""``add-images``: image collections without MoCap (S and H) become samples of a dataset.
+
+One collection = one session (``--session``, default the folder or manifest name). Each image is
+stored at the dataset's size as ``images/<session>/<frame_index:06d>.jpg`` (resized without
+keeping the aspect ratio, exactly as ``ingest`` does for recordings; its masks are resized the same
+way). Recorded per sample: ``original_name`` (path relative to the folder, or as written in the
+manifest), ``original_path`` (absolute), ``original_width`` / ``original_height`` (as decoded, EXIF
+orientation applied) — also in ``source_width`` / ``source_height``.
+
+Still images have no pointing label, camera stamp or intrinsics: ``label_ok`` false with
+``label_issue = "no mocap (still image)"``, and ``t_ns``, ``exposure_t_ns``, ``fx``, ``fy``,
+``cx``, ``cy`` null (the schema allows it; nominal intrinsics would be made-up numbers).
+
+Stable ids: re-adding a collection replaces its session; an image already there (same
+``original_name``) keeps its ``frame_index`` and so its ``sample_id``, mask and pointing label; new
+images get new indices after the largest; images no longer in the folder are removed.
+"""
+
+from __future__ import annotations
+
+import csv
+import os
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pandas as pd
+
+from ..dataset.reader import read_samples
+from ..dataset.schema import COLUMNS, DEFAULT_SIZE_HW, DatasetInfo, image_path, sample_id
+from ..dataset.writer import StagedWrite, now_iso
+from ..errors import PointdataError
+from .masks.common import save_report
+
+IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".webp")
+NO_MOCAP = "no mocap (still image)"
+KEEP_COLUMNS = ("mask", "pointing", "mask_instances")  # annotations that survive re-adding
+
+
+class ImagesError(PointdataError):
+    """A folder or manifest cannot be added (missing, empty, malformed, unreadable images in strict mode)."""
+
+
+@dataclass(frozen=True)
+class ImageEntry:
+    """One image to add. ``name``: stable key within the session (relative path, POSIX)."""
+
+    path: Path
+    name: str
+    session: str
+    participant: str
+    environment: str
+    tags: tuple[str, ...] = ()
+
+
+@dataclass
+class AddImagesReport:
+    dataset: str
+    sessions: dict[str, dict] = field(default_factory=dict)  # session -> {added, kept, removed}
+    skipped: list[dict] = field(default_factory=list)  # {file, item, reason}
+    total_samples: int = 0
+    report_path: str | None = None
+
+    def summary(self) -> str:
+        lines = [f"{s}: {v['images']} images ({v['new']} new, {v['kept']} kept their ids, {v['removed']} removed)"
+                 for s, v in self.sessions.items()]
+        if self.skipped:
+            lines.append(f"{len(self.skipped)} images skipped (not readable): first: {self.skipped[0]['file']}: {self.skipped[0]['reason']}")
+        lines.append(f"dataset {self.dataset}: {self.total_samples} samples")
+        if self.report_path:
+            lines.append(f"report: {self.report_path}")
+        return "\n".join(lines)
+
+
+def _tags(text: str | None) -> tuple[str, ...]:
+    if not text:
+        return ()
+    parts = [t.strip() for t in text.replace(";", ",").split(",")]
+    return tuple(dict.fromkeys(t for t in parts if t))
+
+
+def scan_folder(folder: str | Path, *, participant: str, environment: str, tags: tuple[str, ...] = (),
+                session: str | None = None) -> list[ImageEntry]:
+    """Every image under ``folder`` (recursively, sorted), as entries of one session."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise ImagesError("no such folder", path=folder)
+    name = session or folder.resolve().name
+    files = sorted(p for p in folder.rglob("*") if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES
+                   and not any(part.startswith(".") for part in p.relative_to(folder).parts))
+    if not files:
+        raise ImagesError(f"no images ({', '.join(IMAGE_SUFFIXES)}) in the folder", path=folder)
+    return [ImageEntry(p, p.relative_to(folder).as_posix(), name, participant, environment, tuple(tags)) for p in files]
+
+
+def read_manifest(path: str | Path, *, participant: str | None = None, environment: str | None = None,
+                  tags: tuple[str, ...] = (), session: str | None = None) -> list[ImageEntry]:
+    """A CSV with a ``path`` column (relative to the CSV's folder, or absolute) and optional
+    ``participant``, ``environment``, ``tags`` (comma-separated) and ``session`` columns; the
+    options fill empty cells. Tags from the options and the row are both kept."""
+    path = Path(path)
+    try:
+        with open(path, newline="", encoding="utf-8-sig") as f:
+            rows = list(csv.DictReader(f))
+    except (OSError, UnicodeDecodeError, csv.Error) as err:
+        raise ImagesError(f"cannot read manifest: {err}", path=path) from err
+    if not rows or "path" not in rows[0]:
+        raise ImagesError("manifest needs a header with a 'path' column (and optional participant, environment, tags, session)", path=path)
+    out = []
+    for n, r in enumerate(rows, start=2):
+        rel = (r.get("path") or "").strip()
+        item = f"line {n}"
+        if not rel:
+            raise ImagesError("empty path", path=path, item=item)
+        p = Path(rel) if Path(rel).is_absolute() else path.parent / rel
+        part = (r.get("participant") or "").strip() or participant
+        env = (r.get("environment") or "").strip() or environment
+        if not part or not env:
+            raise ImagesError("no participant / environment (give the column or --participant / --environment)", path=path, item=item)
+        name = rel.replace("\\", "/") if not Path(rel).is_absolute() else Path(rel).name
+        sess = (r.get("session") or "").strip() or session or path.stem
+        out.append(ImageEntry(p, name, sess, part, env, tuple(dict.fromkeys(tags + _tags(r.get("tags"))))))
+    return out
+
+
+def _store(entry: ImageEntry, dst: Path, size_hw: tuple[int, int], quality: int) -> tuple[int, int] | str:
+    """Read, resize, JPEG-encode one image; (width, height) of the original, or why it failed."""
+    data = np.fromfile(str(entry.path), np.uint8) if entry.path.is_file() else None
+    if data is None:
+        return "file missing"
+    img = cv2.imdecode(data, cv2.IMREAD_COLOR)
+    if img is None:
+        return "not a readable image"
+    h0, w0 = img.shape[:2]
+    h, w = size_hw
+    if (w0, h0) != (w, h):
+        img = cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA if w < w0 else cv2.INTER_LINEAR)
+    ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
+    if not ok:
+        return "JPEG encoding failed"
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    dst.write_bytes(buf.tobytes())
+    return w0, h0
+
+
+def add_images(entries: list[ImageEntry], dataset: str | Path, *, size_hw: tuple[int, int] | None = None,
+               jpeg_quality: int = 95, strict: bool = False, workers: int | None = None,
+               save: bool = True) -> AddImagesReport:
+    """Add image entries (from ``scan_folder`` / ``read_manifest``) to ``dataset`` (created if absent).
+
+    Unreadable images are skipped and listed (``strict``: raise, nothing written). The dataset is
+    written through StagedWrite: a failure leaves it as it was.
+    """
+    if not entries:
+        raise ImagesError("no images given")
+    out = Path(dataset)
+    keys = [(e.session, e.name) for e in entries]
+    if len(set(keys)) != len(keys):
+        dup = next(k for k in keys if keys.count(k) > 1)
+        raise ImagesError(f"image {dup[1]!r} given twice for session {dup[0]!r}")
+    report = AddImagesReport(str(out))
+    with StagedWrite(out) as staged:
+        if staged.existing:
+            info = DatasetInfo.load(out)
+            old = read_samples(out)
+        else:
+            h, w = size_hw or DEFAULT_SIZE_HW
+            info, old = DatasetInfo(image_height=h, image_width=w), None
+        size = (info.image_height, info.image_width)
+        if size_hw is not None and tuple(size_hw) != size:
+            raise ImagesError(f"dataset stores {size[0]}x{size[1]} images; asked for {size_hw[0]}x{size_hw[1]}", path=out)
+        sessions = list(dict.fromkeys(e.session for e in entries))
+        if old is not None:
+            clash = old[old["session"].isin(sessions) & old.get("original_name", pd.Series(None, index=old.index)).isna()]
+            if len(clash):
+                raise ImagesError(f"session {clash['session'].iloc[0]!r} holds recorded (MoCap) frames; give another --session", path=out)
+        # stable frame indices: keep those of images already in the session
+        index: dict[tuple[str, str], int] = {}
+        prev = old[old["session"].isin(sessions)] if old is not None else None
+        if prev is not None and len(prev):
+            for s, n, i in zip(prev["session"], prev["original_name"], prev["frame_index"]):
+                index[(s, n)] = int(i)
+        nxt = {s: max([i for (ss, _), i in index.items() if ss == s], default=-1) + 1 for s in sessions}
+        for e in entries:
+            if (e.session, e.name) not in index:
+                index[(e.session, e.name)] = nxt[e.session]
+                nxt[e.session] += 1
+        jobs = [(e, index[(e.session, e.name)]) for e in entries]
+        workers = workers or min(4, len(os.sched_getaffinity(0)) + 1)
+        with ThreadPoolExecutor(max_workers=workers) as pool:
+            results = list(pool.map(lambda j: _store(j[0], staged.stage / image_path(j[0].session, j[1]), size, jpeg_quality), jobs))
+        rows = []
+        for (e, fi), res in zip(jobs, results):
+            if isinstance(res, str):
+                report.skipped.append({"file": str(e.path), "item": e.name, "session": e.session, "reason": res})
+                continue
+            rows.append((e, fi, res))
+        if report.skipped and strict:
+            s = report.skipped[0]
+            raise ImagesError(f"{len(report.skipped)} images not readable (strict); first: {s['reason']}", path=s["file"])
+        if not rows:
+            raise ImagesError("none of the images could be read", path=str(entries[0].path.parent))
+        n = len(rows)
+        h, w = size
+        new = pd.DataFrame({c: pd.Series([None] * n, dtype=object) for c in COLUMNS})
+        new["sample_id"] = [sample_id(e.session, fi) for e, fi, _ in rows]
+        new["session"] = [e.session for e, _, _ in rows]
+        new["participant"] = [e.participant for e, _, _ in rows]
+        new["environment"] = [e.environment for e, _, _ in rows]
+        new["tags"] = [list(e.tags) for e, _, _ in rows]
+        new["frame_index"] = np.array([fi for _, fi, _ in rows], np.int64)
+        new["t_ns"] = pd.array([None] * n, dtype="Int64")
+        new["exposure_t_ns"] = pd.array([None] * n, dtype="Int64")
+        new["image"] = [image_path(e.session, fi) for e, fi, _ in rows]
+        new["width"] = np.full(n, w, np.int32)
+        new["height"] = np.full(n, h, np.int32)
+        for c in ("fx", "fy", "cx", "cy", "x_m", "y_m", "z_m", "yaw_deg", "pitch_deg", "distance_m", "gap_s", "u_px", "v_px"):
+            new[c] = np.full(n, np.nan)
+        new["label_ok"] = False
+        new["label_issue"] = NO_MOCAP
+        new["in_view"] = False
+        new["in_range"] = False
+        new["source_width"] = np.array([r[0] for _, _, r in rows], np.int32)
+        new["source_height"] = np.array([r[1] for _, _, r in rows], np.int32)
+        new["original_width"] = new["source_width"].to_numpy()
+        new["original_height"] = new["source_height"].to_numpy()
+        new["original_name"] = [e.name for e, _, _ in rows]
+        new["original_path"] = [str(e.path.resolve()) for e, _, _ in rows]
+        new["mask_instances"] = pd.array([None] * n, dtype="Int32")
+        if old is not None:
+            carried = old[old["session"].isin(sessions)].set_index("sample_id")
+            for c in list(KEEP_COLUMNS) + [c for c in old.columns if c not in COLUMNS]:
+                if c in carried:
+                    vals = new["sample_id"].map(carried[c])
+                    new[c] = vals.astype("Int32") if c == "mask_instances" else vals.astype(object).where(vals.notna(), None)
+            samples = pd.concat([old[~old["session"].isin(sessions)], new], ignore_index=True)
+        else:
+            samples = new
+        for s in sessions:
+            mine = new[new["session"] == s]
+            kept = int(prev["sample_id"].isin(mine["sample_id"]).sum()) if prev is not None and len(prev) else 0
+            before = int((prev["session"] == s).sum()) if prev is not None and len(prev) else 0
+            report.sessions[s] = {"images": len(mine), "new": len(mine) - kept, "kept": kept, "removed": before - kept}
+            first = next(e for e in entries if e.session == s)
+            info.sessions[s] = {
+                "kind": "images",
+                "session": s,
+                "source_path": str(first.path.resolve().parent),
+                "participant": first.participant,
+                "environment": first.environment,
+                "added_at": now_iso(),
+                "frames": len(mine),
+                "labelled": 0,
+                "skipped_images": [k for k in report.skipped if k["session"] == s],
+            }
+        staged.commit(samples, info, sessions)
+    report.total_samples = len(samples)
+    if save:
+        report.report_path = str(save_report(out, "add-images", asdict(report)))
+    return report

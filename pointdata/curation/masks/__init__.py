@@ -1,0 +1,153 @@
+"""Arm masks (dataset S): import from annotation tools, export for correction.
+
+    from pointdata.curation.masks import import_masks, export_masks
+    rep = import_masks("ds", "annotations.xml", fmt="cvat-xml")
+    print(rep.summary())
+    export_masks("ds", "to_fix.json", fmt="coco", where="S and mask_instances == 0")
+
+One module per format (coco, cvat, labelstudio, png); matching, merging, checks and the report in
+``common``. See docs/curation-masks.md.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Callable
+
+import cv2
+import numpy as np
+
+from ...dataset.reader import read_samples
+from ...query import select
+from .common import (
+    EXPORT_FORMATS,
+    FORMATS,
+    ImageAnnotation,
+    ImportReport,
+    Issue,
+    MaskError,
+    export_names,
+    import_annotations,
+    mask_path,
+    original_size,
+    resize_nearest,
+)
+
+__all__ = [
+    "EXPORT_FORMATS",
+    "FORMATS",
+    "ExportReport",
+    "ImageAnnotation",
+    "ImportReport",
+    "Issue",
+    "MaskError",
+    "export_masks",
+    "import_masks",
+    "mask_path",
+    "read_annotations",
+]
+
+Reader = Callable[..., "tuple[list[ImageAnnotation], list[Issue]]"]
+
+
+def _reader(fmt: str) -> Reader:
+    if fmt == "coco":
+        from .coco import read_coco
+        return read_coco
+    if fmt == "cvat-xml":
+        from .cvat import read_cvat_xml
+        return read_cvat_xml
+    if fmt == "cvat-png":
+        from .cvat import read_cvat_png
+        return read_cvat_png
+    if fmt == "labelstudio":
+        from .labelstudio import read_labelstudio
+        return read_labelstudio
+    if fmt == "png":
+        from .png import read_png_folder
+        return read_png_folder
+    raise MaskError(f"unknown mask format {fmt!r}: use one of {', '.join(FORMATS)}")
+
+
+def _locate(src: Path, fmt: str) -> Path:
+    """A folder given for a file format: the one annotation file inside (CVAT and COCO exports are zips' contents)."""
+    if not src.exists():
+        raise MaskError("no such file or folder", path=src)
+    if fmt in ("cvat-png", "png") or src.is_file():
+        return src
+    patterns = {"coco": ["annotations/*.json", "*.json"], "cvat-xml": ["annotations.xml", "*.xml"], "labelstudio": ["*.json"]}[fmt]
+    for pat in patterns:
+        hits = sorted(src.glob(pat))
+        if len(hits) == 1:
+            return hits[0]
+        if len(hits) > 1:
+            raise MaskError(f"several {pat} files in the folder; give one", path=src)
+    raise MaskError(f"no {fmt} annotation file in the folder", path=src)
+
+
+def read_annotations(src: str | Path, fmt: str, *, labels: list[str] | None = None) -> tuple[list[ImageAnnotation], list[Issue]]:
+    """Decode an annotation export without touching a dataset: per-image instances and the issues found."""
+    path = _locate(Path(src), fmt)
+    return _reader(fmt)(path, labels=frozenset(labels) if labels else None)
+
+
+def import_masks(dataset: str | Path, src: str | Path, *, fmt: str, labels: list[str] | None = None,
+                 strict: bool = False, save_report: bool = True) -> ImportReport:
+    """Import arm masks from an annotation export into ``dataset``.
+
+    ``labels``: the annotation labels that are arms (default: every label; for cvat-png every label
+    but ``background``). Masks are matched to samples by original file name (or sample_id), merged
+    per image, resized (nearest) to the stored size and written as ``masks/<session>/<frame>.png``.
+    Bad input is listed in the report (saved as ``DATASET/reports/masks-import-<time>.json``) and
+    skipped; ``strict=True`` raises MaskError instead and writes nothing.
+    """
+    anns, issues = read_annotations(src, fmt, labels=labels)
+    return import_annotations(dataset, anns, issues, source=str(src), fmt=fmt, strict=strict, save=save_report)
+
+
+class ExportReport:
+    """What ``export_masks`` wrote: ``exported`` images, ``skipped`` selected samples without a mask."""
+
+    def __init__(self, out: Path, fmt: str, exported: int, skipped: int):
+        self.out, self.fmt, self.exported, self.skipped = out, fmt, exported, skipped
+
+    def summary(self) -> str:
+        s = f"{self.fmt} {self.out}: {self.exported} masks exported at the original image size"
+        return s + (f" ({self.skipped} selected samples have no mask and were left out)" if self.skipped else "")
+
+
+def export_masks(dataset: str | Path, out: str | Path, *, fmt: str, where: str | None = None,
+                 label: str = "arm") -> ExportReport:
+    """Write the masks of the samples selected by ``where`` (pointdata.query syntax) as ``fmt``.
+
+    Masks are resized (pixel-centre nearest) to each sample's original image size and named as
+    ``masks import`` matches them back (``original_name``, see ``common.export_names``), so
+    ``export -> edit in the tool -> import`` round-trips. COCO: one compressed-RLE annotation per
+    image; CVAT for images 1.1: one ``<mask>`` per image. Images without arm pixels are listed with
+    no annotation, which imports back as an all-zero mask.
+    """
+    if fmt not in EXPORT_FORMATS:
+        raise MaskError(f"cannot export {fmt!r}: use one of {', '.join(EXPORT_FORMATS)}")
+    root, out = Path(dataset), Path(out)
+    samples = select(read_samples(root), where)
+    names = export_names(samples)
+    has = samples["mask"].notna()
+    items: list[tuple[str, np.ndarray]] = []
+    for idx in samples.index[has]:
+        row = samples.loc[idx]
+        p = root / str(row["mask"])
+        m = cv2.imread(str(p), cv2.IMREAD_GRAYSCALE)
+        if m is None:
+            raise MaskError("mask file missing or unreadable", path=p, item=str(row["sample_id"]))
+        w, h = original_size(row)
+        items.append((str(names[idx]), resize_nearest(m > 0, w, h)))
+    if out.is_dir():
+        out = out / ("annotations.json" if fmt == "coco" else "annotations.xml")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    if fmt == "coco":
+        from .coco import write_coco
+        write_coco(out, items, category=label)
+    else:
+        from .cvat import write_cvat_xml
+        write_cvat_xml(out, items, label=label)
+    return ExportReport(out, fmt, len(items), int((~has).sum()))

@@ -1,0 +1,200 @@
+"""COCO JSON (instances): polygons, uncompressed RLE and compressed RLE, as pycocotools reads them.
+
+Format (cocodataset.org "Data format", pycocotools ``mask.py`` / ``maskApi.c``):
+``{"images": [{"id", "file_name", "width", "height"}], "annotations": [{"id", "image_id",
+"category_id", "segmentation", "iscrowd"}], "categories": [{"id", "name"}]}``. ``segmentation`` is a
+list of polygons ``[[x1, y1, x2, y2, ...], ...]`` or an RLE ``{"size": [height, width], "counts": ...}``
+where counts are run lengths over the **column-major** (Fortran order) flattened mask, starting
+with a run of zeros (possibly 0). Uncompressed RLE has a list of ints; compressed RLE a string in
+pycocotools' 6-bits-per-character LEB128-like code with each count after the second stored as the
+difference to the count two places before.
+
+The codecs below are pure Python so that bad counts are reported instead of overrunning
+pycocotools' C decoder; tests check them against pycocotools.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from .common import ImageAnnotation, Issue, MaskError, is_arm, polygon_problem, rasterize_polygon
+
+
+def rle_encode(mask: np.ndarray) -> list[int]:
+    """``(height, width)`` bool -> uncompressed COCO counts (column-major, zeros first)."""
+    flat = np.asarray(mask, bool).T.ravel()
+    if flat.size == 0:
+        return []
+    change = np.flatnonzero(flat[1:] != flat[:-1]) + 1
+    bounds = np.concatenate([[0], change, [flat.size]])
+    counts = np.diff(bounds).tolist()
+    if flat[0]:
+        counts.insert(0, 0)
+    return [int(c) for c in counts]
+
+
+def rle_decode(counts: list[int], height: int, width: int) -> np.ndarray:
+    """Uncompressed COCO counts -> ``(height, width)`` bool. Raises ValueError on bad counts."""
+    c = np.asarray(counts, dtype=np.int64)
+    if c.ndim != 1 or (c < 0).any():
+        raise ValueError("RLE counts must be non-negative integers")
+    total = int(c.sum())
+    if total != height * width:
+        raise ValueError(f"RLE counts sum to {total}, not height*width = {height}*{width} = {height * width}")
+    vals = (np.arange(len(c)) % 2).astype(bool)
+    return np.repeat(vals, c).reshape(width, height).T.copy()
+
+
+def counts_to_string(counts: list[int]) -> str:
+    """Uncompressed counts -> compressed COCO string (pycocotools ``rleToString``)."""
+    out = []
+    for i, x in enumerate(counts):
+        x = int(x)
+        if i > 2:
+            x -= int(counts[i - 2])
+        more = True
+        while more:
+            c = x & 0x1F
+            x >>= 5
+            more = (x != -1) if (c & 0x10) else (x != 0)
+            if more:
+                c |= 0x20
+            out.append(chr(c + 48))
+    return "".join(out)
+
+
+def string_to_counts(s: str | bytes) -> list[int]:
+    """Compressed COCO string -> uncompressed counts (pycocotools ``rleFrString``). ValueError if damaged."""
+    data = s.encode("ascii") if isinstance(s, str) else bytes(s)
+    counts: list[int] = []
+    p = 0
+    while p < len(data):
+        x, k, more = 0, 0, True
+        while more:
+            if p >= len(data):
+                raise ValueError("compressed RLE string ends inside a count")
+            c = data[p] - 48
+            if not 0 <= c < 64:
+                raise ValueError(f"compressed RLE string has an invalid character {chr(data[p])!r}")
+            x |= (c & 0x1F) << (5 * k)
+            more = bool(c & 0x20)
+            p += 1
+            k += 1
+            if not more and (c & 0x10):
+                x |= -1 << (5 * k)
+        if len(counts) > 2:
+            x += counts[-2]
+        counts.append(x)
+    return counts
+
+
+def segmentation_to_mask(seg, width: int, height: int) -> np.ndarray:
+    """One COCO ``segmentation`` -> ``(height, width)`` bool. Raises ValueError with the reason."""
+    if isinstance(seg, list):
+        if not seg:
+            raise ValueError("empty polygon list")
+        if all(isinstance(v, (int, float)) for v in seg):
+            seg = [seg]  # a single flat polygon (some writers omit the outer list)
+        out = np.zeros((height, width), bool)
+        for poly in seg:
+            if not isinstance(poly, list) or not all(isinstance(v, (int, float)) for v in poly):
+                raise ValueError("polygon is not a list of numbers")
+            why = polygon_problem(poly, width, height)
+            if why:
+                raise ValueError(why)
+            out |= rasterize_polygon(poly, width, height)
+        return out
+    if isinstance(seg, dict) and "counts" in seg and "size" in seg:
+        size = seg["size"]
+        if not (isinstance(size, list) and len(size) == 2):
+            raise ValueError(f"RLE size must be [height, width], got {size!r}")
+        h, w = int(size[0]), int(size[1])
+        if (h, w) != (height, width):
+            raise ValueError(f"RLE size {h}x{w} (h x w) differs from the image's {height}x{width}")
+        counts = seg["counts"]
+        if isinstance(counts, (str, bytes)):
+            counts = string_to_counts(counts)
+        elif not isinstance(counts, list):
+            raise ValueError("RLE counts must be a list or a string")
+        return rle_decode(counts, h, w)
+    raise ValueError("segmentation is neither a polygon list nor an RLE {size, counts}")
+
+
+def read_coco(path: str | Path, *, labels: frozenset[str] | None = None) -> tuple[list[ImageAnnotation], list[Issue]]:
+    """Decode a COCO instances JSON. Every listed image is an annotation (no annotations: no arm)."""
+    path = Path(path)
+    f = str(path)
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise MaskError(f"not a readable COCO JSON: {err}", path=path) from err
+    if not isinstance(doc, dict) or not isinstance(doc.get("images"), list):
+        raise MaskError("not a COCO JSON (no 'images' list)", path=path)
+    cats = {c.get("id"): c.get("name") for c in doc.get("categories") or [] if isinstance(c, dict)}
+    issues: list[Issue] = []
+    images: dict = {}
+    out: list[ImageAnnotation] = []
+    for k, im in enumerate(doc["images"]):
+        try:
+            iid, name, w, h = im["id"], str(im["file_name"]), int(im["width"]), int(im["height"])
+        except (KeyError, TypeError, ValueError):
+            issues.append(Issue("bad-annotation", f, f"images[{k}]", "image needs id, file_name, width, height"))
+            continue
+        if iid in images:
+            issues.append(Issue("duplicate", f, f"image id={iid}", f"image id {iid} listed twice; second ignored"))
+            images[iid].failed = True
+            continue
+        a = ImageAnnotation(name, f, f"image id={iid} {name!r}", (w, h))
+        images[iid] = a
+        out.append(a)
+    seen_ids: set = set()
+    for k, ann in enumerate(doc.get("annotations") or []):
+        aid = ann.get("id", f"#{k}") if isinstance(ann, dict) else f"#{k}"
+        item = f"annotation id={aid}"
+        if not isinstance(ann, dict) or ann.get("image_id") not in images:
+            issues.append(Issue("no-match", f, item, f"image_id {ann.get('image_id') if isinstance(ann, dict) else None!r} is not in 'images'"))
+            continue
+        a = images[ann["image_id"]]
+        if aid in seen_ids:
+            issues.append(Issue("duplicate", f, item, f"annotation id {aid} used twice; image {a.name!r} not imported"))
+            a.failed = True
+            continue
+        seen_ids.add(aid)
+        if not is_arm(cats.get(ann.get("category_id")), labels):
+            a.ignored += 1
+            continue
+        try:
+            a.instances.append(segmentation_to_mask(ann.get("segmentation"), *a.size))  # type: ignore[misc]
+        except (ValueError, TypeError) as err:
+            kind = "outside-image" if "outside" in str(err) else "bad-rle" if "RLE" in str(err) else "bad-annotation"
+            issues.append(Issue(kind, f, f"{item} (image {a.name!r})", f"{err}; image not imported"))
+            a.failed = True
+    return out, issues
+
+
+def write_coco(path: str | Path, items: list[tuple[str, np.ndarray]], *, category: str = "arm") -> None:
+    """Write a COCO instances JSON: one image per ``(name, mask)``, one compressed-RLE annotation per
+    image with any arm pixel (``iscrowd`` 0, the merged arm mask), none for an all-zero mask."""
+    images, anns = [], []
+    for i, (name, m) in enumerate(items, start=1):
+        h, w = m.shape
+        images.append({"id": i, "file_name": name, "width": int(w), "height": int(h)})
+        if m.any():
+            ys, xs = np.nonzero(m)
+            bbox = [int(xs.min()), int(ys.min()), int(xs.max() - xs.min() + 1), int(ys.max() - ys.min() + 1)]
+            anns.append({
+                "id": len(anns) + 1, "image_id": i, "category_id": 1, "iscrowd": 0,
+                "segmentation": {"size": [int(h), int(w)], "counts": counts_to_string(rle_encode(m))},
+                "area": int(m.sum()), "bbox": bbox,
+            })
+    doc = {
+        "info": {"description": "arm masks exported by pointdata"},
+        "licenses": [],
+        "images": images,
+        "annotations": anns,
+        "categories": [{"id": 1, "name": category, "supercategory": ""}],
+    }
+    Path(path).write_text(json.dumps(doc) + "\n", encoding="utf-8")

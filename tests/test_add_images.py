@@ -1,0 +1,112 @@
+"""add-images: image collections become samples (stored size, originals recorded, stable ids)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from pointdata.cli import app
+from pointdata.curation.images import ImagesError, add_images, read_manifest, scan_folder
+from pointdata.dataset import DatasetInfo, read_samples, validate
+
+
+def make_images(folder: Path, names=("img_a.jpg", "img_b.jpg", "img_c.png"), size_wh=(40, 30), seed=0) -> Path:
+    """A folder of small noisy images (JPEG / PNG by extension)."""
+    rng = np.random.default_rng(seed)
+    for n in names:
+        p = folder / n
+        p.parent.mkdir(parents=True, exist_ok=True)
+        cv2.imwrite(str(p), rng.integers(0, 255, (size_wh[1], size_wh[0], 3), dtype=np.uint8))
+    return folder
+
+
+def test_add_folder_creates_valid_dataset(tmp_path):
+    src = make_images(tmp_path / "park-shoot", size_wh=(64, 48))
+    (src / "sub").mkdir()
+    make_images(src / "sub", names=("img_a.jpg",), size_wh=(64, 48))
+    rep = add_images(scan_folder(src, participant="P03", environment="park-b", tags=("gloves",)), tmp_path / "ds")
+    ds = tmp_path / "ds"
+    df = read_samples(ds).sort_values("frame_index")
+    assert len(df) == 4 and rep.total_samples == 4
+    assert set(df["session"]) == {"park-shoot"}
+    assert df["original_name"].tolist() == ["img_a.jpg", "img_b.jpg", "img_c.png", "sub/img_a.jpg"]
+    assert (df["original_width"] == 64).all() and (df["original_height"] == 48).all()
+    assert df["original_path"].map(lambda p: Path(p).is_file()).all()
+    assert (~df["label_ok"]).all() and (df["label_issue"] == "no mocap (still image)").all()
+    assert df["fx"].isna().all() and df["t_ns"].isna().all()
+    assert df["tags"].map(list).tolist() == [["gloves"]] * 4
+    info = DatasetInfo.load(ds)
+    for rel in df["image"]:
+        img = cv2.imread(str(ds / rel))
+        assert img.shape == (info.image_height, info.image_width, 3) == (288, 384, 3)
+        assert rel.startswith("images/park-shoot/") and rel.endswith(".jpg")
+    assert validate(ds) == []
+    assert Path(rep.report_path).parent == ds / "reports"
+
+
+def test_readding_keeps_ids_and_annotations(tmp_path):
+    src = make_images(tmp_path / "coll")
+    ds = tmp_path / "ds"
+    add_images(scan_folder(src, participant="P01", environment="lab"), ds)
+    first = read_samples(ds).set_index("original_name")["sample_id"].to_dict()
+    # annotate one sample, then add a file and remove another, and re-add the folder
+    df = read_samples(ds)
+    df["pointing"] = pd.Series([True] + [None] * (len(df) - 1), dtype=object)
+    from pointdata.dataset.writer import write_samples
+    write_samples(ds / "samples.parquet", df)
+    pointed = df.loc[0, "original_name"]
+    make_images(src, names=("img_0new.jpg",), seed=3)
+    removed = next(n for n in first if n != pointed)
+    (src / removed).unlink()
+    rep = add_images(scan_folder(src, participant="P01", environment="lab"), ds)
+    after = read_samples(ds).set_index("original_name")
+    assert len(after) == 3  # never duplicated
+    for n in set(first) - {removed}:
+        assert after.loc[n, "sample_id"] == first[n]
+    assert after.loc[pointed, "pointing"] == True  # noqa: E712
+    assert after.loc["img_0new.jpg", "sample_id"] not in first.values()
+    assert rep.sessions["coll"] == {"images": 3, "new": 1, "kept": 2, "removed": 1}
+    assert validate(ds) == []
+
+
+def test_manifest_per_image_metadata(tmp_path):
+    src = make_images(tmp_path / "shots")
+    csv = tmp_path / "shots" / "manifest.csv"
+    csv.write_text("path,participant,environment,tags\nimg_a.jpg,P01,park,\"gloves,sitting\"\n"
+                   "img_b.jpg,P02,,outdoor\nimg_c.png,,office,\n")
+    entries = read_manifest(csv, participant="P09", environment="lab", session="batch1")
+    add_images(entries, tmp_path / "ds")
+    df = read_samples(tmp_path / "ds").set_index("original_name")
+    assert df.loc["img_a.jpg", "participant"] == "P01" and list(df.loc["img_a.jpg", "tags"]) == ["gloves", "sitting"]
+    assert df.loc["img_b.jpg", "environment"] == "lab" and list(df.loc["img_b.jpg", "tags"]) == ["outdoor"]
+    assert df.loc["img_c.png", "participant"] == "P09" and df.loc["img_c.png", "environment"] == "office"
+    assert set(df["session"]) == {"batch1"}
+
+
+def test_unreadable_image_reported_rest_added(tmp_path):
+    src = make_images(tmp_path / "c")
+    (src / "broken.jpg").write_bytes(b"not a jpeg")
+    rep = add_images(scan_folder(src, participant="P01", environment="lab"), tmp_path / "ds")
+    assert len(read_samples(tmp_path / "ds")) == 3
+    assert [s["item"] for s in rep.skipped] == ["broken.jpg"]
+    with pytest.raises(ImagesError, match="broken.jpg"):
+        add_images(scan_folder(src, participant="P01", environment="lab"), tmp_path / "ds2", strict=True)
+    assert not (tmp_path / "ds2").exists()  # strict failure leaves nothing behind
+
+
+def test_cli_add_images(tmp_path):
+    src = make_images(tmp_path / "park")
+    r = CliRunner().invoke(app, ["add-images", str(src), "--dataset", str(tmp_path / "ds"), "--participant", "P03",
+                                 "--environment", "park-b", "--tags", "gloves,sitting"])
+    assert r.exit_code == 0, r.output
+    assert "park: 3 images (3 new" in r.output
+    r = CliRunner().invoke(app, ["add-images", str(tmp_path / "nope"), "--dataset", str(tmp_path / "ds"),
+                                 "--participant", "P03", "--environment", "x"])
+    assert r.exit_code == 1 and "error:" in r.output and "nope" in r.output
+    r = CliRunner().invoke(app, ["validate", str(tmp_path / "ds")])
+    assert r.exit_code == 0, r.output
