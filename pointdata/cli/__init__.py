@@ -5,6 +5,7 @@ from __future__ import annotations
 import typer
 
 from . import core
+from . import inspect as inspect_cmd
 
 app = typer.Typer(
     name="pointdata",
@@ -14,6 +15,7 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
 )
 core.register(app)
+inspect_cmd.register(app)
 
 
 def main() -> None:

@@ -1,0 +1,159 @@
+"""Log a raw recording session (before ingest) to Rerun: labelled on the fly, MoCap bodies in the world.
+
+The frames are streamed from the recording in batches and labelled with
+:func:`pointdata.labels.label_frames` and the session's constants, exactly as ingest would label
+them (at the recorded size, with the session's distortion).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import rerun as rr
+from scipy.spatial.transform import Rotation
+
+from ..errors import PointdataError
+from ..geometry import R_OPTICAL_TO_CAMERA
+from ..labels import label_frames
+from ..session import Session, load_session
+from ..sources import Frame, PoseTrack, open_recording
+from ..sync import interpolate
+from .dataset import session_properties
+from .scene import FRAME, MOCAP, MOCAP_TIME, TIME, FrameBatch, Intrinsics, Scene, media_type
+from .select import FrameSelection
+
+BATCH = 128
+WORLD_UP = {"y": "y_up", "z": "z_up"}
+JPEG_QUALITY = 90  # raw (uncompressed) frames are JPEG-encoded for logging
+
+
+def _encoded(frame: Frame) -> tuple[bytes, str]:
+    """The frame's own encoded bytes when they are JPEG/PNG, else a JPEG encoding of its pixels."""
+    if frame.encoding == "compressed":
+        mt = media_type(frame.data)
+        if mt is not None:
+            return bytes(frame.data), mt
+    ok, buf = cv2.imencode(".jpg", frame.decode(), [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
+    if not ok:
+        raise PointdataError("JPEG encoding failed", path=frame.origin or None, item=f"frame {frame.index}")
+    return buf.tobytes(), "image/jpeg"
+
+
+def _camera_in_world(session: Session, camera: PoseTrack, exposure_ns: np.ndarray) -> np.ndarray:
+    """(N, 4, 4) pose of O_c in the world at the exposure times (NaN where the camera body has no pose).
+
+    T_optical_in_world = T_camera_body_in_world(t) @ optical_in_camera_body; O_c shares the optical
+    origin, rotated: T_camera_in_world = T_optical_in_world @ [R^T | 0] with p_camera = R p_optical.
+    """
+    iv = interpolate(camera, exposure_ns, session.sync.max_gap_s)
+    n = len(exposure_ns)
+    T = np.full((n, 4, 4), np.nan)
+    ok = iv.ok
+    if ok.any():
+        oic = session.calibration.optical_in_camera_body
+        r_cb = Rotation.from_quat(iv.poses.q[ok])
+        r_oc = Rotation.from_quat(oic.rotation_xyzw)
+        r_ow = (r_cb * r_oc).as_matrix()
+        t_ow = iv.poses.t[ok] + r_cb.apply(np.asarray(oic.translation_m, dtype=float))
+        T[ok] = np.eye(4)
+        T[ok, :3, :3] = r_ow @ R_OPTICAL_TO_CAMERA.T
+        T[ok, :3, 3] = t_ow
+    return T
+
+
+def _log_batch(scene: Scene, session: Session, camera: PoseTrack, finger: PoseTrack, frames: list[Frame],
+               series: dict[str, list[np.ndarray]]) -> np.ndarray:
+    stamps = np.array([f.t_ns for f in frames], dtype=np.int64)
+    fi = np.array([f.index for f in frames], dtype=np.int64)
+    lab = label_frames(session, camera, finger, stamps)
+    enc = [_encoded(f) for f in frames]
+    scene.log_batch(FrameBatch(
+        frame_index=fi, t_ns=stamps, images=[e[0] for e in enc], media_types=[e[1] for e in enc],
+        label_ok=lab.label_ok, label_issue=list(lab.label_issue), in_range=lab.in_range,
+        p_camera=np.column_stack([lab.x_m, lab.y_m, lab.z_m]), yaw_deg=lab.yaw_deg, pitch_deg=lab.pitch_deg,
+        uv=np.column_stack([lab.u_px, lab.v_px]), camera_in_world=_camera_in_world(session, camera, lab.exposure_t_ns),
+    ))
+    dist = np.where(lab.label_ok, lab.distance_m, np.nan)
+    for col, path in ((lab.yaw_deg, "plot/angles/yaw_deg"), (lab.pitch_deg, "plot/angles/pitch_deg"),
+                      (dist, "plot/distance/distance_m"), (lab.gap_s, "plot/quality/gap_s"),
+                      (lab.label_ok.astype(float), "plot/quality/label_ok")):
+        scene.log_series(path, fi, stamps, col)
+    series.setdefault("exposure", []).append(lab.exposure_t_ns)
+    series.setdefault("frame_index", []).append(fi)
+    return lab.exposure_t_ns
+
+
+def _log_bodies(scene: Scene, session: Session, tracks: dict[str, PoseTrack], exposure_ns: np.ndarray,
+                frame_index: np.ndarray) -> None:
+    """Each rigid body's pose at every MoCap sample, in the world frame.
+
+    Timelines: ``mocap_time`` (MoCap clock); ``camera_time`` = t + latency + clock offset, the camera
+    stamp of a frame exposed at t, so the bodies line up with the images; ``frame``: the first logged
+    frame exposed at or after t.
+    """
+    shift = int(round((session.sync.latency_s + session.sync.clock_offset_s) * 1e9))
+    order = np.argsort(exposure_ns, kind="stable")
+    exp_sorted, fi_sorted = exposure_ns[order], frame_index[order]
+    for name, track in tracks.items():
+        ent = f"{MOCAP}/{name}"
+        scene.rec.log(ent, rr.TransformAxes3D(0.1), static=True)
+        v = track.valid
+        t = track.t_ns[v]
+        if not len(t):
+            continue
+        pos = np.searchsorted(exp_sorted, t, side="left")
+        inside = pos < len(exp_sorted)
+        t, p, q = t[inside], track.position_m[v][inside], track.rotation_xyzw[v][inside]
+        idx = [
+            rr.TimeColumn(MOCAP_TIME, timestamp=t.astype("datetime64[ns]")),
+            rr.TimeColumn(TIME, timestamp=(t + shift).astype("datetime64[ns]")),
+            rr.TimeColumn(FRAME, sequence=fi_sorted[pos[inside]]),
+        ]
+        scene.rec.send_columns(ent, indexes=idx, columns=rr.Transform3D.columns(translation=p, quaternion=q))
+        if len(t) >= 2:
+            speed = np.linalg.norm(np.diff(p, axis=0), axis=1) / (np.diff(t) / 1e9)
+            scene.log_series(f"plot/speed/{name}_mps", None, t[1:] + shift, speed)
+
+
+def log_recording_session(rec: rr.RecordingStream, session_dir: str | Path, *, selection: FrameSelection,
+                          floor_height_m: float | None, world_up: str = "y") -> tuple[Scene, Session]:
+    """Log a raw session folder (session.toml + recording) into ``rec``."""
+    if world_up not in WORLD_UP:
+        raise PointdataError(f"--world-up must be one of {', '.join(WORLD_UP)}, got {world_up!r}")
+    session = load_session(session_dir)
+    src = open_recording(session)
+    try:
+        camera = src.pose_track("camera")
+        finger = src.pose_track("finger")
+        c = session.camera
+        scene = Scene(rec, Intrinsics(c.width, c.height, c.fx, c.fy, c.cx, c.cy, tuple(c.distortion)),
+                      floor_height_m=floor_height_m)
+        meta = {**session.to_dict(), "source_path": str(session.source_path)}
+        scene.setup(world=WORLD_UP[world_up], camera_fixed=False, session=session.name,
+                    properties=session_properties(meta, dataset=None, selection=selection, where=None))
+        keep = selection.streaming()
+        batch: list[Frame] = []
+        series: dict[str, list[np.ndarray]] = {}
+        for pos, frame in enumerate(src.frames()):
+            k = keep(pos, frame.t_ns)
+            if k is None:
+                break
+            if k:
+                batch.append(frame)
+            if len(batch) >= BATCH:
+                _log_batch(scene, session, camera, finger, batch, series)
+                batch = []
+        if batch:
+            _log_batch(scene, session, camera, finger, batch, series)
+        if not series:
+            raise PointdataError(f"image topic {session.source.image_topic!r} has no frames", path=session.source_path)
+        _log_bodies(scene, session, {"camera_body": camera, "finger_body": finger},
+                    np.concatenate(series["exposure"]), np.concatenate(series["frame_index"]))
+        scene.finish_trajectory()
+    finally:
+        close = getattr(src, "close", None)
+        if close:
+            close()
+    return scene, session

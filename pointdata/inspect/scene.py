@@ -1,0 +1,374 @@
+"""What an inspection logs to Rerun, shared by datasets and raw recordings.
+
+Entity layout (after Rerun's ``structure_from_motion`` example, so the 2D overlays and the 3D
+scene agree by construction)::
+
+    world                               ViewCoordinates of the 3D scene's root frame
+    world/camera                        Transform3D: the optical frame in ``world`` (per frame)
+    world/camera/image                  Pinhole (RDF = OpenCV optical) + EncodedImage (stored JPEG)
+    world/camera/image/fingertip        Points2D: the labelled fingertip (u_px, v_px)
+    world/camera/image/pointing_ray     LineStrips2D: the pointing ray, projected
+    world/camera/image/floor_target     Points2D: the floor target g, projected (with a floor height)
+    world/camera/image/arm_mask         SegmentationImage (0 background, 255 arm) + AnnotationContext
+    world/camera/image/label_ok         LineStrips2D: image border, green = labelled, red = no label
+    world/pointing/fingertip            Points3D       world/pointing/arrow   Arrows3D
+    world/pointing/trajectory           LineStrips3D (static, the whole session)
+    world/pointing/floor_target         Points3D (with a floor height)
+    world/mocap/camera_body, .../finger_body   Transform3D per MoCap sample (raw recordings only)
+    plot/angles/{yaw_deg,pitch_deg}  plot/distance/distance_m  plot/quality/{gap_s,label_ok}
+    plot/speed/<name>  plot/sync/{image_motion,mocap_speed}
+
+Frames (../shared/CONVENTIONS.md): labels are in the paper's camera frame O_c (x forward, y left,
+z up); Rerun's Pinhole uses the optical frame (``camera_xyz=RDF``), and ``p_optical =
+to_optical(p_camera)``. For a dataset, ``world`` *is* O_c (the camera pose in the MoCap world is not
+stored), so ``world/camera`` holds the fixed rotation optical -> O_c. For a raw recording, ``world``
+is the MoCap world frame and ``world/camera`` is ``T_optical_in_world`` at each exposure.
+
+Timelines: ``camera_time`` (the frame's camera stamp ``t_ns``, camera clock) and ``frame``
+(``frame_index``). Raw recordings add ``mocap_time`` (MoCap clock) for the rigid bodies.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+from scipy.spatial.transform import Rotation
+
+from ..geometry import R_OPTICAL_TO_CAMERA, floor_target, project_optical, to_optical
+
+APPLICATION_ID = "pointdata"
+TIME = "camera_time"
+FRAME = "frame"
+MOCAP_TIME = "mocap_time"
+
+WORLD = "world"
+CAMERA = "world/camera"
+IMAGE = "world/camera/image"
+TIP_2D = f"{IMAGE}/fingertip"
+RAY_2D = f"{IMAGE}/pointing_ray"
+FLOOR_2D = f"{IMAGE}/floor_target"
+MASK_2D = f"{IMAGE}/arm_mask"
+STATUS_2D = f"{IMAGE}/label_ok"
+TIP_3D = "world/pointing/fingertip"
+ARROW_3D = "world/pointing/arrow"
+TRAJ_3D = "world/pointing/trajectory"
+FLOOR_3D = "world/pointing/floor_target"
+MOCAP = "world/mocap"
+PLOT = "plot"
+
+# colours (RGBA): labelled and in the paper's ranges / labelled but out of range / no label
+OK = (40, 200, 90, 255)
+OUT_OF_RANGE = (255, 170, 0, 255)
+NO_LABEL = (230, 40, 40, 255)
+ARM_CLASS = 255  # mask value of the arm (CONVENTIONS.md "Images"); used directly as the class id
+ARM_COLOR = (255, 0, 200, 110)
+DEFAULT_RAY_M = 3.0  # length of the drawn ray when no floor height is given
+RAY_SAMPLES = 24  # points along the projected ray (a straight line bends under lens distortion)
+
+
+@dataclass(frozen=True)
+class Intrinsics:
+    """Pinhole intrinsics of the logged image, px (OpenCV: pixel centres at integers)."""
+
+    width: int
+    height: int
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    distortion: tuple[float, ...] = ()
+
+    @property
+    def matrix(self) -> np.ndarray:
+        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
+
+    @property
+    def distorted(self) -> bool:
+        return any(abs(v) > 0 for v in self.distortion)
+
+    def project_camera(self, p_camera: np.ndarray) -> np.ndarray:
+        """(M, 3) points in O_c -> (M, 2) pixels (with distortion when given); NaN behind the camera."""
+        p = to_optical(np.asarray(p_camera, dtype=float).reshape(-1, 3))
+        if not self.distorted:
+            return project_optical(p, self.fx, self.fy, self.cx, self.cy)
+        uv = np.full((len(p), 2), np.nan)
+        front = np.isfinite(p).all(axis=1) & (p[:, 2] > 1e-6)
+        if front.any():
+            pts, _ = cv2.projectPoints(p[front].reshape(-1, 1, 3), np.zeros(3), np.zeros(3), self.matrix,
+                                       np.array(self.distortion, dtype=float))
+            uv[front] = pts.reshape(-1, 2)
+        return uv
+
+
+@dataclass
+class FrameBatch:
+    """N consecutive frames to log. Label arrays are NaN where ``label_ok`` is False.
+
+    ``p_camera``: (N, 3) fingertip in O_c, m. ``uv``: (N, 2) fingertip pixel as stored (NaN: project
+    ``p_camera``). ``camera_in_world``: (N, 4, 4) pose of O_c in ``world`` (NaN rows: camera pose
+    unknown), or None when ``world`` is O_c itself. ``images``: encoded bytes, ``media_types`` their
+    MIME types. ``masks``: per frame a 0/255 uint8 array or None.
+    """
+
+    frame_index: np.ndarray
+    t_ns: np.ndarray
+    images: list[bytes]
+    media_types: list[str]
+    label_ok: np.ndarray
+    label_issue: list[str | None]
+    in_range: np.ndarray
+    p_camera: np.ndarray
+    yaw_deg: np.ndarray
+    pitch_deg: np.ndarray
+    uv: np.ndarray
+    camera_in_world: np.ndarray | None = None
+    masks: list[np.ndarray | None] | None = None
+
+    def __len__(self) -> int:
+        return len(self.frame_index)
+
+
+def media_type(data: bytes | memoryview) -> str | None:
+    """MIME type of encoded image bytes by their magic number (JPEG, PNG), else None."""
+    head = bytes(data[:8])
+    if head.startswith(b"\xff\xd8"):
+        return "image/jpeg"
+    if head.startswith(b"\x89PNG\r\n\x1a\n"):
+        return "image/png"
+    return None
+
+
+def time_columns(frame_index: np.ndarray, t_ns: np.ndarray) -> list[rr.TimeColumn]:
+    return [
+        rr.TimeColumn(FRAME, sequence=np.asarray(frame_index, dtype=np.int64)),
+        rr.TimeColumn(TIME, timestamp=np.asarray(t_ns, dtype=np.int64).astype("datetime64[ns]")),
+    ]
+
+
+def _colors(label_ok: np.ndarray, in_range: np.ndarray) -> np.ndarray:
+    c = np.tile(np.array(NO_LABEL, dtype=np.uint8), (len(label_ok), 1))
+    c[label_ok & in_range] = OK
+    c[label_ok & ~in_range] = OUT_OF_RANGE
+    return c
+
+
+def _apply(T: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """(N, 4, 4) poses applied to (N, 3) points."""
+    return np.einsum("nij,nj->ni", T[:, :3, :3], p) + T[:, :3, 3]
+
+
+@dataclass
+class Scene:
+    """Logs one session into a RecordingStream: static setup, frame batches, series, blueprint.
+
+    Keeps only the fingertip trajectory (3 floats per frame) between batches: memory is bounded
+    by the batch size, not the session length.
+    """
+
+    rec: rr.RecordingStream
+    intrinsics: Intrinsics
+    floor_height_m: float | None = None
+    image_plane_m: float = 0.25
+    trajectory: list[np.ndarray] = field(default_factory=list)
+    has: set[str] = field(default_factory=set)  # which optional parts were logged (for the blueprint)
+    frames: int = 0
+    image_bytes: int = 0
+
+    # ------------------------------------------------------------------ static
+    def setup(self, *, world: str, camera_fixed: bool, session: str, properties: dict[str, dict]) -> None:
+        """``world``: "camera" (O_c, x fwd y left z up), "y_up" or "z_up" (a MoCap world frame)."""
+        rec, k = self.rec, self.intrinsics
+        rec.send_recording_name(session)
+        for name, values in properties.items():
+            rec.send_property(name, rr.AnyValues(**_property_values(values)))
+        coords = {"camera": rr.ViewCoordinates.FLU, "y_up": rr.ViewCoordinates.RIGHT_HAND_Y_UP,
+                  "z_up": rr.ViewCoordinates.RIGHT_HAND_Z_UP}[world]
+        rec.log(WORLD, coords, static=True)
+        if camera_fixed:  # world = O_c: the optical frame is a fixed rotation in it (p_c = R p_opt)
+            rec.log(CAMERA, rr.Transform3D(mat3x3=R_OPTICAL_TO_CAMERA), static=True)
+        rec.log(IMAGE, rr.Pinhole(
+            focal_length=[k.fx, k.fy], principal_point=[k.cx, k.cy], resolution=[k.width, k.height],
+            camera_xyz=rr.ViewCoordinates.RDF, image_plane_distance=self.image_plane_m,
+        ), static=True)
+        rec.log(MASK_2D, rr.AnnotationContext([(0, "background", (0, 0, 0, 0)), (ARM_CLASS, "arm", ARM_COLOR)]),
+                static=True)
+        rec.log(TIP_2D, rr.Points2D.from_fields(radii=4.0), static=True)
+        rec.log(TIP_3D, rr.Points3D.from_fields(radii=0.02), static=True)
+
+    # ------------------------------------------------------------------ frames
+    def log_batch(self, b: FrameBatch) -> None:
+        n = len(b)
+        if n == 0:
+            return
+        rec, k = self.rec, self.intrinsics
+        idx = time_columns(b.frame_index, b.t_ns)
+        rec.send_columns(IMAGE, indexes=idx, columns=rr.EncodedImage.columns(blob=b.images, media_type=b.media_types))
+        self.image_bytes += sum(len(x) for x in b.images)
+        ok = np.asarray(b.label_ok, dtype=bool)
+        in_range = np.asarray(b.in_range, dtype=bool)
+        colors = _colors(ok, in_range)
+
+        # camera pose in the world (raw recordings)
+        if b.camera_in_world is not None:
+            T = b.camera_in_world
+            known = np.isfinite(T).all(axis=(1, 2))
+            if known.any():
+                # optical in world = (O_c in world) @ (optical in O_c)
+                t_opt = T[known, :3, 3]
+                r_opt = Rotation.from_matrix(T[known, :3, :3] @ R_OPTICAL_TO_CAMERA)
+                rec.send_columns(CAMERA, indexes=time_columns(b.frame_index[known], b.t_ns[known]),
+                                 columns=rr.Transform3D.columns(translation=t_opt, quaternion=r_opt.as_quat()))
+            to_world = lambda p: np.where(known[:, None], _apply(np.nan_to_num(T), p), np.nan)  # noqa: E731
+        else:
+            to_world = lambda p: p  # noqa: E731
+
+        # 2D: fingertip (as stored, else projected), border by label_ok
+        uv = np.array(b.uv, dtype=float)
+        miss = ~np.isfinite(uv).all(axis=1) & ok
+        if miss.any():
+            uv[miss] = k.project_camera(b.p_camera[miss])
+        # Rows with no item get an empty list, which clears the previous frame's overlay.
+        has_uv = ok & np.isfinite(uv).all(axis=1)
+        rec.send_columns(TIP_2D, indexes=idx, columns=[
+            *rr.Points2D.columns(positions=uv[has_uv], colors=colors[has_uv]).partition(has_uv.astype(np.int32)),
+        ])
+        w, h = k.width - 0.5, k.height - 0.5
+        box = np.array([[-0.5, -0.5], [w, -0.5], [w, h], [-0.5, h], [-0.5, -0.5]])
+        texts = ["label_ok" if o and r else "label_ok, outside the paper's ranges" if o else f"no label: {iss}"
+                 for o, r, iss in zip(ok, in_range, b.label_issue)]
+        rec.send_columns(STATUS_2D, indexes=idx, columns=rr.LineStrips2D.columns(
+            strips=[box] * n, colors=colors, labels=texts, radii=np.full(n, 1.5, np.float32)))
+
+        # pointing ray: p + s d, s in [0, L]; L reaches the floor target when there is one
+        p = np.asarray(b.p_camera, dtype=float)
+        d = _direction(b.yaw_deg, b.pitch_deg)
+        length = np.full(n, DEFAULT_RAY_M)
+        g = None
+        if self.floor_height_m is not None:
+            g = np.full((n, 3), np.nan)
+            if ok.any():
+                g[ok] = floor_target(p[ok], b.yaw_deg[ok], b.pitch_deg[ok], self.floor_height_m)
+            reach = np.linalg.norm(g - p, axis=1)
+            length = np.where(np.isfinite(reach), reach, DEFAULT_RAY_M)
+        s = np.linspace(0.0, 1.0, RAY_SAMPLES)
+        strips, counts = [], np.zeros(n, np.int32)
+        for i in np.flatnonzero(ok):
+            pts = p[i] + np.outer(s * length[i], d[i])
+            front = to_optical(pts)[:, 2] > 0.05
+            stop = np.argmin(front) if not front.all() else len(pts)  # the part in front of the camera
+            if stop >= 2:
+                q = k.project_camera(pts[:stop])
+                strips.append(q[np.isfinite(q).all(axis=1)])
+                counts[i] = 1
+        rec.send_columns(RAY_2D, indexes=idx, columns=rr.LineStrips2D.columns(
+            strips=strips, colors=colors[counts > 0], radii=np.full(len(strips), 1.5, np.float32)).partition(counts))
+
+        # 3D: fingertip, arrow, floor target (in world)
+        pw = to_world(p)
+        dw = to_world(p + d) - pw
+        has3 = ok & np.isfinite(pw).all(axis=1)
+        rec.send_columns(TIP_3D, indexes=idx, columns=rr.Points3D.columns(
+            positions=pw[has3], colors=colors[has3]).partition(has3.astype(np.int32)))
+        rec.send_columns(ARROW_3D, indexes=idx, columns=rr.Arrows3D.columns(
+            origins=pw[has3], vectors=dw[has3] * length[has3, None], colors=colors[has3]).partition(has3.astype(np.int32)))
+        self.trajectory.append(np.where(has3[:, None], pw, np.nan).astype(np.float32))
+        if g is not None:
+            gw = to_world(g)
+            hasg = has3 & np.isfinite(gw).all(axis=1)
+            guv = k.project_camera(g)
+            hasg2 = ok & np.isfinite(guv).all(axis=1)
+            rec.send_columns(FLOOR_3D, indexes=idx, columns=rr.Points3D.columns(
+                positions=gw[hasg], colors=colors[hasg], radii=np.full(int(hasg.sum()), 0.04, np.float32),
+            ).partition(hasg.astype(np.int32)))
+            rec.send_columns(FLOOR_2D, indexes=idx, columns=rr.Points2D.columns(
+                positions=guv[hasg2], colors=colors[hasg2], radii=np.full(int(hasg2.sum()), 6.0, np.float32),
+            ).partition(hasg2.astype(np.int32)))
+            self.has.add("floor")
+
+        # masks (S): SegmentationImage with the 0/255 values as class ids
+        if b.masks is not None:
+            for i, m in enumerate(b.masks):
+                if m is None:
+                    continue
+                rec.set_time(FRAME, sequence=int(b.frame_index[i]))
+                rec.set_time(TIME, timestamp=np.datetime64(int(b.t_ns[i]), "ns"))
+                rec.log(MASK_2D, rr.SegmentationImage(m, opacity=0.5))
+                self.has.add("mask")
+            rec.reset_time()
+        self.frames += n
+
+    # ------------------------------------------------------------------ series
+    def log_series(self, path: str, frame_index: np.ndarray | None, t_ns: np.ndarray, values: np.ndarray) -> None:
+        """Scalars under ``plot/...``; NaN rows are left out (a gap, not a zero)."""
+        v = np.asarray(values, dtype=float)
+        keep = np.isfinite(v)
+        if not keep.any():
+            return
+        idx = [rr.TimeColumn(TIME, timestamp=np.asarray(t_ns, dtype=np.int64)[keep].astype("datetime64[ns]"))]
+        if frame_index is not None:
+            idx.append(rr.TimeColumn(FRAME, sequence=np.asarray(frame_index, dtype=np.int64)[keep]))
+        self.rec.send_columns(path, indexes=idx, columns=rr.Scalars.columns(scalars=v[keep]))
+        self.has.add(path.split("/")[1])
+
+    def finish_trajectory(self) -> None:
+        """The whole fingertip trajectory as static strips, broken where there is no label."""
+        if not self.trajectory:
+            return
+        pts = np.concatenate(self.trajectory)
+        good = np.isfinite(pts).all(axis=1)
+        strips, start = [], None
+        for i, g in enumerate(np.append(good, False)):
+            if g and start is None:
+                start = i
+            elif not g and start is not None:
+                if i - start >= 2:
+                    strips.append(pts[start:i])
+                start = None
+        if strips:
+            self.rec.log(TRAJ_3D, rr.LineStrips3D(strips, radii=0.003, colors=(90, 160, 255, 255)), static=True)
+        self.trajectory = []
+
+    def blueprint(self) -> rrb.Blueprint:
+        """Image with overlays | 3D scene | time series, laid out without the user arranging panels."""
+        plots = [rrb.TimeSeriesView(origin="plot/angles", name="yaw / pitch (deg)")]
+        if "distance" in self.has:
+            plots.append(rrb.TimeSeriesView(origin="plot/distance", name="distance (m)"))
+        plots.append(rrb.TimeSeriesView(origin="plot/quality", name="gap_s, label_ok"))
+        if "speed" in self.has:
+            plots.append(rrb.TimeSeriesView(origin="plot/speed", name="speed (m/s)"))
+        if "sync" in self.has:
+            plots.append(rrb.TimeSeriesView(origin="plot/sync", name="latency evidence"))
+        return rrb.Blueprint(
+            rrb.Horizontal(
+                rrb.Spatial2DView(origin=IMAGE, name="camera image + labels"),
+                rrb.Spatial3DView(origin=WORLD, name="3D"),
+                rrb.Vertical(*plots),
+                column_shares=[3, 3, 2],
+            ),
+            rrb.TimePanel(timeline=TIME),
+            collapse_panels=False,
+        )
+
+
+def _direction(yaw_deg: np.ndarray, pitch_deg: np.ndarray) -> np.ndarray:
+    from ..geometry import direction_from_yaw_pitch
+
+    return direction_from_yaw_pitch(np.asarray(yaw_deg, dtype=float), np.asarray(pitch_deg, dtype=float))
+
+
+def _property_values(values: dict) -> dict:
+    """Recording-property values Rerun accepts: no None, no empty lists, tuples as lists."""
+    out = {}
+    for key, v in values.items():
+        if v is None:
+            continue
+        if isinstance(v, tuple):
+            v = list(v)
+        if isinstance(v, list) and not v:
+            continue
+        out[key] = v
+    return out
