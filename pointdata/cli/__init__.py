@@ -6,6 +6,7 @@ import typer
 
 from . import core
 from . import inspect as inspect_cmd
+from . import labels, stats, tags
 
 app = typer.Typer(
     name="pointdata",
@@ -16,6 +17,9 @@ app = typer.Typer(
 )
 core.register(app)
 inspect_cmd.register(app)
+labels.register(app)
+tags.register(app)
+stats.register(app)
 
 
 def main() -> None:

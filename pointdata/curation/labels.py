@@ -1,0 +1,416 @@
+"""H labels: pointing / not pointing, in the ``pointing`` column (nullable bool) of samples.parquet.
+
+Import from the files annotation tools write:
+
+- ``csv``: one row per image; a key column (``original_name``, ``file``, ``filename``,
+  ``file_name``, ``image``, ``path``, ``name`` or ``sample_id``) and a label column
+  (``pointing``, ``label``, ``class`` or ``choice``) holding 1/0, true/false, yes/no,
+  pointing/not_pointing (case and ``-``/space/``_`` ignored).
+- ``folders``: ``FOLDER/pointing/*.jpg`` and ``FOLDER/not_pointing/*.jpg`` (any folder name the
+  label parser reads: ``1``/``0``, ``non-pointing``, ...), sub-folders included.
+- ``labelstudio``: a Label Studio JSON export (a list of tasks with ``annotations[].result[]`` of
+  ``type: "choices"``), or its JSON-MIN variant (flat records with a ``choice`` key).
+
+Entries are matched to samples by the image's original file name (column ``original_name``
+where present, else the basename of ``image``), or by ``sample_id``; then by file stem
+(``IMG_1.png`` matches a sample stored from ``IMG_1.jpg``); Label Studio's upload prefix
+(``/data/upload/3/1a2b3c4d-IMG_1.jpg``) is stripped. Nothing is skipped silently: every entry
+that matches no sample, several samples, or a sample another entry labels differently is
+listed in the :class:`ImportReport`, saved as ``DATASET/reports/labels-import-<UTC time>.json``;
+the rest is imported.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import re
+import time
+from collections import defaultdict
+from dataclasses import asdict, dataclass, field
+from pathlib import Path, PurePosixPath, PureWindowsPath
+from urllib.parse import unquote
+
+import pandas as pd
+
+from ..dataset.reader import read_samples
+from ..dataset.schema import DatasetInfo
+from ..errors import PointdataError
+from ..query import select
+from .tags import _save
+
+FORMATS = ("csv", "folders", "labelstudio")
+KEY_COLUMNS = ("original_name", "file", "filename", "file_name", "image", "path", "name", "sample_id")
+LABEL_COLUMNS = ("pointing", "label", "class", "choice")
+IMAGE_EXTS = {".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".webp"}
+REPORTS_DIR = "reports"
+
+_TRUE = {"1", "true", "t", "yes", "y", "pointing", "point", "pos", "positive"}
+_FALSE = {"0", "false", "f", "no", "n", "not_pointing", "notpointing", "non_pointing", "nonpointing", "no_pointing",
+          "neg", "negative"}
+_LS_UPLOAD = re.compile(r"^[0-9a-f]{8}-(.+)$")  # Label Studio prefixes uploaded files with 8 hex digits
+
+
+class LabelImportError(PointdataError):
+    """A label file cannot be read at all (the file and item are named)."""
+
+
+def parse_pointing(value: object) -> bool | None:
+    """``"Pointing"``, ``"not pointing"``, ``1``, ``"false"``, ... -> True / False; None if not a label."""
+    if isinstance(value, bool):
+        return value
+    s = re.sub(r"[\s\-]+", "_", str(value).strip().lower())
+    if s in _TRUE:
+        return True
+    if s in _FALSE:
+        return False
+    return None
+
+
+@dataclass(frozen=True)
+class LabelEntry:
+    """One label read from a file. ``where`` names its place (``labels.csv:12``, a path, ``task 7``)."""
+
+    key: str
+    value: str
+    where: str
+    by_id: bool = False  # the key is a sample_id (CSV column ``sample_id``)
+
+    @property
+    def pointing(self) -> bool | None:
+        return parse_pointing(self.value)
+
+
+# ---------------------------------------------------------------------------------------------- readers
+
+
+def read_csv(path: str | Path) -> list[LabelEntry]:
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except UnicodeDecodeError as err:
+        raise LabelImportError(f"not UTF-8 text: {err}", path=path) from err
+    try:
+        dialect = csv.Sniffer().sniff(text[:4096], delimiters=",;\t")
+    except csv.Error:
+        dialect = csv.excel
+    rows = csv.DictReader(text.splitlines(), dialect=dialect)
+    cols = {c.strip().lower(): c for c in (rows.fieldnames or []) if c}
+    key = next((cols[c] for c in KEY_COLUMNS if c in cols), None)
+    lab = next((cols[c] for c in LABEL_COLUMNS if c in cols), None)
+    if key is None or lab is None:
+        missing = "a key column (" + ", ".join(KEY_COLUMNS) + ")" if key is None else "a label column (" + ", ".join(LABEL_COLUMNS) + ")"
+        raise LabelImportError(f"needs {missing}; has {list(rows.fieldnames or [])}", path=path)
+    by_id = key.strip().lower() == "sample_id"
+    out = []
+    for i, row in enumerate(rows, start=2):
+        k = (row.get(key) or "").strip()
+        out.append(LabelEntry(k, (row.get(lab) or "").strip(), f"{path.name}:{i}", by_id))
+    return out
+
+
+def read_folders(path: str | Path) -> tuple[list[LabelEntry], list[dict]]:
+    """Entries from ``path/<class>/**/<image>``; also the class folders that are not a label (reported)."""
+    root = Path(path)
+    if not root.is_dir():
+        raise LabelImportError("not a folder (--format folders expects FOLDER/pointing/, FOLDER/not_pointing/)", path=root)
+    out, bad = [], []
+    for cls in sorted(p for p in root.iterdir() if p.is_dir()):
+        files = sorted(f for f in cls.rglob("*") if f.is_file() and f.suffix.lower() in IMAGE_EXTS)
+        if parse_pointing(cls.name) is None:
+            bad.append({"where": str(cls), "key": cls.name, "detail": f"folder name is not a class ({len(files)} images not imported)"})
+            continue
+        out += [LabelEntry(f.name, cls.name, str(f.relative_to(root))) for f in files]
+    if not out and not bad:
+        raise LabelImportError("no class folders with images (expected pointing/ and not_pointing/)", path=root)
+    return out, bad
+
+
+def read_labelstudio(path: str | Path) -> list[LabelEntry]:
+    """Label Studio JSON (tasks with annotations) or JSON-MIN export -> entries.
+
+    Per task, the choices of every non-cancelled annotation are entries (several annotators
+    that disagree show up as a conflict). Tasks with no choice are entries with an empty value.
+    """
+    path = Path(path)
+    try:
+        tasks = json.loads(path.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
+        raise LabelImportError(f"not a Label Studio JSON export: {err}", path=path) from err
+    if isinstance(tasks, dict):
+        tasks = [tasks]
+    if not isinstance(tasks, list):
+        raise LabelImportError("not a Label Studio JSON export (expected a list of tasks)", path=path)
+    out = []
+    for n, task in enumerate(tasks):
+        if not isinstance(task, dict):
+            raise LabelImportError("task is not an object", path=path, item=f"task #{n}")
+        where = f"{path.name} task {task.get('id', '#' + str(n))}"
+        data = task.get("data") if isinstance(task.get("data"), dict) else task
+        key = _task_image(data) or str(task.get("file_upload") or "")
+        if "annotations" in task:
+            values = []
+            for ann in task.get("annotations") or []:
+                if ann.get("was_cancelled"):
+                    continue
+                for res in ann.get("result") or []:
+                    if res.get("type") == "choices":
+                        values += [str(c) for c in (res.get("value") or {}).get("choices") or []]
+            out += [LabelEntry(key, v, where) for v in values] or [LabelEntry(key, "", where)]
+        else:  # JSON-MIN: {"image": ..., "choice": "Pointing", ...}
+            v = next((task[c] for c in LABEL_COLUMNS if c in task), "")
+            for item in v if isinstance(v, list) else [v]:
+                out.append(LabelEntry(key, str(item), where))
+    return out
+
+
+def _task_image(data: dict) -> str | None:
+    for k in ("image", "img", "url", "file", "path"):
+        if isinstance(data.get(k), str):
+            return data[k]
+    return next((v for v in data.values() if isinstance(v, str) and Path(v.split("?")[0]).suffix.lower() in IMAGE_EXTS), None)
+
+
+# ---------------------------------------------------------------------------------------------- matching
+
+
+def _basename(key: str) -> str:
+    """File name of a path, URL, or Label Studio local-files URL (``/data/local-files/?d=dir/x.jpg``)."""
+    key = unquote(key.split("?d=", 1)[1] if "?d=" in key else key.split("?")[0])
+    return PureWindowsPath(key).name if "\\" in key else PurePosixPath(key).name
+
+
+def _stem(name: str) -> str:
+    return name.rsplit(".", 1)[0] if "." in name else name
+
+
+class Matcher:
+    """Sample lookup for label entries: ``match(entry)`` -> row labels (0, 1 or more samples).
+
+    Order: ``sample_id``; then the file name against ``original_name`` (where set), then against the
+    stored image's file name; then the same by stem (extension ignored). A name several samples
+    share is narrowed by ``original_path`` when the key holds a path (``phone-b/IMG_1.jpg``).
+    Label Studio's upload prefix (8 hex digits and ``-``) is tried stripped too.
+    """
+
+    def __init__(self, samples: pd.DataFrame):
+        self.by_id = {sid: ix for ix, sid in zip(samples.index, samples["sample_id"])}
+        levels = []
+        if "original_name" in samples:
+            orig = samples["original_name"]
+            keep = orig.notna() & (orig.astype(str) != "")
+            levels.append(zip(samples.index[keep], orig[keep].map(lambda v: _basename(str(v)))))
+        levels.append(zip(samples.index, samples["image"].map(_basename)))
+        self.names: list[dict[str, list]] = []
+        self.stems: list[dict[str, list]] = []
+        for pairs in levels:
+            names, stems = defaultdict(list), defaultdict(list)
+            for ix, n in pairs:
+                names[n].append(ix)
+                stems[_stem(n)].append(ix)
+            self.names.append(names)
+            self.stems.append(stems)
+        self.paths = {}
+        if "original_path" in samples:
+            self.paths = {ix: str(v).replace("\\", "/") for ix, v in zip(samples.index, samples["original_path"])
+                          if isinstance(v, str) and v}
+
+    def match(self, entry: LabelEntry) -> list:
+        key = entry.key
+        if key in self.by_id:
+            return [self.by_id[key]]
+        if entry.by_id:
+            return []
+        name = _basename(key)
+        candidates = [name]
+        m = _LS_UPLOAD.match(name)
+        if m:
+            candidates.append(m.group(1))
+        for index, strip in ((self.names, lambda n: n), (self.stems, _stem)):
+            for level in index:
+                for n in candidates:
+                    if strip(n) in level:
+                        return self._narrow(key, list(level[strip(n)]))
+        return []
+
+    def _narrow(self, key: str, hits: list) -> list:
+        """Several samples share the file name: keep those whose original_path ends with the key's path."""
+        tail = key.replace("\\", "/").lstrip("./")
+        if len(hits) < 2 or "/" not in tail:
+            return hits
+        narrowed = [h for h in hits if self.paths.get(h, "").endswith("/" + tail) or self.paths.get(h) == tail]
+        return narrowed or hits
+
+
+# ---------------------------------------------------------------------------------------------- import
+
+
+@dataclass
+class ImportReport:
+    """What :func:`import_labels` did. Each problem list holds ``{"where", "key", "detail"}`` dicts.
+
+    ``imported``: samples whose label was set (``changed`` of them had no or another label before);
+    ``unmatched``: entries naming no sample; ``ambiguous``: entries naming several samples;
+    ``conflicting``: samples labelled both ways (none of those entries imported);
+    ``duplicates``: samples labelled more than once the same way (imported once);
+    ``invalid``: entries whose value is not a label or whose key is empty.
+    """
+
+    dataset: str
+    file: str
+    format: str
+    entries: int = 0
+    imported: int = 0
+    changed: int = 0
+    pointing: int = 0
+    not_pointing: int = 0
+    unmatched: list[dict] = field(default_factory=list)
+    ambiguous: list[dict] = field(default_factory=list)
+    conflicting: list[dict] = field(default_factory=list)
+    duplicates: list[dict] = field(default_factory=list)
+    invalid: list[dict] = field(default_factory=list)
+    dry_run: bool = False
+    report_path: str | None = None
+
+    @property
+    def problems(self) -> int:
+        return len(self.unmatched) + len(self.ambiguous) + len(self.conflicting) + len(self.invalid)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    def summary(self, *, listed: int = 5) -> str:
+        lines = [
+            f"{self.file} ({self.format}): {self.entries} entries, {self.imported} samples labelled "
+            f"({self.pointing} pointing, {self.not_pointing} not pointing; {self.changed} new or changed)"
+            + (" [dry run: nothing written]" if self.dry_run else "")
+        ]
+        for name in ("unmatched", "ambiguous", "conflicting", "duplicates", "invalid"):
+            items = getattr(self, name)
+            if items:
+                lines.append(f"  {name}: {len(items)}")
+                for it in items[:listed]:
+                    lines.append(f"    {it['where']}: {it['key']!r}: {it['detail']}")
+                if len(items) > listed:
+                    lines.append(f"    ... ({len(items) - listed} more in the report)")
+        if self.report_path:
+            lines.append(f"  report: {self.report_path}")
+        return "\n".join(lines)
+
+
+def read_entries(file: str | Path, fmt: str) -> tuple[list[LabelEntry], list[dict]]:
+    """Entries of a label file in format ``fmt`` (FORMATS), and problems found while reading."""
+    path = Path(file)
+    if fmt not in FORMATS:
+        raise LabelImportError(f"unknown format {fmt!r}: use one of {', '.join(FORMATS)}", path=path)
+    if not path.exists():
+        raise LabelImportError("no such file or folder", path=path)
+    if fmt == "folders":
+        return read_folders(path)
+    if path.is_dir():
+        raise LabelImportError(f"is a folder; --format {fmt} expects a file", path=path)
+    return (read_csv(path) if fmt == "csv" else read_labelstudio(path)), []
+
+
+def import_labels(dataset: str | Path, file: str | Path, fmt: str, *, dry_run: bool = False,
+                  save_report: bool = True) -> ImportReport:
+    """Set ``pointing`` from a label file; report every entry not imported (module docstring)."""
+    root = Path(dataset)
+    DatasetInfo.load(root)
+    df = read_samples(root)
+    entries, read_problems = read_entries(file, fmt)
+    rep = ImportReport(str(root), str(file), fmt, entries=len(entries), dry_run=dry_run)
+    rep.invalid += read_problems
+    matcher = Matcher(df)
+    per_sample: dict[object, list[tuple[LabelEntry, bool]]] = defaultdict(list)
+    sid = df["sample_id"]
+    for e in entries:
+        item = {"where": e.where, "key": e.key}
+        if not e.key:
+            rep.invalid.append({**item, "detail": "no file name / sample_id"})
+            continue
+        value = e.pointing
+        if value is None:
+            rep.invalid.append({**item, "detail": f"label {e.value!r} is not pointing / not pointing" if e.value else "no label"})
+            continue
+        hits = e.key and matcher.match(e)
+        if not hits:
+            rep.unmatched.append({**item, "detail": "matches no sample (by original_name, sample_id or image name)"})
+        elif len(hits) > 1:
+            ids = ", ".join(sid[h] for h in hits[:5])
+            rep.ambiguous.append({**item, "detail": f"matches {len(hits)} samples ({ids}); use sample_id"})
+        else:
+            per_sample[hits[0]].append((e, value))
+    new = {}
+    for ix, got in per_sample.items():
+        values = {v for _, v in got}
+        if len(values) > 1:
+            where = "; ".join(f"{e.where}={e.value}" for e, _ in got)
+            rep.conflicting.append({"where": got[0][0].where, "key": sid[ix], "detail": f"labelled both ways ({where}); not imported"})
+            continue
+        if len(got) > 1:
+            rep.duplicates.append({"where": got[0][0].where, "key": sid[ix],
+                                   "detail": f"{len(got)} entries ({', '.join(e.where for e, _ in got)}); imported once"})
+        new[ix] = values.pop()
+    old = df["pointing"]
+    for ix, v in new.items():
+        rep.changed += int(pd.isna(old[ix]) or bool(old[ix]) != v)
+    rep.imported = len(new)
+    rep.pointing = sum(new.values())
+    rep.not_pointing = rep.imported - rep.pointing
+    if new and not dry_run:
+        col = df["pointing"].astype(object)
+        for ix, v in new.items():
+            col[ix] = v
+        df["pointing"] = col
+        _save(root, df)
+    if save_report and not dry_run:
+        rep.report_path = str(save_report_json(root, "labels-import", rep.to_dict()))
+    return rep
+
+
+def save_report_json(root: Path, kind: str, payload: dict) -> Path:
+    """Write ``DATASET/reports/<kind>-<UTC time>.json`` (a new file each run) and return its path."""
+    folder = root / REPORTS_DIR
+    folder.mkdir(exist_ok=True)
+    stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
+    path = folder / f"{kind}-{stamp}.json"
+    n = 1
+    while path.exists():
+        n += 1
+        path = folder / f"{kind}-{stamp}-{n}.json"
+    path.write_text(json.dumps(payload, indent=2, default=str) + "\n", encoding="utf-8")
+    return path
+
+
+# ---------------------------------------------------------------------------------------------- set / unset
+
+
+@dataclass(frozen=True)
+class LabelEdit:
+    selected: int
+    changed: int
+    pointing: bool | None
+
+    def summary(self) -> str:
+        what = "unset" if self.pointing is None else ("pointing" if self.pointing else "not pointing")
+        return f"{what}: {self.changed} of {self.selected} selected samples changed"
+
+
+def set_labels(dataset: str | Path, where: str | None, pointing: bool | None, *, dry_run: bool = False) -> LabelEdit:
+    """Set ``pointing`` (None: unset, the sample leaves H) on the samples matching ``where``."""
+    root = Path(dataset)
+    DatasetInfo.load(root)
+    df = read_samples(root)
+    picked = select(df, where).index
+    old = df.loc[picked, "pointing"]
+    if pointing is None:
+        changed = int(old.notna().sum())
+    else:
+        changed = int(sum(pd.isna(v) or bool(v) != pointing for v in old))
+    if changed and not dry_run:
+        col = df["pointing"].astype(object)
+        col.loc[picked] = pointing
+        df["pointing"] = col
+        _save(root, df)
+    return LabelEdit(len(picked), changed, pointing)
