@@ -1,0 +1,103 @@
+"""masks import: bad input is reported with file and item, the rest imported; --strict; the report."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from pointdata.cli import app
+from pointdata.curation.masks import MaskError, import_masks
+from pointdata.dataset import read_samples, validate
+from tests.test_masks_formats import DATA, ds, stored  # noqa: F401  (fixture)
+
+
+def coco_doc() -> dict:
+    return json.loads((DATA / "coco" / "instances.json").read_text())
+
+
+def write(tmp_path: Path, doc: dict) -> Path:
+    p = tmp_path / "bad.json"
+    p.write_text(json.dumps(doc))
+    return p
+
+
+def test_each_bad_item_reported_rest_imported(ds, tmp_path):  # noqa: F811
+    doc = coco_doc()
+    doc["images"].append({"id": 9, "file_name": "not_in_dataset.jpg", "width": 40, "height": 30})
+    doc["annotations"][0]["segmentation"] = [[10, 5, 55, 5, 55, 15, 10, 15]]  # img_a: x up to 55 > 40
+    doc["annotations"][2]["segmentation"]["counts"] = [80, 8, 22]  # img_b: counts sum to 110, not 1200
+    doc["images"].append({"id": 5, "file_name": "img_c.jpg", "width": 40, "height": 30})  # img_c twice
+    p = write(tmp_path, doc)
+    rep = import_masks(ds, p, fmt="coco", labels=["arm"])
+    kinds = {i.kind: i for i in rep.issues}
+    assert set(kinds) == {"no-match", "outside-image", "bad-rle", "duplicate"}
+    assert "not_in_dataset.jpg" in kinds["no-match"].message
+    assert "annotation id=10" in kinds["outside-image"].item and "img_a.jpg" in kinds["outside-image"].item
+    assert "sum to 110" in kinds["bad-rle"].message and "annotation id=12" in kinds["bad-rle"].item
+    assert kinds["duplicate"].item == "img_c.jpg"
+    assert all(i.file == str(p) for i in rep.issues)
+    assert rep.imported == 1 and set(stored(ds)) == {"img_empty.jpg"}  # only the good one
+    saved = json.loads(Path(rep.report_path).read_text())
+    assert Path(rep.report_path).parent == ds / "reports" and saved["issues_by_kind"]["bad-rle"] == 1
+    assert "4 not imported" in rep.summary()
+
+
+def test_strict_fails_and_writes_nothing(ds, tmp_path):  # noqa: F811
+    doc = coco_doc()
+    doc["annotations"][2]["segmentation"]["counts"] = [80, 8, 22]
+    before = (ds / "samples.parquet").read_bytes()
+    with pytest.raises(MaskError, match="strict.*bad-rle"):
+        import_masks(ds, write(tmp_path, doc), fmt="coco", strict=True)
+    assert (ds / "samples.parquet").read_bytes() == before and not (ds / "masks").exists()
+
+
+def test_size_mismatch_and_cvat_errors(ds, tmp_path):  # noqa: F811
+    xml = (DATA / "cvat-xml" / "annotations.xml").read_text()
+    xml = xml.replace('name="img_empty.jpg" width="40"', 'name="img_empty.jpg" width="80"')
+    xml = xml.replace('rle="4, 2"', 'rle="4, 3"')
+    p = tmp_path / "annotations.xml"
+    p.write_text(xml)
+    rep = import_masks(ds, p, fmt="cvat-xml", labels=["arm"])
+    kinds = sorted(i.kind for i in rep.issues)
+    assert kinds == ["bad-rle", "size-mismatch"]
+    assert rep.imported == 1  # img_a only
+
+
+def test_duplicate_labelstudio_annotations(ds, tmp_path):  # noqa: F811
+    doc = json.loads((DATA / "labelstudio" / "polygons.json").read_text())
+    doc[0]["annotations"].append(dict(doc[0]["annotations"][0], id=999))
+    rep = import_masks(ds, write(tmp_path, doc), fmt="labelstudio")
+    dup = [i for i in rep.issues if i.kind == "duplicate"]
+    assert len(dup) == 1 and "101, 999" in dup[0].message
+
+
+def test_reimport_replaces_and_keeps_other_masks(ds, tmp_path):  # noqa: F811
+    import_masks(ds, DATA / "coco" / "instances.json", fmt="coco", labels=["arm"])
+    first = stored(ds)
+    rep = import_masks(ds, DATA / "cvat-xml", fmt="cvat-xml", labels=["arm"])  # img_a, img_b, img_empty
+    assert rep.replaced == 3
+    now = stored(ds)
+    assert np.array_equal(now["img_c.jpg"], first["img_c.jpg"])  # untouched by the second import
+    assert not np.array_equal(now["img_b.jpg"], first["img_b.jpg"])
+    assert validate(ds) == []
+    assert not [p for p in ds.iterdir() if p.name.startswith(".staging")]
+
+
+def test_cli_masks_import_exit_codes(ds, tmp_path):  # noqa: F811
+    r = CliRunner().invoke(app, ["masks", "import", str(ds), str(DATA / "coco" / "instances.json"), "--format", "coco",
+                                 "--label", "arm"])
+    assert r.exit_code == 0, r.output
+    assert "4 masks imported (1 with no arm" in r.output and "report:" in r.output
+    doc = coco_doc()
+    doc["images"].append({"id": 9, "file_name": "zzz.jpg", "width": 40, "height": 30})
+    r = CliRunner().invoke(app, ["masks", "import", str(ds), str(write(tmp_path, doc)), "-f", "coco"])
+    assert r.exit_code == 3 and "no-match" in r.output and "zzz.jpg" in r.output
+    r = CliRunner().invoke(app, ["masks", "import", str(ds), str(write(tmp_path, doc)), "-f", "coco", "--strict"])
+    assert r.exit_code == 1 and r.output.startswith("error:")
+    r = CliRunner().invoke(app, ["masks", "import", str(ds), str(tmp_path / "nothing.json"), "-f", "coco"])
+    assert r.exit_code == 1 and "error:" in r.output and "nothing.json" in r.output
+    assert len(read_samples(ds)) == 4

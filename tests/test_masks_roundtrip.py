@@ -1,0 +1,74 @@
+"""masks export -> import gives identical stored masks (COCO and CVAT XML), at the originals' size."""
+
+from __future__ import annotations
+
+import json
+import xml.etree.ElementTree as ET
+
+import cv2
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from pointdata.cli import app
+from pointdata.curation.images import add_images, scan_folder
+from pointdata.curation.masks import export_masks, import_masks
+from pointdata.dataset import read_samples
+from tests.test_add_images import make_images
+from tests.test_masks_formats import stored
+
+
+@pytest.fixture(params=[(160, 120), (56, 42)], ids=["5x", "1.75x"])
+def ds_masked(tmp_path, request):
+    """Originals larger than the stored 24x32 by an integer and a non-integer factor, with random masks."""
+    w, h = request.param
+    src = make_images(tmp_path / "shots", names=[f"im{i}.jpg" for i in range(5)], size_wh=(w, h))
+    ds = tmp_path / "ds"
+    add_images(scan_folder(src, participant="P01", environment="lab"), ds, size_hw=(24, 32))
+    rng = np.random.default_rng(0)
+    f = tmp_path / "pngs"
+    f.mkdir()
+    for i in range(5):
+        m = np.zeros((h, w), np.uint8)
+        if i:  # im0 has no arm
+            for _ in range(i):
+                x, y = rng.integers(0, w - 10), rng.integers(0, h - 10)
+                cv2.circle(m, (int(x), int(y)), int(rng.integers(3, 12)), 255, -1)
+        cv2.imwrite(str(f / f"im{i}.png"), m)
+    import_masks(ds, f, fmt="png")
+    return ds
+
+
+@pytest.mark.parametrize("fmt", ["coco", "cvat-xml"])
+def test_export_import_identical(ds_masked, tmp_path, fmt):
+    before = stored(ds_masked)
+    out = tmp_path / ("out.json" if fmt == "coco" else "out.xml")
+    rep = export_masks(ds_masked, out, fmt=fmt)
+    assert rep.exported == 5
+    df = read_samples(ds_masked).set_index("original_name")
+    if fmt == "coco":
+        doc = json.loads(out.read_text())
+        assert {(i["width"], i["height"]) for i in doc["images"]} == {(int(df["original_width"].iloc[0]), int(df["original_height"].iloc[0]))}
+        assert len(doc["annotations"]) == 4  # im0: listed, no annotation
+    else:
+        root = ET.parse(out).getroot()
+        assert len(root.findall("image")) == 5 and len(root.findall("image/mask")) == 4
+    # wipe the masks, import the export back
+    for p in (ds_masked / "masks").rglob("*.png"):
+        cv2.imwrite(str(p), np.zeros_like(cv2.imread(str(p), cv2.IMREAD_GRAYSCALE)))
+    back = import_masks(ds_masked, out, fmt=fmt)
+    assert back.issues == [] and back.imported == 5 and back.empty == 1
+    after = stored(ds_masked)
+    assert set(after) == set(before)
+    for n in before:
+        assert np.array_equal(after[n], before[n]), n
+
+
+def test_export_where_and_cli(ds_masked, tmp_path):
+    out = tmp_path / "sub.json"
+    r = CliRunner().invoke(app, ["masks", "export", str(ds_masked), str(out), "--format", "coco",
+                                 "--where", "original_name in ['im1.jpg', 'im2.jpg']"])
+    assert r.exit_code == 0, r.output
+    assert [i["file_name"] for i in json.loads(out.read_text())["images"]] == ["im1.jpg", "im2.jpg"]
+    r = CliRunner().invoke(app, ["masks", "export", str(ds_masked), str(out), "--format", "v7"])
+    assert r.exit_code == 1 and "error:" in r.output
