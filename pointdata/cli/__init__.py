@@ -7,6 +7,8 @@ import typer
 from . import core
 from . import inspect as inspect_cmd
 from . import labels, stats, tags
+from . import images, masks
+from . import split as split_cmd
 
 app = typer.Typer(
     name="pointdata",
@@ -20,6 +22,9 @@ inspect_cmd.register(app)
 labels.register(app)
 tags.register(app)
 stats.register(app)
+images.register(app)
+masks.register(app)
+split_cmd.register(app)
 
 
 def main() -> None:
