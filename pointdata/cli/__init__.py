@@ -8,11 +8,9 @@ from . import core
 from . import inspect as inspect_cmd
 from . import labels, stats, tags
 from . import images, masks
-from . import split as split_cmd
 
 app = typer.Typer(
     name="pointdata",
-    help="Build finger-pointing datasets: MoCap + webcam recordings -> labelled, validated, split datasets.",
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
@@ -24,7 +22,6 @@ tags.register(app)
 stats.register(app)
 images.register(app)
 masks.register(app)
-split_cmd.register(app)
 
 
 def main() -> None:
