@@ -7,10 +7,10 @@ import typer
 from . import core
 from . import inspect as inspect_cmd
 from . import labels, stats, tags
-from . import images, masks
 
 app = typer.Typer(
     name="pointdata",
+    help="Build finger-pointing datasets: MoCap + webcam recordings -> labelled, validated, split datasets.",
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
@@ -20,8 +20,6 @@ inspect_cmd.register(app)
 labels.register(app)
 tags.register(app)
 stats.register(app)
-images.register(app)
-masks.register(app)
 
 
 def main() -> None:
