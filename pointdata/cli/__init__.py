@@ -7,6 +7,7 @@ import typer
 from . import core
 from . import inspect as inspect_cmd
 from . import labels, stats, tags
+from . import images, masks
 
 app = typer.Typer(
     name="pointdata",
@@ -20,6 +21,8 @@ inspect_cmd.register(app)
 labels.register(app)
 tags.register(app)
 stats.register(app)
+images.register(app)
+masks.register(app)
 
 
 def main() -> None:
