@@ -110,9 +110,10 @@ def expand_box(box: Box, width: int, height: int, config: CropConfig = CropConfi
     w, h = w * (1 + 2 * config.margin), h * (1 + 2 * config.margin)
     if config.square:
         w = h = max(w, h)
-    w, h = max(w, config.min_size_px), max(h, config.min_size_px)
-    nx0, ny0 = int(np.floor(cx - w / 2)), int(np.floor(cy - h / 2))
-    nx1, ny1 = int(np.ceil(cx + w / 2)), int(np.ceil(cy + h / 2))
+    sw, sh = int(np.ceil(max(w, config.min_size_px) - 1e-9)), int(np.ceil(max(h, config.min_size_px) - 1e-9))
+    nx0, ny0 = int(np.floor(cx - sw / 2 + 0.5)), int(np.floor(cy - sh / 2 + 0.5))
+    nx0, ny0 = min(nx0, x0), min(ny0, y0)  # never cut the mask box (rounding)
+    nx1, ny1 = max(nx0 + sw, x1), max(ny0 + sh, y1)
     return max(nx0, 0), max(ny0, 0), min(nx1, width), min(ny1, height)
 
 
