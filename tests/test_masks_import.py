@@ -101,3 +101,23 @@ def test_cli_masks_import_exit_codes(ds, tmp_path):  # noqa: F811
     r = CliRunner().invoke(app, ["masks", "import", str(ds), str(tmp_path / "nothing.json"), "-f", "coco"])
     assert r.exit_code == 1 and "error:" in r.output and "nothing.json" in r.output
     assert len(read_samples(ds)) == 4
+
+
+def test_ingested_samples_matched_by_sample_id_and_stored_name(tmp_path):
+    from tests.factories import make_dataset
+
+    ds = make_dataset(tmp_path, {"sess-a": {"participant": "P01", "seconds": 0.2}})
+    df = read_samples(ds)
+    w, h = int(df["source_width"].iloc[0]), int(df["source_height"].iloc[0])
+    sid, stored_name = df["sample_id"].iloc[1], df["image"].iloc[2].removeprefix("images/")
+    doc = {"images": [{"id": 1, "file_name": sid, "width": w, "height": h},
+                      {"id": 2, "file_name": stored_name, "width": w, "height": h}],
+           "annotations": [{"id": 1, "image_id": 1, "category_id": 1, "segmentation": [[0, 0, w / 2, 0, w / 2, h, 0, h]]}],
+           "categories": [{"id": 1, "name": "arm"}]}
+    rep = import_masks(ds, write(tmp_path, doc), fmt="coco")
+    assert rep.issues == [] and rep.imported == 2
+    got = read_samples(ds).set_index("sample_id")
+    m = __import__("cv2").imread(str(ds / got.loc[sid, "mask"]), 0)
+    assert m.shape == (int(got.loc[sid, "height"]), int(got.loc[sid, "width"]))
+    assert m[:, : m.shape[1] // 2 - 1].all() and not m[:, m.shape[1] // 2 + 1:].any()
+    assert got["mask"].notna().sum() == 2 and validate(ds) == []
