@@ -1,0 +1,601 @@
+"""Build a group-disjoint split of a samples table (pure: no files). :func:`build_split`.
+
+Groups are the connected components of the graph whose nodes are sessions and the ``by`` keys
+(participant, environment) and whose edges join each session to its participant / environment:
+a group's samples must share one side, and no two groups share a participant, an environment
+(when asked) or a session. Groups are assigned to sides (train / val / test) by
+:func:`pointdata.splits.assign.assign`, balancing S/H/P, the pointing label and distance/yaw bins.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from ..dataset.reader import sets
+from ..query import select
+from . import assign as _assign
+from .config import DISTANCE_BINS_M, SIDES, YAW_BINS_DEG, GroupInfo, SplitConfig, SplitError
+
+REQUIRED = ("sample_id", "participant", "environment", "session")
+FAMILY_WEIGHTS = {"samples": 3.0, "sets": 1.0, "pointing": 1.0, "distance": 1.0, "yaw": 1.0}
+MAX_LISTED = 8
+
+
+def _round(x: float) -> int:
+    return int(math.floor(x + 0.5))
+
+
+def _bin_labels(edges: tuple[float, ...], unit: str) -> list[str]:
+    out = []
+    for a, b in zip(edges[:-1], edges[1:]):
+        b = 180.0 if b > 180 else b
+        out.append(f"{unit}[{a:g},{b:g})" if math.isfinite(b) else f"{unit}>={a:g}")
+    return out
+
+
+FEATURES: list[tuple[str, str]] = (
+    [("samples", "samples")]
+    + [("sets", s) for s in ("S", "H", "P")]
+    + [("pointing", "pointing=yes"), ("pointing", "pointing=no")]
+    + [("distance", n) for n in _bin_labels(DISTANCE_BINS_M, "distance_m")]
+    + [("yaw", n) for n in _bin_labels(YAW_BINS_DEG, "yaw_deg")]
+)
+FAMILIES = {f: [i for i, (fam, _) in enumerate(FEATURES) if fam == f] for f in FAMILY_WEIGHTS}
+
+
+@dataclass
+class SplitResult:
+    """A built split. ``assignment``: one row per sample in the split, sorted by ``sample_id``,
+    columns ``sample_id``, ``side`` and, when used, ``fold`` (Int32) and ``subset`` (test tags)."""
+
+    name: str
+    config: SplitConfig
+    assignment: pd.DataFrame
+    groups: list[GroupInfo]
+    stats: dict[str, dict[str, Any]]
+    balance: dict[str, Any]
+    mode: str = "strict"
+    environment_sides: dict[str, str] = field(default_factory=dict)
+    dropped: dict[str, int] = field(default_factory=dict)
+    subsets: dict[str, int] = field(default_factory=dict)
+    new_groups: list[str] = field(default_factory=list)
+    removed: int = 0
+    updated: bool = False
+    notes: list[str] = field(default_factory=list)
+    problems: list = field(default_factory=list)
+    paths: tuple = ()
+
+    @property
+    def sample_ids_sha256(self) -> str:
+        return ids_sha256(self.assignment["sample_id"])
+
+    @property
+    def assignment_sha256(self) -> str:
+        return assignment_sha256(self.assignment)
+
+    def side_frame(self, side: str) -> pd.DataFrame:
+        return self.assignment[self.assignment["side"] == side]
+
+    def summary(self) -> str:
+        c = self.config
+        how = f"test participants {','.join(c.test_participants)}" if c.test_participants else \
+            f"test fraction {c.effective_test_fraction:g}, seed {c.seed}"
+        cv = f", {len(self.stats.get('folds', {}))} folds" if c.cross_validation else ""
+        lines = [f"split {self.name}: by {','.join(c.by)} ({self.mode}), {how}"
+                 + (f", val fraction {c.val_fraction:g}" if c.val_fraction else "") + cv
+                 + (f", where {c.where!r}" if c.where else "")]
+        if self.updated:
+            lines.append(f"  updated: {len(self.new_groups)} new groups assigned"
+                         + (f" ({', '.join(self.new_groups[:MAX_LISTED])})" if self.new_groups else "")
+                         + f"; existing samples kept their side; {self.removed} samples no longer in the dataset removed")
+        lines.append(f"  {'side':<6} {'groups':>6} {'samples':>8} {'share':>6} {'S':>7} {'H':>7} {'P':>7}  participants")
+        n_all = max(1, len(self.assignment))
+        for side in SIDES:
+            st = self.stats["sides"].get(side)
+            if not st or not st["samples"]:
+                continue
+            who = ", ".join(st["participants"][:MAX_LISTED]) + (", ..." if len(st["participants"]) > MAX_LISTED else "")
+            lines.append(f"  {side:<6} {st['groups']:>6} {st['samples']:>8} {st['samples'] / n_all:>6.1%} {st['S']:>7} "
+                         f"{st['H']:>7} {st['P']:>7}  {who}")
+            if "environment" in c.by:
+                lines.append(f"  {'':<6} environments: {', '.join(st['environments'])}")
+        for fold, st in self.stats.get("folds", {}).items():
+            lines.append(f"  fold {fold:<2} {st['groups']:>5} groups {st['samples']:>8} samples  {', '.join(st['participants'][:MAX_LISTED])}")
+        if self.subsets:
+            lines.append("  test subsets (--test-tags): " + ", ".join(f"{t} {n}" for t, n in self.subsets.items()))
+        if self.dropped:
+            lines.append("  left out: " + ", ".join(f"{n} {why}" for why, n in self.dropped.items()))
+        b = self.balance["max_pp"]
+        lines.append("  balance, largest gap between a side's mix and the whole's (percentage points): "
+                     + ", ".join(f"{k} {v:.1f}" for k, v in b.items()))
+        for note in self.notes:
+            lines.append(f"  note: {note}")
+        return "\n".join(lines)
+
+
+def ids_sha256(ids: pd.Series | list[str]) -> str:
+    """sha256 of the sorted sample ids, one per line (UTF-8)."""
+    return hashlib.sha256("\n".join(sorted(map(str, ids))).encode()).hexdigest()
+
+
+def assignment_sha256(assignment: pd.DataFrame) -> str:
+    """sha256 over ``sample_id<TAB>side<TAB>fold<TAB>subset`` lines, sorted by sample id."""
+    a = assignment.sort_values("sample_id", kind="stable")
+    cols = [a["sample_id"].astype(str), a["side"].astype(str)]
+    empty = pd.Series([""] * len(a), index=a.index, dtype=object)
+    if "fold" in a:
+        f = pd.to_numeric(a["fold"], errors="coerce")
+        cols.append(pd.Series([str(int(v)) if v == v else "" for v in f.to_numpy(float)], index=a.index, dtype=object))
+    else:
+        cols.append(empty)
+    cols.append(a["subset"].astype(object).where(a["subset"].notna(), "").astype(str) if "subset" in a else empty)
+    lines = cols[0].str.cat(cols[1:], sep="\t")
+    return hashlib.sha256("\n".join(lines.tolist()).encode()).hexdigest()
+
+
+# ---------------------------------------------------------------------------------------------
+# groups and features
+
+
+@dataclass
+class _Groups:
+    code: np.ndarray  # (n,) group index per sample
+    infos: list[GroupInfo]
+    p_code: np.ndarray  # (n,) participant index
+    e_code: np.ndarray
+    participants: np.ndarray  # sorted unique names
+    environments: np.ndarray
+
+
+def _components(sel: pd.DataFrame, by: tuple[str, ...]) -> _Groups:
+    p_code, participants = pd.factorize(sel["participant"].astype(str), sort=True)
+    e_code, environments = pd.factorize(sel["environment"].astype(str), sort=True)
+    s_code, sessions = pd.factorize(sel["session"].astype(str), sort=True)
+    n_p, n_e = len(participants), len(environments)
+    combo = (s_code.astype(np.int64) * n_e + e_code) * n_p + p_code
+    uniq, inv = np.unique(combo, return_inverse=True)
+    cp, ce, cs = uniq % n_p, (uniq // n_p) % n_e, uniq // (n_p * n_e)
+    parent = list(range(len(sessions) + n_p + n_e))
+
+    def find(i: int) -> int:
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    def union(a: int, b: int) -> None:
+        ra, rb = find(a), find(b)
+        if ra != rb:
+            parent[max(ra, rb)] = min(ra, rb)
+
+    n_s = len(sessions)
+    for p, e, s in zip(cp.tolist(), ce.tolist(), cs.tolist()):
+        if "participant" in by:
+            union(s, n_s + p)
+        if "environment" in by:
+            union(s, n_s + n_p + e)
+    roots = np.array([find(int(s)) for s in cs], dtype=np.int64)
+    members: dict[int, tuple[set, set, set]] = {}
+    for r, p, e, s in zip(roots.tolist(), cp.tolist(), ce.tolist(), cs.tolist()):
+        m = members.setdefault(r, (set(), set(), set()))
+        m[0].add(participants[p])
+        m[1].add(environments[e])
+        m[2].add(sessions[s])
+    infos = []
+    for r, (ps, es, ss) in members.items():
+        ps, es, ss = tuple(sorted(ps)), tuple(sorted(es)), tuple(sorted(ss))
+        if "participant" in by:
+            name = "+".join(ps) + ("@" + "+".join(es) if "environment" in by else "")
+        elif "environment" in by:
+            name = "+".join(es)
+        else:
+            name = "+".join(ss)
+        infos.append((name, r, GroupInfo(name, ps, es, ss, 0)))
+    infos.sort(key=lambda t: t[0])
+    index_of_root = {r: i for i, (_, r, _) in enumerate(infos)}
+    combo_group = np.array([index_of_root[r] for r in roots.tolist()], dtype=np.int64)
+    code = combo_group[inv]
+    counts = np.bincount(code, minlength=len(infos))
+    groups = [g for _, _, g in infos]
+    for g, n in zip(groups, counts.tolist()):
+        g.samples = n
+    return _Groups(code, groups, p_code, e_code, np.asarray(participants), np.asarray(environments))
+
+
+@dataclass
+class _SampleFeatures:
+    S: np.ndarray
+    H: np.ndarray
+    P: np.ndarray
+    yes: np.ndarray
+    dist_bin: np.ndarray  # -1 when not P or no distance
+    yaw_bin: np.ndarray
+
+
+def _sample_features(sel: pd.DataFrame) -> _SampleFeatures:
+    n = len(sel)
+    m = sets(sel)
+    S, H, P = (m[k].to_numpy(bool) for k in ("S", "H", "P"))
+    yes = np.zeros(n, bool)
+    if H.any():
+        yes[H] = sel["pointing"].to_numpy(object)[H].astype(bool)
+    d = pd.to_numeric(sel["distance_m"], errors="coerce").to_numpy(float) if "distance_m" in sel else np.full(n, np.nan)
+    y = pd.to_numeric(sel["yaw_deg"], errors="coerce").to_numpy(float) if "yaw_deg" in sel else np.full(n, np.nan)
+    db = np.where(P & np.isfinite(d), np.digitize(d, DISTANCE_BINS_M[1:-1]), -1)
+    yb = np.where(P & np.isfinite(y), np.digitize(y, YAW_BINS_DEG[1:-1]), -1)
+    return _SampleFeatures(S, H, P, yes, db, yb)
+
+
+def _feature_matrix(code: np.ndarray, g: int, f: _SampleFeatures, keep: np.ndarray | None = None) -> np.ndarray:
+    """(G, len(FEATURES)) counts per group."""
+    w = np.ones(len(code)) if keep is None else keep.astype(float)
+    cols = [np.bincount(code, weights=w, minlength=g)]
+    for a in (f.S, f.H, f.P, f.H & f.yes, f.H & ~f.yes):
+        cols.append(np.bincount(code, weights=w * a, minlength=g))
+    for b, nb in ((f.dist_bin, len(DISTANCE_BINS_M) - 1), (f.yaw_bin, len(YAW_BINS_DEG) - 1)):
+        ok = b >= 0
+        m = np.bincount(code[ok] * nb + b[ok], weights=w[ok], minlength=g * nb).reshape(g, nb)
+        cols.extend(m.T)
+    return np.column_stack(cols)
+
+
+def _scale(X: np.ndarray, balance: bool) -> np.ndarray:
+    tot = X.sum(0)
+    w = np.zeros(X.shape[1])
+    for fam, idx in FAMILIES.items():
+        if fam == "samples" or balance:
+            w[idx] = FAMILY_WEIGHTS[fam] / len(idx)
+    out = np.zeros_like(tot, dtype=float)
+    np.divide(w, tot.astype(float) ** 2, out=out, where=tot > 0)
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# the split
+
+
+def _tag_hits(sel: pd.DataFrame, tags: tuple[str, ...]) -> np.ndarray:
+    """(n,) object: comma-joined matching tags, or None."""
+    out = np.full(len(sel), None, dtype=object)
+    if not tags or "tags" not in sel:
+        return out
+    ex = pd.Series(sel["tags"].to_numpy(object), index=np.arange(len(sel))).explode()
+    hit = ex[ex.isin(tags)]
+    if len(hit):
+        joined = hit.groupby(level=0).agg(lambda x: ",".join(sorted(set(map(str, x)))))
+        out[joined.index.to_numpy()] = joined.to_numpy()
+    return out
+
+
+def _prior_codes(sel_ids: np.ndarray, prior: pd.DataFrame | None, col: str, labels: list) -> np.ndarray:
+    """(n,) index into ``labels`` of each sample's prior value, -1 where it had none."""
+    out = np.full(len(sel_ids), -1, np.int64)
+    if prior is None or col not in prior:
+        return out
+    pos = pd.Index(prior["sample_id"].astype(str)).get_indexer(sel_ids)
+    have = pos >= 0
+    vals = prior[col].to_numpy(object)[pos[have]]
+    lut = {v: i for i, v in enumerate(labels)}
+    out[have] = [lut.get(v if not isinstance(v, float) or not math.isnan(v) else None, -1) if v is not None else -1 for v in vals]
+    return out
+
+
+def _fixed_from_prior(code: np.ndarray, g: int, prior_side: np.ndarray, groups: list[GroupInfo], what: str) -> np.ndarray:
+    fixed = np.full(g, -1, np.int64)
+    have = prior_side >= 0
+    if not have.any():
+        return fixed
+    pairs = np.unique(np.column_stack([code[have], prior_side[have]]), axis=0)
+    gs, counts = np.unique(pairs[:, 0], return_counts=True)
+    bad = gs[counts > 1]
+    if len(bad):
+        names = ", ".join(groups[i].name for i in bad[:MAX_LISTED])
+        raise SplitError(f"new data joins groups that the existing split put on different {what}s ({names}); "
+                         "pass --rebuild to reshuffle the split, or use another --name")
+    fixed[pairs[:, 0]] = pairs[:, 1]
+    return fixed
+
+
+def _targets(cfg: SplitConfig, g: int, n_test_forced: int, explicit: bool) -> np.ndarray:
+    ft, fv = cfg.effective_test_fraction, cfg.val_fraction
+    n_test = n_test_forced if explicit else max(_round(ft * g), 1 if ft > 0 else 0, n_test_forced)
+    n_val = max(_round(fv * g), 1 if fv > 0 else 0)
+    return np.array([g - n_test - n_val, n_val, n_test], np.int64)
+
+
+def _need_message(cfg: SplitConfig, g: int, what: str) -> str:
+    need = 1 + (1 if cfg.val_fraction else 0) + (1 if cfg.effective_test_fraction or cfg.test_participants or cfg.test_tags else 0)
+    return f"{g} {what} cannot make {need} disjoint sides (train{', val' if cfg.val_fraction else ''}, test)"
+
+
+def build_split(samples: pd.DataFrame, config: SplitConfig | None = None, *, name: str = "split",
+                prior: pd.DataFrame | None = None) -> SplitResult:
+    """Split ``samples`` (a samples.parquet table) so that no ``config.by`` group is on two sides.
+
+    ``prior``: an existing assignment (``sample_id``, ``side``, ``fold``): groups holding any of
+    its samples keep their side (and fold); only new groups are assigned. Raises SplitError when the
+    data cannot satisfy the request, saying what it would take.
+    """
+    cfg = config or SplitConfig()
+    missing = [c for c in REQUIRED if c not in samples]
+    if missing:
+        raise SplitError(f"samples table has no column {missing[0]!r}")
+    sel = select(samples, cfg.where).reset_index(drop=True)
+    if sel.empty:
+        raise SplitError(f"no samples to split (--where {cfg.where!r} matches none)" if cfg.where else "no samples to split")
+    if sel["sample_id"].duplicated().any():
+        raise SplitError(f"duplicate sample_id {sel.loc[sel['sample_id'].duplicated(), 'sample_id'].iloc[0]!r}; run pointdata validate")
+    ids = sel["sample_id"].astype(str).to_numpy(object)
+    feats = _sample_features(sel)
+    tag_hit = _tag_hits(sel, cfg.test_tags)
+    prior_side = _prior_codes(ids, prior, "side", list(SIDES))
+    notes: list[str] = []
+
+    known = set(sel["participant"].astype(str).unique().tolist())
+    unknown = [p for p in cfg.test_participants if p not in known]
+    if unknown:
+        raise SplitError(f"--test-participants: {', '.join(unknown)} not in the samples "
+                         f"(participants: {', '.join(sorted(known)[:20])}{', ...' if len(known) > 20 else ''})")
+    if cfg.test_tags and not any(v is not None for v in tag_hit):
+        raise SplitError(f"--test-tags: no sample carries {', '.join(cfg.test_tags)}")
+
+    strict = _components(sel, cfg.by)
+    mode, keep, env_sides = "strict", np.ones(len(sel), bool), {}
+    try:
+        grp, side_of_group = strict, _assign_sides(sel, strict, feats, tag_hit, prior_side, cfg, notes)
+    except _Infeasible as inf:
+        if "environment" not in cfg.by or "participant" not in cfg.by or cfg.cross_validation:
+            raise SplitError(inf.message) from None
+        by_p = tuple(k for k in cfg.by if k != "environment")
+        grp = _components(sel, by_p)
+        side_of_group = _assign_sides(sel, grp, feats, tag_hit, prior_side, cfg, notes)
+        keep, env_sides = _environment_sides(sel, grp, side_of_group, prior_side)
+        if not cfg.drop_crossing:
+            n_drop = int((~keep).sum())
+            raise SplitError(
+                f"cannot keep both participants and environments disjoint: {inf.message}. "
+                f"It would take leaving out {n_drop} of {len(sel)} samples ({n_drop / len(sel):.0%}): those of test "
+                f"participants in training environments and vice versa (environments would go "
+                + "; ".join(f"{s}: {','.join(e for e, v in env_sides.items() if v == s)}" for s in SIDES
+                            if any(v == s for v in env_sides.values()))
+                + "). Pass --drop-crossing to do that, record test participants in environments of their own, "
+                "or split --by participant") from None
+        mode = "drop-crossing"
+        if not keep.any():
+            raise SplitError("--drop-crossing leaves no samples")
+        notes.append(f"{int((~keep).sum())} samples left out so that environments are disjoint too")
+
+    side_code = side_of_group[grp.code]
+    # folds over the non-test groups
+    fold_code = np.full(len(sel), -1, np.int64)
+    if cfg.cross_validation:
+        fold_of_group = _assign_folds(sel, grp, feats, side_of_group, ids, prior, cfg)
+        fold_code = fold_of_group[grp.code]
+        for i, gi in enumerate(grp.infos):
+            gi.fold = int(fold_of_group[i]) if fold_of_group[i] >= 0 else None
+    for i, gi in enumerate(grp.infos):
+        gi.side = SIDES[side_of_group[i]]
+    new_groups = []
+    if prior is not None:
+        had = np.zeros(len(grp.infos), bool)
+        had[np.unique(grp.code[prior_side >= 0])] = True
+        for i, gi in enumerate(grp.infos):
+            gi.new = not had[i]
+        new_groups = [gi.name for gi in grp.infos if gi.new]
+
+    assignment = pd.DataFrame({"sample_id": ids[keep], "side": np.array(SIDES, dtype=object)[side_code[keep]]})
+    if cfg.cross_validation:
+        assignment["fold"] = pd.array(np.where(fold_code[keep] >= 0, fold_code[keep], 0), dtype="Int32")
+        assignment.loc[fold_code[keep] < 0, "fold"] = pd.NA
+    if cfg.test_tags:
+        sub = np.where(side_code == 2, tag_hit, None)
+        assignment["subset"] = pd.Series(sub[keep], dtype=object)
+    order = np.argsort(assignment["sample_id"].to_numpy(dtype=str), kind="stable")
+    assignment = assignment.iloc[order].reset_index(drop=True)
+
+    stats = _stats(sel, grp, feats, keep, side_code, fold_code, cfg)
+    balance = _balance(feats, keep, side_code, cfg)
+    dropped = {"left out by --drop-crossing": int((~keep).sum())} if mode == "drop-crossing" else {}
+    subsets: dict[str, int] = {}
+    if cfg.test_tags:
+        for t in cfg.test_tags:
+            n = sum(1 for v in assignment["subset"].dropna() if t in v.split(","))
+            subsets[t] = n
+    removed = 0
+    if prior is not None:
+        removed = int((~pd.Index(prior["sample_id"].astype(str)).isin(ids)).sum())
+    groups_used = [gi for gi in grp.infos if gi.samples]
+    return SplitResult(name, cfg, assignment, groups_used, stats, balance, mode, env_sides, dropped, subsets,
+                       new_groups, removed, prior is not None, notes)
+
+
+class _Infeasible(Exception):
+    def __init__(self, message: str):
+        super().__init__(message)
+        self.message = message
+
+
+def _assign_sides(sel, grp: _Groups, feats, tag_hit, prior_side, cfg: SplitConfig, notes: list[str]) -> np.ndarray:
+    g = len(grp.infos)
+    X = _feature_matrix(grp.code, g, feats)
+    fixed = _fixed_from_prior(grp.code, g, prior_side, grp.infos, "side")
+    explicit = bool(cfg.test_participants)
+    forced_test = np.zeros(g, bool)
+    if explicit:
+        tp = set(cfg.test_participants)
+        for i, gi in enumerate(grp.infos):
+            inside = [p for p in gi.participants if p in tp]
+            if inside and len(inside) < len(gi.participants):
+                others = [p for p in gi.participants if p not in tp]
+                link = "environments " + ", ".join(gi.environments) if "environment" in cfg.by else "shared sessions"
+                raise _Infeasible(f"test participants {', '.join(inside)} share {link} with {', '.join(others[:MAX_LISTED])}")
+            forced_test[i] = bool(inside)
+    tagged = np.zeros(g, bool)
+    if cfg.test_tags:
+        hit = np.array([v is not None for v in tag_hit])
+        tagged[np.unique(grp.code[hit])] = True
+        if explicit and (tagged & ~forced_test).any():
+            extra = [grp.infos[i].name for i in np.flatnonzero(tagged & ~forced_test)]
+            raise SplitError(f"--test-tags {','.join(cfg.test_tags)} occur in groups outside --test-participants: "
+                             f"{', '.join(extra[:MAX_LISTED])}; name them too, or drop those tags")
+        if tagged.any() and not explicit:
+            notes.append(f"groups sent to test by --test-tags: {', '.join(grp.infos[i].name for i in np.flatnonzero(tagged)[:MAX_LISTED])}")
+    forced = forced_test | tagged
+    clash = forced & (fixed >= 0) & (fixed != 2)
+    if clash.any():
+        raise SplitError(f"the existing split has {grp.infos[int(np.flatnonzero(clash)[0])].name} outside test; pass --rebuild")
+    fixed = np.where(forced, 2, fixed)
+    counts = _targets(cfg, g, int(forced.sum()), explicit)
+    what = "groups" if "environment" in cfg.by else "participants" if "participant" in cfg.by else "sessions"
+    if counts[0] < 1 or (cfg.val_fraction and counts[1] < 1):
+        if tagged.all():
+            raise SplitError(f"--test-tags {','.join(cfg.test_tags)} occur in every group ({g}); nothing is left for "
+                             "training. Tag whole sessions of a few participants instead")
+        raise _Infeasible(_need_message(cfg, g, what) + (
+            f": {'+'.join(grp.infos[0].participants)} and environments {', '.join(grp.infos[0].environments)} are linked"
+            if g == 1 and "environment" in cfg.by else ""))
+    if explicit or not cfg.effective_test_fraction:
+        test_share = X[forced, 0].sum() / X[:, 0].sum()
+    else:
+        test_share = cfg.effective_test_fraction
+    frac = np.array([1.0 - test_share - cfg.val_fraction, cfg.val_fraction, test_share])
+    if frac[0] <= 0:
+        raise SplitError(f"the test side already holds {test_share:.0%} of the samples; nothing left for train/val")
+    names = [gi.name for gi in grp.infos]
+    side = _assign.assign(X, _scale(X, cfg.balance), frac, counts, fixed, _assign.seeded_order(names, cfg.seed))
+    for s, label in ((0, "train"), (2, "test")):
+        if counts[s] and not (side == s).any():
+            raise _Infeasible(_need_message(cfg, g, what))
+    return side
+
+
+def _assign_folds(sel, grp: _Groups, feats, side_of_group, ids, prior, cfg: SplitConfig) -> np.ndarray:
+    g = len(grp.infos)
+    out = np.full(g, -1, np.int64)
+    cand = np.flatnonzero(side_of_group == 0)
+    names = [grp.infos[i].name for i in cand]
+    prior_fold = np.full(len(ids), -1, np.int64)
+    if prior is not None and "fold" in prior:
+        pos = pd.Index(prior["sample_id"].astype(str)).get_indexer(ids)
+        f = pd.to_numeric(prior["fold"], errors="coerce").to_numpy(float)
+        have = pos >= 0
+        vals = np.full(len(ids), np.nan)
+        vals[have] = f[pos[have]]
+        prior_fold = np.where(np.isfinite(vals), vals, -1).astype(np.int64)
+    fixed_all = _fixed_from_prior(grp.code, g, prior_fold, grp.infos, "fold")
+    if cfg.leave_one_out:
+        nxt = int(fixed_all.max()) + 1 if (fixed_all >= 0).any() else 0
+        for i in sorted(cand, key=lambda i: grp.infos[i].name):
+            if fixed_all[i] >= 0:
+                out[i] = fixed_all[i]
+            else:
+                out[i], nxt = nxt, nxt + 1
+        if len(cand) < 2:
+            raise SplitError(f"leave-one-out needs at least 2 training groups, have {len(cand)}")
+        return out
+    k = int(cfg.folds or 0)
+    if len(cand) < k:
+        raise SplitError(f"--folds {k} needs at least {k} training groups, have {len(cand)}")
+    X = _feature_matrix(grp.code, g, feats)[cand]
+    counts = np.array([len(cand) // k + (1 if j < len(cand) % k else 0) for j in range(k)])
+    fixed = np.where(fixed_all[cand] < k, fixed_all[cand], -1)
+    fold = _assign.assign(X, _scale(X, cfg.balance), np.full(k, 1.0 / k), counts, fixed,
+                          _assign.seeded_order(names, cfg.seed))
+    out[cand] = fold
+    return out
+
+
+def _environment_sides(sel, grp: _Groups, side_of_group, prior_side) -> tuple[np.ndarray, dict[str, str]]:
+    """--drop-crossing: each environment goes to the side holding most of its samples."""
+    side = side_of_group[grp.code]
+    n_e = len(grp.environments)
+    counts = np.zeros((n_e, 3))
+    np.add.at(counts, (grp.e_code, side), 1.0)
+    prior_counts = np.zeros((n_e, 3))
+    have = prior_side >= 0
+    np.add.at(prior_counts, (grp.e_code[have], prior_side[have]), 1.0)
+    env_side = np.argmax(counts, axis=1)
+    had = prior_counts.sum(1) > 0
+    env_side[had] = np.argmax(prior_counts[had], axis=1)
+    for s in (2, 1, 0):  # every side with participants needs an environment
+        if not (side == s).any() or (env_side == s).any():
+            continue
+        movable = [e for e in range(n_e) if not had[e] and (env_side == env_side[e]).sum() > 1 and counts[e, s] > 0]
+        if not movable:
+            raise SplitError(f"--drop-crossing: no environment can be given to {SIDES[s]} "
+                             f"({n_e} environments); record more environments")
+        e = max(movable, key=lambda e: (counts[e, s], -e))
+        env_side[e] = s
+    keep = env_side[grp.e_code] == side
+    return keep, {str(grp.environments[e]): SIDES[int(env_side[e])] for e in range(n_e)}
+
+
+def _stats(sel, grp: _Groups, f: _SampleFeatures, keep, side_code, fold_code, cfg) -> dict[str, Any]:
+    def block(m: np.ndarray, groups: list[int]) -> dict[str, Any]:
+        parts = sorted({p for i in groups for p in grp.infos[i].participants if True})
+        idx = np.flatnonzero(m)
+        envs = sorted(set(grp.environments[np.unique(grp.e_code[idx])].tolist())) if len(idx) else []
+        return {
+            "samples": int(m.sum()), "S": int((m & f.S).sum()), "H": int((m & f.H).sum()), "P": int((m & f.P).sum()),
+            "pointing_yes": int((m & f.H & f.yes).sum()), "pointing_no": int((m & f.H & ~f.yes).sum()),
+            "groups": len(groups), "participants": sorted(set(grp.participants[np.unique(grp.p_code[idx])].tolist()))
+            if len(idx) else parts, "environments": envs,
+            "sessions": int(len(np.unique(sel["session"].to_numpy(object)[idx].astype(str)))) if len(idx) else 0,
+        }
+
+    out: dict[str, Any] = {"sides": {}}
+    for s, side in enumerate(SIDES):
+        m = keep & (side_code == s)
+        gs = sorted({int(c) for c in np.unique(grp.code[m])})
+        out["sides"][side] = block(m, gs)
+    if cfg.cross_validation:
+        out["folds"] = {}
+        for k in sorted(set(fold_code[fold_code >= 0].tolist())):
+            m = keep & (fold_code == k)
+            out["folds"][str(k)] = block(m, sorted({int(c) for c in np.unique(grp.code[m])}))
+    return out
+
+
+def _dist(counts: np.ndarray) -> np.ndarray:
+    t = counts.sum()
+    return counts / t if t else np.zeros_like(counts, dtype=float)
+
+
+def _balance(f: _SampleFeatures, keep, side_code, cfg) -> dict[str, Any]:
+    """How far each side's mix is from the whole split's, in percentage points."""
+    def mix(m: np.ndarray) -> dict[str, np.ndarray]:
+        nd, ny = len(DISTANCE_BINS_M) - 1, len(YAW_BINS_DEG) - 1
+        n = max(int(m.sum()), 1)
+        return {
+            "sets": np.array([(m & f.S).sum(), (m & f.H).sum(), (m & f.P).sum()]) / n,
+            "pointing": _dist(np.array([(m & f.H & f.yes).sum(), (m & f.H & ~f.yes).sum()])),
+            "distance": _dist(np.bincount(f.dist_bin[m & (f.dist_bin >= 0)], minlength=nd)),
+            "yaw": _dist(np.bincount(f.yaw_bin[m & (f.yaw_bin >= 0)], minlength=ny)),
+        }
+
+    whole = mix(keep)
+    by_side: dict[str, dict[str, float]] = {}
+    worst = {k: 0.0 for k in whole}
+    for s, side in enumerate(SIDES):
+        m = keep & (side_code == s)
+        if not m.any():
+            continue
+        mm = mix(m)
+        by_side[side] = {}
+        for k in whole:
+            if k in ("pointing",) and not (m & f.H).any() or k in ("distance", "yaw") and not (m & f.P).any():
+                gap = 100.0 if whole[k].sum() else 0.0
+            else:
+                gap = float(np.abs(mm[k] - whole[k]).max() * 100) if len(whole[k]) else 0.0
+            by_side[side][k] = round(gap, 3)
+            worst[k] = max(worst[k], gap)
+    return {"max_pp": {k: round(v, 3) for k, v in worst.items()}, "by_side": by_side,
+            "whole": {k: [round(float(x), 5) for x in v] for k, v in whole.items()},
+            "features": {"sets": ["S", "H", "P"], "pointing": ["yes", "no"],
+                         "distance": _bin_labels(DISTANCE_BINS_M, ""), "yaw": _bin_labels(YAW_BINS_DEG, "")}}

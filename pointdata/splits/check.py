@@ -1,0 +1,177 @@
+"""The leakage audit: :func:`check_split` lists every way a split lets test information into training.
+
+Checks, each a :class:`pointdata.dataset.Problem` (empty list: no leak found):
+
+- ``file``: the split files are unreadable, have bad sides or duplicate ids, or the parquet no
+  longer matches the hashes its JSON recorded (edited after it was written);
+- ``missing``: samples the split names that are not in the dataset any more;
+- ``leak``: a participant, a session or (split ``--by environment``) an environment on two sides,
+  or, for cross-validation, in two folds; the offending groups are listed;
+- ``near-duplicate``: frames of one session on two sides within ``near_frames`` frames;
+- ``phash`` (``images=True``, reads every stored image): image pairs on two sides whose 64-bit
+  dHash differ in at most ``max_distance`` bits.
+"""
+
+from __future__ import annotations
+
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pandas as pd
+
+from ..dataset.reader import read_samples
+from ..dataset.validate import Problem
+from .build import assignment_sha256, ids_sha256
+from .config import SIDES, SplitError
+from .store import read_split, split_config, split_paths
+
+MAX_LISTED = 8
+NEAR_FRAMES = 30  # one second at 30 fps
+MAX_HASH_DISTANCE = 4  # of 64 bits
+
+
+def dhash(gray: np.ndarray) -> int:
+    """64-bit difference hash of a grayscale image: 9x8 area-resized, bit = pixel brighter than its left neighbour."""
+    small = cv2.resize(gray, (9, 8), interpolation=cv2.INTER_AREA).astype(np.int16)
+    bits = (small[:, 1:] > small[:, :-1]).ravel()
+    return int.from_bytes(np.packbits(bits).tobytes(), "big")
+
+
+def ahash(gray: np.ndarray) -> int:
+    """64-bit average hash: 8x8 area-resized, bit = pixel above the mean."""
+    small = cv2.resize(gray, (8, 8), interpolation=cv2.INTER_AREA).astype(np.float32)
+    return int.from_bytes(np.packbits((small > small.mean()).ravel()).tobytes(), "big")
+
+
+def image_hashes(paths: list[Path], *, workers: int = 4, kind: str = "dhash") -> np.ndarray:
+    """uint64 hash per image (0 and a ``False`` entry in ``ok`` for unreadable files) -> (hashes, ok)."""
+    fn = dhash if kind == "dhash" else ahash
+
+    def one(p: Path) -> tuple[int, bool]:
+        img = cv2.imread(str(p), cv2.IMREAD_REDUCED_GRAYSCALE_2)
+        return (0, False) if img is None else (fn(img), True)
+
+    with ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
+        res = list(pool.map(one, paths))
+    return np.array([h for h, _ in res], dtype=np.uint64), np.array([ok for _, ok in res], dtype=bool)
+
+
+def hamming_pairs(a: np.ndarray, b: np.ndarray, max_distance: int, *, limit: int = 1000) -> list[tuple[int, int, int]]:
+    """(i, j, distance) for hashes ``a[i]``, ``b[j]`` within ``max_distance`` bits (at most ``limit`` pairs)."""
+    out: list[tuple[int, int, int]] = []
+    if not len(a) or not len(b):
+        return out
+    step = max(1, (1 << 22) // len(b))
+    for s in range(0, len(a), step):
+        d = np.bitwise_count(a[s:s + step, None] ^ b[None, :])
+        i, j = np.nonzero(d <= max_distance)
+        out += [(int(x) + s, int(y), int(d[x, y])) for x, y in zip(i, j)]
+        if len(out) >= limit:
+            return out[:limit]
+    return out
+
+
+def _two_sides(df: pd.DataFrame, key: str, by: str, check: str, what: str) -> list[Problem]:
+    counts = df.groupby([key, by], sort=True, observed=True).size()
+    n = counts.groupby(level=0).size()
+    bad = n[n > 1].index.tolist()
+    if not bad:
+        return []
+    items = tuple(f"{g} ({', '.join(f'{s} {int(c)}' for s, c in counts[g].items())})" for g in bad[:MAX_LISTED])
+    return [Problem(check, f"{key} {what}", len(bad), items)]
+
+
+def _near_frames(df: pd.DataFrame, near: int) -> list[Problem]:
+    bad_sessions, pairs = [], 0
+    for sess, g in df.groupby("session", sort=True):
+        if g["side"].nunique() < 2:
+            continue
+        f = g["frame_index"].to_numpy(np.int64)
+        side = g["side"].to_numpy(object)
+        n_here = 0
+        for s in sorted(set(side.tolist())):
+            mine, other = np.sort(f[side == s]), np.sort(f[side != s])
+            lo = np.searchsorted(other, mine - near, side="left")
+            hi = np.searchsorted(other, mine + near, side="right")
+            n_here += int((hi - lo).sum())
+        if n_here:
+            pairs += n_here // 2
+            bad_sessions.append(f"{sess} ({n_here // 2} pairs)")
+    if not bad_sessions:
+        return []
+    return [Problem("near-duplicate", f"frame pairs of one session on two sides within {near} frames ({pairs} pairs) in sessions",
+                    len(bad_sessions), tuple(bad_sessions[:MAX_LISTED]))]
+
+
+def check_split(dataset: str | Path, name: str, *, near_frames: int = NEAR_FRAMES, images: bool = False,
+                max_distance: int = MAX_HASH_DISTANCE, workers: int = 4) -> list[Problem]:
+    """Every leak and inconsistency of split ``name`` (empty list: none). Raises only if there is no such split."""
+    root = Path(dataset)
+    try:
+        table, doc = read_split(root, name)
+    except SplitError as err:
+        if not split_paths(root, name)[1].is_file():
+            raise
+        return [Problem("file", str(err))]
+    problems: list[Problem] = []
+    try:
+        cfg = split_config(doc)
+    except SplitError as err:
+        return [Problem("file", str(err))]
+    bad_side = ~table["side"].isin(SIDES)
+    if bad_side.any():
+        problems.append(Problem("file", f"side not one of {', '.join(SIDES)}", int(bad_side.sum()),
+                                tuple(table.loc[bad_side, "sample_id"].astype(str).head(MAX_LISTED))))
+    dup = table["sample_id"].duplicated(keep=False)
+    if dup.any():
+        problems.append(Problem("file", "sample_id listed more than once", int(dup.sum()),
+                                tuple(table.loc[dup, "sample_id"].astype(str).head(MAX_LISTED))))
+    if doc.get("sample_ids_sha256") != ids_sha256(table["sample_id"]) or doc.get("assignment_sha256") != assignment_sha256(table):
+        problems.append(Problem("file", f"splits/{name}.parquet does not match the hashes in splits/{name}.json "
+                                        "(edited or replaced after it was written)"))
+    samples = read_samples(root)
+    known = pd.Index(samples["sample_id"].astype(str))
+    gone = ~table["sample_id"].astype(str).isin(known)
+    if gone.any():
+        problems.append(Problem("missing", "samples in the split that are not in the dataset", int(gone.sum()),
+                                tuple(table.loc[gone, "sample_id"].astype(str).head(MAX_LISTED))))
+    cols = ["sample_id", "participant", "environment", "session", "frame_index", "image"]
+    df = table[~gone].merge(samples[cols], on="sample_id", how="inner")
+    df = df[df["side"].isin(SIDES)]
+    keys = [k for k in ("participant", "environment") if k in cfg.by] + ["session"]
+    for key in keys:
+        problems += _two_sides(df, key, "side", "leak", "on two sides")
+    if "fold" in df and df["fold"].notna().any():
+        tr = df[df["fold"].notna()]
+        for key in keys:
+            problems += _two_sides(tr, key, "fold", "leak", "in two folds")
+    if near_frames > 0:
+        problems += _near_frames(df, near_frames)
+    if images:
+        problems += _phash(root, df, max_distance, workers)
+    return problems
+
+
+def _phash(root: Path, df: pd.DataFrame, max_distance: int, workers: int) -> list[Problem]:
+    paths = [root / p for p in df["image"].astype(str)]
+    hashes, ok = image_hashes(paths, workers=workers)
+    out: list[Problem] = []
+    if (~ok).any():
+        out.append(Problem("phash", "images missing or unreadable", int((~ok).sum()),
+                           tuple(df.loc[~ok, "sample_id"].astype(str).head(MAX_LISTED))))
+    side = df["side"].to_numpy(object)
+    ids = df["sample_id"].astype(str).to_numpy(object)
+    found: list[str] = []
+    n = 0
+    for i, a in enumerate(SIDES):
+        for b in SIDES[i + 1:]:
+            ia, ib = np.flatnonzero((side == a) & ok), np.flatnonzero((side == b) & ok)
+            pairs = hamming_pairs(hashes[ia], hashes[ib], max_distance)
+            n += len(pairs)
+            found += [f"{ids[ia[x]]} ({a}) ~ {ids[ib[y]]} ({b}), {d} bits" for x, y, d in pairs[:MAX_LISTED]]
+    if n:
+        out.append(Problem("phash", f"image pairs on two sides look alike (dHash within {max_distance} of 64 bits)",
+                           n, tuple(found[:MAX_LISTED])))
+    return out

@@ -1,0 +1,232 @@
+"""Split files in a dataset, and the one-call API: :func:`make_split`, :func:`load_split`.
+
+A split NAME of a dataset is two small files::
+
+    DATASET/splits/NAME.parquet   sample_id, side (train / val / test), [fold (Int32)], [subset (test tags)]
+    DATASET/splits/NAME.json      format, version, name, config (the arguments and seed), mode, the groups
+                                  on each side, counts per side (and fold), balance, sample_ids_sha256,
+                                  assignment_sha256
+
+Both are readable without pointdata (``pandas.read_parquet``, ``json.load``).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from ..dataset.reader import read_samples, sets
+from ..query import select
+from .build import SplitResult, assignment_sha256, build_split, ids_sha256
+from .config import SIDES, SPLIT_FORMAT, SPLIT_VERSION, SPLITS_DIR, SplitConfig, SplitError, check_name
+
+
+def split_paths(dataset: str | Path, name: str) -> tuple[Path, Path]:
+    """(parquet, json) paths of split ``name``."""
+    d = Path(dataset) / SPLITS_DIR
+    check_name(name)
+    return d / f"{name}.parquet", d / f"{name}.json"
+
+
+def list_splits(dataset: str | Path) -> list[str]:
+    d = Path(dataset) / SPLITS_DIR
+    return sorted(p.stem for p in d.glob("*.json")) if d.is_dir() else []
+
+
+def _atomic_write(path: Path, write) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    os.close(fd)
+    try:
+        write(Path(tmp))
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def split_json(result: SplitResult) -> dict[str, Any]:
+    from .. import __version__
+
+    sides = {}
+    for side in SIDES:
+        st = dict(result.stats["sides"][side])
+        st["groups"] = [g.name for g in result.groups if g.side == side]
+        sides[side] = st
+    doc: dict[str, Any] = {
+        "format": SPLIT_FORMAT, "version": SPLIT_VERSION, "name": result.name, "pointdata_version": __version__,
+        "config": result.config.to_dict(), "seed": result.config.seed, "mode": result.mode,
+        "sides": sides,
+    }
+    if result.config.cross_validation:
+        folds = {}
+        for k, st in result.stats["folds"].items():
+            folds[k] = dict(st, groups=[g.name for g in result.groups if g.fold == int(k)])
+        doc["folds"] = folds
+    if result.environment_sides:
+        doc["environment_sides"] = result.environment_sides
+    doc.update({
+        "groups": [g.to_dict() for g in result.groups],
+        "subsets": result.subsets, "dropped": result.dropped, "balance": result.balance,
+        "n_samples": len(result.assignment), "sample_ids_sha256": result.sample_ids_sha256,
+        "assignment_sha256": result.assignment_sha256,
+    })
+    return doc
+
+
+def write_split(dataset: str | Path, result: SplitResult) -> tuple[Path, Path]:
+    """Write ``splits/<name>.parquet`` and ``.json`` atomically (parquet first, then the JSON that vouches for it)."""
+    pq_path, js_path = split_paths(dataset, result.name)
+    a = result.assignment
+    fields = [pa.field("sample_id", pa.string(), nullable=False), pa.field("side", pa.string(), nullable=False)]
+    arrays = [pa.array(a["sample_id"].astype(str).tolist(), pa.string()), pa.array(a["side"].astype(str).tolist(), pa.string())]
+    if "fold" in a:
+        fields.append(pa.field("fold", pa.int32()))
+        arrays.append(pa.array(a["fold"].astype(object).where(a["fold"].notna(), None).tolist(), pa.int32()))
+    if "subset" in a:
+        fields.append(pa.field("subset", pa.string()))
+        arrays.append(pa.array(a["subset"].astype(object).where(a["subset"].notna(), None).tolist(), pa.string()))
+    table = pa.Table.from_arrays(arrays, schema=pa.schema(fields))
+    _atomic_write(pq_path, lambda p: pq.write_table(table, p))
+    text = json.dumps(split_json(result), indent=2) + "\n"
+    _atomic_write(js_path, lambda p: p.write_text(text, encoding="utf-8"))
+    return pq_path, js_path
+
+
+def read_split(dataset: str | Path, name: str) -> tuple[pd.DataFrame, dict[str, Any]]:
+    """(assignment table, JSON document) of split ``name``. Raises SplitError naming the file."""
+    pq_path, js_path = split_paths(dataset, name)
+    if not js_path.is_file():
+        have = list_splits(dataset)
+        raise SplitError(f"no split {name!r}" + (f" (splits: {', '.join(have)})" if have else " (no splits yet)"), path=js_path)
+    try:
+        doc = json.loads(js_path.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
+        raise SplitError(f"not valid JSON: {err}", path=js_path) from err
+    if not isinstance(doc, dict) or doc.get("format") != SPLIT_FORMAT:
+        raise SplitError("not a pointdata split file", path=js_path)
+    if doc.get("version") != SPLIT_VERSION:
+        raise SplitError(f"split version {doc.get('version')!r}; this pointdata reads {SPLIT_VERSION}", path=js_path)
+    if not pq_path.is_file():
+        raise SplitError("split table is missing", path=pq_path)
+    try:
+        table = pd.read_parquet(pq_path)
+    except Exception as err:  # pyarrow raises several types for damaged files
+        raise SplitError(f"cannot read parquet ({type(err).__name__}: {err})", path=pq_path) from err
+    for col in ("sample_id", "side"):
+        if col not in table:
+            raise SplitError(f"column {col!r} is missing", path=pq_path)
+    if "fold" in table:
+        table["fold"] = pd.to_numeric(table["fold"], errors="coerce").astype("Int32")
+    return table, doc
+
+
+def split_config(doc: dict[str, Any]) -> SplitConfig:
+    try:
+        return SplitConfig.from_dict(doc.get("config", {}))
+    except (TypeError, SplitError) as err:
+        raise SplitError(f"bad config in split file: {err}") from err
+
+
+def make_split(dataset: str | Path, name: str, config: SplitConfig | None = None, *, rebuild: bool = False,
+               write: bool = True, check: bool = True, **options: Any) -> SplitResult:
+    """Build (or update) split ``name`` of ``dataset``, write it and check it. Options as SplitConfig fields.
+
+    If the split exists and ``rebuild`` is false, its samples keep their side and fold; only groups
+    new to it are assigned (the arguments must be the same as when it was made). ``rebuild=True``
+    reshuffles from scratch. After writing, :func:`pointdata.splits.check_split` runs and its
+    problems are in ``result.problems`` (always empty for a split pointdata wrote).
+    """
+    check_name(name)
+    cfg = config if config is not None else SplitConfig(**options)
+    if config is not None and options:
+        cfg = SplitConfig.from_dict({**config.to_dict(), **options})
+    samples = read_samples(dataset)
+    prior = None
+    pq_path, js_path = split_paths(dataset, name)
+    if js_path.exists() and not rebuild:
+        prior, doc = read_split(dataset, name)
+        old = split_config(doc)
+        if old != cfg:
+            diff = [k for k in cfg.to_dict() if cfg.to_dict()[k] != old.to_dict()[k]]
+            raise SplitError(f"split {name!r} exists with other arguments ({', '.join(diff)}: was "
+                             + ", ".join(f"{k}={old.to_dict()[k]!r}" for k in diff)
+                             + "); pass --rebuild to replace it, or choose another --name", path=js_path)
+    result = build_split(samples, cfg, name=name, prior=prior)
+    if write:
+        result.paths = write_split(dataset, result)
+        if check:
+            from .check import check_split
+
+            result.problems = check_split(dataset, name)
+    return result
+
+
+@dataclass
+class SplitFrames:
+    """The samples of a split, one pandas DataFrame per side (dataset columns + ``side``, [``fold``, ``subset``]).
+
+    ``subsets``: the --test-tags subsets of ``test`` by tag. ``info``: the split's JSON.
+    For cross-validation, :meth:`fold` gives (train, held-out) frames of fold k.
+    """
+
+    train: pd.DataFrame
+    val: pd.DataFrame
+    test: pd.DataFrame
+    subsets: dict[str, pd.DataFrame] = field(default_factory=dict)
+    info: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def folds(self) -> list[int]:
+        return sorted(int(k) for k in self.info.get("folds", {}))
+
+    def fold(self, k: int) -> tuple[pd.DataFrame, pd.DataFrame]:
+        if "fold" not in self.train:
+            raise SplitError(f"split {self.info.get('name')!r} has no folds")
+        hold = self.train["fold"] == k
+        if not hold.any():
+            raise SplitError(f"split {self.info.get('name')!r} has no fold {k} (folds: {self.folds})")
+        return self.train[~hold], self.train[hold]
+
+    def __iter__(self):
+        return iter((self.train, self.val, self.test))
+
+
+def load_split(dataset: str | Path, name: str, *, set: str | None = None, where: str | None = None) -> SplitFrames:
+    """One call: the train / val / test samples of split ``name``, as pandas DataFrames.
+
+    ``set``: keep only samples of set ``"S"``, ``"H"`` or ``"P"`` (CONVENTIONS.md); ``where``: the
+    shared query syntax. Samples the split names that no longer exist are skipped (``pointdata split
+    check`` reports them).
+    """
+    table, doc = read_split(dataset, name)
+    samples = read_samples(dataset)
+    if set is not None:
+        if set not in ("S", "H", "P"):
+            raise SplitError(f"unknown set {set!r}: use S, H or P")
+        samples = samples[sets(samples)[set]]
+    samples = select(samples, where)
+    cols = [c for c in ("side", "fold", "subset") if c in table]
+    merged = samples.merge(table[["sample_id", *cols]], on="sample_id", how="inner", validate="one_to_one")
+    frames = {s: merged[merged["side"] == s].reset_index(drop=True) for s in SIDES}
+    subsets = {}
+    if "subset" in merged:
+        test = frames["test"]
+        for tag in doc.get("config", {}).get("test_tags", []):
+            m = test["subset"].fillna("").str.split(",").apply(lambda v, t=tag: t in v)
+            subsets[tag] = test[m].reset_index(drop=True)
+    return SplitFrames(frames["train"], frames["val"], frames["test"], subsets, doc)
+
+
+
+
+__all__ = ["SplitFrames", "list_splits", "load_split", "make_split", "read_split", "split_paths", "write_split",
+           "assignment_sha256", "ids_sha256"]
