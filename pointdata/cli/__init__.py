@@ -8,6 +8,7 @@ from . import core
 from . import inspect as inspect_cmd
 from . import labels, stats, tags
 from . import images, masks
+from . import split as split_cmd
 
 app = typer.Typer(
     name="pointdata",
@@ -23,6 +24,7 @@ tags.register(app)
 stats.register(app)
 images.register(app)
 masks.register(app)
+split_cmd.register(app)
 
 
 def main() -> None:
