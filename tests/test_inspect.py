@@ -357,3 +357,73 @@ def test_viewer_commands_bind_localhost(tmp_path):
         viewer_command(tmp_path / "x.rrd", "publish")  # type: ignore[arg-type]
     with pytest.raises(PointdataError, match=".rrd"):
         save_rrd(tmp_path, tmp_path / "x.txt")
+
+
+class _VideoRecording:
+    """An MCAP session whose frames come from an H.264 MP4 (as the video-based sources yield them)."""
+
+    def __init__(self, inner, mp4: Path):
+        self.inner, self.mp4, self.path = inner, mp4, inner.path
+
+    def pose_track(self, body):
+        return self.inner.pose_track(body)
+
+    def frame_count(self):
+        return self.inner.frame_count()
+
+    def frames(self):
+        import dataclasses
+
+        for f in self.inner.frames():
+            img = f.decode()
+            yield dataclasses.replace(f, encoding="bgr8", data=img.data, width=img.shape[1], height=img.shape[0],
+                                      step=img.shape[1] * 3, origin=str(self.mp4))
+
+
+def test_video_source_as_asset_video(tmp_path, monkeypatch):
+    av = pytest.importorskip("av", reason="PyAV writes the H.264 test video (pip install av)")
+    from tests.factories import make_session
+
+    sdir = make_session(tmp_path, "v", seconds=0.5)
+    session = load_session(sdir)
+    inner = open_recording(session)
+    mp4 = tmp_path / "v.mp4"
+    with av.open(str(mp4), "w") as c:
+        st = c.add_stream("libx264", rate=30)
+        st.width, st.height, st.pix_fmt = session.camera.width, session.camera.height, "yuv420p"
+        n = 0
+        for f in inner.frames():
+            for pkt in st.encode(av.VideoFrame.from_ndarray(f.decode(), format="bgr24")):
+                c.mux(pkt)
+            n += 1
+        for pkt in st.encode():
+            c.mux(pkt)
+    monkeypatch.setattr("pointdata.inspect.recording.open_recording", lambda s: _VideoRecording(open_recording(s), mp4))
+    res = inspect_session(sdir, out=tmp_path / "v.rrd", selection=FrameSelection(every=2))
+    rrd = Rrd(res.rrd)
+    asset = rrd.static("/world/camera/image")
+    assert bytes(asset["AssetVideo:blob"][0]) == mp4.read_bytes()  # the file once, not a JPEG per frame
+    refs = rrd.temporal("/world/camera/image")
+    assert [r["frame"] for r in refs] == list(range(0, n, 2))
+    assert [r["VideoFrameReference:timestamp"][0] for r in refs] == [round(i * 1e9 / 30) for i in range(0, n, 2)]
+    assert "EncodedImage:blob" not in refs[0]
+    # --no-video: JPEG frames instead
+    res = inspect_session(sdir, out=tmp_path / "j.rrd", video=False, selection=FrameSelection(max_frames=3))
+    rows = Rrd(res.rrd).temporal("/world/camera/image")
+    assert len(rows) == 3 and rows[0]["EncodedImage:media_type"] == ["image/jpeg"]
+
+
+def test_unplayable_video_falls_back_to_jpeg(tmp_path, monkeypatch):
+    from tests.factories import make_session
+
+    sdir = make_session(tmp_path, "w", seconds=0.2)
+    mp4 = tmp_path / "w.mp4"  # MPEG-4 Part 2: OpenCV writes it, Rerun cannot play it
+    writer = cv2.VideoWriter(str(mp4), cv2.VideoWriter_fourcc(*"mp4v"), 30, (64, 48))
+    for i in range(3):
+        writer.write(np.full((48, 64, 3), 40 * i, np.uint8))
+    writer.release()
+    monkeypatch.setattr("pointdata.inspect.recording.open_recording", lambda s: _VideoRecording(open_recording(s), mp4))
+    res = inspect_session(sdir, out=tmp_path / "w.rrd")
+    assert any("cannot play" in n for n in res.notes) and "cannot play" in res.message()
+    rows = Rrd(res.rrd).temporal("/world/camera/image")
+    assert rows and rows[0]["EncodedImage:media_type"] == ["image/jpeg"]

@@ -25,6 +25,7 @@ def register(app: typer.Typer) -> None:
         max_frames: Annotated[Optional[int], typer.Option(help="Log at most this many frames.")] = None,
         floor_height: Annotated[Optional[float], typer.Option(help="Camera height above the floor, m: show the floor target g.")] = None,
         world_up: Annotated[str, typer.Option(help="Raw recordings: the MoCap world's up axis, y (Motive) or z.")] = "y",
+        no_video: Annotated[bool, typer.Option("--no-video", help="Raw recordings from an MP4: log JPEG frames, not the video.")] = False,
         web_port: Annotated[int, typer.Option(help="--serve: HTTP port of the web viewer.")] = 9090,
         grpc_port: Annotated[int, typer.Option(help="--spawn/--serve: gRPC port of the viewer.")] = 9876,
     ):
@@ -46,7 +47,7 @@ def register(app: typer.Typer) -> None:
         else:
             if session is not None or where is not None:
                 fail(f"--session/--where apply to datasets; {path} is not one (no pointdata.json)")
-            kwargs.update(world_up=world_up)
+            kwargs.update(world_up=world_up, video=not no_video)
         res = inspect_path(path, **kwargs)
         typer.echo(res.message())
         if spawn or serve:

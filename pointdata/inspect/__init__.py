@@ -144,19 +144,21 @@ def inspect_dataset(dataset: str | Path, *, session: str | None = None, where: s
 
 def inspect_session(session_dir: str | Path, *, out: str | Path | None = None,
                     recording: rr.RecordingStream | None = None, selection: FrameSelection | None = None,
-                    floor_height_m: float | None = None, world_up: str = "y") -> InspectResult:
+                    floor_height_m: float | None = None, world_up: str = "y", video: bool = True) -> InspectResult:
     """Log a raw session folder (before ingest): labelled with its constants, MoCap bodies in the world.
 
-    ``world_up``: the MoCap world's up axis, "y" (Motive's default) or "z".
+    ``world_up``: the MoCap world's up axis, "y" (Motive's default) or "z". ``video``: frames from an
+    MP4 Rerun can play are logged as one AssetVideo + a VideoFrameReference per frame (False: JPEG).
     """
     selection = selection or FrameSelection()
     path = _check_out(out, recording)
     t0 = time.perf_counter()
     rec = _stream(recording, path, str(session_dir))
     scene, sess = log_recording_session(rec, session_dir, selection=selection, floor_height_m=floor_height_m,
-                                        world_up=world_up)
+                                        world_up=world_up, video=video)
     _close(rec, scene, recording is None)
-    return InspectResult(path, [sess.name], {sess.name: scene.frames}, time.perf_counter() - t0, scene.image_bytes)
+    return InspectResult(path, [sess.name], {sess.name: scene.frames}, time.perf_counter() - t0, scene.image_bytes,
+                         notes=scene.notes)
 
 
 def inspect_path(path: str | Path, **kwargs) -> InspectResult:

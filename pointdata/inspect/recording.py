@@ -21,10 +21,12 @@ from ..session import Session, load_session
 from ..sources import Frame, PoseTrack, open_recording
 from ..sync import interpolate
 from .dataset import session_properties
-from .scene import FRAME, MOCAP, MOCAP_TIME, TIME, FrameBatch, Intrinsics, Scene, media_type
+from .scene import FRAME, IMAGE, MOCAP, MOCAP_TIME, TIME, FrameBatch, Intrinsics, Scene, media_type
 from .select import FrameSelection
 
 BATCH = 128
+# containers whose video track Rerun decodes itself (H.264, H.265, AV1, VP9 in MP4); others are logged as JPEG
+ASSET_VIDEO_SUFFIXES = (".mp4",)
 WORLD_UP = {"y": "y_up", "z": "z_up"}
 JPEG_QUALITY = 90  # raw (uncompressed) frames are JPEG-encoded for logging
 
@@ -39,6 +41,25 @@ def _encoded(frame: Frame) -> tuple[bytes, str]:
     if not ok:
         raise PointdataError("JPEG encoding failed", path=frame.origin or None, item=f"frame {frame.index}")
     return buf.tobytes(), "image/jpeg"
+
+
+def video_asset(origin: str | None) -> tuple[rr.AssetVideo, np.ndarray] | tuple[None, str]:
+    """The video file frames came from as a Rerun AssetVideo and its frame times (presentation, ns).
+
+    Returns (None, reason) when the frames are not from a video Rerun can play (then they are logged
+    as JPEG images).
+    """
+    if not origin:
+        return None, ""
+    path = Path(origin)
+    if path.suffix.lower() not in ASSET_VIDEO_SUFFIXES or not path.is_file():
+        return None, ""
+    try:
+        asset = rr.AssetVideo(path=path)
+        pts = np.asarray(asset.read_frame_timestamps_nanos(), dtype=np.int64)
+    except Exception as err:  # rerun raises RuntimeError for codecs it cannot play
+        return None, f"{path.name}: Rerun cannot play this video ({err}); frames logged as JPEG"
+    return asset, pts
 
 
 def _camera_in_world(session: Session, camera: PoseTrack, exposure_ns: np.ndarray) -> np.ndarray:
@@ -64,16 +85,23 @@ def _camera_in_world(session: Session, camera: PoseTrack, exposure_ns: np.ndarra
 
 
 def _log_batch(scene: Scene, session: Session, camera: PoseTrack, finger: PoseTrack, frames: list[Frame],
-               series: dict[str, list[np.ndarray]]) -> np.ndarray:
+               series: dict[str, list[np.ndarray]], video_pts: np.ndarray | None) -> np.ndarray:
     stamps = np.array([f.t_ns for f in frames], dtype=np.int64)
     fi = np.array([f.index for f in frames], dtype=np.int64)
     lab = label_frames(session, camera, finger, stamps)
-    enc = [_encoded(f) for f in frames]
+    if video_pts is not None:
+        if fi.max() >= len(video_pts):
+            raise PointdataError(f"the video has {len(video_pts)} frames in its index but frame {int(fi.max())} was"
+                                 " decoded; give --no-video", path=frames[0].origin or None)
+        enc = [(b"", "")] * len(frames)
+    else:
+        enc = [_encoded(f) for f in frames]
     scene.log_batch(FrameBatch(
         frame_index=fi, t_ns=stamps, images=[e[0] for e in enc], media_types=[e[1] for e in enc],
         label_ok=lab.label_ok, label_issue=list(lab.label_issue), in_range=lab.in_range,
         p_camera=np.column_stack([lab.x_m, lab.y_m, lab.z_m]), yaw_deg=lab.yaw_deg, pitch_deg=lab.pitch_deg,
         uv=np.column_stack([lab.u_px, lab.v_px]), camera_in_world=_camera_in_world(session, camera, lab.exposure_t_ns),
+        video_pts_ns=None if video_pts is None else video_pts[fi],
     ))
     dist = np.where(lab.label_ok, lab.distance_m, np.nan)
     for col, path in ((lab.yaw_deg, "plot/angles/yaw_deg"), (lab.pitch_deg, "plot/angles/pitch_deg"),
@@ -118,8 +146,13 @@ def _log_bodies(scene: Scene, session: Session, tracks: dict[str, PoseTrack], ex
 
 
 def log_recording_session(rec: rr.RecordingStream, session_dir: str | Path, *, selection: FrameSelection,
-                          floor_height_m: float | None, world_up: str = "y") -> tuple[Scene, Session]:
-    """Log a raw session folder (session.toml + recording) into ``rec``."""
+                          floor_height_m: float | None, world_up: str = "y",
+                          video: bool = True) -> tuple[Scene, Session]:
+    """Log a raw session folder (session.toml + recording) into ``rec``.
+
+    ``video``: when the frames come from an MP4 that Rerun plays, log the file once as an
+    AssetVideo and each frame as a VideoFrameReference (else, and when False: JPEG per frame).
+    """
     if world_up not in WORLD_UP:
         raise PointdataError(f"--world-up must be one of {', '.join(WORLD_UP)}, got {world_up!r}")
     session = load_session(session_dir)
@@ -136,17 +169,26 @@ def log_recording_session(rec: rr.RecordingStream, session_dir: str | Path, *, s
         keep = selection.streaming()
         batch: list[Frame] = []
         series: dict[str, list[np.ndarray]] = {}
+        pts: np.ndarray | None = None
         for pos, frame in enumerate(src.frames()):
+            if pos == 0 and video and frame.encoding != "compressed":
+                asset, got = video_asset(frame.origin)
+                if asset is not None:
+                    rec.log(IMAGE, asset, static=True)
+                    pts = got
+                    scene.image_bytes += Path(frame.origin).stat().st_size
+                elif got:
+                    scene.notes.append(got)
             k = keep(pos, frame.t_ns)
             if k is None:
                 break
             if k:
                 batch.append(frame)
             if len(batch) >= BATCH:
-                _log_batch(scene, session, camera, finger, batch, series)
+                _log_batch(scene, session, camera, finger, batch, series, pts)
                 batch = []
         if batch:
-            _log_batch(scene, session, camera, finger, batch, series)
+            _log_batch(scene, session, camera, finger, batch, series, pts)
         if not series:
             raise PointdataError(f"image topic {session.source.image_topic!r} has no frames", path=session.source_path)
         _log_bodies(scene, session, {"camera_body": camera, "finger_body": finger},

@@ -111,7 +111,8 @@ class FrameBatch:
     ``p_camera``: (N, 3) fingertip in O_c, m. ``uv``: (N, 2) fingertip pixel as stored (NaN: project
     ``p_camera``). ``camera_in_world``: (N, 4, 4) pose of O_c in ``world`` (NaN rows: camera pose
     unknown), or None when ``world`` is O_c itself. ``images``: encoded bytes, ``media_types`` their
-    MIME types. ``masks``: per frame a 0/255 uint8 array or None.
+    MIME types (both empty when ``video_pts_ns`` gives the frames' presentation times in a video
+    asset logged at ``IMAGE``). ``masks``: per frame a 0/255 uint8 array or None.
     """
 
     frame_index: np.ndarray
@@ -127,6 +128,8 @@ class FrameBatch:
     uv: np.ndarray
     camera_in_world: np.ndarray | None = None
     masks: list[np.ndarray | None] | None = None
+    video_pts_ns: np.ndarray | None = None  # (N,) when the images are frames of an AssetVideo at IMAGE
+
 
     def __len__(self) -> int:
         return len(self.frame_index)
@@ -177,6 +180,7 @@ class Scene:
     has: set[str] = field(default_factory=set)  # which optional parts were logged (for the blueprint)
     frames: int = 0
     image_bytes: int = 0
+    notes: list[str] = field(default_factory=list)
 
     # ------------------------------------------------------------------ static
     def setup(self, *, world: str, camera_fixed: bool, session: str, properties: dict[str, dict]) -> None:
@@ -206,8 +210,12 @@ class Scene:
             return
         rec, k = self.rec, self.intrinsics
         idx = time_columns(b.frame_index, b.t_ns)
-        rec.send_columns(IMAGE, indexes=idx, columns=rr.EncodedImage.columns(blob=b.images, media_type=b.media_types))
-        self.image_bytes += sum(len(x) for x in b.images)
+        if b.video_pts_ns is not None:
+            rec.send_columns(IMAGE, indexes=idx, columns=rr.VideoFrameReference.columns_nanos(b.video_pts_ns))
+        else:
+            rec.send_columns(IMAGE, indexes=idx,
+                             columns=rr.EncodedImage.columns(blob=b.images, media_type=b.media_types))
+            self.image_bytes += sum(len(x) for x in b.images)
         ok = np.asarray(b.label_ok, dtype=bool)
         in_range = np.asarray(b.in_range, dtype=bool)
         colors = _colors(ok, in_range)
