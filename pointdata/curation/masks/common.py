@@ -19,6 +19,7 @@ import json
 import os
 import shutil
 import tempfile
+import warnings
 from dataclasses import asdict, dataclass, field
 from pathlib import Path, PurePosixPath
 from typing import Iterable
@@ -97,8 +98,10 @@ def rasterize_polygon(xy: Iterable[float], width: int, height: int) -> np.ndarra
     pts = [float(v) for v in xy]
     if len(pts) == 4:  # pycocotools treats 4 numbers as a box; a 2-vertex polygon has no area
         return np.zeros((height, width), bool)
-    rle = mask_utils.frPyObjects([pts], height, width)
-    return mask_utils.decode(rle)[:, :, 0].astype(bool)
+    with warnings.catch_warnings():  # pycocotools 2.0.x warns about numpy 2's copy keyword
+        warnings.simplefilter("ignore", DeprecationWarning)
+        rle = mask_utils.frPyObjects([pts], height, width)
+        return mask_utils.decode(rle)[:, :, 0].astype(bool)
 
 
 def polygon_problem(xy: list[float], width: int, height: int) -> str | None:
