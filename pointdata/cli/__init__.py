@@ -9,6 +9,7 @@ from . import inspect as inspect_cmd
 from . import labels, stats, tags
 from . import images, masks
 from . import split as split_cmd
+from . import calibrate
 
 app = typer.Typer(
     name="pointdata",
@@ -25,6 +26,7 @@ stats.register(app)
 images.register(app)
 masks.register(app)
 split_cmd.register(app)
+calibrate.register(app)
 
 
 def main() -> None:

@@ -1,0 +1,140 @@
+"""Where calibration images come from: image folders and files, videos, recordings, session folders.
+
+Every reader yields ``(name, image)`` pairs: ``name`` says where the frame came from (file name,
+``video.mp4#120``, ``recording.mcap#17``) and is what reports and errors show; images are BGR or
+grayscale uint8 as OpenCV decodes them.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Iterator
+
+import cv2
+import numpy as np
+
+from .errors import CalibrationError
+
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp", ".pgm", ".ppm")
+VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv", ".webm", ".m4v", ".mpg", ".mpeg")
+MCAP_IMAGE_TYPES = ("sensor_msgs/msg/CompressedImage", "sensor_msgs/msg/Image")
+
+
+def iter_images(paths: list[str | Path] | str | Path, *, every: int = 1, image_topic: str | None = None
+                ) -> Iterator[tuple[str, np.ndarray]]:
+    """Yield every ``every``-th image of the given folders / image files / videos / recordings, in order."""
+    if isinstance(paths, (str, Path)):
+        paths = [paths]
+    if every < 1:
+        raise CalibrationError(f"--every must be >= 1, got {every}")
+    k = 0
+    for path in (Path(p) for p in paths):
+        for name, img in _one(path, image_topic):
+            if k % every == 0:
+                yield name, img
+            k += 1
+
+
+def _one(path: Path, image_topic: str | None) -> Iterator[tuple[str, np.ndarray]]:
+    if not path.exists():
+        raise CalibrationError("no such file or folder", path=path)
+    if path.is_dir() and (path / "session.toml").is_file():
+        yield from _session_frames(path)
+    elif path.is_dir():
+        files = sorted(p for p in path.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
+        if not files:
+            raise CalibrationError(f"folder has no images ({', '.join(IMAGE_SUFFIXES)})", path=path)
+        for f in files:
+            yield from _one(f, image_topic)
+    elif path.suffix.lower() in IMAGE_SUFFIXES:
+        img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+        if img is None:
+            raise CalibrationError("image could not be decoded", path=path)
+        if img.dtype != np.uint8:
+            img = cv2.convertScaleAbs(img, alpha=255.0 / max(1, int(img.max())))
+        yield path.name, img
+    elif path.suffix.lower() in VIDEO_SUFFIXES:
+        yield from _video_frames(path)
+    elif path.suffix.lower() == ".mcap":
+        yield from mcap_frames(path, image_topic)
+    else:
+        raise CalibrationError(
+            f"unknown input {path.suffix!r}: give image files or a folder of them, a video "
+            f"({', '.join(VIDEO_SUFFIXES)}), an .mcap recording or a session folder", path=path)
+
+
+def _video_frames(path: Path) -> Iterator[tuple[str, np.ndarray]]:
+    cap = cv2.VideoCapture(str(path))
+    if not cap.isOpened():
+        raise CalibrationError("video could not be opened (is OpenCV built with a decoder for it?)", path=path)
+    try:
+        i = 0
+        while True:
+            ok, img = cap.read()
+            if not ok:
+                break
+            yield f"{path.name}#{i}", img
+            i += 1
+        if i == 0:
+            raise CalibrationError("video has no decodable frames", path=path)
+    finally:
+        cap.release()
+
+
+def find_image_topic(path: Path, image_topic: str | None) -> str:
+    """The image topic to use: the one given, or the recording's only image topic."""
+    from ..sources.mcap import _Mcap
+
+    m = _Mcap(path)
+    try:
+        topics = sorted(t for t, (mtype, _, _) in m.channels.items() if mtype in MCAP_IMAGE_TYPES)
+    finally:
+        m.close()
+    if image_topic is not None:
+        if image_topic not in topics:
+            raise CalibrationError(f"image topic {image_topic!r} not in the recording (image topics: "
+                                   f"{', '.join(topics) or 'none'})", path=path)
+        return image_topic
+    if len(topics) != 1:
+        raise CalibrationError(f"recording has {len(topics)} image topics ({', '.join(topics) or 'none'}); "
+                               "name one with --image-topic", path=path)
+    return topics[0]
+
+
+def mcap_frames(path: Path, image_topic: str | None) -> Iterator[tuple[str, np.ndarray]]:
+    for frame in mcap_frame_records(path, image_topic):
+        yield f"{path.name}#{frame.index}", frame.decode()
+
+
+def mcap_frame_records(path: Path, image_topic: str | None):
+    """:class:`pointdata.sources.Frame` records of an MCAP file's image topic (not decoded)."""
+    from ..sources.base import Frame
+    from ..sources.mcap import _Mcap, _stamp_ns
+
+    topic = find_image_topic(path, image_topic)
+    m = _Mcap(path)
+    try:
+        raw = m.channels[topic][0] == "sensor_msgs/msg/Image"
+        origin = f"{path} {topic}"
+        for i, (_, msg) in enumerate(m.iter_decoded(topic)):
+            if raw:
+                yield Frame(i, _stamp_ns(msg.header), msg.encoding, msg.data, msg.width, msg.height, msg.step,
+                            origin=origin)
+            else:
+                yield Frame(i, _stamp_ns(msg.header), "compressed", msg.data, fmt=msg.format, origin=origin)
+    finally:
+        m.close()
+
+
+def _session_frames(folder: Path) -> Iterator[tuple[str, np.ndarray]]:
+    from ..session import load_session
+    from ..sources import open_recording
+
+    rec = open_recording(load_session(folder))
+    try:
+        for frame in rec.frames():
+            yield f"{Path(rec.path).name}#{frame.index}", frame.decode()
+    finally:
+        close = getattr(rec, "close", None)
+        if close:
+            close()
