@@ -215,8 +215,12 @@ def plot_stats(samples: pd.DataFrame, path: str | Path, *, stats: Stats | None =
             for x in rng:
                 ax.axvline(x, color="#55a868", linewidth=1.2)
             c = cov[col]
+            for k, (a, b) in enumerate(c.gaps):  # bins of the range the data leaves (nearly) empty
+                ax.axvspan(a, b, color="#c44e52", alpha=0.12, hatch="//", linewidth=0,
+                           label="gap in the range" if k == 0 else None)
             frac = f"{c.fraction:.1%}" if c.n else "-"
-            ax.set_title(f"{col}: {frac} of {c.n} inside")
+            nbins = int(round((c.high - c.low) / (DISTANCE_BIN_M if col == "distance_m" else YAW_BIN_DEG)))
+            ax.set_title(f"{col}: {frac} of {c.n} inside; {len(c.gaps)} of {nbins} bins of the range empty", fontsize=10)
             ax.legend(loc="upper right", fontsize=8)
         else:
             ax.set_title(f"{col}: n = {stats.label_summary[col]['n']}")
