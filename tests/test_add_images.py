@@ -110,3 +110,22 @@ def test_cli_add_images(tmp_path):
     assert r.exit_code == 1 and "error:" in r.output and "nope" in r.output
     r = CliRunner().invoke(app, ["validate", str(tmp_path / "ds")])
     assert r.exit_code == 0, r.output
+
+
+def test_removed_image_id_never_reused(tmp_path):
+    src = make_images(tmp_path / "coll", names=("a.jpg", "b.jpg", "c.jpg"))
+    ds = tmp_path / "ds"
+    add_images(scan_folder(src, participant="P01", environment="lab"), ds)
+    df = read_samples(ds)
+    df["pointing"] = pd.Series([n == "c.jpg" for n in df["original_name"]], dtype=object)  # c has the largest index
+    from pointdata.dataset.writer import write_samples
+    write_samples(ds / "samples.parquet", df)
+    old_c = df.set_index("original_name").loc["c.jpg", "sample_id"]
+    (src / "c.jpg").unlink()
+    add_images(scan_folder(src, participant="P01", environment="lab"), ds)
+    make_images(src, names=("d.jpg",), seed=5)
+    add_images(scan_folder(src, participant="P01", environment="lab"), ds)
+    after = read_samples(ds).set_index("original_name")
+    assert after.loc["d.jpg", "sample_id"] != old_c  # c's id (and its label) do not pass to d
+    assert pd.isna(after.loc["d.jpg", "pointing"])
+    assert after.loc["a.jpg", "pointing"] == False  # noqa: E712  (kept)

@@ -14,8 +14,8 @@ def register(app: typer.Typer) -> None:
     @app.command("add-images")
     @friendly
     def add_images(
+        dataset: Annotated[Path, typer.Option("--dataset", "-d", help="Dataset folder (created if absent).")],
         folder: Annotated[Optional[Path], typer.Argument(help="Folder of images (searched recursively).")] = None,
-        dataset: Annotated[Path, typer.Option("--dataset", "-d", help="Dataset folder (created if absent).")] = Path("dataset"),
         manifest: Annotated[Optional[Path], typer.Option(help="CSV: path[,participant,environment,tags,session] per image.")] = None,
         participant: Annotated[Optional[str], typer.Option(help="Participant id (manifest cells override it).")] = None,
         environment: Annotated[Optional[str], typer.Option(help="Environment (manifest cells override it).")] = None,

@@ -182,7 +182,9 @@ def add_images(entries: list[ImageEntry], dataset: str | Path, *, size_hw: tuple
         if prev is not None and len(prev):
             for s, n, i in zip(prev["session"], prev["original_name"], prev["frame_index"]):
                 index[(s, n)] = int(i)
-        nxt = {s: max([i for (ss, _), i in index.items() if ss == s], default=-1) + 1 for s in sessions}
+        # never reuse an index: a removed image's id must not pass to a new image
+        nxt = {s: max([i + 1 for (ss, _), i in index.items() if ss == s]
+                      + [int((info.sessions.get(s) or {}).get("next_frame_index", 0))]) for s in sessions}
         for e in entries:
             if (e.session, e.name) not in index:
                 index[(e.session, e.name)] = nxt[e.session]
@@ -231,6 +233,8 @@ def add_images(entries: list[ImageEntry], dataset: str | Path, *, size_hw: tuple
         new["mask_instances"] = pd.array([None] * n, dtype="Int32")
         if old is not None:
             carried = old[old["session"].isin(sessions)].set_index("sample_id")
+            same = new["sample_id"].map(carried["original_name"]) == new["original_name"]
+            carried = carried.loc[carried.index.isin(new.loc[same, "sample_id"])]
             for c in list(KEEP_COLUMNS) + [c for c in old.columns if c not in COLUMNS]:
                 if c in carried:
                     vals = new["sample_id"].map(carried[c])
@@ -252,6 +256,7 @@ def add_images(entries: list[ImageEntry], dataset: str | Path, *, size_hw: tuple
                 "environment": first.environment,
                 "added_at": now_iso(),
                 "frames": len(mine),
+                "next_frame_index": nxt[s],
                 "labelled": 0,
                 "skipped_images": [k for k in report.skipped if k["session"] == s],
             }
