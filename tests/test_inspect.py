@@ -427,3 +427,23 @@ def test_unplayable_video_falls_back_to_jpeg(tmp_path, monkeypatch):
     assert any("cannot play" in n for n in res.notes) and "cannot play" in res.message()
     rows = Rrd(res.rrd).temporal("/world/camera/image")
     assert rows and rows[0]["EncodedImage:media_type"] == ["image/jpeg"]
+
+
+def test_all_sessions_one_rrd_each(ds, tmp_path, monkeypatch):
+    from pointdata.inspect import inspect_all_sessions
+
+    results = inspect_all_sessions(ds, tmp_path / "all", selection=FrameSelection(max_frames=5))
+    assert [r.sessions for r in results] == [["s-a"], ["s-b"]]
+    for r, name in zip(results, ("s-a", "s-b")):
+        assert r.rrd == tmp_path / "all" / f"{name}.rrd"
+        rrd = Rrd(r.rrd)
+        assert rrd.static("/__properties")["RecordingInfo:name"] == [name]
+        assert len(rrd.temporal("/world/camera/image")) == 5
+    started = []
+    monkeypatch.setattr("pointdata.inspect.subprocess.Popen", lambda cmd, **kw: started.append((cmd, kw)) or _Proc())
+    r = CliRunner().invoke(app, ["inspect", str(ds), "--all-sessions", "--where", "participant == 'P02'",
+                                 "--max-frames", "2", "--save", str(tmp_path / "p2"), "--spawn"])
+    assert r.exit_code == 0, r.output
+    ((cmd, kw),) = started
+    assert cmd[-1] == str(tmp_path / "p2" / "s-b.rrd") and "s-a.rrd" not in " ".join(cmd)
+    assert cmd[cmd.index("--bind") + 1] == "127.0.0.1" and kw.get("start_new_session") is True

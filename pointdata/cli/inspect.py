@@ -17,7 +17,8 @@ def register(app: typer.Typer) -> None:
         path: Annotated[Path, typer.Argument(help="A dataset folder, or a session folder (raw recording, before ingest).")],
         session: Annotated[Optional[str], typer.Option("--session", "-s", help="Dataset session to show.")] = None,
         where: Annotated[Optional[str], typer.Option(help="Sample query (see `--where` syntax); its first session is shown.")] = None,
-        save: Annotated[Optional[Path], typer.Option(help="Write the recording to this .rrd file.")] = None,
+        save: Annotated[Optional[Path], typer.Option(help="Write the recording to this .rrd file (a folder with --all-sessions).")] = None,
+        all_sessions: Annotated[bool, typer.Option("--all-sessions", help="Every selected session, one .rrd each (one at a time).")] = False,
         spawn: Annotated[bool, typer.Option("--spawn", help="Open the native Rerun viewer (bound to 127.0.0.1).")] = False,
         serve: Annotated[bool, typer.Option("--serve", help="Serve a web viewer on 127.0.0.1 until Ctrl-C.")] = False,
         every: Annotated[int, typer.Option(help="Log every N-th frame.")] = 1,
@@ -33,15 +34,30 @@ def register(app: typer.Typer) -> None:
 
         Without --save/--spawn/--serve it writes ./<session>.rrd.
         """
-        from ..inspect import FrameSelection, default_rrd, inspect_path, open_viewer
+        from ..inspect import FrameSelection, default_rrd, inspect_all_sessions, inspect_path, open_viewer
 
         if spawn and serve:
             fail("give --spawn or --serve, not both")
         is_dataset = (path / "pointdata.json").is_file()
+        selection = FrameSelection(every=every, rate_hz=rate, max_frames=max_frames)
+        if all_sessions:
+            if not is_dataset or session is not None:
+                fail("--all-sessions applies to a dataset, without --session")
+            folder = save or (default_rrd(path).with_suffix("") if (spawn or serve) else Path(f"{path.resolve().name}-rrd"))
+            results = inspect_all_sessions(path, folder, where=where, selection=selection, floor_height_m=floor_height)
+            for res in results:
+                typer.echo(res.message())
+            files = [res.rrd for res in results]
+            if spawn or serve:
+                if serve:
+                    typer.echo(f"serving the web viewer at http://127.0.0.1:{web_port} (this machine only); Ctrl-C to stop")
+                open_viewer(files, "spawn" if spawn else "serve", web_port=web_port, grpc_port=grpc_port)
+            else:
+                typer.echo(f"open them all with:  rerun {folder}/*.rrd")
+            return
         if save is None:
             save = default_rrd(path, session) if (spawn or serve) else Path(f"{session or path.resolve().name}.rrd")
-        kwargs = dict(out=save, selection=FrameSelection(every=every, rate_hz=rate, max_frames=max_frames),
-                      floor_height_m=floor_height)
+        kwargs = dict(out=save, selection=selection, floor_height_m=floor_height)
         if is_dataset:
             kwargs.update(session=session, where=where)
         else:

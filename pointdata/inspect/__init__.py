@@ -37,6 +37,7 @@ __all__ = [
     "FrameSelection",
     "InspectResult",
     "ViewerMode",
+    "inspect_all_sessions",
     "inspect_dataset",
     "inspect_path",
     "inspect_session",
@@ -83,7 +84,7 @@ class InspectResult:
                          f" rerun --serve-web --bind {BIND} {self.rrd})")
         if self.skipped_sessions:
             lines.append(f"not logged (one session at a time): {', '.join(self.skipped_sessions)};"
-                         " pick one with --session")
+                         " pick one with --session, or give --all-sessions")
         lines += self.notes
         return "\n".join(lines)
 
@@ -142,6 +143,24 @@ def inspect_dataset(dataset: str | Path, *, session: str | None = None, where: s
                          skipped_sessions=sessions[1:])
 
 
+def inspect_all_sessions(dataset: str | Path, out_dir: str | Path, *, where: str | None = None,
+                         selection: FrameSelection | None = None,
+                         floor_height_m: float | None = None) -> list[InspectResult]:
+    """Every session ``where`` selects (all by default), one after the other: ``out_dir/<session>.rrd`` each.
+
+    One file per session (one Rerun recording each; the viewer opens several: ``rerun out_dir/*.rrd``),
+    so memory stays that of one session.
+    """
+    root, info, samples = _load_dataset(dataset)
+    _, sessions = pick_sessions(samples, info, root, session=None, where=where)
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise PointdataError("exists and is not a folder; --all-sessions writes one .rrd per session into a folder",
+                             path=out)
+    return [inspect_dataset(root, session=name, where=where, out=out / f"{name}.rrd", selection=selection,
+                            floor_height_m=floor_height_m) for name in sessions]
+
+
 def inspect_session(session_dir: str | Path, *, out: str | Path | None = None,
                     recording: rr.RecordingStream | None = None, selection: FrameSelection | None = None,
                     floor_height_m: float | None = None, world_up: str = "y", video: bool = True) -> InspectResult:
@@ -187,22 +206,23 @@ def default_rrd(path: str | Path, session: str | None = None) -> Path:
     return Path(tempfile.gettempdir()) / "pointdata-inspect" / f"{stem}.rrd"
 
 
-def viewer_command(rrd: str | Path, mode: ViewerMode, *, web_port: int = WEB_PORT,
+def viewer_command(rrd: str | Path | list[str | Path], mode: ViewerMode, *, web_port: int = WEB_PORT,
                    grpc_port: int = GRPC_PORT) -> list[str]:
-    """The ``rerun`` command line that opens ``rrd``; always bound to 127.0.0.1.
+    """The ``rerun`` command line that opens ``rrd`` (one file or several); always bound to 127.0.0.1.
 
     ``spawn``: the native viewer. ``serve``: a web viewer over HTTP on ``web_port`` (Rerun binds
     0.0.0.0 unless told otherwise, which would publish the data to the network).
     """
     base = [sys.executable, "-m", "rerun", "--bind", BIND]
+    files = [str(p) for p in (rrd if isinstance(rrd, list) else [rrd])]
     if mode == "spawn":
-        return [*base, "--port", str(grpc_port), str(rrd)]
+        return [*base, "--port", str(grpc_port), *files]
     if mode == "serve":
-        return [*base, "--serve-web", "--web-viewer-port", str(web_port), "--port", str(grpc_port), str(rrd)]
+        return [*base, "--serve-web", "--web-viewer-port", str(web_port), "--port", str(grpc_port), *files]
     raise PointdataError(f"unknown viewer mode {mode!r} (spawn or serve)")
 
 
-def open_viewer(rrd: str | Path, mode: ViewerMode, *, web_port: int = WEB_PORT, grpc_port: int = GRPC_PORT,
+def open_viewer(rrd: str | Path | list[str | Path], mode: ViewerMode, *, web_port: int = WEB_PORT, grpc_port: int = GRPC_PORT,
                 wait: bool | None = None) -> subprocess.Popen:
     """Start a Rerun viewer on ``rrd``. ``spawn`` returns at once; ``serve`` waits until Ctrl-C."""
     cmd = viewer_command(rrd, mode, web_port=web_port, grpc_port=grpc_port)
