@@ -72,3 +72,37 @@ def test_export_where_and_cli(ds_masked, tmp_path):
     assert [i["file_name"] for i in json.loads(out.read_text())["images"]] == ["im1.jpg", "im2.jpg"]
     r = CliRunner().invoke(app, ["masks", "export", str(ds_masked), str(out), "--format", "v7"])
     assert r.exit_code == 1 and "error:" in r.output
+
+
+def test_export_with_images_copies_originals(ds_masked, tmp_path):
+    out = tmp_path / "exp" / "annotations.xml"
+    export_masks(ds_masked, out, fmt="cvat-xml", with_images=True)
+    df = read_samples(ds_masked)
+    for name, orig in zip(df["original_name"], df["original_path"]):
+        assert (tmp_path / "exp" / "images" / name).read_bytes() == open(orig, "rb").read()
+
+
+def test_roundtrip_ingested_frames(tmp_path):
+    """MoCap frames (no original file) export under their stored names at source size and come back."""
+    from tests.factories import make_dataset
+
+    ds = make_dataset(tmp_path, {"sess-a": {"participant": "P01", "seconds": 0.2}})
+    df = read_samples(ds)
+    w, h = int(df["source_width"].iloc[0]), int(df["source_height"].iloc[0])
+    f = tmp_path / "pngs"
+    for i, name in enumerate(df["image"].str.removeprefix("images/")):
+        m = np.zeros((h, w), np.uint8)
+        cv2.circle(m, (w // 2, h // 2), 20 + 10 * i, 255, -1)
+        (f / name).parent.mkdir(parents=True, exist_ok=True)
+        cv2.imwrite(str(f / name).replace(".jpg", ".png"), m)
+    assert import_masks(ds, f, fmt="png").imported == len(df)
+    before = {k: cv2.imread(str(ds / v), 0) for k, v in zip(read_samples(ds)["sample_id"], read_samples(ds)["mask"])}
+    export_masks(ds, tmp_path / "out.json", fmt="coco", with_images=True)
+    doc = json.loads((tmp_path / "out.json").read_text())
+    assert doc["images"][0]["file_name"] == "sess-a/000000.jpg" and doc["images"][0]["width"] == w
+    assert cv2.imread(str(tmp_path / "images" / "sess-a" / "000000.jpg")).shape == (h, w, 3)
+    for p in (ds / "masks").rglob("*.png"):
+        p.unlink()
+    assert import_masks(ds, tmp_path / "out.json", fmt="coco").issues == []
+    after = {k: cv2.imread(str(ds / v), 0) for k, v in zip(read_samples(ds)["sample_id"], read_samples(ds)["mask"])}
+    assert all(np.array_equal(before[k], after[k]) for k in before)

@@ -40,8 +40,9 @@ def register(app: typer.Typer) -> None:
         fmt: Annotated[str, typer.Option("--format", "-f", help="coco | cvat-xml")],
         where: Annotated[Optional[str], typer.Option(help="Sample query (pointdata.query), e.g. \"S and environment == 'park-b'\".")] = None,
         label: Annotated[str, typer.Option(help="Label name written for the arm.")] = "arm",
+        with_images: Annotated[bool, typer.Option("--with-images", help="Also write the images (originals where present) to OUT's folder/images/.")] = False,
     ):
         """Export masks at the original image size, for correction in the annotation tool and re-import."""
         from ..curation.masks import export_masks
 
-        typer.echo(export_masks(dataset, out, fmt=fmt, where=where, label=label).summary())
+        typer.echo(export_masks(dataset, out, fmt=fmt, where=where, label=label, with_images=with_images).summary())

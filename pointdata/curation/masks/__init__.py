@@ -117,7 +117,7 @@ class ExportReport:
 
 
 def export_masks(dataset: str | Path, out: str | Path, *, fmt: str, where: str | None = None,
-                 label: str = "arm") -> ExportReport:
+                 label: str = "arm", with_images: bool = False) -> ExportReport:
     """Write the masks of the samples selected by ``where`` (pointdata.query syntax) as ``fmt``.
 
     Masks are resized (pixel-centre nearest) to each sample's original image size and named as
@@ -125,6 +125,10 @@ def export_masks(dataset: str | Path, out: str | Path, *, fmt: str, where: str |
     ``export -> edit in the tool -> import`` round-trips. COCO: one compressed-RLE annotation per
     image; CVAT for images 1.1: one ``<mask>`` per image. Images without arm pixels are listed with
     no annotation, which imports back as an all-zero mask.
+
+    ``with_images``: also write each image under ``<OUT folder>/images/<name>`` for upload to the
+    tool: the original file when ``original_path`` still exists, otherwise (ingested frames, moved
+    originals) the stored image resized to the original size, which is what the mask refers to.
     """
     if fmt not in EXPORT_FORMATS:
         raise MaskError(f"cannot export {fmt!r}: use one of {', '.join(EXPORT_FORMATS)}")
@@ -141,6 +145,8 @@ def export_masks(dataset: str | Path, out: str | Path, *, fmt: str, where: str |
             raise MaskError("mask file missing or unreadable", path=p, item=str(row["sample_id"]))
         w, h = original_size(row)
         items.append((str(names[idx]), resize_nearest(m > 0, w, h)))
+        if with_images:
+            _export_image(root, row, w, h, (out if out.is_dir() else out.parent) / "images" / str(names[idx]))
     if out.is_dir():
         out = out / ("annotations.json" if fmt == "coco" else "annotations.xml")
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -151,3 +157,19 @@ def export_masks(dataset: str | Path, out: str | Path, *, fmt: str, where: str |
         from .cvat import write_cvat_xml
         write_cvat_xml(out, items, label=label)
     return ExportReport(out, fmt, len(items), int((~has).sum()))
+
+
+def _export_image(root: Path, row, width: int, height: int, dst: Path) -> None:
+    import shutil
+
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    orig = row.get("original_path")
+    if isinstance(orig, str) and Path(orig).is_file():
+        shutil.copy2(orig, dst)
+        return
+    img = cv2.imread(str(root / str(row["image"])), cv2.IMREAD_COLOR)
+    if img is None:
+        raise MaskError("stored image missing or unreadable", path=root / str(row["image"]), item=str(row["sample_id"]))
+    img = cv2.resize(img, (width, height), interpolation=cv2.INTER_LINEAR)
+    if not cv2.imwrite(str(dst if dst.suffix.lower() in (".jpg", ".jpeg", ".png") else dst.with_suffix(".jpg")), img):
+        raise MaskError("cannot write image", path=dst)
