@@ -68,16 +68,160 @@ class SyncConfig:
         return np.asarray(stamp_ns, dtype=np.int64) - shift
 
 
+# --------------------------------------------------------------------------- [source] configs
+
+TIME_SOURCES = ("header", "log_time")
+
+
+def _toml_str(v: str) -> str:
+    return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, str):
+        return _toml_str(v)
+    if isinstance(v, (tuple, list)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    return repr(v)
+
+
+def _toml_lines(cfg: Any, keys: tuple[str, ...], defaults: dict[str, Any]) -> str:
+    """``key = value`` lines for ``keys`` of a source config, leaving out optional keys at their default."""
+    out = [f"kind = {_toml_str(cfg.kind)}"]
+    for k in keys:
+        v = getattr(cfg, k)
+        if k in defaults and v == defaults[k]:
+            continue
+        out.append(f"{k} = {_toml_value(v)}")
+    return "\n".join(out) + "\n"
+
+
+_TF_DEFAULTS: dict[str, Any] = {
+    "camera_parent_frame": None, "camera_child_frame": None,
+    "finger_parent_frame": None, "finger_child_frame": None, "time_source": "header",
+}
+_TOPIC_KEYS = ("path", "image_topic", "camera_pose_topic", "finger_pose_topic", *_TF_DEFAULTS)
+
+
 @dataclass(frozen=True)
 class McapSourceConfig:
+    """``kind = "mcap"``: one MCAP file (ROS 2 CDR, or Foxglove schemas in protobuf / JSON).
+
+    A pose topic carries PoseStamped / TransformStamped / foxglove.PoseInFrame messages for one
+    body, or TF (tf2_msgs/msg/TFMessage, foxglove.FrameTransform(s)): then ``<body>_parent_frame``
+    and ``<body>_child_frame`` pick the transform ``child_in_parent`` that is ``body_in_world``.
+    ``time_source``: "header" (the message's own stamp, default) or "log_time" (when the recorder
+    received it).
+    """
+
     path: str
     image_topic: str
     camera_pose_topic: str
     finger_pose_topic: str
     kind: str = "mcap"
+    camera_parent_frame: str | None = None
+    camera_child_frame: str | None = None
+    finger_parent_frame: str | None = None
+    finger_child_frame: str | None = None
+    time_source: str = "header"
+
+    def tf_frames(self, body: str) -> tuple[str | None, str | None]:
+        """(parent, child) frame names configured for ``body`` ("camera" or "finger")."""
+        return getattr(self, f"{body}_parent_frame"), getattr(self, f"{body}_child_frame")
+
+    def to_toml(self) -> str:
+        return _toml_lines(self, _TOPIC_KEYS, _TF_DEFAULTS)
 
 
-SourceConfig = McapSourceConfig
+@dataclass(frozen=True)
+class Rosbag1SourceConfig:
+    """``kind = "rosbag1"``: one ROS 1 .bag file; the same keys and message types as ``mcap``."""
+
+    path: str
+    image_topic: str
+    camera_pose_topic: str
+    finger_pose_topic: str
+    kind: str = "rosbag1"
+    camera_parent_frame: str | None = None
+    camera_child_frame: str | None = None
+    finger_parent_frame: str | None = None
+    finger_child_frame: str | None = None
+    time_source: str = "header"
+
+    def tf_frames(self, body: str) -> tuple[str | None, str | None]:
+        return getattr(self, f"{body}_parent_frame"), getattr(self, f"{body}_child_frame")
+
+    def to_toml(self) -> str:
+        return _toml_lines(self, _TOPIC_KEYS, _TF_DEFAULTS)
+
+
+@dataclass(frozen=True)
+class MotiveSourceConfig:
+    """``kind = "motive"``: an OptiTrack Motive CSV export plus a video file.
+
+    ``camera_body`` / ``finger_body``: rigid body names as in the take. ``frame_times``: optional
+    CSV ``frame_index,t_ns`` (camera clock); without it the video container's timestamps are used.
+    """
+
+    csv: str
+    video: str
+    camera_body: str
+    finger_body: str
+    frame_times: str | None = None
+    kind: str = "motive"
+
+    @property
+    def path(self) -> str:
+        """The MoCap file (what ``Session.source_path`` resolves)."""
+        return self.csv
+
+    @property
+    def image_topic(self) -> str:
+        """Where the images come from, for messages."""
+        return self.video
+
+    def to_toml(self) -> str:
+        return _toml_lines(self, ("csv", "video", "frame_times", "camera_body", "finger_body"), {"frame_times": None})
+
+
+@dataclass(frozen=True)
+class C3dSourceConfig:
+    """``kind = "c3d"``: a C3D file (read with ezc3d) plus a video file.
+
+    Each body comes either from the C3D ROTATION group (``<body>_body = "label"``) or is fitted to a
+    marker cluster (``<body>_markers = [labels]``, least-squares rigid fit). The cluster's body frame
+    is ``<body>_marker_positions_m`` (one [x, y, z] per marker, metres) when given, else the markers'
+    centroid with the world axes, shaped by the first frame where every marker is seen.
+    """
+
+    c3d: str
+    video: str
+    camera_body: str | None = None
+    finger_body: str | None = None
+    camera_markers: tuple[str, ...] = ()
+    finger_markers: tuple[str, ...] = ()
+    camera_marker_positions_m: tuple[tuple[float, float, float], ...] | None = None
+    finger_marker_positions_m: tuple[tuple[float, float, float], ...] | None = None
+    frame_times: str | None = None
+    kind: str = "c3d"
+
+    @property
+    def path(self) -> str:
+        return self.c3d
+
+    @property
+    def image_topic(self) -> str:
+        return self.video
+
+    def to_toml(self) -> str:
+        keys = ("c3d", "video", "frame_times", "camera_body", "camera_markers", "camera_marker_positions_m",
+                "finger_body", "finger_markers", "finger_marker_positions_m")
+        defaults = {"frame_times": None, "camera_body": None, "finger_body": None, "camera_markers": (),
+                    "finger_markers": (), "camera_marker_positions_m": None, "finger_marker_positions_m": None}
+        return _toml_lines(self, keys, defaults)
+
+
+SourceConfig = McapSourceConfig | MotiveSourceConfig | Rosbag1SourceConfig | C3dSourceConfig
 
 
 @dataclass(frozen=True)
@@ -173,16 +317,92 @@ def _unit_quaternion(q: tuple[float, ...], path: Path, item: str) -> tuple[float
     return tuple(float(v) / n for v in q)  # type: ignore[return-value]
 
 
-def _load_source(src: _Table, path: Path) -> SourceConfig:
-    kind = src.get("kind", str)
-    if kind != "mcap":
-        raise SessionError(f"unsupported source kind {kind!r} (supported: 'mcap')", path=path, item="source.kind")
-    cfg = McapSourceConfig(
-        path=src.get("path", str),
-        image_topic=src.get("image_topic", str),
-        camera_pose_topic=src.get("camera_pose_topic", str),
-        finger_pose_topic=src.get("finger_pose_topic", str),
+def _str_list(src: _Table, key: str) -> tuple[str, ...]:
+    value = src.get(key, list, required=False, default=[])
+    if not all(isinstance(v, str) and v for v in value):
+        raise SessionError(f"expected a list of names, got {value!r}", path=src.path, item=src._key(key))
+    return tuple(value)
+
+
+def _points(src: _Table, key: str, n: int) -> tuple[tuple[float, float, float], ...] | None:
+    value = src.get(key, list, required=False, default=None)
+    if value is None:
+        return None
+    ok = len(value) == n and all(
+        isinstance(p, list) and len(p) == 3 and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in p)
+        for p in value
     )
+    if not ok:
+        raise SessionError(f"expected {n} points [x, y, z] (one per marker), got {value!r}", path=src.path,
+                           item=src._key(key))
+    return tuple(tuple(float(v) for v in p) for p in value)  # type: ignore[misc]
+
+
+def _load_topic_source(src: _Table, path: Path, cls: type) -> McapSourceConfig | Rosbag1SourceConfig:
+    kw: dict[str, Any] = {k: src.get(k, str) for k in ("path", "image_topic", "camera_pose_topic", "finger_pose_topic")}
+    for body in ("camera", "finger"):
+        parent = src.get(f"{body}_parent_frame", str, required=False)
+        child = src.get(f"{body}_child_frame", str, required=False)
+        if (parent is None) != (child is None):
+            missing = f"{body}_child_frame" if child is None else f"{body}_parent_frame"
+            raise SessionError(f"give both {body}_parent_frame and {body}_child_frame for a TF pose topic",
+                               path=path, item=src._key(missing))
+        kw[f"{body}_parent_frame"], kw[f"{body}_child_frame"] = parent, child
+    kw["time_source"] = src.get("time_source", str, required=False, default="header")
+    if kw["time_source"] not in TIME_SOURCES:
+        raise SessionError(f"must be one of {', '.join(TIME_SOURCES)}, got {kw['time_source']!r}", path=path,
+                           item=src._key("time_source"))
+    return cls(**kw)
+
+
+def _load_motive(src: _Table, path: Path) -> MotiveSourceConfig:
+    return MotiveSourceConfig(
+        csv=src.get("csv", str),
+        video=src.get("video", str),
+        camera_body=src.get("camera_body", str),
+        finger_body=src.get("finger_body", str),
+        frame_times=src.get("frame_times", str, required=False),
+    )
+
+
+def _load_c3d(src: _Table, path: Path) -> C3dSourceConfig:
+    kw: dict[str, Any] = {"c3d": src.get("c3d", str), "video": src.get("video", str),
+                          "frame_times": src.get("frame_times", str, required=False)}
+    for body in ("camera", "finger"):
+        name = src.get(f"{body}_body", str, required=False)
+        markers = _str_list(src, f"{body}_markers")
+        if (name is None) == (not markers):
+            raise SessionError(
+                f"give either {body}_body (a ROTATION group label) or {body}_markers (marker labels), not "
+                + ("both" if name else "neither"), path=path, item=src._key(f"{body}_body"))
+        if markers and len(markers) < 3:
+            raise SessionError(f"a rigid fit needs at least 3 markers, got {len(markers)}", path=path,
+                               item=src._key(f"{body}_markers"))
+        if len(set(markers)) != len(markers):
+            raise SessionError("marker named twice", path=path, item=src._key(f"{body}_markers"))
+        positions = _points(src, f"{body}_marker_positions_m", len(markers))
+        if positions is not None and not markers:
+            raise SessionError(f"only used with {body}_markers", path=path, item=src._key(f"{body}_marker_positions_m"))
+        kw.update({f"{body}_body": name, f"{body}_markers": markers, f"{body}_marker_positions_m": positions})
+    return C3dSourceConfig(**kw)
+
+
+_SOURCE_LOADERS = {
+    "mcap": lambda src, path: _load_topic_source(src, path, McapSourceConfig),
+    "rosbag1": lambda src, path: _load_topic_source(src, path, Rosbag1SourceConfig),
+    "motive": _load_motive,
+    "c3d": _load_c3d,
+}
+
+
+def _load_source(src: _Table, path: Path) -> SourceConfig:
+    """``[source]``: ``kind`` picks the typed config; each kind's keys are in its dataclass docstring."""
+    kind = src.get("kind", str)
+    loader = _SOURCE_LOADERS.get(kind)
+    if loader is None:
+        supported = ", ".join(repr(k) for k in _SOURCE_LOADERS)
+        raise SessionError(f"unsupported source kind {kind!r} (supported: {supported})", path=path, item="source.kind")
+    cfg = loader(src, path)
     src.finish()
     return cfg
 
@@ -330,9 +550,4 @@ latency_s = {s.latency_s!r}
 max_gap_s = {s.max_gap_s!r}
 
 [source]
-kind = "{src.kind}"
-path = "{src.path}"
-image_topic = "{src.image_topic}"
-camera_pose_topic = "{src.camera_pose_topic}"
-finger_pose_topic = "{src.finger_pose_topic}"
-"""
+{src.to_toml()}"""

@@ -7,7 +7,11 @@ from pathlib import Path
 from ..errors import SourceError
 from ..session import Session
 from .base import Frame, PoseTrack, ProbeReport, Recording, TopicInfo, decode_frame
+from .c3d import C3dRecording, probe_c3d
 from .mcap import McapRecording, probe_mcap
+from .motive import MotiveRecording, probe_motive
+from .rosbag1 import Rosbag1Recording, probe_rosbag1
+from .video import VIDEO_SUFFIXES, probe_video
 
 __all__ = [
     "Frame",
@@ -23,15 +27,16 @@ __all__ = [
 ]
 
 # source kind (session.toml [source] kind) -> reader class
-SOURCES = {"mcap": McapRecording}
+SOURCES = {"mcap": McapRecording, "motive": MotiveRecording, "rosbag1": Rosbag1Recording, "c3d": C3dRecording}
 # file suffix -> probe function
-PROBES = {".mcap": probe_mcap}
+PROBES = {".mcap": probe_mcap, ".csv": probe_motive, ".bag": probe_rosbag1, ".c3d": probe_c3d,
+          **{suffix: probe_video for suffix in VIDEO_SUFFIXES}}
 
 
 def open_recording(session: Session) -> Recording:
     """Open the recording a session points at, with the reader its ``[source] kind`` names."""
     cls = SOURCES[session.source.kind]
-    return cls(session.source_path, session.source)
+    return cls(session.source_path, session.source, directory=session.directory)
 
 
 def probe(path: str | Path) -> ProbeReport:

@@ -28,11 +28,14 @@ class PoseTrack:
     t_ns: np.ndarray
     position_m: np.ndarray
     rotation_xyzw: np.ndarray
+    error_m: np.ndarray | None = None  # (N,) per-sample MoCap error (mean marker error / fit residual), metres
 
     def __post_init__(self) -> None:
         n = len(self.t_ns)
         if self.position_m.shape != (n, 3) or self.rotation_xyzw.shape != (n, 4):
             raise ValueError(f"PoseTrack {self.name}: shapes {self.position_m.shape}, {self.rotation_xyzw.shape} for {n} times")
+        if self.error_m is not None and np.shape(self.error_m) != (n,):
+            raise ValueError(f"PoseTrack {self.name}: error_m shape {np.shape(self.error_m)} for {n} times")
 
     @property
     def valid(self) -> np.ndarray:

@@ -1,26 +1,51 @@
-"""ROS 2 MCAP recordings (CDR-encoded ``ros2msg`` schemas), read with the ``mcap`` library.
+"""MCAP recordings, read with the ``mcap`` library: ROS 2 (CDR) and Foxglove (protobuf, JSON) schemas.
 
-Poses: geometry_msgs/msg/PoseStamped. Images: sensor_msgs/msg/CompressedImage and
-sensor_msgs/msg/Image (rgb8, bgr8, mono8, rgba8, bgra8). Times are the messages' header stamps
-(never the MCAP log_time: a bag's log_time is when the recorder received the message).
+Poses: geometry_msgs/msg/PoseStamped, geometry_msgs/msg/TransformStamped, tf2_msgs/msg/TFMessage,
+foxglove.PoseInFrame, foxglove.FrameTransform(s) (see :mod:`pointdata.sources.tf`). Images:
+sensor_msgs/msg/CompressedImage, sensor_msgs/msg/Image (rgb8, bgr8, mono8, rgba8, bgra8),
+foxglove.CompressedImage, foxglove.RawImage. Times are the messages' own stamps (header.stamp /
+timestamp) unless ``time_source = "log_time"``: a bag's log_time is when the recorder received
+the message, and in simulation header stamps are sim time.
 """
 
 from __future__ import annotations
 
+import json
 from collections import defaultdict
 from pathlib import Path
-from typing import IO, Iterator
+from typing import IO, Any, Callable, Iterable, Iterator
 
 import numpy as np
+from mcap.decoder import DecoderFactory as _McapDecoderFactory
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
 from ..errors import SourceError
-from ..session import QUATERNION_TOLERANCE, McapSourceConfig
+from ..session import QUATERNION_TOLERANCE, McapSourceConfig, Rosbag1SourceConfig
+from . import tf
 from .base import Frame, PoseTrack, ProbeReport, TopicInfo
 
-POSE_TYPES = ("geometry_msgs/msg/PoseStamped",)
-IMAGE_TYPES = ("sensor_msgs/msg/CompressedImage", "sensor_msgs/msg/Image")
+POSE_TYPES = tf.ALL_POSE_TYPES
+IMAGE_TYPES = tf.IMAGE_TYPES
+ENCODINGS = ("cdr", "protobuf", "json")
+
+
+class JsonDecoderFactory(_McapDecoderFactory):
+    """``json`` message encoding (Foxglove's JSON schemas): messages decode to dicts."""
+
+    def decoder_for(self, message_encoding: str, schema) -> Callable[[bytes], Any] | None:
+        if message_encoding != "json":
+            return None
+        return lambda data: json.loads(bytes(data).decode("utf-8"))
+
+
+def _decoder_factories() -> list:
+    out: list = [DecoderFactory(), JsonDecoderFactory()]
+    try:
+        from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoderFactory
+    except ImportError:  # protobuf support is optional: such topics then fail with a clear error
+        return out
+    return out + [ProtobufDecoderFactory()]
 
 
 def _stamp_ns(header) -> int:
@@ -36,7 +61,7 @@ class _Mcap:
             raise SourceError("recording not found", path=self.path)
         self._file: IO[bytes] = open(self.path, "rb")
         try:
-            self.reader = make_reader(self._file, decoder_factories=[DecoderFactory()])
+            self.reader = make_reader(self._file, decoder_factories=_decoder_factories())
             self.summary = self.reader.get_summary()
             self.profile = self.reader.get_header().profile
         except Exception as err:  # the mcap library raises many types for a damaged file
@@ -80,6 +105,17 @@ class _Mcap:
         except Exception as err:
             raise self.corrupt(err) from err
 
+    def iter_typed(self, topic: str) -> Iterator[tuple[str, Any, int]]:
+        """(message type, decoded message, log_time ns) of one topic, in log-time order."""
+        mtype = self.channels[topic][0]
+        try:
+            for _, _, message, decoded in self.reader.iter_decoded_messages(topics=[topic]):
+                yield mtype, decoded, int(message.log_time)
+        except SourceError:
+            raise
+        except Exception as err:
+            raise self.corrupt(err) from err
+
     def require(self, topic: str, allowed: tuple[str, ...], role: str) -> str:
         if topic not in self.channels:
             have = ", ".join(f"{t} ({v[0]})" for t, v in sorted(self.channels.items())) or "none"
@@ -89,8 +125,9 @@ class _Mcap:
             raise SourceError(
                 f"{role} topic {topic!r} has type {mtype!r}; supported: {', '.join(allowed)}", path=self.path
             )
-        if enc != "cdr":
-            raise SourceError(f"{role} topic {topic!r} has message encoding {enc!r}; supported: cdr", path=self.path)
+        if enc not in ENCODINGS:
+            raise SourceError(f"{role} topic {topic!r} has message encoding {enc!r}; supported: {', '.join(ENCODINGS)}",
+                              path=self.path)
         if count == 0 and self.summary is not None:
             raise SourceError(f"{role} topic {topic!r} has no messages", path=self.path)
         return mtype
@@ -100,15 +137,17 @@ class _Mcap:
 
 
 class McapRecording:
-    """A pointing session recorded as one ROS 2 MCAP file (see module docstring)."""
+    """A pointing session recorded as one MCAP file (see module docstring)."""
 
-    def __init__(self, path: str | Path, config: McapSourceConfig):
+    def __init__(self, path: str | Path, config: McapSourceConfig, *, directory: str | Path | None = None):
         self.path = Path(path)
         self.config = config
         self._mcap = _Mcap(self.path)
         self._topics = {"camera": config.camera_pose_topic, "finger": config.finger_pose_topic}
+        self._types = {}
         for body, topic in self._topics.items():
-            self._mcap.require(topic, POSE_TYPES, f"{body} pose")
+            self._types[body] = self._mcap.require(topic, POSE_TYPES, f"{body} pose")
+            check_frames(self.path, body, topic, self._types[body], config)
         self.image_type = self._mcap.require(config.image_topic, IMAGE_TYPES, "image")
 
     def close(self) -> None:
@@ -124,25 +163,64 @@ class McapRecording:
         return self._mcap.channels[self.config.image_topic][2] or None
 
     def pose_track(self, body: str) -> PoseTrack:
-        topic = self._topics[body]
-        t, pos, rot = [], [], []
-        for _, m in self._mcap.iter_decoded(topic):
-            p, q = m.pose.position, m.pose.orientation
-            t.append(_stamp_ns(m.header))
-            pos.append((p.x, p.y, p.z))
-            rot.append((q.x, q.y, q.z, q.w))
-        if not t:
-            raise SourceError(f"{body} pose topic {topic!r} has no messages", path=self.path)
-        return make_track(f"{topic}", np.array(t, np.int64), np.array(pos, float), np.array(rot, float), self.path)
+        return collect_track(self._mcap.iter_typed(self._topics[body]), body, self._topics[body], self.config,
+                             self.path)
 
     def frames(self) -> Iterator[Frame]:
-        origin = f"{self.path} {self.config.image_topic}"
-        raw = self.image_type == "sensor_msgs/msg/Image"
-        for i, (_, m) in enumerate(self._mcap.iter_decoded(self.config.image_topic)):
-            if raw:
-                yield Frame(i, _stamp_ns(m.header), m.encoding, m.data, m.width, m.height, m.step, origin=origin)
-            else:
-                yield Frame(i, _stamp_ns(m.header), "compressed", m.data, fmt=m.format, origin=origin)
+        return frames_from(self._mcap.iter_typed(self.config.image_topic), self.config, self.path)
+
+
+TopicConfig = McapSourceConfig | Rosbag1SourceConfig
+
+
+def check_frames(path: Path, body: str, topic: str, msgtype: str, config: TopicConfig) -> None:
+    """TF topics need parent/child frame names; plain pose topics accept them as a filter."""
+    parent, child = config.tf_frames(body)
+    if msgtype in tf.TF_TYPES and parent is None:
+        raise SourceError(
+            f"{body} pose topic {topic!r} carries TF ({msgtype}): set {body}_parent_frame and {body}_child_frame "
+            "in [source] (the MoCap world frame and the body's frame)", path=path)
+
+
+def collect_track(messages: Iterable[tuple[str, Any, int]], body: str, topic: str, config: TopicConfig,
+                  path: Path) -> PoseTrack:
+    """Pose samples of one body from (type, message, log_time) triples: TF filtered by frames, stamped
+    by header/timestamp or log_time (``config.time_source``)."""
+    parent, child = config.tf_frames(body)
+    want_parent, want_child = tf.strip_frame(parent), tf.strip_frame(child)
+    use_log = config.time_source == "log_time"
+    t, pos, rot = [], [], []
+    pairs: dict[tuple[str, str], int] = {}
+    for msgtype, m, log_ns in messages:
+        for s in tf.pose_samples(msgtype, m):
+            pairs[(s.parent, s.child)] = pairs.get((s.parent, s.child), 0) + 1
+            if parent is not None and (s.parent != want_parent or (s.child and s.child != want_child)):
+                continue
+            t.append(log_ns if use_log else s.t_ns)
+            pos.append(s.position)
+            rot.append(s.rotation_xyzw)
+    if not t:
+        if not pairs:
+            raise SourceError(f"{body} pose topic {topic!r} has no messages", path=path)
+        have = ", ".join(f"{p or '?'} -> {c or '(pose)'} ({n})" for (p, c), n in sorted(pairs.items()))
+        raise SourceError(
+            f"{body} pose topic {topic!r} has no transform {parent} -> {child}; parent -> child pairs on it: {have}",
+            path=path)
+    return make_track(f"{topic}" + (f" {want_parent}->{want_child}" if parent is not None else ""),
+                      np.array(t, np.int64), np.array(pos, float), np.array(rot, float), path)
+
+
+def frames_from(messages: Iterable[tuple[str, Any, int]], config: TopicConfig, path: Path) -> Iterator[Frame]:
+    """Image messages -> :class:`Frame` (stamp from the message, or log_time with ``time_source``)."""
+    origin = f"{path} {config.image_topic}"
+    use_log = config.time_source == "log_time"
+    for i, (msgtype, m, log_ns) in enumerate(messages):
+        f = tf.image_fields(msgtype, m)
+        t = log_ns if use_log else f.t_ns
+        if f.raw:
+            yield Frame(i, t, f.encoding, f.data, f.width, f.height, f.step, origin=origin)
+        else:
+            yield Frame(i, t, "compressed", f.data, fmt=f.fmt, origin=origin)
 
 
 def make_track(name: str, t: np.ndarray, pos: np.ndarray, rot: np.ndarray, path: Path) -> PoseTrack:
@@ -165,7 +243,13 @@ def make_track(name: str, t: np.ndarray, pos: np.ndarray, rot: np.ndarray, path:
         )
     rot = rot / np.where(bad, 1.0, norm)[:, None]
     order = np.argsort(t, kind="stable")
-    return PoseTrack(name, t[order], pos[order], rot[order])
+    t, pos, rot = t[order], pos[order], rot[order]
+    dup = np.flatnonzero(np.diff(t) == 0) + 1  # a pose republished with the same stamp: keep the first
+    if dup.size:
+        keep = np.ones(len(t), bool)
+        keep[dup] = False
+        t, pos, rot = t[keep], pos[keep], rot[keep]
+    return PoseTrack(name, t, pos, rot)
 
 
 def probe_mcap(path: str | Path) -> ProbeReport:
@@ -192,5 +276,23 @@ def probe_mcap(path: str | Path) -> ProbeReport:
             message_count=sum(t.count for t in topics),
             topics=topics,
         )
+    finally:
+        m.close()
+
+
+def read_pose_track(path: str | Path, topic: str, *, parent_frame: str | None = None, child_frame: str | None = None,
+                    time_source: str = "header") -> PoseTrack:
+    """The poses of one body from one topic of an MCAP file, without a session (for notebooks, checks).
+
+    For TF topics give ``parent_frame`` and ``child_frame``: the track is ``child_in_parent``.
+    ``time_source``: "header" (message stamps) or "log_time" (receive times).
+    """
+    cfg = McapSourceConfig(path=str(path), image_topic="", camera_pose_topic=topic, finger_pose_topic=topic,
+                           camera_parent_frame=parent_frame, camera_child_frame=child_frame, time_source=time_source)
+    m = _Mcap(path)
+    try:
+        mtype = m.require(topic, POSE_TYPES, "pose")
+        check_frames(m.path, "camera", topic, mtype, cfg)
+        return collect_track(m.iter_typed(topic), "camera", topic, cfg, m.path)
     finally:
         m.close()

@@ -1,0 +1,302 @@
+"""OptiTrack Motive CSV exports (Format Version 1.21 .. 1.25) plus a video file.
+
+The CSV layout (see ../shared/fixtures/MOTIVE_CSV_FORMAT.md): line 1 holds ``key,value`` pairs of
+metadata; line 2 is empty; then header rows Type / Name / ID (/ Parent) / component (Rotation,
+Position, Mean Marker Error, ...) whose first cells may or may not carry those labels; then the
+``Frame,Time...`` axis row; then one row per exported frame. Empty cells mean "not tracked".
+
+Conventions:
+- Positions are converted from ``Length Units`` (Meters, Centimeters, Millimeters) to metres; the
+  mean marker error too. Quaternions are x, y, z, w as Motive writes them (not re-signed).
+- Euler rotation types (XYZ, XZY, YXZ, YZX, ZXY, ZYX; degrees, one column per axis) are read as
+  intrinsic rotations in that order (scipy's upper-case sequences). Prefer Quaternion exports.
+- The MoCap clock of a take is ``(Frame - first Frame) / Export Frame Rate`` seconds, 0 at the first
+  exported frame. The ``Time`` column is not used: Motive 3 rounds it to 1 ms.
+- The world frame is whatever the take uses (Y-up or Z-up): labels do not depend on it.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Iterator
+
+import numpy as np
+import pandas as pd
+from scipy.spatial.transform import Rotation
+
+from ..errors import SourceError
+from ..session import MotiveSourceConfig
+from .base import Frame, PoseTrack, ProbeReport, TopicInfo
+from .video import VideoFrames
+
+LENGTH_UNITS = {"meters": 1.0, "centimeters": 0.01, "millimeters": 0.001}
+EULER_ORDERS = ("XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX")
+ERROR_COMPONENTS = ("Mean Marker Error", "Error Per Marker")
+HEADER_LABELS = ("Type", "Name", "ID", "Parent")
+TIME_WARN_S = 1e-3
+
+
+@dataclass(frozen=True)
+class MotiveColumn:
+    """What one data column holds: e.g. ("Rigid Body", "finger", "Rotation", "W")."""
+
+    index: int
+    type: str
+    name: str
+    id: str
+    component: str
+    axis: str
+
+
+@dataclass
+class MotiveTake:
+    """A parsed Motive CSV. ``values``: (frames, columns) float, NaN where the cell is empty.
+
+    ``t_ns``: (frames,) int64 MoCap clock (Frame / Export Frame Rate, 0 at the first exported frame).
+    """
+
+    path: Path
+    metadata: dict[str, str]
+    export_rate_hz: float
+    length_scale: float  # length unit -> metres
+    rotation_type: str
+    frame: np.ndarray
+    t_ns: np.ndarray
+    time_s: np.ndarray  # the file's Time column, as written (rounded by Motive 3)
+    columns: list[MotiveColumn]
+    values: np.ndarray = field(repr=False)
+
+    @property
+    def format_version(self) -> str:
+        return self.metadata.get("Format Version", "")
+
+    def names(self, type_: str) -> list[str]:
+        """Asset names of one column type, in file order ("Rigid Body", "Marker", "Rigid Body Marker")."""
+        out: list[str] = []
+        for c in self.columns:
+            if c.type == type_ and c.name not in out:
+                out.append(c.name)
+        return out
+
+    @property
+    def rigid_bodies(self) -> list[str]:
+        return self.names("Rigid Body")
+
+    @property
+    def markers(self) -> list[str]:
+        return self.names("Marker")
+
+    def _cols(self, type_: str, name: str) -> dict[tuple[str, str], int]:
+        return {(c.component, c.axis): c.index for c in self.columns if c.type == type_ and c.name == name}
+
+    def rigid_body(self, name: str) -> PoseTrack:
+        """Poses of one rigid body (metres, xyzw); untracked frames are NaN rows; ``error_m`` if exported."""
+        cols = self._cols("Rigid Body", name)
+        if not cols:
+            have = ", ".join(repr(n) for n in self.rigid_bodies) or "none"
+            extra = f"; it has {len(self.markers)} markers" if not self.rigid_bodies else ""
+            raise SourceError(f"rigid body {name!r} not in the take; rigid bodies: {have}{extra}", path=self.path)
+        pos = self._take(cols, "Position", "XYZ", name) * self.length_scale
+        if self.rotation_type == "Quaternion":
+            rot = self._take(cols, "Rotation", "XYZW", name)
+        else:
+            ang = self._take(cols, "Rotation", "XYZ", name)
+            order = self.rotation_type
+            ang = ang[:, ["XYZ".index(a) for a in order]]
+            rot = np.full((len(ang), 4), np.nan)
+            ok = np.isfinite(ang).all(axis=1)
+            if ok.any():
+                rot[ok] = Rotation.from_euler(order, ang[ok], degrees=True).as_quat()
+        err = None
+        for comp in ERROR_COMPONENTS:
+            if (comp, "") in cols:
+                err = self.values[:, cols[(comp, "")]] * self.length_scale
+                break
+        from .mcap import make_track
+
+        track = make_track(name, self.t_ns.copy(), pos, rot, self.path)
+        if err is not None:  # make_track keeps the order (t is sorted): carry the error along
+            err = np.where(track.valid, err, np.nan)
+            track = PoseTrack(track.name, track.t_ns, track.position_m, track.rotation_xyzw, err)
+        return track
+
+    def marker(self, name: str) -> np.ndarray:
+        """(frames, 3) positions in metres of a marker (Type "Marker"), NaN where not seen."""
+        cols = self._cols("Marker", name)
+        if not cols:
+            have = ", ".join(repr(n) for n in self.markers[:20]) or "none"
+            raise SourceError(f"marker {name!r} not in the take; markers: {have}", path=self.path)
+        return self._take(cols, "Position", "XYZ", name) * self.length_scale
+
+    def _take(self, cols: dict[tuple[str, str], int], component: str, axes: str, name: str) -> np.ndarray:
+        try:
+            return self.values[:, [cols[(component, a)] for a in axes]]
+        except KeyError:
+            have = ", ".join(sorted({f"{c} {a}".strip() for c, a in cols})) or "none"
+            raise SourceError(f"{name!r} has no {component} {'/'.join(axes)} columns (has: {have})",
+                              path=self.path) from None
+
+
+def _parse_metadata(line: list[str], path: Path) -> dict[str, str]:
+    if len(line) < 2 or line[0].strip() != "Format Version":
+        raise SourceError("not a Motive CSV export: line 1 does not start with 'Format Version'", path=path,
+                          item="line 1")
+    # pairs are positional: an empty value (Take Notes,,) is still a value
+    return {line[i].strip(): (line[i + 1].strip() if i + 1 < len(line) else "") for i in range(0, len(line), 2)
+            if line[i].strip()}
+
+
+def _header_rows(rows: list[list[str]], path: Path) -> dict[str, list[str]]:
+    """Map the rows between line 2 and the Frame row to Type / Name / ID / Parent / Component."""
+    labelled = any(len(r) > 1 and r[0] == "" and r[1].strip() in HEADER_LABELS for r in rows)
+    out: dict[str, list[str]] = {}
+    if labelled:
+        for r in rows:
+            key = r[1].strip() if len(r) > 1 else ""
+            out[key if key in HEADER_LABELS else "Component"] = r
+    else:  # format 1.21: no labels; Type, Name, ID, (Parent), Component by position
+        keys = ["Type", "Name", "ID", "Parent", "Component"] if len(rows) == 5 else ["Type", "Name", "ID", "Component"]
+        if len(rows) != len(keys):
+            raise SourceError(f"expected 4 or 5 header rows before the 'Frame' row, found {len(rows)}", path=path)
+        out = dict(zip(keys, rows))
+    for need in ("Type", "Name"):
+        if need not in out:
+            raise SourceError(f"header row {need!r} not found", path=path)
+    return out
+
+
+def read_motive_csv(path: str | Path) -> MotiveTake:
+    """Parse a Motive CSV export (any of format 1.21 .. 1.25, with or without header labels)."""
+    p = Path(path)
+    if not p.is_file():
+        raise SourceError("Motive CSV not found", path=p)
+    with open(p, "r", encoding="utf-8-sig", newline="") as f:
+        reader = csv.reader(f)
+        head: list[list[str]] = []
+        frame_line = None
+        for n, row in enumerate(reader, start=1):
+            head.append(row)
+            if row and row[0].strip() == "Frame":
+                frame_line = n
+                break
+            if n > 12:
+                break
+        body = f.read()
+    if not head:
+        raise SourceError("empty file", path=p)
+    meta = _parse_metadata(head[0], p)
+    if frame_line is None:
+        raise SourceError("no 'Frame,Time,...' header row in the first 12 lines", path=p)
+    hdr = _header_rows([r for r in head[1:-1] if r and any(c.strip() for c in r)], p)
+    axis_row = head[-1]
+
+    try:
+        rate = float(meta.get("Export Frame Rate") or meta["Capture Frame Rate"])
+    except (KeyError, ValueError):
+        raise SourceError("metadata has no usable 'Export Frame Rate'", path=p, item="line 1") from None
+    if not rate > 0:
+        raise SourceError(f"Export Frame Rate must be > 0, got {rate}", path=p, item="line 1")
+    units = meta.get("Length Units", "")
+    scale = LENGTH_UNITS.get(units.lower())
+    if scale is None:
+        raise SourceError(f"unsupported Length Units {units!r} (supported: Meters, Centimeters, Millimeters)", path=p,
+                          item="Length Units")
+    rot_type = meta.get("Rotation Type", "Quaternion")
+    if rot_type != "Quaternion" and rot_type.upper() not in EULER_ORDERS:
+        raise SourceError(f"unsupported Rotation Type {rot_type!r} (supported: Quaternion, {', '.join(EULER_ORDERS)})",
+                          path=p, item="Rotation Type")
+    rot_type = rot_type if rot_type == "Quaternion" else rot_type.upper()
+
+    width = len(axis_row)
+    cell = lambda row, c: row[c].strip() if row is not None and c < len(row) else ""  # noqa: E731
+    columns = [
+        MotiveColumn(c, cell(hdr["Type"], c), cell(hdr["Name"], c), cell(hdr.get("ID"), c).strip('"'),
+                     cell(hdr.get("Component"), c), cell(axis_row, c))
+        for c in range(2, width)
+        if cell(hdr["Type"], c)  # a TimeCode column has no type
+    ]
+    if body.strip():
+        df = pd.read_csv(io.StringIO(body), header=None, names=range(width), dtype=str, keep_default_na=False,
+                         skip_blank_lines=True, engine="c", on_bad_lines="error")
+        data = df.apply(pd.to_numeric, errors="coerce").to_numpy(dtype=float)
+    else:
+        data = np.zeros((0, width))
+    frame_col = data[:, 0]
+    if np.isnan(frame_col).any():
+        bad = int(np.flatnonzero(np.isnan(frame_col))[0])
+        raise SourceError("frame number is not a number", path=p, item=f"line {frame_line + 1 + bad}")
+    frame = frame_col.astype(np.int64)
+    if frame.size and np.any(np.diff(frame) <= 0):
+        bad = int(np.flatnonzero(np.diff(frame) <= 0)[0]) + 1
+        raise SourceError("frame numbers must increase", path=p, item=f"line {frame_line + 1 + bad}")
+    rel = frame - (frame[0] if frame.size else 0)
+    t_ns = np.round(rel * (1e9 / rate)).astype(np.int64)
+    time_s = data[:, 1] if width > 1 else np.full(len(frame), np.nan)
+    if frame.size:
+        dev = np.nanmax(np.abs(time_s - rel / rate)) if np.isfinite(time_s).any() else 0.0
+        if dev > TIME_WARN_S:
+            warnings.warn(f"{p}: the Time column differs from Frame / Export Frame Rate by up to {dev * 1e3:.1f} ms; "
+                          "using Frame / Export Frame Rate", stacklevel=2)
+    return MotiveTake(p, meta, rate, scale, rot_type, frame, t_ns, time_s, columns, data)
+
+
+class MotiveRecording:
+    """``kind = "motive"``: rigid-body poses from a Motive CSV, frames from a video (see module docstring)."""
+
+    def __init__(self, path: str | Path, config: MotiveSourceConfig, *, directory: str | Path | None = None):
+        self.path = Path(path)
+        self.config = config
+        base = Path(directory) if directory is not None else self.path.parent
+        self.take = read_motive_csv(self.path)
+        self._bodies = {"camera": config.camera_body, "finger": config.finger_body}
+        for body, name in self._bodies.items():
+            if name not in self.take.rigid_bodies:
+                self.take.rigid_body(name)  # raises, listing the rigid bodies there are
+        times = (base / config.frame_times) if config.frame_times else None
+        self.video = VideoFrames(base / config.video, times)
+
+    def close(self) -> None:
+        pass
+
+    def __enter__(self) -> MotiveRecording:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def pose_track(self, body: str) -> PoseTrack:
+        return self.take.rigid_body(self._bodies[body])
+
+    def frame_count(self) -> int | None:
+        return self.video.count()
+
+    def frames(self) -> Iterator[Frame]:
+        return iter(self.video)
+
+
+def probe_motive(path: str | Path) -> ProbeReport:
+    """Rigid bodies and markers of a Motive CSV: tracked-frame counts and spans (MoCap clock)."""
+    take = read_motive_csv(path)
+    topics = []
+    for type_ in ("Rigid Body", "Rigid Body Marker", "Marker"):
+        for name in take.names(type_):
+            pos = [c.index for c in take.columns if c.type == type_ and c.name == name and c.component == "Position"]
+            seen = np.isfinite(take.values[:, pos]).all(axis=1) if pos else np.zeros(len(take.t_ns), bool)
+            t = take.t_ns[seen]
+            topics.append(TopicInfo(name, type_, take.metadata.get("Length Units", ""), int(seen.sum()),
+                                    int(t[0]) if t.size else None, int(t[-1]) if t.size else None))
+    n = len(take.t_ns)
+    return ProbeReport(
+        path=str(path),
+        format=f"motive csv (format {take.format_version})",
+        size_bytes=Path(path).stat().st_size,
+        start_ns=int(take.t_ns[0]) if n else None,
+        end_ns=int(take.t_ns[-1]) if n else None,
+        message_count=n,
+        topics=tuple(topics),
+        details={**take.metadata, "frames": n, "rigid_bodies": take.rigid_bodies, "markers": len(take.markers)},
+    )

@@ -1,0 +1,188 @@
+"""kind = "motive": Motive CSV parsing on every real export, and synthetic takes ingested end to end."""
+
+from __future__ import annotations
+
+import csv
+import warnings
+
+import numpy as np
+import pytest
+
+from pointdata.errors import SessionError, SourceError
+from pointdata.ingest import ingest
+from pointdata.session import MotiveSourceConfig, load_session
+from pointdata.sources import open_recording, probe
+from pointdata.sources.motive import MotiveRecording, read_motive_csv
+from tests.source_factories import base_session, compare_to_truth, motive_csv_text, write_motive
+
+CMU = "motive_csv_cmu_hmv/sample_optitrack_take.csv"
+HA_DEFAULT = "motive_csv_ha5dzs/test_default.csv"
+HA_MARKERS = "motive_csv_ha5dzs/test_markers_enabled.csv"
+
+
+def _raw_rows(path):
+    with open(path, newline="", encoding="utf-8") as f:
+        return list(csv.reader(f))
+
+
+# ------------------------------------------------------------------------------------------ real exports
+
+def test_cmu_format_1_21_rigid_body_markers_and_error(fixtures_dir):
+    path = fixtures_dir / CMU
+    take = read_motive_csv(path)
+    assert take.format_version == "1.21" and take.export_rate_hz == 120.0 and take.length_scale == 1.0
+    assert take.rigid_bodies == ["Rigid Body 1"]
+    assert take.names("Rigid Body Marker") == ["Rigid Body 1_1", "Rigid Body 1_2", "Rigid Body 1_3"]
+    assert len(take.markers) == 9 and "Unlabeled:108" in take.markers
+    rb = take.rigid_body("Rigid Body 1")
+    assert len(rb) == 250 and rb.valid.all()  # the body never drops out in this take
+    np.testing.assert_array_equal(rb.t_ns, np.round(np.arange(250) / 120 * 1e9).astype(np.int64))
+    rows = _raw_rows(path)
+    first = rows[7]  # line 8: frame 0
+    assert first[0] == "0"
+    # Rotation X,Y,Z,W then Position X,Y,Z then Error Per Marker, metres
+    q = np.array([float(v) for v in first[2:6]])
+    np.testing.assert_allclose(rb.rotation_xyzw[0], q / np.linalg.norm(q), atol=1e-9)
+    np.testing.assert_allclose(rb.position_m[0], [float(v) for v in first[6:9]], atol=1e-12)
+    assert rb.error_m is not None and rb.error_m[0] == pytest.approx(float(first[9]))
+    assert np.allclose(np.abs(rb.rotation_xyzw[:, 3]), 1.0, atol=1e-3)  # near (0, 0, 0, -1), sign kept
+    assert (rb.rotation_xyzw[:, 3] < 0).all()
+    # unlabeled markers come and go: empty cells -> NaN
+    seen = np.array([np.isfinite(take.marker(m)).all(axis=1).mean() for m in take.markers])
+    assert seen.min() < 1.0 and seen.max() == 1.0
+
+
+def test_ha5dzs_default_export_has_no_assets_and_rounded_time(fixtures_dir):
+    take = read_motive_csv(fixtures_dir / HA_DEFAULT)
+    assert take.format_version == "1.23" and take.export_rate_hz == 360.0 and take.length_scale == 0.001
+    assert take.metadata["Capture Start Time"].endswith("DU.") and take.metadata["Take Notes"] == ""
+    assert take.columns == [] and take.rigid_bodies == [] and take.markers == []
+    assert len(take.t_ns) == 1353 and take.t_ns[-1] == round(1352 / 360 * 1e9)
+    # Motive 3 rounds Time to 1 ms: the MoCap clock is Frame / rate, not that column
+    dev = np.abs(take.time_s - take.t_ns / 1e9)
+    assert 0.0002 < dev.max() <= 0.0005 + 1e-9
+    with pytest.raises(SourceError, match=r"rigid body 'finger' not in the take; rigid bodies: none; it has 0 markers"):
+        take.rigid_body("finger")
+
+
+def test_ha5dzs_markers_millimetres_and_dropouts(fixtures_dir):
+    path = fixtures_dir / HA_MARKERS
+    take = read_motive_csv(path)
+    assert len(take.markers) == 18 and take.markers[0] == "Unlabeled 1036" and take.rigid_bodies == []
+    assert take.columns[0].id == "1A2A8F984BAAD11EE"  # quoted hex id, unquoted
+    rows = _raw_rows(path)
+    assert rows[6][:2] == ["Frame", "Time (Seconds)"]
+    m = take.marker("Unlabeled 1036")
+    np.testing.assert_allclose(m[0], [float(v) / 1000 for v in rows[7][2:5]], rtol=0, atol=1e-12)
+    allm = np.stack([take.marker(n) for n in take.markers], axis=1)
+    empty = sum(c == "" for r in rows[7:] for c in r[2:]) / sum(len(r) - 2 for r in rows[7:])
+    assert np.isnan(allm).mean() == pytest.approx(empty, abs=1e-9) and empty > 0.05
+
+
+@pytest.mark.parametrize("name", [CMU, HA_DEFAULT, HA_MARKERS])
+def test_probe_every_export(fixtures_dir, name):
+    rep = probe(fixtures_dir / name).to_dict()
+    assert rep["format"].startswith("motive csv (format 1.2")
+    take = read_motive_csv(fixtures_dir / name)
+    assert rep["message_count"] == len(take.t_ns)
+    assert [t["topic"] for t in rep["topics"] if t["message_type"] == "Marker"] == take.markers
+    assert rep["details"]["Export Frame Rate"] in ("120.000000", "360.000000")
+
+
+def test_missing_rigid_body_lists_those_in_the_take(fixtures_dir, tmp_path):
+    cfg = MotiveSourceConfig(csv=str(fixtures_dir / CMU), video="none.mp4", camera_body="Rigid Body 1",
+                             finger_body="Finger")
+    with pytest.raises(SourceError, match=r"rigid body 'Finger' not in the take; rigid bodies: 'Rigid Body 1'"):
+        MotiveRecording(fixtures_dir / CMU, cfg, directory=tmp_path)
+
+
+# ------------------------------------------------------------------------------------------ synthetic
+
+@pytest.fixture(scope="module")
+def base(tmp_path_factory):
+    return base_session(tmp_path_factory.mktemp("motive"), dropouts=1)
+
+
+@pytest.mark.parametrize("units, up, rotation, version, frame_times", [
+    ("Millimeters", "Y", "Quaternion", "1.23", True),
+    ("Meters", "Z", "ZXY", "1.21", True),
+    ("Centimeters", "Y", "XYZ", "1.23", False),  # container timestamps of an mp4
+])
+def test_ingest_matches_truth(base, tmp_path, units, up, rotation, version, frame_times):
+    d = write_motive(tmp_path / "take1", base, units=units, up=up, rotation=rotation, version=version,
+                     frame_times=frame_times, video="camera.avi" if frame_times else "camera.mp4")
+    s = load_session(d)
+    assert isinstance(s.source, MotiveSourceConfig) and s.source_path == d / "take.csv"
+    ingest([d], tmp_path / "ds", progress=False)
+    r = compare_to_truth(tmp_path / "ds", base, "take1")
+    assert r["frames"] == len(base.frames) and r["agree"] == 1.0
+    assert r["both_ok"] == r["truth_ok"] > 0 and r["ok"] < r["frames"]  # the dropout left frames unlabelled
+    assert r["pos_mm"] < 1.0 and r["yaw_deg"] < 0.05 and r["pitch_deg"] < 0.05
+
+
+def test_tracks_have_nan_dropouts_and_mean_marker_error(base, tmp_path):
+    d = write_motive(tmp_path / "t", base)
+    rec = open_recording(load_session(d))
+    fin = rec.pose_track("finger")
+    assert not fin.valid.all() and fin.valid.any()
+    assert np.isnan(fin.position_m[~fin.valid]).all()
+    np.testing.assert_allclose(fin.error_m[fin.valid], 0.0004, atol=1e-9)  # 0.4 mm written in mm -> metres
+    assert np.isnan(fin.error_m[~fin.valid]).all()
+    assert rec.frame_count() == len(base.frames)
+    frames = rec.frames()
+    first = next(frames)  # streamed: a generator, one decoded frame at a time
+    assert first.index == 0 and first.decode().shape == (240, 320, 3)
+
+
+# ------------------------------------------------------------------------------------------ bad input
+
+def _tiny(**kw) -> str:
+    p = np.zeros((3, 3))
+    q = np.tile([0.0, 0.0, 0.0, 1.0], (3, 1))
+    return motive_csv_text({"a": (p, q)}, 3, **kw)
+
+
+def test_unsupported_rotation_type(tmp_path):
+    f = tmp_path / "t.csv"
+    f.write_text(_tiny().replace("Rotation Type,Quaternion", "Rotation Type,Axis Angle"))
+    with pytest.raises(SourceError, match=r"t.csv \[Rotation Type\]: unsupported Rotation Type 'Axis Angle' "
+                                          r"\(supported: Quaternion, XYZ"):
+        read_motive_csv(f)
+
+
+def test_unsupported_length_units(tmp_path):
+    f = tmp_path / "t.csv"
+    f.write_text(_tiny().replace("Length Units,Millimeters", "Length Units,Inches"))
+    with pytest.raises(SourceError, match=r"unsupported Length Units 'Inches' \(supported: Meters"):
+        read_motive_csv(f)
+
+
+def test_not_a_motive_file(tmp_path):
+    f = tmp_path / "t.csv"
+    f.write_text("a,b,c\n1,2,3\n")
+    with pytest.raises(SourceError, match="not a Motive CSV export"):
+        read_motive_csv(f)
+
+
+def test_time_column_far_from_frame_rate_warns(tmp_path):
+    f = tmp_path / "t.csv"
+    text = _tiny().replace("\n2,0.016667,", "\n2,0.030000,")
+    assert text != _tiny()
+    f.write_text(text)
+    with warnings.catch_warnings(record=True) as w:
+        warnings.simplefilter("always")
+        take = read_motive_csv(f)
+    assert any("Frame / Export Frame Rate" in str(x.message) for x in w)
+    assert take.t_ns[2] == round(2 / 120 * 1e9)
+
+
+def test_session_keys(tmp_path, base):
+    d = write_motive(tmp_path / "k", base)
+    toml = (d / "session.toml").read_text()
+    assert 'kind = "motive"\ncsv = "take.csv"\nvideo = "camera.avi"\nframe_times = "frames.csv"' in toml
+    (d / "session.toml").write_text(toml.replace('camera_body = "CamRig"\n', ""))
+    with pytest.raises(SessionError, match=r"\[source.camera_body\]: missing required key"):
+        load_session(d)
+    (d / "session.toml").write_text(toml.replace('camera_body = "CamRig"', 'camera_body = "CamRig"\nimage_topic = "x"'))
+    with pytest.raises(SessionError, match=r"\[source.image_topic\]: unknown key"):
+        load_session(d)
