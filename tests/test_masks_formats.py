@@ -69,7 +69,7 @@ def test_labelstudio_brush_bitstream_by_hand():
     # 2 values: 32-bit count=2, word size 8 (00111), run sizes 3,4,8,16 (0010 0011 0111 1111),
     # then one run chunk: flag 1, size index 00, length-1 = 001 (3 bits), value 255.
     bits = f"{2:032b}" + "00111" + "0010" + "0011" + "0111" + "1111" + "1" + "00" + "001" + "11111111"
-    bits += "0" * (-len(bits) % 8)
+    bits += "0" * (8 - len(bits) % 8)  # the converter pads 1..8 bits
     raw = [int(bits[i:i + 8], 2) for i in range(0, len(bits), 8)]
     assert brush_decode(raw).tolist() == [255, 255]
     assert brush_encode(np.array([255, 255], np.uint8)) == raw
@@ -184,3 +184,24 @@ def test_unknown_format_and_missing_file(ds):
         import_masks(ds, DATA / "coco" / "instances.json", fmt="v7")
     with pytest.raises(MaskError, match="no such file"):
         read_annotations(DATA / "nope.json", "coco")
+
+
+def test_labelstudio_brush_matches_label_studio_converter():
+    """Byte-identical to label-studio-converter's brush.py (mask2rle / decode_rle) when it is installed."""
+    import importlib.util
+
+    spec = importlib.util.find_spec("label_studio_converter")
+    if spec is None or not spec.submodule_search_locations:
+        pytest.skip("label-studio-converter not installed (pip install --no-deps label-studio-converter to run)")
+    path = Path(list(spec.submodule_search_locations)[0]) / "brush.py"
+    mod_spec = importlib.util.spec_from_file_location("_ls_brush", path)  # brush.py alone: the package pulls in the SDK
+    ref = importlib.util.module_from_spec(mod_spec)
+    mod_spec.loader.exec_module(ref)
+    rng = np.random.default_rng(2)
+    for t in range(20):
+        h, w = rng.integers(1, 50, 2)
+        m = (rng.uniform(size=(h, w)) < rng.uniform()).astype(np.uint8) * 255
+        assert mask_to_brush(m > 0) == ref.mask2rle(m)
+        assert np.array_equal(brush_decode(ref.mask2rle(m)), ref.decode_rle(ref.mask2rle(m)))
+    full = np.full((300, 300), 255, np.uint8)  # a run longer than 2**16 values
+    assert mask_to_brush(full > 0) == ref.mask2rle(full)

@@ -90,7 +90,7 @@ def brush_encode(values: np.ndarray) -> list[int]:
                             break
                 n -= run
     bitstr = "".join(parts)
-    bitstr += "0" * (-len(bitstr) % 8)
+    bitstr += "0" * (8 - len(bitstr) % 8)  # 1 to 8 zero bits, as label-studio-converter pads
     return [int(bitstr[k:k + 8], 2) for k in range(0, len(bitstr), 8)]
 
 
