@@ -205,3 +205,18 @@ def test_labelstudio_brush_matches_label_studio_converter():
         assert np.array_equal(brush_decode(ref.mask2rle(m)), ref.decode_rle(ref.mask2rle(m)))
     full = np.full((300, 300), 255, np.uint8)  # a run longer than 2**16 values
     assert mask_to_brush(full > 0) == ref.mask2rle(full)
+
+
+def test_cvat_rle_matches_cvats_own_conversion():
+    """CVAT's MaskConverter.cvat_rle_to_dm_rle reads the box RLE as COCO counts of size [w, h] and
+    transposes; doing exactly that with pycocotools must give our decoding."""
+    mu = pytest.importorskip("pycocotools.mask")
+    rng = np.random.default_rng(3)
+    for _ in range(30):
+        bh, bw = (int(v) for v in rng.integers(1, 20, 2))
+        box = rng.uniform(size=(bh, bw)) < 0.5
+        counts = cvat_rle_encode(box)
+        rle = mu.frPyObjects([{"counts": counts, "size": [bw, bh]}], h=bh, w=bw)[0]
+        cvat_way = mu.decode(rle).transpose().astype(bool)
+        assert np.array_equal(cvat_rle_decode(counts, bw, bh), cvat_way)
+        assert np.array_equal(cvat_way, box)
