@@ -38,7 +38,7 @@ import os
 from collections.abc import Iterator
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Literal
+from typing import Literal, NamedTuple
 
 import cv2
 import numpy as np
@@ -252,9 +252,11 @@ def build_crops(dataset: str | Path, name: str = "arm-crops", *, masks: str | Pa
 # ---------------------------------------------------------------------------------------------- reading
 
 
-@dataclass(frozen=True)
-class Crop:
-    """One cropped sample. ``image``: (h, w, 3) uint8, BGR unless read with ``rgb=True``; ``box`` in stored px."""
+class Crop(NamedTuple):
+    """One cropped sample. ``image``: (h, w, 3) uint8, BGR unless read with ``rgb=True``; ``box`` in stored px.
+
+    A NamedTuple, so torch's default collate batches it field by field (with a fixed ``size``).
+    """
 
     sample_id: str
     image: np.ndarray
