@@ -121,3 +121,19 @@ def test_ingested_samples_matched_by_sample_id_and_stored_name(tmp_path):
     assert m.shape == (int(got.loc[sid, "height"]), int(got.loc[sid, "width"]))
     assert m[:, : m.shape[1] // 2 - 1].all() and not m[:, m.shape[1] // 2 + 1:].any()
     assert got["mask"].notna().sum() == 2 and validate(ds) == []
+
+
+def test_zip_export_accepted(ds, tmp_path):  # noqa: F811
+    import zipfile
+
+    z = tmp_path / "task_1-cvat.zip"
+    xml = (DATA / "cvat-xml" / "annotations.xml").read_text().replace('rle="4, 2"', 'rle="4, 3"')
+    with zipfile.ZipFile(z, "w") as f:
+        f.writestr("annotations.xml", xml)
+    rep = import_masks(ds, z, fmt="cvat-xml", labels=["arm"])
+    assert rep.imported == 2 and [i.file for i in rep.issues] == [f"{z}!annotations.xml"]
+    evil = tmp_path / "evil.zip"
+    with zipfile.ZipFile(evil, "w") as f:
+        f.writestr("../outside.xml", "<annotations/>")
+    with pytest.raises(MaskError, match="unsafe"):
+        import_masks(ds, evil, fmt="cvat-xml")

@@ -11,6 +11,8 @@ One module per format (coco, cvat, labelstudio, png); matching, merging, checks 
 
 from __future__ import annotations
 
+import tempfile
+import zipfile
 from pathlib import Path
 from typing import Callable
 
@@ -86,9 +88,29 @@ def _locate(src: Path, fmt: str) -> Path:
 
 
 def read_annotations(src: str | Path, fmt: str, *, labels: list[str] | None = None) -> tuple[list[ImageAnnotation], list[Issue]]:
-    """Decode an annotation export without touching a dataset: per-image instances and the issues found."""
-    path = _locate(Path(src), fmt)
-    return _reader(fmt)(path, labels=frozenset(labels) if labels else None)
+    """Decode an annotation export without touching a dataset: per-image instances and the issues found.
+
+    ``src`` may be the export's zip file (as CVAT and Label Studio download it): it is unpacked
+    in a temporary folder and issues name ``EXPORT.zip!member``.
+    """
+    src = Path(src)
+    reader = _reader(fmt)
+    lab = frozenset(labels) if labels else None
+    if src.is_file() and zipfile.is_zipfile(src):
+        with tempfile.TemporaryDirectory(prefix="pointdata-masks-") as tmp:
+            try:
+                with zipfile.ZipFile(src) as z:
+                    for member in z.namelist():  # refuse paths that escape the folder
+                        if member.startswith("/") or ".." in Path(member).parts:
+                            raise MaskError("zip member has an unsafe path", path=src, item=member)
+                    z.extractall(tmp)
+            except zipfile.BadZipFile as err:
+                raise MaskError(f"damaged zip: {err}", path=src) from err
+            anns, issues = reader(_locate(Path(tmp), fmt), labels=lab)
+            for x in [*anns, *issues]:
+                x.file = x.file.replace(tmp + "/", f"{src}!").replace(tmp, str(src))
+            return anns, issues
+    return reader(_locate(src, fmt), labels=lab)
 
 
 def import_masks(dataset: str | Path, src: str | Path, *, fmt: str, labels: list[str] | None = None,

@@ -31,7 +31,7 @@ import pandas as pd
 from ...dataset.reader import read_samples
 from ...dataset.schema import SAMPLES_FILE, DatasetInfo
 from ...dataset.writer import now_iso, write_info, write_samples
-from ...errors import DatasetError, PointdataError
+from ...errors import PointdataError
 
 MASKS_DIR = "masks"
 REPORTS_DIR = "reports"
@@ -405,8 +405,8 @@ def _store(root: Path, info: DatasetInfo, samples: pd.DataFrame, chosen: dict[in
 def read_mask_png(path: Path) -> np.ndarray | str:
     """A mask image -> ``(height, width)`` bool, or why it is not a usable mask.
 
-    Accepted: single-channel (or grey stored as RGB / RGBA with equal channels) 8- or 16-bit PNG/JPEG-free
-    images whose values are {0, 1}, {0, 255} or one of those alone. Anything else (anti-aliased
+    Accepted: single-channel (or grey stored as RGB / RGBA with equal channels) 8-bit images whose
+    values are within {0, 1} or {0, 255}, and 16-bit ones within {0, 65535}. Anything else (anti-aliased
     edges, colour label maps) is refused rather than thresholded silently.
     """
     img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
