@@ -27,6 +27,7 @@ from pointdata.splits import (
     write_split,
 )
 from pointdata.splits.assign import assign, seeded_order
+from pointdata.splits.build import assignment_sha256
 from pointdata.splits.check import hamming_pairs
 from tests.factories import make_dataset, synthetic_samples
 
@@ -74,6 +75,10 @@ def test_same_split_whatever_the_row_order_and_different_seeds_differ(table):
     b = build_split(table.sample(frac=1.0, random_state=1), SplitConfig(seed=5))
     assert a.assignment_sha256 == b.assignment_sha256
     pd.testing.assert_frame_equal(a.assignment, b.assignment)
+    assert assignment_sha256(a.assignment.sample(frac=1.0, random_state=2)) == a.assignment_sha256
+    moved = a.assignment.copy()
+    moved.loc[0, "side"] = "val" if moved.loc[0, "side"] != "val" else "train"
+    assert assignment_sha256(moved) != a.assignment_sha256
     tests = {tuple(build_split(table, SplitConfig(seed=s)).stats["sides"]["test"]["participants"]) for s in range(6)}
     assert len(tests) > 1, "the seed must change which participants are tested"
 

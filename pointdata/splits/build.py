@@ -16,6 +16,8 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
+import pyarrow as pa
+import pyarrow.compute as pc
 
 from ..dataset.reader import sets
 from ..query import select
@@ -119,24 +121,46 @@ class SplitResult:
         return "\n".join(lines)
 
 
-def ids_sha256(ids: pd.Series | list[str]) -> str:
+def _as_sorted(ids: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+    """(ids sorted, the order used or None when already sorted). Python string order: code points."""
+    if len(ids) < 2 or bool((ids[1:] >= ids[:-1]).all()):
+        return ids, None
+    order = pc.sort_indices(pa.array(ids, pa.string())).to_numpy()  # UTF-8 byte order = code-point order
+    return ids[order], order
+
+
+def ids_sha256(ids: pd.Series | list[str] | np.ndarray) -> str:
     """sha256 of the sorted sample ids, one per line (UTF-8)."""
-    return hashlib.sha256("\n".join(sorted(map(str, ids))).encode()).hexdigest()
+    arr = np.asarray(pd.Series(ids).astype(str).to_numpy(object), dtype=object)
+    return hashlib.sha256("\n".join(_as_sorted(arr)[0].tolist()).encode()).hexdigest()
 
 
 def assignment_sha256(assignment: pd.DataFrame) -> str:
-    """sha256 over ``sample_id<TAB>side<TAB>fold<TAB>subset`` lines, sorted by sample id."""
-    a = assignment.sort_values("sample_id", kind="stable")
-    cols = [a["sample_id"].astype(str), a["side"].astype(str)]
-    empty = pd.Series([""] * len(a), index=a.index, dtype=object)
-    if "fold" in a:
-        f = pd.to_numeric(a["fold"], errors="coerce")
-        cols.append(pd.Series([str(int(v)) if v == v else "" for v in f.to_numpy(float)], index=a.index, dtype=object))
-    else:
-        cols.append(empty)
-    cols.append(a["subset"].astype(object).where(a["subset"].notna(), "").astype(str) if "subset" in a else empty)
-    lines = cols[0].str.cat(cols[1:], sep="\t")
-    return hashlib.sha256("\n".join(lines.tolist()).encode()).hexdigest()
+    """sha256 over ``sample_id<TAB>side<TAB>fold<TAB>subset`` lines, sorted by sample id (empty field: none)."""
+    a = assignment
+    ids = a["sample_id"].astype(str).to_numpy(object)
+    ids, order = _as_sorted(ids)
+    n = len(ids)
+
+    def col(name: str) -> np.ndarray:
+        out = np.full(n, "", dtype=object)
+        if name not in a:
+            return out
+        if name == "fold":
+            f = pd.to_numeric(a["fold"], errors="coerce").to_numpy(float, na_value=np.nan)
+            ok = ~np.isnan(f)
+            out[ok] = f[ok].astype(np.int64).astype(str).astype(object)
+        else:
+            v = a[name].astype(object).to_numpy(object)
+            ok = pd.notna(v)
+            out[ok] = v[ok].astype(str)
+        return out if order is None else out[order]
+
+    side = a["side"].astype(str).to_numpy(object)
+    side = side if order is None else side[order]
+    fold, subset = col("fold"), col("subset")
+    text = "\n".join([f"{i}\t{s}\t{f}\t{u}" for i, s, f, u in zip(ids.tolist(), side.tolist(), fold.tolist(), subset.tolist())])
+    return hashlib.sha256(text.encode()).hexdigest()
 
 
 # ---------------------------------------------------------------------------------------------
@@ -149,6 +173,7 @@ class _Groups:
     infos: list[GroupInfo]
     p_code: np.ndarray  # (n,) participant index
     e_code: np.ndarray
+    s_code: np.ndarray
     participants: np.ndarray  # sorted unique names
     environments: np.ndarray
 
@@ -205,7 +230,7 @@ def _components(sel: pd.DataFrame, by: tuple[str, ...]) -> _Groups:
     groups = [g for _, _, g in infos]
     for g, n in zip(groups, counts.tolist()):
         g.samples = n
-    return _Groups(code, groups, p_code, e_code, np.asarray(participants), np.asarray(environments))
+    return _Groups(code, groups, p_code, e_code, s_code, np.asarray(participants), np.asarray(environments))
 
 
 @dataclass
@@ -396,7 +421,7 @@ def build_split(samples: pd.DataFrame, config: SplitConfig | None = None, *, nam
     if cfg.test_tags:
         sub = np.where(side_code == 2, tag_hit, None)
         assignment["subset"] = pd.Series(sub[keep], dtype=object)
-    order = np.argsort(assignment["sample_id"].to_numpy(dtype=str), kind="stable")
+    order = pc.sort_indices(pa.array(assignment["sample_id"].to_numpy(object), pa.string())).to_numpy()  # code-point order
     assignment = assignment.iloc[order].reset_index(drop=True)
 
     stats = _stats(sel, grp, feats, keep, side_code, fold_code, cfg)
@@ -538,15 +563,13 @@ def _environment_sides(sel, grp: _Groups, side_of_group, prior_side) -> tuple[np
 
 def _stats(sel, grp: _Groups, f: _SampleFeatures, keep, side_code, fold_code, cfg) -> dict[str, Any]:
     def block(m: np.ndarray, groups: list[int]) -> dict[str, Any]:
-        parts = sorted({p for i in groups for p in grp.infos[i].participants if True})
-        idx = np.flatnonzero(m)
-        envs = sorted(set(grp.environments[np.unique(grp.e_code[idx])].tolist())) if len(idx) else []
         return {
             "samples": int(m.sum()), "S": int((m & f.S).sum()), "H": int((m & f.H).sum()), "P": int((m & f.P).sum()),
             "pointing_yes": int((m & f.H & f.yes).sum()), "pointing_no": int((m & f.H & ~f.yes).sum()),
-            "groups": len(groups), "participants": sorted(set(grp.participants[np.unique(grp.p_code[idx])].tolist()))
-            if len(idx) else parts, "environments": envs,
-            "sessions": int(len(np.unique(sel["session"].to_numpy(object)[idx].astype(str)))) if len(idx) else 0,
+            "groups": len(groups),
+            "participants": [str(v) for v in grp.participants[np.unique(grp.p_code[m])]],
+            "environments": [str(v) for v in grp.environments[np.unique(grp.e_code[m])]],
+            "sessions": int(len(np.unique(grp.s_code[m]))),
         }
 
     out: dict[str, Any] = {"sides": {}}

@@ -132,13 +132,21 @@ def check_split(dataset: str | Path, name: str, *, near_frames: int = NEAR_FRAME
         problems.append(Problem("file", f"splits/{name}.parquet does not match the hashes in splits/{name}.json "
                                         "(edited or replaced after it was written)"))
     samples = read_samples(root)
-    known = pd.Index(samples["sample_id"].astype(str))
-    gone = ~table["sample_id"].astype(str).isin(known)
+    sid = pd.Index(samples["sample_id"].astype(str).to_numpy(object))
+    if not sid.is_unique:
+        keep_first = ~sid.duplicated()
+        samples, sid = samples[keep_first], sid[keep_first]
+    tid = table["sample_id"].astype(str).to_numpy(object)
+    pos = sid.get_indexer(tid)
+    gone = pos < 0
     if gone.any():
         problems.append(Problem("missing", "samples in the split that are not in the dataset", int(gone.sum()),
-                                tuple(table.loc[gone, "sample_id"].astype(str).head(MAX_LISTED))))
+                                tuple(tid[gone][:MAX_LISTED].tolist())))
     cols = ["sample_id", "participant", "environment", "session", "frame_index", "image"]
-    df = table[~gone].merge(samples[cols], on="sample_id", how="inner")
+    df = samples[cols].iloc[pos[~gone]].reset_index(drop=True)
+    for c in ("side", "fold"):
+        if c in table:
+            df[c] = table[c].to_numpy()[~gone]
     df = df[df["side"].isin(SIDES)]
     keys = [k for k in ("participant", "environment") if k in cfg.by] + ["session"]
     for key in keys:

@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
@@ -87,13 +88,15 @@ def write_split(dataset: str | Path, result: SplitResult) -> tuple[Path, Path]:
     pq_path, js_path = split_paths(dataset, result.name)
     a = result.assignment
     fields = [pa.field("sample_id", pa.string(), nullable=False), pa.field("side", pa.string(), nullable=False)]
-    arrays = [pa.array(a["sample_id"].astype(str).tolist(), pa.string()), pa.array(a["side"].astype(str).tolist(), pa.string())]
+    arrays = [pa.array(a["sample_id"].astype(str).to_numpy(object), pa.string()),
+              pa.array(a["side"].astype(str).to_numpy(object), pa.string())]
     if "fold" in a:
         fields.append(pa.field("fold", pa.int32()))
-        arrays.append(pa.array(a["fold"].astype(object).where(a["fold"].notna(), None).tolist(), pa.int32()))
+        arrays.append(pa.array(pd.to_numeric(a["fold"], errors="coerce").astype("Int32"), pa.int32()))
     if "subset" in a:
         fields.append(pa.field("subset", pa.string()))
-        arrays.append(pa.array(a["subset"].astype(object).where(a["subset"].notna(), None).tolist(), pa.string()))
+        v = a["subset"].astype(object).to_numpy(object)
+        arrays.append(pa.array(np.where(pd.notna(v), v, None), pa.string()))
     table = pa.Table.from_arrays(arrays, schema=pa.schema(fields))
     _atomic_write(pq_path, lambda p: pq.write_table(table, p))
     text = json.dumps(split_json(result), indent=2) + "\n"
