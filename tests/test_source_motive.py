@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import csv
+import hashlib
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,9 +17,10 @@ from pointdata.sources import open_recording, probe
 from pointdata.sources.motive import MotiveRecording, read_motive_csv
 from tests.source_factories import base_session, compare_to_truth, motive_csv_text, write_motive
 
-CMU = "motive_csv_cmu_hmv/sample_optitrack_take.csv"
-HA_DEFAULT = "motive_csv_ha5dzs/test_default.csv"
-HA_MARKERS = "motive_csv_ha5dzs/test_markers_enabled.csv"
+DATA = Path(__file__).parent / "data" / "motive"  # permissive copies (PROVENANCE.txt): run without shared/
+CMU = DATA / "sample_optitrack_take.csv"
+HA_DEFAULT = DATA / "test_default.csv"
+HA_MARKERS = "motive_csv_ha5dzs/test_markers_enabled.csv"  # 800 kB: read in place from the shared fixtures
 
 
 def _raw_rows(path):
@@ -27,8 +30,16 @@ def _raw_rows(path):
 
 # ------------------------------------------------------------------------------------------ real exports
 
-def test_cmu_format_1_21_rigid_body_markers_and_error(fixtures_dir):
-    path = fixtures_dir / CMU
+def test_copies_are_byte_identical_to_the_fixtures(fixtures_dir):
+    prov = (DATA / "PROVENANCE.txt").read_text()
+    for f, src in ((CMU, "motive_csv_cmu_hmv"), (HA_DEFAULT, "motive_csv_ha5dzs")):
+        digest = hashlib.sha256(f.read_bytes()).hexdigest()
+        assert f"sha256: {digest}" in prov
+        assert (fixtures_dir / src / f.name).read_bytes() == f.read_bytes()
+
+
+def test_cmu_format_1_21_rigid_body_markers_and_error():
+    path = CMU
     take = read_motive_csv(path)
     assert take.format_version == "1.21" and take.export_rate_hz == 120.0 and take.length_scale == 1.0
     assert take.rigid_bodies == ["Rigid Body 1"]
@@ -52,8 +63,8 @@ def test_cmu_format_1_21_rigid_body_markers_and_error(fixtures_dir):
     assert seen.min() < 1.0 and seen.max() == 1.0
 
 
-def test_ha5dzs_default_export_has_no_assets_and_rounded_time(fixtures_dir):
-    take = read_motive_csv(fixtures_dir / HA_DEFAULT)
+def test_ha5dzs_default_export_has_no_assets_and_rounded_time():
+    take = read_motive_csv(HA_DEFAULT)
     assert take.format_version == "1.23" and take.export_rate_hz == 360.0 and take.length_scale == 0.001
     assert take.metadata["Capture Start Time"].endswith("DU.") and take.metadata["Take Notes"] == ""
     assert take.columns == [] and take.rigid_bodies == [] and take.markers == []
@@ -79,7 +90,8 @@ def test_ha5dzs_markers_millimetres_and_dropouts(fixtures_dir):
     assert np.isnan(allm).mean() == pytest.approx(empty, abs=1e-9) and empty > 0.05
 
 
-@pytest.mark.parametrize("name", [CMU, HA_DEFAULT, HA_MARKERS])
+@pytest.mark.parametrize("name", ["motive_csv_cmu_hmv/sample_optitrack_take.csv", "motive_csv_ha5dzs/test_default.csv",
+                                  HA_MARKERS])
 def test_probe_every_export(fixtures_dir, name):
     rep = probe(fixtures_dir / name).to_dict()
     assert rep["format"].startswith("motive csv (format 1.2")
@@ -89,11 +101,10 @@ def test_probe_every_export(fixtures_dir, name):
     assert rep["details"]["Export Frame Rate"] in ("120.000000", "360.000000")
 
 
-def test_missing_rigid_body_lists_those_in_the_take(fixtures_dir, tmp_path):
-    cfg = MotiveSourceConfig(csv=str(fixtures_dir / CMU), video="none.mp4", camera_body="Rigid Body 1",
-                             finger_body="Finger")
+def test_missing_rigid_body_lists_those_in_the_take(tmp_path):
+    cfg = MotiveSourceConfig(csv=str(CMU), video="none.mp4", camera_body="Rigid Body 1", finger_body="Finger")
     with pytest.raises(SourceError, match=r"rigid body 'Finger' not in the take; rigid bodies: 'Rigid Body 1'"):
-        MotiveRecording(fixtures_dir / CMU, cfg, directory=tmp_path)
+        MotiveRecording(CMU, cfg, directory=tmp_path)
 
 
 # ------------------------------------------------------------------------------------------ synthetic
@@ -186,3 +197,44 @@ def test_session_keys(tmp_path, base):
     (d / "session.toml").write_text(toml.replace('camera_body = "CamRig"', 'camera_body = "CamRig"\nimage_topic = "x"'))
     with pytest.raises(SessionError, match=r"\[source.image_topic\]: unknown key"):
         load_session(d)
+
+
+def _insert_column(text: str, header: list[str], values: str) -> str:
+    """Insert a column at index 2 of every header and data row (like a TimeCode column)."""
+    lines = text.splitlines()
+    out = lines[:2]
+    for i, line in enumerate(lines[2:]):
+        cells = line.split(",")
+        cells.insert(2, header[i] if i < len(header) else values)
+        out.append(",".join(cells))
+    return "\n".join(out) + "\n"
+
+
+def test_header_variants_parent_row_and_timecode_column(tmp_path):
+    p = np.array([[0.1, 0.2, 0.3]] * 3)
+    q = np.tile([0.0, 0.0, 0.6, 0.8], (3, 1))
+    base_text = motive_csv_text({"a": (p, q)}, 3, version="1.25")
+    lines = base_text.splitlines()
+    # Format 1.25 (Motive 3.1+): an extra labelled Parent row after ID
+    with_parent = "\n".join(lines[:5] + [",Parent," + ",".join(["-1"] * (lines[4].count(",") - 1))] + lines[5:]) + "\n"
+    # a TimeCode column after Time (3rd-party 1.24 exports)
+    with_tc = _insert_column(base_text, ["", "", "", "", "TimeCode"], "00:00:01:02")
+    for text in (with_parent, with_tc):
+        f = tmp_path / "v.csv"
+        f.write_text(text)
+        take = read_motive_csv(f)
+        assert take.rigid_bodies == ["a"]
+        rb = take.rigid_body("a")
+        np.testing.assert_allclose(rb.position_m, p, atol=1e-12)  # metres, written in mm
+        np.testing.assert_allclose(rb.rotation_xyzw, q, atol=1e-9)
+        np.testing.assert_allclose(rb.error_m, 0.0004, atol=1e-12)
+
+
+def test_partly_tracked_body_and_crlf(tmp_path):
+    p = np.array([[0.1, 0.2, 0.3], [np.nan] * 3, [0.1, 0.2, 0.4]])
+    q = np.array([[0.0, 0.0, 0.0, -1.0], [np.nan] * 4, [0.0, 0.0, 0.0, -1.0]])
+    f = tmp_path / "crlf.csv"
+    f.write_bytes(motive_csv_text({"a": (p, q)}, 3).replace("\n", "\r\n").encode())
+    rb = read_motive_csv(f).rigid_body("a")
+    assert rb.valid.tolist() == [True, False, True]
+    assert (rb.rotation_xyzw[rb.valid, 3] == -1.0).all()  # W < 0 kept: no re-signing
