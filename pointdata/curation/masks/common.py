@@ -312,9 +312,11 @@ def import_annotations(
         bad = [s for s in sizes if s not in ((ow, oh), (sw, sh))]
         if bad or len(sizes) > 1:
             got = ", ".join(f"{w}x{h}" for w, h in sorted(sizes))
+            hint = ("; width and height swapped: was the image shown without its EXIF orientation? "
+                    "pointdata applies it" if (oh, ow) in sizes else "")
             report.issues.append(Issue("size-mismatch", a.file, a.item,
                                        f"annotation is {got} but sample {row['sample_id']} is {ow}x{oh} "
-                                       f"(stored {sw}x{sh})"))
+                                       f"(stored {sw}x{sh}){hint}"))
             continue
         chosen[idx] = a
     chosen = {k: v for k, v in chosen.items() if v is not None}
