@@ -200,3 +200,42 @@ def test_cli_labels(ds, tmp_path):
     got = _pointing(ds)
     assert got["s1:000000"] is True and got["s1:000006"] is False and got["s1:000007"] is False
     assert np.sum([v is not None for v in got.values()]) == 3
+
+
+def test_labelstudio_from_name_and_json_min_multichoice(ds, tmp_path):
+    task = {"id": 1, "data": {"image": "/data/upload/1/000000.jpg"}, "annotations": [{"result": [
+        {"from_name": "quality", "to_name": "image", "type": "choices", "value": {"choices": ["blurry"]}},
+        {"from_name": "pointing", "to_name": "image", "type": "choices", "value": {"choices": ["Pointing"]}},
+    ]}]}
+    f = tmp_path / "two-controls.json"
+    f.write_text(json.dumps([task]))
+    rep = import_labels(ds, f, "labelstudio")  # every control read: 'blurry' is reported, not guessed
+    assert rep.imported == 1 and [i["key"] for i in rep.invalid] == ["/data/upload/1/000000.jpg"]
+    rep = import_labels(ds, f, "labelstudio", from_name="pointing")
+    assert rep.imported == 1 and rep.invalid == []
+    f2 = tmp_path / "min.json"  # JSON-MIN names the key after the control; several choices are a dict
+    f2.write_text(json.dumps([{"image": "/data/upload/1/000001.jpg", "gesture": {"choices": ["not pointing"]}}]))
+    assert import_labels(ds, f2, "labelstudio", from_name="gesture").not_pointing == 1
+    assert _pointing(ds)["s1:000001"] is False
+
+
+def test_images_added_with_add_images_match_by_original_name(tmp_path):
+    import cv2
+
+    from pointdata.curation.images import add_images, scan_folder
+
+    src = tmp_path / "phone"
+    for rel in ("a/IMG_1.jpg", "b/IMG_1.jpg", "IMG_2.png"):
+        (src / rel).parent.mkdir(parents=True, exist_ok=True)
+        cv2.imwrite(str(src / rel), np.full((48, 64, 3), 90, np.uint8))
+    ds = tmp_path / "still"
+    add_images(scan_folder(src, participant="P03", environment="park-b"), ds)
+    csv = tmp_path / "l.csv"
+    csv.write_text("file,pointing\na/IMG_1.jpg,1\nb/IMG_1.jpg,0\nIMG_2.PNG,true\nIMG_1.jpg,1\n")
+    rep = import_labels(ds, csv, "csv")
+    df = read_samples(ds).set_index("original_name")
+    assert df.loc["a/IMG_1.jpg", "pointing"] == True and df.loc["b/IMG_1.jpg", "pointing"] == False  # noqa: E712
+    assert [a["key"] for a in rep.ambiguous] == ["IMG_1.jpg"]  # two samples have that file name
+    # IMG_2.PNG: exact name differs in case, the stem matches
+    assert df.loc["IMG_2.png", "pointing"] == True  # noqa: E712
+    assert validate(ds, check_images=False) == []

@@ -38,6 +38,7 @@ def register(app: typer.Typer) -> None:
         dataset: Annotated[Path, typer.Argument(help="Dataset folder.")],
         file: Annotated[Path, typer.Argument(help="Label file (csv, labelstudio) or folder (folders).")],
         fmt: Annotated[str, typer.Option("--format", "-f", help="csv | folders | labelstudio")] = "csv",
+        from_name: Annotated[Optional[str], typer.Option("--from-name", help="Label Studio: the <Choices name=...> to read.")] = None,
         dry_run: Annotated[bool, typer.Option("--dry-run", help="Match and report; write nothing.")] = False,
         strict: Annotated[bool, typer.Option("--strict", help=f"Exit {EXIT_PROBLEMS} if any entry was not imported.")] = False,
         as_json: Annotated[bool, typer.Option("--json", help="Print the report as JSON.")] = False,
@@ -45,7 +46,7 @@ def register(app: typer.Typer) -> None:
         """Import pointing / not-pointing labels, matched by original file name or sample_id."""
         from ..curation.labels import import_labels
 
-        rep = import_labels(dataset, file, fmt, dry_run=dry_run)
+        rep = import_labels(dataset, file, fmt, dry_run=dry_run, from_name=from_name)
         typer.echo(json.dumps(rep.to_dict(), indent=2) if as_json else rep.summary())
         if strict and rep.problems:
             raise typer.Exit(EXIT_PROBLEMS)

@@ -120,17 +120,20 @@ def read_folders(path: str | Path) -> tuple[list[LabelEntry], list[dict]]:
         if parse_pointing(cls.name) is None:
             bad.append({"where": str(cls), "key": cls.name, "detail": f"folder name is not a class ({len(files)} images not imported)"})
             continue
-        out += [LabelEntry(f.name, cls.name, str(f.relative_to(root))) for f in files]
+        out += [LabelEntry(f.relative_to(cls).as_posix(), cls.name, f.relative_to(root).as_posix()) for f in files]
     if not out and not bad:
         raise LabelImportError("no class folders with images (expected pointing/ and not_pointing/)", path=root)
     return out, bad
 
 
-def read_labelstudio(path: str | Path) -> list[LabelEntry]:
+def read_labelstudio(path: str | Path, *, from_name: str | None = None) -> list[LabelEntry]:
     """Label Studio JSON (tasks with annotations) or JSON-MIN export -> entries.
 
     Per task, the choices of every non-cancelled annotation are entries (several annotators
-    that disagree show up as a conflict). Tasks with no choice are entries with an empty value.
+    that disagree show up as a conflict); predictions are ignored. Tasks with no choice are
+    entries with an empty value. ``from_name``: the ``<Choices name=...>`` control to read when the
+    project has several (default: every ``choices`` result; in JSON-MIN the key named so, else
+    the first of ``pointing``, ``label``, ``class``, ``choice``).
     """
     path = Path(path)
     try:
@@ -154,11 +157,14 @@ def read_labelstudio(path: str | Path) -> list[LabelEntry]:
                 if ann.get("was_cancelled"):
                     continue
                 for res in ann.get("result") or []:
-                    if res.get("type") == "choices":
+                    if res.get("type") == "choices" and (from_name is None or res.get("from_name") == from_name):
                         values += [str(c) for c in (res.get("value") or {}).get("choices") or []]
             out += [LabelEntry(key, v, where) for v in values] or [LabelEntry(key, "", where)]
-        else:  # JSON-MIN: {"image": ..., "choice": "Pointing", ...}
-            v = next((task[c] for c in LABEL_COLUMNS if c in task), "")
+        else:  # JSON-MIN: {"image": ..., "<from_name>": "Pointing" or {"choices": [...]}, ...}
+            keys = (from_name,) if from_name else LABEL_COLUMNS
+            v = next((task[c] for c in keys if c in task), "")
+            if isinstance(v, dict):
+                v = v.get("choices", "")
             for item in v if isinstance(v, list) else [v]:
                 out.append(LabelEntry(key, str(item), where))
     return out
@@ -187,7 +193,8 @@ def _stem(name: str) -> str:
 class Matcher:
     """Sample lookup for label entries: ``match(entry)`` -> row labels (0, 1 or more samples).
 
-    Order: ``sample_id``; then the file name against ``original_name`` (where set), then against the
+    Order: ``sample_id``; the key exactly as ``original_name`` (add-images records the path relative
+    to the folder, ``P03/IMG_1.jpg``); then the file name against ``original_name``, then against the
     stored image's file name; then the same by stem (extension ignored). A name several samples
     share is narrowed by ``original_path`` when the key holds a path (``phone-b/IMG_1.jpg``).
     Label Studio's upload prefix (8 hex digits and ``-``) is tried stripped too.
@@ -195,10 +202,13 @@ class Matcher:
 
     def __init__(self, samples: pd.DataFrame):
         self.by_id = {sid: ix for ix, sid in zip(samples.index, samples["sample_id"])}
+        self.by_original: dict[str, list] = defaultdict(list)  # original_name as recorded (may hold a relative path)
         levels = []
         if "original_name" in samples:
             orig = samples["original_name"]
             keep = orig.notna() & (orig.astype(str) != "")
+            for ix, v in zip(samples.index[keep], orig[keep]):
+                self.by_original[str(v).replace("\\", "/")].append(ix)
             levels.append(zip(samples.index[keep], orig[keep].map(lambda v: _basename(str(v)))))
         levels.append(zip(samples.index, samples["image"].map(_basename)))
         self.names: list[dict[str, list]] = []
@@ -221,6 +231,10 @@ class Matcher:
             return [self.by_id[key]]
         if entry.by_id:
             return []
+        exact = key.replace("\\", "/")
+        exact = exact[2:] if exact.startswith("./") else exact
+        if exact in self.by_original:
+            return list(self.by_original[exact])
         name = _basename(key)
         candidates = [name]
         m = _LS_UPLOAD.match(name)
@@ -298,7 +312,7 @@ class ImportReport:
         return "\n".join(lines)
 
 
-def read_entries(file: str | Path, fmt: str) -> tuple[list[LabelEntry], list[dict]]:
+def read_entries(file: str | Path, fmt: str, *, from_name: str | None = None) -> tuple[list[LabelEntry], list[dict]]:
     """Entries of a label file in format ``fmt`` (FORMATS), and problems found while reading."""
     path = Path(file)
     if fmt not in FORMATS:
@@ -309,16 +323,19 @@ def read_entries(file: str | Path, fmt: str) -> tuple[list[LabelEntry], list[dic
         return read_folders(path)
     if path.is_dir():
         raise LabelImportError(f"is a folder; --format {fmt} expects a file", path=path)
-    return (read_csv(path) if fmt == "csv" else read_labelstudio(path)), []
+    return (read_csv(path) if fmt == "csv" else read_labelstudio(path, from_name=from_name)), []
 
 
 def import_labels(dataset: str | Path, file: str | Path, fmt: str, *, dry_run: bool = False,
-                  save_report: bool = True) -> ImportReport:
-    """Set ``pointing`` from a label file; report every entry not imported (module docstring)."""
+                  save_report: bool = True, from_name: str | None = None) -> ImportReport:
+    """Set ``pointing`` from a label file; report every entry not imported (module docstring).
+
+    ``from_name``: Label Studio only, the Choices control to read (:func:`read_labelstudio`).
+    """
     root = Path(dataset)
     DatasetInfo.load(root)
     df = read_samples(root)
-    entries, read_problems = read_entries(file, fmt)
+    entries, read_problems = read_entries(file, fmt, from_name=from_name)
     rep = ImportReport(str(root), str(file), fmt, entries=len(entries), dry_run=dry_run)
     rep.invalid += read_problems
     matcher = Matcher(df)
