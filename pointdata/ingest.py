@@ -3,12 +3,17 @@
 Streaming: poses (small) are read first; frames are then streamed once, decoded, resized and
 re-encoded by a bounded thread pool (OpenCV releases the GIL), and labelled in batches.
 Memory stays flat in the number of frames, apart from one small row per frame.
+
+Sessions with ``[sync]`` values "auto" are first estimated (:mod:`pointdata.sync_estimate`: two
+more streaming passes). ``jobs > 1`` ingests sessions in parallel worker processes, each writing
+its images into the same staging folder; the rows come back to this process, which commits once.
 """
 
 from __future__ import annotations
 
+import os
 from concurrent.futures import Future, ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable, Iterable, Literal
 
@@ -24,6 +29,9 @@ from .geometry import scale_intrinsics
 from .labels import label_frames
 from .session import Session, load_session
 from .sources import Frame, open_recording
+from .sync_estimate import Evidence, SyncEstimate, estimate_shift, resolve_sync, write_evidence
+
+SYNC_DIR = "sync"  # DATASET/sync/<session>.parquet: the evidence of an estimated shift
 
 ErrorPolicy = Literal["raise", "skip"]
 BATCH = 256
@@ -36,6 +44,9 @@ class SessionReport:
     labelled: int = 0
     issues: dict[str, int] = field(default_factory=dict)
     skipped: list[dict] = field(default_factory=list)  # frames that could not be stored (policy "skip")
+    sync_estimate: dict | None = None  # SyncEstimate.to_dict() when [sync] had "auto" values
+    sync: dict | None = None  # the sync values used (after estimation)
+    evidence: Evidence | None = field(default=None, repr=False)
 
 
 @dataclass
@@ -43,6 +54,26 @@ class IngestReport:
     dataset: Path
     sessions: list[SessionReport]
     total_samples: int
+
+    def sync_report(self) -> str:
+        """One block per session: the sync values used and, where estimated, the estimate."""
+        lines = []
+        for s in self.sessions:
+            sy = s.sync or {}
+            lines.append(f"{s.session}: latency_s {sy.get('latency_s', float('nan')):.4f}, clock_offset_s "
+                         f"{sy.get('clock_offset_s', float('nan')):.4f}, clock_drift_ppm {sy.get('clock_drift_ppm', 0.0):g}"
+                         + (" (estimated)" if s.sync_estimate else " (from session.toml)"))
+            e = s.sync_estimate
+            if e:
+                lines.append(f"  shift {e['shift_s'] * 1000:.2f} ms = latency + offset; peak r {e['peak_r']:.3f}, "
+                             f"contrast {e['contrast']:.3f}, sharpness {e['sharpness']:.2f}, "
+                             f"spread {e['spread_s'] * 1000:.2f} ms over {len(e['windows'])} windows")
+                lines.append(f"  window {e['window_ns'][0]} .. {e['window_ns'][1]} ns, {e['frames_used']} frames, "
+                             f"searched [{e['search_s'][0]:.3f}, {e['search_s'][1]:.3f}] s")
+                if e["drift_applied"] or e["drift_detected"]:
+                    state = "applied" if e["drift_applied"] else "DETECTED, not applied (set clock_drift_ppm = \"auto\")"
+                    lines.append(f"  clock drift {e['drift_ppm']:+.1f} ppm: {state}")
+        return "\n".join(lines)
 
     def summary(self) -> str:
         lines = []
@@ -56,9 +87,16 @@ class IngestReport:
 
 
 def _issue_kind(issue: str) -> str:
-    """'finger gap 0.083s > 0.050s; camera untracked' -> 'camera untracked, finger gap' (for counting)."""
-    parts = sorted(" ".join(p.split()[:2]) for p in issue.split("; "))
-    return ", ".join(parts)
+    """'finger gap 0.083s > 0.050s; camera untracked' -> 'camera untracked, finger gap' (for counting).
+
+    Pose reasons keep two words (body and reason); quality reasons (docs/quality.md) keep two
+    words for "fast ..." and one otherwise ("out_of_range", "out_of_view", "mocap_error").
+    """
+    def kind(p: str) -> str:
+        w = p.split()
+        return " ".join(w[:2]) if w and w[0] in ("camera", "finger", "fast") else (w[0] if w else "")
+
+    return ", ".join(sorted(kind(p) for p in issue.split("; ")))
 
 
 class _FrameStore:
@@ -103,9 +141,14 @@ def _ingest_session(
     inflight: int,
 ) -> tuple[pd.DataFrame, SessionReport]:
     rec = open_recording(session)
+    est: SyncEstimate | None = None
+    evidence: Evidence | None = None
     try:
         camera = rec.pose_track("camera")
         finger = rec.pose_track("finger")
+        if session.sync.needs_estimate:
+            est, evidence = estimate_shift(session, camera, finger, rec.frames)
+            session = replace(session, sync=resolve_sync(session.sync, est))
         store = _FrameStore(session, stage, size_hw, quality)
         report = SessionReport(session.name)
         idx: list[int] = []
@@ -142,6 +185,8 @@ def _ingest_session(
         raise SourceError(f"image topic {session.source.image_topic!r} has no frames", path=session.source_path)
     frame_index = np.array(idx, dtype=np.int64)
     stamps_ns = np.array(stamps, dtype=np.int64)
+    if session.sync.clock_drift_ppm and session.sync.drift_ref_ns is None and len(stamps_ns):
+        session = replace(session, sync=replace(session.sync, drift_ref_ns=int(stamps_ns.min())))
     lab = label_frames(session, camera, finger, stamps_ns)
     cam = session.camera
     h, w = size_hw
@@ -174,13 +219,82 @@ def _ingest_session(
         "source_height": np.full(n, cam.height, np.int32),
         "mask": pd.Series([None] * n, dtype=object),
         "pointing": pd.Series([None] * n, dtype=object),
+        "finger_ang_speed_deg_s": lab.finger_ang_speed_deg_s,
+        "finger_speed_m_s": lab.finger_speed_m_s,
+        "mocap_error_m": lab.mocap_error_m,
+        "quasi_static": lab.quasi_static,
     })
+    report.sync_estimate = est.to_dict() if est is not None else None
+    report.evidence = evidence
+    report.sync = {k: v for k, v in session.sync.__dict__.items()}
     report.frames = n + len(report.skipped)
     report.labelled = int(lab.label_ok.sum())
     for iss in lab.label_issue[~lab.label_ok]:
         k = _issue_kind(iss)
         report.issues[k] = report.issues.get(k, 0) + 1
     return df, report
+
+
+def _init_worker(queue) -> None:
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and stops the workers
+    global _QUEUE
+    _QUEUE = queue
+
+
+_QUEUE = None
+
+
+def _session_job(session: Session, stage: Path, size_hw: tuple[int, int], quality: int, on_error: ErrorPolicy,
+                 workers: int) -> tuple[pd.DataFrame, SessionReport]:
+    """One session in a worker process; progress goes to the parent through the queue."""
+    q = _QUEUE
+    pending = [0]
+
+    def tick(n: int) -> None:
+        pending[0] += n
+        if pending[0] >= 32 and q is not None:
+            q.put(pending[0])
+            pending[0] = 0
+
+    with ThreadPoolExecutor(max_workers=workers) as pool:
+        out = _ingest_session(session, stage, pool, size_hw, quality, on_error, tick, 4 * workers)
+    if pending[0] and q is not None:
+        q.put(pending[0])
+    return out
+
+
+def _run_parallel(loaded: list[Session], stage: Path, size_hw, quality, on_error, workers: int, jobs: int, bar):
+    """Sessions across ``jobs`` processes (spawned: no forked threads), one progress bar here."""
+    import multiprocessing as mp
+    import queue as queue_mod
+    from concurrent.futures import ProcessPoolExecutor, wait
+
+    ctx = mp.get_context("spawn")
+    q = ctx.Queue()
+    per = max(1, workers // jobs)
+    ex = ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_init_worker, initargs=(q,))
+    try:
+        futs = [ex.submit(_session_job, s, stage, size_hw, quality, on_error, per) for s in loaded]
+        todo = set(futs)
+        while todo:
+            done, todo = wait(todo, timeout=0.2)
+            while True:
+                try:
+                    bar.update(q.get_nowait())
+                except queue_mod.Empty:
+                    break
+            for f in done:
+                f.result()  # raise the first error now
+        return [f.result() for f in futs]
+    except BaseException:
+        for proc in list(getattr(ex, "_processes", {}).values()):  # stop work on a crash or Ctrl-C
+            proc.terminate()
+        ex.shutdown(wait=True, cancel_futures=True)
+        raise
+    finally:
+        ex.shutdown(wait=True)
 
 
 def ingest(
@@ -192,12 +306,16 @@ def ingest(
     workers: int | None = None,
     on_error: ErrorPolicy = "raise",
     progress: bool = True,
+    jobs: int | None = 1,
 ) -> IngestReport:
     """Ingest session folders into the dataset at ``out`` (created if absent).
 
     Re-ingesting a session replaces its rows (same sample ids; masks and pointing labels already
     set on those ids are kept). ``on_error="skip"`` stores the frames it can and lists the others
-    in pointdata.json; the default raises, leaving the dataset untouched.
+    in pointdata.json; the default raises, leaving the dataset untouched. ``jobs``: sessions
+    ingested at once in worker processes (None: the core count; 1: in this process). Sessions
+    with "auto" sync values are estimated first; the estimate goes to pointdata.json
+    (``sessions[name]["sync_estimate"]``) and its evidence to ``DATASET/sync/<session>.parquet``.
     """
     from tqdm.auto import tqdm
 
@@ -219,21 +337,27 @@ def ingest(
         counts.append(rec.frame_count() or 0)
         getattr(rec, "close", lambda: None)()
 
-    workers = workers or min(8, (len(__import__("os").sched_getaffinity(0)) or 1) + 1)
+    cores = len(os.sched_getaffinity(0)) or 1
+    workers = workers or min(8, cores + 1)
+    jobs = max(1, min(jobs or cores, len(loaded)))
     with StagedWrite(out) as staged:
         info = DatasetInfo.load(out) if staged.existing else DatasetInfo(image_height=h, image_width=w)
         if (info.image_height, info.image_width) != (h, w):
             raise PointdataError(
                 f"dataset stores {info.image_height}x{info.image_width} images; ingest was asked for {h}x{w}", path=out
             )
-        frames, reports = [], []
-        with tqdm(total=sum(counts) or None, unit="frame", desc="ingest", disable=not progress) as bar, \
-                ThreadPoolExecutor(max_workers=workers) as pool:
-            for s in loaded:
-                bar.set_postfix_str(s.name)
-                df, rep = _ingest_session(s, staged.stage, pool, size_hw, jpeg_quality, on_error, bar.update, 4 * workers)
-                frames.append(df)
-                reports.append(rep)
+        with tqdm(total=sum(counts) or None, unit="frame", desc="ingest", disable=not progress) as bar:
+            if jobs > 1:
+                results = _run_parallel(loaded, staged.stage, size_hw, jpeg_quality, on_error, workers, jobs, bar)
+            else:
+                results = []
+                with ThreadPoolExecutor(max_workers=workers) as pool:
+                    for s in loaded:
+                        bar.set_postfix_str(s.name)
+                        results.append(_ingest_session(s, staged.stage, pool, size_hw, jpeg_quality, on_error,
+                                                       bar.update, 4 * workers))
+        frames = [df for df, _ in results]
+        reports = [rep for _, rep in results]
         new = pd.concat(frames, ignore_index=True)
         if staged.existing:
             old = read_samples(out)
@@ -251,6 +375,8 @@ def ingest(
         for s, rep in zip(loaded, reports):
             info.sessions[s.name] = {
                 **s.to_dict(),
+                "sync": rep.sync,
+                "sync_estimate": rep.sync_estimate,
                 "source_path": str(s.source_path),
                 "ingested_at": now_iso(),
                 "frames": rep.frames,
@@ -258,5 +384,13 @@ def ingest(
                 "unlabelled_by_reason": rep.issues,
                 "skipped_frames": rep.skipped,
             }
+        if not staged.existing:  # renamed into place with the rest
+            for rep in reports:
+                if rep.evidence is not None:
+                    write_evidence(staged.stage / SYNC_DIR / f"{rep.session}.parquet", rep.evidence)
         staged.commit(samples, info, names)
+        if staged.existing:  # evidence is auxiliary: written once the dataset itself is committed
+            for rep in reports:
+                if rep.evidence is not None:
+                    write_evidence(out / SYNC_DIR / f"{rep.session}.parquet", rep.evidence)
     return IngestReport(out, reports, len(samples))

@@ -53,19 +53,66 @@ class Calibration:
     optical_in_camera_body: RigidTransform
 
 
+AUTO = "auto"
+
+
 @dataclass(frozen=True)
 class SyncConfig:
+    """[sync]: how camera stamps map to exposure times in the MoCap clock (docs/sync.md).
+
+    ``latency_s`` / ``clock_offset_s`` / ``clock_drift_ppm`` may be "auto" in session.toml: the
+    value fields then hold 0 and the ``*_auto`` flags are set until ingest estimates them
+    (:func:`pointdata.sync_estimate.resolve_sync`); :meth:`exposure_ns` refuses unresolved values.
+    """
+
     clock_offset_s: float  # camera clock = MoCap clock + offset
     latency_s: float  # camera stamp - exposure time
     max_gap_s: float
+    latency_auto: bool = False
+    clock_offset_auto: bool = False
+    clock_drift_ppm: float = 0.0  # camera clock rate - MoCap clock rate, parts per million
+    drift_auto: bool = False
+    drift_ref_ns: int | None = None  # stamp where the drift term is zero (None: the first frame's stamp)
+    search_s: tuple[float, float] | None = None  # range of latency + offset searched by "auto"
+    estimated: bool = False  # the values came from the data (pointdata.json has the estimate)
+
+    @property
+    def needs_estimate(self) -> bool:
+        return self.latency_auto or self.clock_offset_auto or self.drift_auto
 
     def exposure_ns(self, stamp_ns: np.ndarray) -> np.ndarray:
         """Camera stamps (camera clock, ns) -> exposure times in the MoCap clock (ns).
 
-        Convention: t = t_stamp - latency_s - clock_offset_s.
+        Convention: t = t_stamp - latency_s - clock_offset_s - clock_drift_ppm * 1e-6 * (t_stamp - drift_ref_ns).
         """
+        if self.latency_auto or self.clock_offset_auto or self.drift_auto:
+            from .errors import SyncError
+
+            raise SyncError("sync values are 'auto' and have not been estimated yet (ingest estimates them)")
+        stamp_ns = np.asarray(stamp_ns, dtype=np.int64)
         shift = int(round((self.latency_s + self.clock_offset_s) * 1e9))
-        return np.asarray(stamp_ns, dtype=np.int64) - shift
+        out = stamp_ns - shift
+        if self.clock_drift_ppm and len(stamp_ns):
+            ref = self.drift_ref_ns if self.drift_ref_ns is not None else int(stamp_ns.min())
+            out = out - np.round((stamp_ns - ref).astype(np.float64) * self.clock_drift_ppm * 1e-6).astype(np.int64)
+        return out
+
+
+@dataclass(frozen=True)
+class QualityConfig:
+    """[quality]: per-label thresholds folded into ``label_ok`` (docs/quality.md). None = not checked.
+
+    The defaults check nothing beyond the core rules (pose present, gap <= max_gap_s), so a clean
+    recording keeps every frame it can interpolate; ``quasi_static_*`` only set the ``quasi_static`` column.
+    """
+
+    max_angular_speed_deg_s: float | None = None  # pointing direction's angular speed in the camera frame
+    max_speed_m_s: float | None = None  # fingertip speed in the camera frame
+    max_mocap_error_m: float | None = None  # source's residual / mean marker error, where it has one
+    require_in_view: bool = False
+    require_in_range: bool = False
+    quasi_static_deg_s: float = 5.0
+    quasi_static_m_s: float = 0.02
 
 
 # --------------------------------------------------------------------------- [source] configs
@@ -237,6 +284,7 @@ class Session:
     sync: SyncConfig
     source: SourceConfig
     directory: Path = field(compare=False)
+    quality: QualityConfig = field(default_factory=QualityConfig)
 
     @property
     def source_path(self) -> Path:
@@ -407,17 +455,63 @@ def _load_source(src: _Table, path: Path) -> SourceConfig:
     return cfg
 
 
-def _sync_seconds(table: _Table, key: str) -> float:
-    value = table.get(key, (float, int, str))
+def _sync_seconds(table: _Table, key: str, *, required: bool = True, default: float = 0.0) -> tuple[float, bool]:
+    """A [sync] value in seconds (or ppm), or the string "auto": (value, is_auto)."""
+    value = table.get(key, (float, int, str), required=required, default=default)
     if isinstance(value, str):
-        raise SessionError(
-            f"{value!r} is not supported by this version of pointdata: give the value in seconds",
-            path=table.path,
-            item=table._key(key),
-        )
+        if value.strip().lower() != AUTO:
+            raise SessionError(f"expected a number of seconds or \"auto\", got {value!r}", path=table.path, item=table._key(key))
+        return 0.0, True
     if not np.isfinite(value):
         raise SessionError("must be finite", path=table.path, item=table._key(key))
-    return float(value)
+    return float(value), False
+
+
+def _load_sync(sy: _Table, path: Path) -> SyncConfig:
+    offset, offset_auto = _sync_seconds(sy, "clock_offset_s")
+    latency, latency_auto = _sync_seconds(sy, "latency_s")
+    drift, drift_auto = _sync_seconds(sy, "clock_drift_ppm", required=False)
+    search = sy.floats("search_s", 2, required=False, default=None)
+    if search is not None and not search[1] > search[0]:
+        raise SessionError(f"expected [low, high] with high > low, got {list(search)}", path=path, item="sync.search_s")
+    sync = SyncConfig(
+        clock_offset_s=offset,
+        latency_s=latency,
+        max_gap_s=_positive(sy.get("max_gap_s", float), path, "sync.max_gap_s"),
+        latency_auto=latency_auto,
+        clock_offset_auto=offset_auto,
+        clock_drift_ppm=drift,
+        drift_auto=drift_auto,
+        search_s=search,  # type: ignore[arg-type]
+    )
+    if drift_auto and not (latency_auto or offset_auto):
+        raise SessionError('"auto" drift is estimated together with the shift: set latency_s or clock_offset_s '
+                           'to "auto" too', path=path, item="sync.clock_drift_ppm")
+    sy.finish()
+    return sync
+
+
+def _load_quality(top: _Table, path: Path) -> QualityConfig:
+    if "quality" not in top.data:
+        top.used.add("quality")
+        return QualityConfig()
+    q = top.table("quality")
+
+    def opt(key: str) -> float | None:
+        v = q.get(key, float, required=False, default=None)
+        return None if v is None else _positive(v, path, f"quality.{key}")
+
+    cfg = QualityConfig(
+        max_angular_speed_deg_s=opt("max_angular_speed_deg_s"),
+        max_speed_m_s=opt("max_speed_m_s"),
+        max_mocap_error_m=opt("max_mocap_error_m"),
+        require_in_view=q.get("require_in_view", bool, required=False, default=False),
+        require_in_range=q.get("require_in_range", bool, required=False, default=False),
+        quasi_static_deg_s=opt("quasi_static_deg_s") or QualityConfig.quasi_static_deg_s,
+        quasi_static_m_s=opt("quasi_static_m_s") or QualityConfig.quasi_static_m_s,
+    )
+    q.finish()
+    return cfg
 
 
 def load_session(session_dir: str | Path) -> Session:
@@ -491,13 +585,8 @@ def load_session(session_dir: str | Path) -> Session:
     )
     cal.finish()
 
-    sy = top.table("sync")
-    sync = SyncConfig(
-        clock_offset_s=_sync_seconds(sy, "clock_offset_s"),
-        latency_s=_sync_seconds(sy, "latency_s"),
-        max_gap_s=_positive(sy.get("max_gap_s", float), path, "sync.max_gap_s"),
-    )
-    sy.finish()
+    sync = _load_sync(top.table("sync"), path)
+    quality = _load_quality(top, path)
 
     source = _load_source(top.table("source"), path)
     top.finish()
@@ -511,6 +600,7 @@ def load_session(session_dir: str | Path) -> Session:
         sync=sync,
         source=source,
         directory=path.parent.resolve(),
+        quality=quality,
     )
 
 
@@ -544,10 +634,29 @@ finger_axis = {arr(cal.finger_axis)}
 translation_m = {arr(cal.optical_in_camera_body.translation_m)}
 rotation_xyzw = {arr(cal.optical_in_camera_body.rotation_xyzw)}
 
-[sync]
-clock_offset_s = {s.clock_offset_s!r}
-latency_s = {s.latency_s!r}
-max_gap_s = {s.max_gap_s!r}
-
+{_sync_toml(s)}{_quality_toml(session.quality)}
 [source]
 {src.to_toml()}"""
+
+
+def _sync_toml(s: SyncConfig) -> str:
+    def val(v: float, auto: bool) -> str:
+        return '"auto"' if auto else repr(float(v))
+
+    lines = ["[sync]", f"clock_offset_s = {val(s.clock_offset_s, s.clock_offset_auto)}",
+             f"latency_s = {val(s.latency_s, s.latency_auto)}", f"max_gap_s = {s.max_gap_s!r}"]
+    if s.clock_drift_ppm or s.drift_auto:
+        lines.append(f"clock_drift_ppm = {val(s.clock_drift_ppm, s.drift_auto)}")
+    if s.search_s is not None:
+        lines.append(f"search_s = [{float(s.search_s[0])!r}, {float(s.search_s[1])!r}]")
+    return "\n".join(lines) + "\n"
+
+
+def _quality_toml(q: QualityConfig) -> str:
+    if q == QualityConfig():
+        return ""
+    lines = ["", "[quality]"]
+    for k, v in q.__dict__.items():
+        if v is not None and v != getattr(QualityConfig, k):
+            lines.append(f"{k} = {str(v).lower() if isinstance(v, bool) else repr(float(v))}")
+    return "\n".join(lines) + "\n"

@@ -93,6 +93,10 @@ def register(app: typer.Typer) -> None:
         workers: Annotated[Optional[int], typer.Option(help="Encoding threads (default: cores + 1).")] = None,
         on_error: Annotated[str, typer.Option(help="'raise': stop, write nothing. 'skip': store what can be, list the rest.")] = "raise",
         quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")] = False,
+        jobs: Annotated[Optional[int], typer.Option("--jobs", "-j", min=1,
+                                                    help="Sessions ingested in parallel (default: the core count).")] = None,
+        sync_report: Annotated[bool, typer.Option("--sync-report", help="Print each session's sync values and, "
+                                                  "where [sync] said \"auto\", the estimate.")] = False,
     ):
         """Turn sessions into a dataset: every frame a sample, labelled at its exposure time."""
         from ..ingest import ingest as ingest_fn
@@ -100,8 +104,10 @@ def register(app: typer.Typer) -> None:
         if on_error not in ("raise", "skip"):
             fail(f"--on-error must be 'raise' or 'skip', not {on_error!r}")
         rep = ingest_fn(sessions, out, size_hw=_size(size), jpeg_quality=jpeg_quality, workers=workers,
-                        on_error=on_error, progress=not quiet)  # type: ignore[arg-type]
+                        on_error=on_error, progress=not quiet, jobs=jobs)  # type: ignore[arg-type]
         typer.echo(rep.summary())
+        if sync_report:
+            typer.echo(rep.sync_report())
 
     @app.command()
     @friendly

@@ -81,6 +81,10 @@ COLUMNS: dict[str, tuple[pa.DataType, bool, str]] = {
     "original_width": (pa.int32(), True, "width of the original image, px (add-images)"),
     "original_height": (pa.int32(), True, "height of the original image, px (add-images)"),
     "mask_instances": (pa.int32(), True, "arm instances merged into `mask` (0 = known to hold no arm); null until set"),
+    "finger_ang_speed_deg_s": (pa.float64(), True, "angular speed of the pointing direction in the camera frame, deg/s"),
+    "finger_speed_m_s": (pa.float64(), True, "fingertip speed in the camera frame, m/s"),
+    "mocap_error_m": (pa.float64(), True, "MoCap residual / mean marker error at the frame (sources that give one), m"),
+    "quasi_static": (pa.bool_(), True, "label_ok and both speeds under [quality] quasi_static_* (docs/quality.md)"),
 }
 
 SCHEMA = pa.schema([pa.field(k, t, nullable=n) for k, (t, n, _) in COLUMNS.items()])
