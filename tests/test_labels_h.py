@@ -239,3 +239,14 @@ def test_images_added_with_add_images_match_by_original_name(tmp_path):
     # IMG_2.PNG: exact name differs in case, the stem matches
     assert df.loc["IMG_2.png", "pointing"] == True  # noqa: E712
     assert validate(ds, check_images=False) == []
+
+
+def test_csv_tags_column_adds_edge_case_tags(ds, tmp_path):
+    csv = tmp_path / "l.csv"
+    csv.write_text("file,pointing,tags\n000000.jpg,1,gloves;sitting\n000001.jpg,0,\n000002.jpg,1,Bad Tag\n")
+    rep = import_labels(ds, csv, "csv")
+    df = read_samples(ds)
+    assert list(df.loc[0, "tags"]) == ["gloves", "sitting"] and list(df.loc[1, "tags"]) == []
+    assert rep.imported == 2 and rep.tagged == 1 and "1 got new tags" in rep.summary()
+    assert [i["where"] for i in rep.invalid] == ["l.csv:4"] and "bad tag name" in rep.invalid[0]["detail"]
+    assert pd.isna(df.loc[2, "pointing"])  # the whole entry is refused, not half imported

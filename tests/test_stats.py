@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import json
-import shutil
 from pathlib import Path
 
 import cv2
 import numpy as np
+import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
@@ -19,7 +19,7 @@ from pointdata.dataset.writer import write_samples
 from tests.factories import make_dataset, synthetic_samples
 
 
-def _table() -> "pd.DataFrame":  # noqa: F821
+def _table() -> pd.DataFrame:
     df = synthetic_samples(200, participants=4, seed=3)
     df["pitch_deg"] = np.linspace(-40, 40, len(df))
     df["mask"] = [f"m{i}.png" if i % 4 == 0 else None for i in range(len(df))]

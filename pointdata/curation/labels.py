@@ -5,7 +5,8 @@ Import from the files annotation tools write:
 - ``csv``: one row per image; a key column (``original_name``, ``file``, ``filename``,
   ``file_name``, ``image``, ``path``, ``name`` or ``sample_id``) and a label column
   (``pointing``, ``label``, ``class`` or ``choice``) holding 1/0, true/false, yes/no,
-  pointing/not_pointing (case and ``-``/space/``_`` ignored).
+  pointing/not_pointing (case and ``-``/space/``_`` ignored); optionally ``tags``
+  (``gloves;sitting``), edge-case tags added to the samples whose label is imported.
 - ``folders``: ``FOLDER/pointing/*.jpg`` and ``FOLDER/not_pointing/*.jpg`` (any folder name the
   label parser reads: ``1``/``0``, ``non-pointing``, ...), sub-folders included.
 - ``labelstudio``: a Label Studio JSON export (a list of tasks with ``annotations[].result[]`` of
@@ -37,7 +38,7 @@ from ..dataset.reader import read_samples
 from ..dataset.schema import DatasetInfo
 from ..errors import PointdataError
 from ..query import select
-from .tags import _save
+from .tags import TagError, _save, as_list, parse_tags
 
 FORMATS = ("csv", "folders", "labelstudio")
 KEY_COLUMNS = ("original_name", "file", "filename", "file_name", "image", "path", "name", "sample_id")
@@ -75,6 +76,7 @@ class LabelEntry:
     value: str
     where: str
     by_id: bool = False  # the key is a sample_id (CSV column ``sample_id``)
+    tags: str = ""  # CSV column ``tags``: edge-case tags to add, comma / semicolon separated
 
     @property
     def pointing(self) -> bool | None:
@@ -102,10 +104,12 @@ def read_csv(path: str | Path) -> list[LabelEntry]:
         missing = "a key column (" + ", ".join(KEY_COLUMNS) + ")" if key is None else "a label column (" + ", ".join(LABEL_COLUMNS) + ")"
         raise LabelImportError(f"needs {missing}; has {list(rows.fieldnames or [])}", path=path)
     by_id = key.strip().lower() == "sample_id"
+    tag_col = cols.get("tags")
     out = []
     for i, row in enumerate(rows, start=2):
         k = (row.get(key) or "").strip()
-        out.append(LabelEntry(k, (row.get(lab) or "").strip(), f"{path.name}:{i}", by_id))
+        tags = (row.get(tag_col) or "").strip() if tag_col else ""
+        out.append(LabelEntry(k, (row.get(lab) or "").strip(), f"{path.name}:{i}", by_id, tags))
     return out
 
 
@@ -278,6 +282,7 @@ class ImportReport:
     changed: int = 0
     pointing: int = 0
     not_pointing: int = 0
+    tagged: int = 0  # samples that got new tags from a CSV ``tags`` column
     unmatched: list[dict] = field(default_factory=list)
     ambiguous: list[dict] = field(default_factory=list)
     conflicting: list[dict] = field(default_factory=list)
@@ -297,6 +302,7 @@ class ImportReport:
         lines = [
             f"{self.file} ({self.format}): {self.entries} entries, {self.imported} samples labelled "
             f"({self.pointing} pointing, {self.not_pointing} not pointing; {self.changed} new or changed)"
+            + (f", {self.tagged} got new tags" if self.tagged else "")
             + (" [dry run: nothing written]" if self.dry_run else "")
         ]
         for name in ("unmatched", "ambiguous", "conflicting", "duplicates", "invalid"):
@@ -350,6 +356,11 @@ def import_labels(dataset: str | Path, file: str | Path, fmt: str, *, dry_run: b
         if value is None:
             rep.invalid.append({**item, "detail": f"label {e.value!r} is not pointing / not pointing" if e.value else "no label"})
             continue
+        try:
+            parse_tags(e.tags.replace(";", ","))
+        except TagError as err:
+            rep.invalid.append({**item, "detail": err.detail})
+            continue
         hits = e.key and matcher.match(e)
         if not hits:
             rep.unmatched.append({**item, "detail": "matches no sample (by original_name, sample_id or image name)"})
@@ -358,7 +369,7 @@ def import_labels(dataset: str | Path, file: str | Path, fmt: str, *, dry_run: b
             rep.ambiguous.append({**item, "detail": f"matches {len(hits)} samples ({ids}); use sample_id"})
         else:
             per_sample[hits[0]].append((e, value))
-    new = {}
+    new, add_tags = {}, {}
     for ix, got in per_sample.items():
         values = {v for _, v in got}
         if len(values) > 1:
@@ -369,17 +380,25 @@ def import_labels(dataset: str | Path, file: str | Path, fmt: str, *, dry_run: b
             rep.duplicates.append({"where": got[0][0].where, "key": sid[ix],
                                    "detail": f"{len(got)} entries ({', '.join(e.where for e, _ in got)}); imported once"})
         new[ix] = values.pop()
+        tags = parse_tags(",".join(e.tags.replace(";", ",") for e, _ in got))
+        if tags:
+            add_tags[ix] = tags
     old = df["pointing"]
     for ix, v in new.items():
         rep.changed += int(pd.isna(old[ix]) or bool(old[ix]) != v)
     rep.imported = len(new)
     rep.pointing = sum(new.values())
     rep.not_pointing = rep.imported - rep.pointing
+    for ix, tags in add_tags.items():
+        rep.tagged += int(not set(tags) <= set(as_list(df.at[ix, "tags"])))
     if new and not dry_run:
         col = df["pointing"].astype(object)
         for ix, v in new.items():
             col[ix] = v
         df["pointing"] = col
+        if add_tags:
+            df["tags"] = pd.Series([sorted(set(as_list(t)) | set(add_tags[ix])) if ix in add_tags else t
+                                    for ix, t in zip(df.index, df["tags"])], index=df.index, dtype=object)
         _save(root, df)
     if save_report and not dry_run:
         rep.report_path = str(save_report_json(root, "labels-import", rep.to_dict()))
