@@ -20,6 +20,7 @@ from pointdata.splits import (
     SplitError,
     build_split,
     check_split,
+    demo_split,
     dhash,
     load_split,
     make_split,
@@ -366,3 +367,26 @@ def test_load_split_and_torch_datasets(ds):
     assert item["v"].shape == (5,) and bool(item["label_ok"])
     row = tds.test.frame.iloc[0]
     assert float(item["v"][4]) == pytest.approx(row["yaw_deg"], abs=1e-4)
+
+
+def test_phash_compares_folds_too(ds):
+    make_split(ds, "cv", folds=3, test_fraction=0.0)
+    frames = load_split(ds, "cv")
+    a = frames.train[frames.train.fold == 0].iloc[0]
+    b = frames.train[frames.train.fold == 1].iloc[0]
+    shutil.copyfile(ds / a["image"], ds / b["image"])
+    probs = check_split(ds, "cv", images=True)
+    assert [p.check for p in probs] == ["phash"]
+    assert "train/fold 0" in probs[0].items[0] and "train/fold 1" in probs[0].items[0]
+
+
+def test_demo_split_makes_and_audits_a_split(ds, tmp_path):
+    res = demo_split(ds)
+    assert res.result is not None and res.problems == []
+    text = res.summary()
+    assert "split demo: by participant" in text and "check: OK" in text and "image hashes" in text
+    assert (ds / "splits" / "demo.json").is_file()
+    one = make_dataset(tmp_path / "one", {"solo": {"participant": "P01", "seconds": 0.2}})
+    skipped = demo_split(one)
+    assert skipped.result is None and "1 participant (P01)" in skipped.summary()
+    assert not (one / "splits").exists()

@@ -30,9 +30,11 @@ def _csv(value: Optional[str]) -> tuple[str, ...]:
     return tuple(v.strip() for v in (value or "").split(",") if v.strip())
 
 
-def _print_problems(label: str, problems) -> None:
+def _print_problems(label: str, problems, by: tuple[str, ...] | list[str], images: bool = False) -> None:
     if not problems:
-        typer.echo(f"{label}: OK (no participant, session or environment on two sides; no near-duplicates)")
+        keys = ", ".join([k for k in ("participant", "environment") if k in by] + ["session"])
+        typer.echo(f"{label}: OK (no {keys} on two sides; no near-duplicate frames"
+                   + ("; no look-alike images" if images else "") + ")")
         return
     typer.echo(f"{label}: {len(problems)} problems")
     for p in problems:
@@ -41,7 +43,8 @@ def _print_problems(label: str, problems) -> None:
 
 def register(app: typer.Typer) -> None:
     split_app = typer.Typer(cls=_DefaultMake, no_args_is_help=True, add_completion=False,
-                            help="Participant / environment-disjoint splits and the leakage audit.")
+                            help="Participant / environment-disjoint splits and the leakage audit. "
+                                 "`pointdata split DATASET --name NAME ...` is short for `pointdata split make DATASET ...`.")
     app.add_typer(split_app, name="split")
 
     @split_app.command("make")
@@ -85,7 +88,7 @@ def register(app: typer.Typer) -> None:
         else:
             typer.echo(res.summary())
             typer.echo(f"wrote {res.paths[0]} and {res.paths[1].name}")
-            _print_problems("check", res.problems)
+            _print_problems("check", res.problems, res.config.by)
         if res.problems:
             raise typer.Exit(EXIT_PROBLEMS)
 
@@ -101,13 +104,17 @@ def register(app: typer.Typer) -> None:
     ):
         """Audit a split for leaks; exit 3 and list the offending groups if any."""
         from ..dataset.validate import problems_json
-        from ..splits import check_split
+        from ..splits import check_split, read_split
 
         problems = check_split(dataset, name, near_frames=near_frames, images=images, max_distance=max_distance)
         if as_json:
             typer.echo(problems_json(problems))
         else:
-            _print_problems(f"{dataset} split {name}", problems)
+            try:
+                by = read_split(dataset, name)[1].get("config", {}).get("by", ["participant"])
+            except Exception:  # the problems already say what is wrong with the files
+                by = ["participant"]
+            _print_problems(f"{dataset} split {name}", problems, by, images)
         if problems:
             raise typer.Exit(EXIT_PROBLEMS)
 

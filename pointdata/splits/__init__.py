@@ -20,6 +20,7 @@ from typing import Any
 from .build import SplitResult, build_split
 from .check import ahash, check_split, dhash
 from .config import SIDES, GroupInfo, SplitConfig, SplitError
+from .demo import DemoSplit, demo_split
 from .store import SplitFrames, list_splits, load_split, make_split, read_split, write_split
 
 
@@ -35,6 +36,7 @@ def torch_datasets(dataset: Any, name: str, **kwargs: Any) -> Any:
 
 __all__ = [
     "SIDES",
+    "DemoSplit",
     "GroupInfo",
     "SplitConfig",
     "SplitError",
@@ -43,6 +45,7 @@ __all__ = [
     "ahash",
     "build_split",
     "check_split",
+    "demo_split",
     "dhash",
     "list_splits",
     "load_split",

@@ -336,7 +336,8 @@ def _targets(cfg: SplitConfig, g: int, n_test_forced: int, explicit: bool) -> np
 
 def _need_message(cfg: SplitConfig, g: int, what: str) -> str:
     need = 1 + (1 if cfg.val_fraction else 0) + (1 if cfg.effective_test_fraction or cfg.test_participants or cfg.test_tags else 0)
-    return f"{g} {what} cannot make {need} disjoint sides (train{', val' if cfg.val_fraction else ''}, test)"
+    sides = "train" + (", val" if cfg.val_fraction else "") + (", test" if need > 1 + bool(cfg.val_fraction) else "")
+    return f"{g} {what} cannot make {need} disjoint sides ({sides}): it takes at least {need}"
 
 
 def build_split(samples: pd.DataFrame, config: SplitConfig | None = None, *, name: str = "split",
@@ -376,7 +377,8 @@ def build_split(samples: pd.DataFrame, config: SplitConfig | None = None, *, nam
         grp, side_of_group = strict, _assign_sides(sel, strict, feats, tag_hit, prior_side, cfg, notes)
     except _Infeasible as inf:
         if "environment" not in cfg.by or "participant" not in cfg.by or cfg.cross_validation:
-            raise SplitError(inf.message) from None
+            extra = " (--drop-crossing does not combine with --folds)" if cfg.cross_validation and "environment" in cfg.by else ""
+            raise SplitError(inf.message + extra) from None
         by_p = tuple(k for k in cfg.by if k != "environment")
         grp = _components(sel, by_p)
         side_of_group = _assign_sides(sel, grp, feats, tag_hit, prior_side, cfg, notes)

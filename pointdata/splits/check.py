@@ -85,9 +85,9 @@ def _two_sides(df: pd.DataFrame, key: str, by: str, check: str, what: str) -> li
 
 def _near_frames(df: pd.DataFrame, near: int) -> list[Problem]:
     bad_sessions, pairs = [], 0
-    for sess, g in df.groupby("session", sort=True):
-        if g["side"].nunique() < 2:
-            continue
+    n_sides = df.groupby("session", sort=True)["side"].nunique()
+    mixed = df[df["session"].isin(n_sides.index[n_sides > 1])]
+    for sess, g in mixed.groupby("session", sort=True):
         f = g["frame_index"].to_numpy(np.int64)
         side = g["side"].to_numpy(object)
         n_here = 0
@@ -101,7 +101,7 @@ def _near_frames(df: pd.DataFrame, near: int) -> list[Problem]:
             bad_sessions.append(f"{sess} ({n_here // 2} pairs)")
     if not bad_sessions:
         return []
-    return [Problem("near-duplicate", f"frame pairs of one session on two sides within {near} frames ({pairs} pairs) in sessions",
+    return [Problem("near-duplicate", f"frame pairs of one session on two sides (or folds) within {near} frames ({pairs} pairs) in sessions",
                     len(bad_sessions), tuple(bad_sessions[:MAX_LISTED]))]
 
 
@@ -155,6 +155,13 @@ def check_split(dataset: str | Path, name: str, *, near_frames: int = NEAR_FRAME
         tr = df[df["fold"].notna()]
         for key in keys:
             problems += _two_sides(tr, key, "fold", "leak", "in two folds")
+    # near-duplicates across sides and, for cross-validation, across folds
+    part = df["side"].astype(str).to_numpy(object)
+    if "fold" in df:
+        f = pd.to_numeric(df["fold"], errors="coerce").to_numpy(float, na_value=np.nan)
+        ok = ~np.isnan(f)
+        part[ok] = [f"{s}/fold {int(k)}" for s, k in zip(part[ok], f[ok])]
+    df = df.assign(side=part)
     if near_frames > 0:
         problems += _near_frames(df, near_frames)
     if images:
@@ -173,13 +180,14 @@ def _phash(root: Path, df: pd.DataFrame, max_distance: int, workers: int) -> lis
     ids = df["sample_id"].astype(str).to_numpy(object)
     found: list[str] = []
     n = 0
-    for i, a in enumerate(SIDES):
-        for b in SIDES[i + 1:]:
+    labels = sorted(set(side.tolist()))
+    for i, a in enumerate(labels):
+        for b in labels[i + 1:]:
             ia, ib = np.flatnonzero((side == a) & ok), np.flatnonzero((side == b) & ok)
             pairs = hamming_pairs(hashes[ia], hashes[ib], max_distance)
             n += len(pairs)
             found += [f"{ids[ia[x]]} ({a}) ~ {ids[ib[y]]} ({b}), {d} bits" for x, y, d in pairs[:MAX_LISTED]]
     if n:
-        out.append(Problem("phash", f"image pairs on two sides look alike (dHash within {max_distance} of 64 bits)",
+        out.append(Problem("phash", f"image pairs on two sides (or folds) look alike (dHash within {max_distance} of 64 bits)",
                            n, tuple(found[:MAX_LISTED])))
     return out
