@@ -238,3 +238,18 @@ def test_partly_tracked_body_and_crlf(tmp_path):
     rb = read_motive_csv(f).rigid_body("a")
     assert rb.valid.tolist() == [True, False, True]
     assert (rb.rotation_xyzw[rb.valid, 3] == -1.0).all()  # W < 0 kept: no re-signing
+
+
+def test_truncated_export_reads_up_to_the_damage(tmp_path):
+    p = np.tile([[0.1, 0.2, 0.3]], (5, 1))
+    q = np.tile([0.0, 0.0, 0.0, 1.0], (5, 1))
+    text = motive_csv_text({"a": (p, q)}, 5)
+    f = tmp_path / "cut.csv"
+    f.write_text(text[: text.rindex("\n4,") + 12])  # stop inside the last row
+    with pytest.warns(UserWarning, match=r"cut.csv: truncated: the last row \(line 12\) is incomplete .* read 4 frames"):
+        take = read_motive_csv(f)
+    assert len(take.t_ns) == 4 and take.rigid_body("a").valid.all()
+    f.write_text(text)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a complete file: no warning
+        assert len(read_motive_csv(f).t_ns) == 5

@@ -63,3 +63,17 @@ def test_corrupt_bag_is_one_line_error(tmp_path):
     f.write_bytes(b"#ROSBAG V2.0\n" + b"\0" * 100)
     with pytest.raises(SourceError, match=r"bad.bag: truncated or corrupt ROS 1 bag"):
         probe(f)
+
+
+def test_log_time_is_the_bag_receive_time(base, tmp_path):
+    d = write_rosbag1(tmp_path / "bag-lt", base)
+    s = load_session(d)
+    toml = (d / "session.toml").read_text()
+    toml = toml.replace('finger_child_frame = "finger"', 'finger_child_frame = "finger"\ntime_source = "log_time"')
+    # the writer receives poses 2 ms and images 8 ms after their stamps: 6 ms more latency in that clock
+    toml = toml.replace(f"latency_s = {s.sync.latency_s!r}", f"latency_s = {s.sync.latency_s + 0.006!r}")
+    (d / "session.toml").write_text(toml)
+    assert load_session(d).source.time_source == "log_time"
+    ingest([d], tmp_path / "ds", progress=False)
+    r = compare_to_truth(tmp_path / "ds", base, "bag-lt")
+    assert r["agree"] == 1.0 and r["pos_mm"] < 1.0 and r["yaw_deg"] < 0.05

@@ -169,6 +169,23 @@ def _header_rows(rows: list[list[str]], path: Path) -> dict[str, list[str]]:
     return out
 
 
+def _drop_truncated_row(body: str, width: int, path: Path, frame_line: int) -> str:
+    """Motive writes full-width rows ending in a newline: a last row without either was cut off
+    (an export or copy that stopped). Drop it, with a warning that says where the data stops."""
+    stripped = body.rstrip("\r\n")
+    if not stripped:
+        return body
+    cut = stripped.rfind("\n")
+    last = stripped[cut + 1:]
+    complete = body.endswith("\n") and last.count(",") + 1 >= width
+    if complete:
+        return body
+    rows = stripped.count("\n")  # complete rows before the cut one
+    warnings.warn(f"{path}: truncated: the last row (line {frame_line + rows + 1}) is incomplete and was dropped; "
+                  f"read {rows} frames", stacklevel=3)
+    return stripped[: cut + 1] if cut >= 0 else ""
+
+
 def read_motive_csv(path: str | Path) -> MotiveTake:
     """Parse a Motive CSV export (any of format 1.21 .. 1.25, with or without header labels)."""
     p = Path(path)
@@ -219,9 +236,13 @@ def read_motive_csv(path: str | Path) -> MotiveTake:
         for c in range(2, width)
         if cell(hdr["Type"], c)  # a TimeCode column has no type
     ]
+    body = _drop_truncated_row(body, width, p, frame_line)
     if body.strip():
-        df = pd.read_csv(io.StringIO(body), header=None, names=range(width), dtype=str, keep_default_na=False,
-                         skip_blank_lines=True, engine="c", on_bad_lines="error")
+        try:
+            df = pd.read_csv(io.StringIO(body), header=None, names=range(width), dtype=str, keep_default_na=False,
+                             skip_blank_lines=True, engine="c", on_bad_lines="error")
+        except pd.errors.ParserError as err:
+            raise SourceError(f"a data row has more cells than the header's {width} ({err})", path=p) from err
         data = df.apply(pd.to_numeric, errors="coerce").to_numpy(dtype=float)
     else:
         data = np.zeros((0, width))

@@ -127,7 +127,7 @@ class Rosbag1Recording:
 
 
 def probe_rosbag1(path: str | Path) -> ProbeReport:
-    """Topics, types, counts and receive-time spans of a ROS 1 bag (from its index; nothing decoded)."""
+    """Topics, types, counts and receive-time spans of a ROS 1 bag (streamed once; nothing decoded)."""
     bag = _Bag(path)
     try:
         spans: dict[str, list[int]] = {}
