@@ -29,7 +29,7 @@ import re
 import time
 from collections import defaultdict
 from dataclasses import asdict, dataclass, field
-from pathlib import Path, PurePosixPath, PureWindowsPath
+from pathlib import Path
 from urllib.parse import unquote
 
 import pandas as pd
@@ -187,7 +187,7 @@ def _task_image(data: dict) -> str | None:
 def _basename(key: str) -> str:
     """File name of a path, URL, or Label Studio local-files URL (``/data/local-files/?d=dir/x.jpg``)."""
     key = unquote(key.split("?d=", 1)[1] if "?d=" in key else key.split("?")[0])
-    return PureWindowsPath(key).name if "\\" in key else PurePosixPath(key).name
+    return key.replace("\\", "/").rstrip("/").rsplit("/", 1)[-1]
 
 
 def _stem(name: str) -> str:
@@ -205,16 +205,17 @@ class Matcher:
     """
 
     def __init__(self, samples: pd.DataFrame):
-        self.by_id = {sid: ix for ix, sid in zip(samples.index, samples["sample_id"])}
+        index = samples.index.tolist()
+        self.by_id = dict(zip(samples["sample_id"].tolist(), index))
         self.by_original: dict[str, list] = defaultdict(list)  # original_name as recorded (may hold a relative path)
         levels = []
         if "original_name" in samples:
-            orig = samples["original_name"]
-            keep = orig.notna() & (orig.astype(str) != "")
-            for ix, v in zip(samples.index[keep], orig[keep]):
-                self.by_original[str(v).replace("\\", "/")].append(ix)
-            levels.append(zip(samples.index[keep], orig[keep].map(lambda v: _basename(str(v)))))
-        levels.append(zip(samples.index, samples["image"].map(_basename)))
+            orig = [(ix, str(v).replace("\\", "/")) for ix, v in zip(index, samples["original_name"].tolist())
+                    if isinstance(v, str) and v]
+            for ix, v in orig:
+                self.by_original[v].append(ix)
+            levels.append([(ix, _basename(v)) for ix, v in orig])
+        levels.append([(ix, _basename(v)) for ix, v in zip(index, samples["image"].tolist())])
         self.names: list[dict[str, list]] = []
         self.stems: list[dict[str, list]] = []
         for pairs in levels:
@@ -226,7 +227,7 @@ class Matcher:
             self.stems.append(stems)
         self.paths = {}
         if "original_path" in samples:
-            self.paths = {ix: str(v).replace("\\", "/") for ix, v in zip(samples.index, samples["original_path"])
+            self.paths = {ix: v.replace("\\", "/") for ix, v in zip(index, samples["original_path"].tolist())
                           if isinstance(v, str) and v}
 
     def match(self, entry: LabelEntry) -> list:
@@ -357,7 +358,8 @@ def import_labels(dataset: str | Path, file: str | Path, fmt: str, *, dry_run: b
             rep.invalid.append({**item, "detail": f"label {e.value!r} is not pointing / not pointing" if e.value else "no label"})
             continue
         try:
-            parse_tags(e.tags.replace(";", ","))
+            if e.tags:
+                parse_tags(e.tags.replace(";", ","))
         except TagError as err:
             rep.invalid.append({**item, "detail": err.detail})
             continue
@@ -380,12 +382,10 @@ def import_labels(dataset: str | Path, file: str | Path, fmt: str, *, dry_run: b
             rep.duplicates.append({"where": got[0][0].where, "key": sid[ix],
                                    "detail": f"{len(got)} entries ({', '.join(e.where for e, _ in got)}); imported once"})
         new[ix] = values.pop()
-        tags = parse_tags(",".join(e.tags.replace(";", ",") for e, _ in got))
-        if tags:
-            add_tags[ix] = tags
-    old = df["pointing"]
-    for ix, v in new.items():
-        rep.changed += int(pd.isna(old[ix]) or bool(old[ix]) != v)
+        if any(e.tags for e, _ in got):
+            add_tags[ix] = parse_tags(",".join(e.tags.replace(";", ",") for e, _ in got))
+    old = df["pointing"].to_dict()
+    rep.changed = sum(int(pd.isna(old[ix]) or bool(old[ix]) != v) for ix, v in new.items())
     rep.imported = len(new)
     rep.pointing = sum(new.values())
     rep.not_pointing = rep.imported - rep.pointing
@@ -393,8 +393,7 @@ def import_labels(dataset: str | Path, file: str | Path, fmt: str, *, dry_run: b
         rep.tagged += int(not set(tags) <= set(as_list(df.at[ix, "tags"])))
     if new and not dry_run:
         col = df["pointing"].astype(object)
-        for ix, v in new.items():
-            col[ix] = v
+        col.loc[list(new)] = list(new.values())
         df["pointing"] = col
         if add_tags:
             df["tags"] = pd.Series([sorted(set(as_list(t)) | set(add_tags[ix])) if ix in add_tags else t
