@@ -253,3 +253,16 @@ def test_truncated_export_reads_up_to_the_damage(tmp_path):
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # a complete file: no warning
         assert len(read_motive_csv(f).t_ns) == 5
+
+
+def test_capture_start_time_with_localised_am_pm():
+    from datetime import datetime
+
+    from pointdata.sources.motive import parse_capture_start
+
+    assert read_motive_csv(CMU).capture_start == datetime(2016, 1, 5, 15, 49, 50, 755000)
+    assert read_motive_csv(HA_DEFAULT).capture_start == datetime(2023, 11, 28, 22, 27, 58, 765000)  # "DU." = p.m.
+    assert parse_capture_start("2023-11-28 12.01.02.003 下午") == datetime(2023, 11, 28, 12, 1, 2, 3000)
+    assert parse_capture_start("2023-11-28 12.01.02.003 AM") == datetime(2023, 11, 28, 0, 1, 2, 3000)
+    assert parse_capture_start("2023-11-28 10.00.00.000 xyz") is None  # unknown token: no guess
+    assert parse_capture_start("") is None

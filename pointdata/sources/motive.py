@@ -21,6 +21,7 @@ import csv
 import io
 import warnings
 from dataclasses import dataclass, field
+from datetime import datetime
 from pathlib import Path
 from typing import Iterator
 
@@ -73,6 +74,14 @@ class MotiveTake:
     @property
     def format_version(self) -> str:
         return self.metadata.get("Format Version", "")
+
+    @property
+    def capture_start(self) -> datetime | None:
+        """``Capture Start Time`` as a naive local datetime (no timezone in the file), or None.
+
+        The AM/PM token is localised by Windows ("PM", "P.M.", "下午", "DU." ...); unknown tokens give None.
+        """
+        return parse_capture_start(self.metadata.get("Capture Start Time", ""))
 
     def names(self, type_: str) -> list[str]:
         """Asset names of one column type, in file order ("Rigid Body", "Marker", "Rigid Body Marker")."""
@@ -139,6 +148,27 @@ class MotiveTake:
             have = ", ".join(sorted({f"{c} {a}".strip() for c, a in cols})) or "none"
             raise SourceError(f"{name!r} has no {component} {'/'.join(axes)} columns (has: {have})",
                               path=self.path) from None
+
+
+PM_TOKENS = {"pm", "p.m.", "下午", "du.", "nachm.", "μμ"}
+AM_TOKENS = {"am", "a.m.", "上午", "de.", "vorm.", "πμ", ""}
+
+
+def parse_capture_start(text: str) -> datetime | None:
+    """'2016-01-05 03.49.50.755 PM' -> datetime(2016, 1, 5, 15, 49, 50, 755000); None if unreadable."""
+    parts = text.strip().split(" ", 2)
+    if len(parts) < 2:
+        return None
+    token = parts[2].strip().lower() if len(parts) > 2 else ""
+    try:
+        t = datetime.strptime(f"{parts[0]} {parts[1]}", "%Y-%m-%d %H.%M.%S.%f")
+    except ValueError:
+        return None
+    if token in PM_TOKENS and t.hour < 12:
+        return t.replace(hour=t.hour + 12)
+    if token in AM_TOKENS:
+        return t.replace(hour=0) if t.hour == 12 and token else t
+    return t if token in PM_TOKENS else None
 
 
 def _parse_metadata(line: list[str], path: Path) -> dict[str, str]:
@@ -319,5 +349,6 @@ def probe_motive(path: str | Path) -> ProbeReport:
         end_ns=int(take.t_ns[-1]) if n else None,
         message_count=n,
         topics=tuple(topics),
-        details={**take.metadata, "frames": n, "rigid_bodies": take.rigid_bodies, "markers": len(take.markers)},
+        details={**take.metadata, "frames": n, "rigid_bodies": take.rigid_bodies, "markers": len(take.markers),
+                 "capture_start": take.capture_start.isoformat() if take.capture_start else None},
     )
