@@ -63,6 +63,18 @@ class Rrd:
                 for k, v in self.static(f"/__properties/{name}").items() if k != "rerun.controls.RowId"}
 
 
+def views(path: Path) -> dict[str, str]:
+    """The blueprint's views: space origin -> view class ("2D", "3D", "TimeSeries")."""
+    reader = RrdReader(path)
+    (bp,) = reader.blueprints()
+    out = {}
+    for chunk in reader.stream(store=bp):
+        d = chunk.to_record_batch().to_pydict()
+        if "ViewBlueprint:class_identifier" in d:
+            out[d["ViewBlueprint:space_origin"][0][0]] = d["ViewBlueprint:class_identifier"][0][0]
+    return out
+
+
 @pytest.fixture(scope="module")
 def ds(tmp_path_factory) -> Path:
     root = tmp_path_factory.mktemp("inspect")
@@ -95,6 +107,13 @@ def test_entities_timelines_and_row_counts(rrd_a):
     assert "/world/mocap/finger_body" not in rrd.entities()  # no world frame in a dataset
     assert "/world/camera/image/arm_mask" in rrd.entities()  # its annotation context, static
     assert not rrd.temporal("/world/camera/image/arm_mask")  # but no masks were set
+    want = {"world/camera/image": "2D", "world": "3D", "plot/angles": "TimeSeries", "plot/distance": "TimeSeries",
+            "plot/quality": "TimeSeries"}
+    if "finger_speed_m_s" in s:  # label quality columns, where ingest writes them
+        want.update({"plot/speed": "TimeSeries", "plot/angular_speed": "TimeSeries"})
+        speed = rrd.temporal("/plot/speed/finger_speed_m_s")
+        assert len(speed) == s["finger_speed_m_s"].notna().sum() and speed
+    assert views(res.rrd) == want
 
 
 def test_images_are_the_stored_jpeg_bytes(rrd_a, ds):
@@ -265,9 +284,18 @@ def test_latency_evidence_when_present(tmp_path):
     pd.DataFrame({"t_ns": t, "image_motion": [0.0, 1, 2, np.nan, 4], "mocap_speed": [5.0, 6, 7, 8, 9]}).to_parquet(
         ds / "sync" / "e.parquet")
     rrd = Rrd(save_rrd(ds, tmp_path / "e.rrd").rrd)
+    v = views(tmp_path / "e.rrd")
+    assert v["plot/sync/image_motion"] == v["plot/sync/mocap_speed"] == "TimeSeries"
     im = rrd.rows[("/plot/sync/image_motion", False)]
     assert [r["Scalars:scalars"][0] for r in im] == [0.0, 1, 2, 4]  # NaN left out
     assert [r["camera_time"].value for r in rrd.rows[("/plot/sync/mocap_speed", False)]] == t.tolist()
+    assert "frame" not in rrd.rows[("/plot/sync/mocap_speed", False)][0]  # stamps that are not samples' stamps
+    # stamps of the session's frames: on the frame timeline too
+    s = pd.read_parquet(ds / "samples.parquet").sort_values("frame_index")
+    pd.DataFrame({"t_ns": s["t_ns"].to_numpy()[2:6], "image_motion": 1.0, "mocap_speed": 2.0}).to_parquet(
+        ds / "sync" / "e.parquet")
+    rrd = Rrd(save_rrd(ds, tmp_path / "f.rrd").rrd)
+    assert [r["frame"] for r in rrd.temporal("/plot/sync/image_motion")] == s["frame_index"].tolist()[2:6]
 
 
 def test_raw_session_labels_and_world_frame(ds, tmp_path):
@@ -447,3 +475,23 @@ def test_all_sessions_one_rrd_each(ds, tmp_path, monkeypatch):
     ((cmd, kw),) = started
     assert cmd[-1] == str(tmp_path / "p2" / "s-b.rrd") and "s-a.rrd" not in " ".join(cmd)
     assert cmd[cmd.index("--bind") + 1] == "127.0.0.1" and kw.get("start_new_session") is True
+
+
+def test_missing_image_names_the_file_and_leaves_no_partial_rrd(tmp_path):
+    ds = make_dataset(tmp_path, {"x": {"seconds": 0.3}})
+    victim = ds / "images" / "x" / "000004.jpg"
+    victim.unlink()
+    out = tmp_path / "x.rrd"
+    with pytest.raises(PointdataError, match="000004.jpg"):
+        inspect_dataset(ds, out=out)
+    assert not out.exists()
+
+
+def test_logs_into_a_callers_stream(ds):
+    import rerun as rr
+
+    rec = rr.RecordingStream("pointdata-test")
+    mem = rec.memory_recording()
+    res = inspect_dataset(ds, session="s-b", recording=rec, selection=FrameSelection(max_frames=4))
+    assert res.rrd is None and res.frames == {"s-b": 4} and "wrote" not in res.message()
+    assert len(mem.drain_as_bytes()) > res.image_bytes

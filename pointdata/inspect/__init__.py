@@ -15,6 +15,7 @@ and docs/inspect.md.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import subprocess
 import sys
@@ -89,21 +90,28 @@ class InspectResult:
         return "\n".join(lines)
 
 
-def _stream(recording: rr.RecordingStream | None, out: Path | None, name: str) -> rr.RecordingStream:
+@contextlib.contextmanager
+def _stream(recording: rr.RecordingStream | None, out: Path | None):
+    """The caller's stream, or a new one saving to ``out``; a failed run leaves no partial file."""
     if recording is not None:
-        return recording
-    rec = rr.RecordingStream(APPLICATION_ID)
+        yield recording
+        return
     assert out is not None
     out.parent.mkdir(parents=True, exist_ok=True)
+    rec = rr.RecordingStream(APPLICATION_ID)
     rec.save(out)
-    return rec
+    try:
+        yield rec
+    except BaseException:
+        rec.disconnect()
+        out.unlink(missing_ok=True)
+        raise
+    rec.disconnect()  # closes the file sink: the .rrd is complete on return
 
 
-def _close(rec: rr.RecordingStream, scene: Scene, own: bool) -> None:
+def _finish(rec: rr.RecordingStream, scene: Scene) -> None:
     rec.send_blueprint(scene.blueprint())
     rec.flush()
-    if own:
-        rec.disconnect()  # closes the file sink: the .rrd is complete on return
 
 
 def _check_out(out: str | Path | None, recording) -> Path | None:
@@ -135,10 +143,10 @@ def inspect_dataset(dataset: str | Path, *, session: str | None = None, where: s
     rows, sessions = pick_sessions(samples, info, root, session=session, where=where)
     name = sessions[0]
     t0 = time.perf_counter()
-    rec = _stream(recording, path, name)
-    scene = log_dataset_session(rec, root, info, rows[rows["session"] == name], name, selection=selection,
-                                floor_height_m=floor_height_m, where=where)
-    _close(rec, scene, recording is None)
+    with _stream(recording, path) as rec:
+        scene = log_dataset_session(rec, root, info, rows[rows["session"] == name], name, selection=selection,
+                                    floor_height_m=floor_height_m, where=where)
+        _finish(rec, scene)
     return InspectResult(path, [name], {name: scene.frames}, time.perf_counter() - t0, scene.image_bytes,
                          skipped_sessions=sessions[1:])
 
@@ -172,10 +180,10 @@ def inspect_session(session_dir: str | Path, *, out: str | Path | None = None,
     selection = selection or FrameSelection()
     path = _check_out(out, recording)
     t0 = time.perf_counter()
-    rec = _stream(recording, path, str(session_dir))
-    scene, sess = log_recording_session(rec, session_dir, selection=selection, floor_height_m=floor_height_m,
-                                        world_up=world_up, video=video)
-    _close(rec, scene, recording is None)
+    with _stream(recording, path) as rec:
+        scene, sess = log_recording_session(rec, session_dir, selection=selection, floor_height_m=floor_height_m,
+                                            world_up=world_up, video=video)
+        _finish(rec, scene)
     return InspectResult(path, [sess.name], {sess.name: scene.frames}, time.perf_counter() - t0, scene.image_bytes,
                          notes=scene.notes)
 

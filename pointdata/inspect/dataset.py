@@ -74,7 +74,7 @@ def _read_mask(root: Path, rel) -> np.ndarray | None:
 def log_dataset_session(rec: rr.RecordingStream, root: Path, info: DatasetInfo, rows: pd.DataFrame, name: str, *,
                         selection: FrameSelection, floor_height_m: float | None, where: str | None) -> Scene:
     """Log the selected rows of one session (sorted by frame_index) into ``rec``."""
-    rows = rows.sort_values("frame_index")
+    all_rows = rows = rows.sort_values("frame_index")
     rows = rows.iloc[selection.indices(rows["t_ns"].to_numpy(np.int64))]
     first = rows.iloc[0]
     meta = info.sessions.get(name, {})
@@ -107,10 +107,12 @@ def log_dataset_session(rec: rr.RecordingStream, root: Path, info: DatasetInfo, 
                       ("distance_m", "plot/distance/distance_m"), ("gap_s", "plot/quality/gap_s")):
         scene.log_series(path, fi, t, rows[col].to_numpy(float))
     scene.log_series("plot/quality/label_ok", fi, t, rows["label_ok"].to_numpy(bool).astype(float))
-    for col in rows.columns:  # speeds written by other tools (e.g. finger_speed_mps)
-        if "speed" in col and pd.api.types.is_numeric_dtype(rows[col]):
-            scene.log_series(f"plot/speed/{col}", fi, t, rows[col].to_numpy(float))
-    _log_sync_evidence(scene, root / SYNC_DIR / f"{name}.parquet")
+    for col in rows.columns:  # speeds (finger_speed_m_s, finger_ang_speed_deg_s, ...), where present
+        if "speed" in col and pd.api.types.is_numeric_dtype(rows[col]) and not pd.api.types.is_bool_dtype(rows[col]):
+            scene.log_series(f"{speed_group(col)}/{col}", fi, t, rows[col].to_numpy(float))
+    if "quasi_static" in rows.columns:
+        scene.log_series("plot/quality/quasi_static", fi, t, rows["quasi_static"].astype(float).to_numpy(float))
+    _log_sync_evidence(scene, root / SYNC_DIR / f"{name}.parquet", all_rows)
     scene.finish_trajectory()
     return scene
 
@@ -134,8 +136,17 @@ def _batch(part: pd.DataFrame, images: list[bytes], types: list[str], masks):
     )
 
 
-def _log_sync_evidence(scene: Scene, path: Path) -> None:
-    """The two motion signals a latency estimate correlated, when a tool wrote them (else nothing)."""
+def speed_group(column: str) -> str:
+    """Plot group of a speed column by its unit: deg/s and m/s do not share an axis."""
+    return "plot/angular_speed" if "deg" in column else "plot/speed"
+
+
+def _log_sync_evidence(scene: Scene, path: Path, rows: pd.DataFrame) -> None:
+    """The two motion signals a latency estimate correlated, when ingest wrote them (else nothing).
+
+    ``t_ns`` is each frame's camera stamp (pointdata.sync_estimate.Evidence): logged on ``camera_time``,
+    and on ``frame`` too when every stamp is one of the session's samples.
+    """
     if not path.is_file():
         return
     try:
@@ -146,8 +157,12 @@ def _log_sync_evidence(scene: Scene, path: Path) -> None:
     if missing:
         raise DatasetError(f"latency evidence lacks columns {missing} (needs {', '.join(SYNC_COLUMNS)})", path=path)
     t = ev["t_ns"].to_numpy(np.int64)
+    frame_of = pd.Series(rows["frame_index"].to_numpy(np.int64), index=rows["t_ns"].to_numpy(np.int64))
+    frame_of = frame_of[~frame_of.index.duplicated()]
+    fi = frame_of.reindex(t).to_numpy()
+    fi = fi.astype(np.int64) if np.isfinite(fi).all() else None
     for col in SYNC_COLUMNS[1:]:
-        scene.log_series(f"plot/sync/{col}", None, t, ev[col].to_numpy(float))
+        scene.log_series(f"plot/sync/{col}", fi, t, ev[col].to_numpy(float))
 
 
 def load(dataset: str | Path) -> tuple[Path, DatasetInfo, pd.DataFrame]:

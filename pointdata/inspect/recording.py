@@ -20,7 +20,7 @@ from ..labels import label_frames
 from ..session import Session, load_session
 from ..sources import Frame, PoseTrack, open_recording
 from ..sync import interpolate
-from .dataset import session_properties
+from .dataset import session_properties, speed_group
 from .scene import FRAME, IMAGE, MOCAP, MOCAP_TIME, TIME, FrameBatch, Intrinsics, Scene, media_type
 from .select import FrameSelection
 
@@ -108,6 +108,10 @@ def _log_batch(scene: Scene, session: Session, camera: PoseTrack, finger: PoseTr
                       (dist, "plot/distance/distance_m"), (lab.gap_s, "plot/quality/gap_s"),
                       (lab.label_ok.astype(float), "plot/quality/label_ok")):
         scene.log_series(path, fi, stamps, col)
+    for name in ("finger_speed_m_s", "finger_ang_speed_deg_s"):  # label quality columns, where labels has them
+        values = getattr(lab, name, None)
+        if values is not None:
+            scene.log_series(f"{speed_group(name)}/{name}", fi, stamps, values)
     series.setdefault("exposure", []).append(lab.exposure_t_ns)
     series.setdefault("frame_index", []).append(fi)
     return lab.exposure_t_ns
@@ -142,7 +146,7 @@ def _log_bodies(scene: Scene, session: Session, tracks: dict[str, PoseTrack], ex
         scene.rec.send_columns(ent, indexes=idx, columns=rr.Transform3D.columns(translation=p, quaternion=q))
         if len(t) >= 2:
             speed = np.linalg.norm(np.diff(p, axis=0), axis=1) / (np.diff(t) / 1e9)
-            scene.log_series(f"plot/speed/{name}_mps", None, t[1:] + shift, speed)
+            scene.log_series(f"plot/speed/{name}_m_s", None, t[1:] + shift, speed)
 
 
 def log_recording_session(rec: rr.RecordingStream, session_dir: str | Path, *, selection: FrameSelection,

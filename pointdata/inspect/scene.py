@@ -15,8 +15,8 @@ scene agree by construction)::
     world/pointing/trajectory           LineStrips3D (static, the whole session)
     world/pointing/floor_target         Points3D (with a floor height)
     world/mocap/camera_body, .../finger_body   Transform3D per MoCap sample (raw recordings only)
-    plot/angles/{yaw_deg,pitch_deg}  plot/distance/distance_m  plot/quality/{gap_s,label_ok}
-    plot/speed/<name>  plot/sync/{image_motion,mocap_speed}
+    plot/angles/{yaw_deg,pitch_deg}  plot/distance/distance_m  plot/quality/{gap_s,label_ok,quasi_static}
+    plot/speed/<name> (m/s)  plot/angular_speed/<name> (deg/s)  plot/sync/{image_motion,mocap_speed}
 
 Frames (../shared/CONVENTIONS.md): labels are in the paper's camera frame O_c (x forward, y left,
 z up); Rerun's Pinhole uses the optical frame (``camera_xyz=RDF``), and ``p_optical =
@@ -348,8 +348,11 @@ class Scene:
         plots.append(rrb.TimeSeriesView(origin="plot/quality", name="gap_s, label_ok"))
         if "speed" in self.has:
             plots.append(rrb.TimeSeriesView(origin="plot/speed", name="speed (m/s)"))
-        if "sync" in self.has:
-            plots.append(rrb.TimeSeriesView(origin="plot/sync", name="latency evidence"))
+        if "angular_speed" in self.has:
+            plots.append(rrb.TimeSeriesView(origin="plot/angular_speed", name="angular speed (deg/s)"))
+        if "sync" in self.has:  # two scales: the correlation is in the shapes, so one view each
+            plots.append(rrb.TimeSeriesView(origin="plot/sync/image_motion", name="latency evidence: image motion"))
+            plots.append(rrb.TimeSeriesView(origin="plot/sync/mocap_speed", name="latency evidence: MoCap speed (px/frame)"))
         return rrb.Blueprint(
             rrb.Horizontal(
                 rrb.Spatial2DView(origin=IMAGE, name="camera image + labels"),
