@@ -202,20 +202,33 @@ class Rosbag1SourceConfig:
         return _toml_lines(self, _TOPIC_KEYS, _TF_DEFAULTS)
 
 
+_BODY_DEFAULTS: dict[str, Any] = {
+    "frame_times": None, "camera_body": None, "finger_body": None, "camera_markers": (), "finger_markers": (),
+    "camera_marker_positions_m": None, "finger_marker_positions_m": None,
+}
+
+
 @dataclass(frozen=True)
 class MotiveSourceConfig:
     """``kind = "motive"``: an OptiTrack Motive CSV export plus a video file.
 
-    ``camera_body`` / ``finger_body``: rigid body names as in the take. ``frame_times``: optional
-    CSV ``frame_index,t_ns`` (camera clock); without it the video container's timestamps are used.
+    ``camera_body`` / ``finger_body``: rigid body names as in the take; or, for takes exported
+    without rigid bodies (Motive 3's default), ``<body>_markers`` (and optionally
+    ``<body>_marker_positions_m``) name a marker cluster fitted as in the ``c3d`` kind.
+    ``frame_times``: optional CSV ``frame_index,t_ns`` (camera clock); without it the video
+    container's timestamps are used.
     """
 
     csv: str
     video: str
-    camera_body: str
-    finger_body: str
+    camera_body: str | None = None
+    finger_body: str | None = None
     frame_times: str | None = None
     kind: str = "motive"
+    camera_markers: tuple[str, ...] = ()
+    finger_markers: tuple[str, ...] = ()
+    camera_marker_positions_m: tuple[tuple[float, float, float], ...] | None = None
+    finger_marker_positions_m: tuple[tuple[float, float, float], ...] | None = None
 
     @property
     def path(self) -> str:
@@ -228,7 +241,9 @@ class MotiveSourceConfig:
         return self.video
 
     def to_toml(self) -> str:
-        return _toml_lines(self, ("csv", "video", "frame_times", "camera_body", "finger_body"), {"frame_times": None})
+        keys = ("csv", "video", "frame_times", "camera_body", "camera_markers", "camera_marker_positions_m",
+                "finger_body", "finger_markers", "finger_marker_positions_m")
+        return _toml_lines(self, keys, _BODY_DEFAULTS)
 
 
 @dataclass(frozen=True)
@@ -263,9 +278,7 @@ class C3dSourceConfig:
     def to_toml(self) -> str:
         keys = ("c3d", "video", "frame_times", "camera_body", "camera_markers", "camera_marker_positions_m",
                 "finger_body", "finger_markers", "finger_marker_positions_m")
-        defaults = {"frame_times": None, "camera_body": None, "finger_body": None, "camera_markers": (),
-                    "finger_markers": (), "camera_marker_positions_m": None, "finger_marker_positions_m": None}
-        return _toml_lines(self, keys, defaults)
+        return _toml_lines(self, keys, _BODY_DEFAULTS)
 
 
 SourceConfig = McapSourceConfig | MotiveSourceConfig | Rosbag1SourceConfig | C3dSourceConfig
@@ -403,25 +416,15 @@ def _load_topic_source(src: _Table, path: Path, cls: type) -> McapSourceConfig |
     return cls(**kw)
 
 
-def _load_motive(src: _Table, path: Path) -> MotiveSourceConfig:
-    return MotiveSourceConfig(
-        csv=src.get("csv", str),
-        video=src.get("video", str),
-        camera_body=src.get("camera_body", str),
-        finger_body=src.get("finger_body", str),
-        frame_times=src.get("frame_times", str, required=False),
-    )
-
-
-def _load_c3d(src: _Table, path: Path) -> C3dSourceConfig:
-    kw: dict[str, Any] = {"c3d": src.get("c3d", str), "video": src.get("video", str),
-                          "frame_times": src.get("frame_times", str, required=False)}
+def _bodies(src: _Table, path: Path, what: str) -> dict[str, Any]:
+    """Per body: ``<body>_body`` (a named rigid body) or ``<body>_markers`` (+ optional positions), not both."""
+    kw: dict[str, Any] = {}
     for body in ("camera", "finger"):
         name = src.get(f"{body}_body", str, required=False)
         markers = _str_list(src, f"{body}_markers")
         if (name is None) == (not markers):
             raise SessionError(
-                f"give either {body}_body (a ROTATION group label) or {body}_markers (marker labels), not "
+                f"give either {body}_body ({what}) or {body}_markers (marker labels), not "
                 + ("both" if name else "neither"), path=path, item=src._key(f"{body}_body"))
         if markers and len(markers) < 3:
             raise SessionError(f"a rigid fit needs at least 3 markers, got {len(markers)}", path=path,
@@ -432,7 +435,19 @@ def _load_c3d(src: _Table, path: Path) -> C3dSourceConfig:
         if positions is not None and not markers:
             raise SessionError(f"only used with {body}_markers", path=path, item=src._key(f"{body}_marker_positions_m"))
         kw.update({f"{body}_body": name, f"{body}_markers": markers, f"{body}_marker_positions_m": positions})
-    return C3dSourceConfig(**kw)
+    return kw
+
+
+def _load_motive(src: _Table, path: Path) -> MotiveSourceConfig:
+    return MotiveSourceConfig(csv=src.get("csv", str), video=src.get("video", str),
+                              frame_times=src.get("frame_times", str, required=False),
+                              **_bodies(src, path, "a rigid body of the take"))
+
+
+def _load_c3d(src: _Table, path: Path) -> C3dSourceConfig:
+    return C3dSourceConfig(c3d=src.get("c3d", str), video=src.get("video", str),
+                           frame_times=src.get("frame_times", str, required=False),
+                           **_bodies(src, path, "a ROTATION group label"))
 
 
 _SOURCE_LOADERS = {

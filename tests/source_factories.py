@@ -161,8 +161,12 @@ def motive_csv_text(bodies: dict[str, tuple[np.ndarray, np.ndarray]], n_frames: 
 
 def write_motive(out: Path, base: Base, *, units: str = "Millimeters", rotation: str = "Quaternion",
                  up: str = "Y", version: str = "1.23", frame_times: bool = True, video: str = "camera.avi",
-                 names: tuple[str, str] = ("CamRig", "Index Finger")) -> Path:
-    """A motive session: take.csv (the base's MoCap samples, MoCap clock 0 at frame 0) + video."""
+                 names: tuple[str, str] = ("CamRig", "Index Finger"), as_markers: bool = False) -> Path:
+    """A motive session: take.csv (the base's MoCap samples, MoCap clock 0 at frame 0) + video.
+
+    ``as_markers``: export the two bodies as labelled 4-marker clusters (``Name:Marker1..4``, the
+    cluster of :data:`CLUSTER_M`) instead of rigid bodies, with the cluster geometry in session.toml.
+    """
     out.mkdir(parents=True, exist_ok=True)
     cam_p, cam_q, fin_p, fin_q = base.camera_p, base.camera_q, base.finger_p, base.finger_q
     if up == "Z":  # the same motion in a Z-up world: labels must not change
@@ -176,8 +180,18 @@ def write_motive(out: Path, base: Base, *, units: str = "Millimeters", rotation:
         fin_p, fin_q = tr(fin_p, fin_q)
     rate = 1e9 / np.median(np.diff(base.mocap_ns))
     bodies = {names[0]: (cam_p, cam_q), names[1]: (fin_p, fin_q), "Spare": (cam_p + 1.0, cam_q)}
+    markers: dict[str, np.ndarray] = {}
+    if as_markers:
+        for name in names:
+            p, q = bodies.pop(name)
+            ok = np.isfinite(q).all(axis=1)
+            for k, m in enumerate(CLUSTER_M):
+                w = np.full((len(p), 3), np.nan)
+                w[ok] = Rotation.from_quat(q[ok]).apply(m) + p[ok]
+                markers[f"{name.split()[0]}:Marker{k + 1}"] = w
     (out / "take.csv").write_text(motive_csv_text(bodies, len(base.mocap_ns), rate=round(rate, 6), units=units,
-                                                  rotation=rotation, version=version), encoding="utf-8")
+                                                  rotation=rotation, version=version, markers=markers),
+                                  encoding="utf-8")
     write_video(out / video, base.frames, round(1e9 / np.median(np.diff(base.stamps_ns)), 6))
     mocap0 = int(base.mocap_ns[0])
     if frame_times:
@@ -186,8 +200,15 @@ def write_motive(out: Path, base: Base, *, units: str = "Millimeters", rotation:
     else:  # container clock: 0 at the first frame; camera clock = MoCap clock + (stamp0 - mocap0)
         sync = {"clock_offset_s": -((int(base.stamps_ns[0]) - mocap0) / 1e9 - base.session.sync.latency_s
                                     - base.session.sync.clock_offset_s) - base.session.sync.latency_s}
-    src = MotiveSourceConfig(csv="take.csv", video=video, camera_body=names[0], finger_body=names[1],
-                             frame_times="frames.csv" if frame_times else None)
+    if as_markers:
+        pos = tuple(tuple(float(v) for v in r) for r in CLUSTER_M)
+        cam_m, fin_m = (tuple(f"{n.split()[0]}:Marker{k + 1}" for k in range(len(CLUSTER_M))) for n in names)
+        src = MotiveSourceConfig(csv="take.csv", video=video, frame_times="frames.csv" if frame_times else None,
+                                 camera_markers=cam_m, finger_markers=fin_m, camera_marker_positions_m=pos,
+                                 finger_marker_positions_m=pos)
+    else:
+        src = MotiveSourceConfig(csv="take.csv", video=video, camera_body=names[0], finger_body=names[1],
+                                 frame_times="frames.csv" if frame_times else None)
     return _write_session(out, base, src, **sync)
 
 

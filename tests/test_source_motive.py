@@ -192,7 +192,8 @@ def test_session_keys(tmp_path, base):
     toml = (d / "session.toml").read_text()
     assert 'kind = "motive"\ncsv = "take.csv"\nvideo = "camera.avi"\nframe_times = "frames.csv"' in toml
     (d / "session.toml").write_text(toml.replace('camera_body = "CamRig"\n', ""))
-    with pytest.raises(SessionError, match=r"\[source.camera_body\]: missing required key"):
+    with pytest.raises(SessionError, match=r"\[source.camera_body\]: give either camera_body \(a rigid body of the "
+                                           r"take\) or camera_markers \(marker labels\), not neither"):
         load_session(d)
     (d / "session.toml").write_text(toml.replace('camera_body = "CamRig"', 'camera_body = "CamRig"\nimage_topic = "x"'))
     with pytest.raises(SessionError, match=r"\[source.image_topic\]: unknown key"):
@@ -266,3 +267,19 @@ def test_capture_start_time_with_localised_am_pm():
     assert parse_capture_start("2023-11-28 12.01.02.003 AM") == datetime(2023, 11, 28, 0, 1, 2, 3000)
     assert parse_capture_start("2023-11-28 10.00.00.000 xyz") is None  # unknown token: no guess
     assert parse_capture_start("") is None
+
+
+def test_markers_only_take_fits_clusters(base, tmp_path):
+    """Motive 3 exports no rigid bodies by default: fit the labelled markers instead."""
+    d = write_motive(tmp_path / "mk", base, as_markers=True)
+    s = load_session(d)
+    assert s.source.camera_body is None and s.source.camera_markers == ("CamRig:Marker1", "CamRig:Marker2",
+                                                                         "CamRig:Marker3", "CamRig:Marker4")
+    rec = open_recording(s)
+    assert rec.take.rigid_bodies == ["Spare"]
+    fin = rec.pose_track("finger")
+    assert not fin.valid.all() and np.nanmax(fin.error_m) < 1e-5  # 6-decimal mm: ~micrometre residual
+    ingest([d], tmp_path / "ds", progress=False)
+    r = compare_to_truth(tmp_path / "ds", base, "mk")
+    assert r["agree"] == 1.0 and r["both_ok"] == r["truth_ok"] > 0
+    assert r["pos_mm"] < 1.0 and r["yaw_deg"] < 0.05 and r["pitch_deg"] < 0.05

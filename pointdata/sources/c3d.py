@@ -105,22 +105,30 @@ class C3dTake:
     def cluster(self, markers: tuple[str, ...], positions_m: tuple[tuple[float, float, float], ...] | None,
                 name: str) -> PoseTrack:
         """Rigid fit of a marker cluster in every frame (see module docstring); ``error_m`` = RMS residual."""
-        idx = [self._index(m) for m in markers]
-        obs = self.points[:, idx, :]
-        if positions_m is not None:
-            ref = np.asarray(positions_m, dtype=float)
-        else:
-            full = np.flatnonzero(np.isfinite(obs).all(axis=(1, 2)))
-            if not full.size:
-                raise SourceError(f"no frame sees all of {', '.join(markers)}: give {name}_marker_positions_m",
-                                  path=self.path)
-            ref = obs[full[0]] - obs[full[0]].mean(axis=0)
-        pos, quat, rms = rigid_fit(ref, obs)
-        from .mcap import make_track
+        obs = self.points[:, [self._index(m) for m in markers], :]
+        return cluster_track(name, self.t_ns, obs, markers, positions_m, self.path)
 
-        track = make_track(f"{name} markers", self.t_ns, pos, quat, self.path)
-        return PoseTrack(track.name, track.t_ns, track.position_m, track.rotation_xyzw,
-                         np.where(track.valid, rms, np.nan))
+
+def cluster_track(name: str, t_ns: np.ndarray, obs: np.ndarray, markers: tuple[str, ...],
+                  positions_m: tuple[tuple[float, float, float], ...] | None, path: Path) -> PoseTrack:
+    """A :class:`PoseTrack` fitted to observed markers ``obs`` (F, M, 3), NaN where not seen.
+
+    The body frame is ``positions_m`` (M points, metres) when given, else the markers' centroid with
+    the world axes in the first frame that sees every marker. ``error_m``: the RMS fit residual.
+    """
+    if positions_m is not None:
+        ref = np.asarray(positions_m, dtype=float)
+    else:
+        full = np.flatnonzero(np.isfinite(obs).all(axis=(1, 2)))
+        if not full.size:
+            raise SourceError(f"no frame sees all of {', '.join(markers)}: give {name}_marker_positions_m",
+                              path=path)
+        ref = obs[full[0]] - obs[full[0]].mean(axis=0)
+    pos, quat, rms = rigid_fit(ref, obs)
+    from .mcap import make_track
+
+    track = make_track(f"{name} markers", t_ns, pos, quat, path)
+    return PoseTrack(track.name, track.t_ns, track.position_m, track.rotation_xyzw, np.where(track.valid, rms, np.nan))
 
 
 def rigid_fit(ref: np.ndarray, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

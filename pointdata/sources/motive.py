@@ -1,5 +1,8 @@
 """OptiTrack Motive CSV exports (Format Version 1.21 .. 1.25) plus a video file.
 
+Bodies are the take's rigid bodies (``camera_body`` / ``finger_body``), or marker clusters fitted as
+rigid bodies (``<body>_markers``; for takes exported without rigid bodies, Motive 3's default).
+
 The CSV layout (see ../shared/fixtures/MOTIVE_CSV_FORMAT.md): line 1 holds ``key,value`` pairs of
 metadata; line 2 is empty; then header rows Type / Name / ID (/ Parent) / component (Rotation,
 Position, Mean Marker Error, ...) whose first cells may or may not carry those labels; then the
@@ -140,6 +143,15 @@ class MotiveTake:
             have = ", ".join(repr(n) for n in self.markers[:20]) or "none"
             raise SourceError(f"marker {name!r} not in the take; markers: {have}", path=self.path)
         return self._take(cols, "Position", "XYZ", name) * self.length_scale
+
+    def cluster(self, markers: tuple[str, ...], positions_m: tuple[tuple[float, float, float], ...] | None,
+                name: str) -> PoseTrack:
+        """A rigid body fitted to labelled markers (Type "Marker"), for takes exported without rigid
+        bodies; same rules and ``error_m`` (RMS residual) as :func:`pointdata.sources.c3d.cluster_track`."""
+        from .c3d import cluster_track
+
+        obs = np.stack([self.marker(m) for m in markers], axis=1)
+        return cluster_track(name, self.t_ns.copy(), obs, markers, positions_m, self.path)
 
     def _take(self, cols: dict[tuple[str, str], int], component: str, axes: str, name: str) -> np.ndarray:
         try:
@@ -303,10 +315,7 @@ class MotiveRecording:
         self.config = config
         base = Path(directory) if directory is not None else self.path.parent
         self.take = read_motive_csv(self.path)
-        self._bodies = {"camera": config.camera_body, "finger": config.finger_body}
-        for body, name in self._bodies.items():
-            if name not in self.take.rigid_bodies:
-                self.take.rigid_body(name)  # raises, listing the rigid bodies there are
+        self._tracks = {body: self._track(body) for body in ("camera", "finger")}  # fail early on unknown names
         times = (base / config.frame_times) if config.frame_times else None
         self.video = VideoFrames(base / config.video, times)
 
@@ -319,8 +328,15 @@ class MotiveRecording:
     def __exit__(self, *exc) -> None:
         self.close()
 
+    def _track(self, body: str) -> PoseTrack:
+        name = getattr(self.config, f"{body}_body")
+        if name is not None:
+            return self.take.rigid_body(name)
+        return self.take.cluster(getattr(self.config, f"{body}_markers"),
+                                 getattr(self.config, f"{body}_marker_positions_m"), body)
+
     def pose_track(self, body: str) -> PoseTrack:
-        return self.take.rigid_body(self._bodies[body])
+        return self._tracks[body]
 
     def frame_count(self) -> int | None:
         return self.video.count()
