@@ -188,7 +188,7 @@ def test_test_tags_send_their_groups_to_test(table):
     res = build_split(df, SplitConfig(test_tags=("gloves",)))
     j = joined(df, res)
     assert set(j.loc[j.participant == "P04", "side"]) == {"test"}
-    assert (j.loc[gloves[j.index] if False else j.session == "P04-s1", "subset"] == "gloves").all()
+    assert (j.loc[j.session == "P04-s1", "subset"] == "gloves").all()
     assert j.loc[j.session != "P04-s1", "subset"].isna().all()
     assert res.subsets == {"gloves": int(gloves.sum())}
     everyone = table.copy()
@@ -216,8 +216,9 @@ def test_adding_sessions_later_keeps_existing_samples_on_their_side(table):
     assert (j.groupby("participant")["side"].nunique() == 1).all()  # P00-s1 follows P00-s0
     # a prior that put one participant on two sides cannot be updated silently
     broken = first.assignment.copy()
-    broken.loc[broken.sample_id.str.startswith("P00"), "side"] = ["train", "test"] * (int(broken.sample_id.str.startswith("P00").sum()) // 2) + \
-        ["train"] * (int(broken.sample_id.str.startswith("P00").sum()) % 2)
+    p00 = broken.index[broken.sample_id.str.startswith("P00")]
+    broken.loc[p00[0], "side"] = "train"
+    broken.loc[p00[1], "side"] = "test"
     with pytest.raises(SplitError, match="--rebuild"):
         build_split(table, SplitConfig(val_fraction=0.15, seed=3), prior=broken)
 

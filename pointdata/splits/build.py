@@ -92,7 +92,9 @@ class SplitResult:
         lines = [f"split {self.name}: by {','.join(c.by)} ({self.mode}), {how}"
                  + (f", val fraction {c.val_fraction:g}" if c.val_fraction else "") + cv
                  + (f", where {c.where!r}" if c.where else "")]
-        if self.updated:
+        if self.updated and not self.new_groups and not self.removed:
+            lines.append("  unchanged: the existing split already covers these samples (--rebuild reshuffles)")
+        elif self.updated:
             lines.append(f"  updated: {len(self.new_groups)} new groups assigned"
                          + (f" ({', '.join(self.new_groups[:MAX_LISTED])})" if self.new_groups else "")
                          + f"; existing samples kept their side; {self.removed} samples no longer in the dataset removed")
@@ -116,6 +118,8 @@ class SplitResult:
         b = self.balance["max_pp"]
         lines.append("  balance, largest gap between a side's mix and the whole's (percentage points): "
                      + ", ".join(f"{k} {v:.1f}" for k, v in b.items()))
+        if "folds_max_pp" in self.balance:
+            lines.append("  balance across folds (pp): " + ", ".join(f"{k} {v:.1f}" for k, v in self.balance["folds_max_pp"].items()))
         for note in self.notes:
             lines.append(f"  note: {note}")
         return "\n".join(lines)
@@ -305,9 +309,9 @@ def _prior_codes(sel_ids: np.ndarray, prior: pd.DataFrame | None, col: str, labe
         return out
     pos = pd.Index(prior["sample_id"].astype(str)).get_indexer(sel_ids)
     have = pos >= 0
-    vals = prior[col].to_numpy(object)[pos[have]]
+    vals = prior[col].astype(object).to_numpy(object)[pos[have]]
     lut = {v: i for i, v in enumerate(labels)}
-    out[have] = [lut.get(v if not isinstance(v, float) or not math.isnan(v) else None, -1) if v is not None else -1 for v in vals]
+    out[have] = [lut.get(v, -1) for v in vals.tolist()]  # None / NaN / unknown -> -1
     return out
 
 
@@ -428,6 +432,10 @@ def build_split(samples: pd.DataFrame, config: SplitConfig | None = None, *, nam
 
     stats = _stats(sel, grp, feats, keep, side_code, fold_code, cfg)
     balance = _balance(feats, keep, side_code, cfg)
+    if cfg.cross_validation:
+        n_folds = int(fold_code.max()) + 1 if (fold_code >= 0).any() else 0
+        fb = _balance(feats, keep & (fold_code >= 0), fold_code, cfg, tuple(str(k) for k in range(n_folds)))
+        balance["folds_max_pp"], balance["folds_by_fold"] = fb["max_pp"], fb["by_side"]
     dropped = {"left out by --drop-crossing": int((~keep).sum())} if mode == "drop-crossing" else {}
     subsets: dict[str, int] = {}
     if cfg.test_tags:
@@ -592,8 +600,8 @@ def _dist(counts: np.ndarray) -> np.ndarray:
     return counts / t if t else np.zeros_like(counts, dtype=float)
 
 
-def _balance(f: _SampleFeatures, keep, side_code, cfg) -> dict[str, Any]:
-    """How far each side's mix is from the whole split's, in percentage points."""
+def _balance(f: _SampleFeatures, keep, side_code, cfg, labels: tuple[str, ...] = SIDES) -> dict[str, Any]:
+    """How far each side's (or fold's) mix is from the whole split's, in percentage points."""
     def mix(m: np.ndarray) -> dict[str, np.ndarray]:
         nd, ny = len(DISTANCE_BINS_M) - 1, len(YAW_BINS_DEG) - 1
         n = max(int(m.sum()), 1)
@@ -607,7 +615,7 @@ def _balance(f: _SampleFeatures, keep, side_code, cfg) -> dict[str, Any]:
     whole = mix(keep)
     by_side: dict[str, dict[str, float]] = {}
     worst = {k: 0.0 for k in whole}
-    for s, side in enumerate(SIDES):
+    for s, side in enumerate(labels):
         m = keep & (side_code == s)
         if not m.any():
             continue
