@@ -283,3 +283,13 @@ def test_markers_only_take_fits_clusters(base, tmp_path):
     r = compare_to_truth(tmp_path / "ds", base, "mk")
     assert r["agree"] == 1.0 and r["both_ok"] == r["truth_ok"] > 0
     assert r["pos_mm"] < 1.0 and r["yaw_deg"] < 0.05 and r["pitch_deg"] < 0.05
+
+
+def test_reading_only_the_needed_assets():
+    full = read_motive_csv(CMU)
+    part = read_motive_csv(CMU, assets=["Rigid Body 1"])
+    assert part.values.shape == (250, 2 + 8) and full.values.shape == (250, 49)
+    assert part.rigid_bodies == full.rigid_bodies and part.markers == full.markers  # the header is all there
+    np.testing.assert_array_equal(part.rigid_body("Rigid Body 1").position_m, full.rigid_body("Rigid Body 1").position_m)
+    with pytest.raises(SourceError, match="marker 'Unlabeled:108' was not loaded"):
+        part.marker("Unlabeled:108")

@@ -21,12 +21,11 @@ Conventions:
 from __future__ import annotations
 
 import csv
-import io
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from datetime import datetime
 from pathlib import Path
-from typing import Iterator
+from typing import Iterable, Iterator
 
 import numpy as np
 import pandas as pd
@@ -71,8 +70,9 @@ class MotiveTake:
     frame: np.ndarray
     t_ns: np.ndarray
     time_s: np.ndarray  # the file's Time column, as written (rounded by Motive 3)
-    columns: list[MotiveColumn]
+    columns: list[MotiveColumn]  # the loaded columns; ``index`` is the column in ``values``
     values: np.ndarray = field(repr=False)
+    header_columns: list[MotiveColumn] = field(default_factory=list, repr=False)  # every column; index in the file
 
     @property
     def format_version(self) -> str:
@@ -89,7 +89,7 @@ class MotiveTake:
     def names(self, type_: str) -> list[str]:
         """Asset names of one column type, in file order ("Rigid Body", "Marker", "Rigid Body Marker")."""
         out: list[str] = []
-        for c in self.columns:
+        for c in self.header_columns or self.columns:
             if c.type == type_ and c.name not in out:
                 out.append(c.name)
         return out
@@ -108,6 +108,8 @@ class MotiveTake:
     def rigid_body(self, name: str) -> PoseTrack:
         """Poses of one rigid body (metres, xyzw); untracked frames are NaN rows; ``error_m`` if exported."""
         cols = self._cols("Rigid Body", name)
+        if not cols and name in self.rigid_bodies:
+            raise SourceError(f"rigid body {name!r} was not loaded (read_motive_csv(..., assets=...))", path=self.path)
         if not cols:
             have = ", ".join(repr(n) for n in self.rigid_bodies) or "none"
             extra = f"; it has {len(self.markers)} markers" if not self.rigid_bodies else ""
@@ -139,6 +141,8 @@ class MotiveTake:
     def marker(self, name: str) -> np.ndarray:
         """(frames, 3) positions in metres of a marker (Type "Marker"), NaN where not seen."""
         cols = self._cols("Marker", name)
+        if not cols and name in self.markers:
+            raise SourceError(f"marker {name!r} was not loaded (read_motive_csv(..., assets=...))", path=self.path)
         if not cols:
             have = ", ".join(repr(n) for n in self.markers[:20]) or "none"
             raise SourceError(f"marker {name!r} not in the take; markers: {have}", path=self.path)
@@ -211,25 +215,40 @@ def _header_rows(rows: list[list[str]], path: Path) -> dict[str, list[str]]:
     return out
 
 
-def _drop_truncated_row(body: str, width: int, path: Path, frame_line: int) -> str:
-    """Motive writes full-width rows ending in a newline: a last row without either was cut off
-    (an export or copy that stopped). Drop it, with a warning that says where the data stops."""
-    stripped = body.rstrip("\r\n")
-    if not stripped:
-        return body
-    cut = stripped.rfind("\n")
-    last = stripped[cut + 1:]
-    complete = body.endswith("\n") and last.count(",") + 1 >= width
-    if complete:
-        return body
-    rows = stripped.count("\n")  # complete rows before the cut one
-    warnings.warn(f"{path}: truncated: the last row (line {frame_line + rows + 1}) is incomplete and was dropped; "
-                  f"read {rows} frames", stacklevel=3)
-    return stripped[: cut + 1] if cut >= 0 else ""
+def _last_row_cut(path: Path, width: int) -> bool:
+    """Motive writes full-width rows ending in a newline: a last row without either was cut off."""
+    size = path.stat().st_size
+    with open(path, "rb") as f:
+        f.seek(max(0, size - 65536))
+        tail = f.read()
+    stripped = tail.rstrip(b"\r\n")
+    last = stripped[stripped.rfind(b"\n") + 1:]
+    return bool(stripped) and (not tail.endswith(b"\n") or last.count(b",") + 1 < width)
 
 
-def read_motive_csv(path: str | Path) -> MotiveTake:
-    """Parse a Motive CSV export (any of format 1.21 .. 1.25, with or without header labels)."""
+def _read_values(path: Path, skip: int, width: int, usecols: list[int]) -> np.ndarray:
+    """The data rows as floats (empty cell -> NaN), only ``usecols``, parsed by pandas' C reader."""
+    kw = dict(header=None, skiprows=skip, names=range(width), usecols=usecols, engine="c", skip_blank_lines=True,
+              encoding="utf-8-sig")
+    try:
+        try:
+            df = pd.read_csv(path, dtype=np.float64, **kw)
+        except ValueError:  # a non-numeric cell somewhere: parse as text, coerce it to NaN
+            df = pd.read_csv(path, dtype=str, keep_default_na=False, **kw).apply(pd.to_numeric, errors="coerce")
+    except pd.errors.EmptyDataError:
+        return np.zeros((0, len(usecols)))
+    except pd.errors.ParserError as err:
+        raise SourceError(f"a data row has more cells than the header's {width} ({err})", path=path) from err
+    return df[usecols].to_numpy(dtype=float)
+
+
+def read_motive_csv(path: str | Path, *, assets: Iterable[str] | None = None) -> MotiveTake:
+    """Parse a Motive CSV export (any of format 1.21 .. 1.25, with or without header labels).
+
+    ``assets``: keep only the columns of these rigid bodies / markers (by Name), to keep memory
+    small on long takes; None keeps every column. A last row that was cut off (a truncated file)
+    is dropped with a warning that says where the data stops.
+    """
     p = Path(path)
     if not p.is_file():
         raise SourceError("Motive CSV not found", path=p)
@@ -244,7 +263,6 @@ def read_motive_csv(path: str | Path) -> MotiveTake:
                 break
             if n > 12:
                 break
-        body = f.read()
     if not head:
         raise SourceError("empty file", path=p)
     meta = _parse_metadata(head[0], p)
@@ -272,22 +290,22 @@ def read_motive_csv(path: str | Path) -> MotiveTake:
 
     width = len(axis_row)
     cell = lambda row, c: row[c].strip() if row is not None and c < len(row) else ""  # noqa: E731
-    columns = [
+    wanted = None if assets is None else set(assets)
+    keep = [c for c in range(2, width)
+            if cell(hdr["Type"], c) and (wanted is None or cell(hdr["Name"], c) in wanted)]  # TimeCode: no type
+    usecols = [0, 1][: width] + keep
+    header_columns = [
         MotiveColumn(c, cell(hdr["Type"], c), cell(hdr["Name"], c), cell(hdr.get("ID"), c).strip('"'),
                      cell(hdr.get("Component"), c), cell(axis_row, c))
-        for c in range(2, width)
-        if cell(hdr["Type"], c)  # a TimeCode column has no type
+        for c in range(2, width) if cell(hdr["Type"], c)
     ]
-    body = _drop_truncated_row(body, width, p, frame_line)
-    if body.strip():
-        try:
-            df = pd.read_csv(io.StringIO(body), header=None, names=range(width), dtype=str, keep_default_na=False,
-                             skip_blank_lines=True, engine="c", on_bad_lines="error")
-        except pd.errors.ParserError as err:
-            raise SourceError(f"a data row has more cells than the header's {width} ({err})", path=p) from err
-        data = df.apply(pd.to_numeric, errors="coerce").to_numpy(dtype=float)
-    else:
-        data = np.zeros((0, width))
+    pos = {c: i for i, c in enumerate(usecols)}
+    columns = [replace(col, index=pos[col.index]) for col in header_columns if col.index in pos]
+    data = _read_values(p, frame_line, width, usecols)
+    if len(data) and _last_row_cut(p, width):
+        warnings.warn(f"{p}: truncated: the last row (line {frame_line + len(data)}) is incomplete and was dropped; "
+                      f"read {len(data) - 1} frames", stacklevel=2)
+        data = data[:-1]
     frame_col = data[:, 0]
     if np.isnan(frame_col).any():
         bad = int(np.flatnonzero(np.isnan(frame_col))[0])
@@ -304,7 +322,7 @@ def read_motive_csv(path: str | Path) -> MotiveTake:
         if dev > TIME_WARN_S:
             warnings.warn(f"{p}: the Time column differs from Frame / Export Frame Rate by up to {dev * 1e3:.1f} ms; "
                           "using Frame / Export Frame Rate", stacklevel=2)
-    return MotiveTake(p, meta, rate, scale, rot_type, frame, t_ns, time_s, columns, data)
+    return MotiveTake(p, meta, rate, scale, rot_type, frame, t_ns, time_s, columns, data, header_columns)
 
 
 class MotiveRecording:
@@ -314,7 +332,9 @@ class MotiveRecording:
         self.path = Path(path)
         self.config = config
         base = Path(directory) if directory is not None else self.path.parent
-        self.take = read_motive_csv(self.path)
+        names = [n for b in ("camera", "finger") for n in
+                 ([getattr(config, f"{b}_body")] if getattr(config, f"{b}_body") else getattr(config, f"{b}_markers"))]
+        self.take = read_motive_csv(self.path, assets=names)
         self._tracks = {body: self._track(body) for body in ("camera", "finger")}  # fail early on unknown names
         times = (base / config.frame_times) if config.frame_times else None
         self.video = VideoFrames(base / config.video, times)
