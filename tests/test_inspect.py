@@ -26,7 +26,6 @@ from pointdata.sources import open_recording
 from pointdata.sync import interpolate
 from tests.factories import make_dataset
 
-BLACK = 0xFF
 
 
 class Rrd:
@@ -495,3 +494,32 @@ def test_logs_into_a_callers_stream(ds):
     res = inspect_dataset(ds, session="s-b", recording=rec, selection=FrameSelection(max_frames=4))
     assert res.rrd is None and res.frames == {"s-b": 4} and "wrote" not in res.message()
     assert len(mem.drain_as_bytes()) > res.image_bytes
+
+
+def test_ray_towards_the_camera_stops_in_front_of_it(tmp_path):
+    import rerun as rr
+
+    from pointdata.inspect.scene import NEAR_M, RAY_2D, STATUS_2D, FrameBatch, Intrinsics, Scene
+
+    k = Intrinsics(384, 288, 300.0, 300.0, 191.5, 143.5)
+    rec = rr.RecordingStream("pointdata-test")
+    rec.save(tmp_path / "r.rrd")
+    scene = Scene(rec, k)
+    scene.setup(world="camera", camera_fixed=True, session="t", properties={})
+    p = np.array([[1.0, 0.1, 0.0], [2.0, 0.0, 0.2]])
+    scene.log_batch(FrameBatch(
+        frame_index=np.array([0, 1]), t_ns=np.array([10, 20]), images=[b"\xff\xd8", b"\xff\xd8"],
+        media_types=["image/jpeg"] * 2, label_ok=np.array([True, True]), label_issue=[None, None],
+        in_range=np.array([True, True]), p_camera=p, yaw_deg=np.array([180.0, 0.0]), pitch_deg=np.array([0.0, 0.0]),
+        uv=np.full((2, 2), np.nan)))
+    rec.flush()
+    rec.disconnect()
+    rrd = Rrd(tmp_path / "r.rrd")
+    back, away = (r["LineStrips2D:strips"][0] for r in rrd.temporal("/" + RAY_2D))
+    # pointing back at the camera (yaw 180): drawn up to x = NEAR_M, never behind the camera
+    end = p[0] + (p[0, 0] - NEAR_M) * np.array([-1.0, 0, 0])
+    np.testing.assert_allclose(back[-1], k.project_camera(end[None])[0], atol=1e-3)
+    np.testing.assert_allclose(back[0], k.project_camera(p[:1])[0], atol=1e-3)
+    assert len(away) == len(back) and np.isfinite(away).all()
+    (border,) = rrd.static("/" + STATUS_2D)["LineStrips2D:strips"]
+    np.testing.assert_allclose(border, [[-0.5, -0.5], [383.5, -0.5], [383.5, 287.5], [-0.5, 287.5], [-0.5, -0.5]])

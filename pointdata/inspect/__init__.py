@@ -36,6 +36,7 @@ from .select import FrameSelection
 
 __all__ = [
     "FrameSelection",
+    "default_rrd",
     "InspectResult",
     "ViewerMode",
     "inspect_all_sessions",

@@ -68,6 +68,7 @@ ARM_CLASS = 255  # mask value of the arm (CONVENTIONS.md "Images"); used directl
 ARM_COLOR = (255, 0, 200, 110)
 DEFAULT_RAY_M = 3.0  # length of the drawn ray when no floor height is given
 RAY_SAMPLES = 24  # points along the projected ray (a straight line bends under lens distortion)
+NEAR_M = 0.05  # the 2D ray stops this far in front of the camera
 
 
 @dataclass(frozen=True)
@@ -201,6 +202,9 @@ class Scene:
         rec.log(MASK_2D, rr.AnnotationContext([(0, "background", (0, 0, 0, 0)), (ARM_CLASS, "arm", ARM_COLOR)]),
                 static=True)
         rec.log(TIP_2D, rr.Points2D.from_fields(radii=4.0), static=True)
+        w, h = k.width - 0.5, k.height - 0.5  # the image border; its colour and text change per frame
+        rec.log(STATUS_2D, rr.LineStrips2D([[(-0.5, -0.5), (w, -0.5), (w, h), (-0.5, h), (-0.5, -0.5)]], radii=1.5),
+                static=True)
         rec.log(TIP_3D, rr.Points3D.from_fields(radii=0.02), static=True)
 
     # ------------------------------------------------------------------ frames
@@ -244,12 +248,9 @@ class Scene:
         rec.send_columns(TIP_2D, indexes=idx, columns=[
             *rr.Points2D.columns(positions=uv[has_uv], colors=colors[has_uv]).partition(has_uv.astype(np.int32)),
         ])
-        w, h = k.width - 0.5, k.height - 0.5
-        box = np.array([[-0.5, -0.5], [w, -0.5], [w, h], [-0.5, h], [-0.5, -0.5]])
         texts = ["label_ok" if o and r else "label_ok, outside the paper's ranges" if o else f"no label: {iss}"
                  for o, r, iss in zip(ok, in_range, b.label_issue)]
-        rec.send_columns(STATUS_2D, indexes=idx, columns=rr.LineStrips2D.columns(
-            strips=[box] * n, colors=colors, labels=texts, radii=np.full(n, 1.5, np.float32)))
+        rec.send_columns(STATUS_2D, indexes=idx, columns=rr.LineStrips2D.columns(colors=colors, labels=texts))
 
         # pointing ray: p + s d, s in [0, L]; L reaches the floor target when there is one
         p = np.asarray(b.p_camera, dtype=float)
@@ -262,18 +263,20 @@ class Scene:
                 g[ok] = floor_target(p[ok], b.yaw_deg[ok], b.pitch_deg[ok], self.floor_height_m)
             reach = np.linalg.norm(g - p, axis=1)
             length = np.where(np.isfinite(reach), reach, DEFAULT_RAY_M)
+        # In 2D, only the part in front of the camera (optical z = camera x > NEAR_M) is drawn.
+        with np.errstate(divide="ignore", invalid="ignore"):
+            to_near = np.where(d[:, 0] < 0, (p[:, 0] - NEAR_M) / -d[:, 0], np.inf)
+        drawn = np.minimum(length, to_near)
+        ray = ok & np.isfinite(drawn) & (drawn > 1e-3)
+        m = int(ray.sum())
         s = np.linspace(0.0, 1.0, RAY_SAMPLES)
-        strips, counts = [], np.zeros(n, np.int32)
-        for i in np.flatnonzero(ok):
-            pts = p[i] + np.outer(s * length[i], d[i])
-            front = to_optical(pts)[:, 2] > 0.05
-            stop = np.argmin(front) if not front.all() else len(pts)  # the part in front of the camera
-            if stop >= 2:
-                q = k.project_camera(pts[:stop])
-                strips.append(q[np.isfinite(q).all(axis=1)])
-                counts[i] = 1
+        pts = p[ray, None, :] + (drawn[ray, None] * s)[:, :, None] * d[ray, None, :]  # (m, K, 3)
+        uv_ray = k.project_camera(pts.reshape(-1, 3)).reshape(m, RAY_SAMPLES, 2)
+        good = np.isfinite(uv_ray).all(axis=(1, 2))
+        ray[np.flatnonzero(ray)[~good]] = False
         rec.send_columns(RAY_2D, indexes=idx, columns=rr.LineStrips2D.columns(
-            strips=strips, colors=colors[counts > 0], radii=np.full(len(strips), 1.5, np.float32)).partition(counts))
+            strips=uv_ray[good], colors=colors[ray], radii=np.full(int(ray.sum()), 1.5, np.float32),
+        ).partition(ray.astype(np.int32)))
 
         # 3D: fingertip, arrow, floor target (in world)
         pw = to_world(p)
