@@ -35,6 +35,8 @@ def test_probe_lists_topics_and_counts(base, tmp_path):
     topics = {t["topic"]: (t["message_type"], t["count"]) for t in rep["topics"]}
     assert topics == {"/tf": ("tf2_msgs/msg/TFMessage", len(base.mocap_ns)),
                       "/camera/image": ("sensor_msgs/msg/CompressedImage", len(base.frames))}
+    tf = next(t for t in rep["topics"] if t["topic"] == "/tf")  # receive times: stamp + 2 ms in the writer
+    assert (tf["start_ns"], tf["end_ns"]) == (int(base.mocap_ns[0]) + 2_000_000, int(base.mocap_ns[-1]) + 2_000_000)
     assert probe(d).path == str(d / "recording.bag")  # a session folder probes its recording
 
 

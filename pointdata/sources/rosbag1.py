@@ -127,13 +127,15 @@ class Rosbag1Recording:
 
 
 def probe_rosbag1(path: str | Path) -> ProbeReport:
-    """Topics, types, counts and receive-time spans of a ROS 1 bag (streamed once; nothing decoded)."""
+    """Topics, types, counts and receive-time spans of a ROS 1 bag (from its index; no message is read)."""
     bag = _Bag(path)
     try:
         spans: dict[str, list[int]] = {}
-        for conn, timestamp, _ in bag.reader.messages():
-            s = spans.setdefault(conn.topic, [timestamp, timestamp])
-            s[0], s[1] = min(s[0], timestamp), max(s[1], timestamp)
+        for conn in bag.reader.connections:  # the bag's index has every message's time: no data is read
+            times = [int(ix.time) for ix in bag.reader.indexes.get(conn.id, [])]
+            if times:
+                s = spans.setdefault(conn.topic, [min(times), max(times)])
+                s[0], s[1] = min(s[0], min(times)), max(s[1], max(times))
         topics = tuple(TopicInfo(t, mtype, enc, n, *(spans.get(t) or (None, None)))
                        for t, (mtype, enc, n) in sorted(bag.channels.items()))
         starts = [t.start_ns for t in topics if t.start_ns is not None]
