@@ -12,6 +12,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from typer.testing import CliRunner
 
 from pointdata.cli import app
@@ -391,3 +393,46 @@ def test_demo_split_makes_and_audits_a_split(ds, tmp_path):
     skipped = demo_split(one)
     assert skipped.result is None and "1 participant (P01)" in skipped.summary()
     assert not (one / "splits").exists()
+
+
+def test_ingesting_more_sessions_keeps_existing_sides(ds, tmp_path):
+    from pointdata.ingest import ingest
+    from tests.factories import make_session
+
+    first = make_split(ds, "main", test_fraction=0.34, seed=2)
+    more = [make_session(tmp_path, "s0-again", participant="P00", environment="room-0", seed=10, seconds=0.3),
+            make_session(tmp_path, "s9", participant="P09", environment="room-9", seed=11, seconds=0.3)]
+    ingest(more, ds, progress=False)
+    second = make_split(ds, "main", test_fraction=0.34, seed=2)
+    assert second.problems == [] and second.new_groups == ["P09"]
+    old = first.assignment.merge(second.assignment, on="sample_id", suffixes=("_1", "_2"))
+    assert len(old) == len(first.assignment) and (old.side_1 == old.side_2).all()
+    frames = load_split(ds, "main")
+    p00_side = first.assignment.set_index("sample_id").loc["s0:000000", "side"]
+    allf = pd.concat(list(frames))
+    assert set(allf.loc[allf.session == "s0-again", "side"]) == {p00_side}
+    assert "P09" in set(allf.participant)
+    rebuilt = make_split(ds, "main", test_fraction=0.34, seed=2, rebuild=True)
+    assert not rebuilt.updated and rebuilt.problems == []
+
+
+@settings(max_examples=30, deadline=None)
+@given(participants=st.integers(1, 7), sessions=st.integers(1, 3), envs=st.integers(1, 4),
+       test=st.sampled_from([0.2, 0.34, 0.5]), val=st.sampled_from([0.0, 0.2]), seed=st.integers(0, 50),
+       by_env=st.booleans(), drop=st.booleans())
+def test_property_never_leaks_and_covers_everything(participants, sessions, envs, test, val, seed, by_env, drop):
+    df = synthetic_samples(400, participants=participants, sessions_per=sessions, environments=envs, seed=seed)
+    by = ("participant", "environment") if by_env else ("participant",)
+    cfg = SplitConfig(by=by, test_fraction=test, val_fraction=val, seed=seed, drop_crossing=drop and by_env)
+    try:
+        res = build_split(df, cfg)
+    except SplitError as err:
+        assert "cannot" in str(err) or "no environment" in str(err)
+        return
+    j = joined(df, res)
+    for key in by + ("session",):
+        assert (j.groupby(key)["side"].nunique() == 1).all(), key
+    assert res.mode == "drop-crossing" or len(j) == len(df)
+    assert (j.side == "test").any() and (j.side == "train").any()
+    assert not val or (j.side == "val").any()
+    assert sum(res.stats["sides"][s]["samples"] for s in ("train", "val", "test")) == len(j)

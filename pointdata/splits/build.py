@@ -385,7 +385,10 @@ def build_split(samples: pd.DataFrame, config: SplitConfig | None = None, *, nam
             raise SplitError(inf.message + extra) from None
         by_p = tuple(k for k in cfg.by if k != "environment")
         grp = _components(sel, by_p)
-        side_of_group = _assign_sides(sel, grp, feats, tag_hit, prior_side, cfg, notes)
+        try:
+            side_of_group = _assign_sides(sel, grp, feats, tag_hit, prior_side, cfg, notes)
+        except _Infeasible as inf2:
+            raise SplitError(inf2.message) from None
         keep, env_sides = _environment_sides(sel, grp, side_of_group, prior_side)
         if not cfg.drop_crossing:
             n_drop = int((~keep).sum())

@@ -218,7 +218,11 @@ def load_split(dataset: str | Path, name: str, *, set: str | None = None, where:
         samples = samples[sets(samples)[set]]
     samples = select(samples, where)
     cols = [c for c in ("side", "fold", "subset") if c in table]
-    merged = samples.merge(table[["sample_id", *cols]], on="sample_id", how="inner", validate="one_to_one")
+    try:
+        merged = samples.merge(table[["sample_id", *cols]], on="sample_id", how="inner", validate="one_to_one")
+    except pd.errors.MergeError as err:
+        raise SplitError(f"sample ids are not unique ({err}); run pointdata validate / split check",
+                         path=split_paths(dataset, name)[0]) from err
     frames = {s: merged[merged["side"] == s].reset_index(drop=True) for s in SIDES}
     subsets = {}
     if "subset" in merged:
