@@ -42,18 +42,15 @@ class _Bag:
         except Exception as err:
             raise self.corrupt(err) from err
         self.typestore = get_typestore(Stores.ROS1_NOETIC)
-        extra: dict = {}
-        for c in self.reader.connections:  # the bag's own definitions win (custom or newer types)
-            if c.msgdef and c.msgdef.data:
-                try:
-                    extra.update(get_types_from_msg(c.msgdef.data, c.msgtype))
-                except Exception:
-                    pass
-        if extra:
+        self.undefined: dict[str, str] = {}  # msgtype -> why it has no definition
+        for c in self.reader.connections:  # types Noetic lacks (tf2_msgs/TFMessage ...) from the bag itself
+            if c.msgtype in self.typestore.types:
+                continue
             try:
-                self.typestore.register(extra)
-            except Exception:
-                pass
+                found = get_types_from_msg(c.msgdef.data, c.msgtype) if c.msgdef and c.msgdef.data else {}
+                self.typestore.register({k: v for k, v in found.items() if k not in self.typestore.types})
+            except Exception as err:  # a definition rosbags cannot parse: only that topic is unusable
+                self.undefined[c.msgtype] = f"{type(err).__name__}: {err}"
         self.channels: dict[str, tuple[str, str, int]] = {}
         for c in self.reader.connections:
             mtype, _, n = self.channels.get(c.topic, (tf.ros_name(c.msgtype), "ros1", 0))
@@ -72,6 +69,11 @@ class _Bag:
                               path=self.path)
         if count == 0:
             raise SourceError(f"{role} topic {topic!r} has no messages", path=self.path)
+        raw_type = next(c.msgtype for c in self.reader.connections if c.topic == topic)
+        if raw_type not in self.typestore.types:
+            why = self.undefined.get(raw_type, "no definition in the bag")
+            raise SourceError(f"{role} topic {topic!r}: message type {raw_type!r} cannot be decoded ({why})",
+                              path=self.path)
         return mtype
 
     def iter_typed(self, topic: str) -> Iterator[tuple[str, Any, int]]:
