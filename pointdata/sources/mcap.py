@@ -145,10 +145,14 @@ class McapRecording:
         self._mcap = _Mcap(self.path)
         self._topics = {"camera": config.camera_pose_topic, "finger": config.finger_pose_topic}
         self._types = {}
-        for body, topic in self._topics.items():
-            self._types[body] = self._mcap.require(topic, POSE_TYPES, f"{body} pose")
-            check_frames(self.path, body, topic, self._types[body], config)
-        self.image_type = self._mcap.require(config.image_topic, IMAGE_TYPES, "image")
+        try:
+            for body, topic in self._topics.items():
+                self._types[body] = self._mcap.require(topic, POSE_TYPES, f"{body} pose")
+                check_frames(self.path, body, topic, self._types[body], config)
+            self.image_type = self._mcap.require(config.image_topic, IMAGE_TYPES, "image")
+        except BaseException:  # a partial open is rolled back
+            self._mcap.close()
+            raise
 
     def close(self) -> None:
         self._mcap.close()
