@@ -354,6 +354,10 @@ def test_cli_inspect(ds, tmp_path, monkeypatch):
     assert r.exit_code == 0, r.output
     assert "open it with" in r.output and out.is_file()
     assert len(Rrd(out).temporal("/world/camera/image")) == 15
+    # without --save: ./<session>.rrd, the session that is shown
+    monkeypatch.chdir(tmp_path)
+    r = runner.invoke(app, ["inspect", str(ds), "--where", "participant == 'P02'", "--max-frames", "2"])
+    assert r.exit_code == 0 and (tmp_path / "s-b.rrd").is_file(), r.output
     r = runner.invoke(app, ["inspect", str(ds), "--session", "nope", "--save", str(out)])
     assert r.exit_code == 1 and "error:" in r.output and "no session 'nope'" in r.output
     r = runner.invoke(app, ["inspect", str(tmp_path / "missing")])
@@ -523,3 +527,21 @@ def test_ray_towards_the_camera_stops_in_front_of_it(tmp_path):
     assert len(away) == len(back) and np.isfinite(away).all()
     (border,) = rrd.static("/" + STATUS_2D)["LineStrips2D:strips"]
     np.testing.assert_allclose(border, [[-0.5, -0.5], [383.5, -0.5], [383.5, 287.5], [-0.5, 287.5], [-0.5, -0.5]])
+
+
+def test_raw_session_with_auto_sync_shows_the_estimate_and_its_evidence(tmp_path):
+    import re
+
+    from tests.factories import make_session
+
+    sdir = make_session(tmp_path, "au", seconds=4.0)
+    toml = sdir / "session.toml"
+    toml.write_text(re.sub(r"latency_s = [0-9.e-]+", 'latency_s = "auto"', toml.read_text()))
+    res = inspect_session(sdir, out=tmp_path / "au.rrd", selection=FrameSelection(every=3))
+    assert any(n.startswith("sync estimated") for n in res.notes)
+    rrd = Rrd(res.rrd)
+    latency = rrd.prop("sync")["latency_s"]
+    assert 0.02 < latency < 0.07  # the synthetic truth is 0.045 s
+    im = rrd.temporal("/plot/sync/image_motion")
+    assert len(im) > 60 and {"frame", "camera_time"} <= set(im[0])  # every frame's evidence, not only logged ones
+    assert views(res.rrd)["plot/sync/mocap_speed"] == "TimeSeries"

@@ -56,7 +56,18 @@ def register(app: typer.Typer) -> None:
                 typer.echo(f"open them all with:  rerun {folder}/*.rrd")
             return
         if save is None:
-            save = default_rrd(path, session) if (spawn or serve) else Path(f"{session or path.resolve().name}.rrd")
+            name = session
+            if is_dataset and name is None:  # the session that will be shown names the file
+                from ..inspect.dataset import load, pick_sessions
+
+                root, info, samples = load(path)
+                name = pick_sessions(samples, info, root, session=None, where=where)[1][0]
+            if not is_dataset and (path / "session.toml").is_file():
+                from ..session import load_session
+
+                name = load_session(path).name
+            name = name or path.resolve().name
+            save = default_rrd(path, name) if (spawn or serve) else Path(f"{name}.rrd")
         kwargs = dict(out=save, selection=selection, floor_height_m=floor_height)
         if is_dataset:
             kwargs.update(session=session, where=where)

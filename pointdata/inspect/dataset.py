@@ -142,11 +142,7 @@ def speed_group(column: str) -> str:
 
 
 def _log_sync_evidence(scene: Scene, path: Path, rows: pd.DataFrame) -> None:
-    """The two motion signals a latency estimate correlated, when ingest wrote them (else nothing).
-
-    ``t_ns`` is each frame's camera stamp (pointdata.sync_estimate.Evidence): logged on ``camera_time``,
-    and on ``frame`` too when every stamp is one of the session's samples.
-    """
+    """The evidence file ingest wrote for an estimated shift, when there is one (else nothing)."""
     if not path.is_file():
         return
     try:
@@ -156,6 +152,16 @@ def _log_sync_evidence(scene: Scene, path: Path, rows: pd.DataFrame) -> None:
     missing = [c for c in SYNC_COLUMNS if c not in ev.columns]
     if missing:
         raise DatasetError(f"latency evidence lacks columns {missing} (needs {', '.join(SYNC_COLUMNS)})", path=path)
+    log_sync_evidence(scene, ev, rows)
+
+
+def log_sync_evidence(scene: Scene, ev: pd.DataFrame, rows: pd.DataFrame) -> None:
+    """The two motion signals a latency estimate correlated, under ``plot/sync/...``.
+
+    ``ev``: columns t_ns, image_motion, mocap_speed, t_ns being each frame's camera stamp
+    (pointdata.sync_estimate.Evidence): logged on ``camera_time``, and on ``frame`` too when every
+    stamp is one of ``rows``' (columns t_ns, frame_index).
+    """
     t = ev["t_ns"].to_numpy(np.int64)
     frame_of = pd.Series(rows["frame_index"].to_numpy(np.int64), index=rows["t_ns"].to_numpy(np.int64))
     frame_of = frame_of[~frame_of.index.duplicated()]

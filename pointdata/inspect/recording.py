@@ -7,10 +7,12 @@ them (at the recorded size, with the session's distortion).
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import cv2
 import numpy as np
+import pandas as pd
 import rerun as rr
 from scipy.spatial.transform import Rotation
 
@@ -20,7 +22,7 @@ from ..labels import label_frames
 from ..session import Session, load_session
 from ..sources import Frame, PoseTrack, open_recording
 from ..sync import interpolate
-from .dataset import session_properties, speed_group
+from .dataset import log_sync_evidence, session_properties, speed_group
 from .scene import FRAME, IMAGE, MOCAP, MOCAP_TIME, TIME, FrameBatch, Intrinsics, Scene, media_type
 from .select import FrameSelection
 
@@ -164,17 +166,27 @@ def log_recording_session(rec: rr.RecordingStream, session_dir: str | Path, *, s
     try:
         camera = src.pose_track("camera")
         finger = src.pose_track("finger")
+        evidence, notes = None, []
+        if getattr(session.sync, "needs_estimate", False):  # [sync] "auto": estimate as ingest does
+            from ..sync_estimate import estimate_shift, resolve_sync
+
+            est, evidence = estimate_shift(session, camera, finger, src.frames)
+            session = replace(session, sync=resolve_sync(session.sync, est))
+            notes.append(f"sync estimated ([sync] auto): {est.summary()}")
         c = session.camera
         scene = Scene(rec, Intrinsics(c.width, c.height, c.fx, c.fy, c.cx, c.cy, tuple(c.distortion)),
                       floor_height_m=floor_height_m)
         meta = {**session.to_dict(), "source_path": str(session.source_path)}
         scene.setup(world=WORLD_UP[world_up], camera_fixed=False, session=session.name,
                     properties=session_properties(meta, dataset=None, selection=selection, where=None))
+        scene.notes += notes
+        every_stamp: list[tuple[int, int]] = []  # (t_ns, frame index) of all frames, for the evidence
         keep = selection.streaming()
         batch: list[Frame] = []
         series: dict[str, list[np.ndarray]] = {}
         pts: np.ndarray | None = None
         for pos, frame in enumerate(src.frames()):
+            every_stamp.append((frame.t_ns, frame.index))
             if pos == 0 and video and frame.encoding != "compressed":
                 asset, got = video_asset(frame.origin)
                 if asset is not None:
@@ -197,6 +209,9 @@ def log_recording_session(rec: rr.RecordingStream, session_dir: str | Path, *, s
             raise PointdataError(f"image topic {session.source.image_topic!r} has no frames", path=session.source_path)
         _log_bodies(scene, session, {"camera_body": camera, "finger_body": finger},
                     np.concatenate(series["exposure"]), np.concatenate(series["frame_index"]))
+        if evidence is not None:
+            stamps = pd.DataFrame(every_stamp, columns=["t_ns", "frame_index"])
+            log_sync_evidence(scene, evidence.to_frame(), stamps)
         scene.finish_trajectory()
     finally:
         close = getattr(src, "close", None)
