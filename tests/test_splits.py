@@ -142,6 +142,8 @@ def test_drop_crossing_keeps_both_disjoint(table):
     assert (j.groupby("participant")["side"].nunique() == 1).all()
     assert res.dropped["left out by --drop-crossing"] == len(table) - len(j) > 0
     assert set(j["side"]) == {"train", "test"}
+    assert sum(g.samples for g in res.groups) == len(j)
+    assert {g.side for g in res.groups if "P00" in g.participants} == set(j.loc[j.participant == "P00", "side"])
 
 
 def test_balance_is_better_than_sizes_only():

@@ -9,7 +9,8 @@ targets ``T = frac[:, None] * X.sum(0)``::
 
 Group counts per side are fixed (``caps``), so a swap of two groups keeps them. Everything is
 numpy arithmetic over an order given by sha256 of the group names: no Python ``hash()``, no set
-order, no global random state, so the same input gives the same assignment on any machine.
+order, no global random state; cost changes are rounded to 1e-9 of the cost before they are
+compared, so the same input gives the same assignment on any machine.
 """
 
 from __future__ import annotations
@@ -60,11 +61,12 @@ def assign(X: np.ndarray, scale: np.ndarray, frac: np.ndarray, counts: np.ndarra
         caps[int(np.argmax(deficit))] += 1
     T = frac[:, None] * X.sum(0)[None, :]
     C = side_sums(X, side, k)
+    q = _quantum(scale, T)
     for g in order:
         if side[g] >= 0:
             continue
         x = X[g]
-        delta = ((2.0 * (C - T) + x) * x * scale).sum(1)
+        delta = np.round(((2.0 * (C - T) + x) * x * scale).sum(1) / q)
         delta[caps <= 0] = np.inf
         s = int(np.argmin(delta))
         side[g] = s
@@ -73,6 +75,12 @@ def assign(X: np.ndarray, scale: np.ndarray, frac: np.ndarray, counts: np.ndarra
     if refine and 2 <= n_free <= MAX_REFINE_GROUPS:
         side = _swap_refine(X, scale, T, side, free)
     return side
+
+
+def _quantum(scale: np.ndarray, T: np.ndarray) -> float:
+    """Cost changes are compared in units of 1e-9 of the initial cost, so that last-bit differences
+    between BLAS / SIMD builds cannot flip a decision (ties go to the lowest index)."""
+    return 1e-9 * max(1e-300, float((scale * T ** 2).sum()))
 
 
 def _swap_refine(X: np.ndarray, scale: np.ndarray, T: np.ndarray, side: np.ndarray, free: np.ndarray) -> np.ndarray:
@@ -84,15 +92,15 @@ def _swap_refine(X: np.ndarray, scale: np.ndarray, T: np.ndarray, side: np.ndarr
     XX = sX @ X.T
     pair_term = Q[:, None] + Q[None, :] - 2.0 * XX  # sum_f s (X_b - X_a)^2
     blocked = ~(free[:, None] & free[None, :])
-    tol = 1e-12 * max(1.0, float((scale * T ** 2).sum()))
+    q = _quantum(scale, T)
     for _ in range(MAX_SWAPS):
         Es = (C - T)[side]
         M = sX @ Es.T  # M[i, j] = sum_f s X_i E_side(j)
         d = np.diag(M)
-        delta = 2.0 * (M.T + M - d[None, :] - d[:, None] + pair_term)
+        delta = np.round(2.0 * (M.T + M - d[None, :] - d[:, None] + pair_term) / q)
         delta[blocked | (side[:, None] == side[None, :])] = np.inf
         best = int(np.argmin(delta))
-        if not delta.flat[best] < -tol:
+        if not delta.flat[best] < 0:
             break
         a, b = divmod(best, len(side))
         D = X[b] - X[a]

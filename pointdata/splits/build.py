@@ -385,6 +385,7 @@ def build_split(samples: pd.DataFrame, config: SplitConfig | None = None, *, nam
             raise SplitError(inf.message + extra) from None
         by_p = tuple(k for k in cfg.by if k != "environment")
         grp = _components(sel, by_p)
+        notes.clear()
         try:
             side_of_group = _assign_sides(sel, grp, feats, tag_hit, prior_side, cfg, notes)
         except _Infeasible as inf2:
@@ -404,6 +405,8 @@ def build_split(samples: pd.DataFrame, config: SplitConfig | None = None, *, nam
         if not keep.any():
             raise SplitError("--drop-crossing leaves no samples")
         notes.append(f"{int((~keep).sum())} samples left out so that environments are disjoint too")
+        for gi, n in zip(grp.infos, np.bincount(grp.code[keep], minlength=len(grp.infos)).tolist()):
+            gi.samples = n
 
     side_code = side_of_group[grp.code]
     # folds over the non-test groups
@@ -507,7 +510,7 @@ def _assign_sides(sel, grp: _Groups, feats, tag_hit, prior_side, cfg: SplitConfi
         raise SplitError(f"the test side already holds {test_share:.0%} of the samples; nothing left for train/val")
     names = [gi.name for gi in grp.infos]
     side = _assign.assign(X, _scale(X, cfg.balance), frac, counts, fixed, _assign.seeded_order(names, cfg.seed))
-    for s, label in ((0, "train"), (2, "test")):
+    for s in (0, 2):
         if counts[s] and not (side == s).any():
             raise _Infeasible(_need_message(cfg, g, what))
     return side
