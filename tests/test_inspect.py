@@ -545,3 +545,15 @@ def test_raw_session_with_auto_sync_shows_the_estimate_and_its_evidence(tmp_path
     im = rrd.temporal("/plot/sync/image_motion")
     assert len(im) > 60 and {"frame", "camera_time"} <= set(im[0])  # every frame's evidence, not only logged ones
     assert views(res.rrd)["plot/sync/mocap_speed"] == "TimeSeries"
+
+
+def test_rerun_cli_verifies_the_file(rrd_a):
+    """`rerun rrd verify`: Rerun's own loader accepts every chunk (no viewer, no server)."""
+    import subprocess
+    import sys
+
+    _, res, _ = rrd_a
+    run = subprocess.run([sys.executable, "-m", "rerun", "rrd", "verify", str(res.rrd)], capture_output=True,
+                         text=True, timeout=60)
+    assert run.returncode == 0, run.stderr[-2000:]
+    assert "verified without error" in run.stdout + run.stderr
