@@ -438,3 +438,24 @@ def test_property_never_leaks_and_covers_everything(participants, sessions, envs
     assert (j.side == "test").any() and (j.side == "train").any()
     assert not val or (j.side == "val").any()
     assert sum(res.stats["sides"][s]["samples"] for s in ("train", "val", "test")) == len(j)
+
+
+def test_balance_figures_match_a_direct_computation(table):
+    df = table.copy()
+    rng = np.random.default_rng(1)
+    df["mask"] = np.where(rng.uniform(size=len(df)) < 0.3, "masks/x.png", None)
+    df["pointing"] = pd.Series(np.where(rng.uniform(size=len(df)) < 0.5, rng.uniform(size=len(df)) < 0.6, None), dtype=object)
+    res = build_split(df, SplitConfig(test_participants=("P01", "P02", "P03")))
+    j = joined(df, res)
+    test = j[j.side == "test"]
+    s_gap = abs(test["mask"].notna().mean() - j["mask"].notna().mean()) * 100
+    p_gap = abs(test["label_ok"].mean() - j["label_ok"].mean()) * 100
+    h_gap = abs(test["pointing"].notna().mean() - j["pointing"].notna().mean()) * 100
+    assert res.balance["by_side"]["test"]["sets"] == pytest.approx(max(s_gap, p_gap, h_gap), abs=1e-3)
+    yes = lambda f: f["pointing"].dropna().astype(bool).mean()  # noqa: E731
+    assert res.balance["by_side"]["test"]["pointing"] == pytest.approx(abs(yes(test) - yes(j)) * 100, abs=1e-3)
+    bins = [-180, -125, -75, -25, 25, 75, 125, 180.0001]
+    hist = lambda f: np.histogram(f.loc[f.label_ok, "yaw_deg"].astype(float), bins)[0] / f.label_ok.sum()  # noqa: E731
+    assert res.balance["by_side"]["test"]["yaw"] == pytest.approx(np.abs(hist(test) - hist(j)).max() * 100, abs=1e-3)
+    assert res.stats["sides"]["test"]["S"] == int(test["mask"].notna().sum())
+    assert res.stats["sides"]["test"]["pointing_yes"] == int((test["pointing"] == True).sum())  # noqa: E712

@@ -577,62 +577,89 @@ def _environment_sides(sel, grp: _Groups, side_of_group, prior_side) -> tuple[np
     return keep, {str(grp.environments[e]): SIDES[int(env_side[e])] for e in range(n_e)}
 
 
-def _stats(sel, grp: _Groups, f: _SampleFeatures, keep, side_code, fold_code, cfg) -> dict[str, Any]:
-    def block(m: np.ndarray, groups: list[int]) -> dict[str, Any]:
-        return {
-            "samples": int(m.sum()), "S": int((m & f.S).sum()), "H": int((m & f.H).sum()), "P": int((m & f.P).sum()),
-            "pointing_yes": int((m & f.H & f.yes).sum()), "pointing_no": int((m & f.H & ~f.yes).sum()),
-            "groups": len(groups),
-            "participants": [str(v) for v in grp.participants[np.unique(grp.p_code[m])]],
-            "environments": [str(v) for v in grp.environments[np.unique(grp.e_code[m])]],
-            "sessions": int(len(np.unique(grp.s_code[m]))),
-        }
+def _per_label(lab: np.ndarray, L: int, f: _SampleFeatures) -> dict[str, np.ndarray]:
+    """Counts per label (side or fold; -1 = not counted), each (L,) or (L, bins), by bincount."""
+    ok = lab >= 0
+    li = lab[ok]
 
-    out: dict[str, Any] = {"sides": {}}
-    for s, side in enumerate(SIDES):
-        m = keep & (side_code == s)
-        gs = sorted({int(c) for c in np.unique(grp.code[m])})
-        out["sides"][side] = block(m, gs)
+    def bc(mask: np.ndarray | None) -> np.ndarray:
+        w = None if mask is None else mask[ok].astype(float)
+        return np.bincount(li, weights=w, minlength=L).astype(np.int64)
+
+    def hist(b: np.ndarray, nb: int) -> np.ndarray:
+        m = ok & (b >= 0)
+        return np.bincount(lab[m] * nb + b[m], minlength=L * nb).reshape(L, nb)
+
+    return {"samples": bc(None), "S": bc(f.S), "H": bc(f.H), "P": bc(f.P), "pointing_yes": bc(f.H & f.yes),
+            "pointing_no": bc(f.H & ~f.yes), "distance": hist(f.dist_bin, len(DISTANCE_BINS_M) - 1),
+            "yaw": hist(f.yaw_bin, len(YAW_BINS_DEG) - 1)}
+
+
+def _distinct(lab: np.ndarray, L: int, code: np.ndarray, n: int) -> list[np.ndarray]:
+    """Per label, the sorted distinct values of ``code`` (0 <= code < n) among its samples."""
+    ok = lab >= 0
+    pairs = np.unique(lab[ok].astype(np.int64) * n + code[ok])
+    labels, vals = pairs // n, pairs % n
+    cuts = np.searchsorted(labels, np.arange(L + 1))
+    return [vals[cuts[i]:cuts[i + 1]] for i in range(L)]
+
+
+def _stats(sel, grp: _Groups, f: _SampleFeatures, keep, side_code, fold_code, cfg) -> dict[str, Any]:
+    def blocks(lab: np.ndarray, L: int) -> list[dict[str, Any]]:
+        c = _per_label(lab, L, f)
+        parts = _distinct(lab, L, grp.p_code, len(grp.participants))
+        envs = _distinct(lab, L, grp.e_code, len(grp.environments))
+        sess = _distinct(lab, L, grp.s_code, int(grp.s_code.max()) + 1 if len(grp.s_code) else 1)
+        gs = _distinct(lab, L, grp.code, len(grp.infos))
+        return [{
+            **{k: int(c[k][i]) for k in ("samples", "S", "H", "P", "pointing_yes", "pointing_no")},
+            "groups": len(gs[i]), "participants": [str(v) for v in grp.participants[parts[i]]],
+            "environments": [str(v) for v in grp.environments[envs[i]]], "sessions": len(sess[i]),
+        } for i in range(L)]
+
+    out: dict[str, Any] = {"sides": dict(zip(SIDES, blocks(np.where(keep, side_code, -1), len(SIDES))))}
     if cfg.cross_validation:
-        out["folds"] = {}
-        for k in sorted(set(fold_code[fold_code >= 0].tolist())):
-            m = keep & (fold_code == k)
-            out["folds"][str(k)] = block(m, sorted({int(c) for c in np.unique(grp.code[m])}))
+        lab = np.where(keep, fold_code, -1)
+        L = int(lab.max()) + 1 if (lab >= 0).any() else 0
+        out["folds"] = {str(k): b for k, b in enumerate(blocks(lab, L)) if b["samples"]}
     return out
 
 
 def _dist(counts: np.ndarray) -> np.ndarray:
-    t = counts.sum()
-    return counts / t if t else np.zeros_like(counts, dtype=float)
+    t = counts.sum(-1, keepdims=True)
+    return np.divide(counts, t, out=np.zeros(counts.shape, float), where=t > 0)
 
 
 def _balance(f: _SampleFeatures, keep, side_code, cfg, labels: tuple[str, ...] = SIDES) -> dict[str, Any]:
     """How far each side's (or fold's) mix is from the whole split's, in percentage points."""
-    def mix(m: np.ndarray) -> dict[str, np.ndarray]:
-        nd, ny = len(DISTANCE_BINS_M) - 1, len(YAW_BINS_DEG) - 1
-        n = max(int(m.sum()), 1)
+    lab = np.where(keep & (side_code >= 0), side_code, -1)
+    c = _per_label(lab, len(labels), f)
+    n = c["samples"]
+
+    def mixes(idx: np.ndarray | slice) -> dict[str, np.ndarray]:
+        tot = np.maximum(np.atleast_1d(n[idx].sum(0) if isinstance(idx, slice) else n[idx]), 1)[..., None]
+        get = (lambda a: a.sum(0)) if isinstance(idx, slice) else (lambda a: a[idx])
         return {
-            "sets": np.array([(m & f.S).sum(), (m & f.H).sum(), (m & f.P).sum()]) / n,
-            "pointing": _dist(np.array([(m & f.H & f.yes).sum(), (m & f.H & ~f.yes).sum()])),
-            "distance": _dist(np.bincount(f.dist_bin[m & (f.dist_bin >= 0)], minlength=nd)),
-            "yaw": _dist(np.bincount(f.yaw_bin[m & (f.yaw_bin >= 0)], minlength=ny)),
+            "sets": np.stack([get(c["S"]), get(c["H"]), get(c["P"])], -1) / tot,
+            "pointing": _dist(np.stack([get(c["pointing_yes"]), get(c["pointing_no"])], -1)),
+            "distance": _dist(get(c["distance"])),
+            "yaw": _dist(get(c["yaw"])),
         }
 
-    whole = mix(keep)
+    whole = {k: np.ravel(v) for k, v in mixes(slice(None)).items()}
+    have = {"pointing": c["H"], "distance": c["P"], "yaw": c["P"]}
     by_side: dict[str, dict[str, float]] = {}
     worst = {k: 0.0 for k in whole}
-    for s, side in enumerate(labels):
-        m = keep & (side_code == s)
-        if not m.any():
-            continue
-        mm = mix(m)
-        by_side[side] = {}
+    present = np.flatnonzero(n > 0)
+    per = mixes(present)
+    for j, i in enumerate(present.tolist()):
+        by_side[labels[i]] = {}
         for k in whole:
-            if k in ("pointing",) and not (m & f.H).any() or k in ("distance", "yaw") and not (m & f.P).any():
+            if k in have and not have[k][i]:
                 gap = 100.0 if whole[k].sum() else 0.0
             else:
-                gap = float(np.abs(mm[k] - whole[k]).max() * 100) if len(whole[k]) else 0.0
-            by_side[side][k] = round(gap, 3)
+                gap = float(np.abs(per[k][j] - whole[k]).max() * 100)
+            by_side[labels[i]][k] = round(gap, 3)
             worst[k] = max(worst[k], gap)
     return {"max_pp": {k: round(v, 3) for k, v in worst.items()}, "by_side": by_side,
             "whole": {k: [round(float(x), 5) for x in v] for k, v in whole.items()},
