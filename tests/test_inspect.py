@@ -557,3 +557,31 @@ def test_rerun_cli_verifies_the_file(rrd_a):
                          text=True, timeout=60)
     assert run.returncode == 0, run.stderr[-2000:]
     assert "verified without error" in run.stdout + run.stderr
+
+
+def test_dataset_in_the_mocap_world_matches_the_raw_recording(ds, tmp_path):
+    sel = FrameSelection(every=5)
+    world = Rrd(inspect_dataset(ds, session="s-a", out=tmp_path / "w.rrd", selection=sel, world_up="y").rrd)
+    raw = Rrd(inspect_session(ds.parent / "s-a", out=tmp_path / "r.rrd", selection=sel).rrd)
+    for e in ("/world/pointing/fingertip", "/world/camera"):
+        a, b = world.temporal(e), raw.temporal(e)
+        assert [r["frame"] for r in a] == [r["frame"] for r in b] and a, e
+        col = "Points3D:positions" if "fingertip" in e else "Transform3D:translation"
+        for ra, rb in zip(a, b):
+            np.testing.assert_allclose(np.array(ra[col], float).reshape(-1), np.array(rb[col], float).reshape(-1),
+                                       atol=1e-4)
+    assert len(world.temporal("/world/mocap/finger_body")) == len(raw.temporal("/world/mocap/finger_body"))
+    assert world.static("/world")["ViewCoordinates:xyz"] == raw.static("/world")["ViewCoordinates:xyz"]
+    with pytest.raises(PointdataError, match="--world-up must be"):
+        inspect_dataset(ds, session="s-a", out=tmp_path / "x.rrd", world_up="up")
+
+
+def test_world_view_needs_the_recording(tmp_path):
+    import shutil
+
+    ds = make_dataset(tmp_path, {"gone": {"seconds": 0.3}})
+    shutil.rmtree(tmp_path / "gone")
+    with pytest.raises(PointdataError, match="folder .* is gone"):
+        inspect_dataset(ds, out=tmp_path / "g.rrd", world_up="y")
+    assert not (tmp_path / "g.rrd").exists()
+    assert inspect_dataset(ds, out=tmp_path / "g.rrd").total_frames == 9  # the camera-frame view needs only the dataset

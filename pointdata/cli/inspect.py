@@ -25,7 +25,7 @@ def register(app: typer.Typer) -> None:
         rate: Annotated[Optional[float], typer.Option(help="Log at most this many frames per second of recording.")] = None,
         max_frames: Annotated[Optional[int], typer.Option(help="Log at most this many frames.")] = None,
         floor_height: Annotated[Optional[float], typer.Option(help="Camera height above the floor, m: show the floor target g.")] = None,
-        world_up: Annotated[str, typer.Option(help="Raw recordings: the MoCap world's up axis, y (Motive) or z.")] = "y",
+        world_up: Annotated[Optional[str], typer.Option(help="The MoCap world's up axis, y (Motive) or z. Raw recordings: default y. Datasets: show the MoCap world (re-reads the session's recording) instead of the camera frame.")] = None,
         no_video: Annotated[bool, typer.Option("--no-video", help="Raw recordings from an MP4: log JPEG frames, not the video.")] = False,
         web_port: Annotated[int, typer.Option(help="--serve: HTTP port of the web viewer.")] = 9090,
         grpc_port: Annotated[int, typer.Option(help="--spawn/--serve: gRPC port of the viewer.")] = 9876,
@@ -70,11 +70,11 @@ def register(app: typer.Typer) -> None:
             save = default_rrd(path, name) if (spawn or serve) else Path(f"{name}.rrd")
         kwargs = dict(out=save, selection=selection, floor_height_m=floor_height)
         if is_dataset:
-            kwargs.update(session=session, where=where)
+            kwargs.update(session=session, where=where, world_up=world_up)
         else:
             if session is not None or where is not None:
                 fail(f"--session/--where apply to datasets; {path} is not one (no pointdata.json)")
-            kwargs.update(world_up=world_up, video=not no_video)
+            kwargs.update(world_up=world_up or "y", video=not no_video)
         res = inspect_path(path, **kwargs)
         typer.echo(res.message())
         if spawn or serve:

@@ -130,13 +130,16 @@ def _check_out(out: str | Path | None, recording) -> Path | None:
 
 def inspect_dataset(dataset: str | Path, *, session: str | None = None, where: str | None = None,
                     out: str | Path | None = None, recording: rr.RecordingStream | None = None,
-                    selection: FrameSelection | None = None, floor_height_m: float | None = None) -> InspectResult:
+                    selection: FrameSelection | None = None, floor_height_m: float | None = None,
+                    world_up: str | None = None) -> InspectResult:
     """Log one session of a dataset (``session``, or the first one ``where`` selects) to Rerun.
 
     Writes ``out`` (an .rrd) or logs into ``recording``. Only the selected rows are logged; when
     they span several sessions, the first (by name) is logged and the others are listed in the
     result. ``floor_height_m``: the camera's height above the floor, for the floor target g
-    (CONVENTIONS: the floor is the plane z = -H of the camera frame O_c).
+    (CONVENTIONS: the floor is the plane z = -H of the camera frame O_c). ``world_up`` ("y"/"z"):
+    show the scene in the MoCap world, reading the camera and finger poses again from the session's
+    recording folder (recorded in pointdata.json); None: the camera frame O_c, from the dataset alone.
     """
     selection = selection or FrameSelection()
     path = _check_out(out, recording)
@@ -146,7 +149,7 @@ def inspect_dataset(dataset: str | Path, *, session: str | None = None, where: s
     t0 = time.perf_counter()
     with _stream(recording, path) as rec:
         scene = log_dataset_session(rec, root, info, rows[rows["session"] == name], name, selection=selection,
-                                    floor_height_m=floor_height_m, where=where)
+                                    floor_height_m=floor_height_m, where=where, world_up=world_up)
         _finish(rec, scene)
     return InspectResult(path, [name], {name: scene.frames}, time.perf_counter() - t0, scene.image_bytes,
                          skipped_sessions=sessions[1:])

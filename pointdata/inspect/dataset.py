@@ -71,9 +71,33 @@ def _read_mask(root: Path, rel) -> np.ndarray | None:
     return m if m.ndim == 2 else m[..., 0]
 
 
+def _world_poses(meta: dict, name: str, dataset: Path):
+    """The session folder's recording (from pointdata.json ``sessions[...].directory``): session and tracks."""
+    from ..session import load_session
+    from ..sources import open_recording
+
+    directory = meta.get("directory")
+    if not directory or not (Path(directory) / "session.toml").is_file():
+        raise DatasetError(f"--world-up needs session {name!r}'s recording, but its folder {directory!r} is gone "
+                           "(the dataset stores labels in the camera frame only)", path=dataset)
+    session = load_session(directory)
+    src = open_recording(session)
+    try:
+        return session, src.pose_track("camera"), src.pose_track("finger")
+    finally:
+        getattr(src, "close", lambda: None)()
+
+
 def log_dataset_session(rec: rr.RecordingStream, root: Path, info: DatasetInfo, rows: pd.DataFrame, name: str, *,
-                        selection: FrameSelection, floor_height_m: float | None, where: str | None) -> Scene:
-    """Log the selected rows of one session (sorted by frame_index) into ``rec``."""
+                        selection: FrameSelection, floor_height_m: float | None, where: str | None,
+                        world_up: str | None = None) -> Scene:
+    """Log the selected rows of one session (sorted by frame_index) into ``rec``.
+
+    ``world_up`` None: the 3D scene is the camera frame O_c (all a dataset stores). "y"/"z": the
+    scene is the MoCap world of the session's recording, read again from its folder; the camera is
+    placed at its pose at each stored ``exposure_t_ns`` and the rigid bodies are logged, as for a
+    raw recording (the stored labels are shown, not recomputed).
+    """
     all_rows = rows = rows.sort_values("frame_index")
     rows = rows.iloc[selection.indices(rows["t_ns"].to_numpy(np.int64))]
     first = rows.iloc[0]
@@ -82,7 +106,14 @@ def log_dataset_session(rec: rr.RecordingStream, root: Path, info: DatasetInfo, 
     k = Intrinsics(int(first["width"]), int(first["height"]), float(first["fx"]), float(first["fy"]),
                    float(first["cx"]), float(first["cy"]), dist)
     scene = Scene(rec, k, floor_height_m=floor_height_m)
-    scene.setup(world="camera", camera_fixed=True, session=name,
+    poses = None
+    if world_up is not None:
+        from .recording import WORLD_UP
+
+        if world_up not in WORLD_UP:
+            raise PointdataError(f"--world-up must be one of {', '.join(WORLD_UP)}, got {world_up!r}")
+        poses = _world_poses(meta, name, root)
+    scene.setup(world="camera" if poses is None else WORLD_UP[world_up], camera_fixed=poses is None, session=name,
                 properties=session_properties({"name": name, **meta}, dataset=root, selection=selection, where=where))
 
     for start in range(0, len(rows), BATCH):
@@ -100,7 +131,12 @@ def log_dataset_session(rec: rr.RecordingStream, root: Path, info: DatasetInfo, 
             images.append(data)
             types.append(mt)
         masks = [_read_mask(root, m) for m in part["mask"]] if part["mask"].notna().any() else None
-        scene.log_batch(_batch(part, images, types, masks))
+        batch = _batch(part, images, types, masks)
+        if poses is not None:
+            from .recording import _camera_in_world
+
+            batch.camera_in_world = _camera_in_world(poses[0], poses[1], part["exposure_t_ns"].to_numpy(np.int64))
+        scene.log_batch(batch)
 
     fi, t = rows["frame_index"].to_numpy(np.int64), rows["t_ns"].to_numpy(np.int64)
     for col, path in (("yaw_deg", "plot/angles/yaw_deg"), ("pitch_deg", "plot/angles/pitch_deg"),
@@ -113,6 +149,11 @@ def log_dataset_session(rec: rr.RecordingStream, root: Path, info: DatasetInfo, 
     if "quasi_static" in rows.columns:
         scene.log_series("plot/quality/quasi_static", fi, t, rows["quasi_static"].astype(float).to_numpy(float))
     _log_sync_evidence(scene, root / SYNC_DIR / f"{name}.parquet", all_rows)
+    if poses is not None:
+        from .recording import _log_bodies
+
+        _log_bodies(scene, poses[0], {"camera_body": poses[1], "finger_body": poses[2]},
+                    rows["exposure_t_ns"].to_numpy(np.int64), fi)
     scene.finish_trajectory()
     return scene
 
