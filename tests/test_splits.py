@@ -371,6 +371,9 @@ def test_load_split_and_torch_datasets(ds):
     assert item["image"].shape == (3, 288, 384) and item["image"].dtype == torch.float32
     assert item["v"].shape == (5,) and bool(item["label_ok"])
     row = tds.test.frame.iloc[0]
+    assert item["sample_id"] == row["sample_id"] and row["side"] == "test"
+    batch = next(iter(torch.utils.data.DataLoader(tds.train, batch_size=3)))
+    assert batch["image"].shape == (3, 3, 288, 384) and len(batch["sample_id"]) == 3
     assert float(item["v"][4]) == pytest.approx(row["yaw_deg"], abs=1e-4)
 
 

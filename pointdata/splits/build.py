@@ -598,10 +598,8 @@ def _per_label(lab: np.ndarray, L: int, f: _SampleFeatures) -> dict[str, np.ndar
 def _distinct(lab: np.ndarray, L: int, code: np.ndarray, n: int) -> list[np.ndarray]:
     """Per label, the sorted distinct values of ``code`` (0 <= code < n) among its samples."""
     ok = lab >= 0
-    pairs = np.unique(lab[ok].astype(np.int64) * n + code[ok])
-    labels, vals = pairs // n, pairs % n
-    cuts = np.searchsorted(labels, np.arange(L + 1))
-    return [vals[cuts[i]:cuts[i + 1]] for i in range(L)]
+    seen = np.bincount(lab[ok].astype(np.int64) * n + code[ok], minlength=L * n).reshape(L, n) > 0
+    return [np.flatnonzero(row) for row in seen]
 
 
 def _stats(sel, grp: _Groups, f: _SampleFeatures, keep, side_code, fold_code, cfg) -> dict[str, Any]:

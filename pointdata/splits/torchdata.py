@@ -9,7 +9,8 @@ Each item is a dict (default-collatable)::
     pointing   float32 ()       1 pointing, 0 not, NaN unknown (set H)
     mask       float32 (1, H, W) 0/1 arm mask; zeros when there is none (see has_mask)
     has_mask   bool ()          (set S)
-    index      int64 ()         row in ``dataset.frame``; ``frame.sample_id`` names the sample
+    index      int64 ()         row in ``dataset.frame``
+    sample_id  str              (collated into a list of str)
 
 ``transform(item) -> item`` runs last (augmentations, resizing).
 """
@@ -72,7 +73,7 @@ class PointingDataset(Dataset):
         item = {
             "image": image, "v": torch.from_numpy(self._v[i].copy()), "label_ok": torch.tensor(bool(self._ok[i])),
             "pointing": torch.tensor(float(self._pointing[i])), "mask": mask, "has_mask": torch.tensor(has_mask),
-            "index": torch.tensor(i, dtype=torch.int64),
+            "index": torch.tensor(i, dtype=torch.int64), "sample_id": str(row["sample_id"]),
         }
         return self.transform(item) if self.transform else item
 
