@@ -343,6 +343,8 @@ def test_raw_session_labels_and_world_frame(ds, tmp_path):
     valid = finger.valid
     assert 0 < len(body) <= valid.sum()
     assert {"mocap_time", "camera_time", "frame"} <= set(body[0])
+    shift = round((session.sync.latency_s + session.sync.clock_offset_s) * 1e9)
+    assert {r["camera_time"].value - r["mocap_time"].value for r in body} == {shift}  # bodies line up with images
     assert any(e.startswith("/plot/speed/") for e in rrd.entities())
     assert rrd.static("/world")["ViewCoordinates:xyz"]  # Y-up world declared
 

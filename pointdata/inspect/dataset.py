@@ -152,7 +152,7 @@ def log_dataset_session(rec: rr.RecordingStream, root: Path, info: DatasetInfo, 
     if poses is not None:
         from .recording import _log_bodies
 
-        _log_bodies(scene, poses[0], {"camera_body": poses[1], "finger_body": poses[2]},
+        _log_bodies(scene, {"camera_body": poses[1], "finger_body": poses[2]}, t,
                     rows["exposure_t_ns"].to_numpy(np.int64), fi)
     scene.finish_trajectory()
     return scene

@@ -115,11 +115,12 @@ def _log_batch(scene: Scene, session: Session, camera: PoseTrack, finger: PoseTr
         if values is not None:
             scene.log_series(f"{speed_group(name)}/{name}", fi, stamps, values)
     series.setdefault("exposure", []).append(lab.exposure_t_ns)
+    series.setdefault("stamps", []).append(stamps)
     series.setdefault("frame_index", []).append(fi)
     return lab.exposure_t_ns
 
 
-def _log_bodies(scene: Scene, session: Session, tracks: dict[str, PoseTrack], exposure_ns: np.ndarray,
+def _log_bodies(scene: Scene, tracks: dict[str, PoseTrack], stamps_ns: np.ndarray, exposure_ns: np.ndarray,
                 frame_index: np.ndarray) -> None:
     """Each rigid body's pose at every MoCap sample, in the world frame.
 
@@ -127,7 +128,8 @@ def _log_bodies(scene: Scene, session: Session, tracks: dict[str, PoseTrack], ex
     stamp of a frame exposed at t, so the bodies line up with the images; ``frame``: the first logged
     frame exposed at or after t.
     """
-    shift = int(round((session.sync.latency_s + session.sync.clock_offset_s) * 1e9))
+    # the stamp - exposure shift the labels used (latency + clock offset; median, in case of a drift)
+    shift = int(np.median(np.asarray(stamps_ns, np.int64) - np.asarray(exposure_ns, np.int64)))
     order = np.argsort(exposure_ns, kind="stable")
     exp_sorted, fi_sorted = exposure_ns[order], frame_index[order]
     for name, track in tracks.items():
@@ -207,7 +209,7 @@ def log_recording_session(rec: rr.RecordingStream, session_dir: str | Path, *, s
             _log_batch(scene, session, camera, finger, batch, series, pts)
         if not series:
             raise PointdataError(f"image topic {session.source.image_topic!r} has no frames", path=session.source_path)
-        _log_bodies(scene, session, {"camera_body": camera, "finger_body": finger},
+        _log_bodies(scene, {"camera_body": camera, "finger_body": finger}, np.concatenate(series["stamps"]),
                     np.concatenate(series["exposure"]), np.concatenate(series["frame_index"]))
         if evidence is not None:
             stamps = pd.DataFrame(every_stamp, columns=["t_ns", "frame_index"])
