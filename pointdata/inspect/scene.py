@@ -14,15 +14,16 @@ scene agree by construction)::
     world/pointing/fingertip            Points3D       world/pointing/arrow   Arrows3D
     world/pointing/trajectory           LineStrips3D (static, the whole session)
     world/pointing/floor_target         Points3D (with a floor height)
-    world/mocap/camera_body, .../finger_body   Transform3D per MoCap sample (raw recordings only)
+    world/mocap/camera_body, .../finger_body   Transform3D per MoCap sample (when world is the MoCap world)
     plot/angles/{yaw_deg,pitch_deg}  plot/distance/distance_m  plot/quality/{gap_s,label_ok,quasi_static}
     plot/speed/<name> (m/s)  plot/angular_speed/<name> (deg/s)  plot/sync/{image_motion,mocap_speed}
 
 Frames (../shared/CONVENTIONS.md): labels are in the paper's camera frame O_c (x forward, y left,
 z up); Rerun's Pinhole uses the optical frame (``camera_xyz=RDF``), and ``p_optical =
-to_optical(p_camera)``. For a dataset, ``world`` *is* O_c (the camera pose in the MoCap world is not
-stored), so ``world/camera`` holds the fixed rotation optical -> O_c. For a raw recording, ``world``
-is the MoCap world frame and ``world/camera`` is ``T_optical_in_world`` at each exposure.
+to_optical(p_camera)``. For a dataset, ``world`` *is* O_c by default (the camera pose in the MoCap
+world is not stored), so ``world/camera`` holds the fixed rotation optical -> O_c. For a raw
+recording (or a dataset with ``world_up``), ``world`` is the MoCap world frame and ``world/camera``
+is ``T_optical_in_world`` at each exposure.
 
 Timelines: ``camera_time`` (the frame's camera stamp ``t_ns``, camera clock) and ``frame``
 (``frame_index``). Raw recordings add ``mocap_time`` (MoCap clock) for the rigid bodies.
