@@ -63,7 +63,7 @@ def session_properties(meta: dict, *, dataset: Path | None, selection: FrameSele
 
 
 def _read_mask(root: Path, rel) -> np.ndarray | None:
-    if rel is None or (isinstance(rel, float) and np.isnan(rel)):
+    if rel is None or pd.isna(rel):
         return None
     m = cv2.imread(str(root / rel), cv2.IMREAD_UNCHANGED)
     if m is None:

@@ -208,7 +208,7 @@ def log_recording_session(rec: rr.RecordingStream, session_dir: str | Path, *, s
         if batch:
             _log_batch(scene, session, camera, finger, batch, series, pts)
         if not series:
-            raise PointdataError(f"image topic {session.source.image_topic!r} has no frames", path=session.source_path)
+            raise PointdataError("the recording has no image frames", path=session.source_path)
         _log_bodies(scene, {"camera_body": camera, "finger_body": finger}, np.concatenate(series["stamps"]),
                     np.concatenate(series["exposure"]), np.concatenate(series["frame_index"]))
         if evidence is not None:
