@@ -293,3 +293,20 @@ def test_reading_only_the_needed_assets():
     np.testing.assert_array_equal(part.rigid_body("Rigid Body 1").position_m, full.rigid_body("Rigid Body 1").position_m)
     with pytest.raises(SourceError, match="marker 'Unlabeled:108' was not loaded"):
         part.marker("Unlabeled:108")
+
+
+def test_marker_fit_agrees_with_motives_own_rigid_body_solve():
+    """Real data: the 3 labelled markers of 'Rigid Body 1', fitted as a cluster, move with Motive's solve."""
+    from scipy.spatial.transform import Rotation
+
+    take = read_motive_csv(CMU)
+    markers = tuple(m for m in take.markers if m.startswith("Rigid Body 1:"))
+    assert markers == ("Rigid Body 1:Marker1", "Rigid Body 1:Marker2", "Rigid Body 1:Marker3")
+    fit, rb = take.cluster(markers, None, "rb"), take.rigid_body("Rigid Body 1")
+    assert fit.valid.all() and np.nanmax(fit.error_m) < 0.0001  # residual < 0.1 mm
+    # the two body frames differ by one constant transform
+    r_rb, r_fit = Rotation.from_quat(rb.rotation_xyzw), Rotation.from_quat(fit.rotation_xyzw)
+    rel = r_rb.inv() * r_fit
+    assert np.degrees((rel * rel[0].inv()).magnitude()).max() < 0.05
+    off = r_rb.inv().apply(fit.position_m - rb.position_m)
+    assert np.abs(off - off[0]).max() < 0.0001
