@@ -81,4 +81,6 @@ def register(app: typer.Typer) -> None:
             mode = "spawn" if spawn else "serve"
             if serve:
                 typer.echo(f"serving the web viewer at http://127.0.0.1:{web_port} (this machine only); Ctrl-C to stop")
+            else:
+                typer.echo(f"starting the Rerun viewer on {res.rrd} (listening on 127.0.0.1:{grpc_port} only)")
             open_viewer(res.rrd, mode, web_port=web_port, grpc_port=grpc_port)
