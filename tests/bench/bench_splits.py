@@ -3,7 +3,7 @@
     .venv/bin/pytest -m bench tests/bench/bench_splits.py -s
 
 Table: synthetic_samples(200_000) with 48 participants x 4 sessions in 6 environments (no images).
-Timed (best of 5): ``build_split`` for the main configurations, ``write_split`` + ``check_split``
+Timed (best of 5, wall and process CPU time): ``build_split`` for the main configurations, ``write_split`` + ``check_split``
 (no images) on a dataset folder, against ``pandas.read_parquet`` of the samples table (the cost
 any split has to pay) and a frame-level random permutation (what a leaky split costs).
 Absolute times are noise on shared machines; the ratios are the result.
@@ -25,13 +25,15 @@ pytestmark = pytest.mark.bench
 N = 200_000
 
 
-def best_of(fn, repeat: int = 5) -> float:
-    times = []
+def best_of(fn, repeat: int = 5) -> tuple[float, float]:
+    """(best wall time, best CPU time of this process) in seconds. CPU time is what a shared machine distorts least."""
+    wall, cpu = [], []
     for _ in range(repeat):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         fn()
-        times.append(time.perf_counter() - t)
-    return min(times)
+        wall.append(time.perf_counter() - t)
+        cpu.append(time.process_time() - c)
+    return min(wall), min(cpu)
 
 
 def test_split_200k(tmp_path):
@@ -58,12 +60,16 @@ def test_split_200k(tmp_path):
     t_write = best_of(lambda: write_split(ds, res))
     t_check = best_of(lambda: check_split(ds, "bench"), repeat=3)
     assert check_split(ds, "bench") == []
-    print(f"\nsplits over {N} samples (48 participants, 192 sessions, 6 environments), best of 5:")
-    print(f"  read samples.parquet             {t_read * 1000:8.1f} ms   (1.00x)")
-    print(f"  frame-level random permutation   {t_perm * 1000:8.1f} ms   ({t_perm / t_read:.2f}x)")
+    print(f"\nsplits over {N} samples (48 participants, 192 sessions, 6 environments), best of 5, wall / CPU:")
+
+    def line(label: str, t: tuple[float, float]) -> None:
+        print(f"  {label:<52} {t[0] * 1000:7.1f} / {t[1] * 1000:7.1f} ms   ({t[0] / t_read[0]:.2f}x / {t[1] / t_read[1]:.2f}x)")
+
+    line("read samples.parquet", t_read)
+    line("frame-level random permutation", t_perm)
     for name, t in rows.items():
-        print(f"  build_split {name:<38} {t * 1000:8.1f} ms   ({t / t_read:.2f}x)")
-    print(f"  write_split (parquet + json)     {t_write * 1000:8.1f} ms   ({t_write / t_read:.2f}x)")
-    print(f"  check_split (no images)          {t_check * 1000:8.1f} ms   ({t_check / t_read:.2f}x)")
+        line(f"build_split {name}", t)
+    line("write_split (parquet + json)", t_write)
+    line("check_split (no images)", t_check)
     print("  balance of the val 0.1 split (pp):", json.dumps(res.balance["max_pp"]))
-    assert max(rows.values()) < 1.0
+    assert max(t[0] for t in rows.values()) < 1.0
