@@ -16,7 +16,6 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from typer.testing import CliRunner
 
-from pointdata.cli import app
 from pointdata.splits import (
     SplitConfig,
     SplitError,
@@ -246,6 +245,7 @@ def dataset(tmp_path_factory) -> Path:
     root = tmp_path_factory.mktemp("splitds")
     sessions = {f"s{i}": {"participant": f"P{i:02d}", "environment": f"room-{i // 2}", "seed": i, "seconds": 0.5}
                 for i in range(6)}
+    sessions["s5"]["tags"] = ("gloves",)
     return make_dataset(root, sessions)
 
 
@@ -259,6 +259,8 @@ runner = CliRunner()
 
 
 def cli(*args: str):
+    from pointdata.cli import app
+
     return runner.invoke(app, [str(a) for a in args])
 
 
@@ -462,3 +464,14 @@ def test_balance_figures_match_a_direct_computation(table):
     assert res.balance["by_side"]["test"]["yaw"] == pytest.approx(np.abs(hist(test) - hist(j)).max() * 100, abs=1e-3)
     assert res.stats["sides"]["test"]["S"] == int(test["mask"].notna().sum())
     assert res.stats["sides"]["test"]["pointing_yes"] == int((test["pointing"] == True).sum())  # noqa: E712
+
+
+def test_cli_test_tags_on_a_dataset(ds):
+    r = cli("split", ds, "--name", "edge", "--test-tags", "gloves,occlusion", "--seed", "1")
+    assert r.exit_code == 0, r.output
+    assert "gloves 15" in r.output and "occlusion 0" in r.output
+    frames = load_split(ds, "edge")
+    assert set(frames.test.participant) >= {"P05"} and "P05" not in set(frames.train.participant)
+    assert len(frames.subsets["gloves"]) == 15 and set(frames.subsets["gloves"].session) == {"s5"}
+    assert frames.test.loc[frames.test.session != "s5", "subset"].isna().all()
+    assert cli("split", ds, "--name", "none", "--test-tags", "snow").exit_code == 1
