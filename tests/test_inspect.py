@@ -536,7 +536,7 @@ def test_raw_session_with_auto_sync_shows_the_estimate_and_its_evidence(tmp_path
 
     from tests.factories import make_session
 
-    sdir = make_session(tmp_path, "au", seconds=4.0)
+    sdir = make_session(tmp_path, "au", seconds=2.0)
     toml = sdir / "session.toml"
     toml.write_text(re.sub(r"latency_s = [0-9.e-]+", 'latency_s = "auto"', toml.read_text()))
     res = inspect_session(sdir, out=tmp_path / "au.rrd", selection=FrameSelection(every=3))
@@ -545,7 +545,7 @@ def test_raw_session_with_auto_sync_shows_the_estimate_and_its_evidence(tmp_path
     latency = rrd.prop("sync")["latency_s"]
     assert 0.02 < latency < 0.07  # the synthetic truth is 0.045 s
     im = rrd.temporal("/plot/sync/image_motion")
-    assert len(im) > 60 and {"frame", "camera_time"} <= set(im[0])  # every frame's evidence, not only logged ones
+    assert len(im) > 2 * res.total_frames and {"frame", "camera_time"} <= set(im[0])  # all frames, not only logged ones
     assert views(res.rrd)["plot/sync/mocap_speed"] == "TimeSeries"
 
 
