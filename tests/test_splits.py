@@ -475,3 +475,8 @@ def test_cli_test_tags_on_a_dataset(ds):
     assert len(frames.subsets["gloves"]) == 15 and set(frames.subsets["gloves"].session) == {"s5"}
     assert frames.test.loc[frames.test.session != "s5", "subset"].isna().all()
     assert cli("split", ds, "--name", "none", "--test-tags", "snow").exit_code == 1
+    res = make_split(ds, "edge", test_tags=("gloves", "occlusion"), seed=1)
+    res.assignment.loc[res.assignment.sample_id == "s5:000003", "side"] = "train"
+    write_split(ds, res)
+    probs = {p.check: p for p in check_split(ds, "edge")}
+    assert probs["tags"].items == ("s5:000003",) and "leak" in probs

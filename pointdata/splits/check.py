@@ -5,6 +5,7 @@ Checks, each a :class:`pointdata.dataset.Problem` (empty list: no leak found):
 - ``file``: the split files are unreadable, have bad sides or duplicate ids, or the parquet no
   longer matches the hashes its JSON recorded (edited after it was written);
 - ``missing``: samples the split names that are not in the dataset any more;
+- ``tags``: samples carrying one of the split's ``test_tags`` outside test;
 - ``leak``: a participant, a session or (split ``--by environment``) an environment on two sides,
   or, for cross-validation, in two folds; the offending groups are listed;
 - ``near-duplicate``: frames of one session on two sides within ``near_frames`` frames;
@@ -142,7 +143,7 @@ def check_split(dataset: str | Path, name: str, *, near_frames: int = NEAR_FRAME
     if gone.any():
         problems.append(Problem("missing", "samples in the split that are not in the dataset", int(gone.sum()),
                                 tuple(tid[gone][:MAX_LISTED].tolist())))
-    cols = ["sample_id", "participant", "environment", "session", "frame_index", "image"]
+    cols = ["sample_id", "participant", "environment", "session", "frame_index", "image"] + (["tags"] if "tags" in samples else [])
     df = samples[cols].iloc[pos[~gone]].reset_index(drop=True)
     for c in ("side", "fold"):
         if c in table:
@@ -155,6 +156,12 @@ def check_split(dataset: str | Path, name: str, *, near_frames: int = NEAR_FRAME
         tr = df[df["fold"].notna()]
         for key in keys:
             problems += _two_sides(tr, key, "fold", "leak", "in two folds")
+    if cfg.test_tags and "tags" in df:
+        tagged = df["tags"].apply(lambda v: v is not None and any(str(t) in cfg.test_tags for t in v)).to_numpy(bool)
+        wrong = tagged & (df["side"] != "test").to_numpy(bool)
+        if wrong.any():
+            problems.append(Problem("tags", f"samples tagged {','.join(cfg.test_tags)} (test-only) outside test",
+                                    int(wrong.sum()), tuple(df.loc[wrong, "sample_id"].astype(str).head(MAX_LISTED))))
     # near-duplicates across sides and, for cross-validation, across folds
     part = df["side"].astype(str).to_numpy(object)
     if "fold" in df:
