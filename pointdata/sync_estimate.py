@@ -46,13 +46,18 @@ MIN_PEAK_R = 0.05  # required correlation at the peak
 MIN_CONTRAST = 0.02  # required peak_r - median(r over the coarse grid)
 MIN_MOTION_PX = 1.0  # required median projected fingertip speed, full-resolution px per frame
 FINE_STEP_S = 0.002
+FULL_RESOLUTION = True  # compare at full resolution (False: half, 4x fewer pixels, less precise on low-contrast arms)
 WINDOW_S = 5.0  # length of the windows for spread and drift
+DRIFT_MIN_CHANGE_S = 0.008  # a drift is reported when the window estimates change more than this
 DEFAULT_LATENCY_RANGE_S = (-0.05, 0.5)  # search range of latency_s = "auto", added to the known offset
 DEFAULT_OFFSET_RANGE_S = (-0.5, 0.5)  # search range of clock_offset_s = "auto", around the known latency
 
 
 def half_res(frame: Frame) -> np.ndarray:
     """A frame decoded at half resolution, BGR uint8 (JPEG decodes directly at 1/2 scale)."""
+    if FULL_RESOLUTION:
+        img = frame.decode()
+        return cv2.cvtColor(img, cv2.COLOR_GRAY2BGR) if img.ndim == 2 else img
     if frame.encoding == "compressed":
         img = cv2.imdecode(np.frombuffer(frame.data, np.uint8), cv2.IMREAD_REDUCED_COLOR_2)
         if img is not None:
@@ -209,28 +214,27 @@ def _stream_pass(
         ok = np.isfinite(a_uv).all(axis=(1, 2)) & np.isfinite(b_uv).all(axis=(1, 2))
         if ok.any():
             used += 1
-            pts = np.concatenate([a_uv[ok], b_uv[ok]]).reshape(-1, 2)
             rad = max(1.0, ARM_RADIUS_M * geo.k[0, 0] / float(np.nanmedian(a_z[ok])))
-            x0 = int(max(0, np.floor(pts[:, 0].min() - rad - 3)))
-            x1 = int(min(w, np.ceil(pts[:, 0].max() + rad + 3)))
-            y0 = int(max(0, np.floor(pts[:, 1].min() - rad - 3)))
-            y1 = int(min(h, np.ceil(pts[:, 1].max() + rad + 3)))
-            if x1 > x0 and y1 > y0:
-                crop = changed[y0:y1, x0:x1]
-                off = np.array([x0, y0])
-                thick = max(1, int(round(2 * rad)))
-                kernel = np.ones((5, 5), np.uint8)
-                for j in np.flatnonzero(ok):
-                    m1 = np.zeros(crop.shape, np.uint8)
-                    m2 = np.zeros(crop.shape, np.uint8)
-                    for mask, seg in ((m1, a_uv[j]), (m2, b_uv[j])):
-                        p, q = np.round((seg - off) * 16).astype(np.int64)
-                        cv2.line(mask, (int(p[0]), int(p[1])), (int(q[0]), int(q[1])), 255, thick, cv2.LINE_AA, 4)
-                    roi = cv2.dilate(np.maximum(m1, m2), kernel) > 0
-                    pred = np.abs(m1.astype(np.float32) - m2)[roi] / 255.0
-                    obs = crop[roi]
-                    sums.a[wi, j] += (pred.size, pred.sum(), obs.sum(), (pred * pred).sum(), obs.sum(),
-                                      (pred * obs).sum())
+            thick = max(1, int(round(2 * rad)))
+            for j in np.flatnonzero(ok):
+                seg = np.concatenate([a_uv[j], b_uv[j]])
+                x0 = int(max(0, np.floor(seg[:, 0].min() - rad - 4)))
+                x1 = int(min(w, np.ceil(seg[:, 0].max() + rad + 4)))
+                y0 = int(max(0, np.floor(seg[:, 1].min() - rad - 4)))
+                y1 = int(min(h, np.ceil(seg[:, 1].max() + rad + 4)))
+                if x1 <= x0 or y1 <= y0:
+                    continue
+                shape = (y1 - y0, x1 - x0)
+                fixed = np.round((seg - (x0, y0)) * 16).astype(np.int64)
+                m1, m2, roi = np.zeros(shape, np.uint8), np.zeros(shape, np.uint8), np.zeros(shape, np.uint8)
+                for mask, (p, q), t_ in ((m1, fixed[:2], thick), (m2, fixed[2:], thick), (roi, fixed[:2], thick + 4),
+                                         (roi, fixed[2:], thick + 4)):
+                    cv2.line(mask, (int(p[0]), int(p[1])), (int(q[0]), int(q[1])), 255, t_, cv2.LINE_AA, 4)
+                sel = roi > 0
+                pred = np.abs(m1.astype(np.float32) - m2)[sel] / 255.0
+                obs = changed[y0:y1, x0:x1][sel]
+                so = float(obs.sum())
+                sums.a[wi, j] += (pred.size, pred.sum(), so, float((pred * pred).sum()), so, float((pred * obs).sum()))
         if evidence_shift is not None:
             ea, eb, ez = uv[-2], uv[-1], z[-2]
             ev_t.append(t)
@@ -302,7 +306,7 @@ def estimate_shift(
     lo, hi = search_s if search_s is not None else default_search(sync)
     if not hi > lo:
         raise SyncError(f"search range [{lo}, {hi}] is empty", path=session.directory / "session.toml", item="sync.search_s")
-    scale = 0.5
+    scale = 1.0 if FULL_RESOLUTION else 0.5
     geo = _Geometry(session, camera, finger, scale)
 
     # stamps (cheap: no decoding) for the period, the windows and the motion check
@@ -373,10 +377,13 @@ def estimate_shift(
         slope, icpt = np.polyfit(tc, ws, 1)
         resid = ws - (slope * tc + icpt)
         change = abs(slope) * (tc[-1] - tc[0])
-        detected = bool(change > max(0.004, 4 * float(np.std(resid))))
+        detected = bool(change > max(DRIFT_MIN_CHANGE_S, 4 * float(np.std(resid)), 3 * spread))
         drift_ppm = float(slope * 1e6)
         if sync.drift_auto:
             applied, shift = True, float(icpt)
+    if sync.drift_auto and not applied:
+        raise _error(session, "clock_drift_ppm", f"only {len(ws)} of {n_win} time windows show a clear peak "
+                                                 "(3 needed to fit a drift)")
     est = SyncEstimate(
         shift_s=float(shift),
         drift_ppm=drift_ppm if (applied or detected) else 0.0,

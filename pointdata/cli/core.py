@@ -29,6 +29,7 @@ def register(app: typer.Typer) -> None:
         mocap_hz: Annotated[float, typer.Option(help="MoCap rate.")] = 120.0,
         latency_s: Annotated[float, typer.Option(help="Camera latency: stamp - exposure time.")] = 0.045,
         clock_offset_s: Annotated[float, typer.Option(help="Camera clock - MoCap clock.")] = 0.0,
+        drift_ppm: Annotated[float, typer.Option(help="Camera clock rate error, ppm (stamps drift from the MoCap clock).")] = 0.0,
         jitter_s: Annotated[float, typer.Option(help="1-sigma irregularity of frame times.")] = 0.0,
         mocap_noise_mm: Annotated[float, typer.Option(help="1-sigma MoCap position noise.")] = 0.0,
         mocap_noise_deg: Annotated[float, typer.Option(help="1-sigma MoCap rotation noise.")] = 0.0,
@@ -48,7 +49,7 @@ def register(app: typer.Typer) -> None:
         from ..synth import SynthConfig, synthesize
 
         cfg = SynthConfig(
-            seconds=seconds, fps=fps, mocap_hz=mocap_hz, latency_s=latency_s, clock_offset_s=clock_offset_s,
+            seconds=seconds, fps=fps, mocap_hz=mocap_hz, latency_s=latency_s, clock_offset_s=clock_offset_s, drift_ppm=drift_ppm,
             jitter_s=jitter_s, mocap_noise_mm=mocap_noise_mm, mocap_noise_deg=mocap_noise_deg, dropouts=dropouts,
             dropout_s=dropout_s, dropout_mode=dropout_mode, camera_motion=camera_motion, image_encoding=image_encoding,
             participant=participant, environment=environment, tags=tuple(t for t in tags.split(",") if t), seed=seed,
@@ -143,5 +144,5 @@ def register(app: typer.Typer) -> None:
 
         res = run_demo(out, progress=not quiet)
         typer.echo(res.summary())
-        if res.problems:
+        if not res.ok:
             raise typer.Exit(EXIT_PROBLEMS)

@@ -47,6 +47,7 @@ class SynthConfig:
     mocap_hz: float = 120.0
     latency_s: float = 0.045
     clock_offset_s: float = 0.0
+    drift_ppm: float = 0.0  # camera clock runs fast by this much: stamps gain drift_ppm * 1e-6 * (t - first exposure)
     jitter_s: float = 0.0  # 1-sigma irregularity of the frame exposure times (stamps follow exactly)
     mocap_noise_mm: float = 0.0
     mocap_noise_deg: float = 0.0
@@ -166,6 +167,7 @@ def synthesize(out_dir: str | Path, cfg: SynthConfig = SynthConfig(), *, progres
     mocap_ns = EPOCH_NS + np.round(mocap_t * 1e9).astype(np.int64)
     exp_ns = EPOCH_NS + np.round(t_exp * 1e9).astype(np.int64)
     stamp_ns = exp_ns + int(round((cfg.latency_s + cfg.clock_offset_s) * 1e9))
+    stamp_ns = stamp_ns + np.round((exp_ns - exp_ns[0]) * (cfg.drift_ppm * 1e-6)).astype(np.int64)
     t_exp = (exp_ns - EPOCH_NS) / 1e9  # what the stamps imply, exactly
 
     # poses (continuous truth and the published, possibly noisy, samples)

@@ -1,0 +1,104 @@
+"""Faults: a real ingest process killed mid-way leaves the dataset intact; rerunning finishes the work."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from pointdata.dataset import validate
+from pointdata.dataset.reader import read_samples
+from pointdata.ingest import ingest
+from tests.factories import make_session
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _start_ingest(sessions: list[Path], out: Path) -> subprocess.Popen:
+    code = "from pointdata.cli import main; main()"
+    args = [sys.executable, "-c", code, "ingest", *map(str, sessions), "--out", str(out), "--jobs", "1", "-q"]
+    return subprocess.Popen(args, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env={**os.environ, "PYTHONPATH": str(ROOT)})
+
+
+def _wait_for_staged_images(parent: Path, pattern: str, n: int, proc: subprocess.Popen, timeout: float = 60) -> None:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if proc.poll() is not None:
+            pytest.fail(f"ingest finished before it could be interrupted: {proc.communicate()}")
+        if sum(1 for _ in parent.glob(pattern)) >= n:
+            return
+        time.sleep(0.01)
+    pytest.fail("ingest did not start writing images")
+
+
+@pytest.fixture(scope="module")
+def sessions(tmp_path_factory):
+    root = tmp_path_factory.mktemp("faults")
+    a = make_session(root, "a", seconds=1.0, seed=1)
+    b = make_session(root, "b", seconds=6.0, seed=2)  # long enough to be caught mid-way
+    return root, a, b
+
+
+@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGINT])
+def test_killed_ingest_leaves_the_dataset_intact_and_a_rerun_finishes(tmp_path, sessions, sig):
+    _, a, b = sessions
+    ds = tmp_path / "ds"
+    ingest([a], ds, progress=False, jobs=1)
+    before = read_samples(ds)
+    info_before = json.loads((ds / "pointdata.json").read_text())
+
+    proc = _start_ingest([a, b], ds)
+    _wait_for_staged_images(ds, ".staging-*/images/b/*.jpg", 40, proc)
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=60)
+    if sig == signal.SIGINT:
+        assert proc.returncode == 130 and "interrupted" in err
+        assert not list(ds.glob(".staging-*"))  # cleaned up on Ctrl-C
+    else:
+        assert proc.returncode == -signal.SIGKILL
+
+    after = read_samples(ds)  # intact: same rows, same metadata, still valid
+    pd.testing.assert_frame_equal(before, after)
+    assert json.loads((ds / "pointdata.json").read_text()) == info_before
+    assert validate(ds) == []
+    assert not (ds / "images" / "b").exists()
+
+    proc = _start_ingest([a, b], ds)  # the same command again finishes the work
+    out, err = proc.communicate(timeout=300)
+    assert proc.returncode == 0, err
+    final = read_samples(ds)
+    assert final["sample_id"].is_unique
+    assert sorted(final["session"].unique()) == ["a", "b"]
+    assert (final["session"] == "a").sum() == len(before)
+    assert validate(ds) == []
+
+
+def test_interrupted_new_dataset_leaves_nothing(tmp_path, sessions):
+    _, a, b = sessions
+    ds = tmp_path / "new"
+    proc = _start_ingest([b], ds)
+    _wait_for_staged_images(tmp_path, ".new.staging-*/images/b/*.jpg", 20, proc)
+    proc.send_signal(signal.SIGINT)
+    proc.communicate(timeout=60)
+    assert proc.returncode == 130
+    assert not ds.exists() and not list(tmp_path.glob(".new.staging-*"))
+
+
+def test_parallel_jobs_give_the_same_dataset(tmp_path, sessions):
+    root, a, b = sessions
+    c = make_session(root, "c", seconds=1.0, seed=3) if not (root / "c").exists() else root / "c"
+    ingest([a, c], tmp_path / "one", progress=False, jobs=1)
+    rep = ingest([a, c], tmp_path / "two", progress=False, jobs=2)
+    one = read_samples(tmp_path / "one").sort_values("sample_id").reset_index(drop=True)
+    two = read_samples(tmp_path / "two").sort_values("sample_id").reset_index(drop=True)
+    pd.testing.assert_frame_equal(one, two)
+    assert [s.session for s in rep.sessions] == ["a", "c"]
+    assert validate(tmp_path / "two") == []
