@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import shutil
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from .dataset import Dataset, Problem, validate
@@ -17,6 +17,12 @@ DEMO_CONFIG = SynthConfig(
     seconds=20.0, latency_s=0.045, clock_offset_s=0.25, jitter_s=0.002, dropouts=2, dropout_s=0.3, seed=7,
     participant="P01", environment="synth-lab", session="demo-P01",
 )
+# three shorter sessions of other participants, so the demo dataset can be split by participant
+OTHER_PARTICIPANTS = tuple(
+    replace(DEMO_CONFIG, seconds=4.0, seed=8 + i, participant=p, session=f"demo-{p}", dropouts=1,
+            latency_s=0.02 + 0.02 * i)
+    for i, p in enumerate(("P02", "P03", "P04"))
+)
 
 
 @dataclass
@@ -26,8 +32,11 @@ class DemoResult:
     dataset: Path
     ingest: IngestReport
     problems: list[Problem]
-    error: LabelError
-    extras: dict = field(default_factory=dict)
+    error: LabelError  # of the main session
+    errors: dict[str, LabelError] = field(default_factory=dict)  # every session
+    split_summary: str = ""
+    split_problems: list = field(default_factory=list)
+    rrd_message: str = ""
 
     def summary(self) -> str:
         e = self.error
@@ -45,9 +54,19 @@ class DemoResult:
             f"  direction mean {e.dir_mean_deg:.4f} deg  max {e.dir_max_deg:.4f} deg"
             f"  (yaw max {e.yaw_max_deg:.4f}, pitch max {e.pitch_max_deg:.4f})",
         ]
-        for k, v in self.extras.items():
-            lines.append(f"{k}: {v}")
+        for name, er in self.errors.items():
+            if name != DEMO_CONFIG.session:
+                lines.append(f"  {name}: agrees {er.agree}/{er.frames}, position max {er.pos_max_mm:.4f} mm,"
+                             f" direction max {er.dir_max_deg:.4f} deg")
+        if self.split_summary:
+            lines.append(self.split_summary)
+        if self.rrd_message:
+            lines.append(self.rrd_message)
         return "\n".join(lines)
+
+    @property
+    def ok(self) -> bool:
+        return not self.problems and not self.split_problems
 
 
 def run_demo(out: str | Path = "pointdata-demo", *, progress: bool = True) -> DemoResult:
@@ -64,9 +83,23 @@ def run_demo(out: str | Path = "pointdata-demo", *, progress: bool = True) -> De
     (out / MARKER).write_text("made by `pointdata demo`; safe to delete\n")
     session_dir = out / "session"
     synthesize(session_dir, DEMO_CONFIG)
+    dirs = {DEMO_CONFIG.session: session_dir}
+    for cfg in OTHER_PARTICIPANTS:
+        dirs[cfg.session] = synthesize(out / f"session-{cfg.participant}", cfg).directory
     dataset = out / "dataset"
-    report = ingest([session_dir], dataset, progress=progress)
+    report = ingest(list(dirs.values()), dataset, progress=progress)
     problems = validate(dataset)
     ds = Dataset.open(dataset)
-    err = compare_to_truth(ds.samples, session_dir)
-    return DemoResult(out, session_dir, dataset, report, problems, err)
+    errors = {name: compare_to_truth(ds.samples, d, session=name) for name, d in dirs.items()}
+    res = DemoResult(out, session_dir, dataset, report, problems, errors[DEMO_CONFIG.session], errors)
+
+    from .splits.demo import demo_split
+
+    sp = demo_split(dataset)
+    res.split_summary, res.split_problems = sp.summary(), list(sp.problems)
+
+    from .inspect import save_rrd
+
+    rrd = save_rrd(dataset, out / "demo.rrd", session=DEMO_CONFIG.session, world_up="y")
+    res.rrd_message = rrd.message()
+    return res

@@ -16,8 +16,11 @@ def test_demo_runs_and_reports_label_error(tmp_path):
     res = runner.invoke(app, ["demo", "--out", str(tmp_path / "demo"), "-q"])
     assert res.exit_code == 0, res.output
     assert "validate OK" in res.output and "agrees with the truth on 600/600 frames" in res.output
-    # a second run replaces its own output; a foreign folder is refused
-    assert runner.invoke(app, ["demo", "--out", str(tmp_path / "demo"), "-q"]).exit_code == 0
+    for p in ("P02", "P03", "P04"):
+        assert f"demo-{p}: agrees 120/120" in res.output
+    assert "check: OK" in res.output and (tmp_path / "demo" / "dataset" / "splits" / "demo.parquet").is_file()
+    assert (tmp_path / "demo" / "demo.rrd").stat().st_size > 1_000_000 and "rerun " in res.output
+    # a folder the demo did not make is refused, and left as it was
     (tmp_path / "mine").mkdir()
     (tmp_path / "mine" / "x").write_text("keep")
     res = runner.invoke(app, ["demo", "--out", str(tmp_path / "mine"), "-q"])
