@@ -7,10 +7,12 @@ Model (CONVENTIONS.md naming, ``A_in_B`` maps A coordinates into B). For every v
     B_i = board_in_optical (PnP of the detected corners), A_i = inv(T_board_body_in_world) @ T_camera_body_in_world
 
 so ``A_i @ X @ B_i = Z``: OpenCV's eye-in-hand problem (``calibrateHandEye``: gripper = camera body,
-base = board body, cam = optical frame, target = board). The hand-eye solution initialises a
-least-squares refinement (``scipy.optimize.least_squares``, Huber loss) of X and Z that minimises
-the reprojection of the board corners, placed by the MoCap (``inv(X) @ inv(A_i) @ Z``), into the
-images. With ``board_in_body`` known (a board whose markers sit at surveyed board points), Z is
+base = board body, cam = optical frame, target = board). The best hand-eye solution initialises a
+bundle adjustment (Levenberg-Marquardt, Huber loss) of X and Z that minimises the reprojection of
+the board corners, placed through the MoCap chain (``inv(X) @ inv(A_i) @ Z``), into the images,
+together with a small correction of each MoCap pose A_i weighed by the MoCap's noise (errors in
+variables: 0.1 deg of MoCap rotation noise moves the board by ~1 px, and would otherwise be
+forced into X). With ``board_in_body`` known (a board whose markers sit at surveyed board points), Z is
 fixed and only X is solved (then one rotation axis is enough). A board fixed in the world with no
 track of its own is the same problem with board body = world.
 
@@ -25,7 +27,6 @@ from typing import Callable, Iterable
 
 import cv2
 import numpy as np
-from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
 from ..session import CameraIntrinsics, RigidTransform
@@ -58,6 +59,9 @@ class ExtrinsicConfig:
     min_views: int = 4
     board_in_body: RigidTransform | None = None  # known board_in_board_body: solve X only
     min_spread_deg: float = 3.0  # RMS rotation spread needed about the 2nd axis (unknown Z)
+    corner_sigma_px: float = 0.3  # noise model of the refinement: detected corners,
+    mocap_sigma_mm: float = 0.2  # ... MoCap rigid-body positions
+    mocap_sigma_deg: float = 0.1  # ... MoCap rigid-body rotations (0 and 0: trust the MoCap exactly)
 
 
 @dataclass
@@ -226,6 +230,15 @@ def calibrate_extrinsic(frames: Iterable[Frame], camera_track: PoseTrack, board_
     with what to record when there are too few still views, or the motion cannot determine X.
     """
     views, seen, skipped = collect_views(frames, camera_track, board_track, board, camera, cfg, progress)
+    return solve_extrinsic(views, board, camera, cfg, frames_seen=seen, skipped=skipped)
+
+
+def solve_extrinsic(views: list[ExtrinsicView], board: BoardSpec, camera: CameraIntrinsics,
+                    cfg: ExtrinsicConfig = ExtrinsicConfig(), *, frames_seen: int | None = None,
+                    skipped: dict[str, int] | None = None) -> ExtrinsicResult:
+    """The solver of :func:`calibrate_extrinsic` on views already collected (each with A, B, detection)."""
+    seen = len(views) if frames_seen is None else frames_seen
+    skipped = dict(skipped or {})
     known = cfg.board_in_body is not None
     if len(views) < cfg.min_views:
         sk = ", ".join(f"{k}: {v}" for k, v in sorted(skipped.items())) or "none"
@@ -247,7 +260,7 @@ def calibrate_extrinsic(frames: Iterable[Frame], camera_track: PoseTrack, board_
         X0 = mean_T(inv_T(A) @ Z0 @ inv_T(B))
     else:
         X0, Z0 = _handeye_init(A, B, board, views, camera)
-    X, Z, std_mm, std_deg = _refine(views, board, camera, X0, Z0, known)
+    X, Z, std_mm, std_deg = _refine(views, board, camera, X0, Z0, known, cfg)
     if board.kind == "checkerboard":  # a symmetric-looking board may be detected rotated by 180 deg
         flipped = _fix_flips(views, board, camera, X, Z)
         if flipped:
@@ -256,7 +269,7 @@ def calibrate_extrinsic(frames: Iterable[Frame], camera_track: PoseTrack, board_
             B = np.stack([v.B for v in views])
             if not known:
                 X, Z = _handeye_init(A, B, board, views, camera)
-            X, Z, std_mm, std_deg = _refine(views, board, camera, X, Z, known)
+            X, Z, std_mm, std_deg = _refine(views, board, camera, X, Z, known, cfg)
     _residuals(views, board, camera, X, Z)
     all_res = np.array([v.rms_px for v in views])
     n_c = np.array([len(v.detection.ids) for v in views])
@@ -301,14 +314,18 @@ def _handeye_init(A: np.ndarray, B: np.ndarray, board: BoardSpec, views, camera)
     return best[1], best[2]
 
 
-def _predicted_board_in_optical(views, X: np.ndarray, Z: np.ndarray) -> np.ndarray:
+def _predicted_board_in_optical(views, X: np.ndarray, Z: np.ndarray, deltas: np.ndarray | None = None) -> np.ndarray:
+    """board_in_optical predicted through the MoCap chain, inv(X) @ inv(A_i @ D_i) @ Z (D_i: pose corrections)."""
     A = np.stack([v.A for v in views])
+    if deltas is not None:
+        A = A @ np.stack([T_from_vec(d) for d in deltas])
     return inv_T(X)[None] @ inv_T(A) @ Z[None]
 
 
-def _reproj(views, board: BoardSpec, camera: CameraIntrinsics, X: np.ndarray, Z: np.ndarray) -> np.ndarray:
+def _reproj(views, board: BoardSpec, camera: CameraIntrinsics, X: np.ndarray, Z: np.ndarray,
+            deltas: np.ndarray | None = None) -> np.ndarray:
     """Stacked (detected - projected) residuals (px) of every corner of every view."""
-    P = _predicted_board_in_optical(views, X, Z)
+    P = _predicted_board_in_optical(views, X, Z, deltas)
     obj = board.object_points()
     pts = []
     for v, T in zip(views, P):
@@ -324,28 +341,123 @@ def _reproj(views, board: BoardSpec, camera: CameraIntrinsics, X: np.ndarray, Z:
     return np.nan_to_num(r, nan=1e3)
 
 
-def _refine(views, board, camera, X0, Z0, known: bool):
+def _refine(views, board, camera, X0, Z0, known: bool, cfg: ExtrinsicConfig):
+    """Bundle adjustment of X (and Z) with a correction D_i of every MoCap pose A_i (errors in variables).
+
+    Residuals: corner reprojection / corner_sigma_px, and each correction's rotation / rotation sigma and
+    translation / translation sigma (the MoCap's noise, as seen in A_i = inv(board body) @ camera body).
+    Without the corrections, MoCap rotation noise (0.1 deg is ~1 px at f = 600 px) would be forced into X.
+    """
+    n = len(views)
+    k0 = 6 if known else 12
+    s_px = cfg.corner_sigma_px
+    s_rot = np.radians(cfg.mocap_sigma_deg) * np.sqrt(2)  # two bodies in A (or world and one body)
+    dist = np.median([np.linalg.norm(v.A[:3, 3]) for v in views])
+    s_t = np.sqrt(2 * (cfg.mocap_sigma_mm / 1000) ** 2 + (dist * np.radians(cfg.mocap_sigma_deg)) ** 2)
+    use_d = s_rot > 0 or s_t > 0
+    s_rot, s_t = max(s_rot, 1e-9), max(s_t, 1e-9)
+    counts = [len(v.detection.ids) for v in views]
     x0 = vec_from_T(X0) if known else np.concatenate([vec_from_T(X0), vec_from_T(Z0)])
+    if use_d:
+        x0 = np.concatenate([x0, np.zeros(6 * n)])
+
+    def unpack(x):
+        X = T_from_vec(x[:6])
+        Z = Z0 if known else T_from_vec(x[6:12])
+        d = x[k0:].reshape(n, 6) if use_d else None
+        return X, Z, d
 
     def fun(x):
-        X = T_from_vec(x[:6])
-        Z = Z0 if known else T_from_vec(x[6:])
-        return _reproj(views, board, camera, X, Z)
+        X, Z, d = unpack(x)
+        r = _reproj(views, board, camera, X, Z, d) / s_px
+        if d is None:
+            return r
+        prior = np.concatenate([d[:, :3] / s_rot, d[:, 3:] / s_t], axis=1).ravel()
+        return np.concatenate([r, prior])
 
-    sol = least_squares(fun, x0, loss="huber", f_scale=1.0, x_scale="jac", method="trf")
-    X = T_from_vec(sol.x[:6])
-    Z = Z0 if known else T_from_vec(sol.x[6:])
-    # 1-sigma of X from the Jacobian (Gauss-Newton covariance, residual variance from the fit)
+    # Jacobian by forward differences, grouped: every correction D_i touches only view i's rows
+    view_rows = []
+    r0 = 0
+    prior0 = 2 * sum(counts)
+    for i, c in enumerate(counts):
+        view_rows.append(np.concatenate([np.arange(r0, r0 + 2 * c), prior0 + 6 * i + np.arange(6)]))
+        r0 += 2 * c
+
+    def jac(x):
+        f0 = fun(x)
+        J = np.zeros((len(f0), len(x)))
+        for c in range(k0):
+            h = 1e-7 * (1 + abs(x[c]))
+            xp = x.copy()
+            xp[c] += h
+            J[:, c] = (fun(xp) - f0) / h
+        if use_d:
+            for j in range(6):
+                h = 1e-7
+                xp = x.copy()
+                xp[k0 + j::6] += h
+                d = (fun(xp) - f0) / h
+                for i, rows in enumerate(view_rows):
+                    J[rows, k0 + 6 * i + j] = d[rows]
+        return J
+
+    x, J, r = _levenberg_marquardt(fun, jac, x0)
+    X, Z, _ = unpack(x)
+    # 1-sigma of X from the Jacobian (Gauss-Newton covariance, scaled by the fit's residual variance)
     try:
-        J = sol.jac
-        dof = max(len(sol.fun) - len(sol.x), 1)
-        s2 = float(np.sum(sol.fun ** 2) / dof)
-        cov = np.linalg.pinv(J.T @ J) * s2
+        dof = max(len(r) - len(x), 1)
+        s2 = max(float(np.sum(r ** 2) / dof), 1.0)
+        cov = np.linalg.pinv(J.T @ J)[:6, :6] * s2
         std_deg = float(np.degrees(np.sqrt(np.max(np.diag(cov)[:3]))))
         std_mm = float(1000 * np.sqrt(np.sum(np.diag(cov)[3:6])))
-    except np.linalg.LinAlgError:
+    except (np.linalg.LinAlgError, ValueError):
         std_mm = std_deg = float("nan")
     return X, Z, std_mm, std_deg
+
+
+def _levenberg_marquardt(fun, jac, x0: np.ndarray, *, huber: float = 3.0, iters: int = 50):
+    """Minimise sum(huber(fun(x))) by Levenberg-Marquardt on IRLS-weighted normal equations.
+
+    Small dense problems (<= 12 + 6 x views parameters): normal equations instead of an SVD per step,
+    which keeps it fast on busy machines. Returns (x, J at x, residuals at x).
+    """
+
+    def cost(r):
+        a = np.abs(r)
+        return float(np.sum(np.where(a <= huber, 0.5 * r * r, huber * (a - 0.5 * huber))))
+
+    x = x0.copy()
+    r = fun(x)
+    c = cost(r)
+    lam = 1e-3
+    J = jac(x)
+    for _ in range(iters):
+        w = np.where(np.abs(r) <= huber, 1.0, huber / np.maximum(np.abs(r), 1e-12))
+        H = J.T @ (J * w[:, None])
+        g = J.T @ (w * r)
+        diag = np.diag(H).copy()
+        improved = False
+        for _ in range(10):
+            try:
+                step = -np.linalg.solve(H + lam * np.diag(np.maximum(diag, 1e-12)), g)
+            except np.linalg.LinAlgError:
+                lam *= 10
+                continue
+            r_new = fun(x + step)
+            c_new = cost(r_new)
+            if c_new < c:
+                converged = c - c_new < 1e-10 * max(c, 1e-30) or np.linalg.norm(step) < 1e-12 * (1 + np.linalg.norm(x))
+                x, r, c = x + step, r_new, c_new
+                lam = max(lam / 3, 1e-9)
+                improved = True
+                break
+            lam *= 10
+        if not improved:
+            break
+        J = jac(x)
+        if converged:
+            break
+    return x, J, r
 
 
 def _residuals(views, board, camera, X, Z) -> None:

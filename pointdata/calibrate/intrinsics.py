@@ -167,6 +167,18 @@ def calibrate_intrinsics(
             progress(1)
     if size is None:
         raise CalibrationError("no images given")
+    return calibrate_views(views, board, size, model=model, min_views=min_views, max_views=max_views,
+                           outlier_factor=outlier_factor)
+
+
+def calibrate_views(views: list[ViewResult], board: BoardSpec, size: tuple[int, int], *, model: str = "k1k2p1p2",
+                    min_views: int = 6, max_views: int = 40, outlier_factor: float = 3.0) -> IntrinsicsResult:
+    """Calibrate from screened views (status 'used' ones are used); ``size`` is (width, height) px.
+
+    The second half of :func:`calibrate_intrinsics`, for detections made elsewhere.
+    """
+    if model not in MODELS:
+        raise CalibrationError(f"unknown distortion model {model!r} (known: {', '.join(MODELS)})", item="--model")
     usable = [v for v in views if v.status == "used"]
     if len(usable) > max_views:  # keep an even spread through the recording
         keep = set(np.round(np.linspace(0, len(usable) - 1, max_views)).astype(int).tolist())

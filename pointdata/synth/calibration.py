@@ -29,7 +29,7 @@ import numpy as np
 from mcap_ros2.writer import Writer
 from scipy.spatial.transform import Rotation, Slerp
 
-from ..calibrate.board import BoardSpec, parse_board
+from ..calibrate.board import BoardSpec, Detection, parse_board
 from ..errors import PointdataError
 from ..session import (
     Calibration,
@@ -40,6 +40,7 @@ from ..session import (
     SyncConfig,
     session_toml,
 )
+from ..sources.base import PoseTrack
 from . import msgdefs
 from .rig import Rig
 from .session import EPOCH_NS, _write_image, _write_pose
@@ -431,20 +432,23 @@ def _pose_writer(path: Path, topics: dict[str, tuple[np.ndarray, np.ndarray, np.
         w.finish()
 
 
-def _write_pivot(path: Path, cfg: CalibSynthConfig, rng: np.random.Generator, rig: Rig, c: np.ndarray) -> None:
-    """The fingertip rests in a divot at c; the hand rocks about it (two axes, or one if degenerate)."""
+def pivot_poses(cfg: CalibSynthConfig, rng: np.random.Generator, offset_m: np.ndarray, c: np.ndarray):
+    """Finger body poses (t_s, position (N, 3), Rotation) pivoting about the fingertip resting at c.
+
+    The hand rocks about two axes (``motion="full"``) or one (``"one-axis"``, degenerate); noisy per cfg.
+    """
     t = np.arange(int(cfg.pivot_seconds * cfg.mocap_hz)) / cfg.mocap_hz
     base = Rotation.from_euler("xyz", rng.uniform(-30, 30, 3), degrees=True)
     a = 30 * np.sin(2 * np.pi * 0.4 * t)
     b = 25 * np.sin(2 * np.pi * 0.27 * t + 1.0) if cfg.motion == "full" else np.zeros_like(t)
     r = base * Rotation.from_euler("xy", np.column_stack([a, b]), degrees=True)
-    p = c - r.apply(rig.fingertip_offset_m)
+    p = c - r.apply(offset_m)
     p, r = _noisy(p, r, cfg, rng)
-    _pose_writer(path, {FINGER_TOPIC: (t, p, r.as_quat())})
+    return t, p, r
 
 
-def _write_pointing(path: Path, cfg: CalibSynthConfig, rng: np.random.Generator, rig: Rig, target: np.ndarray) -> None:
-    """The person points at a tracked target from positions 1-2 m away, wrist rolling freely."""
+def pointing_poses(cfg: CalibSynthConfig, rng: np.random.Generator, rig: Rig, target: np.ndarray):
+    """(t_s, finger position, finger Rotation, target position (N, 3)): pointing at ``target`` from 1-2 m."""
     t = np.arange(int(cfg.pointing_seconds * cfg.mocap_hz)) / cfg.mocap_hz
     ph = rng.uniform(0, 2 * np.pi, 4)
     tip = np.column_stack([0.9 + 0.35 * np.sin(2 * np.pi * 0.11 * t + ph[0]),
@@ -463,9 +467,95 @@ def _write_pointing(path: Path, cfg: CalibSynthConfig, rng: np.random.Generator,
     r_f = canon * rig.body_from_canonical.inv()  # r_f @ finger_axis = u
     p_f = tip - r_f.apply(rig.fingertip_offset_m)
     p_f, r_f = _noisy(p_f, r_f, cfg, rng)
-    n = len(t)
-    tgt_p, tgt_r = _noisy(np.tile(target, (n, 1)), Rotation.identity(n), cfg, rng)
-    _pose_writer(path, {FINGER_TOPIC: (t, p_f, r_f.as_quat()), TARGET_TOPIC: (t, tgt_p, tgt_r.as_quat())})
+    tgt_p, _ = _noisy(np.tile(target, (len(t), 1)), Rotation.identity(len(t)), cfg, rng)
+    return t, p_f, r_f, tgt_p
+
+
+def _write_pivot(path: Path, cfg: CalibSynthConfig, rng: np.random.Generator, rig: Rig, c: np.ndarray) -> None:
+    t, p, r = pivot_poses(cfg, rng, rig.fingertip_offset_m, c)
+    _pose_writer(path, {FINGER_TOPIC: (t, p, r.as_quat())})
+
+
+def _write_pointing(path: Path, cfg: CalibSynthConfig, rng: np.random.Generator, rig: Rig, target: np.ndarray) -> None:
+    t, p_f, r_f, tgt_p = pointing_poses(cfg, rng, rig, target)
+    q_id = np.tile([0.0, 0.0, 0.0, 1.0], (len(t), 1))
+    _pose_writer(path, {FINGER_TOPIC: (t, p_f, r_f.as_quat()), TARGET_TOPIC: (t, tgt_p, q_id)})
+
+
+def track(name: str, t_s: np.ndarray, p: np.ndarray, r: Rotation | np.ndarray) -> PoseTrack:
+    """A :class:`PoseTrack` from seconds, positions and rotations (for tests and notebooks)."""
+    q = r.as_quat() if isinstance(r, Rotation) else np.asarray(r, float)
+    return PoseTrack(name, (EPOCH_NS + np.round(np.asarray(t_s) * 1e9)).astype(np.int64), np.asarray(p, float), q)
+
+
+# ---- geometry-level simulation (no images): controlled corner noise, for accuracy studies ----------
+
+def _project_noisy(spec: BoardSpec, cam: CameraIntrinsics, r_bo: Rotation, t_bo: np.ndarray, noise_px: float,
+                   rng: np.random.Generator) -> Detection:
+    obj = spec.object_points()
+    uv, _ = cv2.projectPoints(obj, r_bo.as_rotvec(), np.asarray(t_bo, float), cam.matrix,
+                              np.array(cam.distortion, float))
+    uv = uv.reshape(-1, 2)
+    if noise_px > 0:
+        uv = uv + rng.normal(0, noise_px, uv.shape)
+    return Detection(np.arange(len(obj)), uv)
+
+
+def simulate_intrinsic_views(spec: BoardSpec, cam: CameraIntrinsics, n: int, rng: np.random.Generator, *,
+                             corner_noise_px: float = 0.0, tilt: bool = True) -> list:
+    """``n`` screened views (status 'used') with the board's corners projected exactly (+ Gaussian noise).
+
+    ``tilt=False`` puts every board face-on to the camera (a degenerate set, for tests).
+    """
+    from ..calibrate.intrinsics import ViewResult
+
+    views = []
+    for i, (r, t) in enumerate(intrinsic_view_poses(spec, cam, n, rng)):
+        if not tilt:
+            c = r.apply(board_centre(spec)) + t
+            r = Rotation.identity()
+            t = c - board_centre(spec)
+        det = _project_noisy(spec, cam, r, t, corner_noise_px, rng)
+        views.append(ViewResult(f"sim_{i:03d}", "used", corners=len(det.ids), detection=det))
+    return views
+
+
+def simulate_extrinsic_views(spec: BoardSpec, cfg: CalibSynthConfig, rng: np.random.Generator, *,
+                             corner_noise_px: float = 0.0) -> tuple[list, dict]:
+    """Views (camera body pose in board body from noisy MoCap, board PnP from noisy corners) and the truth.
+
+    Same rig as :func:`synthesize_calibration` (seeded); ``cfg.mocap_noise_*`` perturb each MoCap pose.
+    Returns (views, {"X": optical_in_camera_body 4x4, "Z": board_in_board_body 4x4}).
+    """
+    from ..calibrate.extrinsic import ExtrinsicView, pnp
+    from ..calibrate.geometry import inv_T, make_T
+
+    cam = cfg.camera
+    rig = Rig.from_seed(cfg.seed)
+    r_oc = Rotation.from_quat(rig.optical_in_camera_body_q)
+    t_oc = np.asarray(rig.optical_in_camera_body_t, float)
+    r_bb = Rotation.from_rotvec(rng.normal(0, 0.4, 3))
+    t_bb = rng.normal(0, 0.05, 3)
+    board_w = Rotation.from_matrix(np.column_stack([[0.0, 0.0, 1.0], [0.0, -1.0, 0.0], [1.0, 0.0, 0.0]]))
+    board_t = np.array([1.0, 1.1, 0.0]) - board_w.apply(board_centre(spec))
+    st_p, st_r = _extrinsic_stations(spec, cfg, rng, board_w, board_t)
+    X = make_T(r_oc, t_oc)
+    Z = make_T(r_bb, t_bb)
+    views = []
+    for k in range(len(st_p)):
+        r_cw = st_r[k] * r_oc.inv()
+        p_cw = st_p[k] - r_cw.apply(t_oc)
+        r_bbw = board_w * r_bb.inv()
+        t_bbw = board_t - r_bbw.apply(t_bb)
+        (p_cw,), r_cw = _noisy(p_cw[None], Rotation.from_quat(r_cw.as_quat()[None]), cfg, rng)
+        (t_bbw,), r_bbw = _noisy(t_bbw[None], Rotation.from_quat(r_bbw.as_quat()[None]), cfg, rng)
+        A = inv_T(make_T(r_bbw[0], t_bbw)) @ make_T(r_cw[0], p_cw)
+        r_bo = st_r[k].inv() * board_w
+        t_bo = st_r[k].inv().apply(board_t - st_p[k])
+        det = _project_noisy(spec, cam, r_bo, t_bo, corner_noise_px, rng)
+        B, rms = pnp(spec, det, cam)
+        views.append(ExtrinsicView(k, k, det, A, B, pnp_rms_px=rms))
+    return views, {"X": X, "Z": Z}
 
 
 def with_camera(cfg: CalibSynthConfig, width: int, height: int) -> CalibSynthConfig:
