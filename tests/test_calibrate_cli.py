@@ -1,0 +1,101 @@
+"""session.toml updated in place; the CLI end to end on synthetic recordings; one-line errors."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from pointdata.calibrate import CalibrationError, update_session_toml
+from pointdata.cli import app
+from pointdata.geometry import angle_between_deg
+from pointdata.session import CameraIntrinsics, RigidTransform, load_session, session_toml
+from pointdata.synth.calibration import load_truth
+from tests.factories import make_session
+
+BOARD = "charuco:5x4:0.05:0.037:DICT_4X4_50"
+runner = CliRunner()
+
+
+def test_update_keeps_comments_and_other_keys(tmp_path):
+    folder = make_session(tmp_path, seconds=0.2)
+    toml = folder / "session.toml"
+    before = load_session(folder)
+    toml.write_text("# my lab notes\n" + toml.read_text().replace('participant = "P01"',
+                                                                   'participant = "P01"  # consent form 17'))
+    cam = CameraIntrinsics(640, 480, 600.5, 601.5, 320.1, 240.2, (-0.1, 0.01, 0.0, 0.0, 0.0))
+    update_session_toml(folder, camera=cam, note="test")
+    update_session_toml(folder, optical_in_camera_body=RigidTransform((0.01, 0.02, 0.03), (0.0, 0.0, 0.0, 1.0)))
+    update_session_toml(folder, fingertip_offset_m=(0.0, 0.0, 0.04))
+    text = toml.read_text()
+    assert "# my lab notes" in text and "# consent form 17" in text and "intrinsics by `pointdata calibrate`" in text
+    after = load_session(folder)
+    assert after.camera == cam
+    assert after.calibration.optical_in_camera_body.translation_m == (0.01, 0.02, 0.03)
+    assert after.calibration.fingertip_offset_m == (0.0, 0.0, 0.04)
+    assert after.calibration.finger_axis == before.calibration.finger_axis  # untouched
+    assert after.sync == before.sync and after.source == before.source
+
+
+def test_update_refuses_to_break_a_valid_session(tmp_path):
+    folder = make_session(tmp_path, seconds=0.2)
+    text = (folder / "session.toml").read_text()
+    with pytest.raises(CalibrationError, match="would not load.*nothing written"):
+        update_session_toml(folder, camera=CameraIntrinsics(0, 480, 600.0, 600.0, 320.0, 240.0))
+    assert (folder / "session.toml").read_text() == text
+    assert not list(folder.glob(".session-*"))
+
+
+def test_update_creates_a_partial_file(tmp_path):
+    f = update_session_toml(tmp_path, fingertip_offset_m=(0.0, 0.01, 0.0), finger_axis=(1.0, 0.0, 0.0))
+    assert "[calibration]" in f.read_text()
+
+
+@pytest.fixture(scope="module")
+def synth(tmp_path_factory):
+    out = tmp_path_factory.mktemp("cli") / "cal"
+    r = runner.invoke(app, ["synth-calibration", str(out), "--size", "320x240", "--board", BOARD, "--views", "9",
+                            "--stations", "5", "--fps", "4", "--image-encoding", "jpeg"])
+    assert r.exit_code == 0, r.output
+    return out
+
+
+def test_cli_end_to_end_writes_session_toml(synth):
+    out = synth
+    r = runner.invoke(app, ["calibrate", "intrinsics", str(out / "intrinsics"), "--board", BOARD, "--session", str(out)])
+    assert r.exit_code == 0, r.output
+    assert "wrote camera to" in r.output and (out / "calibration" / "intrinsics.png").is_file()
+    r = runner.invoke(app, ["calibrate", "extrinsic", str(out / "extrinsic.mcap"), "--board", BOARD,
+                            "--session", str(out)])
+    assert r.exit_code == 0, r.output
+    r = runner.invoke(app, ["calibrate", "fingertip", str(out / "pivot.mcap"), "--axis-recording",
+                            str(out / "pointing.mcap"), "--target-topic", "/mocap/target/pose", "--session", str(out)])
+    assert r.exit_code == 0, r.output
+    s = load_session(out)
+    truth = load_truth(out)
+    assert abs(s.camera.fx - truth["camera"]["fx"]) < 0.01 * truth["camera"]["fx"]
+    oic = s.calibration.optical_in_camera_body
+    # with intrinsics estimated from 9 small views, the extrinsic is good to a few mm
+    assert np.linalg.norm(np.array(oic.translation_m) - truth["optical_in_camera_body"]["translation_m"]) < 5e-3
+    assert np.allclose(s.calibration.fingertip_offset_m, truth["fingertip_offset_m"], atol=1e-6)
+    assert float(angle_between_deg(np.array(s.calibration.finger_axis), np.array(truth["finger_axis"]))) < 1e-3
+    report = json.loads((out / "calibration" / "extrinsic.json").read_text())
+    assert report["rms_px"] < 1.0 and len(report["views"]) >= 8
+    assert session_toml(s)  # still a complete, loadable session
+
+
+def test_cli_errors_are_one_line(tmp_path, synth):
+    import cv2
+
+    for i in range(3):
+        cv2.imwrite(str(tmp_path / f"b{i}.png"), np.full((60, 80), 100, np.uint8))
+    r = runner.invoke(app, ["calibrate", "intrinsics", str(tmp_path), "--board", BOARD, "--no-write"])
+    assert r.exit_code == 1
+    lines = [ln for ln in r.output.splitlines() if ln.strip()]
+    assert lines[-1].startswith("error: ") and "no board: 3" in lines[-1] and "Traceback" not in r.output
+    r = runner.invoke(app, ["calibrate", "extrinsic", str(synth / "extrinsic.mcap"), "--board", BOARD])
+    assert r.exit_code == 1 and "error: " in r.output and "--intrinsics" in r.output
+    r = runner.invoke(app, ["calibrate", "intrinsics", str(tmp_path), "--board", "charuco:7x5"])
+    assert r.exit_code == 1 and "bad board spec" in r.output
