@@ -54,6 +54,7 @@ class ExtrinsicConfig:
     max_gap_s: float = 0.05
     max_speed_deg_s: float = 5.0  # relative camera / board turn rate above which a frame is not used
     max_speed_m_s: float = 0.02
+    speed_window_s: float = 0.2  # speeds from the poses 0.1 s before and after (long enough to beat MoCap noise)
     every: int = 1  # look at every n-th frame
     max_views: int = 40
     min_views: int = 4
@@ -152,7 +153,7 @@ def relative_poses(camera: PoseTrack, board: PoseTrack | None, t_ns: np.ndarray,
 
 
 def _speeds(camera: PoseTrack, board: PoseTrack | None, t_ns: np.ndarray, cfg: ExtrinsicConfig):
-    dt = 20_000_000  # +- 20 ms
+    dt = int(cfg.speed_window_s * 1e9 / 2)  # poses this far before and after the frame
     a0, ok0 = relative_poses(camera, board, t_ns - dt, cfg.max_gap_s)
     a1, ok1 = relative_poses(camera, board, t_ns + dt, cfg.max_gap_s)
     ok = ok0 & ok1
@@ -277,9 +278,12 @@ def solve_extrinsic(views: list[ExtrinsicView], board: BoardSpec, camera: Camera
     pnp_rms = float(np.sqrt(np.sum(np.array([v.pnp_rms_px for v in views]) ** 2 * n_c) / n_c.sum()))
     bmm = float(np.sqrt(np.mean([v.board_err_mm ** 2 for v in views])))
     bdeg = float(np.sqrt(np.mean([v.board_err_deg ** 2 for v in views])))
-    if rms > 3 * max(pnp_rms, 0.3):
-        warnings.append(f"MoCap-placed corners reproject {rms:.2f} px off (board fit alone {pnp_rms:.2f} px): check "
-                        "the intrinsics, the latency (hold still longer) and that the board body is rigid")
+    # what the stated noise explains: the board fit plus MoCap rotation noise of both bodies seen at f pixels
+    expected = float(np.hypot(pnp_rms, 2 * camera.fx * np.radians(cfg.mocap_sigma_deg)))
+    if rms > 2 * max(expected, 0.3):
+        warnings.append(f"MoCap-placed corners reproject {rms:.2f} px off (board fit alone {pnp_rms:.2f} px, stated "
+                        f"MoCap noise explains ~{expected:.2f} px): check the intrinsics, the latency (hold still "
+                        "longer) and that the board body is rigid")
     if not known and spread[1] < 10:
         warnings.append(f"little rotation about a second axis ({spread[1]:.1f} deg RMS): add views turned up-down")
     tx, qx = T_to_pose(X)

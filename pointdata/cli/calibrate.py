@@ -147,6 +147,9 @@ def extrinsic(
     max_views: Annotated[int, typer.Option()] = 40,
     max_speed_deg_s: Annotated[float, typer.Option(help="Skip frames turning faster than this (relative).")] = 5.0,
     max_speed_m_s: Annotated[float, typer.Option(help="Skip frames moving faster than this (relative).")] = 0.02,
+    mocap_sigma_mm: Annotated[float, typer.Option(help="Noise model: MoCap position noise (1-sigma).")] = 0.2,
+    mocap_sigma_deg: Annotated[float, typer.Option(help="Noise model: MoCap rotation noise (1-sigma).")] = 0.1,
+    corner_sigma_px: Annotated[float, typer.Option(help="Noise model: corner detection noise (1-sigma).")] = 0.3,
     report_dir: ReportOpt = None,
     no_write: NoWriteOpt = False,
     as_json: JsonOpt = False,
@@ -177,6 +180,7 @@ def extrinsic(
         clock_offset_s=clock_offset_s if clock_offset_s is not None else float(sync.get("clock_offset_s", 0.0)),
         max_gap_s=float(sync.get("max_gap_s", 0.05)), every=every, max_views=max_views,
         max_speed_deg_s=max_speed_deg_s, max_speed_m_s=max_speed_m_s, board_in_body=known,
+        mocap_sigma_mm=mocap_sigma_mm, mocap_sigma_deg=mocap_sigma_deg, corner_sigma_px=corner_sigma_px,
     )
     topic = find_image_topic(path, image_topic or (rec_session.source.image_topic if rec_session else None))
     cam_track = read_pose_topic(path, cam_topic)
