@@ -128,3 +128,18 @@ def test_noise_02mm_01deg_and_03px_within_stated_tolerance():
     assert mm < 4 * res.std_mm  # the reported 1-sigma is of the right size
     rig = Rig.from_seed(0)
     assert np.allclose(truth["X"][:3, 3], rig.optical_in_camera_body_t)  # same rig as `pointdata synth --seed 0`
+
+
+def test_checkerboard_detected_upside_down_is_fixed():
+    cfg = replace(CalibSynthConfig(board="checkerboard:7x5:0.04"), extrinsic_stations=12)
+    spec = parse_board(cfg.board)
+    views, truth = simulate_extrinsic_views(spec, cfg, np.random.default_rng(0), corner_noise_px=0.1)
+    from pointdata.calibrate.board import Detection
+    from pointdata.calibrate.extrinsic import pnp
+
+    for v in views[:3]:  # corner order reversed = the board seen rotated by 180 degrees
+        v.detection = Detection(v.detection.ids, v.detection.uv[::-1].copy())
+        v.B, v.pnp_rms_px = pnp(spec, v.detection, cfg.camera)
+    res = solve_extrinsic(views, spec, cfg.camera)
+    assert any("3 views had the checkerboard detected rotated by 180" in w for w in res.warnings)
+    assert np.linalg.norm(np.array(res.optical_in_camera_body.translation_m) - truth["X"][:3, 3]) < 2e-3

@@ -130,3 +130,23 @@ def test_charuco_detection_matches_projection():
 def test_coverage_counts_grid_cells():
     corners = np.array([[0.0, 0.0], [639.0, 479.0]])
     assert image_coverage([corners], (640, 480)) == pytest.approx(2 / 48)
+
+
+def test_reads_video_and_every_nth_frame(rendered, tmp_path):
+    out, _ = rendered
+    video = tmp_path / "calib.avi"
+    w = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"MJPG"), 5, (320, 240), False)
+    assert w.isOpened()
+    for f in sorted((out / "intrinsics").glob("view_00*.png")):
+        w.write(cv2.imread(str(f), cv2.IMREAD_GRAYSCALE))
+    w.release()
+    names = [n for n, _ in iter_images(video, every=3)]
+    assert names == ["calib.avi#0", "calib.avi#3", "calib.avi#6", "calib.avi#9"]
+    res = calibrate_intrinsics(iter_images(video), parse_board(SMALL), min_views=6)
+    assert len(res.used) == 10  # MJPG frames still detected and sharp
+
+
+def test_unknown_input_kind(tmp_path):
+    (tmp_path / "notes.txt").write_text("x")
+    with pytest.raises(CalibrationError, match=r"notes.txt.*unknown input '.txt'"):
+        list(iter_images(tmp_path / "notes.txt"))

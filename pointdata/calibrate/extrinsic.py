@@ -306,8 +306,8 @@ def _handeye_init(A: np.ndarray, B: np.ndarray, board: BoardSpec, views, camera)
                                         list(B[:, :3, 3]), method=method)
         except cv2.error:
             continue
-        if not np.all(np.isfinite(r)) or not np.all(np.isfinite(t)):
-            continue
+        if not np.all(np.isfinite(r)) or not np.all(np.isfinite(t)) or np.linalg.det(r) <= 0:
+            continue  # some methods return a reflection on inconsistent data
         X = make_T(Rotation.from_matrix(r).as_matrix(), np.ravel(t))
         Z = mean_T(A @ X @ B)
         cost = float(np.sum(_reproj(views, board, camera, X, Z) ** 2))
