@@ -143,3 +143,18 @@ def test_checkerboard_detected_upside_down_is_fixed():
     res = solve_extrinsic(views, spec, cfg.camera)
     assert any("3 views had the checkerboard detected rotated by 180" in w for w in res.warnings)
     assert np.linalg.norm(np.array(res.optical_in_camera_body.translation_m) - truth["X"][:3, 3]) < 2e-3
+
+
+def test_static_board_without_its_own_track(recording):
+    """The synthetic board never moves: solved with board body = world, Z is then board_in_world."""
+    truth = load_truth(recording)
+    mcap = recording / "extrinsic.mcap"
+    res = calibrate_extrinsic(mcap_frame_records(mcap, None), read_pose_topic(mcap, CAMERA_TOPIC), None,
+                              parse_board(BOARD), _camera(truth), ExtrinsicConfig(latency_s=0.03))
+    mm, deg = _err(res.optical_in_camera_body, truth["optical_in_camera_body"])
+    assert mm < 1.0 and deg < 0.1, (mm, deg)
+    bb = read_pose_topic(mcap, BOARD_TOPIC)
+    board_in_world = T_from_pose(bb.position_m[0], bb.rotation_xyzw[0]) @ T_from_pose(
+        np.array(truth["board_in_board_body"]["translation_m"]), np.array(truth["board_in_board_body"]["rotation_xyzw"]))
+    z = res.board_in_board_body
+    assert np.linalg.norm(np.array(z.translation_m) - board_in_world[:3, 3]) < 2e-3
