@@ -216,6 +216,8 @@ def fingertip(
     as_json: JsonOpt = False,
 ):
     """fingertip_offset_m from a pivot (or a tip marker) and finger_axis from pointing at a target."""
+    import numpy as np
+
     from ..calibrate import axis_from_pointing, offset_from_tip_marker, pivot_calibration, read_pose_topic
     from ..calibrate.recording import resolve_mcap
     from ..calibrate.report import fingertip_figure, write_report
@@ -234,8 +236,7 @@ def fingertip(
     if target_topic or target:
         apath = resolve_mcap(axis_recording)[0] if axis_recording else path
         afinger = read_pose_topic(apath, topic) if apath != path else finger
-        tgt = read_pose_topic(apath, target_topic) if target_topic else __import__("numpy").array(
-            _floats(target, 3, "--target"))
+        tgt = read_pose_topic(apath, target_topic) if target_topic else np.array(_floats(target, 3, "--target"))
         axis = axis_from_pointing(afinger, tgt, piv.fingertip_offset_m, window_s=_window(axis_window))
         out.append(axis.summary())
     else:
