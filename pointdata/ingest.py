@@ -33,6 +33,50 @@ from .sync_estimate import Evidence, SyncEstimate, estimate_shift, resolve_sync,
 
 SYNC_DIR = "sync"  # DATASET/sync/<session>.parquet: the evidence of an estimated shift
 
+
+def salvage_mcap(src: Path, dst: Path) -> dict:
+    """Copy the readable start of a damaged MCAP ``src`` into a well-formed ``dst``.
+
+    Reads records with mcap's non-seeking stream reader (no footer or summary needed) until the
+    first error, so a file cut short keeps every complete chunk before the cut. Returns where it
+    stopped: ``{"messages", "last_log_time_ns", "stopped_at_byte", "size_bytes", "reason"}``.
+    """
+    from mcap.records import Channel, Header, Message, Schema
+    from mcap.stream_reader import StreamReader
+    from mcap.writer import Writer
+
+    n, last, reason, good = 0, None, "end of file", 0
+    schema_ids: dict[int, int] = {}
+    channel_ids: dict[int, int] = {}
+    with open(src, "rb") as f, open(dst, "wb") as g:
+        w = Writer(g)
+        started = False
+        try:
+            for rec in StreamReader(f, skip_magic=False).records:
+                if isinstance(rec, Header):
+                    w.start(rec.profile, rec.library)
+                    started = True
+                elif not started:
+                    continue
+                elif isinstance(rec, Schema):
+                    schema_ids[rec.id] = w.register_schema(rec.name, rec.encoding, rec.data)
+                elif isinstance(rec, Channel):
+                    channel_ids[rec.id] = w.register_channel(rec.topic, rec.message_encoding,
+                                                             schema_ids.get(rec.schema_id, 0), dict(rec.metadata))
+                elif isinstance(rec, Message) and rec.channel_id in channel_ids:
+                    w.add_message(channel_ids[rec.channel_id], rec.log_time, rec.data, rec.publish_time, rec.sequence)
+                    n += 1
+                    last = int(rec.log_time)
+                    good = f.tell()  # end of the last record read whole (a chunk is read at once)
+        except Exception as err:  # the damage: anything the stream reader cannot parse
+            reason = f"{type(err).__name__}: {err}"
+        stopped = good
+        if not started:
+            w.start()
+        w.finish()
+    return {"messages": n, "last_log_time_ns": last, "stopped_at_byte": stopped,
+            "size_bytes": Path(src).stat().st_size, "reason": reason}
+
 ErrorPolicy = Literal["raise", "skip"]
 BATCH = 256
 
@@ -47,6 +91,7 @@ class SessionReport:
     sync_estimate: dict | None = None  # SyncEstimate.to_dict() when [sync] had "auto" values
     sync: dict | None = None  # the sync values used (after estimation)
     evidence: Evidence | None = field(default=None, repr=False)
+    damaged: dict | None = None  # a damaged recording read up to the damage (on_error="skip")
 
 
 @dataclass
@@ -82,6 +127,10 @@ class IngestReport:
             lines.append(f"{s.session}: {s.frames} frames, {s.labelled} labelled (label_ok), unlabelled by reason: {iss}")
             if s.skipped:
                 lines.append(f"  {len(s.skipped)} frames skipped (not stored): first: {s.skipped[0]}")
+            if s.damaged:
+                d = s.damaged
+                lines.append(f"  WARNING damaged recording read up to byte {d['stopped_at_byte']} of {d['size_bytes']} "
+                             f"({d['messages']} messages, last log time {d['last_log_time_ns']} ns): {d['reason']}")
         lines.append(f"dataset {self.dataset}: {self.total_samples} samples")
         return "\n".join(lines)
 
@@ -316,9 +365,9 @@ def ingest(
     ingested at once in worker processes (None: the core count; 1: in this process). Sessions
     with "auto" sync values are estimated first; the estimate goes to pointdata.json
     (``sessions[name]["sync_estimate"]``) and its evidence to ``DATASET/sync/<session>.parquet``.
+    A truncated MCAP is an error by default; with ``on_error="skip"`` it is read up to the damage
+    (:func:`salvage_mcap`), with a warning, and marked ``damaged_recording`` in pointdata.json.
     """
-    from tqdm.auto import tqdm
-
     loaded = [s if isinstance(s, Session) else load_session(s) for s in sessions]
     if not loaded:
         raise PointdataError("no sessions given")
@@ -331,11 +380,49 @@ def ingest(
         raise PointdataError(f"image size must be positive, got {h}x{w}")
     out = Path(out)
 
+    import shutil
+    import tempfile
+    import warnings
+
     counts = []
-    for s in loaded:  # fail fast on bad recordings, before any work
-        rec = open_recording(s)
-        counts.append(rec.frame_count() or 0)
-        getattr(rec, "close", lambda: None)()
+    damaged: dict[str, dict] = {}
+    salvage_dirs: list[Path] = []
+    try:
+        for i, s in enumerate(loaded):  # fail fast on bad recordings, before any work
+            try:
+                rec = open_recording(s)
+            except SourceError as err:
+                if on_error != "skip" or s.source.kind != "mcap" or "truncated or corrupt MCAP" not in str(err):
+                    raise
+                tmp = Path(tempfile.mkdtemp(prefix=f".salvage-{s.name}-"))
+                salvage_dirs.append(tmp)
+                where = salvage_mcap(s.source_path, tmp / "salvaged.mcap")
+                if where["messages"] == 0:
+                    raise  # corrupt from the start: nothing to keep
+                loaded[i] = s = replace(s, directory=tmp, source=replace(s.source, path="salvaged.mcap"))
+                try:
+                    rec = open_recording(s)
+                except SourceError:
+                    raise err from None
+                where["source_path"] = str(err.path)
+                damaged[s.name] = where
+                warnings.warn(f"{err.path}: damaged MCAP read up to byte {where['stopped_at_byte']} of "
+                              f"{where['size_bytes']} ({where['messages']} messages, last log time "
+                              f"{where['last_log_time_ns']} ns): {where['reason']}", stacklevel=2)
+            counts.append(rec.frame_count() or 0)
+            getattr(rec, "close", lambda: None)()
+        return _ingest_loaded(loaded, out, size_hw, jpeg_quality, workers, on_error, progress, jobs, counts, names,
+                              damaged)
+    finally:
+        for tmp in salvage_dirs:
+            shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _ingest_loaded(loaded, out, size_hw, jpeg_quality, workers, on_error, progress, jobs, counts, names,
+                   damaged) -> IngestReport:
+    from tqdm.auto import tqdm
+
+    h, w = size_hw
 
     cores = len(os.sched_getaffinity(0)) or 1
     workers = workers or min(8, cores + 1)
@@ -383,7 +470,12 @@ def ingest(
                 "labelled": rep.labelled,
                 "unlabelled_by_reason": rep.issues,
                 "skipped_frames": rep.skipped,
+                **({"damaged_recording": damaged[s.name]} if s.name in damaged else {}),
             }
+            if s.name in damaged:
+                info.sessions[s.name]["source_path"] = damaged[s.name]["source_path"]
+                info.sessions[s.name]["directory"] = str(Path(damaged[s.name]["source_path"]).parent)
+                rep.damaged = damaged[s.name]
         if not staged.existing:  # renamed into place with the rest
             for rep in reports:
                 if rep.evidence is not None:

@@ -187,8 +187,12 @@ def _stream_pass(
     window_of: Callable[[int], int],
     n_windows: int,
     evidence_shift: float | None = None,
+    slope: float = 0.0,
+    t_ref_ns: int = 0,
 ) -> tuple[_Sums, Evidence | None, int]:
-    """One pass over the frames: accumulate the correlation sums for every candidate shift."""
+    """One pass over the frames: accumulate the correlation sums for every candidate shift.
+
+    A candidate ``s`` means the shift ``s + slope * (t_stamp - t_ref_ns)`` (a drifting clock)."""
     sums = _Sums(n_windows, len(shifts))
     prev: np.ndarray | None = None
     prev_t: int | None = None
@@ -203,9 +207,10 @@ def _stream_pass(
             continue
         changed = (np.abs(img - prev).sum(axis=2) > DIFF_THRESHOLD).astype(np.float32)
         h, w = changed.shape
-        times = np.concatenate([t - sh, prev_t - sh])
+        d_now, d_prev = int(round(slope * (t - t_ref_ns))), int(round(slope * (prev_t - t_ref_ns)))
+        times = np.concatenate([t - sh - d_now, prev_t - sh - d_prev])
         if evidence_shift is not None:
-            es = int(round(evidence_shift * 1e9))
+            es = int(round(evidence_shift * 1e9)) + d_now
             times = np.concatenate([times, [t - es, prev_t - es]])
         uv, z = geo.project(times)
         m = len(sh)
@@ -358,28 +363,52 @@ def estimate_shift(
     side = np.interp([s_fine - period, s_fine + period], fine_grid, rf)
     sharp = float(1.0 - np.nanmax(side) / r_peak)
 
-    windows = []
-    for k in range(n_win):
-        rw = fs.r(fs.a[k])
-        if not np.isfinite(rw).any() or fs.a[k, 0, 0] == 0:
-            continue
-        jw = int(np.nanargmax(rw))
-        if rw[jw] < MIN_PEAK_R or jw in (0, len(fine_grid) - 1):
-            continue
-        windows.append({"start_ns": int(edges[k]), "end_ns": int(edges[k + 1]),
-                        "shift_s": _parabolic(fine_grid, rw, jw), "peak_r": float(rw[jw])})
+    def window_estimates(sums: _Sums, grid: np.ndarray) -> list[dict]:
+        out = []
+        for k in range(n_win):
+            rw = sums.r(sums.a[k])
+            if not np.isfinite(rw).any() or sums.a[k, 0, 0] == 0:
+                continue
+            jw = int(np.nanargmax(rw))
+            if rw[jw] < MIN_PEAK_R or jw in (0, len(grid) - 1):
+                continue
+            out.append({"start_ns": int(edges[k]), "end_ns": int(edges[k + 1]),
+                        "shift_s": _parabolic(grid, rw, jw), "peak_r": float(rw[jw])})
+        return out
+
+    def fit(windows: list[dict]) -> tuple[float, float, np.ndarray, np.ndarray]:
+        tc = np.array([(w["start_ns"] + w["end_ns"]) / 2 - t0 for w in windows]) / 1e9
+        ws = np.array([w["shift_s"] for w in windows])
+        slope, icpt = np.polyfit(tc, ws, 1)
+        return float(slope), float(icpt), tc, ws - (slope * tc + icpt)
+
+    windows = window_estimates(fs, fine_grid)
     ws = np.array([w["shift_s"] for w in windows])
     spread = float(1.4826 * np.median(np.abs(ws - np.median(ws)))) if len(ws) >= 2 else float("nan")
 
     drift_ppm, detected, applied, shift = 0.0, False, False, s_fine
     if len(ws) >= 3:
-        tc = np.array([(w["start_ns"] + w["end_ns"]) / 2 - t0 for w in windows]) / 1e9
-        slope, icpt = np.polyfit(tc, ws, 1)
-        resid = ws - (slope * tc + icpt)
+        slope, icpt, tc, resid = fit(windows)
         change = abs(slope) * (tc[-1] - tc[0])
-        detected = bool(change > max(DRIFT_MIN_CHANGE_S, 4 * float(np.std(resid)), 3 * spread))
-        drift_ppm = float(slope * 1e6)
+        detected = bool(change > max(DRIFT_MIN_CHANGE_S, 4 * float(np.std(resid))))
+        drift_ppm = slope * 1e6
         if sync.drift_auto:
+            # refine with the drift applied: the shift at t_ref and the residual slope, twice
+            for _ in range(2):
+                grid = np.arange(icpt - period, icpt + period + FINE_STEP_S / 2, FINE_STEP_S)
+                ds, ev, used = _stream_pass(frames(), geo, grid, window_of, n_win, evidence_shift=icpt,
+                                            slope=slope, t_ref_ns=t0)
+                rd = ds.r()
+                jd = int(np.nanargmax(rd))
+                icpt, r_peak = _parabolic(grid, rd, jd), float(rd[jd])
+                wd = window_estimates(ds, grid)
+                if len(wd) < 3:
+                    break
+                ds_slope, _, _, resid = fit(wd)
+                slope += ds_slope
+                windows = wd
+            drift_ppm = slope * 1e6
+            spread = float(1.4826 * np.median(np.abs(resid - np.median(resid))))
             applied, shift = True, float(icpt)
     if sync.drift_auto and not applied:
         raise _error(session, "clock_drift_ppm", f"only {len(ws)} of {n_win} time windows show a clear peak "

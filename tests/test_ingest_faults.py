@@ -102,3 +102,32 @@ def test_parallel_jobs_give_the_same_dataset(tmp_path, sessions):
     pd.testing.assert_frame_equal(one, two)
     assert [s.session for s in rep.sessions] == ["a", "c"]
     assert validate(tmp_path / "two") == []
+
+
+def test_truncated_mcap_is_read_up_to_the_damage_with_on_error_skip(tmp_path):
+    from typer.testing import CliRunner
+
+    from pointdata.cli import app
+
+    s = make_session(tmp_path, "cut", seconds=2.0, seed=6)
+    mcap = s / "recording.mcap"
+    data = mcap.read_bytes()
+    mcap.write_bytes(data[: int(len(data) * 0.6)])
+    ds = tmp_path / "ds"
+    res = CliRunner().invoke(app, ["ingest", str(s), "--out", str(ds), "-q", "--jobs", "1"])
+    assert res.exit_code == 1 and "truncated or corrupt MCAP" in res.output  # the default stays an error
+    res = CliRunner().invoke(app, ["ingest", str(s), "--out", str(ds), "-q", "--jobs", "1", "--on-error", "skip"])
+    assert res.exit_code == 0, res.output
+    assert "WARNING damaged recording read up to byte" in res.output
+    df = read_samples(ds)
+    truth = pd.read_parquet(s / "truth.parquet")
+    assert 0 < len(df) < len(truth)
+    assert (df["frame_index"].to_numpy() == range(len(df))).all()  # the frames before the damage, in order
+    info = json.loads((ds / "pointdata.json").read_text())["sessions"]["cut"]
+    dmg = info["damaged_recording"]
+    assert 0 < dmg["stopped_at_byte"] <= int(len(data) * 0.6) and dmg["messages"] > 0
+    assert info["source_path"] == str(mcap)
+    assert validate(ds) == []
+    mcap.write_bytes(b"\x89MCAP0\r\n" + b"garbage" * 50)  # corrupt from the start: still a clear error
+    res = CliRunner().invoke(app, ["ingest", str(s), "--out", str(tmp_path / "ds2"), "-q", "--on-error", "skip"])
+    assert res.exit_code == 1 and "truncated or corrupt MCAP" in res.output

@@ -56,14 +56,14 @@ def run(seeds: list[int], seconds: float, drift_ppm: float = 0.0) -> list[dict]:
 
 
 def table(rows: list[dict]) -> str:
-    out = ["| seed | latency ms | estimate ms | error ms | peak r | spread ms | label pos max mm | label dir max deg |",
-           "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    out = ["| seed | latency ms | estimate ms | error ms | peak r | spread ms | drift ppm | label pos max mm | "
+           "label dir max deg |", "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for r in rows:
         if "error" in r:
-            out.append(f"| {r['seed']} | {r['latency_ms']:.1f} | refused: {r['error'][:60]} | | | | | |")
+            out.append(f"| {r['seed']} | {r['latency_ms']:.1f} | refused: {r['error'][:60]} | | | | | | |")
         else:
             out.append(f"| {r['seed']} | {r['latency_ms']:.1f} | {r['estimate_ms']:.1f} | {r['error_ms']:+.2f} | "
-                       f"{r['peak_r']:.3f} | {r['spread_ms']:.2f} | {r['pos_max_mm']:.2f} | {r['dir_max_deg']:.3f} |")
+                       f"{r['peak_r']:.3f} | {r['spread_ms']:.2f} | {r['drift_ppm']:.0f} | {r['pos_max_mm']:.2f} | {r['dir_max_deg']:.3f} |")
     return "\n".join(out)
 
 
