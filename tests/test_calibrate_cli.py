@@ -99,3 +99,25 @@ def test_cli_errors_are_one_line(tmp_path, synth):
     assert r.exit_code == 1 and "error: " in r.output and "--intrinsics" in r.output
     r = runner.invoke(app, ["calibrate", "intrinsics", str(tmp_path), "--board", "charuco:7x5"])
     assert r.exit_code == 1 and "bad board spec" in r.output
+
+
+def test_non_mcap_session_gives_its_camera_and_finger_bodies(tmp_path):
+    """A Motive CSV + video session reaches the tools through open_recording (its two bodies, its frames)."""
+    from pointdata.calibrate import pivot_calibration
+    from pointdata.calibrate.recording import CalibrationRecording
+    from tests.source_factories import base_session, write_motive
+
+    base = base_session(tmp_path)
+    folder = write_motive(tmp_path / "motive", base)
+    rec = CalibrationRecording(folder)
+    finger = rec.pose(None, "finger")
+    assert len(finger) == len(base.mocap_ns)
+    assert np.allclose(finger.position_m[finger.valid], base.finger_p[np.isfinite(base.finger_p).all(axis=1)],
+                       atol=1e-4)  # the CSV stores millimetres with limited digits
+    assert sum(1 for _ in rec.frames()) == len(base.frames)
+    with pytest.raises(CalibrationError, match="gives only the session's camera and finger bodies"):
+        rec.pose("/mocap/board/pose", "board")
+    # a pointing session is no pivot: the solver says so instead of returning nonsense
+    with pytest.raises(CalibrationError, match=r"pivot residual \d+\.\d mm RMS: the fingertip did not stay"):
+        pivot_calibration(finger)
+    rec.close()

@@ -95,7 +95,7 @@ def _window(track: PoseTrack, window_s: tuple[float, float] | None) -> np.ndarra
 
 
 def pivot_calibration(track: PoseTrack, *, window_s: tuple[float, float] | None = None, min_samples: int = 30,
-                      min_spread_deg: float = 3.0) -> PivotResult:
+                      min_spread_deg: float = 3.0, max_rms_mm: float = 5.0) -> PivotResult:
     """Fingertip offset from a pivot recording (see module docstring). ``window_s``: seconds from the start."""
     ok = _window(track, window_s)
     n = int(ok.sum())
@@ -124,6 +124,10 @@ def pivot_calibration(track: PoseTrack, *, window_s: tuple[float, float] | None 
         rejected = int((~use).sum())
     p, c, _ = _solve_pivot(R[use], t[use])
     res = np.linalg.norm(R[use].apply(p) + t[use] - c, axis=1) * 1000
+    rms = float(np.sqrt(np.mean(res ** 2)))
+    if rms > max_rms_mm:
+        raise CalibrationError(f"pivot residual {rms:.1f} mm RMS: the fingertip did not stay in one place (is this a "
+                               "pivot recording, or give --window for its pivot part?); " + PIVOT_HINT, item=track.name)
     return PivotResult(tuple(float(v) for v in p), tuple(float(v) for v in c), float(np.sqrt(np.mean(res ** 2))),
                        float(res.max()), int(use.sum()), rejected, tuple(float(s) for s in spread), t_ns[use], res)
 

@@ -67,3 +67,64 @@ def read_pose_topic(path: str | Path, topic: str) -> PoseTrack:
     if not t:
         raise CalibrationError(f"pose topic {topic!r} has no messages", path=path)
     return make_track(topic, np.array(t, np.int64), np.array(pos, float), np.array(rot, float), Path(path))
+
+
+DEFAULT_TOPICS = {"camera": "/mocap/camera/pose", "finger": "/mocap/finger/pose", "board": "/mocap/board/pose"}
+
+
+class CalibrationRecording:
+    """A calibration recording: an ``.mcap`` file, or a session folder of any source kind.
+
+    MCAP (directly or through a session): any pose topic by name; ``pose(None, "camera")`` is the
+    session's camera topic (or ``/mocap/camera/pose``). Other formats (through a session folder and
+    :func:`pointdata.sources.open_recording`): the session's "camera" and "finger" bodies and its frames.
+    """
+
+    def __init__(self, path: str | Path):
+        p = Path(path)
+        self.path = p
+        self.session = None
+        self._rec = None
+        if p.is_dir() or p.suffix == ".toml":
+            from ..session import load_session
+
+            self.session = load_session(p)
+            self.mcap: Path | None = self.session.source_path if self.session.source.kind == "mcap" else None
+        else:
+            self.mcap, _ = resolve_mcap(p)
+
+    def _recording(self):
+        if self._rec is None:
+            from ..sources import open_recording
+
+            self._rec = open_recording(self.session)
+        return self._rec
+
+    def pose(self, topic: str | None, body: str) -> PoseTrack:
+        """The track of ``topic``, or of the session's ``body`` ("camera" / "finger") when topic is None."""
+        if self.mcap is not None:
+            if topic is None and self.session is not None and body in ("camera", "finger"):
+                cfg = self.session.source
+                topic = getattr(cfg, f"{body}_pose_topic", None)
+            return read_pose_topic(self.mcap, topic or DEFAULT_TOPICS[body])
+        if topic is not None or body not in ("camera", "finger"):
+            raise CalibrationError(
+                f"source kind {self.session.source.kind!r} gives only the session's camera and finger bodies, "
+                f"not {topic or body!r}: convert the recording to MCAP, use --static-board, or --target x,y,z",
+                path=self.path)
+        return self._recording().pose_track(body)
+
+    def frames(self, image_topic: str | None = None):
+        """:class:`pointdata.sources.Frame` records (not decoded), in recording order."""
+        from .images import mcap_frame_records
+
+        if self.mcap is not None:
+            if image_topic is None and self.session is not None:
+                image_topic = getattr(self.session.source, "image_topic", None)
+            return mcap_frame_records(self.mcap, image_topic)
+        return self._recording().frames()
+
+    def close(self) -> None:
+        close = getattr(self._rec, "close", None)
+        if close:
+            close()

@@ -137,7 +137,8 @@ def extrinsic(
     image_topic: Annotated[Optional[str], typer.Option(help="Image topic (default: the only one).")] = None,
     camera_topic: Annotated[Optional[str], typer.Option(
         help="Camera rigid body pose topic (default: the session's, else /mocap/camera/pose).")] = None,
-    board_topic: Annotated[str, typer.Option(help="Board rigid body pose topic.")] = "/mocap/board/pose",
+    board_topic: Annotated[Optional[str], typer.Option(
+        help="Board rigid body pose topic (default /mocap/board/pose).")] = None,
     static_board: Annotated[bool, typer.Option(help="The board is fixed in the MoCap world and not tracked.")] = False,
     board_in_body: Annotated[Optional[str], typer.Option(
         help="Known board_in_board_body 'tx,ty,tz,qx,qy,qz,qw' (m, xyzw): only X is solved.")] = None,
@@ -155,22 +156,19 @@ def extrinsic(
     as_json: JsonOpt = False,
 ):
     """optical_in_camera_body from a board seen by the camera and tracked by the MoCap."""
-    from ..calibrate import ExtrinsicConfig, calibrate_extrinsic, parse_board, read_pose_topic
-    from ..calibrate.images import find_image_topic, mcap_frame_records
-    from ..calibrate.recording import resolve_mcap
+    from ..calibrate import ExtrinsicConfig, calibrate_extrinsic, parse_board
+    from ..calibrate.recording import CalibrationRecording
     from ..calibrate.report import extrinsic_figure, write_report
     from ..session import RigidTransform
 
     spec = parse_board(board)
-    path, rec_session = resolve_mcap(recording)
-    if session is None and rec_session is not None:
+    rec = CalibrationRecording(recording)
+    if session is None and rec.session is not None:
         session = recording
     src = intrinsics_from or session
     if src is None:
         fail("give the camera intrinsics: --session SESSION (with a calibrated [camera]) or --intrinsics FILE")
     camera, sync = _read_camera_sync(src)
-    cam_topic = camera_topic or (rec_session.source.camera_pose_topic if rec_session is not None else
-                                 "/mocap/camera/pose")
     known = None
     if board_in_body is not None:
         v = _floats(board_in_body, 7, "--board-in-body")
@@ -182,12 +180,12 @@ def extrinsic(
         max_speed_deg_s=max_speed_deg_s, max_speed_m_s=max_speed_m_s, board_in_body=known,
         mocap_sigma_mm=mocap_sigma_mm, mocap_sigma_deg=mocap_sigma_deg, corner_sigma_px=corner_sigma_px,
     )
-    topic = find_image_topic(path, image_topic or (rec_session.source.image_topic if rec_session else None))
-    cam_track = read_pose_topic(path, cam_topic)
-    board_track = None if static_board else read_pose_topic(path, board_topic)
-    res = calibrate_extrinsic(mcap_frame_records(path, topic), cam_track, board_track, spec, camera, cfg)
+    cam_track = rec.pose(camera_topic, "camera")
+    board_track = None if static_board else rec.pose(board_topic, "board")
+    res = calibrate_extrinsic(rec.frames(image_topic), cam_track, board_track, spec, camera, cfg)
     mid = res.views[len(res.views) // 2].frame
-    frame_img = next((f.decode() for f in mcap_frame_records(path, topic) if f.index == mid), None)
+    frame_img = next((f.decode() for f in rec.frames(image_topic) if f.index == mid), None)
+    rec.close()
     paths = write_report(_report_dir(report_dir, session), "extrinsic", res.to_dict(),
                          extrinsic_figure(res, spec, camera, frame_img))
     typer.echo(json.dumps(res.to_dict(), indent=2) if as_json else res.summary())
@@ -218,25 +216,24 @@ def fingertip(
     """fingertip_offset_m from a pivot (or a tip marker) and finger_axis from pointing at a target."""
     import numpy as np
 
-    from ..calibrate import axis_from_pointing, offset_from_tip_marker, pivot_calibration, read_pose_topic
-    from ..calibrate.recording import resolve_mcap
+    from ..calibrate import axis_from_pointing, offset_from_tip_marker, pivot_calibration
+    from ..calibrate.recording import CalibrationRecording
     from ..calibrate.report import fingertip_figure, write_report
 
-    path, rec_session = resolve_mcap(recording)
-    if session is None and rec_session is not None:
+    rec = CalibrationRecording(recording)
+    if session is None and rec.session is not None:
         session = recording
-    topic = finger_topic or (rec_session.source.finger_pose_topic if rec_session else "/mocap/finger/pose")
-    finger = read_pose_topic(path, topic)
+    finger = rec.pose(finger_topic, "finger")
     if tip_topic:
-        piv = offset_from_tip_marker(finger, read_pose_topic(path, tip_topic))
+        piv = offset_from_tip_marker(finger, rec.pose(tip_topic, "tip"))
     else:
         piv = pivot_calibration(finger, window_s=_window(window))
     out = [piv.summary()]
     axis = None
     if target_topic or target:
-        apath = resolve_mcap(axis_recording)[0] if axis_recording else path
-        afinger = read_pose_topic(apath, topic) if apath != path else finger
-        tgt = read_pose_topic(apath, target_topic) if target_topic else np.array(_floats(target, 3, "--target"))
+        arec = CalibrationRecording(axis_recording) if axis_recording else rec
+        afinger = arec.pose(finger_topic, "finger") if axis_recording else finger
+        tgt = arec.pose(target_topic, "target") if target_topic else np.array(_floats(target, 3, "--target"))
         axis = axis_from_pointing(afinger, tgt, piv.fingertip_offset_m, window_s=_window(axis_window))
         out.append(axis.summary())
     else:
