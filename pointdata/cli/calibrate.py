@@ -129,11 +129,11 @@ def intrinsics(
 @calibrate_app.command()
 @friendly
 def extrinsic(
-    recording: Annotated[Path, typer.Argument(help="An .mcap recording, or a session folder whose source is one.")],
+    recording: Annotated[Path, typer.Argument(help="An .mcap recording, or a session folder (any source kind).")],
     board: Annotated[str, typer.Option(help="Board spec, as for intrinsics.")],
     session: SessionOpt = None,
     intrinsics_from: Annotated[Optional[Path], typer.Option(
-        "--intrinsics", help="Session folder / toml to take [camera] from (default: --session).")] = None,
+        "--intrinsics", help="Session folder / toml to take the camera intrinsics from (default: --session).")] = None,
     image_topic: Annotated[Optional[str], typer.Option(help="Image topic (default: the only one).")] = None,
     camera_topic: Annotated[Optional[str], typer.Option(
         help="Camera rigid body pose topic (default: the session's, else /mocap/camera/pose).")] = None,
@@ -142,8 +142,8 @@ def extrinsic(
     static_board: Annotated[bool, typer.Option(help="The board is fixed in the MoCap world and not tracked.")] = False,
     board_in_body: Annotated[Optional[str], typer.Option(
         help="Known board_in_board_body 'tx,ty,tz,qx,qy,qz,qw' (m, xyzw): only X is solved.")] = None,
-    latency_s: Annotated[Optional[float], typer.Option(help="Camera latency (default: the session's [sync]).")] = None,
-    clock_offset_s: Annotated[Optional[float], typer.Option(help="Camera - MoCap clock (default: [sync]).")] = None,
+    latency_s: Annotated[Optional[float], typer.Option(help="Camera latency (default: the session's sync table).")] = None,
+    clock_offset_s: Annotated[Optional[float], typer.Option(help="Camera - MoCap clock (default: the session's sync table).")] = None,
     every: Annotated[int, typer.Option(help="Look at every n-th frame.")] = 1,
     max_views: Annotated[int, typer.Option()] = 40,
     max_speed_deg_s: Annotated[float, typer.Option(help="Skip frames turning faster than this (relative).")] = 5.0,
