@@ -483,6 +483,9 @@ def _ingest_loaded(loaded, out, size_hw, jpeg_quality, workers, on_error, progre
         staged.commit(samples, info, names)
         if staged.existing:  # evidence is auxiliary: written once the dataset itself is committed
             for rep in reports:
+                path = out / SYNC_DIR / f"{rep.session}.parquet"
                 if rep.evidence is not None:
-                    write_evidence(out / SYNC_DIR / f"{rep.session}.parquet", rep.evidence)
+                    write_evidence(path, rep.evidence)
+                elif path.exists():  # re-ingested with explicit values: the old evidence no longer applies
+                    path.unlink()
     return IngestReport(out, reports, len(samples))

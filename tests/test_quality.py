@@ -125,3 +125,16 @@ def test_quasi_static_filter_on_a_dataset(tmp_path):
     assert (qs["finger_ang_speed_deg_s"] <= 40).all() and qs["label_ok"].all()
     same = select(df, "finger_ang_speed_deg_s <= 40 and finger_speed_m_s <= 1.0 and label_ok")
     assert set(same["sample_id"]) == set(qs["sample_id"])
+
+
+def test_session_toml_round_trips_quality_and_auto_sync(tmp_path):
+    from pointdata.session import session_toml
+
+    d = make_session(tmp_path, "rt", seconds=1.0)
+    s = load_session(d)
+    s = replace(s, quality=QualityConfig(max_speed_m_s=1.5, require_in_range=True, quasi_static_deg_s=8.0),
+                sync=replace(s.sync, latency_auto=True, search_s=(0.0, 0.3)))
+    (d / "session.toml").write_text(session_toml(s))
+    back = load_session(d)
+    assert back.quality == s.quality
+    assert back.sync.latency_auto and back.sync.search_s == (0.0, 0.3)

@@ -4,8 +4,7 @@
     pytest -m bench tests/bench/bench_ingest_scale.py -s
 
 For each length a synthetic session (640x480 JPEG in ROS 2 MCAP, 30 fps, MoCap 120 Hz) is ingested
-by a fresh ``pointdata ingest`` process (``--jobs 1``), whose peak RSS is read from
-``getrusage(RUSAGE_CHILDREN)`` (one child per length, so each reading is that child's own peak).
+by a fresh ``pointdata ingest`` process (``--jobs 1``), whose peak RSS is its VmHWM (polled).
 The codec floor is the same frames decoded, resized to 288x384 and JPEG-encoded by OpenCV alone,
 on the same thread count: what ingest cannot beat. Ratios are measured side by side.
 """
@@ -14,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import resource
 import subprocess
 import sys
 import tempfile
@@ -49,15 +47,35 @@ def codec_floor(session_dir: Path, workers: int) -> tuple[int, float]:
     return len(blobs), time.perf_counter() - t0
 
 
+def _hwm_kib(pid: int) -> int:
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1])
+    except OSError:
+        pass
+    return 0
+
+
 def ingest_child(session_dir: Path, out: Path) -> tuple[float, float]:
-    """(wall seconds, peak RSS MiB) of one ``pointdata ingest`` child process."""
+    """(wall seconds, peak RSS MiB) of one ``pointdata ingest`` child process.
+
+    The peak is the child's VmHWM, polled every 20 ms (the high-water mark of its own address
+    space; ``ru_maxrss`` would include the forked copy of this benchmark process before exec).
+    """
     code = "from pointdata.cli import main; main()"
     t0 = time.perf_counter()
-    subprocess.run([sys.executable, "-c", code, "ingest", str(session_dir), "--out", str(out), "--jobs", "1", "-q"],
-                   check=True, cwd=ROOT, env={**os.environ, "PYTHONPATH": str(ROOT)}, capture_output=True)
+    proc = subprocess.Popen([sys.executable, "-c", code, "ingest", str(session_dir), "--out", str(out), "--jobs", "1",
+                             "-q"], cwd=ROOT, env={**os.environ, "PYTHONPATH": str(ROOT)},
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    peak = 0
+    while proc.poll() is None:
+        peak = max(peak, _hwm_kib(proc.pid))
+        time.sleep(0.02)
     wall = time.perf_counter() - t0
-    rss_kib = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss  # max over children so far: growing lengths
-    return wall, rss_kib / 1024
+    if proc.returncode != 0:
+        raise RuntimeError(f"ingest failed with exit code {proc.returncode}")
+    return wall, peak / 1024
 
 
 def run(base_seconds: float, factors=(1, 4, 16)) -> list[dict]:
@@ -65,7 +83,7 @@ def run(base_seconds: float, factors=(1, 4, 16)) -> list[dict]:
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
-        for k in factors:  # increasing lengths, so RUSAGE_CHILDREN's max is the latest child's peak
+        for k in factors:
             d = root / f"x{k}"
             synthesize(d, SynthConfig(seconds=base_seconds * k, session=f"x{k}", seed=k))
             n, floor_s = codec_floor(d, workers)
