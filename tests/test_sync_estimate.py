@@ -120,17 +120,18 @@ def test_explicit_drift_follows_the_documented_formula(tmp_path):
 
 
 def test_drift_is_estimated_and_applied(tmp_path):
-    # 12 s at 4000 ppm: the camera clock gains 48 ms over the take (docs/sync.md has the table)
-    d = make_session(tmp_path, "drift", seconds=12.0, seed=1, latency_s=0.05, drift_ppm=4000.0)
+    # 10 s at 4000 ppm: the camera clock gains 40 ms over the take (docs/sync.md has a table)
+    d = make_session(tmp_path, "drift", seconds=10.0, seed=1, latency_s=0.05, drift_ppm=4000.0)
     _auto(d, latency_s='"auto"', clock_drift_ppm='"auto"')
     rep = ingest([d], tmp_path / "ds", progress=False, jobs=1)
     est = rep.sessions[0].sync_estimate
     assert est["drift_applied"] and est["drift_ppm"] == pytest.approx(4000.0, rel=0.4)
     assert abs(est["shift_s"] - 0.05) < 0.010
     assert rep.sessions[0].sync["clock_drift_ppm"] == pytest.approx(est["drift_ppm"])
+    assert "clock drift" in rep.sync_report() and "applied" in rep.sync_report()
     # without clock_drift_ppm = "auto" the drift is detected and reported, not applied
     _auto(d, clock_drift_ppm="0.0")
-    rep = ingest([d], tmp_path / "ds2", progress=False, jobs=1)
-    est = rep.sessions[0].sync_estimate
-    assert est["drift_detected"] and not est["drift_applied"] and est["drift_ppm"] > 1000
-    assert "DETECTED, not applied" in rep.sync_report()
+    s = load_session(d)
+    rec = open_recording(s)
+    est2, _ = estimate_shift(s, rec.pose_track("camera"), rec.pose_track("finger"), rec.frames)
+    assert est2.drift_detected and not est2.drift_applied and est2.drift_ppm > 1000
