@@ -36,12 +36,18 @@ def _auto(d: Path, **keys: str) -> Path:
 @pytest.mark.parametrize("seed,latency", [(0, 0.0), (1, 0.15), (2, 0.062)])
 def test_auto_latency_lands_within_5ms_and_labels_within_3mm_half_degree(tmp_path, seed, latency):
     d = _auto(make_session(tmp_path, f"s{seed}", seconds=6.0, seed=seed, latency_s=latency), latency_s='"auto"')
-    rep = ingest([d], tmp_path / "ds", progress=False, jobs=1)
-    est = rep.sessions[0].sync_estimate
+    from typer.testing import CliRunner
+
+    from pointdata.cli import app
+
+    res = CliRunner().invoke(app, ["ingest", str(d), "--out", str(tmp_path / "ds"), "-q", "--jobs", "1", "--sync-report"])
+    assert res.exit_code == 0, res.output
+    assert f"s{seed}: latency_s" in res.output and "(estimated)" in res.output and "= latency + offset" in res.output
+    info = DatasetInfo.load(tmp_path / "ds").sessions[f"s{seed}"]
+    est = info["sync_estimate"]
     assert abs(est["shift_s"] - latency) < 0.005, est
     err = compare_to_truth(read_samples(tmp_path / "ds"), d, f"s{seed}")
     assert err.pos_max_mm < 3.0 and err.dir_max_deg < 0.5, err
-    info = DatasetInfo.load(tmp_path / "ds").sessions[f"s{seed}"]
     assert info["sync_estimate"]["window_ns"][1] > info["sync_estimate"]["window_ns"][0]
     assert info["sync"]["latency_s"] == pytest.approx(est["shift_s"]) and info["sync"]["estimated"]
     ev = pd.read_parquet(tmp_path / "ds" / "sync" / f"s{seed}.parquet")
