@@ -116,7 +116,8 @@ def test_truncated_mcap_is_read_up_to_the_damage_with_on_error_skip(tmp_path):
     ds = tmp_path / "ds"
     res = CliRunner().invoke(app, ["ingest", str(s), "--out", str(ds), "-q", "--jobs", "1"])
     assert res.exit_code == 1 and "truncated or corrupt MCAP" in res.output  # the default stays an error
-    res = CliRunner().invoke(app, ["ingest", str(s), "--out", str(ds), "-q", "--jobs", "1", "--on-error", "skip"])
+    with pytest.warns(UserWarning, match="damaged MCAP read up to byte"):
+        res = CliRunner().invoke(app, ["ingest", str(s), "--out", str(ds), "-q", "--jobs", "1", "--on-error", "skip"])
     assert res.exit_code == 0, res.output
     assert "WARNING damaged recording read up to byte" in res.output
     df = read_samples(ds)
