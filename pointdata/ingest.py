@@ -346,6 +346,31 @@ def _run_parallel(loaded: list[Session], stage: Path, size_hw, quality, on_error
         ex.shutdown(wait=True)
 
 
+# Columns set by curation tools (S and H labels), not by ingest: re-ingesting a session keeps them.
+ANNOTATION_COLUMNS = ("mask", "mask_instances", "pointing")
+
+
+def _carry_annotations(new: pd.DataFrame, old: pd.DataFrame, info: DatasetInfo, names: list[str]) -> pd.DataFrame:
+    """Re-ingested samples keep what users added to them: masks, pointing labels, columns other tools
+    added, and tags added after ingest (tags that came from the old session.toml follow the new one)."""
+    carried = old[old["session"].isin(names)].set_index("sample_id")
+    if carried.empty:
+        return new
+    new = new.copy()
+    for c in [*ANNOTATION_COLUMNS, *(c for c in old.columns if c not in new.columns)]:
+        if c in carried:
+            v = new["sample_id"].map(carried[c])
+            new[c] = v.astype(object).where(v.notna(), None)
+    old_session_tags = {n: set(info.sessions.get(n, {}).get("tags", ())) for n in names}
+    prev = new["sample_id"].map(carried["tags"])
+    merged = []
+    for tags, before, session in zip(new["tags"], prev, new["session"]):
+        added = [t for t in (before if isinstance(before, (list, np.ndarray)) else ()) if t not in old_session_tags[session]]
+        merged.append(list(dict.fromkeys([*tags, *added])))
+    new["tags"] = merged
+    return new
+
+
 def ingest(
     sessions: Iterable[str | Path | Session],
     out: str | Path,
@@ -448,14 +473,7 @@ def _ingest_loaded(loaded, out, size_hw, jpeg_quality, workers, on_error, progre
         new = pd.concat(frames, ignore_index=True)
         if staged.existing:
             old = read_samples(out)
-            keep_cols = ("mask", "pointing")
-            carried = old[old["session"].isin(names)].set_index("sample_id")
-            for c in keep_cols:  # annotations on re-ingested samples survive
-                if c in carried:
-                    new[c] = new["sample_id"].map(carried[c].dropna()).astype(object).where(lambda v: v.notna(), None)
-            extra = [c for c in old.columns if c not in new.columns]
-            for c in extra:
-                new[c] = new["sample_id"].map(carried[c]) if c in carried else None
+            new = _carry_annotations(new, old, info, names)
             samples = pd.concat([old[~old["session"].isin(names)], new], ignore_index=True)
         else:
             samples = new

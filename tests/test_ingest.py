@@ -104,6 +104,7 @@ def test_reingest_replaces_and_adding_sessions_appends(tmp_path):
     first = Dataset.open(ds).samples
     # a user's annotation on one sample survives re-ingest of its session
     first.loc[0, "pointing"] = True
+    first["tags"] = [["gloves"] if i == 1 else [] for i in range(len(first))]  # a tag added after ingest
     from pointdata.dataset.writer import write_samples
 
     write_samples(ds / "samples.parquet", first)
@@ -111,6 +112,15 @@ def test_reingest_replaces_and_adding_sessions_appends(tmp_path):
     again = Dataset.open(ds).samples
     assert again["sample_id"].tolist() == first["sample_id"].tolist()
     assert again.loc[0, "pointing"] == True and again["pointing"].iloc[1:].isna().all()  # noqa: E712
+    assert list(again.loc[1, "tags"]) == ["gloves"] and list(again.loc[2, "tags"]) == []
+    # a tag that came from session.toml follows session.toml
+    (a / "session.toml").write_text((a / "session.toml").read_text().replace("tags = []", 'tags = ["sitting"]'))
+    cli("ingest", a, "--out", ds, "-q")
+    retagged = Dataset.open(ds).samples
+    assert list(retagged.loc[1, "tags"]) == ["sitting", "gloves"] and list(retagged.loc[2, "tags"]) == ["sitting"]
+    (a / "session.toml").write_text((a / "session.toml").read_text().replace('tags = ["sitting"]', "tags = []"))
+    cli("ingest", a, "--out", ds, "-q")
+    assert list(Dataset.open(ds).samples.loc[1, "tags"]) == ["gloves"]
     cli("ingest", b, "--out", ds, "-q")
     both = Dataset.open(ds)
     assert len(both.samples) == 60 and both.samples["sample_id"].is_unique

@@ -64,6 +64,7 @@ def test_killed_ingest_leaves_the_dataset_intact_and_a_rerun_finishes(tmp_path, 
         assert not list(ds.glob(".staging-*"))  # cleaned up on Ctrl-C
     else:
         assert proc.returncode == -signal.SIGKILL
+        assert len(list(ds.glob(".staging-*"))) == 1  # the killed writer's leftovers...
 
     after = read_samples(ds)  # intact: same rows, same metadata, still valid
     pd.testing.assert_frame_equal(before, after)
@@ -74,6 +75,7 @@ def test_killed_ingest_leaves_the_dataset_intact_and_a_rerun_finishes(tmp_path, 
     proc = _start_ingest([a, b], ds)  # the same command again finishes the work
     out, err = proc.communicate(timeout=300)
     assert proc.returncode == 0, err
+    assert not list(ds.glob(".staging-*"))  # ...are removed by the next writer (their owner is gone)
     final = read_samples(ds)
     assert final["sample_id"].is_unique
     assert sorted(final["session"].unique()) == ["a", "b"]

@@ -61,7 +61,7 @@ def register(app: typer.Typer) -> None:
     @app.command()
     @friendly
     def probe(
-        path: Annotated[Path, typer.Argument(help="A recording file (.mcap), or a session folder.")],
+        path: Annotated[Path, typer.Argument(help="A recording file (.mcap, .bag, Motive .csv, .c3d, video), or a session folder.")],
         as_json: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
     ):
         """Describe a recording: each topic's message type, count, rate and time span."""

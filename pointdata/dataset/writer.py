@@ -81,6 +81,33 @@ def write_info(dataset: Path, info: DatasetInfo) -> None:
     os.replace(tmp, dataset / INFO_FILE)
 
 
+OWNER_FILE = ".owner-pid"
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def remove_stale_staging(parent: Path, prefix: str) -> list[Path]:
+    """Delete staging folders left by a killed writer (its process is gone). Never touches a live one."""
+    removed = []
+    for d in parent.glob(prefix + "*"):
+        try:
+            pid = int((d / OWNER_FILE).read_text().strip())
+        except (OSError, ValueError):
+            continue  # not ours, or being created right now: leave it
+        if pid != os.getpid() and not _alive(pid):
+            shutil.rmtree(d, ignore_errors=True)
+            removed.append(d)
+    return removed
+
+
 class StagedWrite:
     """Context manager: ``stage`` is where new files go; ``commit()`` publishes them atomically enough.
 
@@ -93,7 +120,9 @@ class StagedWrite:
         parent = self.out if self.existing else self.out.resolve().parent
         parent.mkdir(parents=True, exist_ok=True)
         prefix = ".staging-" if self.existing else f".{self.out.name}.staging-"
+        remove_stale_staging(parent, prefix)
         self.stage = Path(tempfile.mkdtemp(prefix=prefix, dir=parent))
+        (self.stage / OWNER_FILE).write_text(f"{os.getpid()}\n")
         self.committed = False
 
     def __enter__(self) -> StagedWrite:
@@ -108,6 +137,7 @@ class StagedWrite:
             info.created_at = info.created_at or now_iso()
             write_samples(self.stage / SAMPLES_FILE, samples)
             write_info(self.stage, info)
+            (self.stage / OWNER_FILE).unlink(missing_ok=True)
             if self.out.exists():
                 self.out.rmdir()  # empty (checked)
             os.rename(self.stage, self.out)
