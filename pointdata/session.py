@@ -151,21 +151,14 @@ _TOPIC_KEYS = ("path", "image_topic", "camera_pose_topic", "finger_pose_topic", 
 
 
 @dataclass(frozen=True)
-class McapSourceConfig:
-    """``kind = "mcap"``: one MCAP file (ROS 2 CDR, or Foxglove schemas in protobuf / JSON).
-
-    A pose topic carries PoseStamped / TransformStamped / foxglove.PoseInFrame messages for one
-    body, or TF (tf2_msgs/msg/TFMessage, foxglove.FrameTransform(s)): then ``<body>_parent_frame``
-    and ``<body>_child_frame`` pick the transform ``child_in_parent`` that is ``body_in_world``.
-    ``time_source``: "header" (the message's own stamp, default) or "log_time" (when the recorder
-    received it).
-    """
+class _TopicSourceConfig:
+    """Keys shared by the topic-based containers (``mcap``, ``rosbag1``)."""
 
     path: str
     image_topic: str
     camera_pose_topic: str
     finger_pose_topic: str
-    kind: str = "mcap"
+    kind: str
     camera_parent_frame: str | None = None
     camera_child_frame: str | None = None
     finger_parent_frame: str | None = None
@@ -181,25 +174,24 @@ class McapSourceConfig:
 
 
 @dataclass(frozen=True)
-class Rosbag1SourceConfig:
+class McapSourceConfig(_TopicSourceConfig):
+    """``kind = "mcap"``: one MCAP file (ROS 2 CDR, or Foxglove schemas in protobuf / JSON).
+
+    A pose topic carries PoseStamped / TransformStamped / foxglove.PoseInFrame messages for one
+    body, or TF (tf2_msgs/msg/TFMessage, foxglove.FrameTransform(s)): then ``<body>_parent_frame``
+    and ``<body>_child_frame`` pick the transform ``child_in_parent`` that is ``body_in_world``.
+    ``time_source``: "header" (the message's own stamp, default) or "log_time" (when the recorder
+    received it).
+    """
+
+    kind: str = "mcap"
+
+
+@dataclass(frozen=True)
+class Rosbag1SourceConfig(_TopicSourceConfig):
     """``kind = "rosbag1"``: one ROS 1 .bag file; the same keys and message types as ``mcap``."""
 
-    path: str
-    image_topic: str
-    camera_pose_topic: str
-    finger_pose_topic: str
     kind: str = "rosbag1"
-    camera_parent_frame: str | None = None
-    camera_child_frame: str | None = None
-    finger_parent_frame: str | None = None
-    finger_child_frame: str | None = None
-    time_source: str = "header"
-
-    def tf_frames(self, body: str) -> tuple[str | None, str | None]:
-        return getattr(self, f"{body}_parent_frame"), getattr(self, f"{body}_child_frame")
-
-    def to_toml(self) -> str:
-        return _toml_lines(self, _TOPIC_KEYS, _TF_DEFAULTS)
 
 
 _BODY_DEFAULTS: dict[str, Any] = {

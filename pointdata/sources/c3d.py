@@ -23,15 +23,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterator
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
 from ..errors import SourceError
 from ..session import C3dSourceConfig
-from .base import Frame, PoseTrack, ProbeReport, TopicInfo
-from .video import VideoFrames
+from .base import PoseTrack, ProbeReport, TopicInfo
+from .video import TakeWithVideo
 
 UNITS = {"mm": 0.001, "cm": 0.01, "m": 1.0, "meters": 1.0, "millimeters": 0.001}
 COLLINEAR_TOL = 1e-3  # second singular value / first, below which a cluster gives no rotation
@@ -217,44 +216,11 @@ def read_c3d(path: str | Path) -> C3dTake:
                    str(maker[0]).strip() if maker else "")
 
 
-class C3dRecording:
+class C3dRecording(TakeWithVideo):
     """``kind = "c3d"``: poses from a C3D file (ROTATION group or marker clusters), frames from a video."""
 
     def __init__(self, path: str | Path, config: C3dSourceConfig, *, directory: str | Path | None = None):
-        self.path = Path(path)
-        self.config = config
-        base = Path(directory) if directory is not None else self.path.parent
-        self.take = read_c3d(self.path)
-        self._tracks: dict[str, PoseTrack] = {}
-        for body in ("camera", "finger"):  # fail early on unknown names
-            self._tracks[body] = self._track(body)
-        times = (base / config.frame_times) if config.frame_times else None
-        self.video = VideoFrames(base / config.video, times)
-
-    def _track(self, body: str) -> PoseTrack:
-        name = getattr(self.config, f"{body}_body")
-        if name is not None:
-            return self.take.rigid_body(name)
-        return self.take.cluster(getattr(self.config, f"{body}_markers"),
-                                 getattr(self.config, f"{body}_marker_positions_m"), body)
-
-    def close(self) -> None:
-        pass
-
-    def __enter__(self) -> C3dRecording:
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
-
-    def pose_track(self, body: str) -> PoseTrack:
-        return self._tracks[body]
-
-    def frame_count(self) -> int | None:
-        return self.video.count()
-
-    def frames(self) -> Iterator[Frame]:
-        return iter(self.video)
+        super().__init__(path, config, read_c3d(path), directory=directory)
 
 
 def probe_c3d(path: str | Path) -> ProbeReport:

@@ -25,7 +25,7 @@ import warnings
 from dataclasses import dataclass, field, replace
 from datetime import datetime
 from pathlib import Path
-from typing import Iterable, Iterator
+from typing import Iterable
 
 import numpy as np
 import pandas as pd
@@ -33,8 +33,8 @@ from scipy.spatial.transform import Rotation
 
 from ..errors import SourceError
 from ..session import MotiveSourceConfig
-from .base import Frame, PoseTrack, ProbeReport, TopicInfo
-from .video import VideoFrames
+from .base import PoseTrack, ProbeReport, TopicInfo
+from .video import TakeWithVideo
 
 LENGTH_UNITS = {"meters": 1.0, "centimeters": 0.01, "millimeters": 0.001}
 EULER_ORDERS = ("XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX")
@@ -325,44 +325,13 @@ def read_motive_csv(path: str | Path, *, assets: Iterable[str] | None = None) ->
     return MotiveTake(p, meta, rate, scale, rot_type, frame, t_ns, time_s, columns, data, header_columns)
 
 
-class MotiveRecording:
+class MotiveRecording(TakeWithVideo):
     """``kind = "motive"``: rigid-body poses from a Motive CSV, frames from a video (see module docstring)."""
 
     def __init__(self, path: str | Path, config: MotiveSourceConfig, *, directory: str | Path | None = None):
-        self.path = Path(path)
-        self.config = config
-        base = Path(directory) if directory is not None else self.path.parent
         names = [n for b in ("camera", "finger") for n in
                  ([getattr(config, f"{b}_body")] if getattr(config, f"{b}_body") else getattr(config, f"{b}_markers"))]
-        self.take = read_motive_csv(self.path, assets=names)
-        self._tracks = {body: self._track(body) for body in ("camera", "finger")}  # fail early on unknown names
-        times = (base / config.frame_times) if config.frame_times else None
-        self.video = VideoFrames(base / config.video, times)
-
-    def close(self) -> None:
-        pass
-
-    def __enter__(self) -> MotiveRecording:
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
-
-    def _track(self, body: str) -> PoseTrack:
-        name = getattr(self.config, f"{body}_body")
-        if name is not None:
-            return self.take.rigid_body(name)
-        return self.take.cluster(getattr(self.config, f"{body}_markers"),
-                                 getattr(self.config, f"{body}_marker_positions_m"), body)
-
-    def pose_track(self, body: str) -> PoseTrack:
-        return self._tracks[body]
-
-    def frame_count(self) -> int | None:
-        return self.video.count()
-
-    def frames(self) -> Iterator[Frame]:
-        return iter(self.video)
+        super().__init__(path, config, read_motive_csv(path, assets=names), directory=directory)
 
 
 def probe_motive(path: str | Path) -> ProbeReport:

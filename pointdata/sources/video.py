@@ -22,7 +22,7 @@ import cv2
 import numpy as np
 
 from ..errors import SourceError
-from .base import Frame, ProbeReport, TopicInfo
+from .base import Frame, PoseTrack, ProbeReport, TopicInfo
 
 VIDEO_SUFFIXES = (".mp4", ".avi", ".mkv", ".mov", ".m4v", ".webm", ".mpg", ".mpeg", ".wmv")
 FRAME_TIMES_HEADER = ("frame_index", "t_ns")
@@ -127,6 +127,47 @@ class VideoFrames:
                 raise SourceError("the video has no decodable frames", path=self.path)
         finally:
             cap.release()
+
+
+
+class TakeWithVideo:
+    """A recording made of a MoCap take file (rigid bodies, or marker clusters fitted to bodies) and a
+    video: the shape of the ``motive`` and ``c3d`` sources. ``take`` has ``rigid_body(name)`` and
+    ``cluster(markers, positions, body)``, each giving a :class:`PoseTrack`."""
+
+    def __init__(self, path: str | Path, config, take, *, directory: str | Path | None = None):
+        self.path = Path(path)
+        self.config = config
+        self.take = take
+        base = Path(directory) if directory is not None else self.path.parent
+        self._tracks = {body: self._track(body) for body in ("camera", "finger")}  # fail early on unknown names
+        times = (base / config.frame_times) if config.frame_times else None
+        self.video = VideoFrames(base / config.video, times)
+
+    def _track(self, body: str) -> PoseTrack:
+        name = getattr(self.config, f"{body}_body")
+        if name is not None:
+            return self.take.rigid_body(name)
+        return self.take.cluster(getattr(self.config, f"{body}_markers"),
+                                 getattr(self.config, f"{body}_marker_positions_m"), body)
+
+    def close(self) -> None:
+        pass
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def pose_track(self, body: str) -> PoseTrack:
+        return self._tracks[body]
+
+    def frame_count(self) -> int | None:
+        return self.video.count()
+
+    def frames(self) -> Iterator[Frame]:
+        return iter(self.video)
 
 
 def probe_video(path: str | Path) -> ProbeReport:
