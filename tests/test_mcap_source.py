@@ -170,3 +170,35 @@ def test_poses_use_header_stamps_not_log_time(tmp_path):
     steps = np.diff(cam.t_ns)
     assert np.all(np.abs(steps - 1e9 / 120) <= 1)
     assert (cam.t_ns[0] - T0) % 1_000_000 == 0
+
+
+def test_fast_pose_decoding_equals_the_generic_decoder(tmp_path):
+    from pointdata.sources.mcap import collect_track
+
+    s = make_session(tmp_path, "s", seconds=0.5, mocap_noise_mm=0.5, mocap_noise_deg=0.2, dropouts=1, dropout_s=0.1)
+    rec = open_recording(load_session(s))
+    for body in ("camera", "finger"):
+        fast = rec.pose_track(body)
+        slow = collect_track(rec._mcap.iter_typed(rec._topics[body]), body, rec._topics[body], rec.config, rec.path)
+        np.testing.assert_array_equal(fast.t_ns, slow.t_ns)
+        np.testing.assert_array_equal(fast.position_m, slow.position_m)  # NaN rows included
+        np.testing.assert_array_equal(fast.rotation_xyzw, slow.rotation_xyzw)
+    # frame_id strings of every length pad differently: check the alignment rule on hand-made messages
+    for frame in ("", "w", "wo", "wor", "worl", "world", "world_", "world_0", "world_00"):
+        path = hand_dir(tmp_path) / "rec.mcap"
+        with open(path, "wb") as f:
+            w = Writer(f)
+            ps = w.register_msgdef("geometry_msgs/msg/PoseStamped", msgdefs.POSE_STAMPED)
+            for topic in ("/cam/pose", "/finger/pose"):
+                w.write_message(topic, ps, {"header": msgdefs.header(T0 + 123, frame), "pose": {
+                    "position": {"x": 1.5, "y": -2.0, "z": 3.25}, "orientation": {"x": 0.0, "y": 0.6, "z": 0.0, "w": 0.8}}},
+                    log_time=T0, publish_time=T0)
+            im = w.register_msgdef("sensor_msgs/msg/Image", msgdefs.IMAGE)
+            w.write_message("/cam/image", im, {"header": msgdefs.header(T0, "c"), "height": 1, "width": 1,
+                                               "encoding": "mono8", "is_bigendian": 0, "step": 1, "data": b"\0"},
+                            log_time=T0, publish_time=T0)
+            w.finish()
+        tr = open_recording(load_session(session_for(tmp_path, width=1, height=1))).pose_track("finger")
+        assert tr.t_ns.tolist() == [T0 + 123]
+        np.testing.assert_allclose(tr.position_m, [[1.5, -2.0, 3.25]])
+        np.testing.assert_allclose(tr.rotation_xyzw, [[0.0, 0.6, 0.0, 0.8]])

@@ -11,6 +11,7 @@ the message, and in simulation header stamps are sim time.
 from __future__ import annotations
 
 import json
+import struct
 from collections import defaultdict
 from pathlib import Path
 from typing import IO, Any, Callable, Iterable, Iterator
@@ -167,11 +168,44 @@ class McapRecording:
         return self._mcap.channels[self.config.image_topic][2] or None
 
     def pose_track(self, body: str) -> PoseTrack:
-        return collect_track(self._mcap.iter_typed(self._topics[body]), body, self._topics[body], self.config,
-                             self.path)
+        topic = self._topics[body]
+        if (self._types[body] == "geometry_msgs/msg/PoseStamped" and self._mcap.channels[topic][1] == "cdr"
+                and self.config.tf_frames(body)[0] is None):
+            fast = _pose_stamped_cdr(self._mcap.iter_raw([topic]), self.config.time_source == "log_time")
+            if fast is not None:
+                return make_track(topic, *fast, self.path)
+        return collect_track(self._mcap.iter_typed(topic), body, topic, self.config, self.path)
 
     def frames(self) -> Iterator[Frame]:
         return frames_from(self._mcap.iter_typed(self.config.image_topic), self.config, self.path)
+
+
+
+def _pose_stamped_cdr(messages, use_log_time: bool):
+    """Fast path for the commonest pose topic: geometry_msgs/msg/PoseStamped in plain CDR (XCDR1, either
+    byte order), decoded with struct instead of the generic dynamic decoder (~10x fewer Python calls).
+
+    Layout after the 4-byte encapsulation header: int32 sec, uint32 nanosec, uint32 len + frame_id
+    bytes, padding to 8 (relative to the body), 7 float64 (position xyz, orientation xyzw).
+    Returns (t_ns, positions, rotations), or None if a message is not in that layout (the caller
+    then uses the generic decoder, which reports the problem precisely).
+    """
+    t, vals = [], []
+    for _, _, message in messages:
+        data = message.data
+        if len(data) < 16 or data[0] != 0 or data[1] not in (0, 1):
+            return None
+        e = "<" if data[1] == 1 else ">"
+        sec, nsec, n = struct.unpack_from(e + "iII", data, 4)
+        body = (12 + n + 7) & ~7
+        if 4 + body + 56 > len(data):
+            return None
+        vals.append(struct.unpack_from(e + "7d", data, 4 + body))
+        t.append(int(message.log_time) if use_log_time else sec * 1_000_000_000 + nsec)
+    if not t:
+        return None
+    v = np.array(vals, dtype=float)
+    return np.array(t, np.int64), v[:, :3], v[:, 3:]
 
 
 TopicConfig = McapSourceConfig | Rosbag1SourceConfig

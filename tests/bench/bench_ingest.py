@@ -63,13 +63,16 @@ def test_ingest_vs_floor(tmp_path):
         with ThreadPoolExecutor(workers) as pool:
             list(pool.map(_codec, frames))
 
-    # interleave to share the machine's noise fairly
-    t_floor1 = best_of(floor_serial)
-    t_ingest = best_of(run_ingest)
-    t_floorn = best_of(floor_threads)
+    # interleaved rounds share the machine's noise fairly; the best of each is kept
+    rounds = int(os.environ.get("BENCH_ROUNDS", "5"))
+    t_floor1 = t_ingest = t_floorn = float("inf")
+    for _ in range(rounds):
+        t_floor1 = min(t_floor1, best_of(floor_serial, 1))
+        t_ingest = min(t_ingest, best_of(run_ingest, 1))
+        t_floorn = min(t_floorn, best_of(floor_threads, 1))
     print(f"\nframes: {n} (640x480 JPEG -> 288x384), cores: {len(os.sched_getaffinity(0))}, ingest workers: {workers}")
-    print(f"{'':28} {'frames/s':>9} {'floor/ingest':>13}")
+    print(f"{'':28} {'frames/s':>9}  ingest time / floor time  (best of {rounds} interleaved rounds)")
     for name, t in (("ingest (MCAP -> dataset)", t_ingest), ("floor: OpenCV, one thread", t_floor1),
                     (f"floor: OpenCV, {workers} threads", t_floorn)):
-        print(f"{name:28} {n / t:9.1f} {t_ingest / t:13.2f}")
+        print(f"{name:28} {n / t:9.1f} {t_ingest / t:24.2f}")
     assert n > 0
