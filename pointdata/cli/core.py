@@ -42,9 +42,23 @@ def register(app: typer.Typer) -> None:
         environment: Annotated[str, typer.Option()] = "synth-lab",
         tags: Annotated[str, typer.Option(help="Comma-separated tags.")] = "",
         seed: Annotated[int, typer.Option(help="Random seed: same seed, same session.")] = 0,
+        mode: Annotated[str, typer.Option(help="'recording' (a pointing session) or 'calibration' (board views, "
+                                               "extrinsic / pivot / pointing recordings of the same rig: see "
+                                               "`pointdata synth-calibration --help` for all its options).")] = "recording",
     ):
         """Write a synthetic recording session with known ground truth (session.toml, recording.mcap, truth.parquet)."""
         from tqdm.auto import tqdm
+
+        if mode == "calibration":
+            from ..synth.calibration import CalibSynthConfig, synthesize_calibration
+
+            synthesize_calibration(out_dir, CalibSynthConfig(seed=seed, mocap_noise_mm=mocap_noise_mm,
+                                                             mocap_noise_deg=mocap_noise_deg))
+            typer.echo(f"wrote {out_dir}/: intrinsics/, extrinsic.mcap, pivot.mcap, pointing.mcap, truth.json "
+                       f"(the rig of `pointdata synth --seed {seed}`)")
+            return
+        if mode != "recording":
+            fail(f"--mode must be 'recording' or 'calibration', not {mode!r}")
 
         from ..synth import SynthConfig, synthesize
 
