@@ -232,6 +232,11 @@ def _ingest_session(
 
     if not idx and not report.skipped:
         raise SourceError(f"image topic {session.source.image_topic!r} has no frames", path=session.source_path)
+    if not idx:
+        first = report.skipped[0]
+        raise SourceError(
+            f"none of the {len(report.skipped)} frames could be stored (frame {first['frame_index']}: {first['reason']})",
+            path=session.source_path)
     frame_index = np.array(idx, dtype=np.int64)
     stamps_ns = np.array(stamps, dtype=np.int64)
     if session.sync.clock_drift_ppm and session.sync.drift_ref_ns is None and len(stamps_ns):
@@ -346,6 +351,33 @@ def _run_parallel(loaded: list[Session], stage: Path, size_hw, quality, on_error
         ex.shutdown(wait=True)
 
 
+def source_fingerprint(path: Path) -> str | None:
+    """Size + sha256 of the first MiB of a recording: tells a moved session from a different one."""
+    import hashlib
+
+    try:
+        with open(path, "rb") as f:
+            head = f.read(1 << 20)
+        return f"{Path(path).stat().st_size}:{hashlib.sha256(head).hexdigest()[:16]}"
+    except OSError:
+        return None
+
+
+def _check_same_sessions(info: DatasetInfo, sessions: list[Session], out: Path) -> None:
+    """Re-ingesting replaces a session's rows, so a *different* recording that happens to have the same
+    session name (two folders both called ``take1``) must not replace it silently."""
+    for s in sessions:
+        old = info.sessions.get(s.name)
+        if not old or old.get("source_path") in (None, str(s.source_path)):
+            continue
+        fp = old.get("source_fingerprint")
+        if fp is not None and fp == source_fingerprint(s.source_path):
+            continue  # the same recording, moved
+        raise PointdataError(
+            f"the dataset already holds a session {s.name!r} from {old['source_path']}, a different recording than "
+            f"{s.source_path}; give this one another name (`session = \"...\"` in its session.toml)", path=out)
+
+
 # Columns set by curation tools (S and H labels), not by ingest: re-ingesting a session keeps them.
 ANNOTATION_COLUMNS = ("mask", "mask_instances", "pointing")
 
@@ -404,6 +436,8 @@ def ingest(
     if h <= 0 or w <= 0:
         raise PointdataError(f"image size must be positive, got {h}x{w}")
     out = Path(out)
+    if (out / "pointdata.json").is_file():
+        _check_same_sessions(DatasetInfo.load(out), loaded, out)
 
     import shutil
     import tempfile
@@ -458,7 +492,7 @@ def _ingest_loaded(loaded, out, size_hw, jpeg_quality, workers, on_error, progre
             raise PointdataError(
                 f"dataset stores {info.image_height}x{info.image_width} images; ingest was asked for {h}x{w}", path=out
             )
-        with tqdm(total=sum(counts) or None, unit="frame", desc="ingest", disable=not progress) as bar:
+        with tqdm(total=sum(counts) or None, unit="frame", desc="ingest", disable=None if progress else True) as bar:
             if jobs > 1:
                 results = _run_parallel(loaded, staged.stage, size_hw, jpeg_quality, on_error, workers, jobs, bar)
             else:
@@ -483,6 +517,7 @@ def _ingest_loaded(loaded, out, size_hw, jpeg_quality, workers, on_error, progre
                 "sync": rep.sync,
                 "sync_estimate": rep.sync_estimate,
                 "source_path": str(s.source_path),
+                "source_fingerprint": source_fingerprint(s.source_path),
                 "ingested_at": now_iso(),
                 "frames": rep.frames,
                 "labelled": rep.labelled,
@@ -492,6 +527,7 @@ def _ingest_loaded(loaded, out, size_hw, jpeg_quality, workers, on_error, progre
             }
             if s.name in damaged:
                 info.sessions[s.name]["source_path"] = damaged[s.name]["source_path"]
+                info.sessions[s.name]["source_fingerprint"] = source_fingerprint(Path(damaged[s.name]["source_path"]))
                 info.sessions[s.name]["directory"] = str(Path(damaged[s.name]["source_path"]).parent)
                 rep.damaged = damaged[s.name]
         if not staged.existing:  # renamed into place with the rest

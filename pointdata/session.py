@@ -358,8 +358,14 @@ class _Table:
 
 
 def _positive(value: float, path: Path, item: str) -> float:
-    if not value > 0:
-        raise SessionError(f"must be > 0, got {value}", path=path, item=item)
+    if not (value > 0 and np.isfinite(value)):
+        raise SessionError(f"must be finite and > 0, got {value}", path=path, item=item)
+    return value
+
+
+def _finite(value: float, path: Path, item: str) -> float:
+    if not np.isfinite(value):
+        raise SessionError(f"must be finite, got {value}", path=path, item=item)
     return value
 
 
@@ -553,7 +559,7 @@ def load_session(session_dir: str | Path) -> Session:
     cam = top.table("camera")
     distortion = cam.get("distortion", list, required=False, default=None)
     if distortion is not None:
-        if not (len(distortion) in (4, 5, 8, 12, 14) and all(isinstance(v, (int, float)) for v in distortion)):
+        if not (len(distortion) in (4, 5, 8, 12, 14) and all(isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v) for v in distortion)):
             raise SessionError(
                 f"expected 4, 5, 8, 12 or 14 OpenCV coefficients, got {distortion!r}", path=path, item="camera.distortion"
             )
@@ -563,8 +569,8 @@ def load_session(session_dir: str | Path) -> Session:
         height=cam.get("height", int),
         fx=_positive(cam.get("fx", float), path, "camera.fx"),
         fy=_positive(cam.get("fy", float), path, "camera.fy"),
-        cx=cam.get("cx", float),
-        cy=cam.get("cy", float),
+        cx=_finite(cam.get("cx", float), path, "camera.cx"),
+        cy=_finite(cam.get("cy", float), path, "camera.cy"),
         distortion=distortion or (0.0, 0.0, 0.0, 0.0, 0.0),
     )
     for key in ("width", "height"):

@@ -185,3 +185,36 @@ def test_ingest_is_streaming(tmp_path):
         tracemalloc.stop()
     frame_bytes = 60_000  # one 640x480 JPEG frame is ~60-90 kB: 90 more frames would add > 5 MB
     assert peaks[1] - peaks[0] < 30 * frame_bytes, peaks
+
+
+def test_a_different_recording_with_the_same_session_name_is_refused(tmp_path):
+    a = make_session(tmp_path / "labA", "take1", seconds=0.5, participant="P07")
+    b = make_session(tmp_path / "labB", "take1", seconds=0.5, participant="P08", seed=4)
+    ds = tmp_path / "ds"
+    cli("ingest", a, "--out", ds, "-q")
+    res = cli("ingest", b, "--out", ds, "-q", code=1)
+    assert "already holds a session 'take1'" in res.output and "labA" in res.output
+    assert set(Dataset.open(ds).samples["participant"]) == {"P07"}
+    # the same recording, moved to another folder, is re-ingested as before
+    moved = tmp_path / "moved" / "take1"
+    moved.parent.mkdir()
+    a.rename(moved)
+    cli("ingest", moved, "--out", ds, "-q")
+    assert len(Dataset.open(ds).samples) == 15
+
+
+def test_skip_policy_with_no_storable_frame_is_a_clear_error(tmp_path):
+    s = make_session(tmp_path, "s", seconds=0.3)
+    (s / "session.toml").write_text((s / "session.toml").read_text().replace("width = 640", "width = 1280"))
+    res = cli("ingest", s, "--out", tmp_path / "ds", "--on-error", "skip", code=1)
+    assert "none of the 9 frames could be stored" in res.output and "1280x480" in res.output
+    assert not (tmp_path / "ds").exists()
+
+
+def test_bit_flips_in_an_mcap_are_caught_by_its_crcs(tmp_path):
+    s = make_session(tmp_path, "s", seconds=0.5)
+    data = bytearray((s / "recording.mcap").read_bytes())
+    data[len(data) // 2] ^= 0x10
+    (s / "recording.mcap").write_bytes(bytes(data))
+    res = cli("ingest", s, "--out", tmp_path / "ds", code=1)
+    assert "corrupt MCAP" in res.output

@@ -68,7 +68,7 @@ def register(app: typer.Typer) -> None:
             dropout_s=dropout_s, dropout_mode=dropout_mode, camera_motion=camera_motion, image_encoding=image_encoding,
             participant=participant, environment=environment, tags=tuple(t for t in tags.split(",") if t), seed=seed,
         )
-        with tqdm(total=int(seconds * fps), unit="frame", desc="synth") as bar:
+        with tqdm(total=int(seconds * fps), unit="frame", desc="synth", disable=None) as bar:
             s = synthesize(out_dir, cfg, progress=bar.update)
         typer.echo(f"wrote {out_dir}/session.toml, recording.mcap, truth.parquet (session {s.name})")
 

@@ -62,7 +62,7 @@ class _Mcap:
             raise SourceError("recording not found", path=self.path)
         self._file: IO[bytes] = open(self.path, "rb")
         try:
-            self.reader = make_reader(self._file, decoder_factories=_decoder_factories())
+            self.reader = make_reader(self._file, validate_crcs=True, decoder_factories=_decoder_factories())
             self.summary = self.reader.get_summary()
             self.profile = self.reader.get_header().profile
         except Exception as err:  # the mcap library raises many types for a damaged file
@@ -274,7 +274,7 @@ def make_track(name: str, t: np.ndarray, pos: np.ndarray, rot: np.ndarray, path:
     if off.any():
         i = int(np.flatnonzero(off)[0])
         raise SourceError(
-            f"non-unit quaternion {tuple(np.round(rot[i], 6))} (norm {norm[i]:.6f}); "
+            f"non-unit quaternion {[round(float(v), 6) for v in rot[i]]} (norm {norm[i]:.6f}); "
             f"{int(off.sum())} of {len(rot)} poses affected",
             path=path,
             item=f"{name} message {i}",

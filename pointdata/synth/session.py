@@ -69,7 +69,7 @@ class SynthConfig:
 
     def validate(self) -> None:
         checks = [
-            (self.seconds > 0, "seconds must be > 0"),
+            (self.seconds * self.fps >= 1, f"seconds * fps must give at least one frame (got {self.seconds} s at {self.fps} fps)"),
             (self.fps > 0 and self.mocap_hz > 0, "fps and mocap_hz must be > 0"),
             (self.latency_s >= 0, "latency_s must be >= 0"),
             (self.jitter_s >= 0 and self.mocap_noise_mm >= 0 and self.mocap_noise_deg >= 0, "noise must be >= 0"),
