@@ -587,3 +587,25 @@ def test_world_view_needs_the_recording(tmp_path):
         inspect_dataset(ds, out=tmp_path / "g.rrd", world_up="y")
     assert not (tmp_path / "g.rrd").exists()
     assert inspect_dataset(ds, out=tmp_path / "g.rrd").total_frames == 9  # the camera-frame view needs only the dataset
+
+
+def test_still_image_sessions_are_refused_clearly_and_skipped_among_others(tmp_path):
+    import cv2
+    import numpy as np
+    from typer.testing import CliRunner
+
+    from pointdata.cli import app
+    from tests.factories import make_dataset
+
+    ds = make_dataset(tmp_path, {"rec": {"seconds": 0.3}})
+    shots = tmp_path / "shots"
+    shots.mkdir()
+    cv2.imwrite(str(shots / "a.jpg"), np.full((48, 64, 3), 128, np.uint8))
+    runner = CliRunner()
+    res = runner.invoke(app, ["add-images", str(shots), "--dataset", str(ds), "--participant", "P9", "--environment", "park"])
+    assert res.exit_code == 0, res.output
+    res = runner.invoke(app, ["inspect", str(ds), "--session", "shots", "--save", str(tmp_path / "s.rrd")])
+    assert res.exit_code == 1 and "hold still images" in res.output and "Traceback" not in res.output
+    res = runner.invoke(app, ["inspect", str(ds), "--all-sessions", "--save", str(tmp_path / "all")])
+    assert res.exit_code == 0, res.output
+    assert sorted(p.name for p in (tmp_path / "all").iterdir()) == ["rec.rrd"]

@@ -35,6 +35,14 @@ def pick_sessions(samples: pd.DataFrame, info: DatasetInfo, dataset: Path, *, se
     if rows.empty:
         raise PointdataError(f"no samples match --where {where!r}" if where else "dataset has no samples",
                              path=dataset)
+    # still-image collections (add-images) have no camera stamps or intrinsics: nothing to place in 3D
+    still = rows["t_ns"].isna() | rows["fx"].isna()
+    if still.all():
+        names = ", ".join(sorted(set(rows.loc[still, "session"])))
+        raise PointdataError(
+            f"session(s) {names} hold still images (add-images: no camera stamps or intrinsics), which inspect "
+            "cannot place; it shows recorded sessions. Pick one with --session or --where", path=dataset)
+    rows = rows[~still]
     return rows, sorted(set(rows["session"]))
 
 
