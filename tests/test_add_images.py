@@ -129,3 +129,35 @@ def test_removed_image_id_never_reused(tmp_path):
     assert after.loc["d.jpg", "sample_id"] != old_c  # c's id (and its label) do not pass to d
     assert pd.isna(after.loc["d.jpg", "pointing"])
     assert after.loc["a.jpg", "pointing"] == False  # noqa: E712  (kept)
+
+
+def test_readding_with_an_unreadable_image_keeps_its_sample_and_later_tags(tmp_path):
+    from pointdata.dataset.writer import write_samples
+
+    src = make_images(tmp_path / "coll")
+    ds = tmp_path / "ds"
+    add_images(scan_folder(src, participant="P01", environment="lab", tags=("outdoor",)), ds)
+    df = read_samples(ds)
+    a = df.index[df["original_name"] == "img_a.jpg"][0]
+    df["pointing"] = pd.Series([None] * len(df), dtype=object)
+    df.loc[a, "pointing"] = True
+    df["tags"] = [list(t) + (["occlusion"] if i == a else []) for i, t in zip(df.index, df["tags"])]
+    write_samples(ds / "samples.parquet", df)
+    stored = (ds / df.loc[a, "image"]).read_bytes()
+    (src / "img_a.jpg").write_bytes(b"junk")  # still there, unreadable now
+    rep = add_images(scan_folder(src, participant="P01", environment="lab"), ds)  # "outdoor" no longer given
+    after = read_samples(ds).set_index("original_name")
+    assert len(after) == 3 and after.loc["img_a.jpg", "sample_id"] == df.loc[a, "sample_id"]
+    assert after.loc["img_a.jpg", "pointing"] == True  # noqa: E712
+    assert (ds / after.loc["img_a.jpg", "image"]).read_bytes() == stored
+    assert list(after.loc["img_a.jpg", "tags"]) == ["outdoor", "occlusion"]  # the old row, as it was
+    assert list(after.loc["img_b.jpg", "tags"]) == []  # the given tag follows the command
+    assert rep.sessions["coll"]["removed"] == 0 and "kept" in rep.skipped[0]["reason"]
+    # a tag added later survives a re-add of a readable image
+    df = read_samples(ds)
+    b = df.index[df["original_name"] == "img_b.jpg"][0]
+    df["tags"] = [list(t) + (["sitting"] if i == b else []) for i, t in zip(df.index, df["tags"])]
+    write_samples(ds / "samples.parquet", df)
+    add_images(scan_folder(src, participant="P01", environment="lab"), ds)
+    assert list(read_samples(ds).set_index("original_name").loc["img_b.jpg", "tags"]) == ["sitting"]
+    assert validate(ds) == []

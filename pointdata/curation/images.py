@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import csv
 import os
+import shutil
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -194,15 +195,27 @@ def add_images(entries: list[ImageEntry], dataset: str | Path, *, size_hw: tuple
         with ThreadPoolExecutor(max_workers=workers) as pool:
             results = list(pool.map(lambda j: _store(j[0], staged.stage / image_path(j[0].session, j[1]), size, jpeg_quality), jobs))
         rows = []
+        prev_by_name = ({(s, n): i for s, n, i in zip(prev["session"], prev["original_name"], prev.index)}
+                        if prev is not None and len(prev) else {})
+        kept_old = []  # rows of images that are still there but unreadable now: keep what was stored before
         for (e, fi), res in zip(jobs, results):
             if isinstance(res, str):
-                report.skipped.append({"file": str(e.path), "item": e.name, "session": e.session, "reason": res})
+                item = {"file": str(e.path), "item": e.name, "session": e.session, "reason": res}
+                at = prev_by_name.get((e.session, e.name))
+                if at is not None:
+                    row = prev.loc[at]
+                    dst = staged.stage / row["image"]
+                    dst.parent.mkdir(parents=True, exist_ok=True)
+                    shutil.copy2(out / row["image"], dst)
+                    kept_old.append(at)
+                    item["reason"] += "; the copy stored before (and its annotations) kept"
+                report.skipped.append(item)
                 continue
             rows.append((e, fi, res))
         if report.skipped and strict:
             s = report.skipped[0]
             raise ImagesError(f"{len(report.skipped)} images not readable (strict); first: {s['reason']}", path=s["file"])
-        if not rows:
+        if not rows and not kept_old:
             raise ImagesError("none of the images could be read", path=str(entries[0].path.parent))
         n = len(rows)
         h, w = size
@@ -239,11 +252,17 @@ def add_images(entries: list[ImageEntry], dataset: str | Path, *, size_hw: tuple
                 if c in carried:
                     vals = new["sample_id"].map(carried[c])
                     new[c] = vals.astype("Int32") if c == "mask_instances" else vals.astype(object).where(vals.notna(), None)
-            samples = pd.concat([old[~old["session"].isin(sessions)], new], ignore_index=True)
+            given = {x: set((info.sessions.get(x) or {}).get("given_tags", ())) for x in sessions}
+            before_tags = new["sample_id"].map(carried["tags"]) if "tags" in carried else pd.Series(None, index=new.index)
+            new["tags"] = [  # tags added later (`tags add`) survive; those given here follow this command
+                list(dict.fromkeys([*t, *(x for x in (b if isinstance(b, (list, np.ndarray)) else ()) if x not in given[ss])]))
+                for t, b, ss in zip(new["tags"], before_tags, new["session"])]
+            samples = pd.concat([old[~old["session"].isin(sessions)], new, prev.loc[kept_old]], ignore_index=True)
         else:
             samples = new
         for s in sessions:
             mine = new[new["session"] == s]
+            mine = samples[samples["session"] == s]
             kept = int(prev["sample_id"].isin(mine["sample_id"]).sum()) if prev is not None and len(prev) else 0
             before = int((prev["session"] == s).sum()) if prev is not None and len(prev) else 0
             report.sessions[s] = {"images": len(mine), "new": len(mine) - kept, "kept": kept, "removed": before - kept}
@@ -259,6 +278,7 @@ def add_images(entries: list[ImageEntry], dataset: str | Path, *, size_hw: tuple
                 "next_frame_index": nxt[s],
                 "labelled": 0,
                 "skipped_images": [k for k in report.skipped if k["session"] == s],
+                "given_tags": sorted({t for e in entries if e.session == s for t in e.tags}),
             }
         staged.commit(samples, info, sessions)
     report.total_samples = len(samples)
