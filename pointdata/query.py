@@ -33,10 +33,34 @@ def _functions(frame: pd.DataFrame) -> dict:
     return {"has_tag": has_tag}
 
 
+# A query selects; it never writes. pandas evaluates method calls, so calls that write files or run
+# arbitrary code, private attributes and local-variable references are refused before evaluation.
+_REFUSED_METHODS = frozenset({"apply", "applymap", "map", "pipe", "transform", "agg", "aggregate", "eval", "query"})
+
+
+def _check_safe(where: str) -> None:
+    import ast
+
+    try:
+        tree = ast.parse(where.replace("@", ""), mode="eval")
+    except SyntaxError:
+        return  # pandas reports the syntax error with its own message
+    if "@" in where:
+        raise PointdataError(f"--where expression {where!r}: '@' (local variables) is not allowed")
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Attribute) and (node.attr.startswith("_") or node.attr.startswith("to_")
+                                                or node.attr in _REFUSED_METHODS):
+            raise PointdataError(f"--where expression {where!r}: .{node.attr} is not allowed (a query selects rows; "
+                                 "it cannot write files or run functions)")
+        if isinstance(node, ast.Lambda):
+            raise PointdataError(f"--where expression {where!r}: lambda is not allowed")
+
+
 def select(samples: pd.DataFrame, where: str | None) -> pd.DataFrame:
     """Rows of ``samples`` matching ``where`` (all rows when None or empty). Index preserved."""
     if not where or not where.strip():
         return samples
+    _check_safe(where)
     frame = pd.concat([samples, sets(samples)], axis=1) if "S" not in samples else samples
     try:
         picked = frame.query(where, engine="python", resolvers=(_functions(frame),))

@@ -99,6 +99,10 @@ def test_cli_errors_are_one_line(tmp_path, synth):
     assert r.exit_code == 1 and "error: " in r.output and "--intrinsics" in r.output
     r = runner.invoke(app, ["calibrate", "intrinsics", str(tmp_path), "--board", "charuco:7x5"])
     assert r.exit_code == 1 and "bad board spec" in r.output
+    # a mistyped --session is an error, not a new folder
+    r = runner.invoke(app, ["calibrate", "intrinsics", str(synth / "intrinsics"), "--board", BOARD,
+                            "--session", str(tmp_path / "typo" / "s01")])
+    assert r.exit_code == 1 and "no such session folder" in r.output and not (tmp_path / "typo").exists()
 
 
 def test_non_mcap_session_gives_its_camera_and_finger_bodies(tmp_path):

@@ -137,3 +137,24 @@ def test_zip_export_accepted(ds, tmp_path):  # noqa: F811
         f.writestr("../outside.xml", "<annotations/>")
     with pytest.raises(MaskError, match="unsafe"):
         import_masks(ds, evil, fmt="cvat-xml")
+
+
+def test_png_named_by_sample_id_matches(tmp_path):
+    import cv2
+    import numpy as np
+
+    from pointdata.curation.masks import import_masks
+    from pointdata.dataset import read_samples
+    from tests.factories import make_dataset
+
+    ds = make_dataset(tmp_path, {"sx": {"seconds": 0.3}})
+    sid = read_samples(ds)["sample_id"].iloc[3]
+    (tmp_path / "m").mkdir()
+    mask = np.zeros((480, 640), np.uint8)
+    mask[100:200, 300:400] = 255
+    cv2.imwrite(str(tmp_path / "m" / f"{sid}.png"), mask)
+    rep = import_masks(ds, tmp_path / "m", fmt="png")
+    assert not rep.issues
+    stored = read_samples(ds).set_index("sample_id").loc[sid, "mask"]
+    got = cv2.imread(str(ds / stored), cv2.IMREAD_UNCHANGED)
+    assert got.shape == (288, 384) and got[90, 200] == 255 and got[10, 10] == 0

@@ -106,3 +106,19 @@ def test_roundtrip_ingested_frames(tmp_path):
     assert import_masks(ds, tmp_path / "out.json", fmt="coco").issues == []
     after = {k: cv2.imread(str(ds / v), 0) for k, v in zip(read_samples(ds)["sample_id"], read_samples(ds)["mask"])}
     assert all(np.array_equal(before[k], after[k]) for k in before)
+
+
+def test_export_refuses_to_overwrite_a_file(tmp_path):
+    from typer.testing import CliRunner
+
+    from pointdata.cli import app
+    from tests.factories import make_dataset
+
+    ds = make_dataset(tmp_path, {"sx": {"seconds": 0.2}})
+    precious = tmp_path / "annotations.json"
+    precious.write_text("precious")
+    runner = CliRunner()
+    res = runner.invoke(app, ["masks", "export", str(ds), str(precious), "--format", "coco"])
+    assert res.exit_code == 1 and "exists" in res.output and precious.read_text() == "precious"
+    res = runner.invoke(app, ["masks", "export", str(ds), str(precious), "--format", "coco", "--overwrite"])
+    assert res.exit_code == 0 and precious.read_text() != "precious"

@@ -480,3 +480,12 @@ def test_cli_test_tags_on_a_dataset(ds):
     write_split(ds, res)
     probs = {p.check: p for p in check_split(ds, "edge")}
     assert probs["tags"].items == ("s5:000003",) and "leak" in probs
+
+
+def test_split_list_on_a_missing_dataset_is_an_error(tmp_path):
+    from typer.testing import CliRunner
+
+    from pointdata.cli import app
+
+    res = CliRunner().invoke(app, ["split", "list", str(tmp_path / "nope")])
+    assert res.exit_code == 1 and "not a pointdata dataset" in res.output

@@ -105,3 +105,20 @@ def test_cli_tags(ds):
     assert res.exit_code == 1 and "bad tag name" in res.output and "Traceback" not in res.output
     res = r.invoke(app, ["tags", "list", str(ds)])
     assert res.exit_code == 0 and "gloves" in res.output and "out-of-frame" in res.output
+
+
+def test_where_cannot_write_files_or_run_functions(tmp_path):
+    import pytest
+
+    from pointdata.errors import PointdataError
+    from pointdata.query import select
+    from tests.factories import synthetic_samples
+
+    df = synthetic_samples(20)
+    target = tmp_path / "x.csv"
+    for q in (f"sample_id.to_csv('{target}') == 1", "yaw_deg.__class__ == 1", "tags.apply(lambda t: 1) == 1",
+              "yaw_deg > @limit"):
+        with pytest.raises(PointdataError, match="not allowed"):
+            select(df, q)
+    assert not target.exists()
+    assert len(select(df, "environment.str.startswith('env') and abs(yaw_deg) < 300")) == 20

@@ -50,6 +50,8 @@ def _session_dir(p: Path) -> Path:
 
 
 def _report_dir(report_dir: Optional[Path], session: Optional[Path]) -> Path:
+    if session is not None and not _session_dir(session).is_dir():
+        fail(f"{session}: no such session folder (create it, or give an existing one with --session)")
     if report_dir is not None:
         return report_dir
     return _session_dir(session) / "calibration" if session is not None else Path("calibration")

@@ -7,7 +7,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from ._common import EXIT_PROBLEMS, friendly
+from ._common import EXIT_PROBLEMS, friendly, fail
 
 
 def register(app: typer.Typer) -> None:
@@ -41,8 +41,12 @@ def register(app: typer.Typer) -> None:
         where: Annotated[Optional[str], typer.Option(help="Sample query (pointdata.query), e.g. \"S and environment == 'park-b'\".")] = None,
         label: Annotated[str, typer.Option(help="Label name written for the arm.")] = "arm",
         with_images: Annotated[bool, typer.Option("--with-images", help="Also write the images (originals where present) to OUT's folder/images/.")] = False,
+        overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace OUT if it is an existing file.")] = False,
     ):
         """Export masks at the original image size, for correction in the annotation tool and re-import."""
         from ..curation.masks import export_masks
+
+        if out.is_file() and not overwrite:
+            fail(f"{out}: exists (it may be the annotations you imported); give another path or --overwrite")
 
         typer.echo(export_masks(dataset, out, fmt=fmt, where=where, label=label, with_images=with_images).summary())

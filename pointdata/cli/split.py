@@ -124,6 +124,9 @@ def register(app: typer.Typer) -> None:
         """List the splits of a dataset with their sizes per side."""
         from ..splits import list_splits, read_split
 
+        from ..dataset import DatasetInfo
+
+        DatasetInfo.load(dataset)  # a clear error when it is not a dataset
         names = list_splits(dataset)
         if not names:
             typer.echo(f"{dataset}: no splits")

@@ -167,7 +167,8 @@ class Matcher:
                 self.by_key.setdefault(k, []).append(idx)
         self.by_base: dict[str, list[int]] = {}
         self.by_stem: dict[str, list[int]] = {}
-        for idx, name, en in zip(samples.index, orig, exp):
+        for idx, name, en, sid in zip(samples.index, orig, exp, samples["sample_id"]):
+            self.by_stem.setdefault(str(sid), []).append(idx)  # "<sample_id>.png" matches by its stem
             if name is not None and not pd.isna(name):
                 self.by_base.setdefault(PurePosixPath(str(name)).name, []).append(idx)
             stem = PurePosixPath(str(en))
