@@ -159,6 +159,22 @@ def project_optical(p_optical: np.ndarray, fx: float, fy: float, cx: float, cy: 
     return np.stack([fx * p[..., 0] / z + cx, fy * p[..., 1] / z + cy], axis=-1)
 
 
+def project_points(p_optical: np.ndarray, camera_matrix: np.ndarray, distortion=()) -> np.ndarray:
+    """(N, 3) optical-frame points -> (N, 2) pixels through the OpenCV camera model (3x3 matrix,
+    distortion k1 k2 p1 p2 k3 ... or empty). Convention: pixel centres at integers. Points that are
+    not finite or not in front of the camera (z <= 1e-6) give NaN."""
+    import cv2
+
+    p = np.asarray(p_optical, dtype=float).reshape(-1, 3)
+    uv = np.full((len(p), 2), np.nan)
+    front = np.isfinite(p).all(axis=1) & (p[:, 2] > 1e-6)
+    if front.any():
+        pts, _ = cv2.projectPoints(p[front].reshape(-1, 1, 3), np.zeros(3), np.zeros(3),
+                                   np.asarray(camera_matrix, dtype=float), np.asarray(distortion, dtype=float))
+        uv[front] = pts.reshape(-1, 2)
+    return uv
+
+
 def scale_intrinsics(fx: float, fy: float, cx: float, cy: float, src_wh: tuple[int, int], dst_wh: tuple[int, int]):
     """Intrinsics after resizing an image from ``src_wh`` to ``dst_wh`` (width, height).
 

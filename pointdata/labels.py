@@ -10,10 +10,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 
-from .geometry import Poses, angle_between_deg, label_from_poses, to_optical
+from .geometry import Poses, angle_between_deg, label_from_poses, project_points, to_optical
 from .session import QualityConfig, Session
 from .sources.base import PoseTrack
 from .sync import interpolate
@@ -137,11 +136,8 @@ def label_frames(session: Session, camera: PoseTrack, finger: PoseTrack, stamps_
         p_opt[ok] = to_optical(p_cam[ok])
 
     c = session.camera
-    uv = np.full((n, 2), np.nan)
     front = ok & (p_opt[:, 2] > 1e-6)
-    if front.any():
-        pts, _ = cv2.projectPoints(p_opt[front].reshape(-1, 1, 3), np.zeros(3), np.zeros(3), c.matrix, np.array(c.distortion))
-        uv[front] = pts.reshape(-1, 2)
+    uv = project_points(p_opt, c.matrix, c.distortion)
     in_view = front & (uv[:, 0] >= -0.5) & (uv[:, 0] <= c.width - 0.5) & (uv[:, 1] >= -0.5) & (uv[:, 1] <= c.height - 0.5)
     dist = np.linalg.norm(x[:, :3], axis=1)
     in_range = (

@@ -161,3 +161,15 @@ def test_scale_intrinsics_maps_pixel_edges():
     assert (c1, c2) == pytest.approx((191.5, 143.5))
     uv = project_optical(np.array([[0.0, 0.0, 2.0], [0, 0, -1.0]]), 500, 500, 10, 20)
     assert uv[0].tolist() == [10, 20] and np.isnan(uv[1]).all()
+
+
+def test_project_points_matches_the_pinhole_and_handles_behind_and_nan():
+    from pointdata.geometry import project_points
+
+    k = np.array([[500.0, 0, 10], [0, 510.0, 20], [0, 0, 1]])
+    p = np.array([[0.1, -0.2, 2.0], [0, 0, -1.0], [np.nan, 0, 1.0]])
+    uv = project_points(p, k)
+    np.testing.assert_allclose(uv[0], project_optical(p[:1], 500, 510, 10, 20)[0], atol=1e-9)
+    assert np.isnan(uv[1:]).all()
+    # barrel distortion (k1 < 0) pulls an off-axis point towards the centre
+    assert abs(project_points(p[:1], k, (-0.3, 0, 0, 0, 0))[0, 0] - 10) < abs(uv[0, 0] - 10)

@@ -33,13 +33,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-import cv2
 import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 from scipy.spatial.transform import Rotation
 
-from ..geometry import R_OPTICAL_TO_CAMERA, floor_target, project_optical, to_optical
+from ..geometry import R_OPTICAL_TO_CAMERA, floor_target, project_points, to_optical
 
 APPLICATION_ID = "pointdata"
 TIME = "camera_time"
@@ -88,22 +87,10 @@ class Intrinsics:
     def matrix(self) -> np.ndarray:
         return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
 
-    @property
-    def distorted(self) -> bool:
-        return any(abs(v) > 0 for v in self.distortion)
-
     def project_camera(self, p_camera: np.ndarray) -> np.ndarray:
         """(M, 3) points in O_c -> (M, 2) pixels (with distortion when given); NaN behind the camera."""
-        p = to_optical(np.asarray(p_camera, dtype=float).reshape(-1, 3))
-        if not self.distorted:
-            return project_optical(p, self.fx, self.fy, self.cx, self.cy)
-        uv = np.full((len(p), 2), np.nan)
-        front = np.isfinite(p).all(axis=1) & (p[:, 2] > 1e-6)
-        if front.any():
-            pts, _ = cv2.projectPoints(p[front].reshape(-1, 1, 3), np.zeros(3), np.zeros(3), self.matrix,
-                                       np.array(self.distortion, dtype=float))
-            uv[front] = pts.reshape(-1, 2)
-        return uv
+        return project_points(to_optical(np.asarray(p_camera, dtype=float).reshape(-1, 3)), self.matrix,
+                              self.distortion)
 
 
 @dataclass
