@@ -11,7 +11,6 @@ Absolute times are noise on shared machines; the ratios are the result.
 from __future__ import annotations
 
 import os
-import time
 from concurrent.futures import ThreadPoolExecutor
 
 import cv2
@@ -20,6 +19,7 @@ import pytest
 from pointdata.ingest import ingest
 from pointdata.session import load_session
 from pointdata.sources import open_recording
+from tests.bench.timing import best_of
 from tests.factories import make_session
 
 pytestmark = pytest.mark.bench
@@ -33,14 +33,6 @@ def _codec(data: bytes) -> int:
     ok, buf = cv2.imencode(".jpg", small, [cv2.IMWRITE_JPEG_QUALITY, 95])
     return len(buf)
 
-
-def best_of(fn, repeat: int = 3) -> float:
-    times = []
-    for _ in range(repeat):
-        t = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t)
-    return min(times)
 
 
 def test_ingest_vs_floor(tmp_path):

@@ -12,13 +12,13 @@ interleaved rounds; the ratio is the result (absolute times are noise on shared 
 from __future__ import annotations
 
 import os
-import time
 from concurrent.futures import ThreadPoolExecutor
 
 import cv2
 import pytest
 
 from pointdata.ingest import ingest
+from tests.bench.timing import best_of
 from tests.source_factories import base_session, write_motive
 
 pytestmark = pytest.mark.bench
@@ -56,17 +56,12 @@ def test_motive_csv_video_ingest_vs_floor(tmp_path):
         cap.release()
         return n
 
-    def timed(fn):
-        t = time.perf_counter()
-        fn()
-        return time.perf_counter() - t
-
     n = floor()
     rounds = int(os.environ.get("BENCH_ROUNDS", "3"))
     t_floor = t_ingest = float("inf")
     for _ in range(rounds):
-        t_floor = min(t_floor, timed(floor))
-        t_ingest = min(t_ingest, timed(run_ingest))
+        t_floor = min(t_floor, best_of(floor, 1))
+        t_ingest = min(t_ingest, best_of(run_ingest, 1))
     print(f"\nMotive CSV + MJPG video: {n} frames 640x480 -> 288x384, {len(base.mocap_ns)} MoCap rows, "
           f"{workers} workers, best of {rounds} rounds")
     print(f"{'':34} {'frames/s':>9}  ingest time / floor time")

@@ -13,7 +13,6 @@ Absolute times are noise on shared machines; the ratios are the result.
 from __future__ import annotations
 
 import os
-import time
 
 import numpy as np
 import pandas as pd
@@ -22,18 +21,11 @@ import rerun as rr
 
 from pointdata.inspect import inspect_dataset, inspect_session
 from pointdata.inspect.scene import FRAME, IMAGE, TIME
+from tests.bench.timing import best_of
 from tests.factories import make_dataset
 
 pytestmark = pytest.mark.bench
 
-
-def best_of(fn, repeat: int = 3) -> float:
-    times = []
-    for _ in range(repeat):
-        t = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t)
-    return min(times)
 
 
 def test_inspect_vs_floor(tmp_path):
