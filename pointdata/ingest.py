@@ -21,6 +21,7 @@ import cv2
 import numpy as np
 import pandas as pd
 
+from .dataset.annotations import ANNOTATION_COLUMNS, carry_annotations
 from .dataset.reader import read_samples
 from .dataset.schema import DEFAULT_SIZE_HW, IMAGES_DIR, DatasetInfo, image_path, sample_id
 from .dataset.writer import StagedWrite, now_iso
@@ -378,29 +379,12 @@ def _check_same_sessions(info: DatasetInfo, sessions: list[Session], out: Path) 
             f"{s.source_path}; give this one another name (`session = \"...\"` in its session.toml)", path=out)
 
 
-# Columns set by curation tools (S and H labels), not by ingest: re-ingesting a session keeps them.
-ANNOTATION_COLUMNS = ("mask", "mask_instances", "pointing")
-
-
 def _carry_annotations(new: pd.DataFrame, old: pd.DataFrame, info: DatasetInfo, names: list[str]) -> pd.DataFrame:
     """Re-ingested samples keep what users added to them: masks, pointing labels, columns other tools
     added, and tags added after ingest (tags that came from the old session.toml follow the new one)."""
     carried = old[old["session"].isin(names)].set_index("sample_id")
-    if carried.empty:
-        return new
-    new = new.copy()
-    for c in [*ANNOTATION_COLUMNS, *(c for c in old.columns if c not in new.columns)]:
-        if c in carried:
-            v = new["sample_id"].map(carried[c])
-            new[c] = v.astype(object).where(v.notna(), None)
-    old_session_tags = {n: set(info.sessions.get(n, {}).get("tags", ())) for n in names}
-    prev = new["sample_id"].map(carried["tags"])
-    merged = []
-    for tags, before, session in zip(new["tags"], prev, new["session"]):
-        added = [t for t in (before if isinstance(before, (list, np.ndarray)) else ()) if t not in old_session_tags[session]]
-        merged.append(list(dict.fromkeys([*tags, *added])))
-    new["tags"] = merged
-    return new
+    columns = [*ANNOTATION_COLUMNS, *(c for c in old.columns if c not in new.columns)]
+    return carry_annotations(new, carried, columns, {n: set(info.sessions.get(n, {}).get("tags", ())) for n in names})
 
 
 def ingest(

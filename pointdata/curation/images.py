@@ -29,6 +29,7 @@ import cv2
 import numpy as np
 import pandas as pd
 
+from ..dataset.annotations import ANNOTATION_COLUMNS, carry_annotations
 from ..dataset.reader import read_samples
 from ..dataset.schema import COLUMNS, DEFAULT_SIZE_HW, DatasetInfo, image_path, sample_id
 from ..dataset.writer import StagedWrite, now_iso
@@ -37,7 +38,6 @@ from .masks.common import save_report
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".webp")
 NO_MOCAP = "no mocap (still image)"
-KEEP_COLUMNS = ("mask", "pointing", "mask_instances")  # annotations that survive re-adding
 
 
 class ImagesError(PointdataError):
@@ -248,20 +248,13 @@ def add_images(entries: list[ImageEntry], dataset: str | Path, *, size_hw: tuple
             carried = old[old["session"].isin(sessions)].set_index("sample_id")
             same = new["sample_id"].map(carried["original_name"]) == new["original_name"]
             carried = carried.loc[carried.index.isin(new.loc[same, "sample_id"])]
-            for c in list(KEEP_COLUMNS) + [c for c in old.columns if c not in COLUMNS]:
-                if c in carried:
-                    vals = new["sample_id"].map(carried[c])
-                    new[c] = vals.astype("Int32") if c == "mask_instances" else vals.astype(object).where(vals.notna(), None)
-            given = {x: set((info.sessions.get(x) or {}).get("given_tags", ())) for x in sessions}
-            before_tags = new["sample_id"].map(carried["tags"]) if "tags" in carried else pd.Series(None, index=new.index)
-            new["tags"] = [  # tags added later (`tags add`) survive; those given here follow this command
-                list(dict.fromkeys([*t, *(x for x in (b if isinstance(b, (list, np.ndarray)) else ()) if x not in given[ss])]))
-                for t, b, ss in zip(new["tags"], before_tags, new["session"])]
+            # annotations and tags added later (`tags add`) survive; tags given here follow this command
+            new = carry_annotations(new, carried, [*ANNOTATION_COLUMNS, *(c for c in old.columns if c not in COLUMNS)],
+                                    {x: set((info.sessions.get(x) or {}).get("given_tags", ())) for x in sessions})
             samples = pd.concat([old[~old["session"].isin(sessions)], new, prev.loc[kept_old]], ignore_index=True)
         else:
             samples = new
         for s in sessions:
-            mine = new[new["session"] == s]
             mine = samples[samples["session"] == s]
             kept = int(prev["sample_id"].isin(mine["sample_id"]).sum()) if prev is not None and len(prev) else 0
             before = int((prev["session"] == s).sum()) if prev is not None and len(prev) else 0
