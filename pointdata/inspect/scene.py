@@ -39,6 +39,7 @@ import rerun.blueprint as rrb
 from scipy.spatial.transform import Rotation
 
 from ..geometry import R_OPTICAL_TO_CAMERA, floor_target, project_points, to_optical
+from ..session import CameraIntrinsics
 
 APPLICATION_ID = "pointdata"
 TIME = "camera_time"
@@ -72,20 +73,8 @@ NEAR_M = 0.05  # the 2D ray stops this far in front of the camera
 
 
 @dataclass(frozen=True)
-class Intrinsics:
-    """Pinhole intrinsics of the logged image, px (OpenCV: pixel centres at integers)."""
-
-    width: int
-    height: int
-    fx: float
-    fy: float
-    cx: float
-    cy: float
-    distortion: tuple[float, ...] = ()
-
-    @property
-    def matrix(self) -> np.ndarray:
-        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
+class Intrinsics(CameraIntrinsics):
+    """Pinhole intrinsics of the logged image (the session's CameraIntrinsics, scaled to the stored size)."""
 
     def project_camera(self, p_camera: np.ndarray) -> np.ndarray:
         """(M, 3) points in O_c -> (M, 2) pixels (with distortion when given); NaN behind the camera."""
