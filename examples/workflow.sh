@@ -17,7 +17,7 @@ done
 "$PD" validate ds
 "$PD" labels set ds --where "P" --pointing true          # every MoCap-labelled frame shows pointing
 "$PD" tags add ds --tag occlusion --where "participant == 'P02' and frame_index < 15"
-"$PD" stats ds --by participant --png stats.png | head -n 12
+"$PD" stats ds --by participant --png stats.png > stats.txt && head -n 12 stats.txt
 "$PD" split ds --name main --test-fraction 0.25 --val-fraction 0.25 --seed 0
 "$PD" split check ds main --images
 "$PD" inspect ds --session P01-take1 --save P01.rrd
