@@ -21,7 +21,7 @@ def register(app: typer.Typer) -> None:
         dataset: Annotated[Path, typer.Argument(help="Dataset folder.")],
         source: Annotated[Path, typer.Argument(help="Annotation file, or export folder.")],
         fmt: Annotated[str, typer.Option("--format", "-f", help="coco | cvat-xml | cvat-png | labelstudio | png")],
-        label: Annotated[Optional[list[str]], typer.Option("--label", help="Annotation label that is an arm (repeat; default: all).")] = None,
+        label: Annotated[Optional[list[str]], typer.Option("--label", help="Annotation label that is an arm (repeat; default: every label drawn as an area in the file).")] = None,
         strict: Annotated[bool, typer.Option("--strict", help="Fail (write nothing) on any bad input.")] = False,
     ):
         """Import arm masks; bad input is listed (and saved in DATASET/reports/), the rest imported."""

@@ -24,6 +24,7 @@ from ...query import select
 from .common import (
     EXPORT_FORMATS,
     FORMATS,
+    Decoded,
     ImageAnnotation,
     ImportReport,
     Issue,
@@ -31,13 +32,17 @@ from .common import (
     export_names,
     import_annotations,
     mask_path,
+    instances_path,
     original_size,
+    read_instances,
     resize_nearest,
+    resolve_shapes,
 )
 
 __all__ = [
     "EXPORT_FORMATS",
     "FORMATS",
+    "Decoded",
     "ExportReport",
     "ImageAnnotation",
     "ImportReport",
@@ -45,8 +50,10 @@ __all__ = [
     "MaskError",
     "export_masks",
     "import_masks",
+    "instances_path",
     "mask_path",
     "read_annotations",
+    "read_instances",
 ]
 
 Reader = Callable[..., "tuple[list[ImageAnnotation], list[Issue]]"]
@@ -87,8 +94,12 @@ def _locate(src: Path, fmt: str) -> Path:
     raise MaskError(f"no {fmt} annotation file in the folder", path=src)
 
 
-def read_annotations(src: str | Path, fmt: str, *, labels: list[str] | None = None) -> tuple[list[ImageAnnotation], list[Issue]]:
-    """Decode an annotation export without touching a dataset: per-image instances and the issues found.
+def read_annotations(src: str | Path, fmt: str, *, labels: list[str] | None = None) -> Decoded:
+    """Decode an annotation export without touching a dataset: per-image arm instances and the issues found.
+
+    Returns a ``Decoded`` (``annotations``, ``issues``, ``warnings``, ``non_area``); it unpacks as
+    ``annotations, issues = read_annotations(...)``. Arm labels are ``labels``, or every label that
+    has an area shape in the file (see ``common.resolve_shapes`` for the rules and the errors).
 
     ``src`` may be the export's zip file (as CVAT and Label Studio download it): it is unpacked
     in a temporary folder and issues name ``EXPORT.zip!member``.
@@ -96,6 +107,12 @@ def read_annotations(src: str | Path, fmt: str, *, labels: list[str] | None = No
     src = Path(src)
     reader = _reader(fmt)
     lab = frozenset(labels) if labels else None
+
+    def decode(path: Path, shown: str) -> Decoded:
+        anns, issues = reader(path, labels=lab)
+        warnings, non_area = resolve_shapes(anns, issues, lab, file=shown, label_free=fmt == "png")
+        return Decoded(anns, issues, warnings, non_area)
+
     if src.is_file() and zipfile.is_zipfile(src):
         with tempfile.TemporaryDirectory(prefix="pointdata-masks-") as tmp:
             try:
@@ -106,36 +123,49 @@ def read_annotations(src: str | Path, fmt: str, *, labels: list[str] | None = No
                     z.extractall(tmp)
             except zipfile.BadZipFile as err:
                 raise MaskError(f"damaged zip: {err}", path=src) from err
-            anns, issues = reader(_locate(Path(tmp), fmt), labels=lab)
-            for x in [*anns, *issues]:
+            inner = _locate(Path(tmp), fmt)
+            shown = str(inner).replace(tmp + "/", f"{src}!").replace(tmp, str(src))
+            out = decode(inner, shown)
+            for x in [*out.annotations, *out.issues]:
                 x.file = x.file.replace(tmp + "/", f"{src}!").replace(tmp, str(src))
-            return anns, issues
-    return reader(_locate(src, fmt), labels=lab)
+            return out
+    path = _locate(src, fmt)
+    return decode(path, str(path))
 
 
 def import_masks(dataset: str | Path, src: str | Path, *, fmt: str, labels: list[str] | None = None,
                  strict: bool = False, save_report: bool = True) -> ImportReport:
     """Import arm masks from an annotation export into ``dataset``.
 
-    ``labels``: the annotation labels that are arms (default: every label; for cvat-png every label
-    but ``background``). Masks are matched to samples by original file name (or sample_id), merged
-    per image, resized (nearest) to the stored size and written as ``masks/<session>/<frame>.png``.
-    Bad input is listed in the report (saved as ``DATASET/reports/masks-import-<time>.json``) and
-    skipped; ``strict=True`` raises MaskError instead and writes nothing.
+    ``labels``: the annotation labels that are arms (default: every label drawn as an area somewhere
+    in the file; for cvat-png every label but ``background``). Masks are matched to samples by
+    original file name (or sample_id), merged per image, resized (nearest) to the stored size and
+    written as ``masks/<session>/<frame>.png`` (two or more instances: also kept, see
+    ``common.instances_path``). Shapes that are not areas (boxes, points, tags...) are ignored and
+    counted. Bad input is listed in the report (saved as ``DATASET/reports/masks-import-<time>.json``)
+    and skipped; ``strict=True`` raises MaskError instead and writes nothing. A file with no area
+    shape of the arm labels at all raises MaskError.
     """
-    anns, issues = read_annotations(src, fmt, labels=labels)
-    return import_annotations(dataset, anns, issues, source=str(src), fmt=fmt, strict=strict, save=save_report)
+    dec = read_annotations(src, fmt, labels=labels)
+    return import_annotations(dataset, dec.annotations, dec.issues, source=str(src), fmt=fmt, strict=strict,
+                              save=save_report, warnings=dec.warnings, non_area=dec.non_area)
 
 
 class ExportReport:
-    """What ``export_masks`` wrote: ``exported`` images, ``skipped`` selected samples without a mask."""
+    """What ``export_masks`` wrote: ``exported`` images, ``skipped`` selected samples without a mask,
+    ``stale_instances`` samples whose instance file no longer merges to the mask (exported as one instance)."""
 
-    def __init__(self, out: Path, fmt: str, exported: int, skipped: int):
+    def __init__(self, out: Path, fmt: str, exported: int, skipped: int, stale_instances: int = 0):
         self.out, self.fmt, self.exported, self.skipped = out, fmt, exported, skipped
+        self.stale_instances = stale_instances
 
     def summary(self) -> str:
         s = f"{self.fmt} {self.out}: {self.exported} masks exported at the original image size"
-        return s + (f" ({self.skipped} selected samples have no mask and were left out)" if self.skipped else "")
+        s += f" ({self.skipped} selected samples have no mask and were left out)" if self.skipped else ""
+        if self.stale_instances:
+            s += (f"; {self.stale_instances} masks differ from their instance file (edited after import?) and "
+                  "were exported as one instance")
+        return s
 
 
 def export_masks(dataset: str | Path, out: str | Path, *, fmt: str, where: str | None = None,
@@ -145,8 +175,9 @@ def export_masks(dataset: str | Path, out: str | Path, *, fmt: str, where: str |
     Masks are resized (pixel-centre nearest) to each sample's original image size and named as
     ``masks import`` matches them back (``original_name``, see ``common.export_names``), so
     ``export -> edit in the tool -> import`` round-trips. COCO: one compressed-RLE annotation per
-    image; CVAT for images 1.1: one ``<mask>`` per image. Images without arm pixels are listed with
-    no annotation, which imports back as an all-zero mask.
+    instance; CVAT for images 1.1: one ``<mask>`` per instance (the instances kept at import, else
+    the mask as one). Images without arm pixels are listed with no annotation, which imports back
+    as an all-zero mask.
 
     ``with_images``: also write each image under ``<OUT folder>/images/<name>`` for upload to the
     tool: the original file when ``original_path`` still exists, otherwise (ingested frames, moved
@@ -158,7 +189,8 @@ def export_masks(dataset: str | Path, out: str | Path, *, fmt: str, where: str |
     samples = select(read_samples(root), where)
     names = export_names(samples)
     has = samples["mask"].notna()
-    items: list[tuple[str, np.ndarray]] = []
+    items: list[tuple[str, np.ndarray | list[np.ndarray]]] = []
+    stale = 0
     for idx in samples.index[has]:
         row = samples.loc[idx]
         p = root / str(row["mask"])
@@ -166,7 +198,12 @@ def export_masks(dataset: str | Path, out: str | Path, *, fmt: str, where: str |
         if m is None:
             raise MaskError("mask file missing or unreadable", path=p, item=str(row["sample_id"]))
         w, h = original_size(row)
-        items.append((str(names[idx]), resize_nearest(m > 0, w, h)))
+        inst = read_instances(root, str(row["mask"]))
+        if inst is not None and np.array_equal(inst.any(axis=0), m > 0):
+            items.append((str(names[idx]), [resize_nearest(i, w, h) for i in inst]))
+        else:  # one instance, or an instance file that no longer matches the mask (edited by hand): the mask
+            stale += int(inst is not None)
+            items.append((str(names[idx]), resize_nearest(m > 0, w, h)))
         if with_images:
             _export_image(root, row, w, h, (out if out.is_dir() else out.parent) / "images" / str(names[idx]))
     if out.is_dir():
@@ -178,7 +215,7 @@ def export_masks(dataset: str | Path, out: str | Path, *, fmt: str, where: str |
     else:
         from .cvat import write_cvat_xml
         write_cvat_xml(out, items, label=label)
-    return ExportReport(out, fmt, len(items), int((~has).sum()))
+    return ExportReport(out, fmt, len(items), int((~has).sum()), stale)
 
 
 def _export_image(root: Path, row, width: int, height: int, dst: Path) -> None:

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .common import ImageAnnotation, Issue, MaskError, is_arm, polygon_problem, rasterize_polygon
+from .common import ImageAnnotation, Issue, MaskError, Shape, polygon_problem, rasterize_polygon
 
 
 def rle_encode(mask: np.ndarray) -> list[int]:
@@ -124,7 +124,10 @@ def segmentation_to_mask(seg, width: int, height: int) -> np.ndarray:
 
 
 def read_coco(path: str | Path, *, labels: frozenset[str] | None = None) -> tuple[list[ImageAnnotation], list[Issue]]:
-    """Decode a COCO instances JSON. Every listed image is an annotation (no annotations: no arm)."""
+    """Decode a COCO instances JSON into per-image shapes. Every listed image is an annotation (no
+    annotations: no arm). An annotation without a segmentation (``[]`` or absent: a detection-only
+    box, as CVAT and Datumaro write them) is a non-area ``bbox``. ``labels`` are chosen later
+    (``common.resolve_shapes``)."""
     path = Path(path)
     f = str(path)
     try:
@@ -163,26 +166,31 @@ def read_coco(path: str | Path, *, labels: frozenset[str] | None = None) -> tupl
             a.failed = True
             continue
         seen_ids.add(aid)
-        if not is_arm(cats.get(ann.get("category_id")), labels):
-            a.ignored += 1
+        cat = cats.get(ann.get("category_id"))
+        labs = (str(cat),) if cat is not None else (f"category {ann.get('category_id')}",)
+        seg = ann.get("segmentation")
+        item = f"{item} (image {a.name!r})"
+        if seg is None or seg == []:
+            a.shapes.append(Shape(labs, "bbox", item))
             continue
-        try:
-            a.instances.append(segmentation_to_mask(ann.get("segmentation"), *a.size))  # type: ignore[misc]
-        except (ValueError, TypeError) as err:
-            kind = "outside-image" if "outside" in str(err) else "bad-rle" if "RLE" in str(err) else "bad-annotation"
-            issues.append(Issue(kind, f, f"{item} (image {a.name!r})", f"{err}; image not imported"))
-            a.failed = True
+        a.shapes.append(Shape(labs, "rle" if isinstance(seg, dict) else "polygon", item,
+                              lambda seg=seg, size=a.size: segmentation_to_mask(seg, *size)))
     return out, issues
 
 
-def write_coco(path: str | Path, items: list[tuple[str, np.ndarray]], *, category: str = "arm") -> None:
-    """Write a COCO instances JSON: one image per ``(name, mask)``, one compressed-RLE annotation per
-    image with any arm pixel (``iscrowd`` 0, the merged arm mask), none for an all-zero mask."""
+def write_coco(path: str | Path, items: list[tuple[str, np.ndarray | list[np.ndarray]]], *, category: str = "arm") -> None:
+    """Write a COCO instances JSON: one image per ``(name, mask or instances)``, one compressed-RLE
+    annotation (``iscrowd`` 0) per instance with any arm pixel; an image with none has no annotation."""
     images, anns = [], []
-    for i, (name, m) in enumerate(items, start=1):
-        h, w = m.shape
+    for i, (name, inst) in enumerate(items, start=1):
+        inst = instance_list(inst)
+        h, w = inst[0].shape if inst else (0, 0)
+        if not inst:
+            raise ValueError(f"{name}: no mask given")
         images.append({"id": i, "file_name": name, "width": int(w), "height": int(h)})
-        if m.any():
+        for m in inst:
+            if not m.any():
+                continue
             ys, xs = np.nonzero(m)
             bbox = [int(xs.min()), int(ys.min()), int(xs.max() - xs.min() + 1), int(ys.max() - ys.min() + 1)]
             anns.append({
@@ -198,3 +206,10 @@ def write_coco(path: str | Path, items: list[tuple[str, np.ndarray]], *, categor
         "categories": [{"id": 1, "name": category, "supercategory": ""}],
     }
     Path(path).write_text(json.dumps(doc) + "\n", encoding="utf-8")
+
+
+def instance_list(x: np.ndarray | list[np.ndarray]) -> list[np.ndarray]:
+    """A merged ``(h, w)`` mask or an ``(N, h, w)`` stack / list of instances -> list of ``(h, w)`` bool."""
+    if isinstance(x, np.ndarray) and x.ndim == 2:
+        return [np.asarray(x, bool)]
+    return [np.asarray(m, bool) for m in x]

@@ -6,8 +6,11 @@ Conventions (CONVENTIONS.md, "Images"):
 - Pixel ``(row r, column c)`` covers ``[c, c+1) x [r, r+1)`` in the tools' continuous coordinates
   (x right, y down, origin at the top-left corner of the top-left pixel), as in COCO and CVAT.
 - Several arm instances in one image are merged (logical or) into one mask; the number merged is
-  kept in ``mask_instances``. An image listed in an annotation file with no arm instance is a
-  label: an all-zero mask with ``mask_instances = 0``.
+  kept in ``mask_instances``, and when there are two or more the instances themselves are kept in
+  ``masks/<session>/<frame_index:06d>.instances.npz`` (see ``instances_path``). An image listed in an
+  annotation file with no arm instance is a label: an all-zero mask with ``mask_instances = 0``.
+- Shapes that are not areas (boxes, points, polylines, tags, Label Studio rectangles and
+  keypoints) say nothing about which pixels are arm: they are ignored and counted (``non_area``).
 - Resizing is nearest-neighbour by pixel centre (``cv2.INTER_NEAREST_EXACT``), so a mask exported at
   the original size and imported again gives the same stored mask whenever the original is at least
   as large as the stored image.
@@ -22,7 +25,7 @@ import tempfile
 import warnings
 from dataclasses import asdict, dataclass, field
 from pathlib import Path, PurePosixPath
-from typing import Iterable
+from typing import Callable, Iterable
 
 import cv2
 import numpy as np
@@ -38,6 +41,7 @@ REPORTS_DIR = "reports"
 POLYGON_TOLERANCE_PX = 0.5  # vertices this far outside the image are accepted (tools clamp to the border)
 FORMATS = ("coco", "cvat-xml", "cvat-png", "labelstudio", "png")
 EXPORT_FORMATS = ("coco", "cvat-xml")
+INSTANCES_SUFFIX = ".instances.npz"
 
 
 class MaskError(PointdataError):
@@ -49,17 +53,58 @@ def mask_path(session: str, frame_index: int) -> str:
     return f"{MASKS_DIR}/{session}/{frame_index:06d}.png"
 
 
+def instances_path(mask: str) -> str:
+    """The per-instance file beside a stored mask: ``masks/<session>/<frame_index:06d>.instances.npz``.
+
+    Written when an image has two or more arm instances (an instance format: COCO, CVAT XML, Label
+    Studio): ``np.load(path)["instances"]`` is an ``(N, height, width)`` bool array at the stored
+    size, in the order of the annotation file; their logical or is the mask PNG.
+    """
+    return mask.removesuffix(".png") + INSTANCES_SUFFIX
+
+
+def read_instances(root: Path, mask: str) -> np.ndarray | None:
+    """The stored instances of a sample (``(N, h, w)`` bool), or None when it has no instance file."""
+    p = Path(root) / instances_path(mask)
+    if not p.is_file():
+        return None
+    with np.load(p) as z:
+        return np.asarray(z["instances"], bool)
+
+
 @dataclass
 class Issue:
     """One piece of bad input, with the file and the item (image, annotation) it concerns."""
 
-    kind: str  # no-match, ambiguous-match, unreadable, outside-image, bad-rle, duplicate, size-mismatch, bad-values, not-annotated, bad-annotation
+    kind: str  # no-match, ambiguous-match, unreadable, outside-image, bad-rle, duplicate, size-mismatch, bad-values, not-annotated, bad-annotation, no-area
     file: str
     item: str
     message: str
 
     def __str__(self) -> str:
         return f"{self.file} [{self.item}]: {self.kind}: {self.message}"
+
+
+@dataclass
+class Shape:
+    """One shape of an annotation file, before the arm labels are chosen.
+
+    ``kind`` is the tool's name for it (``polygon``, ``mask``, ``box``, ``polyline``, ``points``,
+    ``tag``, ``brushlabels``, ``rectanglelabels`` ...). ``decode`` is set for area shapes only: it
+    returns the ``(height, width)`` bool mask at the image's size (raising ValueError with the
+    reason when the shape is bad), or a 1-D bool array of ``height*width`` pixels (row-major) when
+    the file does not say the image size (old Label Studio brush results): the import shapes it
+    with the matched sample's original size.
+    """
+
+    labels: tuple[str, ...]  # () for label-less formats (a folder of PNG masks)
+    kind: str
+    item: str
+    decode: Callable[[], np.ndarray] | None = None
+
+    @property
+    def area(self) -> bool:
+        return self.decode is not None
 
 
 @dataclass
@@ -79,12 +124,141 @@ class ImageAnnotation:
     size: tuple[int, int] | None
     instances: list[np.ndarray] = field(default_factory=list)
     failed: bool = False
-    ignored: int = 0  # instances with labels that are not arm labels
+    ignored: int = 0  # area shapes with labels that are not arm labels
+    shapes: list[Shape] = field(default_factory=list)  # decoded into ``instances`` by ``resolve_shapes``
+    alt_names: tuple[str, ...] = ()  # tried in order when ``name`` matches no sample
+    subset: str | None = None  # CVAT project subset: the sample must be under a folder (or session) of that name
+    class_mask: bool = False  # class-mask formats: the arm labels' pixels form one instance
+    non_area: dict[str, int] = field(default_factory=dict)  # shapes that are not areas, by kind
+
+
+@dataclass
+class Decoded:
+    """What ``read_annotations`` gives: per-image annotations, the issues found, file-level warnings
+    and the count of non-area shapes by kind. Unpacks as ``annotations, issues = ...``."""
+
+    annotations: list[ImageAnnotation]
+    issues: list[Issue]
+    warnings: list[str] = field(default_factory=list)
+    non_area: dict[str, int] = field(default_factory=dict)
+
+    def __iter__(self):
+        return iter((self.annotations, self.issues))
 
 
 def is_arm(label: str | None, labels: frozenset[str] | None) -> bool:
     """Whether an annotation label counts as arm: every label when ``labels`` is None."""
     return labels is None or (label is not None and label in labels)
+
+
+AREA_WORDS = "polygons, masks, brush strokes"
+MOSTLY_EMPTY = 0.5  # warn when more than this share of the listed images have no arm shape
+
+
+def _issue_kind(msg: str) -> str:
+    return "outside-image" if "outside" in msg else "bad-rle" if "RLE" in msg else "bad-annotation"
+
+
+def _kinds(counter: dict[str, int]) -> str:
+    return ", ".join(f"{n} {k}" for k, n in sorted(counter.items(), key=lambda kv: (-kv[1], kv[0])))
+
+
+def resolve_shapes(anns: list[ImageAnnotation], issues: list[Issue], labels: frozenset[str] | None, *,
+                   file: str, label_free: bool = False) -> tuple[list[str], dict[str, int]]:
+    """Choose the arm labels, decode their area shapes into ``instances``; return (warnings, non-area counts).
+
+    Arm labels: ``labels``, or by default every label that has an area shape somewhere in the file
+    (a label drawn only as boxes, points or tags is a detection or classification label, not an
+    arm). Rules (issue kinds in docs/curation-masks.md):
+
+    - a named label that occurs only on non-area shapes: MaskError (it is not a segmentation label);
+    - no area shape of the arm labels in the whole file: MaskError (a tags- or boxes-only export
+      would otherwise become "no arm" labels for every image);
+    - a non-area shape is ignored and counted by kind; but an image whose arm-label shapes are all
+      non-area (only a box of "arm") is not imported (``no-area``): storing "no arm" would contradict it;
+    - more than half of the listed images without an arm shape: a warning with the counts.
+
+    ``label_free``: a folder of PNG masks (no labels, every mask is arm; no file-level checks but the
+    warning).
+    """
+    area_by_label: dict[str, int] = {}
+    other_by_label: dict[str, dict[str, int]] = {}
+    for a in anns:
+        for sh in a.shapes:
+            for lab in sh.labels:
+                if sh.area:
+                    area_by_label[lab] = area_by_label.get(lab, 0) + 1
+                else:
+                    d = other_by_label.setdefault(lab, {})
+                    d[sh.kind] = d.get(sh.kind, 0) + 1
+    warnings: list[str] = []
+    if labels is not None:
+        chosen = frozenset(labels)
+        for lab in sorted(chosen):
+            if not area_by_label.get(lab) and other_by_label.get(lab):
+                raise MaskError(f"label {lab!r} has only {_kinds(other_by_label[lab])} (shapes that are not areas) "
+                                f"and no {AREA_WORDS}: it cannot give masks", path=file)
+        absent = sorted(lab for lab in chosen if lab not in area_by_label and lab not in other_by_label)
+        if absent:
+            warnings.append(f"label(s) {', '.join(map(repr, absent))} do not occur in the file")
+    else:
+        chosen = frozenset(area_by_label)
+
+    def is_chosen(sh: Shape) -> bool:
+        return not sh.labels or any(lab in chosen for lab in sh.labels)
+
+    n_area = sum(1 for a in anns for sh in a.shapes if sh.area and is_chosen(sh))
+    n_ready = sum(1 for a in anns if a.instances)
+    if not label_free and anns and not n_area and not n_ready:
+        found = {}
+        for d in other_by_label.values():
+            for k, v in d.items():
+                found[k] = found.get(k, 0) + v
+        what = f"found only {_kinds(found)}" if found else "found no shapes at all"
+        which = f"of the label(s) {', '.join(map(repr, sorted(chosen)))} " if labels is not None else ""
+        raise MaskError(f"no image has an area shape ({AREA_WORDS}) {which}({len(anns)} images listed, {what}): "
+                        "not a segmentation export, or the wrong --label", path=file)
+    non_area: dict[str, int] = {}
+    for a in anns:
+        arm_other: list[Shape] = []
+        got_area = False
+        for sh in a.shapes:
+            if not sh.area:
+                a.non_area[sh.kind] = a.non_area.get(sh.kind, 0) + 1
+                non_area[sh.kind] = non_area.get(sh.kind, 0) + 1
+                if sh.labels and is_chosen(sh) and sh.kind not in ("tag", "choices"):
+                    arm_other.append(sh)
+                continue
+            if not is_chosen(sh):
+                a.ignored += 1
+                continue
+            got_area = True
+            if a.failed:
+                continue
+            try:
+                a.instances.append(sh.decode())  # type: ignore[misc]
+            except (ValueError, TypeError, IndexError, KeyError) as err:
+                issues.append(Issue(_issue_kind(str(err)), a.file, sh.item, f"{err}; image not imported"))
+                a.failed = True
+        if arm_other and not got_area and not a.failed:
+            labs = sorted({lab for sh in arm_other for lab in sh.labels if lab in chosen})
+            issues.append(Issue("no-area", a.file, a.item,
+                                f"the arm label(s) {', '.join(map(repr, labs))} are drawn here only as "
+                                f"{_kinds({sh.kind: sum(1 for x in arm_other if x.kind == sh.kind) for sh in arm_other})}, "
+                                f"which do not say which pixels are arm (draw a polygon or mask); image not imported"))
+            a.failed = True
+        if a.class_mask and len(a.instances) > 1:
+            merged = a.instances[0].copy()
+            for m in a.instances[1:]:
+                merged |= m
+            a.instances = [merged]
+        a.shapes = []  # decoded: free the closures (they hold the file's data)
+    listed = [a for a in anns if not a.failed]
+    empty = sum(1 for a in listed if not a.instances)
+    if listed and empty > MOSTLY_EMPTY * len(listed):
+        warnings.append(f"{empty} of {len(listed)} listed images have no arm shape and are imported as 'no arm' "
+                        "(all-zero masks): check the labels (--label) and that this is the segmentation export")
+    return warnings, non_area
 
 
 def rasterize_polygon(xy: Iterable[float], width: int, height: int) -> np.ndarray:
@@ -213,6 +387,8 @@ class ImportReport:
     replaced: int = 0  # samples that had a mask before
     instances: int = 0
     ignored_labels: int = 0
+    non_area: dict[str, int] = field(default_factory=dict)  # shapes that are not areas (ignored), by kind
+    warnings: list[str] = field(default_factory=list)
     issues: list[Issue] = field(default_factory=list)
     report_path: str | None = None
     created_at: str = field(default_factory=now_iso)
@@ -233,6 +409,9 @@ class ImportReport:
                  f"{self.replaced} replaced, {self.instances} arm instances merged)"]
         if self.ignored_labels:
             lines.append(f"  {self.ignored_labels} instances with other labels ignored")
+        if self.non_area:
+            lines.append(f"  {sum(self.non_area.values())} shapes that are not areas ignored: {_kinds(self.non_area)}")
+        lines += [f"  warning: {w}" for w in self.warnings]
         if self.issues:
             lines.append(f"  {len(self.issues)} not imported: " + ", ".join(f"{k}: {v}" for k, v in self.counts().items()))
             lines += [f"    {i}" for i in self.issues[:max_listed]]
@@ -268,6 +447,8 @@ def import_annotations(
     fmt: str,
     strict: bool = False,
     save: bool = True,
+    warnings: list[str] | None = None,
+    non_area: dict[str, int] | None = None,
 ) -> ImportReport:
     """Match, check, merge, resize and store decoded annotations; set ``mask`` / ``mask_instances``.
 
@@ -278,7 +459,8 @@ def import_annotations(
     root = Path(dataset)
     info = DatasetInfo.load(root)
     samples = read_samples(root)
-    report = ImportReport(str(root), source, fmt, issues=list(issues))
+    report = ImportReport(str(root), source, fmt, issues=list(issues), warnings=list(warnings or []),
+                          non_area=dict(non_area or {}))
 
     by_name: dict[str, list[ImageAnnotation]] = {}
     for a in annotations:
@@ -294,6 +476,15 @@ def import_annotations(
         if a.failed:
             continue  # its Issue is already listed
         idx, why = matcher.match(name)
+        for alt in a.alt_names:
+            if idx is not None:
+                break
+            idx = matcher.match(alt)[0]
+        if idx is not None and a.subset and not _under(samples.loc[idx], a.subset):
+            why = (f"is in subset {a.subset!r} but the only sample of that file name, "
+                   f"{samples.at[idx, 'session']}/{samples.at[idx, 'original_name']}, is not under a folder or session "
+                   f"named {a.subset!r}")
+            idx = None
         if idx is None:
             kind = "ambiguous-match" if "samples have" in (why or "") else "no-match"
             report.issues.append(Issue(kind, a.file, a.item, f"{name!r} {why}"))
@@ -308,6 +499,17 @@ def import_annotations(
         row = samples.loc[idx]
         ow, oh = original_size(row)
         sw, sh = int(row["width"]), int(row["height"])
+        if any(m.ndim == 1 for m in a.instances):  # the file gave no size (old Label Studio brush): the sample's
+            n = {m.size for m in a.instances if m.ndim == 1}
+            fit = next(((w, h) for w, h in ((ow, oh), (sw, sh)) if n == {w * h}), None)
+            if fit is None:
+                report.issues.append(Issue("size-mismatch", a.file, a.item,
+                                           f"brush RLE of {', '.join(map(str, sorted(n)))} pixels (the export gives no "
+                                           f"image size) is neither the original {ow}x{oh} nor the stored {sw}x{sh} "
+                                           f"of sample {row['sample_id']}"))
+                continue
+            a.instances = [m.reshape(fit[1], fit[0]) if m.ndim == 1 else m for m in a.instances]
+            a.size = a.size or fit
         sizes = {a.size} | {(m.shape[1], m.shape[0]) for m in a.instances}
         sizes.discard(None)
         bad = [s for s in sizes if s not in ((ow, oh), (sw, sh))]
@@ -333,6 +535,13 @@ def import_annotations(
     return report
 
 
+def _under(row: pd.Series, folder: str) -> bool:
+    """Whether a sample's ``<session>/<original_name>`` has ``folder`` as a path component."""
+    name = row.get("original_name")
+    parts = [str(row["session"]), *PurePosixPath(str(name if isinstance(name, str) else row["image"])).parts[:-1]]
+    return folder.casefold() in (p.casefold() for p in parts)
+
+
 def merge(instances: list[np.ndarray], size_wh: tuple[int, int]) -> np.ndarray:
     """Logical or of the instances, ``(height, width)`` bool (all False when there are none)."""
     w, h = size_wh
@@ -349,6 +558,7 @@ def _store(root: Path, info: DatasetInfo, samples: pd.DataFrame, chosen: dict[in
     try:
         new_paths: dict[int, str] = {}
         counts: dict[int, int] = {}
+        fresh: set[str] = set()  # re-imported masks: their old instance files must not be kept
         for idx, a in chosen.items():
             row = samples.loc[idx]
             sw, sh = int(row["width"]), int(row["height"])
@@ -365,6 +575,10 @@ def _store(root: Path, info: DatasetInfo, samples: pd.DataFrame, chosen: dict[in
             dst.parent.mkdir(parents=True, exist_ok=True)
             if not cv2.imwrite(str(dst), (m > 0).astype(np.uint8) * 255):
                 raise MaskError("PNG encoding failed", path=rel)
+            if len(a.instances) > 1:  # keep the instances (nearest resize commutes with the or: they merge to m)
+                stack = np.stack([resize_nearest(i.astype(np.uint8), sw, sh) > 0 for i in a.instances])
+                np.savez_compressed(stage / instances_path(rel), instances=stack)
+            fresh.add(rel)
             new_paths[idx] = rel
             counts[idx] = len(a.instances)
             report.imported += 1
@@ -377,6 +591,9 @@ def _store(root: Path, info: DatasetInfo, samples: pd.DataFrame, chosen: dict[in
             if old_dir.is_dir():
                 for f in old_dir.iterdir():
                     target = stage / MASKS_DIR / s / f.name
+                    if f.name.endswith(INSTANCES_SUFFIX) and \
+                            f"{MASKS_DIR}/{s}/{f.name.removesuffix(INSTANCES_SUFFIX)}.png" in fresh:
+                        continue
                     if not target.exists():
                         try:
                             os.link(f, target)

@@ -27,7 +27,7 @@ from xml.sax.saxutils import quoteattr
 import cv2
 import numpy as np
 
-from .common import ImageAnnotation, Issue, MaskError, is_arm, polygon_problem, rasterize_polygon
+from .common import ImageAnnotation, Issue, MaskError, Shape, polygon_problem, rasterize_polygon
 
 
 def cvat_rle_decode(counts: list[int], width: int, height: int) -> np.ndarray:
@@ -60,8 +60,41 @@ def _points(text: str) -> list[float]:
     return out
 
 
+AREA_TAGS = ("polygon", "mask", "ellipse")
+OTHER_TAGS = ("box", "polyline", "points", "cuboid", "skeleton", "tag")
+
+
+def _polygon(xy: list[float], w: int, h: int) -> np.ndarray:
+    why = polygon_problem(xy, w, h)
+    if why:
+        raise ValueError(why)
+    return rasterize_polygon(xy, w, h)
+
+
+def _mask(attrib: dict, w: int, h: int) -> np.ndarray:
+    left, top = int(attrib["left"]), int(attrib["top"])
+    bw, bh = int(attrib["width"]), int(attrib["height"])
+    counts = [int(v) for v in attrib["rle"].replace(" ", "").split(",") if v]
+    if left < 0 or top < 0 or left + bw > w or top + bh > h or bw <= 0 or bh <= 0:
+        raise ValueError(f"mask box {bw}x{bh} at ({left}, {top}) is outside the {w}x{h} image")
+    m = np.zeros((h, w), bool)
+    m[top:top + bh, left:left + bw] = cvat_rle_decode(counts, bw, bh)
+    return m
+
+
+def _unsupported(tag: str) -> np.ndarray:
+    raise ValueError(f"<{tag}> areas are not supported: convert them to polygons or masks in CVAT")
+
+
 def read_cvat_xml(path: str | Path, *, labels: frozenset[str] | None = None) -> tuple[list[ImageAnnotation], list[Issue]]:
-    """Decode ``annotations.xml`` (CVAT for images 1.1): polygons and masks of arm labels per image."""
+    """Decode ``annotations.xml`` (CVAT for images 1.1) into per-image shapes.
+
+    Areas: ``<polygon>``, ``<mask>`` (``<ellipse>`` is an area too, refused when it is an arm).
+    ``<box>``, ``<polyline>``, ``<points>``, ``<cuboid>``, ``<skeleton>``, ``<tag>`` are not areas.
+    A *project* export names the image's subset (``<image subset="Train">``, images under
+    ``images/<Subset>/``, one file name once per subset): the name matched is ``<Subset>/<name>``
+    (or ``images/<Subset>/<name>``), and the sample must lie under a folder or session of that name.
+    """
     path = Path(path)
     f = str(path)
     try:
@@ -80,56 +113,44 @@ def read_cvat_xml(path: str | Path, *, labels: frozenset[str] | None = None) -> 
         except (KeyError, ValueError):
             issues.append(Issue("bad-annotation", f, f"image #{k}", "<image> needs name, width, height"))
             continue
-        a = ImageAnnotation(name, f, f"image id={im.attrib.get('id', k)} {name!r}", (w, h))
+        subset = im.attrib.get("subset") or None
+        shown = f"{subset}/{name}" if subset else name
+        a = ImageAnnotation(shown, f, f"image id={im.attrib.get('id', k)} {shown!r}", (w, h), subset=subset,
+                            alt_names=(f"images/{subset}/{name}",) if subset else ())
         out.append(a)
         for j, el in enumerate(im):
-            if el.tag not in ("polygon", "mask", "box", "polyline", "points", "ellipse", "cuboid", "skeleton", "tag"):
+            if el.tag not in AREA_TAGS + OTHER_TAGS:
                 continue
-            if not is_arm(el.attrib.get("label"), labels):
-                a.ignored += 1
-                continue
+            labs = (el.attrib["label"],) if el.attrib.get("label") is not None else ()
             item = f"{a.item} <{el.tag}> #{j}"
-            try:
-                if el.tag == "polygon":
+            if el.tag == "polygon":
+                try:
                     xy = _points(el.attrib["points"])
-                    why = polygon_problem(xy, w, h)
-                    if why:
-                        issues.append(Issue("outside-image" if "outside" in why else "bad-annotation", f, item, f"{why}; image not imported"))
-                        a.failed = True
-                        continue
-                    a.instances.append(rasterize_polygon(xy, w, h))
-                elif el.tag == "mask":
-                    left, top = int(el.attrib["left"]), int(el.attrib["top"])
-                    bw, bh = int(el.attrib["width"]), int(el.attrib["height"])
-                    counts = [int(v) for v in el.attrib["rle"].replace(" ", "").split(",") if v]
-                    if left < 0 or top < 0 or left + bw > w or top + bh > h or bw <= 0 or bh <= 0:
-                        issues.append(Issue("outside-image", f, item, f"mask box {bw}x{bh} at ({left}, {top}) is outside the {w}x{h} image; image not imported"))
-                        a.failed = True
-                        continue
-                    box = cvat_rle_decode(counts, bw, bh)
-                    m = np.zeros((h, w), bool)
-                    m[top:top + bh, left:left + bw] = box
-                    a.instances.append(m)
-                elif el.tag == "tag":
-                    a.ignored += 1
-                else:
-                    issues.append(Issue("bad-annotation", f, item, f"<{el.tag}> is not an area shape: draw arms as polygons or masks; image not imported"))
-                    a.failed = True
-            except (KeyError, ValueError) as err:
-                kind = "bad-rle" if "RLE" in str(err) else "bad-annotation"
-                issues.append(Issue(kind, f, item, f"{err}; image not imported"))
-                a.failed = True
+                except (KeyError, ValueError):
+                    xy = []  # decoded (and refused) below, with the reason
+                a.shapes.append(Shape(labs, el.tag, item, lambda xy=xy, w=w, h=h: _polygon(xy, w, h)))
+            elif el.tag == "mask":
+                a.shapes.append(Shape(labs, el.tag, item, lambda at=dict(el.attrib), w=w, h=h: _mask(at, w, h)))
+            elif el.tag == "ellipse":
+                a.shapes.append(Shape(labs, el.tag, item, lambda: _unsupported("ellipse")))
+            else:
+                a.shapes.append(Shape(labs, el.tag, item))
     return out, issues
 
 
-def write_cvat_xml(path: str | Path, items: list[tuple[str, np.ndarray]], *, label: str = "arm") -> None:
-    """Write CVAT for images 1.1 XML: per image one ``<mask>`` (tight box) when it has arm pixels."""
+def write_cvat_xml(path: str | Path, items: list[tuple[str, np.ndarray | list[np.ndarray]]], *, label: str = "arm") -> None:
+    """Write CVAT for images 1.1 XML: per image one ``<mask>`` (tight box) per instance with arm pixels."""
+    from .coco import instance_list
+
     lines = ['<?xml version="1.0" encoding="utf-8"?>', "<annotations>", "  <version>1.1</version>",
              "  <meta><task><labels><label><name>" + label + "</name><type>mask</type></label></labels></task></meta>"]
-    for i, (name, m) in enumerate(items):
-        h, w = m.shape
+    for i, (name, inst) in enumerate(items):
+        inst = instance_list(inst)
+        h, w = inst[0].shape
         lines.append(f"  <image id={quoteattr(str(i))} name={quoteattr(name)} width=\"{w}\" height=\"{h}\">")
-        if m.any():
+        for m in inst:
+            if not m.any():
+                continue
             ys, xs = np.nonzero(m)
             top, left, bottom, right = int(ys.min()), int(xs.min()), int(ys.max()), int(xs.max())
             rle = ", ".join(str(v) for v in cvat_rle_encode(m[top:bottom + 1, left:right + 1]))
@@ -196,7 +217,9 @@ def read_cvat_png(folder: str | Path, *, labels: frozenset[str] | None = None) -
                                                        f"(e.g. {tuple(int(v) for v in c)}); image not imported"))
             a.failed = True
             continue
-        m = np.isin(code, [(r << 16) | (g << 8) | b for r, g, b in arm.values()])
-        if m.any():
-            a.instances.append(m)
+        a.class_mask = True
+        for lab, (r, g, b) in arm.items():
+            m = code == ((r << 16) | (g << 8) | b)
+            if m.any():
+                a.shapes.append(Shape((lab,), "class-mask", f"{rel} label {lab!r}", lambda m=m: m))
     return out, issues

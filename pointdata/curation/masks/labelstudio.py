@@ -28,7 +28,7 @@ from urllib.parse import unquote, urlparse
 
 import numpy as np
 
-from .common import ImageAnnotation, Issue, MaskError, is_arm, polygon_problem, rasterize_polygon
+from .common import ImageAnnotation, Issue, MaskError, Shape, polygon_problem, rasterize_polygon
 
 _UPLOAD_PREFIX = re.compile(r"^[0-9a-f]{8}-")
 
@@ -99,26 +99,130 @@ def mask_to_brush(mask: np.ndarray) -> list[int]:
     return brush_encode(np.repeat(np.asarray(mask, bool).ravel().astype(np.uint8) * 255, 4))
 
 
-def task_image_name(task: dict) -> str | None:
-    """The original file name of a task's image: URL basename, Label Studio's upload prefix removed."""
+def _strip_upload(name: str) -> str:
+    return name[9:] if _UPLOAD_PREFIX.match(name) else name
+
+
+def task_image_names(task: dict) -> tuple[str, ...]:
+    """The names to match a task's image by, best first: the original file name (URL basename with
+    Label Studio's upload prefix removed), then the name as uploaded (prefix kept).
+
+    When ``data.image`` is not a file path (``"/image2"``: no file extension), the name is taken
+    from ``file_upload`` (``e97d4735-000000000025.jpg``, its 8-hex prefix removed).
+    """
     data = task.get("data") or {}
     url = next((v for k, v in data.items() if k in ("image", "img", "url") and isinstance(v, str)), None)
     if url is None:
         url = next((v for v in data.values() if isinstance(v, str)), None)
-    if url is None:
-        return None
-    parsed = urlparse(url)
-    path = unquote(parsed.path or url)
-    if parsed.query and "d=" in parsed.query:  # local-files/?d=folder/img.jpg
-        path = unquote(parsed.query.split("d=", 1)[1])
-    name = PurePosixPath(path).name
-    if "/data/upload/" in path and _UPLOAD_PREFIX.match(name):
-        name = name[9:]
-    return name
+    upload = task.get("file_upload") if isinstance(task.get("file_upload"), str) else None
+    name = None
+    if url is not None:
+        parsed = urlparse(url)
+        path = unquote(parsed.path or url)
+        if parsed.query and "d=" in parsed.query:  # local-files/?d=folder/img.jpg
+            path = unquote(parsed.query.split("d=", 1)[1])
+        name = PurePosixPath(path).name
+        if "/data/upload/" in path and _UPLOAD_PREFIX.match(name):
+            return (name[9:], name)
+    if (name is None or not PurePosixPath(name).suffix) and upload:
+        up = PurePosixPath(upload).name
+        return tuple(dict.fromkeys((_strip_upload(up), up)))
+    return (name,) if name else ()
+
+
+def task_image_name(task: dict) -> str | None:
+    """The original file name of a task's image (see ``task_image_names``), or None."""
+    names = task_image_names(task)
+    return names[0] if names else None
+
+
+AREA_TYPES = ("brushlabels", "brush", "magicwand", "polygonlabels", "polygon", "ellipselabels", "ellipse")
+
+
+def _labels_of(value: dict) -> tuple[str, ...]:
+    """The labels a result's value carries (``brushlabels``, ``labels``, ``rectanglelabels``, ``choices``...)."""
+    for k, v in value.items():
+        if (k.endswith("labels") or k in ("choices", "taxonomy")) and isinstance(v, list) and v:
+            return tuple(str(x) if not isinstance(x, list) else "/".join(map(str, x)) for x in v)
+    return ()
+
+
+def _decode_area(typ: str, r: dict, val: dict) -> np.ndarray:
+    """One area result -> ``(h, w)`` bool, or 1-D ``h*w`` bool when the result gives no size (brush only)."""
+    if typ.startswith("ellipse"):
+        raise ValueError("ellipse areas are not supported: draw arms with the brush or polygons")
+    w = r.get("original_width")
+    h = r.get("original_height")
+    brush = "rle" in val or typ in ("brushlabels", "brush", "magicwand")
+    if brush:
+        rle = val.get("rle", r.get("rle"))
+        if rle is None:
+            raise ValueError("brush result has no RLE")
+        flat = brush_decode(rle)
+        if w is None or h is None:
+            if flat.size % 4:
+                raise ValueError(f"brush RLE holds {flat.size} values, not a multiple of 4 (RGBA)")
+            return flat.reshape(-1, 4)[:, 3] > 0
+        w, h = int(w), int(h)
+        if flat.size != w * h * 4:
+            raise ValueError(f"brush RLE holds {flat.size} values, not width*height*4 = {w * h * 4}")
+        return flat.reshape(h, w, 4)[:, :, 3] > 0
+    if w is None or h is None:
+        raise ValueError("result lacks original_width/original_height")
+    w, h = int(w), int(h)
+    pts = val.get("points") or []
+    xy = [float(v) for p in pts for v in (p[0] * w / 100.0, p[1] * h / 100.0)]
+    why = polygon_problem(xy, w, h)
+    if why:
+        raise ValueError(why)
+    return rasterize_polygon(xy, w, h)
+
+
+def _add_shapes(a: ImageAnnotation, ann: dict, issues: list[Issue]) -> None:
+    """The results of one annotation -> shapes of ``a`` (a ``labels`` result gives its label to the
+    area result of the same id)."""
+    results = [r for r in ann.get("result") or [] if isinstance(r, dict) and r.get("type") != "relation"]
+    groups: dict[object, list[tuple[int, dict]]] = {}
+    for j, r in enumerate(results):
+        groups.setdefault(r.get("id", f"#{j}"), []).append((j, r))
+    for group in groups.values():
+        area = [(j, r) for j, r in group if str(r.get("type", "")).lower() in AREA_TYPES]
+        if not area:  # a lone Labels result that holds the area itself
+            area = [(j, r) for j, r in group if str(r.get("type", "")).lower() == "labels"
+                    and ("rle" in (r.get("value") or {}) or "points" in (r.get("value") or {}))]
+        labs: tuple[str, ...] = ()
+        for _, r in group:
+            labs = labs or _labels_of(r.get("value") or {})
+        if not area:
+            j, r = group[0]
+            a.shapes.append(Shape(labs, str(r.get("type", "?")), f"{a.item} result #{j}"))
+            continue
+        for j, r in area:
+            typ = str(r.get("type", "")).lower()
+            val = r.get("value") or {}
+            ritem = f"{a.item} result #{j} ({typ})"
+            a.shapes.append(Shape(labs, typ, ritem, lambda typ=typ, r=r, val=val: _decode_area(typ, r, val)))
+            if r.get("original_width") is None or r.get("original_height") is None:
+                continue
+            try:
+                size = (int(r["original_width"]), int(r["original_height"]))
+            except (TypeError, ValueError):
+                continue  # decoding says why
+            if a.size is not None and a.size != size and not a.failed:
+                issues.append(Issue("size-mismatch", a.file, ritem,
+                                    f"results disagree on the image size ({a.size} vs {size}); image not imported"))
+                a.failed = True
+            a.size = size
 
 
 def read_labelstudio(path: str | Path, *, labels: frozenset[str] | None = None) -> tuple[list[ImageAnnotation], list[Issue]]:
-    """Decode a Label Studio JSON export (list of tasks)."""
+    """Decode a Label Studio JSON export (a list of tasks, or one task) into per-image shapes.
+
+    Areas: ``brushlabels`` / ``polygonlabels``, and ``brush`` / ``magicwand`` / ``polygon`` whose
+    label is in the sibling ``labels`` result of the same id (a ``<Labels>`` control beside a
+    ``<Brush>``, ``<MagicWand>`` or ``<Polygon>`` tool). Everything else (``rectanglelabels``,
+    ``keypointlabels``, ``choices``...) is a non-area shape, counted.
+    """
     path = Path(path)
     f = str(path)
     try:
@@ -134,60 +238,25 @@ def read_labelstudio(path: str | Path, *, labels: frozenset[str] | None = None) 
     for k, task in enumerate(doc):
         tid = task.get("id", k) if isinstance(task, dict) else k
         item = f"task id={tid}"
-        name = task_image_name(task) if isinstance(task, dict) else None
-        if name is None:
-            issues.append(Issue("bad-annotation", f, item, "task has no image URL in 'data'"))
+        names = task_image_names(task) if isinstance(task, dict) else ()
+        if not names:
+            issues.append(Issue("bad-annotation", f, item, "task has no image URL in 'data' (nor a file_upload name)"))
             continue
+        name = names[0]
         item = f"{item} {name!r}"
         anns = [a for a in task.get("annotations") or [] if isinstance(a, dict) and not a.get("was_cancelled")]
         if not anns:
             issues.append(Issue("not-annotated", f, item, "task has no annotation (not imported; an empty annotation would mean no arm)"))
             continue
         if len(anns) > 1:
-            ids = ", ".join(str(a.get("id")) for a in anns)
+            ids = ", ".join(str(x.get("id")) for x in anns)
             issues.append(Issue("duplicate", f, item, f"{len(anns)} annotations for one image (ids {ids}); none imported"))
+            a = ImageAnnotation(name, f, item, None, failed=True)  # kept (not imported) so its labels count
+            for x in anns:
+                _add_shapes(a, x, issues)
+            out.append(a)
             continue
-        ann = anns[0]
-        a = ImageAnnotation(name, f, f"{item} annotation id={ann.get('id')}", None)
+        a = ImageAnnotation(name, f, f"{item} annotation id={anns[0].get('id')}", None, alt_names=names[1:])
+        _add_shapes(a, anns[0], issues)
         out.append(a)
-        for j, r in enumerate(ann.get("result") or []):
-            typ = str(r.get("type", "")).lower()
-            if typ not in ("brushlabels", "polygonlabels"):
-                continue
-            val = r.get("value") or {}
-            if not is_arm((val.get(typ) or [None])[0], labels):
-                a.ignored += 1
-                continue
-            ritem = f"{a.item} result #{j} ({typ})"
-            try:
-                w, h = int(r["original_width"]), int(r["original_height"])
-            except (KeyError, TypeError, ValueError):
-                issues.append(Issue("bad-annotation", f, ritem, "result lacks original_width/original_height; image not imported"))
-                a.failed = True
-                continue
-            if a.size is not None and a.size != (w, h):
-                issues.append(Issue("size-mismatch", f, ritem, f"results disagree on the image size ({a.size} vs {(w, h)}); image not imported"))
-                a.failed = True
-                continue
-            a.size = (w, h)
-            try:
-                if typ == "brushlabels":
-                    rle = val.get("rle", r.get("rle"))
-                    if rle is None:
-                        raise ValueError("brush result has no RLE")
-                    flat = brush_decode(rle)
-                    if flat.size != w * h * 4:
-                        raise ValueError(f"brush RLE holds {flat.size} values, not width*height*4 = {w * h * 4}")
-                    a.instances.append(flat.reshape(h, w, 4)[:, :, 3] > 0)
-                else:
-                    pts = val.get("points") or []
-                    xy = [float(v) for p in pts for v in (p[0] * w / 100.0, p[1] * h / 100.0)]
-                    why = polygon_problem(xy, w, h)
-                    if why:
-                        raise ValueError(why)
-                    a.instances.append(rasterize_polygon(xy, w, h))
-            except (ValueError, TypeError, IndexError) as err:
-                kind = "outside-image" if "outside" in str(err) else "bad-rle" if "RLE" in str(err) else "bad-annotation"
-                issues.append(Issue(kind, f, ritem, f"{err}; image not imported"))
-                a.failed = True
     return out, issues

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .common import ImageAnnotation, Issue, MaskError, read_mask_png
+from .common import ImageAnnotation, Issue, MaskError, Shape, read_mask_png
 
 SUFFIXES = (".png", ".bmp", ".tif", ".tiff")
 
@@ -30,8 +30,8 @@ def read_png_folder(folder: str | Path, *, labels: frozenset[str] | None = None)
         if isinstance(m, str):
             issues.append(Issue("unreadable" if "readable" in m else "bad-values", str(p), rel, m))
             continue
-        a = ImageAnnotation(rel, str(p), rel, (m.shape[1], m.shape[0]))
+        a = ImageAnnotation(rel, str(p), rel, (m.shape[1], m.shape[0]), class_mask=True)
         if m.any():
-            a.instances.append(m)
+            a.shapes.append(Shape((), "mask", rel, lambda m=m: m))
         out.append(a)
     return out, issues
