@@ -146,11 +146,6 @@ class Decoded:
         return iter((self.annotations, self.issues))
 
 
-def is_arm(label: str | None, labels: frozenset[str] | None) -> bool:
-    """Whether an annotation label counts as arm: every label when ``labels`` is None."""
-    return labels is None or (label is not None and label in labels)
-
-
 AREA_WORDS = "polygons, masks, brush strokes"
 MOSTLY_EMPTY = 0.5  # warn when more than this share of the listed images have no arm shape
 
@@ -208,8 +203,7 @@ def resolve_shapes(anns: list[ImageAnnotation], issues: list[Issue], labels: fro
         return not sh.labels or any(lab in chosen for lab in sh.labels)
 
     n_area = sum(1 for a in anns for sh in a.shapes if sh.area and is_chosen(sh))
-    n_ready = sum(1 for a in anns if a.instances)
-    if not label_free and anns and not n_area and not n_ready:
+    if not label_free and anns and not n_area:
         found = {}
         for d in other_by_label.values():
             for k, v in d.items():
