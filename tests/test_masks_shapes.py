@@ -68,6 +68,14 @@ def test_arm_drawn_only_as_a_box_is_not_no_arm(ds, tmp_path):  # noqa: F811
     assert set(stored(ds)) == {"img_a.jpg", "img_empty.jpg"}
 
 
+def test_project_export_default_subset_matches_plain_names(ds, tmp_path):  # noqa: F811
+    """A project whose tasks have no subset exports subset="default": unique names match as usual."""
+    p = cvat_xml(tmp_path, {"img_a.jpg": ARM, "img_b.jpg": ""})
+    p.write_text(p.read_text().replace('width="40"', 'subset="default" task_id="4" width="40"'))
+    rep = import_masks(ds, p, fmt="cvat-xml")
+    assert rep.issues == [] and rep.imported == 2 and np.array_equal(stored(ds)["img_a.jpg"], rect(10, 5, 25, 15))
+
+
 def test_tags_only_export_is_an_error(ds, tmp_path):  # noqa: F811
     """A CVAT classification task (only <tag>) is not a segmentation export: nothing written, rc 1."""
     p = cvat_xml(tmp_path, {n: '<tag label="outdoor" source="manual"></tag>' for n in ("img_a.jpg", "img_b.jpg", "img_c.jpg")})

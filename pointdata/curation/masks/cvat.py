@@ -93,7 +93,8 @@ def read_cvat_xml(path: str | Path, *, labels: frozenset[str] | None = None) -> 
     ``<box>``, ``<polyline>``, ``<points>``, ``<cuboid>``, ``<skeleton>``, ``<tag>`` are not areas.
     A *project* export names the image's subset (``<image subset="Train">``, images under
     ``images/<Subset>/``, one file name once per subset): the name matched is ``<Subset>/<name>``
-    (or ``images/<Subset>/<name>``), and the sample must lie under a folder or session of that name.
+    (or ``images/<Subset>/<name>``, then the file name alone as usual); when the file name is listed
+    in several subsets, the sample must lie under a folder or session named as the subset.
     """
     path = Path(path)
     f = str(path)
@@ -107,6 +108,10 @@ def read_cvat_xml(path: str | Path, *, labels: frozenset[str] | None = None) -> 
         raise MaskError("CVAT for video XML (<track>) is not supported: export as 'CVAT for images 1.1'", path=path)
     out: list[ImageAnnotation] = []
     issues: list[Issue] = []
+    subsets_of: dict[str, set[str]] = {}  # file name -> the subsets that list it
+    for im in root.iter("image"):
+        if im.attrib.get("subset"):
+            subsets_of.setdefault(im.attrib.get("name", ""), set()).add(im.attrib["subset"])
     for k, im in enumerate(root.iter("image")):
         try:
             name, w, h = im.attrib["name"], int(im.attrib["width"]), int(im.attrib["height"])
@@ -115,7 +120,9 @@ def read_cvat_xml(path: str | Path, *, labels: frozenset[str] | None = None) -> 
             continue
         subset = im.attrib.get("subset") or None
         shown = f"{subset}/{name}" if subset else name
-        a = ImageAnnotation(shown, f, f"image id={im.attrib.get('id', k)} {shown!r}", (w, h), subset=subset,
+        # the subset must be found in the sample's path only when the file name is in several subsets
+        a = ImageAnnotation(shown, f, f"image id={im.attrib.get('id', k)} {shown!r}", (w, h),
+                            subset=subset if len(subsets_of.get(name, ())) > 1 else None,
                             alt_names=(f"images/{subset}/{name}",) if subset else ())
         out.append(a)
         for j, el in enumerate(im):
