@@ -97,6 +97,32 @@ def test_tags_only_export_is_an_error(ds, tmp_path):  # noqa: F811
         import_masks(ds, DATA / "coco" / "instances.json", fmt="coco", labels=["hand"])
 
 
+def test_labelstudio_tools_with_a_separate_labels_control(ds, tmp_path):  # noqa: F811
+    """<Brush>, <Polygon>, <Rectangle> tools beside one <Labels>: each region is a tool result plus a
+    ``labels`` result of the same id; the label comes from the sibling, the region is counted once."""
+    from pointdata.curation.masks.labelstudio import mask_to_brush
+
+    def pair(rid, typ, value, label):
+        base = {"id": rid, "to_name": "image", "original_width": 40, "original_height": 30, "image_rotation": 0}
+        return [dict(base, type=typ, from_name=f"{typ}_tool", value=value),
+                dict(base, type="labels", from_name="labels", value=dict(value, labels=[label]))]
+
+    brush = {"format": "rle", "rle": mask_to_brush(rect(2, 20, 6, 28) > 0)}
+    poly = {"points": [[25.0, 100 / 6], [62.5, 100 / 6], [62.5, 50.0], [25.0, 50.0]], "closed": True}
+    box = {"x": 0, "y": 0, "width": 10, "height": 10, "rotation": 0}
+    doc = [{"id": 1, "data": {"image": "/data/upload/3/0123abcd-img_a.jpg"},
+            "annotations": [{"id": 11, "result": pair("b1", "brush", brush, "arm") + pair("p1", "polygon", poly, "arm")
+                             + pair("r1", "rectangle", box, "phone")}]}]
+    p = tmp_path / "ls.json"
+    p.write_text(json.dumps(doc))
+    rep = import_masks(ds, p, fmt="labelstudio")
+    assert rep.issues == [] and rep.instances == 2 and rep.non_area == {"rectangle": 1}
+    assert np.array_equal(stored(ds)["img_a.jpg"], rect(2, 20, 6, 28) | rect(10, 5, 25, 15))
+    assert import_masks(ds, p, fmt="labelstudio", labels=["arm"]).instances == 2
+    with pytest.raises(MaskError, match="label 'phone' has only 1 rectangle"):
+        import_masks(ds, p, fmt="labelstudio", labels=["phone"])
+
+
 def test_mostly_empty_file_warns_with_counts(ds20, tmp_path):
     p = cvat_xml(tmp_path, {f"f{i:02d}.jpg": ARM if i < 3 else "" for i in range(20)})
     rep = import_masks(ds20, p, fmt="cvat-xml")

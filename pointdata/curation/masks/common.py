@@ -199,8 +199,10 @@ def resolve_shapes(anns: list[ImageAnnotation], issues: list[Issue], labels: fro
     else:
         chosen = frozenset(area_by_label)
 
-    def is_chosen(sh: Shape) -> bool:
-        return not sh.labels or any(lab in chosen for lab in sh.labels)
+    def is_chosen(sh: Shape) -> bool:  # an unlabelled shape (a png mask, a Label Studio brush with no label)
+        if not sh.labels:                # is an arm unless labels were named
+            return labels is None or label_free
+        return any(lab in chosen for lab in sh.labels)
 
     n_area = sum(1 for a in anns for sh in a.shapes if sh.area and is_chosen(sh))
     if not label_free and anns and not n_area:
