@@ -74,6 +74,29 @@ def views(path: Path) -> dict[str, str]:
     return out
 
 
+def view_names(path: Path) -> dict[str, str]:
+    """The blueprint's views: space origin -> the view's title."""
+    reader = RrdReader(path)
+    (bp,) = reader.blueprints()
+    out = {}
+    for chunk in reader.stream(store=bp):
+        d = chunk.to_record_batch().to_pydict()
+        if "ViewBlueprint:class_identifier" in d:
+            out[d["ViewBlueprint:space_origin"][0][0]] = (d.get("ViewBlueprint:display_name") or [[None]])[0][0]
+    return out
+
+
+def blueprint_rows(path: Path) -> list[dict]:
+    """Every blueprint row as python values (column name -> value)."""
+    reader = RrdReader(path)
+    (bp,) = reader.blueprints()
+    rows = []
+    for chunk in reader.stream(store=bp):
+        d = chunk.to_record_batch().to_pydict()
+        rows += [{k: v[i] for k, v in d.items()} for i in range(chunk.num_rows)]
+    return rows
+
+
 @pytest.fixture(scope="module")
 def ds(tmp_path_factory) -> Path:
     root = tmp_path_factory.mktemp("inspect")
@@ -106,12 +129,17 @@ def test_entities_timelines_and_row_counts(rrd_a):
     assert "/world/mocap/finger_body" not in rrd.entities()  # no world frame in a dataset
     assert "/world/camera/image/arm_mask" in rrd.entities()  # its annotation context, static
     assert not rrd.temporal("/world/camera/image/arm_mask")  # but no masks were set
-    want = {"world/camera/image": "2D", "world": "3D", "plot/angles": "TimeSeries", "plot/distance": "TimeSeries",
-            "plot/quality": "TimeSeries"}
+    # one plot per series (its title names it, no legend), grouped in tabs
+    want = {"world/camera/image": "2D", "world": "3D"}
+    want.update({f"plot/{e}": "TimeSeries" for e in ("angles/yaw_deg", "angles/pitch_deg", "distance/distance_m",
+                                                      "quality/gap_s", "quality/label_ok")})
     if "finger_speed_m_s" in s:  # label quality columns, where ingest writes them
-        want.update({"plot/speed": "TimeSeries", "plot/angular_speed": "TimeSeries"})
+        want.update({"plot/speed/finger_speed_m_s": "TimeSeries",
+                     "plot/angular_speed/finger_ang_speed_deg_s": "TimeSeries"})
         speed = rrd.temporal("/plot/speed/finger_speed_m_s")
         assert len(speed) == s["finger_speed_m_s"].notna().sum() and speed
+    if "quasi_static" in s:
+        want["plot/quality/quasi_static"] = "TimeSeries"
     assert views(res.rrd) == want
 
 
@@ -187,16 +215,25 @@ def test_ray_starts_at_the_fingertip_pixel(rrd_a):
             assert r["LineStrips2D:strips"] == []
 
 
-def test_label_ok_by_colour(rrd_a):
+def test_label_ok_by_colour_and_status_text_in_the_top_border(rrd_a):
     rrd, _, s = rrd_a
     red, green, orange = 0xE62828FF, 0x28C85AFF, 0xFFAA00FF
-    for r, (_, row) in zip(rrd.temporal("/world/camera/image/label_ok"), s.iterrows()):
-        (color,) = r["LineStrips2D:colors"]
-        (text,) = r["LineStrips2D:labels"]
+    border, status = rrd.temporal("/world/camera/image/label_ok"), rrd.temporal("/world/camera/image/status")
+    assert len(border) == len(status) == len(s)
+    for b, t, (_, row) in zip(border, status, s.iterrows()):
+        (color,) = b["LineStrips2D:colors"]
+        assert "LineStrips2D:labels" not in b or not b["LineStrips2D:labels"]  # no text mid-image
+        (text,) = t["Points2D:labels"]
+        assert t["Points2D:colors"] == [color]
         if not row.label_ok:
             assert color == red and row.label_issue in text
         else:
-            assert color == (green if row.in_range else orange)
+            assert color == (green if row.in_range else orange) and text.startswith("label_ok")
+        assert "sunlight" in text  # the session's tag
+    anchor = rrd.static("/world/camera/image/status")
+    (xy,) = anchor["Points2D:positions"]
+    assert xy[1] <= 12 and abs(xy[0] - s.width.iloc[0] / 2) < 1  # on the top border, out of the picture's middle
+    assert anchor["Points2D:show_labels"] == [True]
 
 
 def test_time_series(rrd_a):
@@ -269,11 +306,15 @@ def test_masks_as_segmentation_image(tmp_path):
     s.to_parquet(ds / "samples.parquet")
     rrd = Rrd(save_rrd(ds, tmp_path / "m.rrd").rrd)
     rows = rrd.temporal("/world/camera/image/arm_mask")
-    assert [r["frame"] for r in rows] == [3]
+    assert [r["frame"] for r in rows] == [3, 4]  # the mask, then a clear: it does not linger on frame 4
     buf = np.frombuffer(bytes(rows[0]["SegmentationImage:buffer"][0]), np.uint8).reshape(mask.shape)
     np.testing.assert_array_equal(buf, mask)
+    assert rows[0]["SegmentationImage:opacity"] == [pytest.approx(0.55)]
+    assert "SegmentationImage:buffer" not in rows[1] or not rows[1]["SegmentationImage:buffer"]
     ctx = rrd.static("/world/camera/image/arm_mask")["AnnotationContext:context"][0]
     assert {c["class_id"]: c["class_description"]["info"]["label"] for c in ctx} == {0: "background", 255: "arm"}
+    arm = next(c for c in ctx if c["class_id"] == 255)["class_description"]["info"]["color"]
+    assert arm == 0xFF00FFFF  # opaque magenta, drawn at the overlay's opacity: not a faint tint
 
 
 def test_latency_evidence_when_present(tmp_path):
@@ -285,6 +326,8 @@ def test_latency_evidence_when_present(tmp_path):
     rrd = Rrd(save_rrd(ds, tmp_path / "e.rrd").rrd)
     v = views(tmp_path / "e.rrd")
     assert v["plot/sync/image_motion"] == v["plot/sync/mocap_speed"] == "TimeSeries"
+    names = view_names(tmp_path / "e.rrd")
+    assert names["plot/sync/image_motion"] == "image motion" and names["plot/sync/mocap_speed"].startswith("MoCap")
     im = rrd.rows[("/plot/sync/image_motion", False)]
     assert [r["Scalars:scalars"][0] for r in im] == [0.0, 1, 2, 4]  # NaN left out
     assert [r["camera_time"].value for r in rrd.rows[("/plot/sync/mocap_speed", False)]] == t.tolist()
@@ -367,16 +410,77 @@ def test_cli_inspect(ds, tmp_path, monkeypatch):
     r = runner.invoke(app, ["inspect", str(ds.parent / "s-a"), "--session", "x"])
     assert r.exit_code == 1 and "apply to datasets" in r.output
     # --spawn / --serve: the viewer command is built, never run here
+    started, stopped = [], []
+    monkeypatch.setattr("pointdata.inspect.subprocess.Popen",
+                        lambda cmd, **kw: started.append((cmd, kw)) or _Proc())
+    monkeypatch.setattr("pointdata.inspect.stop_viewer", lambda proc: stopped.append(proc))
+    r = runner.invoke(app, ["inspect", str(ds), "--session", "s-a", "--max-frames", "3", "--serve",
+                            "--save", str(tmp_path / "s.rrd"), "--web-port", "9191", "--grpc-port", "9977"])
+    assert r.exit_code == 0, r.output
+    ((cmd, kw),) = started
+    assert cmd[cmd.index("--bind") + 1] == "127.0.0.1" and "--serve-web" in cmd and cmd[-1] == str(tmp_path / "s.rrd")
+    # the printed address opens the data (the proxy in ?url=), not Rerun's empty welcome page
+    assert "http://127.0.0.1:9191/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A9977%2Fproxy" in r.output
+    assert kw["start_new_session"] is True and len(stopped) == 1  # its own process group, stopped as a whole
+    assert kw["env"]["CI"] == "1" and "FORCE_RERUN_ANALYTICS" not in kw["env"]  # Rerun's analytics off
+    # without --save: a private temporary folder per run, not a shared fixed name
+    started.clear()
+    r = runner.invoke(app, ["inspect", str(ds), "--session", "s-a", "--max-frames", "2", "--serve"])
+    assert r.exit_code == 0, r.output
+    first = Path(started[0][0][-1])
+    r = runner.invoke(app, ["inspect", str(ds), "--session", "s-a", "--max-frames", "2", "--serve"])
+    second = Path(started[1][0][-1])
+    assert first.name == second.name == "s-a.rrd" and first.parent != second.parent
+    assert (first.parent.stat().st_mode & 0o777) == 0o700 and first.is_file()
+    # analytics left as configured on request
+    monkeypatch.setenv("POINTDATA_RERUN_ANALYTICS", "1")
+    monkeypatch.setenv("FORCE_RERUN_ANALYTICS", "1")
+    from pointdata.inspect import viewer_env
+
+    assert viewer_env()["FORCE_RERUN_ANALYTICS"] == "1"
+
+
+def test_spawn_without_a_display_is_refused_before_any_work(ds, tmp_path, monkeypatch):
+    monkeypatch.setattr("sys.platform", "linux")
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
     started = []
     monkeypatch.setattr("pointdata.inspect.subprocess.Popen", lambda cmd, **kw: started.append(cmd) or _Proc())
-    r = runner.invoke(app, ["inspect", str(ds), "--session", "s-a", "--max-frames", "3", "--serve",
-                            "--save", str(tmp_path / "s.rrd")])
-    assert r.exit_code == 0, r.output
-    (cmd,) = started
-    assert cmd[cmd.index("--bind") + 1] == "127.0.0.1" and "--serve-web" in cmd and cmd[-1] == str(tmp_path / "s.rrd")
+    r = CliRunner().invoke(app, ["inspect", str(ds), "--session", "s-a", "--spawn", "--save", str(tmp_path / "n.rrd")])
+    assert r.exit_code == 1 and "no display" in r.output and "--save" in r.output and "--serve" in r.output
+    assert not started and not (tmp_path / "n.rrd").exists()
+    monkeypatch.setenv("DISPLAY", ":0")
+    r = CliRunner().invoke(app, ["inspect", str(ds), "--session", "s-a", "--spawn", "--max-frames", "2",
+                                 "--save", str(tmp_path / "n.rrd")])
+    assert r.exit_code == 0 and len(started) == 1, r.output
+
+
+def test_stop_viewer_stops_the_whole_process_group():
+    import os
+    import subprocess
+    import time
+
+    from pointdata.inspect import stop_viewer
+
+    # a wrapper whose child does the work, as `python -m rerun` runs the viewer binary
+    proc = subprocess.Popen(["sh", "-c", "sleep 60 & echo $!; wait"], stdout=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    child = int(proc.stdout.readline())
+    stop_viewer(proc)
+    for _ in range(50):
+        try:
+            os.kill(child, 0)
+        except ProcessLookupError:
+            break
+        time.sleep(0.1)
+    else:
+        pytest.fail("the wrapper's child survived")
+    assert proc.poll() is not None
 
 
 class _Proc:
+    pid = -1
+
     def wait(self, timeout=None):
         return 0
 
@@ -473,6 +577,7 @@ def test_all_sessions_one_rrd_each(ds, tmp_path, monkeypatch):
         assert rrd.static("/__properties")["RecordingInfo:name"] == [name]
         assert len(rrd.temporal("/world/camera/image")) == 5
     started = []
+    monkeypatch.setenv("DISPLAY", ":0")
     monkeypatch.setattr("pointdata.inspect.subprocess.Popen", lambda cmd, **kw: started.append((cmd, kw)) or _Proc())
     r = CliRunner().invoke(app, ["inspect", str(ds), "--all-sessions", "--where", "participant == 'P02'",
                                  "--max-frames", "2", "--save", str(tmp_path / "p2"), "--spawn"])
@@ -589,7 +694,89 @@ def test_world_view_needs_the_recording(tmp_path):
     assert inspect_dataset(ds, out=tmp_path / "g.rrd").total_frames == 9  # the camera-frame view needs only the dataset
 
 
-def test_still_image_sessions_are_refused_clearly_and_skipped_among_others(tmp_path):
+def test_several_sessions_in_one_rrd_with_one_blueprint(ds, tmp_path, monkeypatch):
+    from pointdata.inspect import inspect_sessions
+
+    res = inspect_sessions(ds, tmp_path / "both.rrd", selection=FrameSelection(max_frames=4), floor_height_m=1.2)
+    assert res.sessions == ["s-a", "s-b"] and res.frames == {"s-a": 4, "s-b": 4}
+    reader = RrdReader(res.rrd)
+    recs = reader.recordings()
+    assert len(recs) == 2 and {r.application_id for r in recs} == {"pointdata"}
+    names = set()
+    for rec in recs:
+        rows = [c for c in reader.stream(store=rec) if c.entity_path == "/world/camera/image" and not c.is_static]
+        assert sum(c.num_rows for c in rows) == 4
+        for c in reader.stream(store=rec):
+            d = c.to_record_batch().to_pydict()
+            if "RecordingInfo:name" in d and d["RecordingInfo:name"][0]:
+                names.add(d["RecordingInfo:name"][0][0])
+    assert names == {"s-a", "s-b"}  # the viewer's recording list is the session selector
+    assert len(reader.blueprints()) == 1  # one layout for all of them
+    # the CLI: several --session, or --all-sessions, into one file
+    monkeypatch.chdir(tmp_path)
+    r = CliRunner().invoke(app, ["inspect", str(ds), "--session", "s-b", "--session", "s-a", "--max-frames", "2",
+                                 "--save", str(tmp_path / "two.rrd")])
+    assert r.exit_code == 0, r.output
+    assert "recording list" in r.output and len(RrdReader(tmp_path / "two.rrd").recordings()) == 2
+    r = CliRunner().invoke(app, ["inspect", str(ds), "--all-sessions", "--max-frames", "2"])
+    assert r.exit_code == 0 and (tmp_path / "ds-sessions.rrd").is_file(), r.output
+    r = CliRunner().invoke(app, ["inspect", str(ds), "--session", "s-a", "--session", "nope", "--save",
+                                 str(tmp_path / "x.rrd")])
+    assert r.exit_code == 1 and "no session 'nope'" in r.output and not (tmp_path / "x.rrd").exists()
+
+
+def _eye(path: Path) -> dict:
+    rows = blueprint_rows(path)
+    (eye,) = [r for r in rows if any(k.startswith("EyeControls3D:") for k in r)]
+    return {k.split(":")[1]: v for k, v in eye.items() if k.startswith("EyeControls3D:")}
+
+
+def test_default_3d_view_frames_the_camera_and_the_trajectory(rrd_a, ds, tmp_path):
+    from pointdata.inspect.scene import VIEW_HALF_ANGLE_DEG
+
+    rrd, res, s = rrd_a
+    eye = _eye(res.rrd)
+    pos, target = np.array(eye["position"][0], float), np.array(eye["look_target"][0], float)
+    axis = (target - pos) / np.linalg.norm(target - pos)
+    tips = s.loc[s.label_ok, ["x_m", "y_m", "z_m"]].to_numpy(float)
+    for p in np.vstack([tips, [[0.0, 0.0, 0.0]]]):  # every fingertip and the camera (origin of O_c)
+        v = (p - pos) / np.linalg.norm(p - pos)
+        assert np.degrees(np.arccos(np.clip(v @ axis, -1, 1))) <= VIEW_HALF_ANGLE_DEG + 1e-6
+    assert pos[0] < 0 and pos[2] > 0  # behind the camera and above it (O_c: x forward, z up)
+    # raw recording, MoCap world (y up): the camera moves; its positions are framed too
+    raw = inspect_session(ds.parent / "s-a", out=tmp_path / "raw.rrd", selection=FrameSelection(every=4))
+    eye = _eye(raw.rrd)
+    pos, target = np.array(eye["position"][0], float), np.array(eye["look_target"][0], float)
+    axis = (target - pos) / np.linalg.norm(target - pos)
+    cams = np.array([r["Transform3D:translation"][0] for r in Rrd(raw.rrd).temporal("/world/camera")])
+    for p in cams:
+        v = (p - pos) / np.linalg.norm(p - pos)
+        assert np.degrees(np.arccos(np.clip(v @ axis, -1, 1))) <= VIEW_HALF_ANGLE_DEG + 1e-6
+    assert eye["eye_up"][0] == [0.0, 1.0, 0.0]
+
+
+def test_floor_plane_with_floor_height(rrd_a, ds, tmp_path):
+    rrd, res, s = rrd_a
+    floor = rrd.static("/world/camera/floor")
+    pts = np.concatenate([np.array(strip, float) for strip in floor["LineStrips3D:strips"]])
+    # logged in the optical frame of world/camera: y_opt = -z_c = H, i.e. the plane z = -1.2 m of O_c
+    np.testing.assert_allclose(pts[:, 1], 1.2)
+    assert pts[:, 2].min() == 0 and pts[:, 2].max() >= 2.0 and pts[:, 0].min() < 0 < pts[:, 0].max()
+    # it spans every fingertip and most floor targets (rays almost level meet the floor 100s of m away:
+    # those are not drawn to; the grid stays <= 10 m)
+    g = np.array([r["Points3D:positions"][0] for r in rrd.temporal("/world/pointing/floor_target")
+                  if r["Points3D:positions"]])
+    inside = (g[:, 0] <= pts[:, 2].max()) & (np.abs(g[:, 1]) <= pts[:, 0].max())
+    tips = s.loc[s.label_ok, ["x_m", "y_m"]].to_numpy(float)
+    assert (tips[:, 0] <= pts[:, 2].max()).all() and (np.abs(tips[:, 1]) <= pts[:, 0].max()).all()
+    assert len(g) and inside.mean() >= 0.7 and pts[:, 2].max() <= 10.0
+    assert any("LineGrid3D:visible" in r and r["LineGrid3D:visible"] == [False] for r in blueprint_rows(res.rrd))
+    # no floor height: no floor, Rerun's own grid stays
+    plain = inspect_dataset(ds, session="s-b", out=tmp_path / "p.rrd", selection=FrameSelection(max_frames=3))
+    assert "/world/camera/floor" not in Rrd(plain.rrd).entities()
+
+
+def test_add_images_sessions_show_image_mask_h_and_tags(tmp_path):
     import cv2
     import numpy as np
     from typer.testing import CliRunner
@@ -600,12 +787,43 @@ def test_still_image_sessions_are_refused_clearly_and_skipped_among_others(tmp_p
     ds = make_dataset(tmp_path, {"rec": {"seconds": 0.3}})
     shots = tmp_path / "shots"
     shots.mkdir()
-    cv2.imwrite(str(shots / "a.jpg"), np.full((48, 64, 3), 128, np.uint8))
+    for name in ("a", "b", "c"):
+        cv2.imwrite(str(shots / f"{name}.jpg"), np.full((48, 64, 3), 128, np.uint8))
     runner = CliRunner()
-    res = runner.invoke(app, ["add-images", str(shots), "--dataset", str(ds), "--participant", "P9", "--environment", "park"])
+    res = runner.invoke(app, ["add-images", str(shots), "--dataset", str(ds), "--participant", "P9",
+                              "--environment", "park", "--tags", "glove"])
     assert res.exit_code == 0, res.output
+    s = pd.read_parquet(ds / "samples.parquet")
+    still = s[s.session == "shots"].sort_values("frame_index")
+    h, w = int(still.height.iloc[0]), int(still.width.iloc[0])
+    mask = np.zeros((h, w), np.uint8)
+    mask[: h // 2] = 255
+    (ds / "masks" / "shots").mkdir(parents=True, exist_ok=True)
+    cv2.imwrite(str(ds / "masks/shots/m0.png"), mask)
+    first = still.index[0]
+    s.loc[first, "mask"] = "masks/shots/m0.png"
+    s.loc[first, "pointing"] = True
+    s.loc[still.index[1], "pointing"] = False
+    s.to_parquet(ds / "samples.parquet")
     res = runner.invoke(app, ["inspect", str(ds), "--session", "shots", "--save", str(tmp_path / "s.rrd")])
-    assert res.exit_code == 1 and "hold still images" in res.output and "Traceback" not in res.output
-    res = runner.invoke(app, ["inspect", str(ds), "--all-sessions", "--save", str(tmp_path / "all")])
     assert res.exit_code == 0, res.output
-    assert sorted(p.name for p in (tmp_path / "all").iterdir()) == ["rec.rrd"]
+    rrd = Rrd(tmp_path / "s.rrd")
+    images = rrd.temporal("/world/camera/image")
+    assert [r["frame"] for r in images] == still["frame_index"].tolist()
+    assert bytes(images[0]["EncodedImage:blob"][0]) == (ds / still["image"].iloc[0]).read_bytes()
+    texts = [r["Points2D:labels"][0] for r in rrd.temporal("/world/camera/image/status")]
+    assert "H: pointing" in texts[0] and "H: not pointing" in texts[1] and "H:" not in texts[2]
+    assert all("glove" in t for t in texts) and "a.jpg" in texts[0]
+    masks = rrd.temporal("/world/camera/image/arm_mask")
+    assert [r["frame"] for r in masks] == still["frame_index"].tolist()[:2]  # the mask, then cleared
+    np.testing.assert_array_equal(
+        np.frombuffer(bytes(masks[0]["SegmentationImage:buffer"][0]), np.uint8).reshape(h, w), mask)
+    assert "/world/pointing/fingertip" not in rrd.entities() and views(tmp_path / "s.rrd") == {
+        "world/camera/image": "2D"}
+    # among recorded sessions, in one file
+    res = runner.invoke(app, ["inspect", str(ds), "--all-sessions", "--save", str(tmp_path / "all.rrd")])
+    assert res.exit_code == 0, res.output
+    assert len(RrdReader(tmp_path / "all.rrd").recordings()) == 2
+    res = runner.invoke(app, ["inspect", str(ds), "--session", "shots", "--rate", "5", "--save",
+                              str(tmp_path / "r.rrd")])
+    assert res.exit_code == 1 and "--rate needs camera stamps" in res.output

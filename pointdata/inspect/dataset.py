@@ -2,18 +2,21 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import cv2
 import numpy as np
 import pandas as pd
 import rerun as rr
+import rerun.blueprint as rrb
 
 from ..dataset.reader import read_samples
 from ..dataset.schema import DatasetInfo
 from ..errors import DatasetError, PointdataError
 from ..query import select
-from .scene import Intrinsics, Scene, media_type
+from .scene import (FRAME, IMAGE, OK, STATUS_2D, STATUS_TEXT_2D, Intrinsics, Scene, _property_values,
+                    log_mask_context, log_status_anchor, media_type, status_text)
 from .select import FrameSelection
 
 SYNC_DIR = "sync"  # DATASET/sync/<session>.parquet: latency estimate evidence (t_ns, image_motion, mocap_speed)
@@ -35,15 +38,12 @@ def pick_sessions(samples: pd.DataFrame, info: DatasetInfo, dataset: Path, *, se
     if rows.empty:
         raise PointdataError(f"no samples match --where {where!r}" if where else "dataset has no samples",
                              path=dataset)
-    # still-image collections (add-images) have no camera stamps or intrinsics: nothing to place in 3D
-    still = rows["t_ns"].isna() | rows["fx"].isna()
-    if still.all():
-        names = ", ".join(sorted(set(rows.loc[still, "session"])))
-        raise PointdataError(
-            f"session(s) {names} hold still images (add-images: no camera stamps or intrinsics), which inspect "
-            "cannot place; it shows recorded sessions. Pick one with --session or --where", path=dataset)
-    rows = rows[~still]
     return rows, sorted(set(rows["session"]))
+
+
+def is_still(rows: pd.DataFrame) -> bool:
+    """A still-image collection (add-images): no camera stamps or intrinsics, nothing to place in 3D."""
+    return bool((rows["t_ns"].isna() | rows["fx"].isna()).all())
 
 
 def session_properties(meta: dict, *, dataset: Path | None, selection: FrameSelection, where: str | None) -> dict:
@@ -98,7 +98,7 @@ def _world_poses(meta: dict, name: str, dataset: Path):
 
 def log_dataset_session(rec: rr.RecordingStream, root: Path, info: DatasetInfo, rows: pd.DataFrame, name: str, *,
                         selection: FrameSelection, floor_height_m: float | None, where: str | None,
-                        world_up: str | None = None) -> Scene:
+                        world_up: str | None = None, mask_opacity: float | None = None) -> Scene:
     """Log the selected rows of one session (sorted by frame_index) into ``rec``.
 
     ``world_up`` None: the 3D scene is the camera frame O_c (all a dataset stores). "y"/"z": the
@@ -107,6 +107,9 @@ def log_dataset_session(rec: rr.RecordingStream, root: Path, info: DatasetInfo, 
     raw recording (the stored labels are shown, not recomputed).
     """
     all_rows = rows = rows.sort_values("frame_index")
+    still = rows["t_ns"].isna() | rows["fx"].isna()
+    if still.any():  # a recorded session never mixes with still images; be safe if one ever does
+        rows = all_rows = rows[~still]
     rows = rows.iloc[selection.indices(rows["t_ns"].to_numpy(np.int64))]
     first = rows.iloc[0]
     meta = info.sessions.get(name, {})
@@ -114,6 +117,8 @@ def log_dataset_session(rec: rr.RecordingStream, root: Path, info: DatasetInfo, 
     k = Intrinsics(int(first["width"]), int(first["height"]), float(first["fx"]), float(first["fy"]),
                    float(first["cx"]), float(first["cy"]), dist)
     scene = Scene(rec, k, floor_height_m=floor_height_m)
+    if mask_opacity is not None:
+        scene.mask_opacity = mask_opacity
     poses = None
     if world_up is not None:
         from .recording import WORLD_UP
@@ -126,18 +131,7 @@ def log_dataset_session(rec: rr.RecordingStream, root: Path, info: DatasetInfo, 
 
     for start in range(0, len(rows), BATCH):
         part = rows.iloc[start:start + BATCH]
-        images, types = [], []
-        for rel in part["image"]:
-            path = root / rel
-            try:
-                data = path.read_bytes()
-            except OSError as err:
-                raise DatasetError(f"image cannot be read ({err.strerror})", path=path) from err
-            mt = media_type(data)
-            if mt is None:
-                raise DatasetError("image is not a JPEG or PNG file", path=path)
-            images.append(data)
-            types.append(mt)
+        images, types = _read_images(root, part)
         masks = [_read_mask(root, m) for m in part["mask"]] if part["mask"].notna().any() else None
         batch = _batch(part, images, types, masks)
         if poses is not None:
@@ -166,6 +160,107 @@ def log_dataset_session(rec: rr.RecordingStream, root: Path, info: DatasetInfo, 
     return scene
 
 
+def _read_images(root: Path, part: pd.DataFrame) -> tuple[list[bytes], list[str]]:
+    images, types = [], []
+    for rel in part["image"]:
+        path = root / rel
+        try:
+            data = path.read_bytes()
+        except OSError as err:
+            raise DatasetError(f"image cannot be read ({err.strerror})", path=path) from err
+        mt = media_type(data)
+        if mt is None:
+            raise DatasetError("image is not a JPEG or PNG file", path=path)
+        images.append(data)
+        types.append(mt)
+    return images, types
+
+
+def _pointing(part: pd.DataFrame) -> list[bool | None]:
+    if "pointing" not in part.columns:
+        return [None] * len(part)
+    return [None if pd.isna(v) else bool(v) for v in part["pointing"]]
+
+
+def _tags(part: pd.DataFrame) -> list[list[str]]:
+    if "tags" not in part.columns:
+        return [[] for _ in range(len(part))]
+    return [[] if v is None or (np.isscalar(v) and pd.isna(v)) else [str(t) for t in v] for v in part["tags"]]
+
+
+@dataclass
+class StillScene:
+    """What was logged of a still-image collection (add-images): images, masks, H and tags, no 3D."""
+
+    rec: rr.RecordingStream
+    frames: int = 0
+    image_bytes: int = 0
+    notes: list[str] = field(default_factory=list)
+    has: set[str] = field(default_factory=set)
+    mask_opacity: float = 0.55
+
+    def blueprint(self) -> rrb.Blueprint:
+        return rrb.Blueprint(
+            rrb.Horizontal(rrb.Spatial2DView(origin=IMAGE, name="image")),
+            rrb.TimePanel(timeline=FRAME),
+            collapse_panels=False,
+        )
+
+
+def log_still_session(rec: rr.RecordingStream, root: Path, info: DatasetInfo, rows: pd.DataFrame, name: str, *,
+                      selection: FrameSelection, where: str | None, mask_opacity: float | None = None) -> StillScene:
+    """A still-image collection on the ``frame`` timeline: each image, its arm mask, H and tags in the corner.
+
+    There are no camera stamps, intrinsics or labels (P) to show: no 3D, no time series. ``--rate``
+    needs stamps and is refused.
+    """
+    if selection.rate_hz is not None:
+        raise PointdataError(f"--rate needs camera stamps; session {name!r} holds still images (add-images): "
+                             "use --every or --max-frames")
+    rows = rows.sort_values("frame_index")
+    rows = rows.iloc[selection.indices(np.zeros(len(rows), np.int64))]
+    meta = info.sessions.get(name, {})
+    scene = StillScene(rec)
+    if mask_opacity is not None:
+        scene.mask_opacity = mask_opacity
+    # a Scene only for its mask logic (clearing the previous frame's mask); no intrinsics are used
+    masker = Scene(rec, Intrinsics(1, 1, 1.0, 1.0, 0.0, 0.0), mask_opacity=scene.mask_opacity)
+    rec.send_recording_name(name)
+    props = session_properties({"name": name, **meta}, dataset=root, selection=selection, where=where)
+    for key, values in props.items():
+        values = _property_values(values)
+        if values:
+            rec.send_property(key, rr.AnyValues(**values))
+    log_mask_context(rec)
+    log_status_anchor(rec, float(rows["width"].max()))
+    for start in range(0, len(rows), BATCH):
+        part = rows.iloc[start:start + BATCH]
+        images, types = _read_images(root, part)
+        fi = part["frame_index"].to_numpy(np.int64)
+        idx = [rr.TimeColumn(FRAME, sequence=fi)]
+        rec.send_columns(IMAGE, indexes=idx, columns=rr.EncodedImage.columns(blob=images, media_type=types))
+        scene.image_bytes += sum(len(x) for x in images)
+        pointing = _pointing(part)
+        names = part["original_name"] if "original_name" in part.columns else pd.Series([None] * len(part))
+        texts = [" | ".join(x for x in (o if isinstance(o, str) else "", status_text(None, False, None, h, t))
+                            if x and x != "-") or "-"
+                 for o, h, t in zip(names, pointing, _tags(part))]
+        colors = np.tile(np.array(OK, np.uint8), (len(part), 1))
+        colors[[h is False for h in pointing]] = (120, 160, 255, 255)  # not pointing: blue
+        colors[[h is None for h in pointing]] = (200, 200, 200, 255)  # H not set: grey
+        rec.send_columns(STATUS_TEXT_2D, indexes=idx, columns=rr.Points2D.columns(colors=colors, labels=texts))
+        # a border the size of each image, coloured like the text
+        strips = [[(-0.5, -0.5), (w - 0.5, -0.5), (w - 0.5, h - 0.5), (-0.5, h - 0.5), (-0.5, -0.5)]
+                  for w, h in zip(part["width"].to_numpy(int), part["height"].to_numpy(int))]
+        rec.send_columns(STATUS_2D, indexes=idx, columns=rr.LineStrips2D.columns(
+            strips=strips, colors=colors, radii=np.full(len(part), 2.0, np.float32)))
+        masks = [_read_mask(root, m) for m in part["mask"]] if part["mask"].notna().any() else None
+        masker.log_masks(masks, fi, None)
+        scene.frames += len(part)
+    scene.has |= masker.has
+    return scene
+
+
 def _batch(part: pd.DataFrame, images: list[bytes], types: list[str], masks):
     from .scene import FrameBatch
 
@@ -182,6 +277,8 @@ def _batch(part: pd.DataFrame, images: list[bytes], types: list[str], masks):
         pitch_deg=part["pitch_deg"].to_numpy(float),
         uv=part[["u_px", "v_px"]].to_numpy(float),
         masks=masks,
+        pointing=_pointing(part),
+        tags=_tags(part),
     )
 
 

@@ -11,6 +11,8 @@ scene agree by construction)::
     world/camera/image/floor_target     Points2D: the floor target g, projected (with a floor height)
     world/camera/image/arm_mask         SegmentationImage (0 background, 255 arm) + AnnotationContext
     world/camera/image/label_ok         LineStrips2D: image border, green = labelled, red = no label
+    world/camera/image/status           Points2D on the top border: the status text (label, H, tags)
+    world/camera/floor                  LineStrips3D (static): the floor plane z = -H of O_c (with a floor height)
     world/pointing/fingertip            Points3D       world/pointing/arrow   Arrows3D
     world/pointing/trajectory           LineStrips3D (static, the whole session)
     world/pointing/floor_target         Points3D (with a floor height)
@@ -54,6 +56,8 @@ RAY_2D = f"{IMAGE}/pointing_ray"
 FLOOR_2D = f"{IMAGE}/floor_target"
 MASK_2D = f"{IMAGE}/arm_mask"
 STATUS_2D = f"{IMAGE}/label_ok"
+STATUS_TEXT_2D = f"{IMAGE}/status"
+FLOOR_GRID = f"{CAMERA}/floor"
 TIP_3D = "world/pointing/fingertip"
 ARROW_3D = "world/pointing/arrow"
 TRAJ_3D = "world/pointing/trajectory"
@@ -66,7 +70,13 @@ OK = (40, 200, 90, 255)
 OUT_OF_RANGE = (255, 170, 0, 255)
 NO_LABEL = (230, 40, 40, 255)
 ARM_CLASS = 255  # mask value of the arm (CONVENTIONS.md "Images"); used directly as the class id
-ARM_COLOR = (255, 0, 200, 110)
+ARM_COLOR = (255, 0, 255, 255)  # saturated magenta: the mask is drawn at MASK_OPACITY over the image
+MASK_OPACITY = 0.55
+STATUS_TOP_PX = 12.0  # the status text hangs from the image's top border, centred (Rerun centres labels)
+FLOOR_SPACING_M = 0.5
+FLOOR_MAX_M = 10.0
+TRAJECTORY_COLOR = (90, 160, 255, 255)
+VIEW_HALF_ANGLE_DEG = 14.0  # the default 3D eye sees everything framed within this angle of its axis
 DEFAULT_RAY_M = 3.0  # length of the drawn ray when no floor height is given
 RAY_SAMPLES = 24  # points along the projected ray (a straight line bends under lens distortion)
 NEAR_M = 0.05  # the 2D ray stops this far in front of the camera
@@ -107,7 +117,8 @@ class FrameBatch:
     camera_in_world: np.ndarray | None = None
     masks: list[np.ndarray | None] | None = None
     video_pts_ns: np.ndarray | None = None  # (N,) when the images are frames of an AssetVideo at IMAGE
-
+    pointing: list[bool | None] | None = None  # H per frame (None: not set)
+    tags: list[list[str]] | None = None  # edge-case tags per frame
 
     def __len__(self) -> int:
         return len(self.frame_index)
@@ -137,6 +148,23 @@ def _colors(label_ok: np.ndarray, in_range: np.ndarray) -> np.ndarray:
     return c
 
 
+def status_text(label_ok: bool | None, in_range: bool, issue: str | None, pointing: bool | None = None,
+                tags=None) -> str:
+    """One line for the image's corner: the label (P), the pointing label (H) when set, the tags."""
+    if label_ok is None:
+        parts = []
+    elif label_ok:
+        parts = ["label_ok" if in_range else "label_ok, outside the paper's ranges"]
+    else:
+        parts = [f"no label: {issue}"]
+    if pointing is not None and not (isinstance(pointing, float) and np.isnan(pointing)):
+        parts.append("H: pointing" if bool(pointing) else "H: not pointing")
+    tags = [str(t) for t in (tags if tags is not None else [])]
+    if tags:
+        parts.append("tags: " + ", ".join(tags))
+    return " | ".join(parts) or "-"
+
+
 def _apply(T: np.ndarray, p: np.ndarray) -> np.ndarray:
     """(N, 4, 4) poses applied to (N, 3) points."""
     return np.einsum("nij,nj->ni", T[:, :3, :3], p) + T[:, :3, 3]
@@ -154,8 +182,16 @@ class Scene:
     intrinsics: Intrinsics
     floor_height_m: float | None = None
     image_plane_m: float = 0.25
+    mask_opacity: float = MASK_OPACITY
     trajectory: list[np.ndarray] = field(default_factory=list)
     has: set[str] = field(default_factory=set)  # which optional parts were logged (for the blueprint)
+    series: list[str] = field(default_factory=list)  # the plot/... entities logged, in order
+    up: tuple[float, float, float] = (0.0, 0.0, 1.0)  # the world's up axis
+    camera_positions: list[np.ndarray] = field(default_factory=list)  # (k, 3) optical centres in world
+    camera_forward: list[np.ndarray] = field(default_factory=list)  # (k, 3) optical axes in world
+    bounds: np.ndarray | None = None  # (2, 3) min/max of the camera positions and the fingertip trajectory
+    reach_m: list[np.ndarray] = field(default_factory=list)  # per frame: how far its fingertip / floor target lies
+    _mask_shown: bool = False
     frames: int = 0
     image_bytes: int = 0
     notes: list[str] = field(default_factory=list)
@@ -170,18 +206,21 @@ class Scene:
         coords = {"camera": rr.ViewCoordinates.FLU, "y_up": rr.ViewCoordinates.RIGHT_HAND_Y_UP,
                   "z_up": rr.ViewCoordinates.RIGHT_HAND_Z_UP}[world]
         rec.log(WORLD, coords, static=True)
+        self.up = (0.0, 1.0, 0.0) if world == "y_up" else (0.0, 0.0, 1.0)
         if camera_fixed:  # world = O_c: the optical frame is a fixed rotation in it (p_c = R p_opt)
             rec.log(CAMERA, rr.Transform3D(mat3x3=R_OPTICAL_TO_CAMERA), static=True)
+            self.camera_positions.append(np.zeros((1, 3)))
+            self.camera_forward.append(np.array([[1.0, 0.0, 0.0]]))
         rec.log(IMAGE, rr.Pinhole(
             focal_length=[k.fx, k.fy], principal_point=[k.cx, k.cy], resolution=[k.width, k.height],
             camera_xyz=rr.ViewCoordinates.RDF, image_plane_distance=self.image_plane_m,
         ), static=True)
-        rec.log(MASK_2D, rr.AnnotationContext([(0, "background", (0, 0, 0, 0)), (ARM_CLASS, "arm", ARM_COLOR)]),
-                static=True)
+        log_mask_context(rec)
         rec.log(TIP_2D, rr.Points2D.from_fields(radii=4.0), static=True)
-        w, h = k.width - 0.5, k.height - 0.5  # the image border; its colour and text change per frame
-        rec.log(STATUS_2D, rr.LineStrips2D([[(-0.5, -0.5), (w, -0.5), (w, h), (-0.5, h), (-0.5, -0.5)]], radii=1.5),
+        w, h = k.width - 0.5, k.height - 0.5  # the image border; its colour changes per frame
+        rec.log(STATUS_2D, rr.LineStrips2D([[(-0.5, -0.5), (w, -0.5), (w, h), (-0.5, h), (-0.5, -0.5)]], radii=2.0),
                 static=True)
+        log_status_anchor(rec, k.width)
         rec.log(TIP_3D, rr.Points3D.from_fields(radii=0.02), static=True)
 
     # ------------------------------------------------------------------ frames
@@ -211,6 +250,8 @@ class Scene:
                 r_opt = Rotation.from_matrix(T[known, :3, :3] @ R_OPTICAL_TO_CAMERA)
                 rec.send_columns(CAMERA, indexes=time_columns(b.frame_index[known], b.t_ns[known]),
                                  columns=rr.Transform3D.columns(translation=t_opt, quaternion=r_opt.as_quat()))
+                self.camera_positions.append(t_opt[:: max(1, len(t_opt) // 16)])
+                self.camera_forward.append(r_opt.apply([0.0, 0.0, 1.0])[:: max(1, len(t_opt) // 16)])
             to_world = lambda p: np.where(known[:, None], _apply(np.nan_to_num(T), p), np.nan)  # noqa: E731
         else:
             to_world = lambda p: p  # noqa: E731
@@ -225,9 +266,11 @@ class Scene:
         rec.send_columns(TIP_2D, indexes=idx, columns=[
             *rr.Points2D.columns(positions=uv[has_uv], colors=colors[has_uv]).partition(has_uv.astype(np.int32)),
         ])
-        texts = ["label_ok" if o and r else "label_ok, outside the paper's ranges" if o else f"no label: {iss}"
-                 for o, r, iss in zip(ok, in_range, b.label_issue)]
-        rec.send_columns(STATUS_2D, indexes=idx, columns=rr.LineStrips2D.columns(colors=colors, labels=texts))
+        texts = [status_text(o, r, iss, None if b.pointing is None else b.pointing[i],
+                             None if b.tags is None else b.tags[i])
+                 for i, (o, r, iss) in enumerate(zip(ok, in_range, b.label_issue))]
+        rec.send_columns(STATUS_2D, indexes=idx, columns=rr.LineStrips2D.columns(colors=colors))
+        rec.send_columns(STATUS_TEXT_2D, indexes=idx, columns=rr.Points2D.columns(colors=colors, labels=texts))
 
         # pointing ray: p + s d, s in [0, L]; L reaches the floor target when there is one
         p = np.asarray(b.p_camera, dtype=float)
@@ -264,6 +307,7 @@ class Scene:
         rec.send_columns(ARROW_3D, indexes=idx, columns=rr.Arrows3D.columns(
             origins=pw[has3], vectors=dw[has3] * length[has3, None], colors=colors[has3]).partition(has3.astype(np.int32)))
         self.trajectory.append(np.where(has3[:, None], pw, np.nan).astype(np.float32))
+        reach = [p[ok]]
         if g is not None:
             gw = to_world(g)
             hasg = has3 & np.isfinite(gw).all(axis=1)
@@ -276,18 +320,33 @@ class Scene:
                 positions=guv[hasg2], colors=colors[hasg2], radii=np.full(int(hasg2.sum()), 6.0, np.float32),
             ).partition(hasg2.astype(np.int32)))
             self.has.add("floor")
+            reach.append(g[np.isfinite(g).all(axis=1)])
+        flat = np.concatenate(reach)
+        flat = flat[np.isfinite(flat).all(axis=1)]
+        self.reach_m.append(np.abs(flat[:, :2]).max(axis=1).astype(np.float32))
 
-        # masks (S): SegmentationImage with the 0/255 values as class ids
-        if b.masks is not None:
-            for i, m in enumerate(b.masks):
-                if m is None:
-                    continue
-                rec.set_time(FRAME, sequence=int(b.frame_index[i]))
-                rec.set_time(TIME, timestamp=np.datetime64(int(b.t_ns[i]), "ns"))
-                rec.log(MASK_2D, rr.SegmentationImage(m, opacity=0.5))
-                self.has.add("mask")
-            rec.reset_time()
+        self.log_masks(b.masks, b.frame_index, b.t_ns)
         self.frames += n
+
+    def log_masks(self, masks: list[np.ndarray | None] | None, frame_index: np.ndarray,
+                  t_ns: np.ndarray | None) -> None:
+        """Masks (S) as a SegmentationImage, 0/255 values as class ids; a frame without one clears the last."""
+        if masks is None and not self._mask_shown:
+            return
+        for i in range(len(frame_index)):
+            m = None if masks is None else masks[i]
+            if m is None and not self._mask_shown:
+                continue
+            self.rec.set_time(FRAME, sequence=int(frame_index[i]))
+            if t_ns is not None:
+                self.rec.set_time(TIME, timestamp=np.datetime64(int(t_ns[i]), "ns"))
+            if m is None:
+                self.rec.log(MASK_2D, rr.Clear(recursive=False))
+            else:
+                self.rec.log(MASK_2D, rr.SegmentationImage(m, opacity=self.mask_opacity))
+                self.has.add("mask")
+            self._mask_shown = m is not None
+        self.rec.reset_time()
 
     # ------------------------------------------------------------------ series
     def log_series(self, path: str, frame_index: np.ndarray | None, t_ns: np.ndarray, values: np.ndarray) -> None:
@@ -301,13 +360,23 @@ class Scene:
             idx.append(rr.TimeColumn(FRAME, sequence=np.asarray(frame_index, dtype=np.int64)[keep]))
         self.rec.send_columns(path, indexes=idx, columns=rr.Scalars.columns(scalars=v[keep]))
         self.has.add(path.split("/")[1])
+        if path not in self.series:
+            self.series.append(path)
 
     def finish_trajectory(self) -> None:
         """The whole fingertip trajectory as static strips, broken where there is no label."""
-        if not self.trajectory:
-            return
-        pts = np.concatenate(self.trajectory)
+        pts = np.concatenate(self.trajectory) if self.trajectory else np.zeros((0, 3), np.float32)
         good = np.isfinite(pts).all(axis=1)
+        framed = [pts[good].astype(float), *self.camera_positions]
+        framed = np.concatenate(framed) if framed else np.zeros((0, 3))
+        if len(framed):
+            self.bounds = np.stack([framed.min(axis=0), framed.max(axis=0)])
+            size = float(np.linalg.norm(self.bounds[1] - self.bounds[0]))
+            # a frustum big enough to see next to a scene of this size
+            self.rec.log(IMAGE, rr.Pinhole.from_fields(image_plane_distance=float(np.clip(0.12 * size, 0.25, 1.0))),
+                         static=True)
+        if self.floor_height_m is not None:
+            self.log_floor()
         strips, start = [], None
         for i, g in enumerate(np.append(good, False)):
             if g and start is None:
@@ -317,32 +386,113 @@ class Scene:
                     strips.append(pts[start:i])
                 start = None
         if strips:
-            self.rec.log(TRAJ_3D, rr.LineStrips3D(strips, radii=0.003, colors=(90, 160, 255, 255)), static=True)
+            self.rec.log(TRAJ_3D, rr.LineStrips3D(strips, radii=0.003, colors=TRAJECTORY_COLOR), static=True)
         self.trajectory = []
 
+    def log_floor(self) -> None:
+        """The floor z = -H of O_c as a grid, logged under the camera (so it moves with it in a MoCap world).
+
+        In the optical frame of ``world/camera`` (x right, y down, z forward) the plane z_c = -H is y = +H.
+        """
+        h, r, step = float(self.floor_height_m), self.floor_extent(), FLOOR_SPACING_M
+        n = int(np.ceil(r / step))
+        xs = np.arange(-n, n + 1) * step  # sideways (optical x = -y_c)
+        zs = np.arange(0, n + 1) * step  # forward (optical z = x_c), the floor in front of the camera
+        lines = [[(x, h, zs[0]), (x, h, zs[-1])] for x in xs] + [[(xs[0], h, z), (xs[-1], h, z)] for z in zs]
+        self.rec.log(FLOOR_GRID, rr.LineStrips3D(lines, radii=0.002, colors=(170, 170, 170, 160)), static=True)
+
+    def floor_extent(self) -> float:
+        """How far the drawn floor reaches, m: past 90 % of the fingertips and floor targets, 2 to 10 m.
+
+        (A ray almost level with the floor meets it hundreds of metres away; those are not drawn to.)
+        """
+        reach = np.concatenate(self.reach_m) if self.reach_m else np.zeros(0)
+        if not len(reach):
+            return 2.0
+        return float(np.clip(np.ceil((np.percentile(reach, 90) + 0.5) / FLOOR_SPACING_M) * FLOOR_SPACING_M,
+                             2.0, FLOOR_MAX_M))
+
+    def eye(self) -> rrb.EyeControls3D | None:
+        """A 3D eye that sees the camera and the whole fingertip trajectory: behind the camera, above, aside.
+
+        Everything framed (``bounds``) lies within ``VIEW_HALF_ANGLE_DEG`` of the eye's axis.
+        """
+        if self.bounds is None:
+            return None
+        lo, hi = self.bounds
+        center = (lo + hi) / 2
+        radius = max(float(np.linalg.norm(hi - lo)) / 2, 0.5)
+        up = np.asarray(self.up, float)
+        fwd = np.concatenate(self.camera_forward).mean(axis=0) if self.camera_forward else np.array([1.0, 0, 0])
+        fwd = fwd - up * (fwd @ up)  # the camera's heading, horizontal
+        if np.linalg.norm(fwd) < 1e-6:
+            fwd = np.cross(up, [1.0, 0, 0]) if abs(up[0]) < 0.9 else np.cross(up, [0, 1.0, 0])
+        fwd /= np.linalg.norm(fwd)
+        side = np.cross(up, fwd)
+        away = -1.5 * fwd + 0.8 * side + 0.9 * up
+        away /= np.linalg.norm(away)
+        dist = radius / np.sin(np.radians(VIEW_HALF_ANGLE_DEG))
+        return rrb.EyeControls3D(position=center + dist * away, look_target=center, eye_up=up)
+
     def blueprint(self) -> rrb.Blueprint:
-        """Image with overlays | 3D scene | time series, laid out without the user arranging panels."""
-        plots = [rrb.TimeSeriesView(origin="plot/angles", name="yaw / pitch (deg)")]
-        if "distance" in self.has:
-            plots.append(rrb.TimeSeriesView(origin="plot/distance", name="distance (m)"))
-        plots.append(rrb.TimeSeriesView(origin="plot/quality", name="gap_s, label_ok"))
-        if "speed" in self.has:
-            plots.append(rrb.TimeSeriesView(origin="plot/speed", name="speed (m/s)"))
-        if "angular_speed" in self.has:
-            plots.append(rrb.TimeSeriesView(origin="plot/angular_speed", name="angular speed (deg/s)"))
-        if "sync" in self.has:  # two scales: the correlation is in the shapes, so one view each
-            plots.append(rrb.TimeSeriesView(origin="plot/sync/image_motion", name="latency evidence: image motion"))
-            plots.append(rrb.TimeSeriesView(origin="plot/sync/mocap_speed", name="latency evidence: MoCap speed (px/frame)"))
+        """Camera image with overlays | 3D scene | time series in tabs, laid out without the user arranging panels.
+
+        One series per plot, named in its title, so no legend covers a plot; the plots are grouped in
+        tabs of at most four (label, quality, speed, sync) so each is tall enough to read.
+        """
+        groups: dict[str, list[str]] = {}
+        for path in self.series:
+            groups.setdefault(_tab_of(path), []).append(path)
+        tabs = []
+        for tab in ("label", "quality", "speed", "sync"):
+            views = [rrb.TimeSeriesView(origin=p, name=series_title(p), plot_legend=rrb.PlotLegend(visible=False))
+                     for p in groups.get(tab, [])]
+            if views:
+                tabs.append(rrb.Vertical(*views, name=tab))
+        floor = self.floor_height_m is not None
+        view3d = rrb.Spatial3DView(origin=WORLD, name="3D", eye_controls=self.eye(),
+                                   line_grid=rrb.LineGrid3D(visible=False) if floor else None)
+        columns = [rrb.Spatial2DView(origin=IMAGE, name="camera"), view3d]
+        if tabs:
+            columns.append(rrb.Tabs(*tabs, active_tab=0, name="plots"))
         return rrb.Blueprint(
-            rrb.Horizontal(
-                rrb.Spatial2DView(origin=IMAGE, name="camera image + labels"),
-                rrb.Spatial3DView(origin=WORLD, name="3D"),
-                rrb.Vertical(*plots),
-                column_shares=[3, 3, 2],
-            ),
+            rrb.Horizontal(*columns, column_shares=[3, 3, 2][: len(columns)]),
             rrb.TimePanel(timeline=TIME),
             collapse_panels=False,
         )
+
+
+SERIES_TITLES = {
+    "yaw_deg": "yaw (deg)", "pitch_deg": "pitch (deg)", "distance_m": "distance (m)",
+    "label_ok": "label_ok (0/1)", "gap_s": "MoCap gap (s)", "quasi_static": "quasi-static (0/1)",
+    "finger_speed_m_s": "fingertip (m/s)", "finger_ang_speed_deg_s": "direction (deg/s)",
+    "camera_body_m_s": "camera body (m/s)", "finger_body_m_s": "finger body (m/s)",
+    "image_motion": "image motion", "mocap_speed": "MoCap motion (px/frame)",
+}
+
+
+def series_title(path: str) -> str:
+    """A plot's short title: what its one series is, with its unit."""
+    leaf = path.rsplit("/", 1)[-1]
+    return SERIES_TITLES.get(leaf, leaf)
+
+
+def _tab_of(path: str) -> str:
+    group = path.split("/")[1]
+    return {"angles": "label", "distance": "label", "quality": "quality", "speed": "speed",
+            "angular_speed": "speed", "sync": "sync"}.get(group, "quality")
+
+
+def log_mask_context(rec: rr.RecordingStream) -> None:
+    """The mask's classes: 0 background (transparent), 255 arm (magenta)."""
+    rec.log(MASK_2D, rr.AnnotationContext([(0, "background", (0, 0, 0, 0)), (ARM_CLASS, "arm", ARM_COLOR)]),
+            static=True)
+
+
+def log_status_anchor(rec: rr.RecordingStream, width: float) -> None:
+    """The status text's place: on the image's top border, centred, its label always shown."""
+    rec.log(STATUS_TEXT_2D, rr.Points2D.from_fields(positions=[(width / 2, STATUS_TOP_PX)], radii=0.5,
+                                                     show_labels=True), static=True)
 
 
 def _direction(yaw_deg: np.ndarray, pitch_deg: np.ndarray) -> np.ndarray:
