@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # pointdata developer entry point.
 #   ./run.sh demo [ARGS]   set up .venv and run `pointdata demo` (synth -> ingest -> validate -> score)
-#   ./run.sh test [ARGS]   set up .venv and run the whole test suite (pytest ARGS)
+#   ./run.sh test [ARGS]   set up .venv and run the whole test suite (pytest ARGS); as root with apt-get,
+#                          installs Chromium first for the viewer screenshot test (POINTDATA_NO_CHROMIUM=1: don't)
 #   ./run.sh setup         only create / update .venv (pointdata command in .venv/bin/)
 #   ./run.sh bench         run the benchmarks (tests/bench, not part of the test suite)
 set -euo pipefail
@@ -24,12 +25,24 @@ setup() {
   fi
 }
 
+browser() {
+  # the screenshot test of `pointdata inspect` (tests/test_inspect_browser.py) needs Chromium; it skips without
+  command -v chromium >/dev/null 2>&1 || command -v chromium-browser >/dev/null 2>&1 && return 0
+  if [ "${POINTDATA_NO_CHROMIUM:-}" != 1 ] && [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then
+    echo "installing chromium (Debian package) for the viewer screenshot test; POINTDATA_NO_CHROMIUM=1 skips this" >&2
+    { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null; } \
+      || echo "note: chromium could not be installed; the screenshot test will skip" >&2
+  else
+    echo "note: no chromium; the viewer screenshot test will skip (Debian: apt-get install chromium)" >&2
+  fi
+}
+
 cmd=${1:-demo}
 shift || true
 case "$cmd" in
   setup) setup ;;
   demo) setup; exec "$VENV/bin/pointdata" demo "$@" ;;
-  test) setup; exec "$VENV/bin/python" -m pytest "$@" ;;
+  test) setup; browser; exec "$VENV/bin/python" -m pytest "$@" ;;
   bench) setup; exec "$VENV/bin/python" -m pytest -m bench tests/bench -s "$@" ;;
   *) echo "usage: ./run.sh {demo|test|setup|bench} [ARGS]" >&2; exit 2 ;;
 esac

@@ -76,7 +76,7 @@ STATUS_TOP_PX = 12.0  # the status text hangs from the image's top border, centr
 FLOOR_SPACING_M = 0.5
 FLOOR_MAX_M = 10.0
 TRAJECTORY_COLOR = (90, 160, 255, 255)
-VIEW_HALF_ANGLE_DEG = 14.0  # the default 3D eye sees everything framed within this angle of its axis
+VIEW_HALF_ANGLE_DEG = 19.0  # the default 3D eye sees everything framed within this angle of its axis
 DEFAULT_RAY_M = 3.0  # length of the drawn ray when no floor height is given
 RAY_SAMPLES = 24  # points along the projected ray (a straight line bends under lens distortion)
 NEAR_M = 0.05  # the 2D ray stops this far in front of the camera
@@ -386,7 +386,7 @@ class Scene:
                     strips.append(pts[start:i])
                 start = None
         if strips:
-            self.rec.log(TRAJ_3D, rr.LineStrips3D(strips, radii=0.003, colors=TRAJECTORY_COLOR), static=True)
+            self.rec.log(TRAJ_3D, rr.LineStrips3D(strips, radii=0.008, colors=TRAJECTORY_COLOR), static=True)
         self.trajectory = []
 
     def log_floor(self) -> None:
