@@ -114,6 +114,9 @@ def test_served_viewer_shows_the_image_and_the_mask_overlay(tmp_path):
                 if ok:
                     break
                 time.sleep(4)
+            if ok and os.environ.get("POINTDATA_DOCS_SCREENSHOTS") == "1":
+                time.sleep(15)  # for the docs: let the plots finish drawing too
+                png = browser.screenshot()
             (tmp_path / "viewer.png").write_bytes(png)
             outside = sorted({u.split("/")[2] for u in browser.requested_urls() if not u.startswith(
                 ("http://127.0.0.1", "data:", "blob:", "about:"))})
