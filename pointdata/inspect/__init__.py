@@ -95,7 +95,7 @@ class InspectResult:
             lines.append(f"wrote {self.rrd} ({size / 1e6:.1f} MB, {size / max(n, 1) / 1e3:.1f} kB/frame;"
                          f" images as stored: {self.image_bytes / max(n, 1) / 1e3:.1f} kB/frame)")
             lines.append(f"open it with:  rerun {self.rrd}   (a web viewer on this machine:"
-                         f" rerun --serve-web --bind {BIND} {self.rrd})")
+                         f" rerun --serve-web --bind {BIND} {self.rrd}, then the 'connect at' address it prints)")
         if self.skipped_sessions:
             lines.append(f"not logged (one session at a time): {', '.join(self.skipped_sessions)};"
                          " pick one with --session, or give --all-sessions")
