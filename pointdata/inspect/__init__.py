@@ -34,7 +34,7 @@ import rerun as rr
 
 from ..errors import PointdataError
 from .dataset import load as _load_dataset
-from .dataset import StillScene, is_still, log_dataset_session, log_still_session, pick_sessions
+from .dataset import is_still, log_dataset_session, log_still_session, pick_sessions
 from .recording import log_recording_session
 from .scene import APPLICATION_ID, Scene
 from .select import FrameSelection
