@@ -265,6 +265,7 @@ def _ingest_session(
         "yaw_deg": lab.yaw_deg, "pitch_deg": lab.pitch_deg, "distance_m": np.where(lab.label_ok, lab.distance_m, np.nan),
         "label_ok": lab.label_ok,
         "label_issue": lab.label_issue,
+        "label_issue_detail": lab.label_issue_detail,
         "gap_s": lab.gap_s,
         "u_px": (lab.u_px + 0.5) * sx - 0.5,
         "v_px": (lab.v_px + 0.5) * sy - 0.5,
@@ -379,6 +380,27 @@ def _check_same_sessions(info: DatasetInfo, sessions: list[Session], out: Path) 
             f"{s.source_path}; give this one another name (`session = \"...\"` in its session.toml)", path=out)
 
 
+def _check_duplicate_recordings(info: DatasetInfo | None, sessions: list[Session], out: Path) -> None:
+    """The same recording under two session names (a copied folder given a new ``session``) would put
+    identical frames into the dataset twice, and possibly on two sides of a split: refused."""
+    seen: dict[str, str] = {}
+    if info is not None:
+        names = {s.name for s in sessions}
+        seen = {v["source_fingerprint"]: k for k, v in info.sessions.items()
+                if v.get("source_fingerprint") and k not in names}
+    for s in sessions:
+        fp = source_fingerprint(s.source_path)
+        if fp is None:
+            continue
+        if fp in seen:
+            where = "the dataset already holds it as session" if seen[fp] in (info.sessions if info else {}) else \
+                "it is also given as session"
+            raise PointdataError(
+                f"{s.source_path} (session {s.name!r}) is the same recording as {where} {seen[fp]!r} (same size and "
+                f"content hash); pass --allow-duplicate to ingest it twice", path=out)
+        seen[fp] = s.name
+
+
 def _carry_annotations(new: pd.DataFrame, old: pd.DataFrame, info: DatasetInfo, names: list[str]) -> pd.DataFrame:
     """Re-ingested samples keep what users added to them: masks, pointing labels, columns other tools
     added, and tags added after ingest (tags that came from the old session.toml follow the new one)."""
@@ -397,6 +419,7 @@ def ingest(
     on_error: ErrorPolicy = "raise",
     progress: bool = True,
     jobs: int | None = 1,
+    allow_duplicate: bool = False,
 ) -> IngestReport:
     """Ingest session folders into the dataset at ``out`` (created if absent).
 
@@ -408,6 +431,8 @@ def ingest(
     (``sessions[name]["sync_estimate"]``) and its evidence to ``DATASET/sync/<session>.parquet``.
     A truncated MCAP is an error by default; with ``on_error="skip"`` it is read up to the damage
     (:func:`salvage_mcap`), with a warning, and marked ``damaged_recording`` in pointdata.json.
+    A recording the dataset already holds under another session name (same size and content hash)
+    is refused unless ``allow_duplicate``.
     """
     loaded = [s if isinstance(s, Session) else load_session(s) for s in sessions]
     if not loaded:
@@ -420,8 +445,11 @@ def ingest(
     if h <= 0 or w <= 0:
         raise PointdataError(f"image size must be positive, got {h}x{w}")
     out = Path(out)
-    if (out / "pointdata.json").is_file():
-        _check_same_sessions(DatasetInfo.load(out), loaded, out)
+    existing_info = DatasetInfo.load(out) if (out / "pointdata.json").is_file() else None
+    if existing_info is not None:
+        _check_same_sessions(existing_info, loaded, out)
+    if not allow_duplicate:
+        _check_duplicate_recordings(existing_info, loaded, out)
 
     import shutil
     import tempfile

@@ -35,7 +35,7 @@ class FrameLabels:
     pitch_deg: np.ndarray
     distance_m: np.ndarray
     label_ok: np.ndarray
-    label_issue: np.ndarray  # object: None where ok
+    label_issue: np.ndarray  # object: None where ok, else fixed reason codes ("finger gap; fast speed")
     gap_s: np.ndarray  # the larger spacing of the MoCap samples used (camera body, finger body)
     u_px: np.ndarray  # fingertip projected into the recorded image (with distortion)
     v_px: np.ndarray
@@ -45,6 +45,7 @@ class FrameLabels:
     finger_speed_m_s: np.ndarray | None = None
     mocap_error_m: np.ndarray | None = None  # NaN where the source gives none
     quasi_static: np.ndarray | None = None  # bool; False where no label
+    label_issue_detail: np.ndarray | None = None  # object: the reasons with their numbers ("finger gap 0.083s > 0.050s")
 
     def columns(self) -> dict[str, np.ndarray]:
         return dict(self.__dict__)
@@ -153,6 +154,9 @@ def label_frames(session: Session, camera: PoseTrack, finger: PoseTrack, stamps_
     q = session.quality
     label_ok = ok & _apply_quality(q, issue, ok, ang, lin, err, in_view, in_range, x[:, 3], dist)
     quasi = label_ok & (ang <= q.quasi_static_deg_s) & (lin <= q.quasi_static_m_s)
+    # the contract: no label values where there is no valid label (a [quality] rejection included)
+    x[~label_ok] = np.nan
+    dist = np.where(label_ok, dist, np.nan)
     return FrameLabels(
         exposure_t_ns=t,
         x_m=x[:, 0],
@@ -162,7 +166,7 @@ def label_frames(session: Session, camera: PoseTrack, finger: PoseTrack, stamps_
         pitch_deg=x[:, 4],
         distance_m=dist,
         label_ok=label_ok,
-        label_issue=issue,
+        label_issue=np.array([issue_codes(v) for v in issue], dtype=object),
         gap_s=np.fmax(cam.gap_s, fin.gap_s),
         u_px=uv[:, 0],
         v_px=uv[:, 1],
@@ -172,7 +176,22 @@ def label_frames(session: Session, camera: PoseTrack, finger: PoseTrack, stamps_
         finger_speed_m_s=lin,
         mocap_error_m=err,
         quasi_static=quasi,
+        label_issue_detail=issue,
     )
+
+
+def issue_code(reason: str) -> str:
+    """The fixed code of one reason: 'finger gap 0.083s > 0.050s' -> 'finger gap',
+    'fast speed 1.62 m/s > 1.5' -> 'fast speed', 'out_of_range yaw=-131.2 distance=2.10' -> 'out_of_range'."""
+    w = reason.split()
+    return " ".join(w[:2]) if w and w[0] in ("camera", "finger", "fast") else (w[0] if w else "")
+
+
+def issue_codes(detail: str | None) -> str | None:
+    """``label_issue`` from ``label_issue_detail``: each reason's code, in order, joined by '; '."""
+    if detail is None:
+        return None
+    return "; ".join(issue_code(p) for p in detail.split("; "))
 
 
 def _apply_quality(q: QualityConfig, issue: np.ndarray, ok: np.ndarray, ang: np.ndarray, lin: np.ndarray,

@@ -11,15 +11,48 @@ CONVENTIONS.md). Examples::
     has_tag('gloves') and not has_tag('outdoor', 'sitting')
 
 ``has_tag(name, ...)`` is true for samples carrying any of the given tags (the ``tags``
-list column). The full syntax, with examples per command: docs/query.md.
+list column). Nullable boolean columns (``pointing``, ``quasi_static``) follow three-valued
+logic and a null never selects a row: ``quasi_static`` and ``not quasi_static`` both leave out
+samples where it is null (select those with ``quasi_static.isna()``). The full syntax, with
+examples per command: docs/query.md.
+
+Commands that change samples call :func:`select` with ``require=True``: a query that selects
+nothing is an error (:class:`EmptySelection`) naming the values it compared against that do not
+occur and the nearest ones that do.
 """
 
 from __future__ import annotations
 
+import difflib
+
+import numpy as np
 import pandas as pd
 
 from .dataset.reader import sets
 from .errors import PointdataError
+
+
+class EmptySelection(PointdataError):
+    """A --where query that selects no sample where some were needed."""
+
+
+def _nullable_booleans(frame: pd.DataFrame) -> pd.DataFrame:
+    """Object columns holding only booleans and nulls (parquet's nullable bool) -> pandas' ``boolean``.
+
+    pandas cannot mask with an object column that holds None; ``boolean`` gives Kleene logic and
+    a row whose result is null is not selected.
+    """
+    out = {}
+    for c in frame.columns:
+        col = frame[c]
+        if col.dtype != object:
+            continue
+        nn = col[col.notna()]
+        if len(nn) == 0 or not isinstance(nn.iloc[0], (bool, np.bool_)):
+            continue
+        if nn.map(lambda v: isinstance(v, (bool, np.bool_))).all():
+            out[c] = col.astype("boolean")
+    return frame.assign(**out) if out else frame
 
 
 def _functions(frame: pd.DataFrame) -> dict:
@@ -56,12 +89,19 @@ def _check_safe(where: str) -> None:
             raise PointdataError(f"--where expression {where!r}: lambda is not allowed")
 
 
-def select(samples: pd.DataFrame, where: str | None) -> pd.DataFrame:
-    """Rows of ``samples`` matching ``where`` (all rows when None or empty). Index preserved."""
+def select(samples: pd.DataFrame, where: str | None, *, require: bool = False) -> pd.DataFrame:
+    """Rows of ``samples`` matching ``where`` (all rows when None or empty). Index preserved.
+
+    ``require``: raise :class:`EmptySelection` (saying which compared values do not occur, and the
+    nearest that do) when ``where`` selects nothing.
+    """
     if not where or not where.strip():
+        if require and samples.empty:
+            raise EmptySelection("the dataset has no samples")
         return samples
     _check_safe(where)
     frame = pd.concat([samples, sets(samples)], axis=1) if "S" not in samples else samples
+    frame = _nullable_booleans(frame)
     try:
         picked = frame.query(where, engine="python", resolvers=(_functions(frame),))
     except Exception as err:  # pandas raises many types for a bad expression
@@ -69,4 +109,61 @@ def select(samples: pd.DataFrame, where: str | None) -> pd.DataFrame:
         raise PointdataError(f"bad --where expression {where!r}: {type(err).__name__}: {err} (columns: {cols})") from err
     if not isinstance(picked, pd.DataFrame):
         raise PointdataError(f"--where expression {where!r} did not give a row filter")
+    if require and picked.empty:
+        raise EmptySelection(f"--where {where!r} selects none of the {len(samples)} samples"
+                             + "".join(f"; {h}" for h in explain_empty(samples, where)))
     return samples.loc[picked.index]
+
+
+def _literals(node) -> list[str]:
+    import ast
+
+    if isinstance(node, ast.Constant) and isinstance(node.value, str):
+        return [node.value]
+    if isinstance(node, (ast.List, ast.Tuple, ast.Set)):
+        return [v for e in node.elts for v in _literals(e)]
+    return []
+
+
+def _nearest(value: str, known: list[str], n: int = 3) -> list[str]:
+    near = difflib.get_close_matches(value, known, n=n, cutoff=0.5)
+    low = value.lower()
+    near += [k for k in known if k not in near and (low in k.lower() or k.lower() in low)]
+    return near[:n]
+
+
+def explain_empty(samples: pd.DataFrame, where: str) -> list[str]:
+    """Why ``where`` may select nothing: each string it compares a column with (``col == 'x'``,
+    ``col in [...]``) or names in ``has_tag(...)`` that no sample has, with the nearest values that occur."""
+    import ast
+
+    try:
+        tree = ast.parse(where, mode="eval")
+    except SyntaxError:
+        return []
+    hints: list[str] = []
+    tags: list[str] | None = None
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Compare) and isinstance(node.left, ast.Name) and node.left.id in samples:
+            col = node.left.id
+            wanted = [v for c in node.comparators for v in _literals(c)]
+            if not wanted or samples[col].dtype == bool:
+                continue
+            known = sorted({str(v) for v in samples[col].dropna().unique().tolist()})
+            for v in wanted:
+                if v not in known:
+                    near = _nearest(v, known)
+                    hints.append(f"no sample has {col} {v!r}" + (f" (nearest: {', '.join(near)})" if near else
+                                 f" ({col} values: {', '.join(known[:8])}{', ...' if len(known) > 8 else ''})"))
+        elif isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id == "has_tag":
+            if tags is None:
+                tags = sorted({str(t) for v in samples.get("tags", pd.Series(dtype=object))
+                               if isinstance(v, (list, tuple, np.ndarray)) for t in v})
+            for a in node.args:
+                for v in _literals(a):
+                    if v not in tags:
+                        near = _nearest(v, tags)
+                        hints.append(f"no sample has tag {v!r}" + (f" (nearest: {', '.join(near)})" if near else
+                                     (f" (tags: {', '.join(tags[:8])}{', ...' if len(tags) > 8 else ''})" if tags
+                                      else " (no sample has any tag)")))
+    return hints

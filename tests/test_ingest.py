@@ -66,7 +66,8 @@ def test_missing_mode_gap_is_reported(tmp_path):
     s = synth_cli(tmp_path / "s", "--seconds", "2", "--dropout", "1", "--dropout-s", "0.3", "--dropout-mode", "missing")
     cli("ingest", s, "--out", tmp_path / "ds", "-q")
     bad = Dataset.open(tmp_path / "ds").samples.query("not label_ok")
-    assert len(bad) > 0 and bad["label_issue"].str.match(r"finger gap 0\.3\d\ds > 0\.050s").all()
+    assert len(bad) > 0 and bad["label_issue_detail"].str.match(r"finger gap 0\.3\d\ds > 0\.050s").all()
+    assert (bad["label_issue"] == "finger gap").all()  # a fixed code: GROUP BY label_issue gives one row
 
 
 def test_dataset_contract_columns_and_plain_readers(tmp_path):

@@ -100,7 +100,7 @@ def test_mocap_error_from_the_source(sess):
     assert (lab.mocap_error_m[ok][on] == err[i[on]]).all()
     high = lab.mocap_error_m > 0.002
     assert not lab.label_ok[high].any()
-    assert all("mocap_error" in lab.label_issue[i] for i in np.flatnonzero(high & np.isfinite(lab.x_m)))
+    assert all("mocap_error" in lab.label_issue[i] for i in np.flatnonzero(high & np.isfinite(lab.finger_speed_m_s)))
 
 
 def test_quality_table_in_session_toml(tmp_path):

@@ -8,13 +8,13 @@ it was a valid session before, it is checked to still load afterwards.
 from __future__ import annotations
 
 import os
-import tempfile
 from datetime import datetime, timezone
 from pathlib import Path
 
 import tomlkit
 from tomlkit.items import Table
 
+from .. import _fs
 from ..errors import PointdataError
 from ..session import SESSION_FILE, CameraIntrinsics, RigidTransform, load_session
 from .errors import CalibrationError
@@ -104,8 +104,10 @@ def update_session_toml(path: str | Path, *, camera: CameraIntrinsics | None = N
         _set(oic, {"translation_m": _floats(optical_in_camera_body.translation_m),
                    "rotation_xyzw": _floats(optical_in_camera_body.rotation_xyzw)}, _stamp("extrinsic", note))
     out = tomlkit.dumps(doc)
-    fd, tmp = tempfile.mkstemp(prefix=".session-", suffix=".toml", dir=file.parent)
+    fd, tmp = _fs.mkstemp(prefix=".session-", suffix=".toml", dir=file.parent)
     try:
+        if file.exists():  # the rewritten file keeps the original's mode
+            os.fchmod(fd, file.stat().st_mode & 0o7777)
         with os.fdopen(fd, "w", encoding="utf-8") as f:
             f.write(out)
         if was_valid:

@@ -112,6 +112,8 @@ def register(app: typer.Typer) -> None:
                                                     help="Sessions ingested in parallel (default: the core count).")] = None,
         sync_report: Annotated[bool, typer.Option("--sync-report", help="Print each session's sync values and, "
                                                   "where [sync] said \"auto\", the estimate.")] = False,
+        allow_duplicate: Annotated[bool, typer.Option("--allow-duplicate", help="Ingest a recording the dataset "
+                                                      "already holds under another session name.")] = False,
     ):
         """Turn sessions into a dataset: every frame a sample, labelled at its exposure time."""
         from ..ingest import ingest as ingest_fn
@@ -119,7 +121,8 @@ def register(app: typer.Typer) -> None:
         if on_error not in ("raise", "skip"):
             fail(f"--on-error must be 'raise' or 'skip', not {on_error!r}")
         rep = ingest_fn(sessions, out, size_hw=_size(size), jpeg_quality=jpeg_quality, workers=workers,
-                        on_error=on_error, progress=not quiet, jobs=jobs)  # type: ignore[arg-type]
+                        on_error=on_error, progress=not quiet, jobs=jobs,  # type: ignore[arg-type]
+                        allow_duplicate=allow_duplicate)
         typer.echo(rep.summary())
         if sync_report:
             typer.echo(rep.sync_report())

@@ -82,13 +82,18 @@ def register(app: typer.Typer) -> None:
         cfg = SplitConfig(by=by, test_participants=_csv(test_participants), test_fraction=test_fraction,
                           val_fraction=val_fraction, folds=k, leave_one_out=loo, test_tags=_csv(test_tags),
                           where=where, seed=seed, drop_crossing=drop_crossing, balance=not no_balance)
+        from ..splits.check import side_warnings
+
         res = make_split(dataset, name, cfg, rebuild=rebuild)
+        doc = split_json(res)
         if as_json:
-            typer.echo(json.dumps(split_json(res), indent=2))
+            typer.echo(json.dumps(doc, indent=2))
         else:
             typer.echo(res.summary())
             typer.echo(f"wrote {res.paths[0]} and {res.paths[1].name}")
             _print_problems("check", res.problems, res.config.by)
+            for w in side_warnings(doc):
+                typer.echo(f"warning: {w}")
         if res.problems:
             raise typer.Exit(EXIT_PROBLEMS)
 
@@ -110,11 +115,16 @@ def register(app: typer.Typer) -> None:
         if as_json:
             typer.echo(problems_json(problems))
         else:
+            from ..splits.check import side_warnings
+
             try:
-                by = read_split(dataset, name)[1].get("config", {}).get("by", ["participant"])
+                doc = read_split(dataset, name)[1]
+                by = doc.get("config", {}).get("by", ["participant"])
             except Exception:  # the problems already say what is wrong with the files
-                by = ["participant"]
+                doc, by = {}, ["participant"]
             _print_problems(f"{dataset} split {name}", problems, by, images)
+            for w in side_warnings(doc):
+                typer.echo(f"warning: {w}")
         if problems:
             raise typer.Exit(EXIT_PROBLEMS)
 
@@ -130,7 +140,14 @@ def register(app: typer.Typer) -> None:
         names = list_splits(dataset)
         if not names:
             typer.echo(f"{dataset}: no splits")
+        from ..splits.check import split_status
+
         for n in names:
             _, doc = read_split(dataset, n)
             sides = ", ".join(f"{s} {v['samples']}" for s, v in doc["sides"].items() if v["samples"])
-            typer.echo(f"{n}: by {','.join(doc['config']['by'])}, {sides}" + (f", {len(doc['folds'])} folds" if "folds" in doc else ""))
+            uncovered, gone = split_status(dataset, n)
+            stale = [t for t in (f"{uncovered} samples on no side" if uncovered else "",
+                                 f"{gone} samples no longer in the dataset" if gone else "") if t]
+            typer.echo(f"{n}: by {','.join(doc['config']['by'])}, {sides}" + (f", {len(doc['folds'])} folds" if "folds" in doc else "")
+                       + (f"  OUT OF DATE: {'; '.join(stale)} (run `pointdata split {dataset} --name {n}` with its "
+                          "arguments to update it)" if stale else ""))

@@ -14,7 +14,8 @@ x0, y0        top-left corner of the crop, stored-image pixels (inclusive), int3
 x1, y1        bottom-right corner, exclusive: ``img[y0:y1, x0:x1]``
 has_arm       the mask holds arm pixels (False only with ``empty="full"``)
 mask          the mask the box came from (relative path, or absolute for a predicted folder)
-pointing      the H label at build time (nullable bool)
+mask_mtime_ns when that mask file was last written (staleness check)
+pointing      the H label at build time (nullable bool); readers take the current one
 ============  ============================================================================
 
 Convention: boxes are in the stored image's pixel grid (CONVENTIONS.md: masks have the stored
@@ -28,7 +29,9 @@ mask at all (or no predicted mask file) are never in the view and are listed (``
 
 Reading: :class:`CropView` (``len``, indexing, iteration; usable as a map-style torch Dataset
 without importing torch) and :func:`iter_crops` yield :class:`Crop` records with the cropped
-array.
+array. The H label is read from samples.parquet when the view is opened (``labels set`` after
+``crops`` is seen); a view whose boxes no longer match the dataset (a sample removed, its mask
+replaced or rewritten) is refused with the command that rebuilds it.
 """
 
 from __future__ import annotations
@@ -147,6 +150,7 @@ class CropReport:
     no_mask: list[str] = field(default_factory=list)
     bad_mask: list[str] = field(default_factory=list)
     empty: str = "skip"
+    h_only: bool = True
     mean_box_fraction: float = float("nan")  # mean crop area / image area over the samples with an arm
 
     def to_dict(self) -> dict:
@@ -156,7 +160,9 @@ class CropReport:
         kept = "kept as full-image crops" if self.empty == "full" else "left out"
         lines = [f"{self.view}: {self.cropped} crops of {self.selected} selected samples"
                  f" (mean crop {self.mean_box_fraction:.0%} of the image)" if self.cropped else
-                 f"{self.view}: 0 crops of {self.selected} selected samples"]
+                 f"{self.view}: 0 crops of {self.selected} selected samples"
+                 + (" (no H samples: set pointing labels first, `pointdata labels`, or pass --all-samples)"
+                    if not self.selected and self.h_only else "")]
         for name, items, what in (("no arm (all-zero mask)", self.no_arm, kept), ("no mask", self.no_mask, "left out"),
                                   ("unreadable / wrong-size mask", self.bad_mask, "left out")):
             if items:
@@ -201,8 +207,8 @@ def build_crops(dataset: str | Path, name: str = "arm-crops", *, masks: str | Pa
     df = read_samples(root)
     if h_only:
         df = df[df["pointing"].notna()]
-    df = select(df, where)
-    rep = CropReport(view=str(out), selected=len(df), empty=config.empty)
+    df = select(df, where, require=bool(where))
+    rep = CropReport(view=str(out), selected=len(df), empty=config.empty, h_only=h_only)
     rows, fractions = [], []
     for _, r in df.iterrows():
         sid, w, h = str(r["sample_id"]), int(r["width"]), int(r["height"])
@@ -233,12 +239,13 @@ def build_crops(dataset: str | Path, name: str = "arm-crops", *, masks: str | Pa
             fractions.append((crop[2] - crop[0]) * (crop[3] - crop[1]) / (w * h))
         p = r["pointing"]
         rows.append({"sample_id": sid, "image": r["image"], "x0": crop[0], "y0": crop[1], "x1": crop[2], "y1": crop[3],
-                     "has_arm": has_arm, "mask": mask_ref, "pointing": None if pd.isna(p) else bool(p)})
+                     "has_arm": has_arm, "mask": mask_ref, "mask_mtime_ns": mp.stat().st_mtime_ns,
+                     "pointing": None if pd.isna(p) else bool(p)})
     rep.cropped = len(rows)
     rep.mean_box_fraction = float(np.mean(fractions)) if fractions else float("nan")
     schema = pa.schema([("sample_id", pa.string()), ("image", pa.string()), ("x0", pa.int32()), ("y0", pa.int32()),
                         ("x1", pa.int32()), ("y1", pa.int32()), ("has_arm", pa.bool_()), ("mask", pa.string()),
-                        ("pointing", pa.bool_())])
+                        ("mask_mtime_ns", pa.int64()), ("pointing", pa.bool_())])
     meta = {"kind": "crops", "config": asdict(config), "masks": str(pred.resolve()) if pred else "mask column",
             "where": where, "h_only": h_only}
     table = pa.Table.from_pylist(rows, schema=schema).replace_schema_metadata({META_KEY: json.dumps(meta).encode()})
@@ -282,8 +289,33 @@ class CropView:
         table = pq.read_table(path)
         raw = (table.schema.metadata or {}).get(META_KEY)
         self.meta = json.loads(raw) if raw else {}
-        self.rows = table.to_pandas()
+        self.name = name
+        self.rows = self._current(table.to_pandas(), path)
         self.size, self.rgb = size, rgb
+
+    def _current(self, rows: pd.DataFrame, path: Path) -> pd.DataFrame:
+        """The view's rows with today's H labels; refuses a view whose boxes are out of date."""
+        samples = read_samples(self.root)[["sample_id", "pointing", "mask"]].set_index("sample_id")
+        rebuild = f"rebuild it: pointdata crops {self.root} --name {self.name} --overwrite"
+        gone = ~rows["sample_id"].isin(samples.index)
+        if gone.any():
+            raise CropError(f"view is out of date: {int(gone.sum())} of its samples are no longer in the dataset "
+                            f"(first {rows.loc[gone, 'sample_id'].iloc[0]}); {rebuild}", path=path)
+        now = samples.loc[rows["sample_id"]]
+        if self.meta.get("masks", "mask column") == "mask column":
+            moved = now["mask"].astype(object).where(now["mask"].notna(), None).to_numpy(object) != \
+                rows["mask"].astype(object).to_numpy(object)
+            if "mask_mtime_ns" in rows:
+                for i in np.flatnonzero(~moved):
+                    f = self.root / str(rows["mask"].iloc[i])
+                    moved[i] = not f.is_file() or f.stat().st_mtime_ns != int(rows["mask_mtime_ns"].iloc[i])
+            if moved.any():
+                first = rows["sample_id"].iloc[int(np.flatnonzero(moved)[0])]
+                raise CropError(f"view is out of date: {int(moved.sum())} masks changed since it was built "
+                                f"(first {first}); {rebuild}", path=path)
+        rows = rows.copy()
+        rows["pointing"] = pd.Series(now["pointing"].to_numpy(object), index=rows.index, dtype=object)
+        return rows
 
     def __len__(self) -> int:
         return len(self.rows)

@@ -437,7 +437,7 @@ def set_labels(dataset: str | Path, where: str | None, pointing: bool | None, *,
     root = Path(dataset)
     DatasetInfo.load(root)
     df = read_samples(root)
-    picked = select(df, where).index
+    picked = select(df, where, require=True).index
     old = df.loc[picked, "pointing"]
     if pointing is None:
         changed = int(old.notna().sum())

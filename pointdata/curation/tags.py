@@ -99,7 +99,7 @@ def edit_tags(dataset: str | Path, action: str, tags: str | list[str], *, where:
     root = Path(dataset)
     DatasetInfo.load(root)
     df = read_samples(root)
-    picked = select(df, where).index
+    picked = select(df, where, require=True).index
     changed = 0
     new_col = list(df["tags"])
     pos = {ix: i for i, ix in enumerate(df.index)}

@@ -66,7 +66,9 @@ COLUMNS: dict[str, tuple[pa.DataType, bool, str]] = {
     "pitch_deg": (pa.float64(), True, "asin(-d_z), positive = down"),
     "distance_m": (pa.float64(), True, "|p|"),
     "label_ok": (pa.bool_(), False, "the pointing label is valid (P)"),
-    "label_issue": (pa.string(), True, "why there is no label (null when label_ok)"),
+    "label_issue": (pa.string(), True, "why there is no label (null when label_ok): fixed reason codes joined by '; ', "
+                                       "e.g. 'finger gap', 'camera untracked; fast speed'"),
+    "label_issue_detail": (pa.string(), True, "label_issue with its numbers, e.g. 'finger gap 0.083s > 0.050s'"),
     "gap_s": (pa.float64(), True, "largest spacing of the MoCap samples interpolated"),
     "u_px": (pa.float64(), True, "fingertip projected into the stored image, px"),
     "v_px": (pa.float64(), True, ""),

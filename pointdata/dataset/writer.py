@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import os
 import shutil
-import tempfile
 import time
 from pathlib import Path
 
@@ -18,6 +17,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from .. import __version__
+from .. import _fs
 from ..errors import DatasetError
 from .schema import COLUMNS, IMAGES_DIR, INFO_FILE, SAMPLES_FILE, SCHEMA, DatasetInfo
 
@@ -121,7 +121,7 @@ class StagedWrite:
         parent.mkdir(parents=True, exist_ok=True)
         prefix = ".staging-" if self.existing else f".{self.out.name}.staging-"
         remove_stale_staging(parent, prefix)
-        self.stage = Path(tempfile.mkdtemp(prefix=prefix, dir=parent))
+        self.stage = Path(_fs.mkdtemp(prefix=prefix, dir=parent))
         (self.stage / OWNER_FILE).write_text(f"{os.getpid()}\n")
         self.committed = False
 

@@ -5,8 +5,12 @@ Checks, each a :class:`pointdata.dataset.Problem` (empty list: no leak found):
 - ``file``: the split files are unreadable, have bad sides or duplicate ids, or the parquet no
   longer matches the hashes its JSON recorded (edited after it was written);
 - ``missing``: samples the split names that are not in the dataset any more;
+- ``uncovered``: samples of the dataset (matching the split's ``where``) on no side: added after
+  the split was made (run ``pointdata split`` again with the same arguments to assign them);
+- ``duplicate``: one recording (same content fingerprint in pointdata.json) ingested under two
+  session names that sit on two sides;
 - ``tags``: samples carrying one of the split's ``test_tags`` outside test;
-- ``leak``: a participant, a session or (split ``--by environment``) an environment on two sides,
+- ``leak``: a participant, a session or (split ``--by participant,environment``) an environment on two sides,
   or, for cross-validation, in two folds; the offending groups are listed;
 - ``near-duplicate``: frames of one session on two sides within ``near_frames`` frames;
 - ``phash`` (``images=True``, reads every stored image): image pairs on two sides whose 64-bit
@@ -24,6 +28,7 @@ import pandas as pd
 
 from ..dataset.reader import read_samples
 from ..dataset.validate import Problem
+from ..errors import PointdataError
 from .build import assignment_sha256, ids_sha256
 from .config import SIDES, SplitError
 from .store import read_split, split_config, split_paths
@@ -143,13 +148,20 @@ def check_split(dataset: str | Path, name: str, *, near_frames: int = NEAR_FRAME
     if gone.any():
         problems.append(Problem("missing", "samples in the split that are not in the dataset", int(gone.sum()),
                                 tuple(tid[gone][:MAX_LISTED].tolist())))
+    uncovered = uncovered_samples(samples, table, doc, cfg)
+    if len(uncovered):
+        sess = uncovered["session"].astype(str).value_counts().sort_index()
+        problems.append(Problem("uncovered", f"samples on no side (added after the split was made; run `pointdata split "
+                                             f"{root} --name {name}` with the same arguments to assign them), in sessions",
+                                len(uncovered), tuple(f"{k} ({int(v)})" for k, v in sess.head(MAX_LISTED).items())))
     cols = ["sample_id", "participant", "environment", "session", "frame_index", "image"] + (["tags"] if "tags" in samples else [])
     df = samples[cols].iloc[pos[~gone]].reset_index(drop=True)
     for c in ("side", "fold"):
         if c in table:
             df[c] = table[c].to_numpy()[~gone]
     df = df[df["side"].isin(SIDES)]
-    keys = [k for k in ("participant", "environment") if k in cfg.by] + ["session"]
+    # participants and sessions are audited whatever the split was grouped by
+    keys = ["participant"] + (["environment"] if "environment" in cfg.by else []) + ["session"]
     for key in keys:
         problems += _two_sides(df, key, "side", "leak", "on two sides")
     if "fold" in df and df["fold"].notna().any():
@@ -169,6 +181,7 @@ def check_split(dataset: str | Path, name: str, *, near_frames: int = NEAR_FRAME
         ok = ~np.isnan(f)
         part[ok] = [f"{s}/fold {int(k)}" for s, k in zip(part[ok], f[ok])]
     df = df.assign(side=part)
+    problems += _duplicate_recordings(root, df)
     if near_frames > 0:
         problems += _near_frames(df, near_frames)
     if images:
@@ -198,3 +211,66 @@ def _phash(root: Path, df: pd.DataFrame, max_distance: int, workers: int) -> lis
         out.append(Problem("phash", f"image pairs on two sides (or folds) look alike (dHash within {max_distance} of 64 bits)",
                            n, tuple(found[:MAX_LISTED])))
     return out
+
+
+def uncovered_samples(samples: pd.DataFrame, table: pd.DataFrame, doc: dict, cfg) -> pd.DataFrame:
+    """Samples the split should hold but does not: they match its ``where``, are in no side, and
+    (for a ``--drop-crossing`` split, which leaves samples out on purpose) belong to a session it did not know."""
+    from ..query import select
+
+    try:
+        sel = select(samples, cfg.where)
+    except PointdataError:
+        return samples.iloc[:0]
+    out = sel[~sel["sample_id"].astype(str).isin(table["sample_id"].astype(str))]
+    if doc.get("mode") == "drop-crossing":
+        known = {s for g in doc.get("groups", []) for s in g.get("sessions", [])}
+        out = out[~out["session"].astype(str).isin(known)]
+    return out
+
+
+def split_status(dataset: str | Path, name: str) -> tuple[int, int]:
+    """(samples on no side, samples the split names that are gone): (0, 0) when the split is up to date."""
+    table, doc = read_split(dataset, name)
+    samples = read_samples(dataset)
+    gone = int((~table["sample_id"].astype(str).isin(samples["sample_id"].astype(str))).sum())
+    return len(uncovered_samples(samples, table, doc, split_config(doc))), gone
+
+
+def side_warnings(doc: dict) -> list[str]:
+    """Sides that lack a set (S, H, P) which the other sides have: not a leak, but a side you cannot
+    evaluate that set on (e.g. val made of an add-images collection, with no P)."""
+    sides = {k: v for k, v in doc.get("sides", {}).items() if v.get("samples")}
+    out = []
+    for what in ("S", "H", "P"):
+        have = {k: int(v.get(what, 0)) for k, v in sides.items()}
+        lacking = [k for k, n in have.items() if n == 0]
+        if lacking and any(have.values()):
+            others = ", ".join(f"{k} {n}" for k, n in have.items() if n)
+            out.append(f"{', '.join(lacking)} {'has' if len(lacking) == 1 else 'have'} no {what} samples ({others})")
+    return out
+
+
+def _duplicate_recordings(root: Path, df: pd.DataFrame) -> list[Problem]:
+    """Sessions on different sides whose recordings have the same content fingerprint."""
+    from ..dataset.schema import DatasetInfo
+
+    try:
+        info = DatasetInfo.load(root)
+    except PointdataError:
+        return []
+    fp = {name: s.get("source_fingerprint") for name, s in info.sessions.items() if s.get("source_fingerprint")}
+    side_of = df.groupby("session", sort=True)["side"].agg(lambda v: ",".join(sorted(set(map(str, v)))))
+    by_fp: dict[str, list[str]] = {}
+    for sess in side_of.index:
+        if sess in fp:
+            by_fp.setdefault(fp[sess], []).append(sess)
+    items = []
+    for names in by_fp.values():
+        sides = {side_of[n] for n in names}
+        if len(names) > 1 and len(sides) > 1:
+            items.append(" = ".join(f"{n} ({side_of[n]})" for n in names))
+    if not items:
+        return []
+    return [Problem("duplicate", "one recording ingested under several session names, on two sides",
+                    len(items), tuple(items[:MAX_LISTED]))]

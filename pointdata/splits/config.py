@@ -34,8 +34,12 @@ def parse_by(value: str | tuple[str, ...] | list[str]) -> tuple[str, ...]:
     items = [aliases.get(v, v) for v in items]
     bad = [v for v in items if v not in GROUP_KEYS]
     if bad or not items:
-        raise SplitError(f"--by {value!r}: use participant, environment and/or session, comma-separated")
-    return tuple(k for k in GROUP_KEYS if k in items)
+        raise SplitError(f"--by {value!r}: use 'participant' or 'participant,environment'")
+    if "participant" not in items:
+        # a split that lets one person's frames onto two sides leaks by construction: never offered
+        raise SplitError(f"--by {value!r}: participants are always kept disjoint; use 'participant' or "
+                         "'participant,environment'")
+    return tuple(k for k in GROUP_KEYS if k in items and k != "session")
 
 
 @dataclass(frozen=True)

@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import json
 import shutil
-import tempfile
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -29,6 +28,7 @@ import numpy as np
 from mcap_ros2.writer import Writer
 from scipy.spatial.transform import Rotation, Slerp
 
+from .. import _fs
 from ..calibrate.board import BoardSpec, Detection, parse_board
 from ..errors import PointdataError
 from ..session import (
@@ -286,7 +286,7 @@ def synthesize_calibration(out_dir: str | Path, cfg: CalibSynthConfig = CalibSyn
         finger_axis=tuple(float(v) for v in rig.finger_axis),
         pivot_point_world_m=tuple(pivot_c), target_world_m=tuple(target),
     )
-    tmp = Path(tempfile.mkdtemp(prefix=".synth-cal-", dir=out.parent if out.parent.exists() else None))
+    tmp = Path(_fs.mkdtemp(prefix=".synth-cal-", dir=out.parent if out.parent.exists() else None))
     try:
         if "intrinsics" in parts:
             _write_intrinsics(tmp / "intrinsics", spec, cfg, rng)

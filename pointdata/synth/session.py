@@ -8,7 +8,6 @@ OUT_DIR/session.toml, OUT_DIR/recording.mcap (ROS 2 CDR: PoseStamped for both bo
 from __future__ import annotations
 
 import shutil
-import tempfile
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable
@@ -19,6 +18,7 @@ import pandas as pd
 from mcap_ros2.writer import Writer
 from scipy.spatial.transform import Rotation
 
+from .. import _fs
 from ..errors import PointdataError
 from ..geometry import Poses, label_from_poses, to_optical
 from ..session import (
@@ -196,7 +196,7 @@ def synthesize(out_dir: str | Path, cfg: SynthConfig = SynthConfig(), *, progres
     opt_p, opt_r = rig.optical_in_world(t_exp)
     person = rig.person(t_exp)
 
-    tmp = Path(tempfile.mkdtemp(prefix=".synth-", dir=out.parent if out.parent.exists() else None))
+    tmp = Path(_fs.mkdtemp(prefix=".synth-", dir=out.parent if out.parent.exists() else None))
     try:
         with open(tmp / "recording.mcap", "wb") as f:
             w = Writer(f)

@@ -155,7 +155,7 @@ def export_masks(dataset: str | Path, out: str | Path, *, fmt: str, where: str |
     if fmt not in EXPORT_FORMATS:
         raise MaskError(f"cannot export {fmt!r}: use one of {', '.join(EXPORT_FORMATS)}")
     root, out = Path(dataset), Path(out)
-    samples = select(read_samples(root), where)
+    samples = select(read_samples(root), where, require=True)
     names = export_names(samples)
     has = samples["mask"].notna()
     items: list[tuple[str, np.ndarray]] = []
