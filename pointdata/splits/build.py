@@ -72,6 +72,7 @@ class SplitResult:
     notes: list[str] = field(default_factory=list)
     problems: list = field(default_factory=list)
     paths: tuple = ()
+    sessions_seen: list[str] = field(default_factory=list)  # every session the split was built over
 
     @property
     def sample_ids_sha256(self) -> str:
@@ -453,7 +454,8 @@ def build_split(samples: pd.DataFrame, config: SplitConfig | None = None, *, nam
         removed = int((~pd.Index(prior["sample_id"].astype(str)).isin(ids)).sum())
     groups_used = [gi for gi in grp.infos if gi.samples]
     return SplitResult(name, cfg, assignment, groups_used, stats, balance, mode, env_sides, dropped, subsets,
-                       new_groups, removed, prior is not None, notes)
+                       new_groups, removed, prior is not None, notes,
+                       sessions_seen=sorted(set(sel["session"].astype(str).tolist())))
 
 
 class _Infeasible(Exception):

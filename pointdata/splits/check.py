@@ -224,7 +224,7 @@ def uncovered_samples(samples: pd.DataFrame, table: pd.DataFrame, doc: dict, cfg
         return samples.iloc[:0]
     out = sel[~sel["sample_id"].astype(str).isin(table["sample_id"].astype(str))]
     if doc.get("mode") == "drop-crossing":
-        known = {s for g in doc.get("groups", []) for s in g.get("sessions", [])}
+        known = set(doc.get("sessions_seen", [])) | {s for g in doc.get("groups", []) for s in g.get("sessions", [])}
         out = out[~out["session"].astype(str).isin(known)]
     return out
 

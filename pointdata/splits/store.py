@@ -77,6 +77,7 @@ def split_json(result: SplitResult) -> dict[str, Any]:
     doc.update({
         "groups": [g.to_dict() for g in result.groups],
         "subsets": result.subsets, "dropped": result.dropped, "balance": result.balance,
+        "sessions_seen": result.sessions_seen,
         "n_samples": len(result.assignment), "sample_ids_sha256": result.sample_ids_sha256,
         "assignment_sha256": result.assignment_sha256,
     })
