@@ -6,6 +6,7 @@ required keys and wrong types are errors naming the key and the file.
 
 from __future__ import annotations
 
+import difflib
 import re
 import tomllib
 from dataclasses import dataclass, field
@@ -321,7 +322,9 @@ class _Table:
         self.used.add(key)
         if key not in self.data:
             if required:
-                raise SessionError("missing required key", path=self.path, item=self._key(key))
+                near = difflib.get_close_matches(key, [k for k in self.data if k not in self.used], n=1, cutoff=0.6)
+                hint = f" (the table has an unknown key {near[0]!r}: a typo for {key!r}?)" if near else ""
+                raise SessionError("missing required key" + hint, path=self.path, item=self._key(key))
             return default
         value = self.data[key]
         if kind is float and isinstance(value, int) and not isinstance(value, bool):
@@ -352,8 +355,11 @@ class _Table:
     def finish(self) -> None:
         unknown = sorted(set(self.data) - self.used)
         if unknown:
+            near = difflib.get_close_matches(unknown[0], sorted(self.used - set(self.data)) or sorted(self.used), n=1,
+                                             cutoff=0.6)
+            hint = f"did you mean {near[0]!r}? " if near else ""
             raise SessionError(
-                f"unknown key (known: {', '.join(sorted(self.used))})", path=self.path, item=self._key(unknown[0])
+                f"unknown key ({hint}known: {', '.join(sorted(self.used))})", path=self.path, item=self._key(unknown[0])
             )
 
 
@@ -533,7 +539,15 @@ def load_session(session_dir: str | Path) -> Session:
     path = p if p.suffix == ".toml" else p / SESSION_FILE
     if not path.is_file():
         what = "session folder has no session.toml" if p.is_dir() else "no such session folder"
-        raise SessionError(what, path=path if p.is_dir() else p)
+        if p.is_dir():
+            if (p / "pointdata.json").is_file():
+                what += " (it is a pointdata dataset: `pointdata sessions DIR` lists its sessions)"
+            else:
+                inner = sorted(d.name for d in p.iterdir() if (d / SESSION_FILE).is_file())
+                if inner:
+                    what += (f"; it holds {len(inner)} session folders ({', '.join(inner[:3])}"
+                             f"{', ...' if len(inner) > 3 else ''}): give them all with {str(p).rstrip('/')}/*")
+        raise SessionError(what, path=p)
     try:
         raw = tomllib.loads(path.read_text(encoding="utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:

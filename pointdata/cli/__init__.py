@@ -30,4 +30,9 @@ calibrate.register(app)
 
 
 def main() -> None:
+    import warnings
+
+    from ._common import show_warning
+
+    warnings.showwarning = show_warning
     app()

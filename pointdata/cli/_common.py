@@ -27,6 +27,13 @@ def friendly(fn):
             return fn(*args, **kwargs)
         except PointdataError as err:
             fail(str(err))
+        except BrokenPipeError:
+            # the reader went away (`pointdata probe x | head -1`): not an error of ours; stop quietly
+            import os
+
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, sys.stdout.fileno())
+            sys.exit(0)
         except OSError as err:
             fail(f"{err.filename or ''}: {err.strerror or err}".lstrip(": "))
         except KeyboardInterrupt:
@@ -34,3 +41,8 @@ def friendly(fn):
             sys.exit(130)
 
     return wrapper
+
+
+def show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """Warnings from the library as one ``warning: ...`` line (no file:line, no class name)."""
+    typer.echo(f"warning: {message}", err=True)

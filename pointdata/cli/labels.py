@@ -37,7 +37,8 @@ def register(app: typer.Typer) -> None:
     def import_(
         dataset: Annotated[Path, typer.Argument(help="Dataset folder.")],
         file: Annotated[Path, typer.Argument(help="Label file (csv, labelstudio) or folder (folders).")],
-        fmt: Annotated[str, typer.Option("--format", "-f", help="csv | folders | labelstudio")] = "csv",
+        fmt: Annotated[Optional[str], typer.Option("--format", "-f", help="csv | folders | labelstudio (default: "
+                                                   "from the content: a folder, JSON, or CSV)")] = None,
         from_name: Annotated[Optional[str], typer.Option("--from-name", help="Label Studio: the <Choices name=...> to read.")] = None,
         dry_run: Annotated[bool, typer.Option("--dry-run", help="Match and report; write nothing.")] = False,
         strict: Annotated[bool, typer.Option("--strict", help=f"Exit {EXIT_PROBLEMS} if any entry was not imported.")] = False,

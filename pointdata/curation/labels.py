@@ -319,9 +319,27 @@ class ImportReport:
         return "\n".join(lines)
 
 
-def read_entries(file: str | Path, fmt: str, *, from_name: str | None = None) -> tuple[list[LabelEntry], list[dict]]:
-    """Entries of a label file in format ``fmt`` (FORMATS), and problems found while reading."""
+def detect_format(file: str | Path) -> str:
+    """The label format of ``file`` by its content: a folder is ``folders``, a file starting with
+    ``[`` or ``{`` (JSON) is ``labelstudio``, anything else ``csv``."""
     path = Path(file)
+    if path.is_dir():
+        return "folders"
+    try:
+        with open(path, "rb") as f:
+            head = f.read(4096).lstrip(b"\xef\xbb\xbf \t\r\n")
+    except OSError:
+        return "csv"  # read_entries reports the missing file
+    return "labelstudio" if head[:1] in (b"[", b"{") else "csv"
+
+
+def read_entries(file: str | Path, fmt: str | None, *, from_name: str | None = None) -> tuple[list[LabelEntry], list[dict]]:
+    """Entries of a label file in format ``fmt`` (FORMATS; None: :func:`detect_format`), and problems found while reading."""
+    path = Path(file)
+    if fmt is None:
+        fmt = detect_format(path)
+    if fmt == "csv" and path.is_file() and detect_format(path) == "labelstudio":
+        raise LabelImportError("is JSON, not CSV: give --format labelstudio (or leave --format out)", path=path)
     if fmt not in FORMATS:
         raise LabelImportError(f"unknown format {fmt!r}: use one of {', '.join(FORMATS)}", path=path)
     if not path.exists():
@@ -333,7 +351,7 @@ def read_entries(file: str | Path, fmt: str, *, from_name: str | None = None) ->
     return (read_csv(path) if fmt == "csv" else read_labelstudio(path, from_name=from_name)), []
 
 
-def import_labels(dataset: str | Path, file: str | Path, fmt: str, *, dry_run: bool = False,
+def import_labels(dataset: str | Path, file: str | Path, fmt: str | None = None, *, dry_run: bool = False,
                   save_report: bool = True, from_name: str | None = None) -> ImportReport:
     """Set ``pointing`` from a label file; report every entry not imported (module docstring).
 
@@ -342,6 +360,7 @@ def import_labels(dataset: str | Path, file: str | Path, fmt: str, *, dry_run: b
     root = Path(dataset)
     DatasetInfo.load(root)
     df = read_samples(root)
+    fmt = fmt or detect_format(file)
     entries, read_problems = read_entries(file, fmt, from_name=from_name)
     rep = ImportReport(str(root), str(file), fmt, entries=len(entries), dry_run=dry_run)
     rep.invalid += read_problems

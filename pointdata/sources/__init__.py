@@ -48,6 +48,12 @@ def probe(path: str | Path) -> ProbeReport:
         p = load_session(p).source_path
     if not p.exists():
         raise SourceError("no such file", path=p)
+    if p.is_dir():
+        if (p / "pointdata.json").is_file():
+            raise SourceError("is a pointdata dataset, not a recording (`pointdata sessions DATASET` lists its "
+                              "sessions; `pointdata probe` takes a recording file or a session folder)", path=p)
+        raise SourceError("a folder without session.toml: give a recording file "
+                          f"({', '.join(PROBES)}) or a session folder", path=p)
     fn = PROBES.get(p.suffix.lower())
     if fn is None:
         raise SourceError(f"unknown recording format {p.suffix!r} (supported: {', '.join(PROBES)})", path=p)

@@ -72,7 +72,10 @@ class _Mcap:
 
     def corrupt(self, err: Exception) -> SourceError:
         detail = str(err) or type(err).__name__
-        return SourceError(f"truncated or corrupt MCAP file ({type(err).__name__}: {detail})", path=self.path)
+        if len(detail) > 160:
+            detail = detail[:157] + "..."
+        return SourceError(f"truncated or corrupt MCAP file ({type(err).__name__}: {detail}); "
+                           "`pointdata ingest --on-error skip` keeps the frames before the damage", path=self.path)
 
     def _channels(self) -> dict[str, tuple[str, str, int]]:
         """topic -> (message type, message encoding, count)."""

@@ -160,10 +160,16 @@ def make_split(dataset: str | Path, name: str, config: SplitConfig | None = None
         prior, doc = read_split(dataset, name)
         old = split_config(doc)
         if old != cfg:
-            diff = [k for k in cfg.to_dict() if cfg.to_dict()[k] != old.to_dict()[k]]
-            raise SplitError(f"split {name!r} exists with other arguments ({', '.join(diff)}: was "
-                             + ", ".join(f"{k}={old.to_dict()[k]!r}" for k in diff)
-                             + "); pass --rebuild to replace it, or choose another --name", path=js_path)
+            new_d, old_d = cfg.to_dict(), old.to_dict()
+            diff = [k for k in new_d if new_d[k] != old_d[k]]
+
+            def arg(k: str, v) -> str:
+                return f"--{k.replace('_', '-')} {','.join(v) if isinstance(v, list) else v}"
+
+            raise SplitError(f"split {name!r} exists with other arguments ("
+                             + "; ".join(f"{arg(k, old_d[k])} when made, {arg(k, new_d[k])} now" for k in diff)
+                             + "); repeat its arguments to update it, pass --rebuild to replace it, or choose another "
+                               "--name", path=js_path)
     result = build_split(samples, cfg, name=name, prior=prior)
     if write:
         result.paths = write_split(dataset, result)
