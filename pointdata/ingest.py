@@ -93,6 +93,7 @@ class SessionReport:
     sync: dict | None = None  # the sync values used (after estimation)
     evidence: Evidence | None = field(default=None, repr=False)
     damaged: dict | None = None  # a damaged recording read up to the damage (on_error="skip")
+    carried: dict | None = None  # re-ingest: what the previous rows' annotations gave the new ones (carried_over)
 
 
 @dataclass
@@ -128,6 +129,13 @@ class IngestReport:
             lines.append(f"{s.session}: {s.frames} frames, {s.labelled} labelled (label_ok), unlabelled by reason: {iss}")
             if s.skipped:
                 lines.append(f"  {len(s.skipped)} frames skipped (not stored): first: {s.skipped[0]}")
+            if s.carried:
+                c = s.carried
+                lines.append(f"  re-ingested: kept {c['masks']} masks, {c['pointing']} pointing labels, "
+                             f"{c['tagged']} samples' added tags"
+                             + (f"; {c['dropped']} annotated samples are no longer in the recording and lost their "
+                                f"annotations ({', '.join(c['dropped_ids'])}{', ...' if c['dropped'] > len(c['dropped_ids']) else ''})"
+                                if c["dropped"] else ""))
             if s.damaged:
                 d = s.damaged
                 lines.append(f"  WARNING damaged recording read up to byte {d['stopped_at_byte']} of {d['size_bytes']} "
@@ -380,6 +388,24 @@ def _check_same_sessions(info: DatasetInfo, sessions: list[Session], out: Path) 
             f"{s.source_path}; give this one another name (`session = \"...\"` in its session.toml)", path=out)
 
 
+def carried_over(new: pd.DataFrame, old: pd.DataFrame, info: DatasetInfo, session: str) -> dict:
+    """What re-ingesting ``session`` kept from its previous rows: masks, pointing labels, samples with
+    tags added after ingest; and the annotated samples whose ids the new recording no longer has."""
+    n = new[new["session"] == session]
+    o = old[old["session"] == session]
+    toml_tags = set(info.sessions.get(session, {}).get("tags", ()))
+
+    def extra_tags(tags) -> bool:
+        return any(t not in toml_tags for t in (tags if isinstance(tags, (list, np.ndarray)) else ()))
+
+    annotated = o["mask"].notna() | o["pointing"].notna() | o["tags"].map(extra_tags)
+    lost = o.loc[annotated & ~o["sample_id"].isin(n["sample_id"]), "sample_id"].astype(str)
+    kept = n["sample_id"].isin(o["sample_id"])
+    return {"masks": int(n.loc[kept, "mask"].notna().sum()), "pointing": int(n.loc[kept, "pointing"].notna().sum()),
+            "tagged": int(o.loc[o["sample_id"].isin(n["sample_id"]), "tags"].map(extra_tags).sum()),
+            "dropped": len(lost), "dropped_ids": lost.head(5).tolist()}
+
+
 def _check_duplicate_recordings(info: DatasetInfo | None, sessions: list[Session], out: Path) -> None:
     """The same recording under two session names (a copied folder given a new ``session``) would put
     identical frames into the dataset twice, and possibly on two sides of a split: refused."""
@@ -520,6 +546,9 @@ def _ingest_loaded(loaded, out, size_hw, jpeg_quality, workers, on_error, progre
         if staged.existing:
             old = read_samples(out)
             new = _carry_annotations(new, old, info, names)
+            for rep in reports:
+                if rep.session in info.sessions:
+                    rep.carried = carried_over(new, old, info, rep.session)
             samples = pd.concat([old[~old["session"].isin(names)], new], ignore_index=True)
         else:
             samples = new

@@ -125,10 +125,12 @@ def _literals(node) -> list[str]:
     return []
 
 
-def _nearest(value: str, known: list[str], n: int = 3) -> list[str]:
-    near = difflib.get_close_matches(value, known, n=n, cutoff=0.5)
+def nearest(value: str, known: list[str], n: int = 3) -> list[str]:
+    """Up to ``n`` of ``known`` closest to ``value``: those containing it (or contained in it, any case) first,
+    then by similarity."""
     low = value.lower()
-    near += [k for k in known if k not in near and (low in k.lower() or k.lower() in low)]
+    near = [k for k in known if low in k.lower() or k.lower() in low]
+    near += [k for k in difflib.get_close_matches(value, known, n=n, cutoff=0.5) if k not in near]
     return near[:n]
 
 
@@ -152,7 +154,7 @@ def explain_empty(samples: pd.DataFrame, where: str) -> list[str]:
             known = sorted({str(v) for v in samples[col].dropna().unique().tolist()})
             for v in wanted:
                 if v not in known:
-                    near = _nearest(v, known)
+                    near = nearest(v, known)
                     hints.append(f"no sample has {col} {v!r}" + (f" (nearest: {', '.join(near)})" if near else
                                  f" ({col} values: {', '.join(known[:8])}{', ...' if len(known) > 8 else ''})"))
         elif isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id == "has_tag":
@@ -162,7 +164,7 @@ def explain_empty(samples: pd.DataFrame, where: str) -> list[str]:
             for a in node.args:
                 for v in _literals(a):
                     if v not in tags:
-                        near = _nearest(v, tags)
+                        near = nearest(v, tags)
                         hints.append(f"no sample has tag {v!r}" + (f" (nearest: {', '.join(near)})" if near else
                                      (f" (tags: {', '.join(tags[:8])}{', ...' if len(tags) > 8 else ''})" if tags
                                       else " (no sample has any tag)")))

@@ -10,6 +10,7 @@ from . import labels, stats, tags
 from . import images, masks
 from . import split as split_cmd
 from . import calibrate
+from . import dataset as dataset_cmd
 
 app = typer.Typer(
     name="pointdata",
@@ -18,6 +19,22 @@ app = typer.Typer(
     add_completion=False,
     pretty_exceptions_enable=False,
 )
+
+
+def _version(value: bool) -> None:
+    if value:
+        from .. import __version__
+
+        typer.echo(f"pointdata {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(version: bool = typer.Option(False, "--version", callback=_version, is_eager=True,
+                                       help="Print the version and exit.")) -> None:
+    """Build finger-pointing datasets: MoCap + webcam recordings -> labelled, validated, split datasets."""
+
+
 core.register(app)
 inspect_cmd.register(app)
 labels.register(app)
@@ -27,12 +44,8 @@ images.register(app)
 masks.register(app)
 split_cmd.register(app)
 calibrate.register(app)
+dataset_cmd.register(app)
 
 
 def main() -> None:
-    import warnings
-
-    from ._common import show_warning
-
-    warnings.showwarning = show_warning
     app()

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import functools
 import sys
+import warnings
 
 import typer
 
@@ -24,7 +25,9 @@ def friendly(fn):
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
         try:
-            return fn(*args, **kwargs)
+            with warnings.catch_warnings():
+                warnings.showwarning = show_warning  # the library's warnings as one "warning: ..." line
+                return fn(*args, **kwargs)
         except PointdataError as err:
             fail(str(err))
         except BrokenPipeError:
