@@ -56,7 +56,7 @@ def test_update_creates_a_partial_file(tmp_path):
 @pytest.fixture(scope="module")
 def synth(tmp_path_factory):
     out = tmp_path_factory.mktemp("cli") / "cal"
-    r = runner.invoke(app, ["synth-calibration", str(out), "--size", "320x240", "--board", BOARD, "--views", "9",
+    r = runner.invoke(app, ["synth-calibration", str(out), "--size", "240x320", "--board", BOARD, "--views", "9",
                             "--stations", "5", "--fps", "4", "--image-encoding", "jpeg"])
     assert r.exit_code == 0, r.output
     return out

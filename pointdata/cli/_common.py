@@ -49,3 +49,18 @@ def friendly(fn):
 def show_warning(message, category, filename, lineno, file=None, line=None) -> None:
     """Warnings from the library as one ``warning: ...`` line (no file:line, no class name)."""
     typer.echo(f"warning: {message}", err=True)
+
+
+MIN_SIDE_PX, MAX_SIDE_PX = 32, 8192
+
+
+def parse_size_hw(value: str, option: str = "--size") -> tuple[int, int]:
+    """``"288x384"`` -> ``(288, 384)``: HEIGHTxWIDTH, the one order of every --size; sides in [32, 8192] px."""
+    try:
+        h, w = (int(v) for v in value.lower().replace(" ", "").split("x"))
+    except ValueError:
+        raise typer.BadParameter(f"expected HEIGHTxWIDTH such as 288x384, got {value!r}", param_hint=option) from None
+    if not (MIN_SIDE_PX <= h <= MAX_SIDE_PX and MIN_SIDE_PX <= w <= MAX_SIDE_PX):
+        raise typer.BadParameter(f"{h}x{w} (HEIGHTxWIDTH): each side must be {MIN_SIDE_PX} to {MAX_SIDE_PX} px",
+                                 param_hint=option)
+    return h, w

@@ -9,7 +9,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from ._common import fail, friendly
+from ._common import fail, friendly, parse_size_hw
 
 calibrate_app = typer.Typer(
     help="Calibrate the rig: camera intrinsics, optical_in_camera_body, fingertip offset and finger axis; "
@@ -258,7 +258,7 @@ def register(app: typer.Typer) -> None:
         out_dir: Annotated[Path, typer.Argument(help="Folder to create (must be new or empty).")],
         seed: Annotated[int, typer.Option(help="Same seed as `pointdata synth`: same rig constants.")] = 0,
         board: Annotated[str, typer.Option(help="Board spec.")] = "charuco:7x5:0.04:0.03:DICT_5X5_100",
-        size: Annotated[str, typer.Option(help="Image WIDTHxHEIGHT (the true intrinsics scale with it).")] = "640x480",
+        size: Annotated[str, typer.Option(help="Image HEIGHTxWIDTH, as every --size (the true intrinsics scale with it).")] = "480x640",
         views: Annotated[int, typer.Option(help="Intrinsics views.")] = 12,
         blurred: Annotated[int, typer.Option(help="Extra blurred intrinsics views (to be rejected).")] = 0,
         stations: Annotated[int, typer.Option(help="Still camera poses in the extrinsic recording.")] = 10,
@@ -273,14 +273,11 @@ def register(app: typer.Typer) -> None:
         pointing.mcap, session.toml, truth.json)."""
         from ..synth.calibration import CalibSynthConfig, synthesize_calibration, with_camera
 
-        try:
-            w, h = (int(v) for v in size.lower().split("x"))
-        except ValueError:
-            raise typer.BadParameter(f"expected WIDTHxHEIGHT such as 640x480, got {size!r}") from None
+        h, w = parse_size_hw(size)
         cfg = with_camera(CalibSynthConfig(
             seed=seed, board=board, intrinsic_views=views, blurred_views=blurred, extrinsic_stations=stations,
             fps=fps, mocap_noise_mm=mocap_noise_mm, mocap_noise_deg=mocap_noise_deg, image_noise=image_noise,
             motion=motion, image_encoding=image_encoding), w, h)
         synthesize_calibration(out_dir, cfg)
-        typer.echo(f"wrote {out_dir}/: intrinsics/ ({views + blurred} images), extrinsic.mcap, pivot.mcap, "
+        typer.echo(f"wrote {out_dir}/: intrinsics/ ({views + blurred} images, {h}x{w} HxW), extrinsic.mcap, pivot.mcap, "
                    "pointing.mcap, session.toml (placeholders), truth.json")

@@ -8,15 +8,11 @@ from typing import Annotated, Optional
 
 import typer
 
-from ._common import EXIT_PROBLEMS, fail, friendly
+from ._common import EXIT_PROBLEMS, fail, friendly, parse_size_hw
 
 
 def _size(value: str) -> tuple[int, int]:
-    try:
-        h, w = (int(v) for v in value.lower().split("x"))
-        return h, w
-    except ValueError:
-        raise typer.BadParameter(f"expected HEIGHTxWIDTH such as 288x384, got {value!r}") from None
+    return parse_size_hw(value)
 
 
 def register(app: typer.Typer) -> None:

@@ -33,11 +33,9 @@ def register(app: typer.Typer) -> None:
         tag_list = tuple(t.strip() for t in tags.split(",") if t.strip())
         size_hw = None
         if size:
-            try:
-                h, w = (int(v) for v in size.lower().split("x"))
-                size_hw = (h, w)
-            except ValueError:
-                fail(f"--size: expected HEIGHTxWIDTH such as 288x384, got {size!r}")
+            from ._common import parse_size_hw
+
+            size_hw = parse_size_hw(size)
         if manifest is not None:
             entries = read_manifest(manifest, participant=participant, environment=environment, tags=tag_list, session=session)
         else:
