@@ -81,7 +81,14 @@ def run_shell(line: str, code: int, cwd: Path, where: str) -> None:
     if not words or words[:2] == ["source", ".venv/bin/activate"]:
         return
     if words[0] == "pointdata" and not any(w in ("|", ">", "&&", ";") for w in words):
+        import glob
+
         from typer.testing import CliRunner
+
+        # the shell's globbing (a pattern that matches nothing stays as written)
+        words = [x for w in words for x in (sorted(glob.glob(str(cwd / w))) and
+                                            [str(Path(m).relative_to(cwd)) for m in sorted(glob.glob(str(cwd / w)))]
+                                            if any(c in w for c in "*?[") and not w.startswith("-") else [w])]
 
         from pointdata.cli import app
 
