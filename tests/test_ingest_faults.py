@@ -118,9 +118,10 @@ def test_truncated_mcap_is_read_up_to_the_damage_with_on_error_skip(tmp_path):
     ds = tmp_path / "ds"
     res = CliRunner().invoke(app, ["ingest", str(s), "--out", str(ds), "-q", "--jobs", "1"])
     assert res.exit_code == 1 and "truncated or corrupt MCAP" in res.output  # the default stays an error
-    with pytest.warns(UserWarning, match="damaged MCAP read up to byte"):
-        res = CliRunner().invoke(app, ["ingest", str(s), "--out", str(ds), "-q", "--jobs", "1", "--on-error", "skip"])
+    res = CliRunner().invoke(app, ["ingest", str(s), "--out", str(ds), "-q", "--jobs", "1", "--on-error", "skip"])
     assert res.exit_code == 0, res.output
+    # the library's warning, printed by the CLI as one line (not Python's "file:line: UserWarning: ...")
+    assert "warning: " in res.output and "damaged MCAP read up to byte" in res.output and "UserWarning" not in res.output
     assert "WARNING damaged recording read up to byte" in res.output
     df = read_samples(ds)
     truth = pd.read_parquet(s / "truth.parquet")
