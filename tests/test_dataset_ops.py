@@ -192,3 +192,27 @@ def test_changed_split_arguments_say_was_and_now(ds):
     make_split(ds, "m", test_fraction=0.34)
     with pytest.raises(SplitError, match=r"--test-fraction 0.34 when made, --test-fraction 0.5 now"):
         make_split(ds, "m", test_fraction=0.5)
+
+
+def test_size_is_height_by_width_everywhere_and_absurd_sizes_are_refused(tmp_path):
+    from pointdata.cli._common import parse_size_hw
+
+    assert parse_size_hw("288x384") == (288, 384)
+    for bad in ("10x10", "288", "288x99999"):
+        r = cli("ingest", tmp_path, "--out", tmp_path / "o", "--size", bad)
+        assert r.exit_code == 1 and r.output.startswith("error: [--size]") and "HEIGHTxWIDTH" in r.output, r.output
+    r = cli("synth-calibration", tmp_path / "cal", "--size", "10x10")
+    assert r.exit_code == 1 and "each side must be 32 to 8192 px" in r.output and not (tmp_path / "cal").exists()
+
+
+def test_split_warns_about_a_side_without_p(ds, tmp_path):
+    import cv2
+
+    shots = tmp_path / "shots"
+    shots.mkdir()
+    for i in range(4):
+        cv2.imwrite(str(shots / f"img_{i}.jpg"), np.full((60, 80, 3), 40 * i, np.uint8))
+    r = cli("add-images", shots, "--dataset", ds, "--participant", "P09", "--environment", "park")
+    assert r.exit_code == 0, r.output
+    r = cli("split", ds, "--name", "m", "--test-participants", "P09")
+    assert r.exit_code == 0 and "warning: test has no P samples (train 36)" in r.output, r.output

@@ -59,8 +59,7 @@ def parse_size_hw(value: str, option: str = "--size") -> tuple[int, int]:
     try:
         h, w = (int(v) for v in value.lower().replace(" ", "").split("x"))
     except ValueError:
-        raise typer.BadParameter(f"expected HEIGHTxWIDTH such as 288x384, got {value!r}", param_hint=option) from None
+        raise PointdataError(f"expected HEIGHTxWIDTH such as 288x384, got {value!r}", item=option) from None
     if not (MIN_SIDE_PX <= h <= MAX_SIDE_PX and MIN_SIDE_PX <= w <= MAX_SIDE_PX):
-        raise typer.BadParameter(f"{h}x{w} (HEIGHTxWIDTH): each side must be {MIN_SIDE_PX} to {MAX_SIDE_PX} px",
-                                 param_hint=option)
+        raise PointdataError(f"{h}x{w} (HEIGHTxWIDTH): each side must be {MIN_SIDE_PX} to {MAX_SIDE_PX} px", item=option)
     return h, w
