@@ -423,7 +423,7 @@ def _check_duplicate_recordings(info: DatasetInfo | None, sessions: list[Session
                 "it is also given as session"
             raise PointdataError(
                 f"{s.source_path} (session {s.name!r}) is the same recording as {where} {seen[fp]!r} (same size and "
-                f"content hash); pass --allow-duplicate to ingest it twice", path=out)
+                f"sha256 of the first MiB); pass --allow-duplicate to ingest it twice", path=out)
         seen[fp] = s.name
 
 
@@ -457,7 +457,7 @@ def ingest(
     (``sessions[name]["sync_estimate"]``) and its evidence to ``DATASET/sync/<session>.parquet``.
     A truncated MCAP is an error by default; with ``on_error="skip"`` it is read up to the damage
     (:func:`salvage_mcap`), with a warning, and marked ``damaged_recording`` in pointdata.json.
-    A recording the dataset already holds under another session name (same size and content hash)
+    A recording the dataset already holds under another session name (same size and sha256 of its first MiB)
     is refused unless ``allow_duplicate``.
     """
     loaded = [s if isinstance(s, Session) else load_session(s) for s in sessions]

@@ -76,19 +76,22 @@ def commands(body: str) -> list[tuple[str, int]]:
     return out
 
 
+def _glob(word: str, cwd: Path) -> list[str]:
+    """The shell's pathname expansion of one word (a pattern that matches nothing stays as written)."""
+    if word.startswith("-") or not any(c in word for c in "*?"):
+        return [word]
+    hits = sorted(str(p.relative_to(cwd)) for p in cwd.glob(word))
+    return hits or [word]
+
+
 def run_shell(line: str, code: int, cwd: Path, where: str) -> None:
     words = shlex.split(line, comments=True)
     if not words or words[:2] == ["source", ".venv/bin/activate"]:
         return
     if words[0] == "pointdata" and not any(w in ("|", ">", "&&", ";") for w in words):
-        import glob
-
         from typer.testing import CliRunner
 
-        # the shell's globbing (a pattern that matches nothing stays as written)
-        words = [x for w in words for x in (sorted(glob.glob(str(cwd / w))) and
-                                            [str(Path(m).relative_to(cwd)) for m in sorted(glob.glob(str(cwd / w)))]
-                                            if any(c in w for c in "*?[") and not w.startswith("-") else [w])]
+        words = [x for w in words for x in _glob(w, cwd)]
 
         from pointdata.cli import app
 

@@ -217,7 +217,7 @@ def merge_datasets(datasets: list[str | Path], out: str | Path, *, copy: bool = 
                 if fp in prints:
                     pr, pn = prints[fp]
                     raise DatasetError(f"{pr} session {pn!r} and {r} session {n!r} are the same recording (same size "
-                                       "and content hash); remove one of them first", path=out)
+                                       "and sha256 of the first MiB); remove one of them first", path=out)
                 prints[fp] = (r, n)
     frames = [read_samples(r) for r in roots]
     merged = pd.concat(frames, ignore_index=True)
