@@ -93,6 +93,7 @@ class SessionReport:
     sync: dict | None = None  # the sync values used (after estimation)
     evidence: Evidence | None = field(default=None, repr=False)
     damaged: dict | None = None  # a damaged recording read up to the damage (on_error="skip")
+    carried: dict | None = None  # re-ingest: what the previous rows' annotations gave the new ones (carried_over)
 
 
 @dataclass
@@ -128,6 +129,13 @@ class IngestReport:
             lines.append(f"{s.session}: {s.frames} frames, {s.labelled} labelled (label_ok), unlabelled by reason: {iss}")
             if s.skipped:
                 lines.append(f"  {len(s.skipped)} frames skipped (not stored): first: {s.skipped[0]}")
+            if s.carried:
+                c = s.carried
+                lines.append(f"  re-ingested: kept {c['masks']} masks, {c['pointing']} pointing labels, "
+                             f"{c['tagged']} samples' added tags"
+                             + (f"; {c['dropped']} annotated samples are no longer in the recording and lost their "
+                                f"annotations ({', '.join(c['dropped_ids'])}{', ...' if c['dropped'] > len(c['dropped_ids']) else ''})"
+                                if c["dropped"] else ""))
             if s.damaged:
                 d = s.damaged
                 lines.append(f"  WARNING damaged recording read up to byte {d['stopped_at_byte']} of {d['size_bytes']} "
@@ -265,6 +273,7 @@ def _ingest_session(
         "yaw_deg": lab.yaw_deg, "pitch_deg": lab.pitch_deg, "distance_m": np.where(lab.label_ok, lab.distance_m, np.nan),
         "label_ok": lab.label_ok,
         "label_issue": lab.label_issue,
+        "label_issue_detail": lab.label_issue_detail,
         "gap_s": lab.gap_s,
         "u_px": (lab.u_px + 0.5) * sx - 0.5,
         "v_px": (lab.v_px + 0.5) * sy - 0.5,
@@ -379,6 +388,45 @@ def _check_same_sessions(info: DatasetInfo, sessions: list[Session], out: Path) 
             f"{s.source_path}; give this one another name (`session = \"...\"` in its session.toml)", path=out)
 
 
+def carried_over(new: pd.DataFrame, old: pd.DataFrame, info: DatasetInfo, session: str) -> dict:
+    """What re-ingesting ``session`` kept from its previous rows: masks, pointing labels, samples with
+    tags added after ingest; and the annotated samples whose ids the new recording no longer has."""
+    n = new[new["session"] == session]
+    o = old[old["session"] == session]
+    toml_tags = set(info.sessions.get(session, {}).get("tags", ()))
+
+    def extra_tags(tags) -> bool:
+        return any(t not in toml_tags for t in (tags if isinstance(tags, (list, np.ndarray)) else ()))
+
+    annotated = o["mask"].notna() | o["pointing"].notna() | o["tags"].map(extra_tags)
+    lost = o.loc[annotated & ~o["sample_id"].isin(n["sample_id"]), "sample_id"].astype(str)
+    kept = n["sample_id"].isin(o["sample_id"])
+    return {"masks": int(n.loc[kept, "mask"].notna().sum()), "pointing": int(n.loc[kept, "pointing"].notna().sum()),
+            "tagged": int(o.loc[o["sample_id"].isin(n["sample_id"]), "tags"].map(extra_tags).sum()),
+            "dropped": len(lost), "dropped_ids": lost.head(5).tolist()}
+
+
+def _check_duplicate_recordings(info: DatasetInfo | None, sessions: list[Session], out: Path) -> None:
+    """The same recording under two session names (a copied folder given a new ``session``) would put
+    identical frames into the dataset twice, and possibly on two sides of a split: refused."""
+    seen: dict[str, str] = {}
+    if info is not None:
+        names = {s.name for s in sessions}
+        seen = {v["source_fingerprint"]: k for k, v in info.sessions.items()
+                if v.get("source_fingerprint") and k not in names}
+    for s in sessions:
+        fp = source_fingerprint(s.source_path)
+        if fp is None:
+            continue
+        if fp in seen:
+            where = "the dataset already holds it as session" if seen[fp] in (info.sessions if info else {}) else \
+                "it is also given as session"
+            raise PointdataError(
+                f"{s.source_path} (session {s.name!r}) is the same recording as {where} {seen[fp]!r} (same size and "
+                f"sha256 of the first MiB); pass --allow-duplicate to ingest it twice", path=out)
+        seen[fp] = s.name
+
+
 def _carry_annotations(new: pd.DataFrame, old: pd.DataFrame, info: DatasetInfo, names: list[str]) -> pd.DataFrame:
     """Re-ingested samples keep what users added to them: masks, pointing labels, columns other tools
     added, and tags added after ingest (tags that came from the old session.toml follow the new one)."""
@@ -397,6 +445,7 @@ def ingest(
     on_error: ErrorPolicy = "raise",
     progress: bool = True,
     jobs: int | None = 1,
+    allow_duplicate: bool = False,
 ) -> IngestReport:
     """Ingest session folders into the dataset at ``out`` (created if absent).
 
@@ -408,6 +457,8 @@ def ingest(
     (``sessions[name]["sync_estimate"]``) and its evidence to ``DATASET/sync/<session>.parquet``.
     A truncated MCAP is an error by default; with ``on_error="skip"`` it is read up to the damage
     (:func:`salvage_mcap`), with a warning, and marked ``damaged_recording`` in pointdata.json.
+    A recording the dataset already holds under another session name (same size and sha256 of its first MiB)
+    is refused unless ``allow_duplicate``.
     """
     loaded = [s if isinstance(s, Session) else load_session(s) for s in sessions]
     if not loaded:
@@ -420,8 +471,11 @@ def ingest(
     if h <= 0 or w <= 0:
         raise PointdataError(f"image size must be positive, got {h}x{w}")
     out = Path(out)
-    if (out / "pointdata.json").is_file():
-        _check_same_sessions(DatasetInfo.load(out), loaded, out)
+    existing_info = DatasetInfo.load(out) if (out / "pointdata.json").is_file() else None
+    if existing_info is not None:
+        _check_same_sessions(existing_info, loaded, out)
+    if not allow_duplicate:
+        _check_duplicate_recordings(existing_info, loaded, out)
 
     import shutil
     import tempfile
@@ -492,6 +546,9 @@ def _ingest_loaded(loaded, out, size_hw, jpeg_quality, workers, on_error, progre
         if staged.existing:
             old = read_samples(out)
             new = _carry_annotations(new, old, info, names)
+            for rep in reports:
+                if rep.session in info.sessions:
+                    rep.carried = carried_over(new, old, info, rep.session)
             samples = pd.concat([old[~old["session"].isin(names)], new], ignore_index=True)
         else:
             samples = new

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import functools
 import sys
+import warnings
 
 import typer
 
@@ -24,9 +25,18 @@ def friendly(fn):
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
         try:
-            return fn(*args, **kwargs)
+            with warnings.catch_warnings():
+                warnings.showwarning = show_warning  # the library's warnings as one "warning: ..." line
+                return fn(*args, **kwargs)
         except PointdataError as err:
             fail(str(err))
+        except BrokenPipeError:
+            # the reader went away (`pointdata probe x | head -1`): not an error of ours; stop quietly
+            import os
+
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, sys.stdout.fileno())
+            sys.exit(0)
         except OSError as err:
             fail(f"{err.filename or ''}: {err.strerror or err}".lstrip(": "))
         except KeyboardInterrupt:
@@ -34,3 +44,22 @@ def friendly(fn):
             sys.exit(130)
 
     return wrapper
+
+
+def show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """Warnings from the library as one ``warning: ...`` line (no file:line, no class name)."""
+    typer.echo(f"warning: {message}", err=True)
+
+
+MIN_SIDE_PX, MAX_SIDE_PX = 32, 8192
+
+
+def parse_size_hw(value: str, option: str = "--size") -> tuple[int, int]:
+    """``"288x384"`` -> ``(288, 384)``: HEIGHTxWIDTH, the one order of every --size; sides in [32, 8192] px."""
+    try:
+        h, w = (int(v) for v in value.lower().replace(" ", "").split("x"))
+    except ValueError:
+        raise PointdataError(f"expected HEIGHTxWIDTH such as 288x384, got {value!r}", item=option) from None
+    if not (MIN_SIDE_PX <= h <= MAX_SIDE_PX and MIN_SIDE_PX <= w <= MAX_SIDE_PX):
+        raise PointdataError(f"{h}x{w} (HEIGHTxWIDTH): each side must be {MIN_SIDE_PX} to {MAX_SIDE_PX} px", item=option)
+    return h, w

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -24,6 +23,7 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from .. import _fs
 from ..dataset.reader import read_samples, sets
 from ..query import select
 from .build import SplitResult, assignment_sha256, build_split, ids_sha256
@@ -44,7 +44,7 @@ def list_splits(dataset: str | Path) -> list[str]:
 
 def _atomic_write(path: Path, write) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    fd, tmp = _fs.mkstemp(prefix=f".{path.name}.", dir=path.parent)
     os.close(fd)
     try:
         write(Path(tmp))
@@ -77,6 +77,7 @@ def split_json(result: SplitResult) -> dict[str, Any]:
     doc.update({
         "groups": [g.to_dict() for g in result.groups],
         "subsets": result.subsets, "dropped": result.dropped, "balance": result.balance,
+        "sessions_seen": result.sessions_seen,
         "n_samples": len(result.assignment), "sample_ids_sha256": result.sample_ids_sha256,
         "assignment_sha256": result.assignment_sha256,
     })
@@ -159,10 +160,16 @@ def make_split(dataset: str | Path, name: str, config: SplitConfig | None = None
         prior, doc = read_split(dataset, name)
         old = split_config(doc)
         if old != cfg:
-            diff = [k for k in cfg.to_dict() if cfg.to_dict()[k] != old.to_dict()[k]]
-            raise SplitError(f"split {name!r} exists with other arguments ({', '.join(diff)}: was "
-                             + ", ".join(f"{k}={old.to_dict()[k]!r}" for k in diff)
-                             + "); pass --rebuild to replace it, or choose another --name", path=js_path)
+            new_d, old_d = cfg.to_dict(), old.to_dict()
+            diff = [k for k in new_d if new_d[k] != old_d[k]]
+
+            def arg(k: str, v) -> str:
+                return f"--{k.replace('_', '-')} {','.join(v) if isinstance(v, list) else v}"
+
+            raise SplitError(f"split {name!r} exists with other arguments ("
+                             + "; ".join(f"{arg(k, old_d[k])} when made, {arg(k, new_d[k])} now" for k in diff)
+                             + "); repeat its arguments to update it, pass --rebuild to replace it, or choose another "
+                               "--name", path=js_path)
     result = build_split(samples, cfg, name=name, prior=prior)
     if write:
         result.paths = write_split(dataset, result)
