@@ -50,13 +50,15 @@ def yaw_pitch_from_direction(d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(…, 3) camera-frame directions (any length) -> (yaw_deg, pitch_deg).
 
     Convention: yaw = atan2(d_y, d_x) in (-180, 180]; pitch = asin(-d_z), positive = down.
+    Pitch is computed as atan2(-d_z, hypot(d_x, d_y)), the same angle without asin's loss of
+    precision near +-90 deg (asin(1 - e) is off by ~sqrt(e), 1e-8 deg at the pole).
     """
     d = np.asarray(d, dtype=float)
     n = np.linalg.norm(d, axis=-1, keepdims=True)
     u = d / n
     yaw = np.degrees(np.arctan2(u[..., 1], u[..., 0]))
     yaw = np.where(yaw <= -180.0, yaw + 360.0, yaw)  # atan2 gives -180 for (-1, -0.0): map into (-180, 180]
-    pitch = np.degrees(np.arcsin(np.clip(-u[..., 2], -1.0, 1.0)))
+    pitch = np.degrees(np.arctan2(-u[..., 2], np.hypot(u[..., 0], u[..., 1])))
     return yaw, pitch
 
 

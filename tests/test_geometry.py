@@ -173,3 +173,12 @@ def test_project_points_matches_the_pinhole_and_handles_behind_and_nan():
     assert np.isnan(uv[1:]).all()
     # barrel distortion (k1 < 0) pulls an off-axis point towards the centre
     assert abs(project_points(p[:1], k, (-0.3, 0, 0, 0, 0))[0, 0] - 10) < abs(uv[0, 0] - 10)
+
+
+def test_convention_pitch_is_exact_near_the_pole():
+    # found by hypothesis: asin lost 1.2e-8 here; the round trip must hold to 1e-9 at the pole too
+    d = np.array([0.0, 1.2e-8, 1.0])
+    d = d / np.linalg.norm(d)
+    yaw, pitch = yaw_pitch_from_direction(d)
+    assert pitch < -89.999999
+    np.testing.assert_allclose(direction_from_yaw_pitch(yaw, pitch), d, atol=1e-12)
