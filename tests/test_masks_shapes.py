@@ -197,3 +197,39 @@ def test_zipped_exports_as_downloaded(ds, tmp_path):  # noqa: F811
     rep = import_masks(ds, smask, fmt="cvat-png")
     assert rep.imported == 2 and rep.issues == [] and rep.instances == 1
     assert np.array_equal(stored(ds)["img_a.jpg"], rect(10, 5, 25, 15)) and not stored(ds)["img_empty.jpg"].any()
+
+
+def test_damaged_or_disagreeing_instance_files_are_reported(ds, tmp_path):  # noqa: F811
+    """validate checks the .instances.npz files; export names a damaged one (file and sample) in one line."""
+    doc = {"images": [{"id": 1, "file_name": "img_a.jpg", "width": 40, "height": 30}],
+           "annotations": [{"id": k + 1, "image_id": 1, "category_id": 1,
+                            "segmentation": [[x0, y0, x1, y0, x1, y1, x0, y1]]}
+                           for k, (x0, y0, x1, y1) in enumerate([(0, 0, 5, 5), (6, 0, 12, 5), (20, 20, 39, 29)])],
+           "categories": [{"id": 1, "name": "arm"}]}
+    (tmp_path / "three.json").write_text(json.dumps(doc))
+    import_masks(ds, tmp_path / "three.json", fmt="coco")
+    row = read_samples(ds).set_index("original_name").loc["img_a.jpg"]
+    npz = ds / instances_path(row["mask"])
+    planes = read_instances(ds, row["mask"])
+    assert planes.shape == (3, 30, 40) and validate(ds) == []
+
+    def problems():
+        return [str(p) for p in validate(ds) if "instance" in str(p)]
+
+    npz.write_bytes(b"not an npz")
+    (msg,) = problems()
+    assert "not a readable" in msg and row["sample_id"] in msg
+    with pytest.raises(MaskError, match=r"instances\.npz \[" + row["sample_id"] + r"\]: instance file unreadable"):
+        export_masks(ds, tmp_path / "e.json", fmt="coco")
+    r = CliRunner().invoke(app, ["masks", "export", str(ds), str(tmp_path / "e2.json"), "-f", "coco"])
+    assert r.exit_code == 1 and r.output.startswith("error: ") and "instance file unreadable" in r.output
+    assert "Traceback" not in r.output and len(r.output.strip().splitlines()) == 1
+    np.savez_compressed(npz, instances=np.ones((3, 10, 10), bool))
+    (msg,) = problems()
+    assert "size differs" in msg and "is 10x10" in msg
+    np.savez_compressed(npz, instances=planes[:2])
+    msgs = problems()
+    assert any("count differs" in m and "has 2, mask_instances 3" in m for m in msgs)
+    assert any("does not merge to the mask" in m for m in msgs)  # the third instance's pixels are in the mask
+    np.savez_compressed(npz, instances=planes)
+    assert validate(ds) == []

@@ -105,13 +105,49 @@ def validate(dataset: str | Path, *, check_images: bool = True, check_masks: boo
     size_off = (df["width"] != info.image_width) | (df["height"] != info.image_height)
     problems += _rows(df, size_off.to_numpy(), "images",
                       f"width/height differ from the dataset's {info.image_width}x{info.image_height}")
-    if df["mask"].notna().any() or df["pointing"].notna().any():
-        pass
     if check_images:
         problems += _check_files(root, df, "image", "images", gray=False, check_values=False)
     if check_masks and df["mask"].notna().any():
         problems += _check_files(root, df[df["mask"].notna()], "mask", "masks", gray=True, check_values=True)
+        problems += _check_instances(root, df[df["mask"].notna()])
     return problems
+
+
+def _check_instances(root: Path, df: pd.DataFrame) -> list[Problem]:
+    """The per-instance files beside masks (``masks/<session>/<frame>.instances.npz``, written by
+    ``masks import`` for two or more instances): readable, ``(N, height, width)``, ``N`` equal to
+    ``mask_instances``, and merging (logical or) to the mask PNG."""
+    from ..curation.masks.common import MaskError, instances_path, read_instances
+
+    unreadable, wrong_shape, wrong_count, differs = [], [], [], []
+    counts = df["mask_instances"] if "mask_instances" in df else pd.Series(pd.NA, index=df.index)
+    for sid, rel, w, h, n in zip(df["sample_id"], df["mask"], df["width"], df["height"], counts):
+        if not (root / instances_path(str(rel))).is_file():
+            continue
+        try:
+            inst = read_instances(root, str(rel))
+        except MaskError:
+            unreadable.append(sid)
+            continue
+        if inst.shape[1:] != (h, w):
+            wrong_shape.append(f"{sid} is {inst.shape[2]}x{inst.shape[1]}")
+            continue
+        if pd.isna(n) or int(n) != inst.shape[0]:
+            wrong_count.append(f"{sid} has {inst.shape[0]}, mask_instances {'null' if pd.isna(n) else int(n)}")
+        m = cv2.imread(str(root / rel), cv2.IMREAD_GRAYSCALE)
+        if m is not None and m.shape == (h, w) and not np.array_equal(inst.any(axis=0), m > 0):
+            differs.append(sid)
+    out = []
+    for items, msg in (
+        (unreadable, "instance file (.instances.npz) is not a readable (N, height, width) array"),
+        (wrong_shape, "instance file size differs from width/height"),
+        (wrong_count, "instance file's instance count differs from mask_instances"),
+        (differs, "instance file does not merge to the mask (mask edited after import? export then uses the "
+                  "mask as one instance)"),
+    ):
+        if items:
+            out.append(Problem("masks", msg, len(items), tuple(items[:MAX_LISTED])))
+    return out
 
 
 def _check_files(root: Path, df: pd.DataFrame, col: str, check: str, *, gray: bool, check_values: bool) -> list[Problem]:

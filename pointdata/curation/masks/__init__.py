@@ -198,7 +198,7 @@ def export_masks(dataset: str | Path, out: str | Path, *, fmt: str, where: str |
         if m is None:
             raise MaskError("mask file missing or unreadable", path=p, item=str(row["sample_id"]))
         w, h = original_size(row)
-        inst = read_instances(root, str(row["mask"]))
+        inst = read_instances(root, str(row["mask"]), item=str(row["sample_id"]))
         if inst is not None and np.array_equal(inst.any(axis=0), m > 0):
             items.append((str(names[idx]), [resize_nearest(i, w, h) for i in inst]))
         else:  # one instance, or an instance file that no longer matches the mask (edited by hand): the mask

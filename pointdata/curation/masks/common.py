@@ -23,6 +23,7 @@ import os
 import shutil
 import tempfile
 import warnings
+import zipfile
 from dataclasses import asdict, dataclass, field
 from pathlib import Path, PurePosixPath
 from typing import Callable, Iterable
@@ -63,13 +64,25 @@ def instances_path(mask: str) -> str:
     return mask.removesuffix(".png") + INSTANCES_SUFFIX
 
 
-def read_instances(root: Path, mask: str) -> np.ndarray | None:
-    """The stored instances of a sample (``(N, h, w)`` bool), or None when it has no instance file."""
+def read_instances(root: Path, mask: str, *, item: str | None = None) -> np.ndarray | None:
+    """The stored instances of a sample (``(N, h, w)`` bool), or None when it has no instance file.
+
+    MaskError (naming the file and ``item``) when the file is not such an array: damaged, pickled,
+    no ``instances`` member, or not three-dimensional.
+    """
     p = Path(root) / instances_path(mask)
     if not p.is_file():
         return None
-    with np.load(p) as z:
-        return np.asarray(z["instances"], bool)
+    try:
+        with np.load(p, allow_pickle=False) as z:
+            inst = np.asarray(z["instances"])
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as err:
+        raise MaskError(f"instance file unreadable ({type(err).__name__}: {err}); delete it to use the mask as "
+                        "one instance", path=p, item=item) from err
+    if inst.ndim != 3 or inst.dtype.kind not in "bui":
+        raise MaskError(f"instance file holds a {inst.dtype} array of shape {inst.shape}, not (N, height, width) "
+                        "bool; delete it to use the mask as one instance", path=p, item=item)
+    return inst.astype(bool)
 
 
 @dataclass
