@@ -587,6 +587,15 @@ def test_all_sessions_one_rrd_each(ds, tmp_path, monkeypatch):
     assert cmd[cmd.index("--bind") + 1] == "127.0.0.1" and kw.get("start_new_session") is True
 
 
+def test_all_sessions_into_a_folder_keeps_world_up(ds, tmp_path):
+    """--all-sessions --save FOLDER --world-up y: each .rrd shows the MoCap world (the option is not dropped)."""
+    r = CliRunner().invoke(app, ["inspect", str(ds), "--all-sessions", "--save", str(tmp_path / "w"), "--world-up", "y",
+                                 "--max-frames", "2"])
+    assert r.exit_code == 0, r.output
+    for name in ("s-a", "s-b"):
+        assert "/world/mocap/finger_body" in Rrd(tmp_path / "w" / f"{name}.rrd").entities(), name
+
+
 def test_missing_image_names_the_file_and_leaves_no_partial_rrd(tmp_path):
     ds = make_dataset(tmp_path, {"x": {"seconds": 0.3}})
     victim = ds / "images" / "x" / "000004.jpg"

@@ -57,7 +57,8 @@ def register(app: typer.Typer) -> None:
                 fail("give --all-sessions or --session, not both")
             if all_sessions and save is not None and save.suffix != ".rrd":  # a folder: one .rrd per session
                 results = inspect_all_sessions(path, save, where=where, selection=selection,
-                                               floor_height_m=floor_height, mask_opacity=mask_opacity)
+                                               floor_height_m=floor_height, world_up=world_up,
+                                               mask_opacity=mask_opacity)
                 for res in results:
                     typer.echo(res.message())
                 files = [res.rrd for res in results]

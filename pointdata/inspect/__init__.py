@@ -255,11 +255,11 @@ def _union_blueprint(scenes: list) -> "rr.blueprint.Blueprint":
 
 def inspect_all_sessions(dataset: str | Path, out_dir: str | Path, *, where: str | None = None,
                          selection: FrameSelection | None = None, floor_height_m: float | None = None,
-                         mask_opacity: float | None = None) -> list[InspectResult]:
+                         world_up: str | None = None, mask_opacity: float | None = None) -> list[InspectResult]:
     """Every session ``where`` selects (all by default), one after the other: ``out_dir/<session>.rrd`` each.
 
     One file per session (the viewer opens several: ``rerun out_dir/*.rrd``). For one file holding
-    them all, see :func:`inspect_sessions`.
+    them all, see :func:`inspect_sessions`. ``world_up``: as in :func:`inspect_dataset`.
     """
     root, info, samples = _load_dataset(dataset)
     _, sessions = pick_sessions(samples, info, root, session=None, where=where)
@@ -268,7 +268,8 @@ def inspect_all_sessions(dataset: str | Path, out_dir: str | Path, *, where: str
         raise PointdataError("exists and is not a folder; --all-sessions writes one .rrd per session into a folder",
                              path=out)
     return [inspect_dataset(root, session=name, where=where, out=out / f"{name}.rrd", selection=selection,
-                            floor_height_m=floor_height_m, mask_opacity=mask_opacity) for name in sessions]
+                            floor_height_m=floor_height_m, world_up=world_up, mask_opacity=mask_opacity)
+            for name in sessions]
 
 
 def inspect_session(session_dir: str | Path, *, out: str | Path | None = None,
