@@ -478,6 +478,48 @@ def test_stop_viewer_stops_the_whole_process_group():
     assert proc.poll() is not None
 
 
+@pytest.mark.parametrize("sig", ["SIGTERM", "SIGHUP"])
+def test_served_viewer_stops_when_pointdata_is_killed(tmp_path, sig):
+    """The served viewer has its own process group: kill (SIGTERM) or a closed terminal (SIGHUP) of
+    pointdata must stop it and its child too, as Ctrl-C does."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    pid_file = tmp_path / "child.pid"
+    script = (
+        "import pointdata.inspect as pi\n"
+        f"pi.viewer_command = lambda *a, **k: ['sh', '-c', 'sleep 60 & echo $! > {pid_file}; wait']\n"
+        "pi.open_viewer('x.rrd', 'serve')\n"
+    )
+    proc = subprocess.Popen([sys.executable, "-c", script], cwd=Path(__file__).resolve().parents[1])
+    try:
+        for _ in range(300):
+            if pid_file.is_file() and pid_file.read_text().strip():
+                break
+            time.sleep(0.1)
+        else:
+            pytest.fail("the fake viewer did not start")
+        child = int(pid_file.read_text())
+        proc.send_signal(getattr(signal, sig))
+        rc = proc.wait(timeout=30)
+        for _ in range(50):
+            try:
+                os.kill(child, 0)
+            except ProcessLookupError:
+                break
+            time.sleep(0.1)
+        else:
+            os.kill(child, signal.SIGKILL)
+            pytest.fail(f"the viewer's child survived {sig} to pointdata")
+        assert rc == 0  # stopped as by Ctrl-C
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+
+
 class _Proc:
     pid = -1
 

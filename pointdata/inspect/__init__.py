@@ -393,12 +393,40 @@ def open_viewer(rrd: str | Path | list[str | Path], mode: ViewerMode, *, web_por
     whole group (:func:`stop_viewer`).
     """
     cmd = viewer_command(rrd, mode, web_port=web_port, grpc_port=grpc_port)
-    proc = subprocess.Popen(cmd, start_new_session=True, env=viewer_env())
-    if wait if wait is not None else mode == "serve":
+    if not (wait if wait is not None else mode == "serve"):
+        return subprocess.Popen(cmd, start_new_session=True, env=viewer_env())
+    # the viewer has its own process group, so the terminal's signals do not reach it: a SIGTERM
+    # (kill) or SIGHUP (terminal or ssh session closed) to pointdata must stop it as Ctrl-C does
+    with _stop_on_term():
+        proc = subprocess.Popen(cmd, start_new_session=True, env=viewer_env())
         try:
             proc.wait()
-        except KeyboardInterrupt:
+        except (KeyboardInterrupt, _Terminated):
             pass
         finally:
             stop_viewer(proc)
     return proc
+
+
+class _Terminated(Exception):
+    """SIGTERM / SIGHUP while a served viewer runs."""
+
+
+@contextlib.contextmanager
+def _stop_on_term():
+    def handler(signum, frame):
+        raise _Terminated(signum)
+
+    old = {}
+    for sig in (signal.SIGTERM, getattr(signal, "SIGHUP", None)):
+        if sig is None:
+            continue
+        try:
+            old[sig] = signal.signal(sig, handler)
+        except ValueError:  # not the main thread: signals cannot be caught here
+            pass
+    try:
+        yield
+    finally:
+        for sig, h in old.items():
+            signal.signal(sig, h)
