@@ -228,6 +228,25 @@ def test_labelstudio_file_upload_name_kept_as_alternative(tmp_path):
     assert import_masks(ds, src, fmt="labelstudio").imported == 1
 
 
+def test_labelstudio_image_names_from_urls():
+    """The file name of each kind of data.image Label Studio writes; a signed cloud URL's query is not a name."""
+    from pointdata.curation.masks.labelstudio import task_image_names
+
+    cases = {
+        "/data/upload/3/1a2b3c4d-arm_01.jpg": ("arm_01.jpg", "1a2b3c4d-arm_01.jpg"),
+        "/data/local-files/?d=shots/arm%2002.jpg": ("arm 02.jpg",),
+        "/data/local-files/?d=shots/arm_03.jpg&x=1": ("arm_03.jpg",),
+        "/data/local-files/?d=shots/arm+07.jpg": ("arm+07.jpg",),
+        "https://storage.googleapis.com/b/arm_04.jpg?GoogleAccessId=svc%40p.iam&Expires=9&Signature=ab%3D": ("arm_04.jpg",),
+        "s3://bucket/dir/arm_05.jpg": ("arm_05.jpg",),
+        "https://b.s3.amazonaws.com/arm_06.jpg?X-Amz-Credential=a%2Fb&X-Amz-SignedHeaders=host&id=7": ("arm_06.jpg",),
+    }
+    for url, names in cases.items():
+        assert task_image_names({"data": {"image": url}}) == names, url
+    assert task_image_names({"data": {"image": "/image2"}, "file_upload": "e97d4735-000000000025.jpg"}) == \
+        ("000000000025.jpg", "e97d4735-000000000025.jpg")
+
+
 def _converter_brush():
     spec = importlib.util.find_spec("label_studio_converter")
     if spec is None or not spec.submodule_search_locations:

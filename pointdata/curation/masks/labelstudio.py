@@ -119,8 +119,11 @@ def task_image_names(task: dict) -> tuple[str, ...]:
     if url is not None:
         parsed = urlparse(url)
         path = unquote(parsed.path or url)
-        if parsed.query and "d=" in parsed.query:  # local-files/?d=folder/img.jpg
-            path = unquote(parsed.query.split("d=", 1)[1])
+        # local-files/?d=folder/img.jpg: the "d" parameter only (a signed URL's ?GoogleAccessId=... is no name);
+        # unquote, not unquote_plus: a "+" in a file name stays
+        local = [unquote(q[2:]) for q in parsed.query.split("&") if q.startswith("d=")]
+        if local:
+            path = local[0]
         name = PurePosixPath(path).name
         if "/data/upload/" in path and _UPLOAD_PREFIX.match(name):
             return (name[9:], name)
