@@ -520,8 +520,24 @@ def test_served_viewer_stops_when_pointdata_is_killed(tmp_path, sig):
             proc.kill()
 
 
+def test_a_served_viewer_that_fails_to_start_is_an_error(ds, tmp_path, monkeypatch):
+    """Rerun exits 1 when a port is in use: --serve must not end with exit 0 after 'serving ...'."""
+    from pointdata.inspect import open_viewer
+
+    monkeypatch.setattr("pointdata.inspect.viewer_command",
+                        lambda *a, **k: ["sh", "-c", "echo 'Address already in use' >&2; exit 1"])
+    with pytest.raises(PointdataError, match=r"exited with code 1 .*127\.0\.0\.1:9097 \(web\)"):
+        open_viewer(tmp_path / "x.rrd", "serve", web_port=9097)
+    r = CliRunner().invoke(app, ["inspect", str(ds), "--session", "s-a", "--max-frames", "2", "--serve",
+                                 "--save", str(tmp_path / "s.rrd")])
+    assert r.exit_code == 1 and "error: the Rerun viewer exited with code 1" in r.output, r.output
+    monkeypatch.setattr("pointdata.inspect.viewer_command", lambda *a, **k: ["sh", "-c", "exit 0"])
+    assert open_viewer(tmp_path / "x.rrd", "serve").returncode == 0  # ended cleanly: no error
+
+
 class _Proc:
     pid = -1
+    returncode = 0
 
     def wait(self, timeout=None):
         return 0

@@ -389,22 +389,28 @@ def open_viewer(rrd: str | Path | list[str | Path], mode: ViewerMode, *, web_por
                 wait: bool | None = None) -> subprocess.Popen:
     """Start a Rerun viewer on ``rrd`` in its own process group, analytics off (:func:`viewer_env`).
 
-    ``spawn`` returns at once (the viewer lives on); ``serve`` waits until Ctrl-C, then stops the
-    whole group (:func:`stop_viewer`).
+    ``spawn`` returns at once (the viewer lives on); ``serve`` waits until Ctrl-C (or SIGTERM /
+    SIGHUP), then stops the whole group (:func:`stop_viewer`); a viewer that ends on its own with an
+    error (a port in use) raises PointdataError.
     """
     cmd = viewer_command(rrd, mode, web_port=web_port, grpc_port=grpc_port)
     if not (wait if wait is not None else mode == "serve"):
         return subprocess.Popen(cmd, start_new_session=True, env=viewer_env())
     # the viewer has its own process group, so the terminal's signals do not reach it: a SIGTERM
     # (kill) or SIGHUP (terminal or ssh session closed) to pointdata must stop it as Ctrl-C does
+    stopped = False
     with _stop_on_term():
         proc = subprocess.Popen(cmd, start_new_session=True, env=viewer_env())
         try:
             proc.wait()
         except (KeyboardInterrupt, _Terminated):
-            pass
+            stopped = True
         finally:
             stop_viewer(proc)
+    if not stopped and proc.returncode:  # it ended on its own, failing (a port in use, a bad file)
+        ports = f"127.0.0.1:{web_port} (web), 127.0.0.1:{grpc_port} (gRPC)" if mode == "serve" else f"127.0.0.1:{grpc_port}"
+        raise PointdataError(f"the Rerun viewer exited with code {proc.returncode} (its message is above); if a port "
+                             f"is in use ({ports}), give others with --web-port / --grpc-port")
     return proc
 
 
