@@ -46,6 +46,17 @@ def test_each_bad_item_reported_rest_imported(ds, tmp_path):  # noqa: F811
     assert "4 not imported" in rep.summary()
 
 
+def test_coco_image_id_listed_twice_says_neither_is_imported(ds, tmp_path):  # noqa: F811
+    doc = coco_doc()
+    first = doc["images"][0]
+    doc["images"].append({"id": first["id"], "file_name": "img_c.jpg", "width": 40, "height": 30})
+    rep = import_masks(ds, write(tmp_path, doc), fmt="coco", labels=["arm"])
+    (dup,) = [i for i in rep.issues if i.kind == "duplicate"]
+    assert dup.item == f"image id={first['id']}" and "neither imported" in dup.message
+    assert repr(first["file_name"]) in dup.message and "'img_c.jpg'" in dup.message
+    assert first["file_name"] not in stored(ds)  # what the message says: the first is not imported either
+
+
 def test_strict_fails_and_writes_nothing(ds, tmp_path):  # noqa: F811
     doc = coco_doc()
     doc["annotations"][2]["segmentation"]["counts"] = [80, 8, 22]

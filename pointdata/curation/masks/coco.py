@@ -147,7 +147,8 @@ def read_coco(path: str | Path, *, labels: frozenset[str] | None = None) -> tupl
             issues.append(Issue("bad-annotation", f, f"images[{k}]", "image needs id, file_name, width, height"))
             continue
         if iid in images:
-            issues.append(Issue("duplicate", f, f"image id={iid}", f"image id {iid} listed twice; second ignored"))
+            issues.append(Issue("duplicate", f, f"image id={iid}", f"image id {iid} listed twice ({images[iid].name!r}, "
+                                                                   f"{name!r}); neither imported"))
             images[iid].failed = True
             continue
         a = ImageAnnotation(name, f, f"image id={iid} {name!r}", (w, h))
