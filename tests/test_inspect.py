@@ -393,6 +393,9 @@ def test_raw_session_labels_and_world_frame(ds, tmp_path):
 
 
 def test_cli_inspect(ds, tmp_path, monkeypatch):
+    import subprocess
+
+    real_popen = subprocess.Popen
     runner = CliRunner()
     out = tmp_path / "c.rrd"
     r = runner.invoke(app, ["inspect", str(ds), "--session", "s-b", "--save", str(out), "--every", "4"])
@@ -423,15 +426,27 @@ def test_cli_inspect(ds, tmp_path, monkeypatch):
     assert "http://127.0.0.1:9191/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A9977%2Fproxy" in r.output
     assert kw["start_new_session"] is True and len(stopped) == 1  # its own process group, stopped as a whole
     assert kw["env"]["CI"] == "1" and "FORCE_RERUN_ANALYTICS" not in kw["env"]  # Rerun's analytics off
-    # without --save: a private temporary folder per run, not a shared fixed name
+    # without --save: a private temporary folder per run, not a shared fixed name; removed when the server stops
     started.clear()
+    seen = []
+    monkeypatch.setattr("pointdata.inspect.subprocess.Popen", lambda cmd, **kw: started.append((cmd, kw)) or seen.append(
+        (Path(cmd[-1]).is_file(), Path(cmd[-1]).parent.stat().st_mode & 0o777)) or _Proc())
     r = runner.invoke(app, ["inspect", str(ds), "--session", "s-a", "--max-frames", "2", "--serve"])
     assert r.exit_code == 0, r.output
     first = Path(started[0][0][-1])
     r = runner.invoke(app, ["inspect", str(ds), "--session", "s-a", "--max-frames", "2", "--serve"])
     second = Path(started[1][0][-1])
     assert first.name == second.name == "s-a.rrd" and first.parent != second.parent
-    assert (first.parent.stat().st_mode & 0o777) == 0o700 and first.is_file()
+    assert seen == [(True, 0o700), (True, 0o700)]  # there while served
+    assert not first.parent.exists() and not second.parent.exists()  # gone once the server stopped
+    monkeypatch.setattr("pointdata.inspect.subprocess.Popen", real_popen)  # rrd merge runs for real
+    served = []
+    monkeypatch.setattr("pointdata.inspect.open_viewer", lambda rrd, mode, **kw: served.append((Path(rrd), Path(rrd).is_file())))
+    r = runner.invoke(app, ["inspect", str(ds), "--session", "s-b", "--session", "s-a", "--max-frames", "2", "--serve"])
+    assert r.exit_code == 0 and served[-1][1] and not served[-1][0].parent.exists(), r.output  # several sessions too
+    r = runner.invoke(app, ["inspect", str(ds), "--session", "s-a", "--max-frames", "2", "--serve",
+                            "--save", str(tmp_path / "kept.rrd")])
+    assert r.exit_code == 0 and (tmp_path / "kept.rrd").is_file()  # a file the user named stays
     # analytics left as configured on request
     monkeypatch.setenv("POINTDATA_RERUN_ANALYTICS", "1")
     monkeypatch.setenv("FORCE_RERUN_ANALYTICS", "1")

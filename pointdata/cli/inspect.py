@@ -73,9 +73,10 @@ def register(app: typer.Typer) -> None:
                                    floor_height_m=floor_height, world_up=world_up, mask_opacity=mask_opacity)
             typer.echo(res.message())
             if viewer:
-                _view(res.rrd, spawn, web_port, grpc_port, open_viewer, web_url)
+                _view(res.rrd, spawn, web_port, grpc_port, open_viewer, web_url, temporary=save is None)
             return
         one = sessions[0] if sessions else None
+        temporary = save is None and viewer
         if save is None:
             name = one
             if is_dataset and name is None:  # the session that will be shown names the file
@@ -99,14 +100,22 @@ def register(app: typer.Typer) -> None:
         res = inspect_path(path, **kwargs)
         typer.echo(res.message())
         if viewer:
-            _view(res.rrd, spawn, web_port, grpc_port, open_viewer, web_url)
+            _view(res.rrd, spawn, web_port, grpc_port, open_viewer, web_url, temporary=temporary)
 
 
-def _view(rrd, spawn: bool, web_port: int, grpc_port: int, open_viewer, web_url) -> None:
+def _view(rrd, spawn: bool, web_port: int, grpc_port: int, open_viewer, web_url, temporary: bool = False) -> None:
+    """Open the viewer. ``temporary``: ``rrd`` is in a private temporary folder (no --save); the
+    served viewer's is removed when the server stops (the native viewer reads it after we return)."""
     if spawn:
         typer.echo(f"starting the Rerun viewer (listening on 127.0.0.1:{grpc_port} only)")
         open_viewer(rrd, "spawn", web_port=web_port, grpc_port=grpc_port)
         return
     typer.echo(f"serving the web viewer (this machine only); open\n  {web_url(web_port, grpc_port)}\n"
                "Ctrl-C stops the server")
-    open_viewer(rrd, "serve", web_port=web_port, grpc_port=grpc_port)
+    try:
+        open_viewer(rrd, "serve", web_port=web_port, grpc_port=grpc_port)
+    finally:
+        if temporary:
+            import shutil
+
+            shutil.rmtree(Path(rrd).parent, ignore_errors=True)
