@@ -393,6 +393,9 @@ def test_raw_session_labels_and_world_frame(ds, tmp_path):
 
 
 def test_cli_inspect(ds, tmp_path, monkeypatch):
+    import subprocess
+
+    real_popen = subprocess.Popen
     runner = CliRunner()
     out = tmp_path / "c.rrd"
     r = runner.invoke(app, ["inspect", str(ds), "--session", "s-b", "--save", str(out), "--every", "4"])
@@ -423,15 +426,27 @@ def test_cli_inspect(ds, tmp_path, monkeypatch):
     assert "http://127.0.0.1:9191/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A9977%2Fproxy" in r.output
     assert kw["start_new_session"] is True and len(stopped) == 1  # its own process group, stopped as a whole
     assert kw["env"]["CI"] == "1" and "FORCE_RERUN_ANALYTICS" not in kw["env"]  # Rerun's analytics off
-    # without --save: a private temporary folder per run, not a shared fixed name
+    # without --save: a private temporary folder per run, not a shared fixed name; removed when the server stops
     started.clear()
+    seen = []
+    monkeypatch.setattr("pointdata.inspect.subprocess.Popen", lambda cmd, **kw: started.append((cmd, kw)) or seen.append(
+        (Path(cmd[-1]).is_file(), Path(cmd[-1]).parent.stat().st_mode & 0o777)) or _Proc())
     r = runner.invoke(app, ["inspect", str(ds), "--session", "s-a", "--max-frames", "2", "--serve"])
     assert r.exit_code == 0, r.output
     first = Path(started[0][0][-1])
     r = runner.invoke(app, ["inspect", str(ds), "--session", "s-a", "--max-frames", "2", "--serve"])
     second = Path(started[1][0][-1])
     assert first.name == second.name == "s-a.rrd" and first.parent != second.parent
-    assert (first.parent.stat().st_mode & 0o777) == 0o700 and first.is_file()
+    assert seen == [(True, 0o700), (True, 0o700)]  # there while served
+    assert not first.parent.exists() and not second.parent.exists()  # gone once the server stopped
+    monkeypatch.setattr("pointdata.inspect.subprocess.Popen", real_popen)  # rrd merge runs for real
+    served = []
+    monkeypatch.setattr("pointdata.inspect.open_viewer", lambda rrd, mode, **kw: served.append((Path(rrd), Path(rrd).is_file())))
+    r = runner.invoke(app, ["inspect", str(ds), "--session", "s-b", "--session", "s-a", "--max-frames", "2", "--serve"])
+    assert r.exit_code == 0 and served[-1][1] and not served[-1][0].parent.exists(), r.output  # several sessions too
+    r = runner.invoke(app, ["inspect", str(ds), "--session", "s-a", "--max-frames", "2", "--serve",
+                            "--save", str(tmp_path / "kept.rrd")])
+    assert r.exit_code == 0 and (tmp_path / "kept.rrd").is_file()  # a file the user named stays
     # analytics left as configured on request
     monkeypatch.setenv("POINTDATA_RERUN_ANALYTICS", "1")
     monkeypatch.setenv("FORCE_RERUN_ANALYTICS", "1")
@@ -478,8 +493,66 @@ def test_stop_viewer_stops_the_whole_process_group():
     assert proc.poll() is not None
 
 
+@pytest.mark.parametrize("sig", ["SIGTERM", "SIGHUP"])
+def test_served_viewer_stops_when_pointdata_is_killed(tmp_path, sig):
+    """The served viewer has its own process group: kill (SIGTERM) or a closed terminal (SIGHUP) of
+    pointdata must stop it and its child too, as Ctrl-C does."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    pid_file = tmp_path / "child.pid"
+    script = (
+        "import pointdata.inspect as pi\n"
+        f"pi.viewer_command = lambda *a, **k: ['sh', '-c', 'sleep 60 & echo $! > {pid_file}; wait']\n"
+        "pi.open_viewer('x.rrd', 'serve')\n"
+    )
+    proc = subprocess.Popen([sys.executable, "-c", script], cwd=Path(__file__).resolve().parents[1])
+    try:
+        for _ in range(300):
+            if pid_file.is_file() and pid_file.read_text().strip():
+                break
+            time.sleep(0.1)
+        else:
+            pytest.fail("the fake viewer did not start")
+        child = int(pid_file.read_text())
+        proc.send_signal(getattr(signal, sig))
+        rc = proc.wait(timeout=30)
+        for _ in range(50):
+            try:
+                os.kill(child, 0)
+            except ProcessLookupError:
+                break
+            time.sleep(0.1)
+        else:
+            os.kill(child, signal.SIGKILL)
+            pytest.fail(f"the viewer's child survived {sig} to pointdata")
+        assert rc == 0  # stopped as by Ctrl-C
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+
+
+def test_a_served_viewer_that_fails_to_start_is_an_error(ds, tmp_path, monkeypatch):
+    """Rerun exits 1 when a port is in use: --serve must not end with exit 0 after 'serving ...'."""
+    from pointdata.inspect import open_viewer
+
+    monkeypatch.setattr("pointdata.inspect.viewer_command",
+                        lambda *a, **k: ["sh", "-c", "echo 'Address already in use' >&2; exit 1"])
+    with pytest.raises(PointdataError, match=r"exited with code 1 .*127\.0\.0\.1:9097 \(web\)"):
+        open_viewer(tmp_path / "x.rrd", "serve", web_port=9097)
+    r = CliRunner().invoke(app, ["inspect", str(ds), "--session", "s-a", "--max-frames", "2", "--serve",
+                                 "--save", str(tmp_path / "s.rrd")])
+    assert r.exit_code == 1 and "error: the Rerun viewer exited with code 1" in r.output, r.output
+    monkeypatch.setattr("pointdata.inspect.viewer_command", lambda *a, **k: ["sh", "-c", "exit 0"])
+    assert open_viewer(tmp_path / "x.rrd", "serve").returncode == 0  # ended cleanly: no error
+
+
 class _Proc:
     pid = -1
+    returncode = 0
 
     def wait(self, timeout=None):
         return 0
@@ -585,6 +658,15 @@ def test_all_sessions_one_rrd_each(ds, tmp_path, monkeypatch):
     ((cmd, kw),) = started
     assert cmd[-1] == str(tmp_path / "p2" / "s-b.rrd") and "s-a.rrd" not in " ".join(cmd)
     assert cmd[cmd.index("--bind") + 1] == "127.0.0.1" and kw.get("start_new_session") is True
+
+
+def test_all_sessions_into_a_folder_keeps_world_up(ds, tmp_path):
+    """--all-sessions --save FOLDER --world-up y: each .rrd shows the MoCap world (the option is not dropped)."""
+    r = CliRunner().invoke(app, ["inspect", str(ds), "--all-sessions", "--save", str(tmp_path / "w"), "--world-up", "y",
+                                 "--max-frames", "2"])
+    assert r.exit_code == 0, r.output
+    for name in ("s-a", "s-b"):
+        assert "/world/mocap/finger_body" in Rrd(tmp_path / "w" / f"{name}.rrd").entities(), name
 
 
 def test_missing_image_names_the_file_and_leaves_no_partial_rrd(tmp_path):

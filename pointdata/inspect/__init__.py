@@ -255,11 +255,11 @@ def _union_blueprint(scenes: list) -> "rr.blueprint.Blueprint":
 
 def inspect_all_sessions(dataset: str | Path, out_dir: str | Path, *, where: str | None = None,
                          selection: FrameSelection | None = None, floor_height_m: float | None = None,
-                         mask_opacity: float | None = None) -> list[InspectResult]:
+                         world_up: str | None = None, mask_opacity: float | None = None) -> list[InspectResult]:
     """Every session ``where`` selects (all by default), one after the other: ``out_dir/<session>.rrd`` each.
 
     One file per session (the viewer opens several: ``rerun out_dir/*.rrd``). For one file holding
-    them all, see :func:`inspect_sessions`.
+    them all, see :func:`inspect_sessions`. ``world_up``: as in :func:`inspect_dataset`.
     """
     root, info, samples = _load_dataset(dataset)
     _, sessions = pick_sessions(samples, info, root, session=None, where=where)
@@ -268,7 +268,8 @@ def inspect_all_sessions(dataset: str | Path, out_dir: str | Path, *, where: str
         raise PointdataError("exists and is not a folder; --all-sessions writes one .rrd per session into a folder",
                              path=out)
     return [inspect_dataset(root, session=name, where=where, out=out / f"{name}.rrd", selection=selection,
-                            floor_height_m=floor_height_m, mask_opacity=mask_opacity) for name in sessions]
+                            floor_height_m=floor_height_m, world_up=world_up, mask_opacity=mask_opacity)
+            for name in sessions]
 
 
 def inspect_session(session_dir: str | Path, *, out: str | Path | None = None,
@@ -388,16 +389,50 @@ def open_viewer(rrd: str | Path | list[str | Path], mode: ViewerMode, *, web_por
                 wait: bool | None = None) -> subprocess.Popen:
     """Start a Rerun viewer on ``rrd`` in its own process group, analytics off (:func:`viewer_env`).
 
-    ``spawn`` returns at once (the viewer lives on); ``serve`` waits until Ctrl-C, then stops the
-    whole group (:func:`stop_viewer`).
+    ``spawn`` returns at once (the viewer lives on); ``serve`` waits until Ctrl-C (or SIGTERM /
+    SIGHUP), then stops the whole group (:func:`stop_viewer`); a viewer that ends on its own with an
+    error (a port in use) raises PointdataError.
     """
     cmd = viewer_command(rrd, mode, web_port=web_port, grpc_port=grpc_port)
-    proc = subprocess.Popen(cmd, start_new_session=True, env=viewer_env())
-    if wait if wait is not None else mode == "serve":
+    if not (wait if wait is not None else mode == "serve"):
+        return subprocess.Popen(cmd, start_new_session=True, env=viewer_env())
+    # the viewer has its own process group, so the terminal's signals do not reach it: a SIGTERM
+    # (kill) or SIGHUP (terminal or ssh session closed) to pointdata must stop it as Ctrl-C does
+    stopped = False
+    with _stop_on_term():
+        proc = subprocess.Popen(cmd, start_new_session=True, env=viewer_env())
         try:
             proc.wait()
-        except KeyboardInterrupt:
-            pass
+        except (KeyboardInterrupt, _Terminated):
+            stopped = True
         finally:
             stop_viewer(proc)
+    if not stopped and proc.returncode:  # it ended on its own, failing (a port in use, a bad file)
+        ports = f"127.0.0.1:{web_port} (web), 127.0.0.1:{grpc_port} (gRPC)" if mode == "serve" else f"127.0.0.1:{grpc_port}"
+        raise PointdataError(f"the Rerun viewer exited with code {proc.returncode} (its message is above); if a port "
+                             f"is in use ({ports}), give others with --web-port / --grpc-port")
     return proc
+
+
+class _Terminated(Exception):
+    """SIGTERM / SIGHUP while a served viewer runs."""
+
+
+@contextlib.contextmanager
+def _stop_on_term():
+    def handler(signum, frame):
+        raise _Terminated(signum)
+
+    old = {}
+    for sig in (signal.SIGTERM, getattr(signal, "SIGHUP", None)):
+        if sig is None:
+            continue
+        try:
+            old[sig] = signal.signal(sig, handler)
+        except ValueError:  # not the main thread: signals cannot be caught here
+            pass
+    try:
+        yield
+    finally:
+        for sig, h in old.items():
+            signal.signal(sig, h)
