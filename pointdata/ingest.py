@@ -365,18 +365,30 @@ def source_fingerprint(path: Path) -> str | None:
 
 
 def _check_same_sessions(info: DatasetInfo, sessions: list[Session], out: Path) -> None:
-    """Re-ingesting replaces a session's rows, so a *different* recording that happens to have the same
-    session name (two folders both called ``take1``) must not replace it silently."""
+    """Re-ingesting replaces a session's rows (annotations follow the frame index), so a *different*
+    recording under a taken session name must not replace it: two folders both called ``take1``, or
+    the same path now holding another take. Told apart by content (size + sha256 of the first MiB)."""
     for s in sessions:
         old = info.sessions.get(s.name)
-        if not old or old.get("source_path") in (None, str(s.source_path)):
+        if not old:
             continue
-        fp = old.get("source_fingerprint")
-        if fp is not None and fp == source_fingerprint(s.source_path):
-            continue  # the same recording, moved
+        if old.get("kind") == "images":
+            raise PointdataError(f"the dataset already holds an image collection (add-images) named {s.name!r}, from "
+                                 f"{old.get('source_path')}; give this recording another name (`session = \"...\"` "
+                                 f"in its session.toml)", path=out)
+        fp, now = old.get("source_fingerprint"), source_fingerprint(s.source_path)
+        same_path = old.get("source_path") in (None, str(s.source_path))
+        if fp is not None and now is not None:
+            if fp == now:
+                continue  # the same recording (perhaps moved)
+        elif same_path:
+            continue  # nothing to compare by: trust the path
+        where = "the same path now holds another recording" if same_path else f"{s.source_path} is a different recording"
         raise PointdataError(
-            f"the dataset already holds a session {s.name!r} from {old['source_path']}, a different recording than "
-            f"{s.source_path}; give this one another name (`session = \"...\"` in its session.toml)", path=out)
+            f"the dataset already holds a session {s.name!r} from {old.get('source_path')} "
+            f"(ingested {old.get('ingested_at', '?')}); {where} (content differs), so re-ingesting would hand its "
+            f"samples' masks and labels to other frames: give this one another name (`session = \"...\"` in its "
+            f"session.toml)", path=out)
 
 
 def _carry_annotations(new: pd.DataFrame, old: pd.DataFrame, info: DatasetInfo, names: list[str]) -> pd.DataFrame:

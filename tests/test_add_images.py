@@ -161,3 +161,49 @@ def test_readding_with_an_unreadable_image_keeps_its_sample_and_later_tags(tmp_p
     add_images(scan_folder(src, participant="P01", environment="lab"), ds)
     assert list(read_samples(ds).set_index("original_name").loc["img_b.jpg", "tags"]) == ["sitting"]
     assert validate(ds) == []
+
+
+def test_same_folder_name_from_another_place_is_refused_not_merged(tmp_path):
+    """Issue 10: `g1/images` then `g2/images` (same folder name, same file names, other pictures) used to
+    replace P01's samples by P02's and hand P01's ids (and masks / labels) to P02's pictures."""
+    g1 = make_images(tmp_path / "g1" / "images", names=("img_000.png", "img_001.png"), seed=1)
+    g2 = make_images(tmp_path / "g2" / "images", names=("img_000.png", "img_001.png"), seed=2)
+    ds = tmp_path / "ds"
+    runner = CliRunner()
+    res = runner.invoke(app, ["add-images", str(g1), "--dataset", str(ds), "--participant", "P01", "--environment", "lab"])
+    assert res.exit_code == 0, res.output
+    before = read_samples(ds)
+    res = runner.invoke(app, ["add-images", str(g2), "--dataset", str(ds), "--participant", "P02", "--environment", "lab"])
+    assert res.exit_code == 1
+    assert "session 'images'" in res.output and str(g1.resolve()) in res.output and "--session" in res.output
+    pd.testing.assert_frame_equal(read_samples(ds), before)  # nothing replaced
+    res = runner.invoke(app, ["add-images", str(g2), "--dataset", str(ds), "--participant", "P02", "--environment", "lab",
+                              "--session", "images-P02"])
+    assert res.exit_code == 0, res.output
+    df = read_samples(ds)
+    assert sorted(df.groupby("session")["participant"].first().items()) == [("images", "P01"), ("images-P02", "P02")]
+    assert validate(ds) == []
+
+
+def test_readding_tells_images_apart_by_content_not_name(tmp_path):
+    """A file replaced by another picture under the same name gets a new id (its old mask / label do not
+    follow it); a file renamed keeps its id and annotations."""
+    src = make_images(tmp_path / "coll", names=("a.jpg", "b.jpg", "c.jpg"), seed=3)
+    ds = tmp_path / "ds"
+    add_images(scan_folder(src, participant="P01", environment="lab"), ds)
+    df = read_samples(ds)
+    ids = df.set_index("original_name")["sample_id"].to_dict()
+    df["pointing"] = pd.Series([True, False, True], dtype=object)
+    from pointdata.dataset.writer import write_samples
+    write_samples(ds / "samples.parquet", df)
+    labels = df.set_index("sample_id")["pointing"].to_dict()
+    make_images(src, names=("a.jpg",), seed=99)  # a.jpg is now another picture
+    (src / "b.jpg").rename(src / "b-renamed.jpg")  # b only renamed
+    add_images(scan_folder(src, participant="P01", environment="lab"), ds)
+    new = read_samples(ds).set_index("original_name")
+    assert new.at["a.jpg", "sample_id"] != ids["a.jpg"] and pd.isna(new.at["a.jpg", "pointing"])
+    assert new.at["b-renamed.jpg", "sample_id"] == ids["b.jpg"] and new.at["b-renamed.jpg", "pointing"] == labels[ids["b.jpg"]]
+    assert new.at["c.jpg", "sample_id"] == ids["c.jpg"] and new.at["c.jpg", "pointing"] == labels[ids["c.jpg"]]
+    assert ids["a.jpg"] not in set(new["sample_id"])  # the old picture's id is retired, never reused
+    assert new["original_sha256"].str.len().eq(64).all()
+    assert validate(ds) == []

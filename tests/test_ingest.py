@@ -203,6 +203,36 @@ def test_a_different_recording_with_the_same_session_name_is_refused(tmp_path):
     assert len(Dataset.open(ds).samples) == 15
 
 
+def test_the_same_path_holding_another_take_is_refused_by_content(tmp_path):
+    """Issue 10: the rule is content, not the path: another take written over take1/ must not inherit
+    take1's masks and labels (they follow the frame index)."""
+    import shutil
+
+    a = make_session(tmp_path / "lab", "take1", seconds=0.5, participant="P07")
+    ds = tmp_path / "ds"
+    cli("ingest", a, "--out", ds, "-q")
+    cli("ingest", a, "--out", ds, "-q")  # the same take again: fine (sync values may have been edited)
+    before = Dataset.open(ds).samples
+    other = make_session(tmp_path / "other", "take1", seconds=0.5, participant="P07", seed=9)
+    shutil.copy(other / "recording.mcap", a / "recording.mcap")
+    res = cli("ingest", a, "--out", ds, "-q", code=1)
+    assert "same path now holds another recording" in res.output
+    pd.testing.assert_frame_equal(Dataset.open(ds).samples, before)
+
+
+def test_a_recording_cannot_take_an_image_collections_name(tmp_path):
+    import cv2
+
+    shots = tmp_path / "take1"
+    shots.mkdir()
+    cv2.imwrite(str(shots / "a.png"), np.zeros((8, 8, 3), np.uint8))
+    ds = tmp_path / "ds"
+    cli("add-images", shots, "--dataset", ds, "--participant", "P01", "--environment", "lab")
+    s = make_session(tmp_path / "rec", "take1", seconds=0.3)
+    res = cli("ingest", s, "--out", ds, "-q", code=1)
+    assert "image collection (add-images) named 'take1'" in res.output
+
+
 def test_skip_policy_with_no_storable_frame_is_a_clear_error(tmp_path):
     s = make_session(tmp_path, "s", seconds=0.3)
     (s / "session.toml").write_text((s / "session.toml").read_text().replace("width = 640", "width = 1280"))

@@ -11,9 +11,11 @@ Still images have no pointing label, camera stamp or intrinsics: ``label_ok`` fa
 ``label_issue = "no mocap (still image)"``, and ``t_ns``, ``exposure_t_ns``, ``fx``, ``fy``,
 ``cx``, ``cy`` null (the schema allows it; nominal intrinsics would be made-up numbers).
 
-Stable ids: re-adding a collection replaces its session; an image already there (same
-``original_name``) keeps its ``frame_index`` and so its ``sample_id``, mask and pointing label; new
-images get new indices after the largest; images no longer in the folder are removed.
+Stable ids: re-adding a collection replaces its session; an image already there (the same
+picture: same sha256 of the file, ``original_sha256``) keeps its ``frame_index`` and so its
+``sample_id``, mask and pointing label; new images get new indices after the largest; images no
+longer in the folder are removed. A different collection (another folder, no picture in common)
+under a taken session name is refused.
 """
 
 from __future__ import annotations
@@ -146,6 +148,87 @@ def _store(entry: ImageEntry, dst: Path, size_hw: tuple[int, int], quality: int)
     return w0, h0
 
 
+def _collection_root(e: ImageEntry) -> Path:
+    """The folder a collection was added from: the entry's path without its relative name."""
+    p = e.path.resolve()
+    depth = len(Path(e.name).parts) if not Path(e.name).is_absolute() else 1
+    return p.parents[depth - 1] if depth <= len(p.parents) else p.parent
+
+
+def file_sha256(path: Path) -> str | None:
+    """sha256 (hex) of a file's bytes, or None when it cannot be read."""
+    import hashlib
+
+    try:
+        with open(path, "rb") as f:
+            return hashlib.file_digest(f, "sha256").hexdigest()
+    except OSError:
+        return None
+
+
+def _hash_all(entries: list[ImageEntry], workers: int | None) -> dict[tuple[str, str], str | None]:
+    with ThreadPoolExecutor(max_workers=workers or 4) as pool:  # hashlib releases the GIL
+        digests = list(pool.map(lambda e: file_sha256(e.path), entries))
+    return {(e.session, e.name): d for e, d in zip(entries, digests)}
+
+
+def _match_by_content(entries: list[ImageEntry], hashes: dict, prev: pd.DataFrame | None, info: DatasetInfo,
+                      sessions: list[str], out: Path) -> dict[tuple[str, str], int]:
+    """(session, name) -> the frame index of the same picture already in the session.
+
+    A picture is the same when its file has the same sha256 (so a renamed file keeps its id, and a
+    file replaced by another picture under the same name does not). Rows written before hashes were
+    recorded are matched by name, only when the collection comes from the same folder. A session
+    name already taken by a *different* collection (another folder, no picture in common) is refused.
+    """
+    index: dict[tuple[str, str], int] = {}
+    if prev is None or not len(prev):
+        return index
+    for s in sessions:
+        mine = [e for e in entries if e.session == s]
+        rows = prev[prev["session"] == s]
+        if not len(rows):
+            continue
+        old_src = (info.sessions.get(s) or {}).get("source_path")
+        new_src = str(_collection_root(mine[0]))
+        same_place = old_src is None or old_src == new_src
+        old_hash = rows["original_sha256"] if "original_sha256" in rows else pd.Series(None, index=rows.index)
+        by_hash: dict[str, list[int]] = {}
+        for h, i in zip(old_hash, rows["frame_index"]):
+            if isinstance(h, str):
+                by_hash.setdefault(h, []).append(int(i))
+        legacy = {n: int(i) for n, i, h in zip(rows["original_name"], rows["frame_index"], old_hash)
+                  if not isinstance(h, str)} if same_place else {}
+        used: set[int] = set()
+        # exact (name and content) first, then content alone (renamed files), then legacy names
+        by_name_hash = {(n, h): int(i) for n, i, h in zip(rows["original_name"], rows["frame_index"], old_hash)
+                        if isinstance(h, str)}
+        for e in mine:
+            i = by_name_hash.get((e.name, hashes[(s, e.name)]))
+            if i is not None and i not in used:
+                index[(s, e.name)] = i
+                used.add(i)
+        for e in mine:
+            if (s, e.name) in index:
+                continue
+            h = hashes[(s, e.name)]
+            free = [i for i in by_hash.get(h, []) if i not in used] if h else []
+            if free:
+                index[(s, e.name)] = free[0]
+            elif e.name in legacy and legacy[e.name] not in used:
+                index[(s, e.name)] = legacy[e.name]
+            else:
+                continue
+            used.add(index[(s, e.name)])
+        if not used and not same_place:
+            raise ImagesError(
+                f"the dataset already holds a session {s!r} ({len(rows)} images from {old_src}); {new_src} is a "
+                f"different collection (no image in common), so it would replace them: add it under another name "
+                f"with --session NAME (e.g. --session {s}-{mine[0].participant})", path=out)
+    return index
+
+
+
 def add_images(entries: list[ImageEntry], dataset: str | Path, *, size_hw: tuple[int, int] | None = None,
                jpeg_quality: int = 95, strict: bool = False, workers: int | None = None,
                save: bool = True) -> AddImagesReport:
@@ -173,36 +256,35 @@ def add_images(entries: list[ImageEntry], dataset: str | Path, *, size_hw: tuple
         if size_hw is not None and tuple(size_hw) != size:
             raise ImagesError(f"dataset stores {size[0]}x{size[1]} images; asked for {size_hw[0]}x{size_hw[1]}", path=out)
         sessions = list(dict.fromkeys(e.session for e in entries))
+        workers = workers or min(4, len(os.sched_getaffinity(0)) + 1)
         if old is not None:
             clash = old[old["session"].isin(sessions) & old.get("original_name", pd.Series(None, index=old.index)).isna()]
             if len(clash):
                 raise ImagesError(f"session {clash['session'].iloc[0]!r} holds recorded (MoCap) frames; give another --session", path=out)
-        # stable frame indices: keep those of images already in the session
-        index: dict[tuple[str, str], int] = {}
+        # stable frame indices, matched by content (sha256 of the file), never by file name alone
+        hashes = _hash_all(entries, workers)
         prev = old[old["session"].isin(sessions)] if old is not None else None
-        if prev is not None and len(prev):
-            for s, n, i in zip(prev["session"], prev["original_name"], prev["frame_index"]):
-                index[(s, n)] = int(i)
-        # never reuse an index: a removed image's id must not pass to a new image
+        index = _match_by_content(entries, hashes, prev, info, sessions, out)
         nxt = {s: max([i + 1 for (ss, _), i in index.items() if ss == s]
+                      + ([int(i) + 1 for i in prev.loc[prev["session"] == s, "frame_index"]] if prev is not None else [])
                       + [int((info.sessions.get(s) or {}).get("next_frame_index", 0))]) for s in sessions}
-        for e in entries:
+        for e in entries:  # never reuse an index: a removed image's id must not pass to a new image
             if (e.session, e.name) not in index:
                 index[(e.session, e.name)] = nxt[e.session]
                 nxt[e.session] += 1
         jobs = [(e, index[(e.session, e.name)]) for e in entries]
-        workers = workers or min(4, len(os.sched_getaffinity(0)) + 1)
         with ThreadPoolExecutor(max_workers=workers) as pool:
             results = list(pool.map(lambda j: _store(j[0], staged.stage / image_path(j[0].session, j[1]), size, jpeg_quality), jobs))
         rows = []
         prev_by_name = ({(s, n): i for s, n, i in zip(prev["session"], prev["original_name"], prev.index)}
                         if prev is not None and len(prev) else {})
+        assigned = {(e.session, fi) for (e, fi), res in zip(jobs, results) if not isinstance(res, str)}
         kept_old = []  # rows of images that are still there but unreadable now: keep what was stored before
         for (e, fi), res in zip(jobs, results):
             if isinstance(res, str):
                 item = {"file": str(e.path), "item": e.name, "session": e.session, "reason": res}
                 at = prev_by_name.get((e.session, e.name))
-                if at is not None:
+                if at is not None and (e.session, int(prev.at[at, "frame_index"])) not in assigned:
                     row = prev.loc[at]
                     dst = staged.stage / row["image"]
                     dst.parent.mkdir(parents=True, exist_ok=True)
@@ -243,11 +325,12 @@ def add_images(entries: list[ImageEntry], dataset: str | Path, *, size_hw: tuple
         new["original_height"] = new["source_height"].to_numpy()
         new["original_name"] = [e.name for e, _, _ in rows]
         new["original_path"] = [str(e.path.resolve()) for e, _, _ in rows]
+        new["original_sha256"] = [hashes[(e.session, e.name)] for e, _, _ in rows]
         new["mask_instances"] = pd.array([None] * n, dtype="Int32")
         if old is not None:
             carried = old[old["session"].isin(sessions)].set_index("sample_id")
-            same = new["sample_id"].map(carried["original_name"]) == new["original_name"]
-            carried = carried.loc[carried.index.isin(new.loc[same, "sample_id"])]
+            # same picture (matched by content above) = same id: what users added to it follows it
+            carried = carried.loc[carried.index.isin(new["sample_id"])]
             # annotations and tags added later (`tags add`) survive; tags given here follow this command
             new = carry_annotations(new, carried, [*ANNOTATION_COLUMNS, *(c for c in old.columns if c not in COLUMNS)],
                                     {x: set((info.sessions.get(x) or {}).get("given_tags", ())) for x in sessions})
@@ -263,7 +346,7 @@ def add_images(entries: list[ImageEntry], dataset: str | Path, *, size_hw: tuple
             info.sessions[s] = {
                 "kind": "images",
                 "session": s,
-                "source_path": str(first.path.resolve().parent),
+                "source_path": str(_collection_root(first)),
                 "participant": first.participant,
                 "environment": first.environment,
                 "added_at": now_iso(),

@@ -80,6 +80,7 @@ COLUMNS: dict[str, tuple[pa.DataType, bool, str]] = {
     "original_path": (pa.string(), True, "the original image as given to add-images (absolute path)"),
     "original_width": (pa.int32(), True, "width of the original image, px (add-images)"),
     "original_height": (pa.int32(), True, "height of the original image, px (add-images)"),
+    "original_sha256": (pa.string(), True, "sha256 of the original image file (add-images): re-adds match images by it"),
     "mask_instances": (pa.int32(), True, "arm instances merged into `mask` (0 = known to hold no arm); null until set"),
     "finger_ang_speed_deg_s": (pa.float64(), True, "angular speed of the pointing direction in the camera frame, deg/s"),
     "finger_speed_m_s": (pa.float64(), True, "fingertip speed in the camera frame, m/s"),
