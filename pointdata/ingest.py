@@ -24,6 +24,7 @@ import pandas as pd
 from .dataset.annotations import ANNOTATION_COLUMNS, carry_annotations
 from .dataset.reader import read_samples
 from .dataset.schema import DEFAULT_SIZE_HW, IMAGES_DIR, DatasetInfo, image_path, sample_id
+from .dataset.lock import writer_lock
 from .dataset.writer import StagedWrite, now_iso
 from .errors import PointdataError, SourceError
 from .geometry import scale_intrinsics
@@ -482,8 +483,10 @@ def _ingest_loaded(loaded, out, size_hw, jpeg_quality, workers, on_error, progre
     cores = len(os.sched_getaffinity(0)) or 1
     workers = workers or min(8, cores + 1)
     jobs = max(1, min(jobs or cores, len(loaded)))
-    with StagedWrite(out) as staged:
+    with writer_lock(out, "ingest"), StagedWrite(out) as staged:
         info = DatasetInfo.load(out) if staged.existing else DatasetInfo(image_height=h, image_width=w)
+        if staged.existing:  # again, under the lock: another writer may have added sessions meanwhile
+            _check_same_sessions(info, loaded, out)
         if (info.image_height, info.image_width) != (h, w):
             raise PointdataError(
                 f"dataset stores {info.image_height}x{info.image_width} images; ingest was asked for {h}x{w}", path=out

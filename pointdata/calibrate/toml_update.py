@@ -69,7 +69,14 @@ def update_session_toml(path: str | Path, *, camera: CameraIntrinsics | None = N
 
     Creates the file (with just these tables) when it does not exist.
     """
+    from ..dataset.lock import writer_lock
+
     file = session_toml_path(path)
+    with writer_lock(file.parent, "calibrate (session.toml update)"):
+        return _update(file, camera, optical_in_camera_body, fingertip_offset_m, finger_axis, note)
+
+
+def _update(file: Path, camera, optical_in_camera_body, fingertip_offset_m, finger_axis, note: str) -> Path:
     was_valid = False
     if file.is_file():
         text = file.read_text(encoding="utf-8")

@@ -46,6 +46,7 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from ..dataset.lock import locks_dataset
 from ..dataset.reader import read_samples
 from ..dataset.schema import DatasetInfo
 from ..errors import PointdataError
@@ -182,6 +183,7 @@ def _read_mask(path: Path, width: int, height: int, predicted: bool) -> np.ndarr
     return m
 
 
+@locks_dataset("crops")
 def build_crops(dataset: str | Path, name: str = "arm-crops", *, masks: str | Path | None = None,
                 where: str | None = None, config: CropConfig = CropConfig(), h_only: bool = True,
                 overwrite: bool = False) -> CropReport:

@@ -34,6 +34,7 @@ import pandas as pd
 from ..dataset.annotations import ANNOTATION_COLUMNS, carry_annotations
 from ..dataset.reader import read_samples
 from ..dataset.schema import COLUMNS, DEFAULT_SIZE_HW, DatasetInfo, image_path, sample_id
+from ..dataset.lock import writer_lock
 from ..dataset.writer import StagedWrite, now_iso
 from ..errors import PointdataError
 from .masks.common import save_report
@@ -245,7 +246,7 @@ def add_images(entries: list[ImageEntry], dataset: str | Path, *, size_hw: tuple
         dup = next(k for k in keys if keys.count(k) > 1)
         raise ImagesError(f"image {dup[1]!r} given twice for session {dup[0]!r}")
     report = AddImagesReport(str(out))
-    with StagedWrite(out) as staged:
+    with writer_lock(out, "add-images"), StagedWrite(out) as staged:
         if staged.existing:
             info = DatasetInfo.load(out)
             old = read_samples(out)

@@ -34,6 +34,7 @@ from urllib.parse import unquote
 
 import pandas as pd
 
+from ..dataset.lock import locks_dataset
 from ..dataset.reader import read_samples
 from ..dataset.schema import DatasetInfo
 from ..errors import PointdataError
@@ -333,6 +334,7 @@ def read_entries(file: str | Path, fmt: str, *, from_name: str | None = None) ->
     return (read_csv(path) if fmt == "csv" else read_labelstudio(path, from_name=from_name)), []
 
 
+@locks_dataset("labels import", unless="dry_run")
 def import_labels(dataset: str | Path, file: str | Path, fmt: str, *, dry_run: bool = False,
                   save_report: bool = True, from_name: str | None = None) -> ImportReport:
     """Set ``pointing`` from a label file; report every entry not imported (module docstring).
@@ -432,6 +434,7 @@ class LabelEdit:
         return f"{what}: {self.changed} of {self.selected} selected samples changed"
 
 
+@locks_dataset("labels set", unless="dry_run")
 def set_labels(dataset: str | Path, where: str | None, pointing: bool | None, *, dry_run: bool = False) -> LabelEdit:
     """Set ``pointing`` (None: unset, the sample leaves H) on the samples matching ``where``."""
     root = Path(dataset)

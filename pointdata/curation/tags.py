@@ -20,6 +20,7 @@ import pandas as pd
 
 from ..dataset.reader import read_samples
 from ..dataset.schema import SAMPLES_FILE, DatasetInfo
+from ..dataset.lock import locks_dataset
 from ..dataset.writer import write_info, write_samples
 from ..errors import PointdataError
 from ..query import select
@@ -85,6 +86,7 @@ class TagEdit:
         return f"{verb} {', '.join(self.tags)}: {self.changed} of {self.selected} selected samples changed{note}"
 
 
+@locks_dataset("tags", unless="dry_run")
 def edit_tags(dataset: str | Path, action: str, tags: str | list[str], *, where: str | None,
               dry_run: bool = False) -> TagEdit:
     """Add or remove ``tags`` on the samples matching ``where`` (pointdata/query.py; None = all samples).

@@ -152,6 +152,15 @@ def make_split(dataset: str | Path, name: str, config: SplitConfig | None = None
     cfg = config if config is not None else SplitConfig(**options)
     if config is not None and options:
         cfg = SplitConfig.from_dict({**config.to_dict(), **options})
+    if write:
+        from ..dataset.lock import writer_lock
+
+        with writer_lock(Path(dataset), f"split make --name {name}"):
+            return _make_split(dataset, name, cfg, rebuild, write, check)
+    return _make_split(dataset, name, cfg, rebuild, write, check)
+
+
+def _make_split(dataset, name: str, cfg: SplitConfig, rebuild: bool, write: bool, check: bool) -> SplitResult:
     samples = read_samples(dataset)
     prior = None
     pq_path, js_path = split_paths(dataset, name)

@@ -30,6 +30,7 @@ import pandas as pd
 
 from ...dataset.reader import read_samples
 from ...dataset.schema import SAMPLES_FILE, DatasetInfo
+from ...dataset.lock import locks_dataset
 from ...dataset.writer import now_iso, write_info, write_samples
 from ...errors import PointdataError
 
@@ -259,6 +260,7 @@ def save_report(dataset: Path, kind: str, payload: dict) -> Path:
 
 # ---------------------------------------------------------------------------------------------- import
 
+@locks_dataset("masks import")
 def import_annotations(
     dataset: str | Path,
     annotations: list[ImageAnnotation],
