@@ -145,7 +145,8 @@ def _issue_kind(issue: str) -> str:
     """
     def kind(p: str) -> str:
         w = p.split()
-        return " ".join(w[:2]) if w and w[0] in ("camera", "finger", "fast") else (w[0] if w else "")
+        k = " ".join(w[:2]) if w and w[0] in ("camera", "finger", "fast") else (w[0] if w else "")
+        return k + " (zero quaternion)" if p.endswith("(zero quaternion)") else k
 
     return ", ".join(sorted(kind(p) for p in issue.split("; ")))
 

@@ -19,6 +19,7 @@ from .sources.base import PoseTrack
 # Reasons a frame gets no label (label_issue holds one or more, joined by "; ").
 ISSUE_OUTSIDE = "outside_recording"
 ISSUE_UNTRACKED = "untracked"
+ISSUE_ZERO_QUATERNION = "untracked (zero quaternion)"  # the source sent (0, 0, 0, 0): lost tracking
 ISSUE_GAP = "gap"
 
 
@@ -57,6 +58,9 @@ def interpolate(track: PoseTrack, t_ns: np.ndarray, max_gap_s: float) -> Interpo
     issue[~inside] = ISSUE_OUTSIDE
     sel = inside & ~tracked
     issue[sel] = ISSUE_UNTRACKED
+    zq = getattr(track, "zero_quaternion", None)
+    if zq is not None:
+        issue[sel & (zq[li] | zq[ri])] = ISSUE_ZERO_QUATERNION
     for i in np.flatnonzero(inside & tracked & ~close):
         issue[i] = f"{ISSUE_GAP} {gap_s[i]:.3f}s > {max_gap_s:.3f}s"
 

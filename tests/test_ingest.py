@@ -248,3 +248,19 @@ def test_bit_flips_in_an_mcap_are_caught_by_its_crcs(tmp_path):
     (s / "recording.mcap").write_bytes(bytes(data))
     res = cli("ingest", s, "--out", tmp_path / "ds", code=1)
     assert "corrupt MCAP" in res.output
+
+
+@pytest.mark.parametrize("mode, reason", [("zero", "finger untracked (zero quaternion)"), ("nan", "finger untracked")])
+def test_lost_tracking_poses_are_untracked_samples_not_errors(tmp_path, mode, reason):
+    """Issue 10: a (0, 0, 0, 0) quaternion (lost tracking, as several MoCap bridges send it) and a NaN
+    pose are untracked samples with their own label_issue; the rest of the take is labelled as before."""
+    s = make_session(tmp_path, "s", seconds=2.0, dropouts=1, dropout_s=0.3, dropout_mode=mode, seed=5)
+    rep = ingest([s], tmp_path / "ds", progress=False)
+    df = Dataset.open(tmp_path / "ds").samples
+    lost = df[~df["label_ok"]]
+    assert len(lost) >= 8 and set(lost["label_issue"]) == {reason}
+    assert rep.sessions[0].issues == {reason: len(lost)}
+    assert df.loc[lost.index, "x_m"].isna().all()
+    truth = pd.read_parquet(s / "truth.parquet")
+    assert (df.sort_values("frame_index")["label_ok"].to_numpy() == truth["label_ok"].to_numpy()).all()
+    assert validate(tmp_path / "ds") == []

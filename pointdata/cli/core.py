@@ -35,7 +35,7 @@ def register(app: typer.Typer) -> None:
         mocap_noise_deg: Annotated[float, typer.Option(help="1-sigma MoCap rotation noise.")] = 0.0,
         dropouts: Annotated[int, typer.Option("--dropout", "--dropouts", help="Number of finger dropouts.")] = 0,
         dropout_s: Annotated[float, typer.Option(help="Length of each dropout.")] = 0.3,
-        dropout_mode: Annotated[str, typer.Option(help="'nan' (NaN poses) or 'missing' (no messages).")] = "nan",
+        dropout_mode: Annotated[str, typer.Option(help="'nan' (NaN poses), 'zero' (all-zero poses: lost tracking) or 'missing' (no messages).")] = "nan",
         camera_motion: Annotated[float, typer.Option(help="Camera sway scale; 0 = static camera.")] = 1.0,
         image_encoding: Annotated[str, typer.Option(help="jpeg, png (CompressedImage) or rgb8, bgr8, mono8 (Image).")] = "jpeg",
         participant: Annotated[str, typer.Option()] = "P01",

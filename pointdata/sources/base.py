@@ -29,6 +29,9 @@ class PoseTrack:
     position_m: np.ndarray
     rotation_xyzw: np.ndarray
     error_m: np.ndarray | None = None  # (N,) per-sample MoCap error (mean marker error / fit residual), metres
+    # (N,) bool: samples the source sent as a (0, 0, 0, 0) quaternion, the "lost tracking" pose of
+    # several MoCap bridges; they are NaN rows like any untracked sample, with their own label_issue
+    zero_quaternion: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         n = len(self.t_ns)
@@ -36,6 +39,8 @@ class PoseTrack:
             raise ValueError(f"PoseTrack {self.name}: shapes {self.position_m.shape}, {self.rotation_xyzw.shape} for {n} times")
         if self.error_m is not None and np.shape(self.error_m) != (n,):
             raise ValueError(f"PoseTrack {self.name}: error_m shape {np.shape(self.error_m)} for {n} times")
+        if self.zero_quaternion is not None and np.shape(self.zero_quaternion) != (n,):
+            raise ValueError(f"PoseTrack {self.name}: zero_quaternion shape {np.shape(self.zero_quaternion)} for {n} times")
 
     @property
     def valid(self) -> np.ndarray:

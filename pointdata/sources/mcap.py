@@ -262,8 +262,12 @@ def frames_from(messages: Iterable[tuple[str, Any, int]], config: TopicConfig, p
 
 
 def make_track(name: str, t: np.ndarray, pos: np.ndarray, rot: np.ndarray, path: Path) -> PoseTrack:
-    """Validate and sort raw pose samples. NaN rows mean untracked; non-unit quaternions are errors."""
-    bad = np.isnan(pos).any(axis=1) | np.isnan(rot).any(axis=1)
+    """Validate and sort raw pose samples. NaN rows mean untracked, and so does a (0, 0, 0, 0) quaternion
+    (lost tracking, as several MoCap bridges send it; marked in ``zero_quaternion``); other non-unit
+    quaternions are errors."""
+    with np.errstate(invalid="ignore"):
+        zero = ~np.isnan(rot).any(axis=1) & (np.abs(rot).max(axis=1, initial=0.0) < 1e-9)
+    bad = np.isnan(pos).any(axis=1) | np.isnan(rot).any(axis=1) | zero
     pos = np.where(bad[:, None], np.nan, pos)
     rot = np.where(bad[:, None], np.nan, rot)
     if np.isinf(pos).any() or np.isinf(rot).any():
@@ -281,13 +285,13 @@ def make_track(name: str, t: np.ndarray, pos: np.ndarray, rot: np.ndarray, path:
         )
     rot = rot / np.where(bad, 1.0, norm)[:, None]
     order = np.argsort(t, kind="stable")
-    t, pos, rot = t[order], pos[order], rot[order]
+    t, pos, rot, zero = t[order], pos[order], rot[order], zero[order]
     dup = np.flatnonzero(np.diff(t) == 0) + 1  # a pose republished with the same stamp: keep the first
     if dup.size:
         keep = np.ones(len(t), bool)
         keep[dup] = False
-        t, pos, rot = t[keep], pos[keep], rot[keep]
-    return PoseTrack(name, t, pos, rot)
+        t, pos, rot, zero = t[keep], pos[keep], rot[keep], zero[keep]
+    return PoseTrack(name, t, pos, rot, zero_quaternion=zero if zero.any() else None)
 
 
 def probe_mcap(path: str | Path) -> ProbeReport:

@@ -53,7 +53,7 @@ class SynthConfig:
     mocap_noise_deg: float = 0.0
     dropouts: int = 0  # finger-body dropout windows
     dropout_s: float = 0.3
-    dropout_mode: str = "nan"  # "nan": PoseStamped with NaN values; "missing": no messages
+    dropout_mode: str = "nan"  # "nan": PoseStamped with NaN values; "zero": all-zero pose (lost tracking); "missing": no messages
     max_gap_s: float = 0.05
     camera_motion: float = 1.0  # 0: static camera
     seed: int = 0
@@ -74,7 +74,7 @@ class SynthConfig:
             (self.latency_s >= 0, "latency_s must be >= 0"),
             (self.jitter_s >= 0 and self.mocap_noise_mm >= 0 and self.mocap_noise_deg >= 0, "noise must be >= 0"),
             (self.dropouts >= 0 and self.dropout_s > 0, "dropouts must be >= 0 and dropout_s > 0"),
-            (self.dropout_mode in ("nan", "missing"), f"dropout_mode must be 'nan' or 'missing', not {self.dropout_mode!r}"),
+            (self.dropout_mode in ("nan", "zero", "missing"), f"dropout_mode must be 'nan', 'zero' or 'missing', not {self.dropout_mode!r}"),
             (self.image_encoding in IMAGE_ENCODINGS, f"image_encoding must be one of {IMAGE_ENCODINGS}"),
         ]
         for ok, msg in checks:
@@ -161,7 +161,7 @@ def synthesize(out_dir: str | Path, cfg: SynthConfig = SynthConfig(), *, progres
     finger_tracked = np.ones(n_mocap, bool)
     for a, b in windows:
         finger_tracked &= ~((mocap_t >= a) & (mocap_t <= b))
-    finger_published = finger_tracked | (cfg.dropout_mode == "nan")
+    finger_published = finger_tracked | (cfg.dropout_mode in ("nan", "zero"))
 
     # integer-ns clocks: MoCap stamps, exposure times and camera stamps
     mocap_ns = EPOCH_NS + np.round(mocap_t * 1e9).astype(np.int64)
@@ -212,8 +212,9 @@ def synthesize(out_dir: str | Path, cfg: SynthConfig = SynthConfig(), *, progres
                     _write_pose(w, pose_schema, CAMERA_TOPIC, "mocap", int(mocap_ns[i]), cam_p[i], cam_q[i], log_ns)
                     if finger_published[i]:
                         nan = not finger_tracked[i]
+                        lost = 0.0 if cfg.dropout_mode == "zero" else np.nan  # (0,0,0,0): what bridges send
                         _write_pose(w, pose_schema, FINGER_TOPIC, "mocap", int(mocap_ns[i]),
-                                    np.full(3, np.nan) if nan else fin_p[i], np.full(4, np.nan) if nan else fin_q[i],
+                                    np.full(3, lost) if nan else fin_p[i], np.full(4, lost) if nan else fin_q[i],
                                     log_ns)
                 else:
                     pp = {k: v[i] for k, v in person.items()}
