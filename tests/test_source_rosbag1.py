@@ -52,7 +52,7 @@ def test_errors_name_topics_and_frames(base, tmp_path):
     with pytest.raises(SourceError, match=r"camera pose topic '/tf' carries TF .*set camera_parent_frame"):
         Rosbag1Recording(path, replace(good, camera_parent_frame=None, camera_child_frame=None))
     rec = Rosbag1Recording(path, replace(good, finger_child_frame="hand"))
-    with pytest.raises(SourceError, match=r"no transform world -> hand; parent -> child pairs on it: "
+    with pytest.raises(SourceError, match=r"no transform world -> hand, and no chain .*; parent -> child pairs on it: "
                                           r"world -> cam_rig \(\d+\), world -> finger \(\d+\)"):
         rec.pose_track("finger")
     rec.close()

@@ -13,6 +13,7 @@ from __future__ import annotations
 import json
 import struct
 from collections import defaultdict
+from dataclasses import replace
 from pathlib import Path
 from typing import IO, Any, Callable, Iterable, Iterator
 
@@ -174,7 +175,8 @@ class McapRecording:
             fast = _pose_stamped_cdr(self._mcap.iter_raw([topic]), self.config.time_source == "log_time")
             if fast is not None:
                 return make_track(topic, *fast, self.path)
-        return collect_track(self._mcap.iter_typed(topic), body, topic, self.config, self.path)
+        return collect_track(self._mcap.iter_typed(topic), body, topic, self.config, self.path,
+                             static=lambda: static_tf(self._mcap))
 
     def frames(self) -> Iterator[Frame]:
         return frames_from(self._mcap.iter_typed(self.config.image_topic), self.config, self.path)
@@ -211,6 +213,13 @@ def _pose_stamped_cdr(messages, use_log_time: bool):
 TopicConfig = McapSourceConfig | Rosbag1SourceConfig
 
 
+def static_tf(reader) -> Iterator[tuple[str, Any, int]]:
+    """The messages of every /tf_static topic (latched transforms) of an _Mcap or _Bag."""
+    for topic, (mtype, _, _) in sorted(reader.channels.items()):
+        if tf.is_static_topic(topic, mtype):
+            yield from reader.iter_typed(topic)
+
+
 def check_frames(path: Path, body: str, topic: str, msgtype: str, config: TopicConfig) -> None:
     """TF topics need parent/child frame names; plain pose topics accept them as a filter."""
     parent, child = config.tf_frames(body)
@@ -221,31 +230,78 @@ def check_frames(path: Path, body: str, topic: str, msgtype: str, config: TopicC
 
 
 def collect_track(messages: Iterable[tuple[str, Any, int]], body: str, topic: str, config: TopicConfig,
-                  path: Path) -> PoseTrack:
+                  path: Path, static: Callable[[], Iterable[tuple[str, Any, int]]] | None = None) -> PoseTrack:
     """Pose samples of one body from (type, message, log_time) triples: TF filtered by frames, stamped
-    by header/timestamp or log_time (``config.time_source``)."""
+    by header/timestamp or log_time (``config.time_source``).
+
+    TF: the transform ``child`` in ``parent`` when the topic carries it; otherwise the chain of
+    transforms that joins them (world -> mocap -> camera_marker), with the links from ``static()``
+    (the recording's /tf_static messages) held constant (:func:`pointdata.sources.tf.compose_chain`).
+    """
     parent, child = config.tf_frames(body)
     want_parent, want_child = tf.strip_frame(parent), tf.strip_frame(child)
     use_log = config.time_source == "log_time"
     t, pos, rot = [], [], []
     pairs: dict[tuple[str, str], int] = {}
+    other: dict[tuple[str, str], tuple[list, list, list]] = {}  # every other link on the topic, for chains
     for msgtype, m, log_ns in messages:
         for s in tf.pose_samples(msgtype, m):
             pairs[(s.parent, s.child)] = pairs.get((s.parent, s.child), 0) + 1
             if parent is not None and (s.parent != want_parent or (s.child and s.child != want_child)):
+                if s.child:
+                    lt, lp, lr = other.setdefault((s.parent, s.child), ([], [], []))
+                    lt.append(log_ns if use_log else s.t_ns)
+                    lp.append(s.position)
+                    lr.append(s.rotation_xyzw)
                 continue
             t.append(log_ns if use_log else s.t_ns)
             pos.append(s.position)
             rot.append(s.rotation_xyzw)
+    if not t and parent is not None and want_child:
+        track = _chain_track(body, topic, want_parent, want_child, other, static, path)
+        if track is not None:
+            return track
     if not t:
         if not pairs:
             raise SourceError(f"{body} pose topic {topic!r} has no messages", path=path)
         have = ", ".join(f"{p or '?'} -> {c or '(pose)'} ({n})" for (p, c), n in sorted(pairs.items()))
         raise SourceError(
-            f"{body} pose topic {topic!r} has no transform {parent} -> {child}; parent -> child pairs on it: {have}",
+            f"{body} pose topic {topic!r} has no transform {parent} -> {child}, and no chain of transforms "
+            f"joins them (with /tf_static); parent -> child pairs on it: {have}",
             path=path)
     return make_track(f"{topic}" + (f" {want_parent}->{want_child}" if parent is not None else ""),
                       np.array(t, np.int64), np.array(pos, float), np.array(rot, float), path)
+
+
+def _chain_track(body: str, topic: str, world: str, frame: str, other: dict, static, path: Path) -> PoseTrack | None:
+    """``frame`` in ``world`` through a chain of TF links (the topic's, then /tf_static's), or None."""
+    fixed: dict[tuple[str, str], tuple[tuple, tuple]] = {}
+    if static is not None:
+        for msgtype, m, _ in static():
+            for s in tf.pose_samples(msgtype, m):
+                if s.child:
+                    fixed[(s.parent, s.child)] = (s.position, s.rotation_xyzw)  # latched: the last one holds
+    chain = tf.find_chain(set(other) | set(fixed), world, frame)
+    if chain is None:
+        return None
+    links = {}
+    for p, c, _ in chain:
+        if (p, c) in other:
+            lt, lp, lr = other[(p, c)]
+            links[(p, c)] = make_track(f"{topic} {p}->{c}", np.array(lt, np.int64), np.array(lp, float),
+                                       np.array(lr, float), path)
+    for p, c, _ in chain:
+        if (p, c) in fixed:
+            fp, fr = np.array(fixed[(p, c)][0], float), np.array(fixed[(p, c)][1], float)
+            if not (np.isfinite(fp).all() and abs(np.linalg.norm(fr) - 1.0) <= QUATERNION_TOLERANCE):
+                raise SourceError(f"static transform {p} -> {c} is not a valid pose ({fp.tolist()}, {fr.tolist()})",
+                                  path=path, item=f"{body} chain {world}->{frame}")
+    t, pos, rot, zero = tf.compose_chain(chain, links, fixed)
+    via = " -> ".join([world] + [c if fwd else p for p, c, fwd in chain])
+    track = make_track(f"{topic} {via}", t, pos, rot, path)
+    if zero is not None and len(zero) == len(track):
+        track = replace(track, zero_quaternion=zero)
+    return track
 
 
 def frames_from(messages: Iterable[tuple[str, Any, int]], config: TopicConfig, path: Path) -> Iterator[Frame]:
@@ -335,6 +391,6 @@ def read_pose_track(path: str | Path, topic: str, *, parent_frame: str | None = 
     try:
         mtype = m.require(topic, POSE_TYPES, "pose")
         check_frames(m.path, "camera", topic, mtype, cfg)
-        return collect_track(m.iter_typed(topic), "camera", topic, cfg, m.path)
+        return collect_track(m.iter_typed(topic), "camera", topic, cfg, m.path, static=lambda: static_tf(m))
     finally:
         m.close()

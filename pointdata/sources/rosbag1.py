@@ -16,7 +16,7 @@ from ..errors import SourceError
 from ..session import Rosbag1SourceConfig
 from . import tf
 from .base import Frame, PoseTrack, ProbeReport, TopicInfo
-from .mcap import check_frames, collect_track, frames_from
+from .mcap import check_frames, collect_track, frames_from, static_tf
 
 
 def _reader_types():
@@ -122,7 +122,8 @@ class Rosbag1Recording:
 
     def pose_track(self, body: str) -> PoseTrack:
         topic = self._topics[body]
-        return collect_track(self._bag.iter_typed(topic), body, topic, self.config, self.path)
+        return collect_track(self._bag.iter_typed(topic), body, topic, self.config, self.path,
+                             static=lambda: static_tf(self._bag))
 
     def frames(self) -> Iterator[Frame]:
         return frames_from(self._bag.iter_typed(self.config.image_topic), self.config, self.path)

@@ -23,6 +23,8 @@ import base64
 from dataclasses import dataclass
 from typing import Any, Iterator
 
+import numpy as np
+
 # ROS 1 names as rosbags reports them are the ROS 2 spelling ("pkg/msg/Name").
 POSE_TYPES = ("geometry_msgs/msg/PoseStamped", "geometry_msgs/msg/TransformStamped", "foxglove.PoseInFrame")
 TF_TYPES = ("tf2_msgs/msg/TFMessage", "foxglove.FrameTransform", "foxglove.FrameTransforms")
@@ -153,3 +155,124 @@ def image_fields(msgtype: str, m: Any) -> ImageFields:
         return ImageFields(t, True, data, encoding=str(field_of(m, "encoding", "")), width=int(field_of(m, "width", 0)),
                            height=int(field_of(m, "height", 0)), step=int(field_of(m, "step", 0)))
     return ImageFields(t, False, data, fmt=str(field_of(m, "format", "")))
+
+
+# ---------------------------------------------------------------------------------------------- chains
+
+#: Intermediate links of a chain that move (published on /tf) are interpolated at the times of the
+#: body's own link; two of their samples further apart than this give no pose (NaN: untracked).
+CHAIN_MAX_GAP_S = 0.1
+
+
+def is_static_topic(topic: str, msgtype: str) -> bool:
+    """A latched TF topic (``/tf_static``, ``/ns/tf_static``) of a TF type."""
+    return msgtype in TF_TYPES and topic.rstrip("/").split("/")[-1] == "tf_static"
+
+
+def find_chain(pairs, world: str, body: str) -> list[tuple[str, str, bool]] | None:
+    """The shortest path of transforms from ``world`` to ``body`` through the (parent, child) ``pairs``.
+
+    Returns ``[(parent, child, forward), ...]`` in order from the world: ``forward`` when the link is
+    walked parent -> child (its transform is used as is), False when walked child -> parent (inverted),
+    so bodies can be named by frame even when the world is not their direct parent, or not the root.
+    None when no path exists.
+    """
+    from collections import deque
+
+    nbrs: dict[str, list[tuple[str, tuple[str, str, bool]]]] = {}
+    for p, c in pairs:
+        if not p or not c or p == c:
+            continue
+        nbrs.setdefault(p, []).append((c, (p, c, True)))
+        nbrs.setdefault(c, []).append((p, (p, c, False)))
+    prev: dict[str, tuple[str, tuple[str, str, bool]] | None] = {world: None}
+    queue = deque([world])
+    while queue:
+        f = queue.popleft()
+        if f == body:
+            break
+        for g, link in nbrs.get(f, []):
+            if g not in prev:
+                prev[g] = (f, link)
+                queue.append(g)
+    if body not in prev or body == world:
+        return None
+    path = []
+    f = body
+    while prev[f] is not None:
+        f0, link = prev[f]  # type: ignore[misc]
+        path.append(link)
+        f = f0
+    return path[::-1]
+
+
+def _compose(p1, r1, p2, r2):
+    """(p1, R1) * (p2, R2), vectorised; rows with NaN stay NaN."""
+    from scipy.spatial.transform import Rotation
+
+    n = max(len(p1), len(p2))
+    p1, r1, p2, r2 = (np.broadcast_to(a, (n, a.shape[1])) for a in (p1, r1, p2, r2))
+    out_p, out_r = np.full((n, 3), np.nan), np.full((n, 4), np.nan)
+    ok = np.isfinite(p1).all(1) & np.isfinite(r1).all(1) & np.isfinite(p2).all(1) & np.isfinite(r2).all(1)
+    if ok.any():
+        R1 = Rotation.from_quat(r1[ok])
+        out_p[ok] = p1[ok] + R1.apply(p2[ok])
+        out_r[ok] = (R1 * Rotation.from_quat(r2[ok])).as_quat()
+    return out_p, out_r
+
+
+def _invert(p, r):
+    from scipy.spatial.transform import Rotation
+
+    out_p, out_r = np.full(p.shape, np.nan), np.full(r.shape, np.nan)
+    ok = np.isfinite(p).all(1) & np.isfinite(r).all(1)
+    if ok.any():
+        inv = Rotation.from_quat(r[ok]).inv()
+        out_p[ok] = -inv.apply(p[ok])
+        out_r[ok] = inv.as_quat()
+    return out_p, out_r
+
+
+def compose_chain(chain: list[tuple[str, str, bool]], links: dict, static: dict):
+    """``body_in_world`` along ``chain`` (from :func:`find_chain`).
+
+    ``links``: (parent, child) -> :class:`~pointdata.sources.base.PoseTrack` of that transform over
+    time (from /tf); ``static``: (parent, child) -> (position (3,), rotation_xyzw (4,)) (from
+    /tf_static, or a /tf link published once). The result is stamped at the samples of the moving
+    link nearest the body; other moving links are interpolated there (linear / SLERP, at most
+    :data:`CHAIN_MAX_GAP_S` between their samples). Returns (t_ns, position (N, 3), rotation (N, 4),
+    zero_quaternion (N,) bool or None).
+    """
+    from ..sync import interpolate
+
+    moving = [(p, c) for p, c, _ in chain if (p, c) in links and len(links[(p, c)]) > 1]
+    if moving:
+        ref = links[moving[-1]]
+        t = ref.t_ns
+    else:  # every link constant: one pose at the last stamp of any of them
+        t = np.array([max(int(links[(p, c)].t_ns[-1]) for p, c, _ in chain if (p, c) in links)] if links else [0],
+                     np.int64)
+        ref = None
+    n = len(t)
+    pos, rot = np.zeros((1, 3)), np.array([[0.0, 0.0, 0.0, 1.0]])
+    for p, c, forward in chain:
+        if (p, c) in links and len(links[(p, c)]) > 1:
+            tr = links[(p, c)]
+            if tr is ref:
+                lp, lr = tr.position_m, tr.rotation_xyzw
+            else:
+                iv = interpolate(tr, t, CHAIN_MAX_GAP_S)
+                lp, lr = iv.poses.t, iv.poses.q
+        else:
+            if (p, c) in links:
+                one = links[(p, c)]
+                sp, sr = one.position_m[0], one.rotation_xyzw[0]
+            else:
+                sp, sr = static[(p, c)]
+            lp, lr = np.asarray(sp, float)[None, :], np.asarray(sr, float)[None, :]
+        if not forward:
+            lp, lr = _invert(lp, lr)
+        pos, rot = _compose(pos, rot, lp, lr)
+    pos, rot = np.broadcast_to(pos, (n, 3)).copy(), np.broadcast_to(rot, (n, 4)).copy()
+    zero = getattr(ref, "zero_quaternion", None) if ref is not None else None
+    return t, pos, rot, zero
