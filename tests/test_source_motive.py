@@ -310,3 +310,23 @@ def test_marker_fit_agrees_with_motives_own_rigid_body_solve():
     assert np.degrees((rel * rel[0].inv()).magnitude()).max() < 0.05
     off = r_rb.inv().apply(fit.position_m - rb.position_m)
     assert np.abs(off - off[0]).max() < 0.0001
+
+
+def test_probe_gives_the_capture_rate_and_each_bodys_tracked_share(fixtures_dir, tmp_path):
+    """Issue 10: the rate is the take's (e.g. 240 Hz), not (tracked frames - 1) / tracked span."""
+    from typer.testing import CliRunner
+
+    from pointdata.cli import app
+
+    path = fixtures_dir / HA_MARKERS
+    take = read_motive_csv(path)
+    rep = probe(path).to_dict()
+    shares = {t["topic"]: t["tracked_share"] for t in rep["topics"]}
+    assert all(t["rate_hz"] == take.export_rate_hz for t in rep["topics"])
+    for t in rep["topics"]:
+        assert t["tracked_share"] == pytest.approx(t["count"] / len(take.t_ns))
+    assert min(shares.values()) < 0.9  # some markers are lost part of the take
+    out = CliRunner().invoke(app, ["probe", str(path)]).output
+    name = min(shares, key=shares.get)
+    line = next(x for x in out.splitlines() if x.startswith(name + " "))
+    assert f"{take.export_rate_hz:.2f} Hz" in line and f"{shares[name] * 100:.1f} %" in line

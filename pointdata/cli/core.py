@@ -93,10 +93,13 @@ def register(app: typer.Typer) -> None:
         typer.echo(f"messages:  {rep.message_count}")
         w = max([len(t.topic) for t in rep.topics] + [5])
         wt = max([len(t.message_type) for t in rep.topics] + [4])
-        typer.echo(f"{'topic':<{w}}  {'type':<{wt}}  {'count':>7}  {'rate':>9}  {'span s':>8}")
+        shares = any(t.tracked_share is not None for t in rep.topics)
+        typer.echo(f"{'topic':<{w}}  {'type':<{wt}}  {'count':>7}  {'rate':>9}  {'span s':>8}"
+                   + ("  tracked" if shares else ""))
         for t in rep.topics:
             rate = f"{t.rate_hz:.2f} Hz" if t.rate_hz else "-"
-            typer.echo(f"{t.topic:<{w}}  {t.message_type:<{wt}}  {t.count:>7}  {rate:>9}  {t.duration_s:>8.3f}")
+            share = f"  {t.tracked_share * 100:6.1f} %" if t.tracked_share is not None else ""
+            typer.echo(f"{t.topic:<{w}}  {t.message_type:<{wt}}  {t.count:>7}  {rate:>9}  {t.duration_s:>8.3f}{share}")
 
     @app.command()
     @friendly

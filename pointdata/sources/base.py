@@ -149,6 +149,10 @@ class TopicInfo:
     count: int
     start_ns: int | None
     end_ns: int | None
+    # MoCap bodies sampled on a fixed clock (Motive): the capture rate, and the share of its frames
+    # in which the body was tracked; ``count`` is then the tracked frames
+    nominal_rate_hz: float | None = None
+    tracked_share: float | None = None
 
     @property
     def duration_s(self) -> float:
@@ -158,6 +162,8 @@ class TopicInfo:
 
     @property
     def rate_hz(self) -> float | None:
+        if self.nominal_rate_hz is not None:
+            return self.nominal_rate_hz
         if self.count < 2 or self.duration_s <= 0:
             return None
         return (self.count - 1) / self.duration_s
@@ -193,6 +199,7 @@ class ProbeReport:
                     "end_ns": t.end_ns,
                     "duration_s": t.duration_s,
                     "rate_hz": t.rate_hz,
+                    **({"tracked_share": t.tracked_share} if t.tracked_share is not None else {}),
                 }
                 for t in self.topics
             ],

@@ -232,12 +232,14 @@ def probe_c3d(path: str | Path) -> ProbeReport:
         seen = np.isfinite(take.points[:, i]).all(axis=1)
         ts = t[seen]
         topics.append(TopicInfo(lab, "marker", "c3d point", int(seen.sum()), int(ts[0]) if ts.size else None,
-                                int(ts[-1]) if ts.size else None))
+                                int(ts[-1]) if ts.size else None, nominal_rate_hz=take.rate_hz,
+                                tracked_share=float(seen.mean()) if seen.size else 0.0))
     for i, lab in enumerate(take.rotation_labels):
         seen = np.isfinite(take.rotations[:, i, :3, :4]).all(axis=(1, 2))  # type: ignore[index]
         ts = t[seen]
         topics.append(TopicInfo(lab, "rotation", "c3d 4x4", int(seen.sum()), int(ts[0]) if ts.size else None,
-                                int(ts[-1]) if ts.size else None))
+                                int(ts[-1]) if ts.size else None, nominal_rate_hz=take.rate_hz,
+                                tracked_share=float(seen.mean()) if seen.size else 0.0))
     n = take.n_frames
     return ProbeReport(
         path=str(path), format=f"c3d ({take.manufacturer or 'unknown software'})", size_bytes=Path(path).stat().st_size,

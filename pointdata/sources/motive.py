@@ -344,7 +344,9 @@ def probe_motive(path: str | Path) -> ProbeReport:
             seen = np.isfinite(take.values[:, pos]).all(axis=1) if pos else np.zeros(len(take.t_ns), bool)
             t = take.t_ns[seen]
             topics.append(TopicInfo(name, type_, take.metadata.get("Length Units", ""), int(seen.sum()),
-                                    int(t[0]) if t.size else None, int(t[-1]) if t.size else None))
+                                    int(t[0]) if t.size else None, int(t[-1]) if t.size else None,
+                                    nominal_rate_hz=take.export_rate_hz,
+                                    tracked_share=float(seen.mean()) if seen.size else 0.0))
     n = len(take.t_ns)
     return ProbeReport(
         path=str(path),
