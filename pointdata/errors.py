@@ -26,6 +26,16 @@ class PointdataError(Exception):
         super().__init__(f"{where}{message}")
 
 
+class StrictImportError(PointdataError):
+    """``strict``: some items of an import could not be imported, so nothing was written.
+
+    The one exit-code rule of the import commands (docs/exit-codes.md): items reported -> exit 0
+    with a warning; ``--strict`` -> this error, exit 3 (EXIT_PROBLEMS), nothing written.
+    """
+
+    exit_code = 3
+
+
 class SessionError(PointdataError):
     """session.toml is missing, malformed, or names something that is not there."""
 

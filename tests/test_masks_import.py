@@ -95,9 +95,10 @@ def test_cli_masks_import_exit_codes(ds, tmp_path):  # noqa: F811
     doc = coco_doc()
     doc["images"].append({"id": 9, "file_name": "zzz.jpg", "width": 40, "height": 30})
     r = CliRunner().invoke(app, ["masks", "import", str(ds), str(write(tmp_path, doc)), "-f", "coco"])
-    assert r.exit_code == 3 and "no-match" in r.output and "zzz.jpg" in r.output
+    assert r.exit_code == 0 and "no-match" in r.output and "zzz.jpg" in r.output  # the rule: docs/exit-codes.md
+    assert "warning: 1 items not imported" in r.output
     r = CliRunner().invoke(app, ["masks", "import", str(ds), str(write(tmp_path, doc)), "-f", "coco", "--strict"])
-    assert r.exit_code == 1 and r.output.startswith("error:")
+    assert r.exit_code == 3 and r.output.startswith("error:")
     r = CliRunner().invoke(app, ["masks", "import", str(ds), str(tmp_path / "nothing.json"), "-f", "coco"])
     assert r.exit_code == 1 and "error:" in r.output and "nothing.json" in r.output
     assert len(read_samples(ds)) == 4

@@ -18,6 +18,15 @@ def fail(message: str, code: int = EXIT_ERROR) -> None:
     raise typer.Exit(code)
 
 
+def items_not_imported(count: int, what: str, report: str | None = None) -> None:
+    """The one rule of the import commands (docs/exit-codes.md): items that were not imported are
+    listed (and saved in the report); the command still exits 0, with this warning on stderr."""
+    if count:
+        where = f" (listed above and in {report})" if report else " (listed above)"
+        typer.echo(f"warning: {count} {what} not imported{where}; the rest was. --strict: write nothing "
+                   f"and exit {EXIT_PROBLEMS} instead", err=True)
+
+
 def friendly(fn):
     """Turn the library's errors (and OS errors) into ``error: <one line>`` and a non-zero exit."""
 
@@ -26,7 +35,7 @@ def friendly(fn):
         try:
             return fn(*args, **kwargs)
         except PointdataError as err:
-            fail(str(err))
+            fail(str(err), getattr(err, "exit_code", EXIT_ERROR))
         except OSError as err:
             fail(f"{err.filename or ''}: {err.strerror or err}".lstrip(": "))
         except KeyboardInterrupt:

@@ -8,7 +8,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from ._common import EXIT_PROBLEMS, fail, friendly
+from ._common import EXIT_PROBLEMS, fail, friendly, items_not_imported
 
 
 def _size(value: str) -> tuple[int, int]:
@@ -124,6 +124,8 @@ def register(app: typer.Typer) -> None:
         rep = ingest_fn(sessions, out, size_hw=_size(size), jpeg_quality=jpeg_quality, workers=workers,
                         on_error=on_error, progress=not quiet, jobs=jobs)  # type: ignore[arg-type]
         typer.echo(rep.summary())
+        items_not_imported(sum(len(s.skipped) for s in rep.sessions), "frames",
+                           f"{out}/pointdata.json sessions[...].skipped_frames")
         if sync_report:
             typer.echo(rep.sync_report())
 

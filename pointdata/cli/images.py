@@ -7,7 +7,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from ._common import fail, friendly
+from ._common import EXIT_PROBLEMS, fail, friendly, items_not_imported
 
 
 def register(app: typer.Typer) -> None:
@@ -23,7 +23,7 @@ def register(app: typer.Typer) -> None:
         session: Annotated[Optional[str], typer.Option(help="Session name (default: the folder / manifest name).")] = None,
         size: Annotated[Optional[str], typer.Option(help="HEIGHTxWIDTH of a new dataset (default 288x384).")] = None,
         jpeg_quality: Annotated[int, typer.Option(help="JPEG quality of the stored images.")] = 95,
-        strict: Annotated[bool, typer.Option("--strict", help="Fail (write nothing) if any image is unreadable.")] = False,
+        strict: Annotated[bool, typer.Option("--strict", help=f"If any image is unreadable: write nothing, exit {EXIT_PROBLEMS}.")] = False,
     ):
         """Add an image collection without MoCap (for S and H) as one session of a dataset."""
         from ..curation.images import add_images as run, read_manifest, scan_folder
@@ -46,3 +46,4 @@ def register(app: typer.Typer) -> None:
             entries = scan_folder(folder, participant=participant, environment=environment, tags=tag_list, session=session)
         rep = run(entries, dataset, size_hw=size_hw, jpeg_quality=jpeg_quality, strict=strict)
         typer.echo(rep.summary())
+        items_not_imported(len(rep.skipped), "images", rep.report_path)

@@ -8,7 +8,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from ._common import EXIT_PROBLEMS, fail, friendly
+from ._common import EXIT_PROBLEMS, fail, friendly, items_not_imported
 
 WHERE_HELP = "Sample selection, e.g. \"participant == 'P03' and has_tag('gloves')\" (docs/query.md)."
 
@@ -40,16 +40,15 @@ def register(app: typer.Typer) -> None:
         fmt: Annotated[str, typer.Option("--format", "-f", help="csv | folders | labelstudio")] = "csv",
         from_name: Annotated[Optional[str], typer.Option("--from-name", help="Label Studio: the <Choices name=...> to read.")] = None,
         dry_run: Annotated[bool, typer.Option("--dry-run", help="Match and report; write nothing.")] = False,
-        strict: Annotated[bool, typer.Option("--strict", help=f"Exit {EXIT_PROBLEMS} if any entry was not imported.")] = False,
+        strict: Annotated[bool, typer.Option("--strict", help=f"If any entry cannot be imported: write nothing, exit {EXIT_PROBLEMS}.")] = False,
         as_json: Annotated[bool, typer.Option("--json", help="Print the report as JSON.")] = False,
     ):
         """Import pointing / not-pointing labels, matched by original file name or sample_id."""
         from ..curation.labels import import_labels
 
-        rep = import_labels(dataset, file, fmt, dry_run=dry_run, from_name=from_name)
+        rep = import_labels(dataset, file, fmt, dry_run=dry_run, from_name=from_name, strict=strict)
         typer.echo(json.dumps(rep.to_dict(), indent=2) if as_json else rep.summary())
-        if strict and rep.problems:
-            raise typer.Exit(EXIT_PROBLEMS)
+        items_not_imported(rep.problems, "entries", rep.report_path)
 
     @labels.command("set")
     @friendly

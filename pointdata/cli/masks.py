@@ -7,7 +7,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from ._common import EXIT_PROBLEMS, friendly, fail
+from ._common import EXIT_PROBLEMS, fail, friendly, items_not_imported
 
 
 def register(app: typer.Typer) -> None:
@@ -22,15 +22,14 @@ def register(app: typer.Typer) -> None:
         source: Annotated[Path, typer.Argument(help="Annotation file, or export folder.")],
         fmt: Annotated[str, typer.Option("--format", "-f", help="coco | cvat-xml | cvat-png | labelstudio | png")],
         label: Annotated[Optional[list[str]], typer.Option("--label", help="Annotation label that is an arm (repeat; default: all).")] = None,
-        strict: Annotated[bool, typer.Option("--strict", help="Fail (write nothing) on any bad input.")] = False,
+        strict: Annotated[bool, typer.Option("--strict", help=f"On any bad input: write nothing, exit {EXIT_PROBLEMS}.")] = False,
     ):
         """Import arm masks; bad input is listed (and saved in DATASET/reports/), the rest imported."""
         from ..curation.masks import import_masks
 
         rep = import_masks(dataset, source, fmt=fmt, labels=label or None, strict=strict)
         typer.echo(rep.summary())
-        if rep.issues:
-            raise typer.Exit(EXIT_PROBLEMS)
+        items_not_imported(len(rep.issues), "items", rep.report_path)
 
     @masks.command("export")
     @friendly

@@ -36,7 +36,7 @@ from ..dataset.reader import read_samples
 from ..dataset.schema import COLUMNS, DEFAULT_SIZE_HW, DatasetInfo, image_path, sample_id
 from ..dataset.lock import writer_lock
 from ..dataset.writer import StagedWrite, now_iso
-from ..errors import PointdataError
+from ..errors import PointdataError, StrictImportError
 from .masks.common import save_report
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".webp")
@@ -45,6 +45,10 @@ NO_MOCAP = "no mocap (still image)"
 
 class ImagesError(PointdataError):
     """A folder or manifest cannot be added (missing, empty, malformed, unreadable images in strict mode)."""
+
+
+class _StrictImagesError(ImagesError, StrictImportError):
+    """add-images --strict found unreadable images: nothing written (exit 3)."""
 
 
 @dataclass(frozen=True)
@@ -297,7 +301,8 @@ def add_images(entries: list[ImageEntry], dataset: str | Path, *, size_hw: tuple
             rows.append((e, fi, res))
         if report.skipped and strict:
             s = report.skipped[0]
-            raise ImagesError(f"{len(report.skipped)} images not readable (strict); first: {s['reason']}", path=s["file"])
+            raise _StrictImagesError(f"{len(report.skipped)} images not readable (strict; nothing written); first: "
+                                     f"{s['reason']}", path=s["file"])
         if not rows and not kept_old:
             raise ImagesError("none of the images could be read", path=str(entries[0].path.parent))
         n = len(rows)

@@ -37,7 +37,7 @@ import pandas as pd
 from ..dataset.lock import locks_dataset
 from ..dataset.reader import read_samples
 from ..dataset.schema import DatasetInfo
-from ..errors import PointdataError
+from ..errors import PointdataError, StrictImportError
 from ..query import select
 from .tags import TagError, _save, as_list, parse_tags
 
@@ -334,10 +334,17 @@ def read_entries(file: str | Path, fmt: str, *, from_name: str | None = None) ->
     return (read_csv(path) if fmt == "csv" else read_labelstudio(path, from_name=from_name)), []
 
 
+class _StrictLabelError(LabelImportError, StrictImportError):
+    """labels import --strict found entries it would not import: nothing written (exit 3)."""
+
+
 @locks_dataset("labels import", unless="dry_run")
 def import_labels(dataset: str | Path, file: str | Path, fmt: str, *, dry_run: bool = False,
-                  save_report: bool = True, from_name: str | None = None) -> ImportReport:
+                  save_report: bool = True, from_name: str | None = None, strict: bool = False) -> ImportReport:
     """Set ``pointing`` from a label file; report every entry not imported (module docstring).
+
+    ``strict``: if any entry would not be imported (unmatched, ambiguous, conflicting, invalid),
+    raise (StrictImportError, listing the first) and write nothing.
 
     ``from_name``: Label Studio only, the Choices control to read (:func:`read_labelstudio`).
     """
@@ -393,6 +400,10 @@ def import_labels(dataset: str | Path, file: str | Path, fmt: str, *, dry_run: b
     rep.not_pointing = rep.imported - rep.pointing
     for ix, tags in add_tags.items():
         rep.tagged += int(not set(tags) <= set(as_list(df.at[ix, "tags"])))
+    if strict and rep.problems:
+        first = next(it for name in ("unmatched", "ambiguous", "conflicting", "invalid") for it in getattr(rep, name))
+        raise _StrictLabelError(f"{rep.problems} entries not importable (strict; nothing written): first: "
+                                f"{first['where']}: {first['key']!r}: {first['detail']}", path=file)
     if new and not dry_run:
         col = df["pointing"].astype(object)
         col.loc[list(new)] = list(new.values())

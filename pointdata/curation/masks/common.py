@@ -32,7 +32,7 @@ from ...dataset.reader import read_samples
 from ...dataset.schema import SAMPLES_FILE, DatasetInfo
 from ...dataset.lock import locks_dataset
 from ...dataset.writer import now_iso, write_info, write_samples
-from ...errors import PointdataError
+from ...errors import PointdataError, StrictImportError
 
 MASKS_DIR = "masks"
 REPORTS_DIR = "reports"
@@ -260,6 +260,10 @@ def save_report(dataset: Path, kind: str, payload: dict) -> Path:
 
 # ---------------------------------------------------------------------------------------------- import
 
+class _StrictMaskError(MaskError, StrictImportError):
+    """masks import --strict found problems: nothing written (exit 3)."""
+
+
 @locks_dataset("masks import")
 def import_annotations(
     dataset: str | Path,
@@ -326,7 +330,8 @@ def import_annotations(
     report.ignored_labels = sum(a.ignored for a in chosen.values())
 
     if report.issues and strict:
-        raise MaskError(f"{len(report.issues)} problems (strict): first: {report.issues[0]}", path=source)
+        raise _StrictMaskError(f"{len(report.issues)} problems (strict; nothing written): first: {report.issues[0]}",
+                               path=source)
 
     if chosen:
         _store(root, info, samples, chosen, report)
