@@ -489,3 +489,39 @@ def test_split_list_on_a_missing_dataset_is_an_error(tmp_path):
 
     res = CliRunner().invoke(app, ["split", "list", str(tmp_path / "nope")])
     assert res.exit_code == 1 and "not a pointdata dataset" in res.output
+
+
+@pytest.mark.parametrize("folds", [2, 3])
+def test_drop_crossing_with_folds_keeps_environments_in_one_fold(folds):
+    """Issue 10: --drop-crossing with --folds: participants and environments disjoint between test and
+    train, and between the folds (a held-out fold shares no environment with the folds it is tested on)."""
+    df = synthetic_samples(6000, participants=12, sessions_per=2, environments=6, seed=5)
+    cfg = SplitConfig(by=("participant", "environment"), drop_crossing=True, folds=folds, test_fraction=0.25, seed=2)
+    res = build_split(df, cfg)
+    j = joined(df, res)
+    assert res.mode == "drop-crossing" and 0 < len(j) < len(df)
+    assert (j.groupby("environment")["side"].nunique() == 1).all()
+    assert (j.groupby("participant")["side"].nunique() == 1).all()
+    tr = j[j["side"] == "train"]
+    assert tr["fold"].notna().all() and tr["fold"].nunique() == folds
+    assert (tr.groupby("environment")["fold"].nunique() == 1).all()
+    assert (tr.groupby("participant")["fold"].nunique() == 1).all()
+    assert set(res.environment_sides.values()) == {"test", *(f"train fold {k}" for k in range(folds))}
+    with pytest.raises(SplitError, match="no environment can be given to train fold .* fewer --folds"):
+        build_split(df, SplitConfig(by=("participant", "environment"), drop_crossing=True, folds=6, test_fraction=0.25))
+
+
+def test_cli_drop_crossing_with_folds_passes_its_check(tmp_path):
+    from pointdata.dataset.schema import DatasetInfo
+    from pointdata.dataset.writer import write_info
+
+    df = synthetic_samples(1200, participants=8, sessions_per=2, environments=4, seed=7)
+    ds = tmp_path / "ds"
+    ds.mkdir()
+    write_info(ds, DatasetInfo())
+    df.to_parquet(ds / "samples.parquet")  # a table only (no images): the split and its check need no more
+    r = cli("split", ds, "--name", "cv", "--by", "participant,environment", "--folds", "2", "--test-fraction", "0.25",
+            "--drop-crossing")
+    assert r.exit_code == 0 and "check: OK" in r.output, r.output
+    r = cli("split", "check", ds, "cv")
+    assert r.exit_code == 0, r.output

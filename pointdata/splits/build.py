@@ -377,12 +377,12 @@ def build_split(samples: pd.DataFrame, config: SplitConfig | None = None, *, nam
 
     strict = _components(sel, cfg.by)
     mode, keep, env_sides = "strict", np.ones(len(sel), bool), {}
+    fold_of_group: np.ndarray | None = None
     try:
         grp, side_of_group = strict, _assign_sides(sel, strict, feats, tag_hit, prior_side, cfg, notes)
     except _Infeasible as inf:
-        if "environment" not in cfg.by or "participant" not in cfg.by or cfg.cross_validation:
-            extra = " (--drop-crossing does not combine with --folds)" if cfg.cross_validation and "environment" in cfg.by else ""
-            raise SplitError(inf.message + extra) from None
+        if "environment" not in cfg.by or "participant" not in cfg.by:
+            raise SplitError(inf.message) from None
         by_p = tuple(k for k in cfg.by if k != "environment")
         grp = _components(sel, by_p)
         notes.clear()
@@ -390,15 +390,24 @@ def build_split(samples: pd.DataFrame, config: SplitConfig | None = None, *, nam
             side_of_group = _assign_sides(sel, grp, feats, tag_hit, prior_side, cfg, notes)
         except _Infeasible as inf2:
             raise SplitError(inf2.message) from None
-        keep, env_sides = _environment_sides(sel, grp, side_of_group, prior_side)
+        # environments go to one side each and, with --folds, to one fold of train each (a held-out fold
+        # shares no environment with the folds it is tested against); labels: 0-2 sides, 3 + k fold k
+        label_of_group, prior_label = side_of_group.copy(), prior_side.copy()
+        if cfg.cross_validation:
+            fold_of_group = _assign_folds(sel, grp, feats, side_of_group, ids, prior, cfg)
+            cv = (side_of_group == 0) & (fold_of_group >= 0)
+            label_of_group[cv] = 3 + fold_of_group[cv]
+            pf = _prior_codes(ids, prior, "fold", list(range(int(fold_of_group.max()) + 1)))
+            prior_label = np.where((prior_side == 0) & (pf >= 0), 3 + pf, prior_side)
+        keep, env_sides = _environment_sides(sel, grp, label_of_group, prior_label)
         if not cfg.drop_crossing:
             n_drop = int((~keep).sum())
             raise SplitError(
                 f"cannot keep both participants and environments disjoint: {inf.message}. "
                 f"It would take leaving out {n_drop} of {len(sel)} samples ({n_drop / len(sel):.0%}): those of test "
                 f"participants in training environments and vice versa (environments would go "
-                + "; ".join(f"{s}: {','.join(e for e, v in env_sides.items() if v == s)}" for s in SIDES
-                            if any(v == s for v in env_sides.values()))
+                + "; ".join(f"{s}: {','.join(e for e, v in env_sides.items() if v == s)}"
+                            for s in sorted(set(env_sides.values()), key=_label_order))
                 + "). Pass --drop-crossing to do that, record test participants in environments of their own, "
                 "or split --by participant") from None
         mode = "drop-crossing"
@@ -412,7 +421,8 @@ def build_split(samples: pd.DataFrame, config: SplitConfig | None = None, *, nam
     # folds over the non-test groups
     fold_code = np.full(len(sel), -1, np.int64)
     if cfg.cross_validation:
-        fold_of_group = _assign_folds(sel, grp, feats, side_of_group, ids, prior, cfg)
+        if fold_of_group is None:
+            fold_of_group = _assign_folds(sel, grp, feats, side_of_group, ids, prior, cfg)
         fold_code = fold_of_group[grp.code]
         for i, gi in enumerate(grp.infos):
             gi.fold = int(fold_of_group[i]) if fold_of_group[i] >= 0 else None
@@ -552,29 +562,39 @@ def _assign_folds(sel, grp: _Groups, feats, side_of_group, ids, prior, cfg: Spli
     return out
 
 
-def _environment_sides(sel, grp: _Groups, side_of_group, prior_side) -> tuple[np.ndarray, dict[str, str]]:
-    """--drop-crossing: each environment goes to the side holding most of its samples."""
-    side = side_of_group[grp.code]
+def _label_order(name: str) -> tuple[int, str]:
+    return (SIDES.index(name), "") if name in SIDES else (0, name)
+
+
+def _label_name(label: int) -> str:
+    return SIDES[label] if label < 3 else f"train fold {label - 3}"
+
+
+def _environment_sides(sel, grp: _Groups, label_of_group, prior_label) -> tuple[np.ndarray, dict[str, str]]:
+    """--drop-crossing: each environment goes to the side (or, with folds, the fold) holding most of
+    its samples; labels 0-2 are the sides, 3 + k fold k of train."""
+    side = label_of_group[grp.code]
     n_e = len(grp.environments)
-    counts = np.zeros((n_e, 3))
+    L = int(max(int(label_of_group.max()), int(prior_label.max()) if len(prior_label) else 0, 2)) + 1
+    counts = np.zeros((n_e, L))
     np.add.at(counts, (grp.e_code, side), 1.0)
-    prior_counts = np.zeros((n_e, 3))
-    have = prior_side >= 0
-    np.add.at(prior_counts, (grp.e_code[have], prior_side[have]), 1.0)
+    prior_counts = np.zeros((n_e, L))
+    have = prior_label >= 0
+    np.add.at(prior_counts, (grp.e_code[have], prior_label[have]), 1.0)
     env_side = np.argmax(counts, axis=1)
     had = prior_counts.sum(1) > 0
     env_side[had] = np.argmax(prior_counts[had], axis=1)
-    for s in (2, 1, 0):  # every side with participants needs an environment
+    for s in [2, 1, 0, *range(3, L)]:  # every side (and fold) with participants needs an environment
         if not (side == s).any() or (env_side == s).any():
             continue
         movable = [e for e in range(n_e) if not had[e] and (env_side == env_side[e]).sum() > 1 and counts[e, s] > 0]
         if not movable:
-            raise SplitError(f"--drop-crossing: no environment can be given to {SIDES[s]} "
-                             f"({n_e} environments); record more environments")
+            raise SplitError(f"--drop-crossing: no environment can be given to {_label_name(s)} "
+                             f"({n_e} environments); record more environments" + (" or use fewer --folds" if s >= 3 else ""))
         e = max(movable, key=lambda e: (counts[e, s], -e))
         env_side[e] = s
     keep = env_side[grp.e_code] == side
-    return keep, {str(grp.environments[e]): SIDES[int(env_side[e])] for e in range(n_e)}
+    return keep, {str(grp.environments[e]): _label_name(int(env_side[e])) for e in range(n_e)}
 
 
 def _per_label(lab: np.ndarray, L: int, f: _SampleFeatures) -> dict[str, np.ndarray]:
