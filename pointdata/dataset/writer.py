@@ -7,6 +7,7 @@ inside ``.staging-*`` and swapped in, with samples.parquet and pointdata.json re
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import tempfile
@@ -94,8 +95,57 @@ def _alive(pid: int) -> bool:
     return True
 
 
+JOURNAL_FILE = "COMMIT.json"  # in a staging folder: the commit had begun; the next writer finishes it
+
+
+def publish(stage: Path, out: Path, replace: list[str], remove: list[str] = ()) -> None:
+    """Move ``replace`` (paths relative to ``stage``: folders, then files) into ``out``, replacing what is
+    there, and move ``remove`` (relative to ``out``) away; then delete ``stage``.
+
+    A journal is written first, so a writer killed half-way through these renames leaves a staging
+    folder that the next writer rolls forward (:func:`remove_stale_staging`): the dataset goes from
+    the old state to the new one, never stays between them. Put samples.parquet and pointdata.json
+    last in ``replace``.
+    """
+    tmp = stage / (JOURNAL_FILE + ".tmp")
+    tmp.write_text(json.dumps({"replace": list(replace), "remove": list(remove)}), encoding="utf-8")
+    os.replace(tmp, stage / JOURNAL_FILE)
+    roll_forward(stage, out)
+
+
+def roll_forward(stage: Path, out: Path) -> None:
+    """Finish the commit journalled in ``stage`` (idempotent: any step may already be done)."""
+    j = json.loads((stage / JOURNAL_FILE).read_text(encoding="utf-8"))
+    old = stage / ".replaced"
+    old.mkdir(exist_ok=True)
+    for rel in j.get("remove", []):
+        dst = out / rel
+        if dst.exists():
+            bak = old / rel.replace("/", "__")
+            if bak.exists():
+                shutil.rmtree(bak, ignore_errors=True)
+            os.rename(dst, bak)
+    for rel in j.get("replace", []):
+        src, dst = stage / rel, out / rel
+        if not src.exists():
+            continue  # moved already
+        dst.parent.mkdir(parents=True, exist_ok=True)
+        if src.is_dir():
+            if dst.exists():  # still the old one: the new one has not been moved yet
+                bak = old / rel.replace("/", "__")
+                if bak.exists():
+                    shutil.rmtree(bak, ignore_errors=True)
+                os.rename(dst, bak)
+            os.rename(src, dst)
+        else:
+            os.replace(src, dst)
+    shutil.rmtree(stage, ignore_errors=True)
+
+
 def remove_stale_staging(parent: Path, prefix: str) -> list[Path]:
-    """Delete staging folders left by a killed writer (its process is gone). Never touches a live one."""
+    """Clean up staging folders left by a killed writer (its process is gone): finish a commit that
+    had begun (its journal is there), delete the others. Never touches a live one. Call it holding
+    the dataset's writer lock."""
     removed = []
     for d in parent.glob(prefix + "*"):
         try:
@@ -103,6 +153,8 @@ def remove_stale_staging(parent: Path, prefix: str) -> list[Path]:
         except (OSError, ValueError):
             continue  # not ours, or being created right now: leave it
         if pid != os.getpid() and not _alive(pid):
+            if (d / JOURNAL_FILE).is_file():
+                roll_forward(d, parent)
             shutil.rmtree(d, ignore_errors=True)
             removed.append(d)
     return removed
@@ -141,18 +193,11 @@ class StagedWrite:
             if self.out.exists():
                 self.out.rmdir()  # empty (checked)
             os.rename(self.stage, self.out)
-        else:
-            old = self.stage / ".replaced"
-            old.mkdir()
-            (self.out / IMAGES_DIR).mkdir(exist_ok=True)
-            for s in sessions:
-                dst = self.out / IMAGES_DIR / s
-                if dst.exists():
-                    os.rename(dst, old / s)
-                src = self.stage / IMAGES_DIR / s
-                if src.exists():
-                    os.rename(src, dst)
-            write_samples(self.out / SAMPLES_FILE, samples)
-            write_info(self.out, info)
-            shutil.rmtree(self.stage, ignore_errors=True)
+        else:  # everything staged first, then a journalled commit (rolled forward if killed half-way)
+            write_samples(self.stage / SAMPLES_FILE, samples)
+            write_info(self.stage, info)
+            folders = [f"{IMAGES_DIR}/{s}" for s in sessions]
+            self.committed = True  # from here on the journal decides: never delete the stage on an error
+            publish(self.stage, self.out, [f for f in folders if (self.stage / f).exists()] + [SAMPLES_FILE, INFO_FILE],
+                    [f for f in folders if not (self.stage / f).exists()])
         self.committed = True

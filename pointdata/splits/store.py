@@ -39,7 +39,14 @@ def split_paths(dataset: str | Path, name: str) -> tuple[Path, Path]:
 
 def list_splits(dataset: str | Path) -> list[str]:
     d = Path(dataset) / SPLITS_DIR
-    return sorted(p.stem for p in d.glob("*.json")) if d.is_dir() else []
+    if not d.is_dir():
+        return []
+    names = {p.stem for p in d.glob("*.json")}
+    for p in d.glob(".*.json.pending"):  # a new split whose write was killed after its table was in place
+        name = p.name[1:-len(".json.pending")]
+        if name not in names and _pending_doc(d / f"{name}.parquet", d / f"{name}.json") is not None:
+            names.add(name)
+    return sorted(names)
 
 
 def _atomic_write(path: Path, write) -> None:
@@ -98,22 +105,62 @@ def write_split(dataset: str | Path, result: SplitResult) -> tuple[Path, Path]:
         v = a["subset"].astype(object).to_numpy(object)
         arrays.append(pa.array(np.where(pd.notna(v), v, None), pa.string()))
     table = pa.Table.from_arrays(arrays, schema=pa.schema(fields))
-    _atomic_write(pq_path, lambda p: pq.write_table(table, p))
     text = json.dumps(split_json(result), indent=2) + "\n"
-    _atomic_write(js_path, lambda p: p.write_text(text, encoding="utf-8"))
+    # two files, one commit: the new JSON waits beside the old one until the table it vouches for is in
+    # place; a writer killed in between leaves the pending JSON, which read_split and the next
+    # make_split use if it matches the table (and drop otherwise)
+    pending = _pending_path(js_path)
+    _atomic_write(pending, lambda p: p.write_text(text, encoding="utf-8"))
+    _atomic_write(pq_path, lambda p: pq.write_table(table, p))
+    os.replace(pending, js_path)
     return pq_path, js_path
+
+
+def _pending_path(js_path: Path) -> Path:
+    return js_path.with_name(f".{js_path.name}.pending")
+
+
+def _pending_doc(pq_path: Path, js_path: Path) -> dict[str, Any] | None:
+    """The JSON of a split write that was killed after its table was in place, or None."""
+    pending = _pending_path(js_path)
+    if not pending.is_file() or not pq_path.is_file():
+        return None
+    try:
+        doc = json.loads(pending.read_text(encoding="utf-8"))
+        table = pd.read_parquet(pq_path)
+        if "fold" in table:
+            table["fold"] = pd.to_numeric(table["fold"], errors="coerce").astype("Int32")
+        return doc if doc.get("assignment_sha256") == assignment_sha256(table) else None
+    except Exception:  # unreadable: not a finished write
+        return None
+
+
+def recover_split(dataset: str | Path, name: str) -> None:
+    """Finish (or drop) a split write that was killed between its two files. Writers only (locked)."""
+    pq_path, js_path = split_paths(dataset, name)
+    pending = _pending_path(js_path)
+    if not pending.exists():
+        return
+    if _pending_doc(pq_path, js_path) is not None:
+        os.replace(pending, js_path)
+    else:
+        pending.unlink(missing_ok=True)
 
 
 def read_split(dataset: str | Path, name: str) -> tuple[pd.DataFrame, dict[str, Any]]:
     """(assignment table, JSON document) of split ``name``. Raises SplitError naming the file."""
     pq_path, js_path = split_paths(dataset, name)
-    if not js_path.is_file():
+    pending = _pending_doc(pq_path, js_path)
+    if pending is not None:  # a write killed between its two files: its table is in place, use its JSON
+        doc = pending
+    elif not js_path.is_file():
         have = list_splits(dataset)
         raise SplitError(f"no split {name!r}" + (f" (splits: {', '.join(have)})" if have else " (no splits yet)"), path=js_path)
-    try:
-        doc = json.loads(js_path.read_text(encoding="utf-8"))
-    except (json.JSONDecodeError, UnicodeDecodeError) as err:
-        raise SplitError(f"not valid JSON: {err}", path=js_path) from err
+    else:
+        try:
+            doc = json.loads(js_path.read_text(encoding="utf-8"))
+        except (json.JSONDecodeError, UnicodeDecodeError) as err:
+            raise SplitError(f"not valid JSON: {err}", path=js_path) from err
     if not isinstance(doc, dict) or doc.get("format") != SPLIT_FORMAT:
         raise SplitError("not a pointdata split file", path=js_path)
     if doc.get("version") != SPLIT_VERSION:
@@ -156,6 +203,7 @@ def make_split(dataset: str | Path, name: str, config: SplitConfig | None = None
         from ..dataset.lock import writer_lock
 
         with writer_lock(Path(dataset), f"split make --name {name}"):
+            recover_split(dataset, name)
             return _make_split(dataset, name, cfg, rebuild, write, check)
     return _make_split(dataset, name, cfg, rebuild, write, check)
 

@@ -31,7 +31,7 @@ import pandas as pd
 from ...dataset.reader import read_samples
 from ...dataset.schema import SAMPLES_FILE, DatasetInfo
 from ...dataset.lock import locks_dataset
-from ...dataset.writer import now_iso, write_info, write_samples
+from ...dataset.writer import OWNER_FILE, now_iso, publish, remove_stale_staging, write_info, write_samples
 from ...errors import PointdataError, StrictImportError
 
 MASKS_DIR = "masks"
@@ -352,7 +352,10 @@ def merge(instances: list[np.ndarray], size_wh: tuple[int, int]) -> np.ndarray:
 def _store(root: Path, info: DatasetInfo, samples: pd.DataFrame, chosen: dict[int, ImageAnnotation],
            report: ImportReport) -> None:
     sessions = sorted({str(samples.at[i, "session"]) for i in chosen})
+    remove_stale_staging(root, ".staging-")  # a killed writer's leftovers (finishing a commit it had begun)
     stage = Path(tempfile.mkdtemp(prefix=".staging-masks-", dir=root))
+    (stage / OWNER_FILE).write_text(f"{os.getpid()}\n")
+    published = False
     try:
         new_paths: dict[int, str] = {}
         counts: dict[int, int] = {}
@@ -397,19 +400,13 @@ def _store(root: Path, info: DatasetInfo, samples: pd.DataFrame, chosen: dict[in
             samples.at[idx, "mask"] = rel
             samples.at[idx, "mask_instances"] = counts[idx]
         write_samples(stage / SAMPLES_FILE, samples)  # fail here (bad table) before touching anything
-        # commit: swap session folders, then the table and pointdata.json
-        replaced = stage / ".replaced"
-        replaced.mkdir()
-        (root / MASKS_DIR).mkdir(exist_ok=True)
-        for s in sessions:
-            dst = root / MASKS_DIR / s
-            if dst.exists():
-                os.rename(dst, replaced / s)
-            os.rename(stage / MASKS_DIR / s, dst)
-        os.replace(stage / SAMPLES_FILE, root / SAMPLES_FILE)
-        write_info(root, info)
+        write_info(stage, info)
+        # commit (journalled: a writer killed half-way is finished by the next): session folders, table, info
+        published = True
+        publish(stage, root, [f"{MASKS_DIR}/{s}" for s in sessions] + [SAMPLES_FILE, "pointdata.json"])
     finally:
-        shutil.rmtree(stage, ignore_errors=True)
+        if not published:
+            shutil.rmtree(stage, ignore_errors=True)
 
 
 def read_mask_png(path: Path) -> np.ndarray | str:
