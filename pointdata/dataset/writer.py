@@ -145,14 +145,17 @@ def roll_forward(stage: Path, out: Path) -> None:
 def remove_stale_staging(parent: Path, prefix: str) -> list[Path]:
     """Clean up staging folders left by a killed writer (its process is gone): finish a commit that
     had begun (its journal is there), delete the others. Never touches a live one. Call it holding
-    the dataset's writer lock."""
+    the dataset's writer lock: then a staging folder without its owner file is a writer's that was
+    killed between creating it and naming itself (no other writer can be creating one now)."""
     removed = []
     for d in parent.glob(prefix + "*"):
+        if not d.is_dir():
+            continue
         try:
             pid = int((d / OWNER_FILE).read_text().strip())
         except (OSError, ValueError):
-            continue  # not ours, or being created right now: leave it
-        if pid != os.getpid() and not _alive(pid):
+            pid = None
+        if pid is None or (pid != os.getpid() and not _alive(pid)):
             if (d / JOURNAL_FILE).is_file():
                 roll_forward(d, parent)
             shutil.rmtree(d, ignore_errors=True)
@@ -166,23 +169,35 @@ class StagedWrite:
     Without a commit (an exception, Ctrl-C) the staged files are removed and the dataset is untouched.
     """
 
-    def __init__(self, out: Path):
+    def __init__(self, out: Path, command: str = "write"):
+        from .lock import writer_lock
+
         self.out = Path(out)
-        self.existing = check_target(self.out)
-        parent = self.out if self.existing else self.out.resolve().parent
-        parent.mkdir(parents=True, exist_ok=True)
-        prefix = ".staging-" if self.existing else f".{self.out.name}.staging-"
-        remove_stale_staging(parent, prefix)
-        self.stage = Path(tempfile.mkdtemp(prefix=prefix, dir=parent))
-        (self.stage / OWNER_FILE).write_text(f"{os.getpid()}\n")
+        # the dataset's writer lock (re-entrant: callers that took it already keep it), held until exit
+        self._lock = writer_lock(self.out, command)
+        self._lock.__enter__()
+        try:
+            self.existing = check_target(self.out)
+            parent = self.out if self.existing else self.out.resolve().parent
+            parent.mkdir(parents=True, exist_ok=True)
+            prefix = ".staging-" if self.existing else f".{self.out.name}.staging-"
+            remove_stale_staging(parent, prefix)
+            self.stage = Path(tempfile.mkdtemp(prefix=prefix, dir=parent))
+            (self.stage / OWNER_FILE).write_text(f"{os.getpid()}\n")
+        except BaseException:
+            self._lock.__exit__(None, None, None)
+            raise
         self.committed = False
 
     def __enter__(self) -> StagedWrite:
         return self
 
     def __exit__(self, *exc) -> None:
-        if not self.committed:
-            shutil.rmtree(self.stage, ignore_errors=True)
+        try:
+            if not self.committed:
+                shutil.rmtree(self.stage, ignore_errors=True)
+        finally:
+            self._lock.__exit__(None, None, None)
 
     def commit(self, samples: pd.DataFrame, info: DatasetInfo, sessions: list[str]) -> None:
         if not self.existing:

@@ -168,10 +168,32 @@ class McapRecording:
     def frame_count(self) -> int | None:
         return self._mcap.channels[self.config.image_topic][2] or None
 
+    def _fast(self, body: str) -> bool:
+        topic = self._topics[body]
+        return (self._types[body] == "geometry_msgs/msg/PoseStamped" and self._mcap.channels[topic][1] == "cdr"
+                and self.config.tf_frames(body)[0] is None)
+
     def pose_track(self, body: str) -> PoseTrack:
         topic = self._topics[body]
-        if (self._types[body] == "geometry_msgs/msg/PoseStamped" and self._mcap.channels[topic][1] == "cdr"
-                and self.config.tf_frames(body)[0] is None):
+        if self._fast(body):
+            cached = getattr(self, "_pose_cache", {}).pop(body, None)
+            if cached is not None:
+                return cached
+            # both bodies' PoseStamped in one pass over the file (their messages share every chunk with
+            # the images, so each pass decompresses the whole recording)
+            bodies = [b for b in self._topics if self._fast(b)]
+            per_topic = scan_messages(self._mcap, {self._topics[b] for b in bodies})
+            if per_topic is not None:
+                use_log = self.config.time_source == "log_time"
+                self._pose_cache = {}
+                for b in bodies:
+                    fast = _pose_stamped_cdr(per_topic[self._topics[b]], use_log)
+                    if fast is None:
+                        self._pose_cache = {}
+                        break
+                    self._pose_cache[b] = make_track(self._topics[b], *fast, self.path)
+                if body in self._pose_cache:
+                    return self._pose_cache.pop(body)
             fast = _pose_stamped_cdr(self._mcap.iter_raw([topic]), self.config.time_source == "log_time")
             if fast is not None:
                 return make_track(topic, *fast, self.path)
@@ -181,6 +203,75 @@ class McapRecording:
     def frames(self) -> Iterator[Frame]:
         return frames_from(self._mcap.iter_typed(self.config.image_topic), self.config, self.path)
 
+
+
+class _Raw:
+    __slots__ = ("data", "log_time")
+
+    def __init__(self, data, log_time: int):
+        self.data, self.log_time = data, log_time
+
+
+def scan_messages(m: _Mcap, topics: set[str]) -> dict[str, list] | None:
+    """The messages of ``topics`` (as (None, None, message) triples with ``.data`` and ``.log_time``),
+    in one pass over the chunks that hold them, records split with struct (no objects for the other
+    messages). CRCs are checked. None when the file has no chunk index (the caller reads it the slow way).
+    """
+    import zlib
+
+    s = m.summary
+    if s is None or not s.chunk_indexes:
+        return None
+    ids = {cid: ch.topic for cid, ch in s.channels.items() if ch.topic in topics}
+    out: dict[str, list] = {t: [] for t in topics}
+    f = m._file
+    for ci in sorted(s.chunk_indexes, key=lambda c: c.chunk_start_offset):
+        if ci.message_index_offsets and not (set(ci.message_index_offsets) & set(ids)):
+            continue
+        try:
+            f.seek(ci.chunk_start_offset)
+            head = f.read(9)
+            if len(head) < 9 or head[0] != 0x06:
+                return None
+            (length,) = struct.unpack_from("<Q", head, 1)
+            body = f.read(length)
+            _, _, usize, crc, clen = struct.unpack_from("<QQQII", body, 0)
+            comp = body[32:32 + clen].decode()
+            (rlen,) = struct.unpack_from("<Q", body, 32 + clen)
+            raw = body[40 + clen:40 + clen + rlen]
+            if comp == "":
+                data = raw
+            elif comp == "zstd":
+                import zstandard
+
+                data = zstandard.ZstdDecompressor().decompress(raw, max_output_size=usize)
+            elif comp == "lz4":
+                import lz4.frame
+
+                data = lz4.frame.decompress(raw)
+            else:
+                return None
+            if len(data) != usize or (crc and zlib.crc32(data) != crc):
+                raise m.corrupt(ValueError(f"chunk at byte {ci.chunk_start_offset}: CRC or size mismatch"))
+        except SourceError:
+            raise
+        except Exception as err:  # damaged chunk: the library's own message
+            raise m.corrupt(err) from err
+        mv = memoryview(data)
+        pos, n = 0, len(data)
+        unpack = struct.unpack_from
+        while pos + 9 <= n:
+            op = data[pos]
+            (ln,) = unpack("<Q", data, pos + 1)
+            b = pos + 9
+            if op == 0x05:
+                (cid,) = unpack("<H", data, b)
+                topic = ids.get(cid)
+                if topic is not None:
+                    (log_time,) = unpack("<Q", data, b + 6)
+                    out[topic].append((None, None, _Raw(mv[b + 22:b + ln], log_time)))
+            pos = b + ln
+    return out
 
 
 def _pose_stamped_cdr(messages, use_log_time: bool):
