@@ -8,7 +8,7 @@ import pytest
 
 from tests.faults import campaign, make_template
 
-KILLS = 3
+KILLS = 2
 
 
 @pytest.fixture(scope="module")

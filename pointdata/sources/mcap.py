@@ -269,7 +269,8 @@ def scan_messages(m: _Mcap, topics: set[str]) -> dict[str, list] | None:
                 topic = ids.get(cid)
                 if topic is not None:
                     (log_time,) = unpack("<Q", data, b + 6)
-                    out[topic].append((None, None, _Raw(mv[b + 22:b + ln], log_time)))
+                    # a copy (small): a view would keep the whole decompressed chunk, images and all, alive
+                    out[topic].append((None, None, _Raw(bytes(mv[b + 22:b + ln]), log_time)))
             pos = b + ln
     return out
 
