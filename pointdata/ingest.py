@@ -296,11 +296,29 @@ def _init_worker(queue) -> None:
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and stops the workers
+    _exit_with_parent()
     global _QUEUE
     _QUEUE = queue
 
 
 _QUEUE = None
+
+
+def _exit_with_parent() -> None:
+    """A worker whose ingest process died (kill -9) stops too, instead of writing on into a staging
+    folder that the next writer removes."""
+    import threading
+    import time
+
+    parent = os.getppid()
+
+    def watch() -> None:
+        while True:
+            time.sleep(0.5)
+            if os.getppid() != parent:
+                os._exit(1)
+
+    threading.Thread(target=watch, daemon=True, name="pointdata-parent-watch").start()
 
 
 def _session_job(session: Session, stage: Path, size_hw: tuple[int, int], quality: int, on_error: ErrorPolicy,
