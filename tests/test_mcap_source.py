@@ -202,3 +202,34 @@ def test_fast_pose_decoding_equals_the_generic_decoder(tmp_path):
         assert tr.t_ns.tolist() == [T0 + 123]
         np.testing.assert_allclose(tr.position_m, [[1.5, -2.0, 3.25]])
         np.testing.assert_allclose(tr.rotation_xyzw, [[0.0, 0.6, 0.0, 0.8]])
+
+
+def test_fast_frame_reading_equals_the_library(tmp_path):
+    """Issue 10 (throughput): CompressedImage frames split from the chunks with struct are the library's
+    frames: same order, stamps, formats and bytes (frame_id and format strings of every padding)."""
+    from pointdata.sources.mcap import fast_frames, frames_from
+
+    s = make_session(tmp_path, "s", seconds=0.5)
+    rec = open_recording(load_session(s))
+    try:
+        fast = fast_frames(rec._mcap, rec.config.image_topic, rec.config, rec.path)
+        assert fast is not None
+        a = list(fast)
+        b = list(frames_from(rec._mcap.iter_typed(rec.config.image_topic), rec.config, rec.path))
+    finally:
+        rec.close()
+    assert len(a) == len(b) == 15
+    for x, y in zip(a, b):
+        assert (x.index, x.t_ns, x.fmt, x.encoding, x.origin) == (y.index, y.t_ns, y.fmt, y.encoding, y.origin)
+        assert bytes(x.data) == bytes(y.data)
+    from pointdata.sources.mcap import _compressed_image_cdr
+    from mcap_ros2._dynamic import serialize_dynamic  # the encoder mcap_ros2.writer uses
+
+    from pointdata.synth import msgdefs
+
+    enc = serialize_dynamic("sensor_msgs/msg/CompressedImage", msgdefs.COMPRESSED_IMAGE)["sensor_msgs/msg/CompressedImage"]
+    for frame in ("", "c", "ca", "cam", "came", "camer", "camera", "camera_"):
+        for fmt in ("jpeg", "png", "rgb8; jpeg compressed bgr8", ""):
+            data = enc({"header": msgdefs.header(1_700_000_000_123_456_789, frame), "format": fmt, "data": b"\xff\xd8abc"})
+            t, f, blob = _compressed_image_cdr(data)
+            assert (t, f, bytes(blob)) == (1_700_000_000_123_456_789, fmt, b"\xff\xd8abc")

@@ -201,6 +201,9 @@ class McapRecording:
                              static=lambda: static_tf(self._mcap))
 
     def frames(self) -> Iterator[Frame]:
+        fast = fast_frames(self._mcap, self.config.image_topic, self.config, self.path)
+        if fast is not None:
+            return fast
         return frames_from(self._mcap.iter_typed(self.config.image_topic), self.config, self.path)
 
 
@@ -212,67 +215,144 @@ class _Raw:
         self.data, self.log_time = data, log_time
 
 
+def _chunk_data(m: _Mcap, ci) -> bytes | None:
+    """The decompressed records of the chunk ``ci`` (a ChunkIndex), CRC checked; None if not readable here."""
+    import zlib
+
+    try:
+        f = m._file
+        f.seek(ci.chunk_start_offset)
+        head = f.read(9)
+        if len(head) < 9 or head[0] != 0x06:
+            return None
+        (length,) = struct.unpack_from("<Q", head, 1)
+        body = f.read(length)
+        _, _, usize, crc, clen = struct.unpack_from("<QQQII", body, 0)
+        comp = body[32:32 + clen].decode()
+        (rlen,) = struct.unpack_from("<Q", body, 32 + clen)
+        raw = body[40 + clen:40 + clen + rlen]
+        if comp == "":
+            data = raw
+        elif comp == "zstd":
+            import zstandard
+
+            data = zstandard.ZstdDecompressor().decompress(raw, max_output_size=usize)
+        elif comp == "lz4":
+            import lz4.frame
+
+            data = lz4.frame.decompress(raw)
+        else:
+            return None
+        if len(data) != usize or (crc and zlib.crc32(data) != crc):
+            raise m.corrupt(ValueError(f"chunk at byte {ci.chunk_start_offset}: CRC or size mismatch"))
+        return data
+    except SourceError:
+        raise
+    except Exception as err:  # damaged chunk
+        raise m.corrupt(err) from err
+
+
+def _records(data: bytes, ids: dict):
+    """(topic, log_time, offset, payload view) of the Message records of ``ids`` in a chunk's records."""
+    mv = memoryview(data)
+    pos, n = 0, len(data)
+    unpack = struct.unpack_from
+    while pos + 9 <= n:
+        op = data[pos]
+        (ln,) = unpack("<Q", data, pos + 1)
+        b = pos + 9
+        if op == 0x05:
+            (cid,) = unpack("<H", data, b)
+            topic = ids.get(cid)
+            if topic is not None:
+                (log_time,) = unpack("<Q", data, b + 6)
+                yield topic, log_time, pos, mv[b + 22:b + ln]
+        pos = b + ln
+
+
 def scan_messages(m: _Mcap, topics: set[str]) -> dict[str, list] | None:
     """The messages of ``topics`` (as (None, None, message) triples with ``.data`` and ``.log_time``),
     in one pass over the chunks that hold them, records split with struct (no objects for the other
     messages). CRCs are checked. None when the file has no chunk index (the caller reads it the slow way).
     """
-    import zlib
-
     s = m.summary
     if s is None or not s.chunk_indexes:
         return None
     ids = {cid: ch.topic for cid, ch in s.channels.items() if ch.topic in topics}
     out: dict[str, list] = {t: [] for t in topics}
-    f = m._file
     for ci in sorted(s.chunk_indexes, key=lambda c: c.chunk_start_offset):
         if ci.message_index_offsets and not (set(ci.message_index_offsets) & set(ids)):
             continue
-        try:
-            f.seek(ci.chunk_start_offset)
-            head = f.read(9)
-            if len(head) < 9 or head[0] != 0x06:
-                return None
-            (length,) = struct.unpack_from("<Q", head, 1)
-            body = f.read(length)
-            _, _, usize, crc, clen = struct.unpack_from("<QQQII", body, 0)
-            comp = body[32:32 + clen].decode()
-            (rlen,) = struct.unpack_from("<Q", body, 32 + clen)
-            raw = body[40 + clen:40 + clen + rlen]
-            if comp == "":
-                data = raw
-            elif comp == "zstd":
-                import zstandard
-
-                data = zstandard.ZstdDecompressor().decompress(raw, max_output_size=usize)
-            elif comp == "lz4":
-                import lz4.frame
-
-                data = lz4.frame.decompress(raw)
-            else:
-                return None
-            if len(data) != usize or (crc and zlib.crc32(data) != crc):
-                raise m.corrupt(ValueError(f"chunk at byte {ci.chunk_start_offset}: CRC or size mismatch"))
-        except SourceError:
-            raise
-        except Exception as err:  # damaged chunk: the library's own message
-            raise m.corrupt(err) from err
-        mv = memoryview(data)
-        pos, n = 0, len(data)
-        unpack = struct.unpack_from
-        while pos + 9 <= n:
-            op = data[pos]
-            (ln,) = unpack("<Q", data, pos + 1)
-            b = pos + 9
-            if op == 0x05:
-                (cid,) = unpack("<H", data, b)
-                topic = ids.get(cid)
-                if topic is not None:
-                    (log_time,) = unpack("<Q", data, b + 6)
-                    # a copy (small): a view would keep the whole decompressed chunk, images and all, alive
-                    out[topic].append((None, None, _Raw(bytes(mv[b + 22:b + ln]), log_time)))
-            pos = b + ln
+        data = _chunk_data(m, ci)
+        if data is None:
+            return None
+        for topic, log_time, _, payload in _records(data, ids):
+            # a copy (small): a view would keep the whole decompressed chunk, images and all, alive
+            out[topic].append((None, None, _Raw(bytes(payload), log_time)))
     return out
+
+
+def _cdr_string(data, pos: int, e: str) -> tuple[str, int]:
+    pos = 4 + ((pos - 4 + 3) & ~3)
+    (n,) = struct.unpack_from(e + "I", data, pos)
+    return bytes(data[pos + 4:pos + 4 + max(n - 1, 0)]).decode("utf-8", "replace"), pos + 4 + n
+
+
+def _compressed_image_cdr(data) -> tuple[int, str, memoryview] | None:
+    """(stamp ns, format, JPEG/PNG bytes) of a sensor_msgs/msg/CompressedImage in plain CDR, or None."""
+    if len(data) < 16 or data[0] != 0 or data[1] not in (0, 1):
+        return None
+    e = "<" if data[1] == 1 else ">"
+    try:
+        sec, nsec = struct.unpack_from(e + "iI", data, 4)
+        _, pos = _cdr_string(data, 12, e)  # header.frame_id
+        fmt, pos = _cdr_string(data, pos, e)
+        pos = 4 + ((pos - 4 + 3) & ~3)
+        (n,) = struct.unpack_from(e + "I", data, pos)
+        if pos + 4 + n > len(data):
+            return None
+        return sec * 1_000_000_000 + nsec, fmt, data[pos + 4:pos + 4 + n]
+    except (struct.error, IndexError):
+        return None
+
+
+def fast_frames(m: _Mcap, topic: str, config, path: Path) -> Iterator[Frame] | None:
+    """CompressedImage frames (CDR) straight from the chunks, in the library's log-time order: chunk by
+    chunk when the chunks' time ranges do not overlap, each chunk's messages sorted by (log time, offset).
+    None when that order cannot be had this way (the caller uses the library)."""
+    s = m.summary
+    if s is None or not s.chunk_indexes or m.channels.get(topic, ("",))[0] != "sensor_msgs/msg/CompressedImage":
+        return None
+    ids = {cid: ch.topic for cid, ch in s.channels.items() if ch.topic == topic}
+    if not ids or any(ch.message_encoding != "cdr" for cid, ch in s.channels.items() if cid in ids):
+        return None
+    chunks = [c for c in sorted(s.chunk_indexes, key=lambda c: c.chunk_start_offset)
+              if not c.message_index_offsets or set(c.message_index_offsets) & set(ids)]
+    if any(a.message_end_time > b.message_start_time for a, b in zip(chunks, chunks[1:])):  # ties: offset order, as the library
+        return None
+    schema = s.schemas.get(next(iter(s.channels[c].schema_id for c in ids)))
+    origin = f"{path} {topic}"
+    use_log = config.time_source == "log_time"
+
+    def gen() -> Iterator[Frame]:
+        slow = None
+        i = 0
+        for ci in chunks:
+            data = _chunk_data(m, ci)
+            if data is None:
+                raise m.corrupt(ValueError(f"chunk at byte {ci.chunk_start_offset} cannot be read"))
+            for _, log_time, _, payload in sorted(_records(data, ids), key=lambda r: (r[1], r[2])):
+                got = _compressed_image_cdr(payload)
+                if got is None:  # not plain CDR: this message through the library's decoder
+                    if slow is None:
+                        slow = DecoderFactory().decoder_for("cdr", schema)
+                    f = tf.image_fields("sensor_msgs/msg/CompressedImage", slow(bytes(payload)))
+                    got = (f.t_ns, f.fmt, f.data)
+                t, fmt, blob = got
+                yield Frame(i, log_time if use_log else t, "compressed", blob, fmt=fmt, origin=origin)
+                i += 1
+
+    return gen()
 
 
 def _pose_stamped_cdr(messages, use_log_time: bool):
