@@ -56,7 +56,7 @@ def test_killed_ingest_leaves_the_dataset_intact_and_a_rerun_finishes(tmp_path, 
     info_before = json.loads((ds / "pointdata.json").read_text())
 
     proc = _start_ingest([a, b], ds)
-    _wait_for_staged_images(ds, ".staging-*/images/b/*.jpg", 40, proc)
+    _wait_for_staged_images(ds, ".staging-*/images/b/*.jpg", 10, proc)  # early: b has 170 frames to go
     proc.send_signal(sig)
     _, err = proc.communicate(timeout=60)
     if sig == signal.SIGINT:
