@@ -24,6 +24,7 @@ import pandas as pd
 from .dataset.annotations import ANNOTATION_COLUMNS, carry_annotations
 from .dataset.reader import read_samples
 from .dataset.schema import DEFAULT_SIZE_HW, IMAGES_DIR, DatasetInfo, image_path, sample_id
+from .dataset.lock import writer_lock
 from .dataset.writer import StagedWrite, now_iso
 from .errors import PointdataError, SourceError
 from .geometry import scale_intrinsics
@@ -152,7 +153,8 @@ def _issue_kind(issue: str) -> str:
     """
     def kind(p: str) -> str:
         w = p.split()
-        return " ".join(w[:2]) if w and w[0] in ("camera", "finger", "fast") else (w[0] if w else "")
+        k = " ".join(w[:2]) if w and w[0] in ("camera", "finger", "fast") else (w[0] if w else "")
+        return k + " (zero quaternion)" if p.endswith("(zero quaternion)") else k
 
     return ", ".join(sorted(kind(p) for p in issue.split("; ")))
 
@@ -303,11 +305,29 @@ def _init_worker(queue) -> None:
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and stops the workers
+    _exit_with_parent()
     global _QUEUE
     _QUEUE = queue
 
 
 _QUEUE = None
+
+
+def _exit_with_parent() -> None:
+    """A worker whose ingest process died (kill -9) stops too, instead of writing on into a staging
+    folder that the next writer removes."""
+    import threading
+    import time
+
+    parent = os.getppid()
+
+    def watch() -> None:
+        while True:
+            time.sleep(0.5)
+            if os.getppid() != parent:
+                os._exit(1)
+
+    threading.Thread(target=watch, daemon=True, name="pointdata-parent-watch").start()
 
 
 def _session_job(session: Session, stage: Path, size_hw: tuple[int, int], quality: int, on_error: ErrorPolicy,
@@ -374,18 +394,30 @@ def source_fingerprint(path: Path) -> str | None:
 
 
 def _check_same_sessions(info: DatasetInfo, sessions: list[Session], out: Path) -> None:
-    """Re-ingesting replaces a session's rows, so a *different* recording that happens to have the same
-    session name (two folders both called ``take1``) must not replace it silently."""
+    """Re-ingesting replaces a session's rows (annotations follow the frame index), so a *different*
+    recording under a taken session name must not replace it: two folders both called ``take1``, or
+    the same path now holding another take. Told apart by content (size + sha256 of the first MiB)."""
     for s in sessions:
         old = info.sessions.get(s.name)
-        if not old or old.get("source_path") in (None, str(s.source_path)):
+        if not old:
             continue
-        fp = old.get("source_fingerprint")
-        if fp is not None and fp == source_fingerprint(s.source_path):
-            continue  # the same recording, moved
+        if old.get("kind") == "images":
+            raise PointdataError(f"the dataset already holds an image collection (add-images) named {s.name!r}, from "
+                                 f"{old.get('source_path')}; give this recording another name (`session = \"...\"` "
+                                 f"in its session.toml)", path=out)
+        fp, now = old.get("source_fingerprint"), source_fingerprint(s.source_path)
+        same_path = old.get("source_path") in (None, str(s.source_path))
+        if fp is not None and now is not None:
+            if fp == now:
+                continue  # the same recording (perhaps moved)
+        elif same_path:
+            continue  # nothing to compare by: trust the path
+        where = "the same path now holds another recording" if same_path else f"{s.source_path} is a different recording"
         raise PointdataError(
-            f"the dataset already holds a session {s.name!r} from {old['source_path']}, a different recording than "
-            f"{s.source_path}; give this one another name (`session = \"...\"` in its session.toml)", path=out)
+            f"the dataset already holds a session {s.name!r} from {old.get('source_path')} "
+            f"(ingested {old.get('ingested_at', '?')}); {where} (content differs), so re-ingesting would hand its "
+            f"samples' masks and labels to other frames: give this one another name (`session = \"...\"` in its "
+            f"session.toml)", path=out)
 
 
 def carried_over(new: pd.DataFrame, old: pd.DataFrame, info: DatasetInfo, session: str) -> dict:
@@ -524,8 +556,10 @@ def _ingest_loaded(loaded, out, size_hw, jpeg_quality, workers, on_error, progre
     cores = len(os.sched_getaffinity(0)) or 1
     workers = workers or min(8, cores + 1)
     jobs = max(1, min(jobs or cores, len(loaded)))
-    with StagedWrite(out) as staged:
+    with writer_lock(out, "ingest"), StagedWrite(out) as staged:
         info = DatasetInfo.load(out) if staged.existing else DatasetInfo(image_height=h, image_width=w)
+        if staged.existing:  # again, under the lock: another writer may have added sessions meanwhile
+            _check_same_sessions(info, loaded, out)
         if (info.image_height, info.image_width) != (h, w):
             raise PointdataError(
                 f"dataset stores {info.image_height}x{info.image_width} images; ingest was asked for {h}x{w}", path=out

@@ -8,7 +8,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from ._common import EXIT_PROBLEMS, fail, friendly, parse_size_hw
+from ._common import EXIT_PROBLEMS, fail, friendly, items_not_imported, parse_size_hw
 
 
 def _size(value: str) -> tuple[int, int]:
@@ -31,7 +31,7 @@ def register(app: typer.Typer) -> None:
         mocap_noise_deg: Annotated[float, typer.Option(help="1-sigma MoCap rotation noise.")] = 0.0,
         dropouts: Annotated[int, typer.Option("--dropout", "--dropouts", help="Number of finger dropouts.")] = 0,
         dropout_s: Annotated[float, typer.Option(help="Length of each dropout.")] = 0.3,
-        dropout_mode: Annotated[str, typer.Option(help="'nan' (NaN poses) or 'missing' (no messages).")] = "nan",
+        dropout_mode: Annotated[str, typer.Option(help="'nan' (NaN poses), 'zero' (all-zero poses: lost tracking) or 'missing' (no messages).")] = "nan",
         camera_motion: Annotated[float, typer.Option(help="Camera sway scale; 0 = static camera.")] = 1.0,
         image_encoding: Annotated[str, typer.Option(help="jpeg, png (CompressedImage) or rgb8, bgr8, mono8 (Image).")] = "jpeg",
         participant: Annotated[str, typer.Option()] = "P01",
@@ -89,10 +89,13 @@ def register(app: typer.Typer) -> None:
         typer.echo(f"messages:  {rep.message_count}")
         w = max([len(t.topic) for t in rep.topics] + [5])
         wt = max([len(t.message_type) for t in rep.topics] + [4])
-        typer.echo(f"{'topic':<{w}}  {'type':<{wt}}  {'count':>7}  {'rate':>9}  {'span s':>8}")
+        shares = any(t.tracked_share is not None for t in rep.topics)
+        typer.echo(f"{'topic':<{w}}  {'type':<{wt}}  {'count':>7}  {'rate':>9}  {'span s':>8}"
+                   + ("  tracked" if shares else ""))
         for t in rep.topics:
             rate = f"{t.rate_hz:.2f} Hz" if t.rate_hz else "-"
-            typer.echo(f"{t.topic:<{w}}  {t.message_type:<{wt}}  {t.count:>7}  {rate:>9}  {t.duration_s:>8.3f}")
+            share = f"  {t.tracked_share * 100:6.1f} %" if t.tracked_share is not None else ""
+            typer.echo(f"{t.topic:<{w}}  {t.message_type:<{wt}}  {t.count:>7}  {rate:>9}  {t.duration_s:>8.3f}{share}")
 
     @app.command()
     @friendly
@@ -120,6 +123,8 @@ def register(app: typer.Typer) -> None:
                         on_error=on_error, progress=not quiet, jobs=jobs,  # type: ignore[arg-type]
                         allow_duplicate=allow_duplicate)
         typer.echo(rep.summary())
+        items_not_imported(sum(len(s.skipped) for s in rep.sessions), "frames",
+                           f"{out}/pointdata.json sessions[...].skipped_frames")
         if sync_report:
             typer.echo(rep.sync_report())
 

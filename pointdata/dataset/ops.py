@@ -20,6 +20,7 @@ from ..errors import DatasetError
 from ..query import select
 from .reader import read_samples, sets
 from .schema import IMAGES_DIR, DatasetInfo
+from .lock import locks_dataset
 from .writer import StagedWrite, now_iso
 
 MASKS_DIR = "masks"  # pointdata.curation.masks.common.MASKS_DIR
@@ -83,6 +84,7 @@ def _unknown_sessions(info: DatasetInfo, names: list[str], root: Path) -> None:
                                f" (sessions: {', '.join(sorted(info.sessions)[:10])})"), path=root)
 
 
+@locks_dataset("remove", unless="dry_run")
 def remove_sessions(dataset: str | Path, sessions: list[str], *, dry_run: bool = False) -> RemoveReport:
     """Remove whole sessions: their rows, images, masks, H labels, tags and sync evidence. Splits
     that held them are reported out of date (``pointdata split check`` lists the missing samples)."""
@@ -108,8 +110,7 @@ def remove_sessions(dataset: str | Path, sessions: list[str], *, dry_run: bool =
                 rep.splits_out_of_date.append(p.stem)
     if dry_run:
         return rep
-    # LOCK: writer_lock(root, "remove")
-    with StagedWrite(root) as staged:
+    with StagedWrite(root, command="remove") as staged:
         for n in names:
             del info.sessions[n]
         staged.commit(df[~gone].reset_index(drop=True), info, names)  # moves images/<session> out, then deletes
@@ -182,8 +183,7 @@ def export_dataset(dataset: str | Path, out: str | Path, *, where: str | None = 
         part = int((df["session"] == n).sum())
         meta["exported_from"] = {"dataset": str(root.resolve()), "where": where, "samples": part, "at": now_iso()}
         new.sessions[n] = meta
-    # LOCK: writer_lock(out, "export")
-    with StagedWrite(out) as staged:
+    with StagedWrite(out, command="export") as staged:
         _copy_files(root, df, staged.stage, copy)
         staged.commit(df, new, names)
     return ExportReport(out, len(df), names, [str(root)])
@@ -226,8 +226,7 @@ def merge_datasets(datasets: list[str | Path], out: str | Path, *, copy: bool = 
         for n, meta in info.sessions.items():
             new.sessions[n] = {**meta, "merged_from": str(r.resolve())}
     names = sorted(new.sessions)
-    # LOCK: writer_lock(out, "merge")
-    with StagedWrite(out) as staged:
+    with StagedWrite(out, command="merge") as staged:
         for r, df in zip(roots, frames):
             _copy_files(r, df, staged.stage, copy)
         staged.commit(merged, new, names)

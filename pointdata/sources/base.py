@@ -29,6 +29,9 @@ class PoseTrack:
     position_m: np.ndarray
     rotation_xyzw: np.ndarray
     error_m: np.ndarray | None = None  # (N,) per-sample MoCap error (mean marker error / fit residual), metres
+    # (N,) bool: samples the source sent as a (0, 0, 0, 0) quaternion, the "lost tracking" pose of
+    # several MoCap bridges; they are NaN rows like any untracked sample, with their own label_issue
+    zero_quaternion: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         n = len(self.t_ns)
@@ -36,6 +39,8 @@ class PoseTrack:
             raise ValueError(f"PoseTrack {self.name}: shapes {self.position_m.shape}, {self.rotation_xyzw.shape} for {n} times")
         if self.error_m is not None and np.shape(self.error_m) != (n,):
             raise ValueError(f"PoseTrack {self.name}: error_m shape {np.shape(self.error_m)} for {n} times")
+        if self.zero_quaternion is not None and np.shape(self.zero_quaternion) != (n,):
+            raise ValueError(f"PoseTrack {self.name}: zero_quaternion shape {np.shape(self.zero_quaternion)} for {n} times")
 
     @property
     def valid(self) -> np.ndarray:
@@ -144,6 +149,10 @@ class TopicInfo:
     count: int
     start_ns: int | None
     end_ns: int | None
+    # MoCap bodies sampled on a fixed clock (Motive): the capture rate, and the share of its frames
+    # in which the body was tracked; ``count`` is then the tracked frames
+    nominal_rate_hz: float | None = None
+    tracked_share: float | None = None
 
     @property
     def duration_s(self) -> float:
@@ -153,6 +162,8 @@ class TopicInfo:
 
     @property
     def rate_hz(self) -> float | None:
+        if self.nominal_rate_hz is not None:
+            return self.nominal_rate_hz
         if self.count < 2 or self.duration_s <= 0:
             return None
         return (self.count - 1) / self.duration_s
@@ -188,6 +199,7 @@ class ProbeReport:
                     "end_ns": t.end_ns,
                     "duration_s": t.duration_s,
                     "rate_hz": t.rate_hz,
+                    **({"tracked_share": t.tracked_share} if t.tracked_share is not None else {}),
                 }
                 for t in self.topics
             ],

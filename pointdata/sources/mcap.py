@@ -13,6 +13,7 @@ from __future__ import annotations
 import json
 import struct
 from collections import defaultdict
+from dataclasses import replace
 from pathlib import Path
 from typing import IO, Any, Callable, Iterable, Iterator
 
@@ -170,18 +171,191 @@ class McapRecording:
     def frame_count(self) -> int | None:
         return self._mcap.channels[self.config.image_topic][2] or None
 
+    def _fast(self, body: str) -> bool:
+        topic = self._topics[body]
+        return (self._types[body] == "geometry_msgs/msg/PoseStamped" and self._mcap.channels[topic][1] == "cdr"
+                and self.config.tf_frames(body)[0] is None)
+
     def pose_track(self, body: str) -> PoseTrack:
         topic = self._topics[body]
-        if (self._types[body] == "geometry_msgs/msg/PoseStamped" and self._mcap.channels[topic][1] == "cdr"
-                and self.config.tf_frames(body)[0] is None):
+        if self._fast(body):
+            cached = getattr(self, "_pose_cache", {}).pop(body, None)
+            if cached is not None:
+                return cached
+            # both bodies' PoseStamped in one pass over the file (their messages share every chunk with
+            # the images, so each pass decompresses the whole recording)
+            bodies = [b for b in self._topics if self._fast(b)]
+            per_topic = scan_messages(self._mcap, {self._topics[b] for b in bodies})
+            if per_topic is not None:
+                use_log = self.config.time_source == "log_time"
+                self._pose_cache = {}
+                for b in bodies:
+                    fast = _pose_stamped_cdr(per_topic[self._topics[b]], use_log)
+                    if fast is None:
+                        self._pose_cache = {}
+                        break
+                    self._pose_cache[b] = make_track(self._topics[b], *fast, self.path)
+                if body in self._pose_cache:
+                    return self._pose_cache.pop(body)
             fast = _pose_stamped_cdr(self._mcap.iter_raw([topic]), self.config.time_source == "log_time")
             if fast is not None:
                 return make_track(topic, *fast, self.path)
-        return collect_track(self._mcap.iter_typed(topic), body, topic, self.config, self.path)
+        return collect_track(self._mcap.iter_typed(topic), body, topic, self.config, self.path,
+                             static=lambda: static_tf(self._mcap))
 
     def frames(self) -> Iterator[Frame]:
+        fast = fast_frames(self._mcap, self.config.image_topic, self.config, self.path)
+        if fast is not None:
+            return fast
         return frames_from(self._mcap.iter_typed(self.config.image_topic), self.config, self.path)
 
+
+
+class _Raw:
+    __slots__ = ("data", "log_time")
+
+    def __init__(self, data, log_time: int):
+        self.data, self.log_time = data, log_time
+
+
+def _chunk_data(m: _Mcap, ci) -> bytes | None:
+    """The decompressed records of the chunk ``ci`` (a ChunkIndex), CRC checked; None if not readable here."""
+    import zlib
+
+    try:
+        f = m._file
+        f.seek(ci.chunk_start_offset)
+        head = f.read(9)
+        if len(head) < 9 or head[0] != 0x06:
+            return None
+        (length,) = struct.unpack_from("<Q", head, 1)
+        body = f.read(length)
+        _, _, usize, crc, clen = struct.unpack_from("<QQQII", body, 0)
+        comp = body[32:32 + clen].decode()
+        (rlen,) = struct.unpack_from("<Q", body, 32 + clen)
+        raw = body[40 + clen:40 + clen + rlen]
+        if comp == "":
+            data = raw
+        elif comp == "zstd":
+            import zstandard
+
+            data = zstandard.ZstdDecompressor().decompress(raw, max_output_size=usize)
+        elif comp == "lz4":
+            import lz4.frame
+
+            data = lz4.frame.decompress(raw)
+        else:
+            return None
+        if len(data) != usize or (crc and zlib.crc32(data) != crc):
+            raise m.corrupt(ValueError(f"chunk at byte {ci.chunk_start_offset}: CRC or size mismatch"))
+        return data
+    except SourceError:
+        raise
+    except Exception as err:  # damaged chunk
+        raise m.corrupt(err) from err
+
+
+def _records(data: bytes, ids: dict):
+    """(topic, log_time, offset, payload view) of the Message records of ``ids`` in a chunk's records."""
+    mv = memoryview(data)
+    pos, n = 0, len(data)
+    unpack = struct.unpack_from
+    while pos + 9 <= n:
+        op = data[pos]
+        (ln,) = unpack("<Q", data, pos + 1)
+        b = pos + 9
+        if op == 0x05:
+            (cid,) = unpack("<H", data, b)
+            topic = ids.get(cid)
+            if topic is not None:
+                (log_time,) = unpack("<Q", data, b + 6)
+                yield topic, log_time, pos, mv[b + 22:b + ln]
+        pos = b + ln
+
+
+def scan_messages(m: _Mcap, topics: set[str]) -> dict[str, list] | None:
+    """The messages of ``topics`` (as (None, None, message) triples with ``.data`` and ``.log_time``),
+    in one pass over the chunks that hold them, records split with struct (no objects for the other
+    messages). CRCs are checked. None when the file has no chunk index (the caller reads it the slow way).
+    """
+    s = m.summary
+    if s is None or not s.chunk_indexes:
+        return None
+    ids = {cid: ch.topic for cid, ch in s.channels.items() if ch.topic in topics}
+    out: dict[str, list] = {t: [] for t in topics}
+    for ci in sorted(s.chunk_indexes, key=lambda c: c.chunk_start_offset):
+        if ci.message_index_offsets and not (set(ci.message_index_offsets) & set(ids)):
+            continue
+        data = _chunk_data(m, ci)
+        if data is None:
+            return None
+        for topic, log_time, _, payload in _records(data, ids):
+            # a copy (small): a view would keep the whole decompressed chunk, images and all, alive
+            out[topic].append((None, None, _Raw(bytes(payload), log_time)))
+    return out
+
+
+def _cdr_string(data, pos: int, e: str) -> tuple[str, int]:
+    pos = 4 + ((pos - 4 + 3) & ~3)
+    (n,) = struct.unpack_from(e + "I", data, pos)
+    return bytes(data[pos + 4:pos + 4 + max(n - 1, 0)]).decode("utf-8", "replace"), pos + 4 + n
+
+
+def _compressed_image_cdr(data) -> tuple[int, str, memoryview] | None:
+    """(stamp ns, format, JPEG/PNG bytes) of a sensor_msgs/msg/CompressedImage in plain CDR, or None."""
+    if len(data) < 16 or data[0] != 0 or data[1] not in (0, 1):
+        return None
+    e = "<" if data[1] == 1 else ">"
+    try:
+        sec, nsec = struct.unpack_from(e + "iI", data, 4)
+        _, pos = _cdr_string(data, 12, e)  # header.frame_id
+        fmt, pos = _cdr_string(data, pos, e)
+        pos = 4 + ((pos - 4 + 3) & ~3)
+        (n,) = struct.unpack_from(e + "I", data, pos)
+        if pos + 4 + n > len(data):
+            return None
+        return sec * 1_000_000_000 + nsec, fmt, data[pos + 4:pos + 4 + n]
+    except (struct.error, IndexError):
+        return None
+
+
+def fast_frames(m: _Mcap, topic: str, config, path: Path) -> Iterator[Frame] | None:
+    """CompressedImage frames (CDR) straight from the chunks, in the library's log-time order: chunk by
+    chunk when the chunks' time ranges do not overlap, each chunk's messages sorted by (log time, offset).
+    None when that order cannot be had this way (the caller uses the library)."""
+    s = m.summary
+    if s is None or not s.chunk_indexes or m.channels.get(topic, ("",))[0] != "sensor_msgs/msg/CompressedImage":
+        return None
+    ids = {cid: ch.topic for cid, ch in s.channels.items() if ch.topic == topic}
+    if not ids or any(ch.message_encoding != "cdr" for cid, ch in s.channels.items() if cid in ids):
+        return None
+    chunks = [c for c in sorted(s.chunk_indexes, key=lambda c: c.chunk_start_offset)
+              if not c.message_index_offsets or set(c.message_index_offsets) & set(ids)]
+    if any(a.message_end_time > b.message_start_time for a, b in zip(chunks, chunks[1:])):  # ties: offset order, as the library
+        return None
+    schema = s.schemas.get(next(iter(s.channels[c].schema_id for c in ids)))
+    origin = f"{path} {topic}"
+    use_log = config.time_source == "log_time"
+
+    def gen() -> Iterator[Frame]:
+        slow = None
+        i = 0
+        for ci in chunks:
+            data = _chunk_data(m, ci)
+            if data is None:
+                raise m.corrupt(ValueError(f"chunk at byte {ci.chunk_start_offset} cannot be read"))
+            for _, log_time, _, payload in sorted(_records(data, ids), key=lambda r: (r[1], r[2])):
+                got = _compressed_image_cdr(payload)
+                if got is None:  # not plain CDR: this message through the library's decoder
+                    if slow is None:
+                        slow = DecoderFactory().decoder_for("cdr", schema)
+                    f = tf.image_fields("sensor_msgs/msg/CompressedImage", slow(bytes(payload)))
+                    got = (f.t_ns, f.fmt, f.data)
+                t, fmt, blob = got
+                yield Frame(i, log_time if use_log else t, "compressed", blob, fmt=fmt, origin=origin)
+                i += 1
+
+    return gen()
 
 
 def _pose_stamped_cdr(messages, use_log_time: bool):
@@ -214,6 +388,13 @@ def _pose_stamped_cdr(messages, use_log_time: bool):
 TopicConfig = McapSourceConfig | Rosbag1SourceConfig
 
 
+def static_tf(reader) -> Iterator[tuple[str, Any, int]]:
+    """The messages of every /tf_static topic (latched transforms) of an _Mcap or _Bag."""
+    for topic, (mtype, _, _) in sorted(reader.channels.items()):
+        if tf.is_static_topic(topic, mtype):
+            yield from reader.iter_typed(topic)
+
+
 def check_frames(path: Path, body: str, topic: str, msgtype: str, config: TopicConfig) -> None:
     """TF topics need parent/child frame names; plain pose topics accept them as a filter."""
     parent, child = config.tf_frames(body)
@@ -224,31 +405,78 @@ def check_frames(path: Path, body: str, topic: str, msgtype: str, config: TopicC
 
 
 def collect_track(messages: Iterable[tuple[str, Any, int]], body: str, topic: str, config: TopicConfig,
-                  path: Path) -> PoseTrack:
+                  path: Path, static: Callable[[], Iterable[tuple[str, Any, int]]] | None = None) -> PoseTrack:
     """Pose samples of one body from (type, message, log_time) triples: TF filtered by frames, stamped
-    by header/timestamp or log_time (``config.time_source``)."""
+    by header/timestamp or log_time (``config.time_source``).
+
+    TF: the transform ``child`` in ``parent`` when the topic carries it; otherwise the chain of
+    transforms that joins them (world -> mocap -> camera_marker), with the links from ``static()``
+    (the recording's /tf_static messages) held constant (:func:`pointdata.sources.tf.compose_chain`).
+    """
     parent, child = config.tf_frames(body)
     want_parent, want_child = tf.strip_frame(parent), tf.strip_frame(child)
     use_log = config.time_source == "log_time"
     t, pos, rot = [], [], []
     pairs: dict[tuple[str, str], int] = {}
+    other: dict[tuple[str, str], tuple[list, list, list]] = {}  # every other link on the topic, for chains
     for msgtype, m, log_ns in messages:
         for s in tf.pose_samples(msgtype, m):
             pairs[(s.parent, s.child)] = pairs.get((s.parent, s.child), 0) + 1
             if parent is not None and (s.parent != want_parent or (s.child and s.child != want_child)):
+                if s.child:
+                    lt, lp, lr = other.setdefault((s.parent, s.child), ([], [], []))
+                    lt.append(log_ns if use_log else s.t_ns)
+                    lp.append(s.position)
+                    lr.append(s.rotation_xyzw)
                 continue
             t.append(log_ns if use_log else s.t_ns)
             pos.append(s.position)
             rot.append(s.rotation_xyzw)
+    if not t and parent is not None and want_child:
+        track = _chain_track(body, topic, want_parent, want_child, other, static, path)
+        if track is not None:
+            return track
     if not t:
         if not pairs:
             raise SourceError(f"{body} pose topic {topic!r} has no messages", path=path)
         have = ", ".join(f"{p or '?'} -> {c or '(pose)'} ({n})" for (p, c), n in sorted(pairs.items()))
         raise SourceError(
-            f"{body} pose topic {topic!r} has no transform {parent} -> {child}; parent -> child pairs on it: {have}",
+            f"{body} pose topic {topic!r} has no transform {parent} -> {child}, and no chain of transforms "
+            f"joins them (with /tf_static); parent -> child pairs on it: {have}",
             path=path)
     return make_track(f"{topic}" + (f" {want_parent}->{want_child}" if parent is not None else ""),
                       np.array(t, np.int64), np.array(pos, float), np.array(rot, float), path)
+
+
+def _chain_track(body: str, topic: str, world: str, frame: str, other: dict, static, path: Path) -> PoseTrack | None:
+    """``frame`` in ``world`` through a chain of TF links (the topic's, then /tf_static's), or None."""
+    fixed: dict[tuple[str, str], tuple[tuple, tuple]] = {}
+    if static is not None:
+        for msgtype, m, _ in static():
+            for s in tf.pose_samples(msgtype, m):
+                if s.child:
+                    fixed[(s.parent, s.child)] = (s.position, s.rotation_xyzw)  # latched: the last one holds
+    chain = tf.find_chain(set(other) | set(fixed), world, frame)
+    if chain is None:
+        return None
+    links = {}
+    for p, c, _ in chain:
+        if (p, c) in other:
+            lt, lp, lr = other[(p, c)]
+            links[(p, c)] = make_track(f"{topic} {p}->{c}", np.array(lt, np.int64), np.array(lp, float),
+                                       np.array(lr, float), path)
+    for p, c, _ in chain:
+        if (p, c) in fixed:
+            fp, fr = np.array(fixed[(p, c)][0], float), np.array(fixed[(p, c)][1], float)
+            if not (np.isfinite(fp).all() and abs(np.linalg.norm(fr) - 1.0) <= QUATERNION_TOLERANCE):
+                raise SourceError(f"static transform {p} -> {c} is not a valid pose ({fp.tolist()}, {fr.tolist()})",
+                                  path=path, item=f"{body} chain {world}->{frame}")
+    t, pos, rot, zero = tf.compose_chain(chain, links, fixed)
+    via = " -> ".join([world] + [c if fwd else p for p, c, fwd in chain])
+    track = make_track(f"{topic} {via}", t, pos, rot, path)
+    if zero is not None and len(zero) == len(track):
+        track = replace(track, zero_quaternion=zero)
+    return track
 
 
 def frames_from(messages: Iterable[tuple[str, Any, int]], config: TopicConfig, path: Path) -> Iterator[Frame]:
@@ -265,8 +493,12 @@ def frames_from(messages: Iterable[tuple[str, Any, int]], config: TopicConfig, p
 
 
 def make_track(name: str, t: np.ndarray, pos: np.ndarray, rot: np.ndarray, path: Path) -> PoseTrack:
-    """Validate and sort raw pose samples. NaN rows mean untracked; non-unit quaternions are errors."""
-    bad = np.isnan(pos).any(axis=1) | np.isnan(rot).any(axis=1)
+    """Validate and sort raw pose samples. NaN rows mean untracked, and so does a (0, 0, 0, 0) quaternion
+    (lost tracking, as several MoCap bridges send it; marked in ``zero_quaternion``); other non-unit
+    quaternions are errors."""
+    with np.errstate(invalid="ignore"):
+        zero = ~np.isnan(rot).any(axis=1) & (np.abs(rot).max(axis=1, initial=0.0) < 1e-9)
+    bad = np.isnan(pos).any(axis=1) | np.isnan(rot).any(axis=1) | zero
     pos = np.where(bad[:, None], np.nan, pos)
     rot = np.where(bad[:, None], np.nan, rot)
     if np.isinf(pos).any() or np.isinf(rot).any():
@@ -284,13 +516,13 @@ def make_track(name: str, t: np.ndarray, pos: np.ndarray, rot: np.ndarray, path:
         )
     rot = rot / np.where(bad, 1.0, norm)[:, None]
     order = np.argsort(t, kind="stable")
-    t, pos, rot = t[order], pos[order], rot[order]
+    t, pos, rot, zero = t[order], pos[order], rot[order], zero[order]
     dup = np.flatnonzero(np.diff(t) == 0) + 1  # a pose republished with the same stamp: keep the first
     if dup.size:
         keep = np.ones(len(t), bool)
         keep[dup] = False
-        t, pos, rot = t[keep], pos[keep], rot[keep]
-    return PoseTrack(name, t, pos, rot)
+        t, pos, rot, zero = t[keep], pos[keep], rot[keep], zero[keep]
+    return PoseTrack(name, t, pos, rot, zero_quaternion=zero if zero.any() else None)
 
 
 def probe_mcap(path: str | Path) -> ProbeReport:
@@ -334,6 +566,6 @@ def read_pose_track(path: str | Path, topic: str, *, parent_frame: str | None = 
     try:
         mtype = m.require(topic, POSE_TYPES, "pose")
         check_frames(m.path, "camera", topic, mtype, cfg)
-        return collect_track(m.iter_typed(topic), "camera", topic, cfg, m.path)
+        return collect_track(m.iter_typed(topic), "camera", topic, cfg, m.path, static=lambda: static_tf(m))
     finally:
         m.close()
