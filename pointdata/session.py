@@ -120,27 +120,37 @@ class QualityConfig:
 TIME_SOURCES = ("header", "log_time")
 
 
-def _toml_str(v: str) -> str:
-    return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
-
-
-def _toml_value(v: Any) -> str:
-    if isinstance(v, str):
-        return _toml_str(v)
+def _toml_plain(v: Any) -> Any:
+    """A config value as the plain TOML value tomlkit writes (tuples -> lists, numpy scalars -> Python)."""
     if isinstance(v, (tuple, list)):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    return repr(v)
+        return [_toml_plain(x) for x in v]
+    if isinstance(v, (bool, np.bool_)):
+        return bool(v)
+    if isinstance(v, (int, np.integer)):
+        return int(v)
+    if isinstance(v, (float, np.floating)):
+        return float(v)
+    return v
 
 
-def _toml_lines(cfg: Any, keys: tuple[str, ...], defaults: dict[str, Any]) -> str:
-    """``key = value`` lines for ``keys`` of a source config, leaving out optional keys at their default."""
-    out = [f"kind = {_toml_str(cfg.kind)}"]
+def _source_items(cfg: Any, keys: tuple[str, ...], defaults: dict[str, Any]) -> dict[str, Any]:
+    """``kind`` and ``keys`` of a source config, leaving out optional keys at their default."""
+    out: dict[str, Any] = {"kind": cfg.kind}
     for k in keys:
         v = getattr(cfg, k)
         if k in defaults and v == defaults[k]:
             continue
-        out.append(f"{k} = {_toml_value(v)}")
-    return "\n".join(out) + "\n"
+        out[k] = _toml_plain(v)
+    return out
+
+
+def _toml_table(items: dict[str, Any]) -> Any:
+    import tomlkit
+
+    table = tomlkit.table()
+    for k, v in items.items():
+        table.add(k, v)
+    return table
 
 
 _TF_DEFAULTS: dict[str, Any] = {
@@ -169,8 +179,9 @@ class _TopicSourceConfig:
         """(parent, child) frame names configured for ``body`` ("camera" or "finger")."""
         return getattr(self, f"{body}_parent_frame"), getattr(self, f"{body}_child_frame")
 
-    def to_toml(self) -> str:
-        return _toml_lines(self, _TOPIC_KEYS, _TF_DEFAULTS)
+    def toml_items(self) -> dict[str, Any]:
+        """The ``[source]`` keys as written to session.toml (optional keys at their default left out)."""
+        return _source_items(self, _TOPIC_KEYS, _TF_DEFAULTS)
 
 
 @dataclass(frozen=True)
@@ -232,10 +243,11 @@ class MotiveSourceConfig:
         """Where the images come from, for messages."""
         return self.video
 
-    def to_toml(self) -> str:
+    def toml_items(self) -> dict[str, Any]:
+        """The ``[source]`` keys as written to session.toml (optional keys at their default left out)."""
         keys = ("csv", "video", "frame_times", "camera_body", "camera_markers", "camera_marker_positions_m",
                 "finger_body", "finger_markers", "finger_marker_positions_m")
-        return _toml_lines(self, keys, _BODY_DEFAULTS)
+        return _source_items(self, keys, _BODY_DEFAULTS)
 
 
 @dataclass(frozen=True)
@@ -267,10 +279,11 @@ class C3dSourceConfig:
     def image_topic(self) -> str:
         return self.video
 
-    def to_toml(self) -> str:
+    def toml_items(self) -> dict[str, Any]:
+        """The ``[source]`` keys as written to session.toml (optional keys at their default left out)."""
         keys = ("c3d", "video", "frame_times", "camera_body", "camera_markers", "camera_marker_positions_m",
                 "finger_body", "finger_markers", "finger_marker_positions_m")
-        return _toml_lines(self, keys, _BODY_DEFAULTS)
+        return _source_items(self, keys, _BODY_DEFAULTS)
 
 
 SourceConfig = McapSourceConfig | MotiveSourceConfig | Rosbag1SourceConfig | C3dSourceConfig
@@ -369,11 +382,19 @@ def _finite(value: float, path: Path, item: str) -> float:
     return value
 
 
+def _normalised(v: tuple[float, ...], n: float) -> tuple[float, ...]:
+    """``v / n``, but ``v`` itself when it is already unit to rounding, so that loading a written file
+    again gives the same values (a vector divided by its norm once is not always a fixed point)."""
+    if abs(n - 1.0) <= 4 * np.finfo(float).eps:
+        return tuple(float(x) for x in v)
+    return tuple(float(x) / n for x in v)
+
+
 def _unit_quaternion(q: tuple[float, ...], path: Path, item: str) -> tuple[float, float, float, float]:
     n = float(np.linalg.norm(q))
     if abs(n - 1.0) > QUATERNION_TOLERANCE:
         raise SessionError(f"not a unit quaternion (norm {n:.6f}); give x, y, z, w with norm 1", path=path, item=item)
-    return tuple(float(v) / n for v in q)  # type: ignore[return-value]
+    return _normalised(q, n)  # type: ignore[return-value]
 
 
 def _str_list(src: _Table, key: str) -> tuple[str, ...]:
@@ -593,7 +614,7 @@ def load_session(session_dir: str | Path) -> Session:
     oic.finish()
     calibration = Calibration(
         fingertip_offset_m=cal.floats("fingertip_offset_m", 3),  # type: ignore[arg-type]
-        finger_axis=tuple(float(v) / norm for v in axis),  # type: ignore[arg-type]
+        finger_axis=_normalised(axis, norm),  # type: ignore[arg-type]
         optical_in_camera_body=optical,
     )
     cal.finish()
@@ -618,58 +639,49 @@ def load_session(session_dir: str | Path) -> Session:
 
 
 def session_toml(session: Session) -> str:
-    """Render a :class:`Session` back to session.toml text (the inverse of :func:`load_session`)."""
+    """Render a :class:`Session` back to session.toml text, the inverse of :func:`load_session`.
 
-    def arr(v) -> str:
-        return "[" + ", ".join(repr(float(x)) for x in v) + "]"
+    Written through tomlkit, so any string (quotes, backslashes, newlines, unicode) loads back as it was.
+    ``"auto"`` sync values are written as "auto"; optional keys at their default are left out.
+    """
+    import tomlkit
 
-    c, cal, s, src = session.camera, session.calibration, session.sync, session.source
-    tags = ", ".join(f'"{t}"' for t in session.tags)
-    return f"""session = "{session.name}"
-participant = "{session.participant}"
-environment = "{session.environment}"
-tags = [{tags}]
-
-[camera]
-width = {c.width}
-height = {c.height}
-fx = {c.fx!r}
-fy = {c.fy!r}
-cx = {c.cx!r}
-cy = {c.cy!r}
-distortion = {arr(c.distortion)}
-
-[calibration]
-fingertip_offset_m = {arr(cal.fingertip_offset_m)}
-finger_axis = {arr(cal.finger_axis)}
-
-[calibration.optical_in_camera_body]
-translation_m = {arr(cal.optical_in_camera_body.translation_m)}
-rotation_xyzw = {arr(cal.optical_in_camera_body.rotation_xyzw)}
-
-{_sync_toml(s)}{_quality_toml(session.quality)}
-[source]
-{src.to_toml()}"""
+    c, cal, oic = session.camera, session.calibration, session.calibration.optical_in_camera_body
+    doc = tomlkit.document()
+    for k, v in (("session", session.name), ("participant", session.participant),
+                 ("environment", session.environment), ("tags", list(session.tags))):
+        doc.add(k, v)
+    doc.add(tomlkit.nl())
+    doc.add("camera", _toml_table({
+        "width": int(c.width), "height": int(c.height), "fx": float(c.fx), "fy": float(c.fy),
+        "cx": float(c.cx), "cy": float(c.cy), "distortion": _toml_plain(c.distortion)}))
+    calibration = _toml_table({"fingertip_offset_m": _toml_plain(cal.fingertip_offset_m),
+                               "finger_axis": _toml_plain(cal.finger_axis)})
+    calibration.add(tomlkit.nl())
+    calibration.add("optical_in_camera_body", _toml_table({
+        "translation_m": _toml_plain(oic.translation_m), "rotation_xyzw": _toml_plain(oic.rotation_xyzw)}))
+    doc.add("calibration", calibration)
+    doc.add("sync", _toml_table(_sync_items(session.sync)))
+    quality = _quality_items(session.quality)
+    if quality:
+        doc.add("quality", _toml_table(quality))
+    doc.add("source", _toml_table(session.source.toml_items()))
+    return tomlkit.dumps(doc)
 
 
-def _sync_toml(s: SyncConfig) -> str:
-    def val(v: float, auto: bool) -> str:
-        return '"auto"' if auto else repr(float(v))
+def _sync_items(s: SyncConfig) -> dict[str, Any]:
+    def val(v: float, auto: bool) -> str | float:
+        return AUTO if auto else float(v)
 
-    lines = ["[sync]", f"clock_offset_s = {val(s.clock_offset_s, s.clock_offset_auto)}",
-             f"latency_s = {val(s.latency_s, s.latency_auto)}", f"max_gap_s = {s.max_gap_s!r}"]
+    out: dict[str, Any] = {"clock_offset_s": val(s.clock_offset_s, s.clock_offset_auto),
+                           "latency_s": val(s.latency_s, s.latency_auto), "max_gap_s": float(s.max_gap_s)}
     if s.clock_drift_ppm or s.drift_auto:
-        lines.append(f"clock_drift_ppm = {val(s.clock_drift_ppm, s.drift_auto)}")
+        out["clock_drift_ppm"] = val(s.clock_drift_ppm, s.drift_auto)
     if s.search_s is not None:
-        lines.append(f"search_s = [{float(s.search_s[0])!r}, {float(s.search_s[1])!r}]")
-    return "\n".join(lines) + "\n"
+        out["search_s"] = [float(s.search_s[0]), float(s.search_s[1])]
+    return out
 
 
-def _quality_toml(q: QualityConfig) -> str:
-    if q == QualityConfig():
-        return ""
-    lines = ["", "[quality]"]
-    for k, v in q.__dict__.items():
-        if v is not None and v != getattr(QualityConfig, k):
-            lines.append(f"{k} = {str(v).lower() if isinstance(v, bool) else repr(float(v))}")
-    return "\n".join(lines) + "\n"
+def _quality_items(q: QualityConfig) -> dict[str, Any]:
+    """The [quality] keys that differ from the defaults (an empty dict: no [quality] table)."""
+    return {k: _toml_plain(v) for k, v in q.__dict__.items() if v is not None and v != getattr(QualityConfig, k)}
