@@ -548,6 +548,30 @@ def _load_quality(top: _Table, path: Path) -> QualityConfig:
     return cfg
 
 
+def _load_camera(cam: _Table, path: Path) -> CameraIntrinsics:
+    distortion = cam.get("distortion", list, required=False, default=None)
+    if distortion is not None:
+        if not (len(distortion) in (4, 5, 8, 12, 14) and all(isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v) for v in distortion)):
+            raise SessionError(
+                f"expected 4, 5, 8, 12 or 14 OpenCV coefficients, got {distortion!r}", path=path, item="camera.distortion"
+            )
+        distortion = tuple(float(v) for v in distortion)
+    camera = CameraIntrinsics(
+        width=cam.get("width", int),
+        height=cam.get("height", int),
+        fx=_positive(cam.get("fx", float), path, "camera.fx"),
+        fy=_positive(cam.get("fy", float), path, "camera.fy"),
+        cx=_finite(cam.get("cx", float), path, "camera.cx"),
+        cy=_finite(cam.get("cy", float), path, "camera.cy"),
+        distortion=distortion or (0.0, 0.0, 0.0, 0.0, 0.0),
+    )
+    for key in ("width", "height"):
+        if getattr(camera, key) <= 0:
+            raise SessionError("must be > 0", path=path, item=f"camera.{key}")
+    cam.finish()
+    return camera
+
+
 def load_session(session_dir: str | Path) -> Session:
     """Load ``SESSION_DIR/session.toml`` (or a path to the toml itself) into a :class:`Session`."""
     p = Path(session_dir)
@@ -577,27 +601,7 @@ def load_session(session_dir: str | Path) -> Session:
     if not all(isinstance(t, str) for t in tags):
         raise SessionError(f"expected a list of strings, got {tags!r}", path=path, item="tags")
 
-    cam = top.table("camera")
-    distortion = cam.get("distortion", list, required=False, default=None)
-    if distortion is not None:
-        if not (len(distortion) in (4, 5, 8, 12, 14) and all(isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v) for v in distortion)):
-            raise SessionError(
-                f"expected 4, 5, 8, 12 or 14 OpenCV coefficients, got {distortion!r}", path=path, item="camera.distortion"
-            )
-        distortion = tuple(float(v) for v in distortion)
-    camera = CameraIntrinsics(
-        width=cam.get("width", int),
-        height=cam.get("height", int),
-        fx=_positive(cam.get("fx", float), path, "camera.fx"),
-        fy=_positive(cam.get("fy", float), path, "camera.fy"),
-        cx=_finite(cam.get("cx", float), path, "camera.cx"),
-        cy=_finite(cam.get("cy", float), path, "camera.cy"),
-        distortion=distortion or (0.0, 0.0, 0.0, 0.0, 0.0),
-    )
-    for key in ("width", "height"):
-        if getattr(camera, key) <= 0:
-            raise SessionError("must be > 0", path=path, item=f"camera.{key}")
-    cam.finish()
+    camera = _load_camera(top.table("camera"), path)
 
     cal = top.table("calibration")
     axis = cal.floats("finger_axis", 3)
@@ -636,6 +640,26 @@ def load_session(session_dir: str | Path) -> Session:
         directory=path.parent.resolve(),
         quality=quality,
     )
+
+
+def load_camera_and_sync(session_dir: str | Path) -> tuple[CameraIntrinsics | None, SyncConfig | None]:
+    """``[camera]`` and ``[sync]`` of a session.toml that may not be complete yet (calibration fills it in).
+
+    Each table present is checked as :func:`load_session` checks it (``"auto"`` sync values included);
+    a table that is absent is None.
+    """
+    p = Path(session_dir)
+    path = p if p.suffix == ".toml" else p / SESSION_FILE
+    if not path.is_file():
+        raise SessionError("no such file", path=path)
+    try:
+        raw = tomllib.loads(path.read_text(encoding="utf-8"))
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
+        raise SessionError(f"not valid TOML: {err}", path=path) from err
+    top = _Table(raw, "", path)
+    camera = _load_camera(top.table("camera"), path) if "camera" in raw else None
+    sync = _load_sync(top.table("sync"), path) if "sync" in raw else None
+    return camera, sync
 
 
 def session_toml(session: Session) -> str:

@@ -125,3 +125,41 @@ def test_non_mcap_session_gives_its_camera_and_finger_bodies(tmp_path):
     with pytest.raises(CalibrationError, match=r"pivot residual \d+\.\d mm RMS: the fingertip did not stay"):
         pivot_calibration(finger)
     rec.close()
+
+
+def test_extrinsic_reads_auto_sync_through_the_session_module(tmp_path, synth):
+    """`latency_s = "auto"` died with "could not convert string to float: 'auto'" (a second, hand-written reader)."""
+    cam = load_truth(synth)["camera"]
+    toml = tmp_path / "session.toml"
+    toml.write_text(
+        "[camera]\n" + "".join(f"{k} = {cam[k]!r}\n" for k in ("width", "height", "fx", "fy", "cx", "cy"))
+        + f"distortion = {list(map(float, cam['distortion']))}\n"
+        + '\n[sync]\nclock_offset_s = 0.0\nlatency_s = "auto"\nmax_gap_s = 0.05\n')
+    r = runner.invoke(app, ["calibrate", "extrinsic", str(synth / "extrinsic.mcap"), "--board", BOARD,
+                            "--intrinsics", str(toml), "--no-write", "--report-dir", str(tmp_path / "rep")])
+    assert r.exit_code == 0, r.output
+    assert 'latency_s is "auto" in [sync]: using 0 s' in r.output
+    rep = json.loads((tmp_path / "rep" / "extrinsic.json").read_text())
+    truth = load_truth(synth)["optical_in_camera_body"]["translation_m"]
+    assert np.linalg.norm(np.array(rep["optical_in_camera_body"]["translation_m"]) - truth) < 5e-3
+    # a bad [sync] value is the session module's one-line error naming the key
+    toml.write_text(toml.read_text().replace('"auto"', '"soon"'))
+    r = runner.invoke(app, ["calibrate", "extrinsic", str(synth / "extrinsic.mcap"), "--board", BOARD,
+                            "--intrinsics", str(toml), "--no-write", "--report-dir", str(tmp_path / "rep")])
+    assert r.exit_code == 1 and "Traceback" not in r.output
+    assert r.output.strip().splitlines()[-1].startswith(f"error: {toml} [sync.latency_s]: expected a number")
+
+
+def test_error_wrapper_turns_library_value_errors_into_one_line(capsys):
+    import typer
+
+    from pointdata.cli._common import friendly
+
+    @friendly
+    def bad():
+        raise ValueError("could not convert string to float: 'auto'")
+
+    with pytest.raises(typer.Exit) as exc:
+        bad()
+    assert exc.value.exit_code == 1
+    assert capsys.readouterr().err == "error: could not convert string to float: 'auto'\n"

@@ -19,7 +19,8 @@ def fail(message: str, code: int = EXIT_ERROR) -> None:
 
 
 def friendly(fn):
-    """Turn the library's errors (and OS errors) into ``error: <one line>`` and a non-zero exit."""
+    """Turn the library's errors (PointdataError, the ValueErrors of the libraries it calls, OS errors) into
+    ``error: <one line>`` and a non-zero exit."""
 
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
@@ -29,6 +30,8 @@ def friendly(fn):
             fail(str(err))
         except OSError as err:
             fail(f"{err.filename or ''}: {err.strerror or err}".lstrip(": "))
+        except ValueError as err:  # a value the library (numpy, pandas, OpenCV...) refused: still one line
+            fail(" ".join(str(err).split()) or type(err).__name__)
         except KeyboardInterrupt:
             typer.echo("interrupted: nothing was written", err=True)
             sys.exit(130)

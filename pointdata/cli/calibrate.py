@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import tomllib
 from pathlib import Path
 from typing import Annotated, Optional
 
@@ -58,26 +57,29 @@ def _report_dir(report_dir: Optional[Path], session: Optional[Path]) -> Path:
 
 
 def _read_camera_sync(path: Path):
-    """(CameraIntrinsics, [sync] dict) from a session folder / toml, leniently (a partial file is fine)."""
+    """(CameraIntrinsics, SyncConfig) from a session folder / toml that may be partial (no [sync]: defaults)."""
     from ..calibrate.errors import CalibrationError
     from ..calibrate.toml_update import session_toml_path
-    from ..session import CameraIntrinsics
+    from ..session import SyncConfig, load_camera_and_sync
 
     file = session_toml_path(path)
     if not file.is_file():
         raise CalibrationError("no session.toml", path=file)
-    raw = tomllib.loads(file.read_text(encoding="utf-8"))
-    cam = raw.get("camera")
-    if not isinstance(cam, dict):
+    camera, sync = load_camera_and_sync(file)
+    if camera is None:
         raise CalibrationError("no [camera] table: run `pointdata calibrate intrinsics` first", path=file)
-    try:
-        camera = CameraIntrinsics(int(cam["width"]), int(cam["height"]), float(cam["fx"]), float(cam["fy"]),
-                                  float(cam["cx"]), float(cam["cy"]),
-                                  tuple(float(v) for v in cam.get("distortion", (0.0,) * 5)))
-    except (KeyError, TypeError, ValueError) as err:
-        raise CalibrationError(f"[camera] incomplete or invalid ({err})", path=file) from err
-    sync = raw.get("sync") if isinstance(raw.get("sync"), dict) else {}
-    return camera, sync
+    return camera, sync or SyncConfig(clock_offset_s=0.0, latency_s=0.0, max_gap_s=0.05)
+
+
+def _sync_value(given: Optional[float], value: float, auto: bool, key: str, option: str) -> float:
+    """An option, else the session's [sync] value; an "auto" value (estimated at ingest) counts as 0 here."""
+    if given is not None:
+        return given
+    if auto:
+        typer.echo(f'{key} is "auto" in [sync]: using 0 s (only still frames are used, so a latency error does '
+                   f"not enter; give {option} to set it)")
+        return 0.0
+    return value
 
 
 def _write(session: Optional[Path], no_write: bool, **values) -> None:
@@ -176,9 +178,10 @@ def extrinsic(
         v = _floats(board_in_body, 7, "--board-in-body")
         known = RigidTransform(v[:3], v[3:])  # type: ignore[arg-type]
     cfg = ExtrinsicConfig(
-        latency_s=latency_s if latency_s is not None else float(sync.get("latency_s", 0.0)),
-        clock_offset_s=clock_offset_s if clock_offset_s is not None else float(sync.get("clock_offset_s", 0.0)),
-        max_gap_s=float(sync.get("max_gap_s", 0.05)), every=every, max_views=max_views,
+        latency_s=_sync_value(latency_s, sync.latency_s, sync.latency_auto, "latency_s", "--latency-s"),
+        clock_offset_s=_sync_value(clock_offset_s, sync.clock_offset_s, sync.clock_offset_auto, "clock_offset_s",
+                                   "--clock-offset-s"),
+        max_gap_s=sync.max_gap_s, every=every, max_views=max_views,
         max_speed_deg_s=max_speed_deg_s, max_speed_m_s=max_speed_m_s, board_in_body=known,
         mocap_sigma_mm=mocap_sigma_mm, mocap_sigma_deg=mocap_sigma_deg, corner_sigma_px=corner_sigma_px,
     )
