@@ -33,27 +33,124 @@ def _functions(frame: pd.DataFrame) -> dict:
     return {"has_tag": has_tag}
 
 
-# A query selects; it never writes. pandas evaluates method calls, so calls that write files or run
-# arbitrary code, private attributes and local-variable references are refused before evaluation.
-_REFUSED_METHODS = frozenset({"apply", "applymap", "map", "pipe", "transform", "agg", "aggregate", "eval", "query"})
+# A query selects; it never writes or runs code. pandas evaluates attribute access and method calls, so the
+# parsed expression is checked against an allow-list of syntax before pandas sees it: anything not
+# listed here is refused.
+FUNCTIONS = frozenset({"has_tag", "abs"})  # called by name: has_tag(...), abs(...)
+METHODS = frozenset({"isin", "between", "isna", "notna", "isnull", "notnull", "abs"})  # column.method(...)
+STR_METHODS = frozenset({"contains", "startswith", "endswith", "match", "fullmatch", "len", "lower", "upper",
+                         "strip"})  # column.str.method(...)
+# the ast node types a query may be made of (names, so that the module needs no ast import)
+_SYNTAX = frozenset({
+    "Expression", "BoolOp", "UnaryOp", "BinOp", "Compare", "Name", "Constant", "List", "Tuple", "Load",
+    "And", "Or", "Not", "Invert", "USub", "UAdd",  # and or not ~ - +
+    "BitAnd", "BitOr", "BitXor",  # & | ^ (pandas' element-wise and / or)
+    "Add", "Sub", "Mult", "Div", "FloorDiv", "Mod", "Pow",
+    "Eq", "NotEq", "Lt", "LtE", "Gt", "GtE", "In", "NotIn",
+})
+
+
+class _Refused(Exception):
+    """One part of a --where expression outside the allowed syntax (the message names it)."""
+
+
+def _backticks_to_names(where: str) -> str:
+    """Each back-quoted column name (pandas' quoting of odd names) -> a plain name; string literals left alone."""
+    out, i, n, quote = [], 0, 0, ""
+    while i < len(where):
+        ch = where[i]
+        if quote:
+            out.append(ch)
+            if ch == "\\" and i + 1 < len(where):
+                out.append(where[i + 1])
+                i += 1
+            elif ch == quote:
+                quote = ""
+        elif ch in "'\"":
+            quote = ch
+            out.append(ch)
+        elif ch == "`":
+            end = where.find("`", i + 1)
+            if end < 0:
+                raise _Refused("an unclosed ` quote")
+            out.append(f"backtick_quoted_{n}")
+            n, i = n + 1, end
+        else:
+            out.append(ch)
+        i += 1
+    return "".join(out)
+
+
+def _describe(node) -> str:
+    import ast
+
+    if isinstance(node, ast.Attribute):
+        return f".{node.attr}"
+    if isinstance(node, ast.Lambda):
+        return "lambda"
+    if isinstance(node, ast.MatMult):
+        return "'@' (local variables)"
+    text = type(node).__name__
+    return {"Subscript": "indexing [...]", "Starred": "*", "Dict": "a dict", "IfExp": "if ... else",
+            "NamedExpr": ":=", "JoinedStr": "an f-string", "ListComp": "a comprehension",
+            "GeneratorExp": "a comprehension", "SetComp": "a comprehension", "Set": "a set {...}"}.get(text, text)
+
+
+def _check_node(node) -> None:
+    """Raise :class:`_Refused` for the first part of ``node`` (an ast node) outside the allowed syntax."""
+    import ast
+
+    if isinstance(node, ast.Call):
+        func = node.func
+        if isinstance(func, ast.Name):
+            if func.id not in FUNCTIONS:
+                raise _Refused(f"calling {func.id!r}")
+        elif isinstance(func, ast.Attribute):
+            recv = func.value
+            if isinstance(recv, ast.Attribute) and recv.attr == "str":
+                if func.attr not in STR_METHODS:
+                    raise _Refused(f".str.{func.attr}(...)")
+                recv = recv.value
+            elif func.attr not in METHODS:
+                raise _Refused(f".{func.attr}(...)")
+            _check_node(recv)
+        else:
+            raise _Refused(f"calling {_describe(func)}")
+        for arg in node.args:
+            _check_node(arg)
+        for kw in node.keywords:
+            if kw.arg is None:
+                raise _Refused("**")
+            _check_node(kw.value)
+        return
+    if type(node).__name__ not in _SYNTAX:
+        raise _Refused(_describe(node))
+    if isinstance(node, ast.Name) and node.id.startswith("__"):
+        raise _Refused(f"the name {node.id!r}")
+    if isinstance(node, ast.Constant) and not isinstance(node.value, (str, int, float, bool, type(None))):
+        raise _Refused(f"the constant {node.value!r}")
+    for child in ast.iter_child_nodes(node):
+        _check_node(child)
 
 
 def _check_safe(where: str) -> None:
+    """Refuse ``where`` unless it is made only of column names, literals, lists, comparisons, boolean and
+    arithmetic operators, and calls of :data:`FUNCTIONS`, ``column.``:data:`METHODS` and
+    ``column.str.``:data:`STR_METHODS`."""
     import ast
 
+    allowed = (f"column names, literals, lists, comparisons, and/or/not, arithmetic, {', '.join(sorted(FUNCTIONS))}"
+               f"(...), .{'(), .'.join(sorted(METHODS))}(), .str.{'(), .str.'.join(sorted(STR_METHODS))}()")
     try:
-        tree = ast.parse(where.replace("@", ""), mode="eval")
-    except SyntaxError:
-        return  # pandas reports the syntax error with its own message
-    if "@" in where:
-        raise PointdataError(f"--where expression {where!r}: '@' (local variables) is not allowed")
-    for node in ast.walk(tree):
-        if isinstance(node, ast.Attribute) and (node.attr.startswith("_") or node.attr.startswith("to_")
-                                                or node.attr in _REFUSED_METHODS):
-            raise PointdataError(f"--where expression {where!r}: .{node.attr} is not allowed (a query selects rows; "
-                                 "it cannot write files or run functions)")
-        if isinstance(node, ast.Lambda):
-            raise PointdataError(f"--where expression {where!r}: lambda is not allowed")
+        tree = ast.parse(_backticks_to_names(where).strip(), mode="eval")
+        _check_node(tree)
+    except SyntaxError as err:
+        if "@" in where:
+            raise PointdataError(f"--where expression {where!r}: '@' (local variables) is not allowed") from None
+        raise PointdataError(f"bad --where expression {where!r}: SyntaxError: {err.msg}") from None
+    except _Refused as err:
+        raise PointdataError(f"--where expression {where!r}: {err} is not allowed (a query selects rows; it "
+                             f"cannot write files or run functions; allowed: {allowed})") from None
 
 
 def select(samples: pd.DataFrame, where: str | None) -> pd.DataFrame:
