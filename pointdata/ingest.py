@@ -227,9 +227,7 @@ def _ingest_session(
             fut.cancel()
         raise
     finally:
-        close = getattr(rec, "close", None)
-        if close:
-            close()
+        rec.close()
 
     if not idx and not report.skipped:
         raise SourceError(f"image topic {session.source.image_topic!r} has no frames", path=session.source_path)
@@ -453,7 +451,7 @@ def ingest(
                               f"{where['size_bytes']} ({where['messages']} messages, last log time "
                               f"{where['last_log_time_ns']} ns): {where['reason']}", stacklevel=2)
             counts.append(rec.frame_count() or 0)
-            getattr(rec, "close", lambda: None)()
+            rec.close()
         return _ingest_loaded(loaded, out, size_hw, jpeg_quality, workers, on_error, progress, jobs, counts, names,
                               damaged)
     finally:

@@ -404,6 +404,9 @@ class _VideoRecording:
     def frame_count(self):
         return self.inner.frame_count()
 
+    def close(self):
+        self.inner.close()
+
     def frames(self):
         import dataclasses
 

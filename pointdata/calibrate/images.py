@@ -130,11 +130,6 @@ def _session_frames(folder: Path) -> Iterator[tuple[str, np.ndarray]]:
     from ..session import load_session
     from ..sources import open_recording
 
-    rec = open_recording(load_session(folder))
-    try:
+    with open_recording(load_session(folder)) as rec:
         for frame in rec.frames():
             yield f"{Path(rec.path).name}#{frame.index}", frame.decode()
-    finally:
-        close = getattr(rec, "close", None)
-        if close:
-            close()

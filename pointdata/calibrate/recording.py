@@ -125,6 +125,12 @@ class CalibrationRecording:
         return self._recording().frames()
 
     def close(self) -> None:
-        close = getattr(self._rec, "close", None)
-        if close:
-            close()
+        if self._rec is not None:
+            self._rec.close()
+            self._rec = None
+
+    def __enter__(self) -> CalibrationRecording:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

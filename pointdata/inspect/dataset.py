@@ -89,11 +89,8 @@ def _world_poses(meta: dict, name: str, dataset: Path):
         raise DatasetError(f"--world-up needs session {name!r}'s recording, but its folder {directory!r} is gone "
                            "(the dataset stores labels in the camera frame only)", path=dataset)
     session = load_session(directory)
-    src = open_recording(session)
-    try:
+    with open_recording(session) as src:
         return session, src.pose_track("camera"), src.pose_track("finger")
-    finally:
-        getattr(src, "close", lambda: None)()
 
 
 def log_dataset_session(rec: rr.RecordingStream, root: Path, info: DatasetInfo, rows: pd.DataFrame, name: str, *,

@@ -216,7 +216,5 @@ def log_recording_session(rec: rr.RecordingStream, session_dir: str | Path, *, s
             log_sync_evidence(scene, evidence.to_frame(), stamps)
         scene.finish_trajectory()
     finally:
-        close = getattr(src, "close", None)
-        if close:
-            close()
+        src.close()
     return scene, session

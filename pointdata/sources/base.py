@@ -133,6 +133,17 @@ class Recording(Protocol):
         """Image frames in recording order, streamed (never all in memory)."""
         ...
 
+    def close(self) -> None:
+        """Release the file handles (idempotent)."""
+        ...
+
+    def __enter__(self) -> Recording:
+        """``with open_recording(session) as rec:`` closes the recording on leaving the block."""
+        ...
+
+    def __exit__(self, *exc: object) -> None:
+        ...
+
 
 @dataclass(frozen=True)
 class TopicInfo:

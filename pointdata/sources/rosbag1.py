@@ -88,7 +88,8 @@ class _Bag:
             raise self.corrupt(err) from err
 
     def close(self) -> None:
-        self.reader.close()
+        if self.reader.bio is not None:  # rosbags refuses a second close
+            self.reader.close()
 
 
 class Rosbag1Recording:
