@@ -1,6 +1,6 @@
 """Frames, the pointing label, and the paper's floor target and pointing error.
 
-Conventions (../shared/CONVENTIONS.md, pinned by tests/test_geometry.py ``test_convention_*``):
+Conventions (docs/CONVENTIONS.md, pinned by tests/test_geometry.py ``test_convention_*``):
 
 - Quaternions are ``x, y, z, w`` (scipy's order).
 - ``A_in_B`` maps coordinates in A to coordinates in B: ``p_B = T_A_in_B @ p_A``.
@@ -92,7 +92,7 @@ def label_from_poses(
 
     Shapes: the two body poses (N, ·); ``optical_in_camera_body`` a single pose ((1, 3), (1, 4));
     ``fingertip_offset_m``, ``finger_axis``: (3,) in the finger body frame (axis need not be unit).
-    Convention: exactly CONVENTIONS.md "The pointing label".
+    Convention: exactly docs/CONVENTIONS.md "The pointing label".
     """
     r_cb = camera_body_in_world.rotation
     r_oc = optical_in_camera_body.rotation

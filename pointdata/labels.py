@@ -17,7 +17,7 @@ from .session import QualityConfig, Session
 from .sources.base import PoseTrack
 from .sync import interpolate
 
-# The paper's training ranges (CONVENTIONS.md): outside them a sample is flagged, not dropped.
+# The paper's training ranges (docs/CONVENTIONS.md): outside them a sample is flagged, not dropped.
 YAW_RANGE_DEG = (-125.0, 125.0)
 DISTANCE_RANGE_M = (0.5, 5.0)
 SPEED_STEP_S = 0.005  # half-step of the central difference for the speeds
@@ -114,7 +114,7 @@ def _error_at(track: PoseTrack, t: np.ndarray) -> np.ndarray | None:
 def label_frames(session: Session, camera: PoseTrack, finger: PoseTrack, stamps_ns: np.ndarray) -> FrameLabels:
     """Label frames stamped ``stamps_ns`` (camera clock) from the two bodies' tracks.
 
-    ``label_ok`` is true where both poses interpolate (CONVENTIONS.md "Time alignment") and every
+    ``label_ok`` is true where both poses interpolate (docs/CONVENTIONS.md "Time alignment") and every
     check enabled in the session's [quality] table passes; ``label_issue`` names each failure.
     """
     t = session.sync.exposure_ns(stamps_ns)

@@ -2,7 +2,7 @@
 
 A query is a pandas expression (``DataFrame.query``, python engine) over the columns of
 samples.parquet plus three derived booleans ``S``, ``H``, ``P`` (set membership,
-CONVENTIONS.md). Examples::
+docs/CONVENTIONS.md). Examples::
 
     P and participant in ['P01', 'P02']
     session == 'demo-P01' and label_ok and abs(yaw_deg) < 90

@@ -1,4 +1,4 @@
-"""Time alignment: pose interpolation at exposure times (CONVENTIONS.md "Time alignment").
+"""Time alignment: pose interpolation at exposure times (docs/CONVENTIONS.md "Time alignment").
 
 Convention: the exposure time of a frame stamped ``t_stamp`` (camera clock) is, in the MoCap clock,
 ``t = t_stamp - latency_s - clock_offset_s`` (see :meth:`pointdata.session.SyncConfig.exposure_ns`).

@@ -1,6 +1,6 @@
 """Estimate the camera time shift (latency + clock offset) and clock drift from the data itself.
 
-Convention (CONVENTIONS.md "Time alignment"): a frame stamped ``t_stamp`` (camera clock) was
+Convention (docs/CONVENTIONS.md "Time alignment"): a frame stamped ``t_stamp`` (camera clock) was
 exposed at ``t = t_stamp - latency_s - clock_offset_s`` in the MoCap clock. The two constants
 enter only as their sum, the *shift* ``s = latency_s + clock_offset_s``; from one camera and one
 MoCap stream only ``s`` can be measured (see :func:`resolve_sync` for how "auto" on one or both

@@ -1,4 +1,4 @@
-"""Conventions of CONVENTIONS.md pinned as tests, plus properties of the geometry module."""
+"""Conventions of docs/CONVENTIONS.md pinned as tests, plus properties of the geometry module."""
 
 from __future__ import annotations
 

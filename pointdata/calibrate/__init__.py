@@ -1,4 +1,4 @@
-"""Calibration of the rig's constants (CONVENTIONS.md): camera intrinsics, ``optical_in_camera_body``,
+"""Calibration of the rig's constants (docs/CONVENTIONS.md): camera intrinsics, ``optical_in_camera_body``,
 ``fingertip_offset_m`` and ``finger_axis``, with reports, written into session.toml.
 
 Notebook use::

@@ -1,6 +1,6 @@
 """``optical_in_camera_body`` from a board that the camera sees and the MoCap tracks.
 
-Model (CONVENTIONS.md naming, ``A_in_B`` maps A coordinates into B). For every view i:
+Model (docs/CONVENTIONS.md naming, ``A_in_B`` maps A coordinates into B). For every view i:
 
     T_camera_body_in_world(i) @ X @ B_i = T_board_body_in_world(i) @ Z
     X = optical_in_camera_body (unknown), Z = board_in_board_body (unknown, or known),
@@ -17,7 +17,7 @@ fixed and only X is solved (then one rotation axis is enough). A board fixed in 
 track of its own is the same problem with board body = world.
 
 Frames are used only while camera and board hold still relative to each other (``max_speed_*``),
-so latency errors do not matter; exposure times follow CONVENTIONS.md "Time alignment".
+so latency errors do not matter; exposure times follow docs/CONVENTIONS.md "Time alignment".
 """
 
 from __future__ import annotations
@@ -47,7 +47,7 @@ HANDEYE_METHODS = {"park": cv2.CALIB_HAND_EYE_PARK, "tsai": cv2.CALIB_HAND_EYE_T
 
 @dataclass(frozen=True)
 class ExtrinsicConfig:
-    """Options of :func:`calibrate_extrinsic`. Times in seconds (CONVENTIONS.md "Time alignment")."""
+    """Options of :func:`calibrate_extrinsic`. Times in seconds (docs/CONVENTIONS.md "Time alignment")."""
 
     latency_s: float = 0.0
     clock_offset_s: float = 0.0

@@ -17,7 +17,7 @@ in the finger body frame, is the axis:  a_i = R_i^T normalise(target_i - (t_i + 
 axis = normalise(mean a_i); its RMS angle is how steadily the person points. This defines the axis
 as where the person *aims*, which is what the pointing label means.
 
-Conventions: CONVENTIONS.md (metres, quaternions xyzw, ``finger_body_in_world`` poses).
+Conventions: docs/CONVENTIONS.md (metres, quaternions xyzw, ``finger_body_in_world`` poses).
 """
 
 from __future__ import annotations

@@ -17,10 +17,10 @@ mask          the mask the box came from (relative path, or absolute for a predi
 pointing      the H label at build time (nullable bool)
 ============  ============================================================================
 
-Convention: boxes are in the stored image's pixel grid (CONVENTIONS.md: masks have the stored
+Convention: boxes are in the stored image's pixel grid (docs/CONVENTIONS.md: masks have the stored
 image's size); the parquet file's metadata (``pointdata.view``) holds the :class:`CropConfig`.
 
-No arm: an all-zero mask is a label ("no arm here", CONVENTIONS.md), not a missing value, and has
+No arm: an all-zero mask is a label ("no arm here", docs/CONVENTIONS.md), not a missing value, and has
 no box. With ``empty="skip"`` (default) such samples are left out of the view and counted in the
 report (``no_arm``); with ``empty="full"`` they get the whole image as the crop and
 ``has_arm = False``, so a classifier can also learn "no arm -> not pointing". Samples with no

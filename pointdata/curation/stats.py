@@ -1,6 +1,6 @@
 """``pointdata stats``: counts per set and group, H label balance, P label coverage.
 
-Sets S / H / P as CONVENTIONS.md defines them (pointdata.dataset.sets). The label histograms and
+Sets S / H / P as docs/CONVENTIONS.md defines them (pointdata.dataset.sets). The label histograms and
 the coverage table use the P samples only (``label_ok``): distance_m, yaw_deg and pitch_deg, with
 the paper's training ranges ``distance in [0.5, 5] m`` and ``yaw in [-125, 125] deg`` (both ends
 inclusive, as ``in_range``). Coverage says which fraction of P falls inside each range and

@@ -24,7 +24,7 @@ def read_samples(dataset: str | Path) -> pd.DataFrame:
 
 
 def sets(samples: pd.DataFrame) -> pd.DataFrame:
-    """Membership of each sample in S (has a mask), H (has a pointing label), P (label_ok). CONVENTIONS.md."""
+    """Membership of each sample in S (has a mask), H (has a pointing label), P (label_ok). docs/CONVENTIONS.md."""
     return pd.DataFrame({
         "S": samples["mask"].notna(),
         "H": samples["pointing"].notna(),

@@ -18,7 +18,7 @@ scene agree by construction)::
     plot/angles/{yaw_deg,pitch_deg}  plot/distance/distance_m  plot/quality/{gap_s,label_ok,quasi_static}
     plot/speed/<name> (m/s)  plot/angular_speed/<name> (deg/s)  plot/sync/{image_motion,mocap_speed}
 
-Frames (../shared/CONVENTIONS.md): labels are in the paper's camera frame O_c (x forward, y left,
+Frames (docs/CONVENTIONS.md): labels are in the paper's camera frame O_c (x forward, y left,
 z up); Rerun's Pinhole uses the optical frame (``camera_xyz=RDF``), and ``p_optical =
 to_optical(p_camera)``. For a dataset, ``world`` *is* O_c by default (the camera pose in the MoCap
 world is not stored), so ``world/camera`` holds the fixed rotation optical -> O_c. For a raw

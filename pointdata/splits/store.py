@@ -206,7 +206,7 @@ class SplitFrames:
 def load_split(dataset: str | Path, name: str, *, set: str | None = None, where: str | None = None) -> SplitFrames:
     """One call: the train / val / test samples of split ``name``, as pandas DataFrames.
 
-    ``set``: keep only samples of set ``"S"``, ``"H"`` or ``"P"`` (CONVENTIONS.md); ``where``: the
+    ``set``: keep only samples of set ``"S"``, ``"H"`` or ``"P"`` (docs/CONVENTIONS.md); ``where``: the
     shared query syntax. Samples the split names that no longer exist are skipped (``pointdata split
     check`` reports them).
     """

@@ -4,7 +4,7 @@ Each item is a dict (default-collatable)::
 
     image      float32 (3, H, W), RGB in [0, 1], the stored image
     v          float32 (5,): x_m, y_m, z_m, pitch_deg, yaw_deg in the camera frame O_c
-               (CONVENTIONS.md); NaN when label_ok is false
+               (docs/CONVENTIONS.md); NaN when label_ok is false
     label_ok   bool ()          (set P)
     pointing   float32 ()       1 pointing, 0 not, NaN unknown (set H)
     mask       float32 (1, H, W) 0/1 arm mask; zeros when there is none (see has_mask)

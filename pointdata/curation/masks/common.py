@@ -1,6 +1,6 @@
 """What every mask format shares: records, polygon rasterisation, matching, merging, reports, writing.
 
-Conventions (CONVENTIONS.md, "Images"):
+Conventions (docs/CONVENTIONS.md, "Images"):
 - A mask array is ``(height, width)`` ``bool`` (True = arm) at the size of the image it was drawn on;
   stored masks are single-channel PNG at the stored size, 0 = background, 255 = arm.
 - Pixel ``(row r, column c)`` covers ``[c, c+1) x [r, r+1)`` in the tools' continuous coordinates
