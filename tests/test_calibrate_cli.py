@@ -62,7 +62,7 @@ def synth(tmp_path_factory):
     return out
 
 
-def test_cli_end_to_end_writes_session_toml(synth):
+def test_cli_end_to_end_writes_session_toml(synth, tmp_path):
     out = synth
     r = runner.invoke(app, ["calibrate", "intrinsics", str(out / "intrinsics"), "--board", BOARD, "--session", str(out)])
     assert r.exit_code == 0, r.output
@@ -83,7 +83,18 @@ def test_cli_end_to_end_writes_session_toml(synth):
     assert float(angle_between_deg(np.array(s.calibration.finger_axis), np.array(truth["finger_axis"]))) < 1e-3
     report = json.loads((out / "calibration" / "extrinsic.json").read_text())
     assert report["rms_px"] < 1.0 and len(report["views"]) >= 8
-    assert session_toml(s)  # still a complete, loadable session
+    # session.toml holds exactly what the three reports measured, and is a complete session
+    cam = json.loads((out / "calibration" / "intrinsics.json").read_text())["camera"]
+    assert s.camera == CameraIntrinsics(**{**cam, "distortion": tuple(cam["distortion"])})
+    ext = report["optical_in_camera_body"]
+    assert np.allclose(oic.translation_m, ext["translation_m"], rtol=0, atol=1e-12)
+    assert np.allclose(oic.rotation_xyzw, ext["rotation_xyzw"], rtol=0, atol=1e-12)
+    tip = json.loads((out / "calibration" / "fingertip.json").read_text())
+    assert np.allclose(s.calibration.fingertip_offset_m, tip["pivot"]["fingertip_offset_m"], rtol=0, atol=1e-12)
+    assert np.allclose(s.calibration.finger_axis, tip["axis"]["finger_axis"], rtol=0, atol=1e-12)
+    (tmp_path / "again").mkdir()
+    (tmp_path / "again" / "session.toml").write_text(session_toml(s), encoding="utf-8")
+    assert load_session(tmp_path / "again") == s
 
 
 def test_cli_errors_are_one_line(tmp_path, synth):

@@ -360,6 +360,7 @@ def test_cli_inspect(ds, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     r = runner.invoke(app, ["inspect", str(ds), "--where", "participant == 'P02'", "--max-frames", "2"])
     assert r.exit_code == 0 and (tmp_path / "s-b.rrd").is_file(), r.output
+    assert len(Rrd(tmp_path / "s-b.rrd").temporal("/world/camera/image")) == 2  # session s-b, --max-frames 2
     r = runner.invoke(app, ["inspect", str(ds), "--session", "nope", "--save", str(out)])
     assert r.exit_code == 1 and "error:" in r.output and "no session 'nope'" in r.output
     r = runner.invoke(app, ["inspect", str(tmp_path / "missing")])

@@ -103,7 +103,20 @@ def test_cli_stats(ds, tmp_path):
     png = tmp_path / "s.png"
     res = r.invoke(app, ["stats", str(ds), "--by", "participant", "--png", str(png)])
     assert res.exit_code == 0, res.output
-    assert "P01" in res.output and "P02" in res.output and "coverage" in res.output and png.is_file()
+    assert "P01" in res.output and "P02" in res.output and "coverage" in res.output
+    # the figure is the data: 11 x 7.5 in at 110 dpi, histogram bars in the top-left (distance) panel, and
+    # none there for a selection without P samples
+    img = cv2.imread(str(png))
+    assert img is not None and img.shape == (825, 1210, 3)
+
+    def bar_pixels(image) -> int:
+        panel = image[: image.shape[0] // 2, : image.shape[1] // 2].astype(int)
+        return int((panel[..., 0] - panel[..., 2] > 60).sum())  # the bars' blue (#4c72b0, under the range's tint)
+
+    assert bar_pixels(img) > 500
+    res = r.invoke(app, ["stats", str(ds), "--where", "not P", "--png", str(tmp_path / "none.png")])
+    assert res.exit_code == 0, res.output
+    assert bar_pixels(cv2.imread(str(tmp_path / "none.png"))) == 0
     res = r.invoke(app, ["stats", str(ds), "--json", "--where", "has_tag('gloves')", "--by", "tag"])
     data = json.loads(res.output)
     n_b = int((read_samples(ds)["session"] == "b").sum())
