@@ -167,7 +167,7 @@ def test_cli_crops(ds):
     res = r.invoke(app, ["crops", str(ds), "--name", "arm"])
     assert res.exit_code == 1 and "--overwrite" in res.output
     res = r.invoke(app, ["crops", str(ds), "--empty", "nope"])
-    assert res.exit_code == 1 and "--empty" in res.output
+    assert res.exit_code == 2 and "--empty" in res.output and "'nope' is not one of" in res.output
 
 
 @settings(max_examples=200, deadline=None)

@@ -71,7 +71,7 @@ def test_export_where_and_cli(ds_masked, tmp_path):
     assert r.exit_code == 0, r.output
     assert [i["file_name"] for i in json.loads(out.read_text())["images"]] == ["im1.jpg", "im2.jpg"]
     r = CliRunner().invoke(app, ["masks", "export", str(ds_masked), str(out), "--format", "v7"])
-    assert r.exit_code == 1 and "error:" in r.output
+    assert r.exit_code == 2 and "'v7' is not one of" in r.output  # a usage error, as typer makes it
 
 
 def test_export_with_images_copies_originals(ds_masked, tmp_path):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from enum import Enum
 from pathlib import Path
 from typing import Annotated, Optional
 
@@ -15,6 +16,31 @@ calibrate_app = typer.Typer(
          "results go into session.toml, reports into a folder.",
     no_args_is_help=True,
 )
+
+class Model(str, Enum):
+    """``calibrate intrinsics --model`` (pointdata.calibrate.intrinsics.MODELS)."""
+
+    pinhole = "pinhole"
+    k1 = "k1"
+    k1k2 = "k1k2"
+    k1k2p1p2 = "k1k2p1p2"
+    k1k2p1p2k3 = "k1k2p1p2k3"
+    rational = "rational"
+
+
+class Motion(str, Enum):
+    """``synth-calibration --motion`` (pointdata.synth.calibration.MOTIONS)."""
+
+    full = "full"
+    one_axis = "one-axis"
+
+
+class Encoding(str, Enum):
+    """``synth-calibration --image-encoding`` (CompressedImage formats)."""
+
+    png = "png"
+    jpeg = "jpeg"
+
 
 SessionOpt = Annotated[Optional[Path], typer.Option(
     "--session", help="Session folder or session.toml to write the result into (and read intrinsics/sync from).")]
@@ -103,8 +129,7 @@ def intrinsics(
     board: Annotated[str, typer.Option(help="checkerboard:COLSxROWS:SQUARE_M (inner corners) or "
                                             "charuco:SXxSY:SQUARE_M:MARKER_M[:DICT] (squares).")],
     session: SessionOpt = None,
-    model: Annotated[str, typer.Option(help="Distortion model: pinhole, k1, k1k2, k1k2p1p2, k1k2p1p2k3, "
-                                            "rational.")] = "k1k2p1p2",
+    model: Annotated[Model, typer.Option(help="Distortion model (coefficients solved).")] = Model.k1k2p1p2,
     every: Annotated[int, typer.Option(help="Use every n-th image / video frame.")] = 1,
     max_views: Annotated[int, typer.Option(help="Most views to calibrate with (spread evenly).")] = 40,
     min_views: Annotated[int, typer.Option(help="Fewest usable views accepted.")] = 6,
@@ -121,7 +146,7 @@ def intrinsics(
     spec = parse_board(board)
     if session is None and len(inputs) == 1 and (inputs[0] / "session.toml").is_file():
         session = inputs[0]
-    res = calibrate_intrinsics(iter_images(inputs, every=every, image_topic=image_topic), spec, model=model,
+    res = calibrate_intrinsics(iter_images(inputs, every=every, image_topic=image_topic), spec, model=model.value,
                                max_blur_px=max_blur_px, min_views=min_views, max_views=max_views)
     paths = write_report(_report_dir(report_dir, session), "intrinsics", res.to_dict(), intrinsics_figure(res))
     typer.echo(json.dumps(res.to_dict(), indent=2) if as_json else res.summary())
@@ -269,8 +294,8 @@ def register(app: typer.Typer) -> None:
         mocap_noise_mm: Annotated[float, typer.Option(help="1-sigma MoCap position noise.")] = 0.0,
         mocap_noise_deg: Annotated[float, typer.Option(help="1-sigma MoCap rotation noise.")] = 0.0,
         image_noise: Annotated[float, typer.Option(help="1-sigma image noise (grey levels).")] = 2.0,
-        motion: Annotated[str, typer.Option(help="'full', or 'one-axis' (degenerate, for testing errors).")] = "full",
-        image_encoding: Annotated[str, typer.Option(help="png or jpeg.")] = "png",
+        motion: Annotated[Motion, typer.Option(help="full, or one-axis (degenerate, for testing errors).")] = Motion.full,
+        image_encoding: Annotated[Encoding, typer.Option(help="Image format of the recordings.")] = Encoding.png,
     ):
         """Write synthetic calibration recordings with known truth (intrinsics/, extrinsic.mcap, pivot.mcap,
         pointing.mcap, session.toml, truth.json)."""
@@ -283,7 +308,7 @@ def register(app: typer.Typer) -> None:
         cfg = with_camera(CalibSynthConfig(
             seed=seed, board=board, intrinsic_views=views, blurred_views=blurred, extrinsic_stations=stations,
             fps=fps, mocap_noise_mm=mocap_noise_mm, mocap_noise_deg=mocap_noise_deg, image_noise=image_noise,
-            motion=motion, image_encoding=image_encoding), w, h)
+            motion=motion.value, image_encoding=image_encoding.value), w, h)
         synthesize_calibration(out_dir, cfg)
         typer.echo(f"wrote {out_dir}/: intrinsics/ ({views + blurred} images), extrinsic.mcap, pivot.mcap, "
                    "pointing.mcap, session.toml (placeholders), truth.json")

@@ -3,12 +3,20 @@
 from __future__ import annotations
 
 import json
+from enum import Enum
 from pathlib import Path
 from typing import Annotated, Optional
 
 import typer
 
 from ._common import EXIT_PROBLEMS, fail, friendly
+
+class Empty(str, Enum):
+    """``crops --empty``: what a sample whose mask has no arm gets (pointdata.curation.crops.CropConfig.empty)."""
+
+    skip = "skip"
+    full = "full"
+
 
 WHERE_HELP = "Sample selection, e.g. \"participant == 'P03' and has_tag('gloves')\" (docs/query.md)."
 
@@ -86,7 +94,7 @@ def register(app: typer.Typer) -> None:
         masks: Annotated[Optional[Path], typer.Option("--masks", help="Folder of predicted masks (default: the mask column).")] = None,
         margin: Annotated[float, typer.Option(help="Added on each side, as a fraction of the box's width / height.")] = 0.15,
         square: Annotated[bool, typer.Option("--square/--no-square", help="Grow the box to a square.")] = False,
-        empty: Annotated[str, typer.Option(help="Samples whose mask has no arm: 'skip' (left out) or 'full' (whole image).")] = "skip",
+        empty: Annotated[Empty, typer.Option(help="Samples whose mask has no arm: skip (left out) or full (whole image).")] = Empty.skip,
         where: Annotated[Optional[str], typer.Option("--where", "-w", help=WHERE_HELP)] = None,
         all_samples: Annotated[bool, typer.Option("--all-samples", help="Not only H samples.")] = False,
         overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace an existing view of that name.")] = False,
@@ -94,8 +102,6 @@ def register(app: typer.Typer) -> None:
         """Crop boxes around the arm mask of each H image, as a view that training code reads (no copies)."""
         from ..curation.crops import CropConfig, build_crops
 
-        if empty not in ("skip", "full"):
-            fail(f"--empty must be 'skip' or 'full', not {empty!r}")
-        cfg = CropConfig(margin=margin, square=square, empty=empty)  # type: ignore[arg-type]
+        cfg = CropConfig(margin=margin, square=square, empty=empty.value)  # type: ignore[arg-type]
         rep = build_crops(dataset, name, masks=masks, where=where, config=cfg, h_only=not all_samples, overwrite=overwrite)
         typer.echo(rep.summary())

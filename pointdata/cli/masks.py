@@ -2,12 +2,20 @@
 
 from __future__ import annotations
 
+from enum import Enum
 from pathlib import Path
 from typing import Annotated, Optional
 
 import typer
 
 from ._common import EXIT_PROBLEMS, friendly, fail
+
+
+class ExportFormat(str, Enum):
+    """``masks export --format`` (pointdata.curation.masks.EXPORT_FORMATS)."""
+
+    coco = "coco"
+    cvat_xml = "cvat-xml"
 
 
 def register(app: typer.Typer) -> None:
@@ -37,7 +45,7 @@ def register(app: typer.Typer) -> None:
     def export(
         dataset: Annotated[Path, typer.Argument(help="Dataset folder.")],
         out: Annotated[Path, typer.Argument(help="Output file (.json for coco, .xml for cvat-xml) or folder.")],
-        fmt: Annotated[str, typer.Option("--format", "-f", help="coco | cvat-xml")],
+        fmt: Annotated[ExportFormat, typer.Option("--format", "-f", help="Annotation format to write.")],
         where: Annotated[Optional[str], typer.Option(help="Sample query (pointdata.query), e.g. \"S and environment == 'park-b'\".")] = None,
         label: Annotated[str, typer.Option(help="Label name written for the arm.")] = "arm",
         with_images: Annotated[bool, typer.Option("--with-images", help="Also write the images (originals where present) to OUT's folder/images/.")] = False,
@@ -49,4 +57,4 @@ def register(app: typer.Typer) -> None:
         if out.is_file() and not overwrite:
             fail(f"{out}: exists (it may be the annotations you imported); give another path or --overwrite")
 
-        typer.echo(export_masks(dataset, out, fmt=fmt, where=where, label=label, with_images=with_images).summary())
+        typer.echo(export_masks(dataset, out, fmt=fmt.value, where=where, label=label, with_images=with_images).summary())

@@ -4,12 +4,23 @@ from __future__ import annotations
 
 import json
 import math
+from enum import Enum
 from pathlib import Path
 from typing import Annotated, Optional
 
 import typer
 
 from ._common import friendly
+
+
+class By(str, Enum):
+    """``--by``: the groups of the counts (pointdata.curation.stats.BY)."""
+
+    participant = "participant"
+    environment = "environment"
+    session = "session"
+    tag = "tag"
+    set = "set"
 
 
 def _nan_to_none(obj):
@@ -27,7 +38,7 @@ def register(app: typer.Typer) -> None:
     @friendly
     def stats(
         dataset: Annotated[Path, typer.Argument(help="Dataset folder.")],
-        by: Annotated[Optional[str], typer.Option("--by", help="participant | environment | session | tag | set")] = None,
+        by: Annotated[Optional[By], typer.Option("--by", help="Count per group of this kind.")] = None,
         where: Annotated[Optional[str], typer.Option("--where", "-w", help="Sample selection (docs/query.md).")] = None,
         png: Annotated[Optional[Path], typer.Option("--png", help="Write the histogram figure here.")] = None,
         as_json: Annotated[bool, typer.Option("--json", help="Print JSON (NaN as null).")] = False,
@@ -40,7 +51,7 @@ def register(app: typer.Typer) -> None:
 
         ds = Dataset.open(dataset)
         df = select(ds.samples, where)
-        st = compute_stats(df, by=by, where=where, min_per_bin=min_per_bin)
+        st = compute_stats(df, by=by.value if by else None, where=where, min_per_bin=min_per_bin)
         if png is not None:
             plot_stats(df, png, stats=st, title=f"{dataset.name}: {st.samples} samples" + (f" ({where})" if where else ""))
         if as_json:
