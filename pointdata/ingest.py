@@ -1,7 +1,8 @@
 """Sessions -> dataset: every image frame becomes one sample, labelled at its exposure time.
 
 Streaming: poses (small) are read first; frames are then streamed once, decoded, resized and
-re-encoded by a bounded thread pool (OpenCV releases the GIL), and labelled in batches.
+re-encoded by a bounded thread pool (OpenCV releases the GIL); the labels of a session are then
+computed in one vectorised pass over all its frame stamps.
 Memory stays flat in the number of frames, apart from one small row per frame.
 
 Sessions with ``[sync]`` values "auto" are first estimated (:mod:`pointdata.sync_estimate`: two
@@ -79,7 +80,6 @@ def salvage_mcap(src: Path, dst: Path) -> dict:
             "size_bytes": Path(src).stat().st_size, "reason": reason}
 
 ErrorPolicy = Literal["raise", "skip"]
-BATCH = 256
 
 
 @dataclass

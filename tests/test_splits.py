@@ -36,11 +36,6 @@ from tests.factories import make_dataset, synthetic_samples
 REPO = Path(__file__).resolve().parents[1]
 
 
-def sides_of(res, key: str) -> pd.Series:
-    """Number of distinct sides per value of ``key`` over the samples of a table-level split."""
-    return res._sel.merge(res.assignment, on="sample_id").groupby(key)["side"].nunique()
-
-
 def joined(samples: pd.DataFrame, res) -> pd.DataFrame:
     return samples.merge(res.assignment, on="sample_id", how="inner")
 
@@ -318,7 +313,7 @@ def test_check_names_each_problem_even_when_hashes_agree(ds):
     assert any("participant on two sides" in s and "P04" in s for s in leaks)
 
 
-def test_phash_finds_a_copied_image_across_sides(ds):
+def test_dhash_finds_a_copied_image_across_sides(ds):
     res = make_split(ds, "main", test_participants=("P05",))
     frames = load_split(ds, "main")
     assert check_split(ds, "main", images=True) == []  # distinct synthetic scenes do not match
@@ -326,7 +321,7 @@ def test_phash_finds_a_copied_image_across_sides(ds):
     shutil.copyfile(ds / src["image"], ds / dst["image"])
     assert not check_split(ds, "main")  # hashes not asked: no image read
     probs = check_split(ds, "main", images=True)
-    assert [p.check for p in probs] == ["phash"]
+    assert [p.check for p in probs] == ["dhash"]
     # the copy matches its source and its source's neighbours in the session, all in test
     assert all(dst["sample_id"] in item and "(test)" in item for item in probs[0].items)
     assert probs[0].count <= len(frames.test)
@@ -379,14 +374,14 @@ def test_load_split_and_torch_datasets(ds):
     assert float(item["v"][4]) == pytest.approx(row["yaw_deg"], abs=1e-4)
 
 
-def test_phash_compares_folds_too(ds):
+def test_dhash_compares_folds_too(ds):
     make_split(ds, "cv", folds=3, test_fraction=0.0)
     frames = load_split(ds, "cv")
     a = frames.train[frames.train.fold == 0].iloc[0]
     b = frames.train[frames.train.fold == 1].iloc[0]
     shutil.copyfile(ds / a["image"], ds / b["image"])
     probs = check_split(ds, "cv", images=True)
-    assert [p.check for p in probs] == ["phash"]
+    assert [p.check for p in probs] == ["dhash"]
     assert "train/fold 0" in probs[0].items[0] and "train/fold 1" in probs[0].items[0]
 
 

@@ -105,7 +105,7 @@ def register(app: typer.Typer) -> None:
         out: Annotated[Path, typer.Option("--out", "-o", help="Dataset folder (created, or added to).")],
         size: Annotated[str, typer.Option(help="Stored image size HEIGHTxWIDTH.")] = "288x384",
         jpeg_quality: Annotated[int, typer.Option(min=1, max=100)] = 95,
-        workers: Annotated[Optional[int], typer.Option(help="Encoding threads (default: cores + 1).")] = None,
+        workers: Annotated[Optional[int], typer.Option(help="Encoding threads (default: cores + 1, at most 8).")] = None,
         on_error: Annotated[str, typer.Option(help="'raise': stop, write nothing. 'skip': store what can be, list the rest.")] = "raise",
         quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")] = False,
         jobs: Annotated[Optional[int], typer.Option("--jobs", "-j", min=1,

@@ -18,7 +18,7 @@ from __future__ import annotations
 from typing import Any
 
 from .build import SplitResult, build_split
-from .check import ahash, check_split, dhash
+from .check import check_split, dhash
 from .config import SIDES, GroupInfo, SplitConfig, SplitError
 from .demo import DemoSplit, demo_split
 from .store import SplitFrames, list_splits, load_split, make_split, read_split, write_split
@@ -42,7 +42,6 @@ __all__ = [
     "SplitError",
     "SplitFrames",
     "SplitResult",
-    "ahash",
     "build_split",
     "check_split",
     "demo_split",

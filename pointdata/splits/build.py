@@ -81,9 +81,6 @@ class SplitResult:
     def assignment_sha256(self) -> str:
         return assignment_sha256(self.assignment)
 
-    def side_frame(self, side: str) -> pd.DataFrame:
-        return self.assignment[self.assignment["side"] == side]
-
     def summary(self) -> str:
         c = self.config
         how = f"test participants {','.join(c.test_participants)}" if c.test_participants else \
@@ -436,7 +433,7 @@ def build_split(samples: pd.DataFrame, config: SplitConfig | None = None, *, nam
     order = pc.sort_indices(pa.array(assignment["sample_id"].to_numpy(object), pa.string())).to_numpy()  # code-point order
     assignment = assignment.iloc[order].reset_index(drop=True)
 
-    stats = _stats(sel, grp, feats, keep, side_code, fold_code, cfg)
+    stats = _stats(grp, feats, keep, side_code, fold_code, cfg)
     balance = _balance(feats, keep, side_code, cfg)
     if cfg.cross_validation:
         n_folds = int(fold_code.max()) + 1 if (fold_code >= 0).any() else 0
@@ -602,7 +599,7 @@ def _distinct(lab: np.ndarray, L: int, code: np.ndarray, n: int) -> list[np.ndar
     return [np.flatnonzero(row) for row in seen]
 
 
-def _stats(sel, grp: _Groups, f: _SampleFeatures, keep, side_code, fold_code, cfg) -> dict[str, Any]:
+def _stats(grp: _Groups, f: _SampleFeatures, keep, side_code, fold_code, cfg) -> dict[str, Any]:
     def blocks(lab: np.ndarray, L: int) -> list[dict[str, Any]]:
         c = _per_label(lab, L, f)
         parts = _distinct(lab, L, grp.p_code, len(grp.participants))

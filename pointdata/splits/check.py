@@ -9,7 +9,7 @@ Checks, each a :class:`pointdata.dataset.Problem` (empty list: no leak found):
 - ``leak``: a participant, a session or (split ``--by environment``) an environment on two sides,
   or, for cross-validation, in two folds; the offending groups are listed;
 - ``near-duplicate``: frames of one session on two sides within ``near_frames`` frames;
-- ``phash`` (``images=True``, reads every stored image): image pairs on two sides whose 64-bit
+- ``dhash`` (``images=True``, reads every stored image): image pairs on two sides whose 64-bit
   dHash differ in at most ``max_distance`` bits.
 """
 
@@ -40,19 +40,12 @@ def dhash(gray: np.ndarray) -> int:
     return int.from_bytes(np.packbits(bits).tobytes(), "big")
 
 
-def ahash(gray: np.ndarray) -> int:
-    """64-bit average hash: 8x8 area-resized, bit = pixel above the mean."""
-    small = cv2.resize(gray, (8, 8), interpolation=cv2.INTER_AREA).astype(np.float32)
-    return int.from_bytes(np.packbits((small > small.mean()).ravel()).tobytes(), "big")
-
-
-def image_hashes(paths: list[Path], *, workers: int = 4, kind: str = "dhash") -> np.ndarray:
-    """uint64 hash per image (0 and a ``False`` entry in ``ok`` for unreadable files) -> (hashes, ok)."""
-    fn = dhash if kind == "dhash" else ahash
+def image_hashes(paths: list[Path], *, workers: int = 4) -> tuple[np.ndarray, np.ndarray]:
+    """uint64 :func:`dhash` per image (0 and a ``False`` entry in ``ok`` for unreadable files) -> (hashes, ok)."""
 
     def one(p: Path) -> tuple[int, bool]:
         img = cv2.imread(str(p), cv2.IMREAD_REDUCED_GRAYSCALE_2)
-        return (0, False) if img is None else (fn(img), True)
+        return (0, False) if img is None else (dhash(img), True)
 
     with ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
         res = list(pool.map(one, paths))
@@ -172,16 +165,16 @@ def check_split(dataset: str | Path, name: str, *, near_frames: int = NEAR_FRAME
     if near_frames > 0:
         problems += _near_frames(df, near_frames)
     if images:
-        problems += _phash(root, df, max_distance, workers)
+        problems += _dhash_pairs(root, df, max_distance, workers)
     return problems
 
 
-def _phash(root: Path, df: pd.DataFrame, max_distance: int, workers: int) -> list[Problem]:
+def _dhash_pairs(root: Path, df: pd.DataFrame, max_distance: int, workers: int) -> list[Problem]:
     paths = [root / p for p in df["image"].astype(str)]
     hashes, ok = image_hashes(paths, workers=workers)
     out: list[Problem] = []
     if (~ok).any():
-        out.append(Problem("phash", "images missing or unreadable", int((~ok).sum()),
+        out.append(Problem("dhash", "images missing or unreadable", int((~ok).sum()),
                            tuple(df.loc[~ok, "sample_id"].astype(str).head(MAX_LISTED))))
     side = df["side"].to_numpy(object)
     ids = df["sample_id"].astype(str).to_numpy(object)
@@ -195,6 +188,6 @@ def _phash(root: Path, df: pd.DataFrame, max_distance: int, workers: int) -> lis
             n += len(pairs)
             found += [f"{ids[ia[x]]} ({a}) ~ {ids[ib[y]]} ({b}), {d} bits" for x, y, d in pairs[:MAX_LISTED]]
     if n:
-        out.append(Problem("phash", f"image pairs on two sides (or folds) look alike (dHash within {max_distance} of 64 bits)",
+        out.append(Problem("dhash", f"image pairs on two sides (or folds) look alike (dHash within {max_distance} of 64 bits)",
                            n, tuple(found[:MAX_LISTED])))
     return out
