@@ -18,6 +18,8 @@ import numpy as np
 import pandas as pd
 import pyarrow as pa
 import pyarrow.compute as pc
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
 
 from ..dataset.reader import sets
 from ..query import select
@@ -187,26 +189,19 @@ def _components(sel: pd.DataFrame, by: tuple[str, ...]) -> _Groups:
     combo = (s_code.astype(np.int64) * n_e + e_code) * n_p + p_code
     uniq, inv = np.unique(combo, return_inverse=True)
     cp, ce, cs = uniq % n_p, (uniq // n_p) % n_e, uniq // (n_p * n_e)
-    parent = list(range(len(sessions) + n_p + n_e))
-
-    def find(i: int) -> int:
-        while parent[i] != i:
-            parent[i] = parent[parent[i]]
-            i = parent[i]
-        return i
-
-    def union(a: int, b: int) -> None:
-        ra, rb = find(a), find(b)
-        if ra != rb:
-            parent[max(ra, rb)] = min(ra, rb)
-
+    # sessions, participants and environments are nodes; a sample's combination links its session to its
+    # participant and / or environment (as ``by`` asks); a group is a connected component
     n_s = len(sessions)
-    for p, e, s in zip(cp.tolist(), ce.tolist(), cs.tolist()):
-        if "participant" in by:
-            union(s, n_s + p)
-        if "environment" in by:
-            union(s, n_s + n_p + e)
-    roots = np.array([find(int(s)) for s in cs], dtype=np.int64)
+    links = []
+    if "participant" in by:
+        links.append((cs, n_s + cp))
+    if "environment" in by:
+        links.append((cs, n_s + n_p + ce))
+    a = np.concatenate([x for x, _ in links]) if links else np.zeros(0, np.int64)
+    b = np.concatenate([y for _, y in links]) if links else np.zeros(0, np.int64)
+    n_nodes = n_s + n_p + n_e
+    graph = coo_matrix((np.ones(len(a), np.int32), (a, b)), shape=(n_nodes, n_nodes))
+    roots = connected_components(graph, directed=False)[1][cs].astype(np.int64)
     members: dict[int, tuple[set, set, set]] = {}
     for r, p, e, s in zip(roots.tolist(), cp.tolist(), ce.tolist(), cs.tolist()):
         m = members.setdefault(r, (set(), set(), set()))
