@@ -139,8 +139,9 @@ def _check_safe(where: str) -> None:
     ``column.str.``:data:`STR_METHODS`."""
     import ast
 
-    allowed = (f"column names, literals, lists, comparisons, and/or/not, arithmetic, {', '.join(sorted(FUNCTIONS))}"
-               f"(...), .{'(), .'.join(sorted(METHODS))}(), .str.{'(), .str.'.join(sorted(STR_METHODS))}()")
+    allowed = ", ".join(["column names, literals, lists, comparisons, and/or/not, arithmetic",
+                         *(f"{f}(...)" for f in sorted(FUNCTIONS)), *(f".{m}()" for m in sorted(METHODS)),
+                         *(f".str.{m}()" for m in sorted(STR_METHODS))])
     try:
         tree = ast.parse(_backticks_to_names(where).strip(), mode="eval")
         _check_node(tree)

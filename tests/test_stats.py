@@ -122,6 +122,6 @@ def test_cli_stats(ds, tmp_path):
     n_b = int((read_samples(ds)["session"] == "b").sum())
     assert data["samples"] == n_b and data["groups"][0]["group"] == "gloves"
     res = r.invoke(app, ["stats", str(ds), "--by", "nope"])
-    assert res.exit_code == 1 and "unknown --by" in res.output
+    assert res.exit_code == 2 and "'nope' is not one of" in res.output  # a usage error, as typer makes it
     res = r.invoke(app, ["stats", str(tmp_path / "none")])
     assert res.exit_code == 1 and "error:" in res.output
