@@ -1,7 +1,8 @@
 """Sessions -> dataset: every image frame becomes one sample, labelled at its exposure time.
 
 Streaming: poses (small) are read first; frames are then streamed once, decoded, resized and
-re-encoded by a bounded thread pool (OpenCV releases the GIL), and labelled in batches.
+re-encoded by a bounded thread pool (OpenCV releases the GIL); the labels of a session are then
+computed in one vectorised pass over all its frame stamps.
 Memory stays flat in the number of frames, apart from one small row per frame.
 
 Sessions with ``[sync]`` values "auto" are first estimated (:mod:`pointdata.sync_estimate`: two
@@ -80,7 +81,6 @@ def salvage_mcap(src: Path, dst: Path) -> dict:
             "size_bytes": Path(src).stat().st_size, "reason": reason}
 
 ErrorPolicy = Literal["raise", "skip"]
-BATCH = 256
 
 
 @dataclass
@@ -237,9 +237,7 @@ def _ingest_session(
             fut.cancel()
         raise
     finally:
-        close = getattr(rec, "close", None)
-        if close:
-            close()
+        rec.close()
 
     if not idx and not report.skipped:
         raise SourceError(f"image topic {session.source.image_topic!r} has no frames", path=session.source_path)
@@ -539,7 +537,7 @@ def ingest(
                               f"{where['size_bytes']} ({where['messages']} messages, last log time "
                               f"{where['last_log_time_ns']} ns): {where['reason']}", stacklevel=2)
             counts.append(rec.frame_count() or 0)
-            getattr(rec, "close", lambda: None)()
+            rec.close()
         return _ingest_loaded(loaded, out, size_hw, jpeg_quality, workers, on_error, progress, jobs, counts, names,
                               damaged)
     finally:

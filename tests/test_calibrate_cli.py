@@ -62,7 +62,7 @@ def synth(tmp_path_factory):
     return out
 
 
-def test_cli_end_to_end_writes_session_toml(synth):
+def test_cli_end_to_end_writes_session_toml(synth, tmp_path):
     out = synth
     r = runner.invoke(app, ["calibrate", "intrinsics", str(out / "intrinsics"), "--board", BOARD, "--session", str(out)])
     assert r.exit_code == 0, r.output
@@ -83,7 +83,18 @@ def test_cli_end_to_end_writes_session_toml(synth):
     assert float(angle_between_deg(np.array(s.calibration.finger_axis), np.array(truth["finger_axis"]))) < 1e-3
     report = json.loads((out / "calibration" / "extrinsic.json").read_text())
     assert report["rms_px"] < 1.0 and len(report["views"]) >= 8
-    assert session_toml(s)  # still a complete, loadable session
+    # session.toml holds exactly what the three reports measured, and is a complete session
+    cam = json.loads((out / "calibration" / "intrinsics.json").read_text())["camera"]
+    assert s.camera == CameraIntrinsics(**{**cam, "distortion": tuple(cam["distortion"])})
+    ext = report["optical_in_camera_body"]
+    assert np.allclose(oic.translation_m, ext["translation_m"], rtol=0, atol=1e-12)
+    assert np.allclose(oic.rotation_xyzw, ext["rotation_xyzw"], rtol=0, atol=1e-12)
+    tip = json.loads((out / "calibration" / "fingertip.json").read_text())
+    assert np.allclose(s.calibration.fingertip_offset_m, tip["pivot"]["fingertip_offset_m"], rtol=0, atol=1e-12)
+    assert np.allclose(s.calibration.finger_axis, tip["axis"]["finger_axis"], rtol=0, atol=1e-12)
+    (tmp_path / "again").mkdir()
+    (tmp_path / "again" / "session.toml").write_text(session_toml(s), encoding="utf-8")
+    assert load_session(tmp_path / "again") == s
 
 
 def test_cli_errors_are_one_line(tmp_path, synth):
@@ -125,3 +136,41 @@ def test_non_mcap_session_gives_its_camera_and_finger_bodies(tmp_path):
     with pytest.raises(CalibrationError, match=r"pivot residual \d+\.\d mm RMS: the fingertip did not stay"):
         pivot_calibration(finger)
     rec.close()
+
+
+def test_extrinsic_reads_auto_sync_through_the_session_module(tmp_path, synth):
+    """`latency_s = "auto"` died with "could not convert string to float: 'auto'" (a second, hand-written reader)."""
+    cam = load_truth(synth)["camera"]
+    toml = tmp_path / "session.toml"
+    toml.write_text(
+        "[camera]\n" + "".join(f"{k} = {cam[k]!r}\n" for k in ("width", "height", "fx", "fy", "cx", "cy"))
+        + f"distortion = {list(map(float, cam['distortion']))}\n"
+        + '\n[sync]\nclock_offset_s = 0.0\nlatency_s = "auto"\nmax_gap_s = 0.05\n')
+    r = runner.invoke(app, ["calibrate", "extrinsic", str(synth / "extrinsic.mcap"), "--board", BOARD,
+                            "--intrinsics", str(toml), "--no-write", "--report-dir", str(tmp_path / "rep")])
+    assert r.exit_code == 0, r.output
+    assert 'latency_s is "auto" in [sync]: using 0 s' in r.output
+    rep = json.loads((tmp_path / "rep" / "extrinsic.json").read_text())
+    truth = load_truth(synth)["optical_in_camera_body"]["translation_m"]
+    assert np.linalg.norm(np.array(rep["optical_in_camera_body"]["translation_m"]) - truth) < 5e-3
+    # a bad [sync] value is the session module's one-line error naming the key
+    toml.write_text(toml.read_text().replace('"auto"', '"soon"'))
+    r = runner.invoke(app, ["calibrate", "extrinsic", str(synth / "extrinsic.mcap"), "--board", BOARD,
+                            "--intrinsics", str(toml), "--no-write", "--report-dir", str(tmp_path / "rep")])
+    assert r.exit_code == 1 and "Traceback" not in r.output
+    assert r.output.strip().splitlines()[-1].startswith(f"error: {toml} [sync.latency_s]: expected a number")
+
+
+def test_error_wrapper_turns_library_value_errors_into_one_line(capsys):
+    import typer
+
+    from pointdata.cli._common import friendly
+
+    @friendly
+    def bad():
+        raise ValueError("could not convert string to float: 'auto'")
+
+    with pytest.raises(typer.Exit) as exc:
+        bad()
+    assert exc.value.exit_code == 1
+    assert capsys.readouterr().err == "error: could not convert string to float: 'auto'\n"

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import json
-import tomllib
+from enum import Enum
 from pathlib import Path
 from typing import Annotated, Optional
 
@@ -16,6 +16,31 @@ calibrate_app = typer.Typer(
          "results go into session.toml, reports into a folder.",
     no_args_is_help=True,
 )
+
+class Model(str, Enum):
+    """``calibrate intrinsics --model`` (pointdata.calibrate.intrinsics.MODELS)."""
+
+    pinhole = "pinhole"
+    k1 = "k1"
+    k1k2 = "k1k2"
+    k1k2p1p2 = "k1k2p1p2"
+    k1k2p1p2k3 = "k1k2p1p2k3"
+    rational = "rational"
+
+
+class Motion(str, Enum):
+    """``synth-calibration --motion`` (pointdata.synth.calibration.MOTIONS)."""
+
+    full = "full"
+    one_axis = "one-axis"
+
+
+class Encoding(str, Enum):
+    """``synth-calibration --image-encoding`` (CompressedImage formats)."""
+
+    png = "png"
+    jpeg = "jpeg"
+
 
 SessionOpt = Annotated[Optional[Path], typer.Option(
     "--session", help="Session folder or session.toml to write the result into (and read intrinsics/sync from).")]
@@ -58,26 +83,29 @@ def _report_dir(report_dir: Optional[Path], session: Optional[Path]) -> Path:
 
 
 def _read_camera_sync(path: Path):
-    """(CameraIntrinsics, [sync] dict) from a session folder / toml, leniently (a partial file is fine)."""
+    """(CameraIntrinsics, SyncConfig) from a session folder / toml that may be partial (no [sync]: defaults)."""
     from ..calibrate.errors import CalibrationError
     from ..calibrate.toml_update import session_toml_path
-    from ..session import CameraIntrinsics
+    from ..session import SyncConfig, load_camera_and_sync
 
     file = session_toml_path(path)
     if not file.is_file():
         raise CalibrationError("no session.toml", path=file)
-    raw = tomllib.loads(file.read_text(encoding="utf-8"))
-    cam = raw.get("camera")
-    if not isinstance(cam, dict):
+    camera, sync = load_camera_and_sync(file)
+    if camera is None:
         raise CalibrationError("no [camera] table: run `pointdata calibrate intrinsics` first", path=file)
-    try:
-        camera = CameraIntrinsics(int(cam["width"]), int(cam["height"]), float(cam["fx"]), float(cam["fy"]),
-                                  float(cam["cx"]), float(cam["cy"]),
-                                  tuple(float(v) for v in cam.get("distortion", (0.0,) * 5)))
-    except (KeyError, TypeError, ValueError) as err:
-        raise CalibrationError(f"[camera] incomplete or invalid ({err})", path=file) from err
-    sync = raw.get("sync") if isinstance(raw.get("sync"), dict) else {}
-    return camera, sync
+    return camera, sync or SyncConfig(clock_offset_s=0.0, latency_s=0.0, max_gap_s=0.05)
+
+
+def _sync_value(given: Optional[float], value: float, auto: bool, key: str, option: str) -> float:
+    """An option, else the session's [sync] value; an "auto" value (estimated at ingest) counts as 0 here."""
+    if given is not None:
+        return given
+    if auto:
+        typer.echo(f'{key} is "auto" in [sync]: using 0 s (only still frames are used, so a latency error does '
+                   f"not enter; give {option} to set it)")
+        return 0.0
+    return value
 
 
 def _write(session: Optional[Path], no_write: bool, **values) -> None:
@@ -101,8 +129,7 @@ def intrinsics(
     board: Annotated[str, typer.Option(help="checkerboard:COLSxROWS:SQUARE_M (inner corners) or "
                                             "charuco:SXxSY:SQUARE_M:MARKER_M[:DICT] (squares).")],
     session: SessionOpt = None,
-    model: Annotated[str, typer.Option(help="Distortion model: pinhole, k1, k1k2, k1k2p1p2, k1k2p1p2k3, "
-                                            "rational.")] = "k1k2p1p2",
+    model: Annotated[Model, typer.Option(help="Distortion model (coefficients solved).")] = Model.k1k2p1p2,
     every: Annotated[int, typer.Option(help="Use every n-th image / video frame.")] = 1,
     max_views: Annotated[int, typer.Option(help="Most views to calibrate with (spread evenly).")] = 40,
     min_views: Annotated[int, typer.Option(help="Fewest usable views accepted.")] = 6,
@@ -119,7 +146,7 @@ def intrinsics(
     spec = parse_board(board)
     if session is None and len(inputs) == 1 and (inputs[0] / "session.toml").is_file():
         session = inputs[0]
-    res = calibrate_intrinsics(iter_images(inputs, every=every, image_topic=image_topic), spec, model=model,
+    res = calibrate_intrinsics(iter_images(inputs, every=every, image_topic=image_topic), spec, model=model.value,
                                max_blur_px=max_blur_px, min_views=min_views, max_views=max_views)
     paths = write_report(_report_dir(report_dir, session), "intrinsics", res.to_dict(), intrinsics_figure(res))
     typer.echo(json.dumps(res.to_dict(), indent=2) if as_json else res.summary())
@@ -176,9 +203,10 @@ def extrinsic(
         v = _floats(board_in_body, 7, "--board-in-body")
         known = RigidTransform(v[:3], v[3:])  # type: ignore[arg-type]
     cfg = ExtrinsicConfig(
-        latency_s=latency_s if latency_s is not None else float(sync.get("latency_s", 0.0)),
-        clock_offset_s=clock_offset_s if clock_offset_s is not None else float(sync.get("clock_offset_s", 0.0)),
-        max_gap_s=float(sync.get("max_gap_s", 0.05)), every=every, max_views=max_views,
+        latency_s=_sync_value(latency_s, sync.latency_s, sync.latency_auto, "latency_s", "--latency-s"),
+        clock_offset_s=_sync_value(clock_offset_s, sync.clock_offset_s, sync.clock_offset_auto, "clock_offset_s",
+                                   "--clock-offset-s"),
+        max_gap_s=sync.max_gap_s, every=every, max_views=max_views,
         max_speed_deg_s=max_speed_deg_s, max_speed_m_s=max_speed_m_s, board_in_body=known,
         mocap_sigma_mm=mocap_sigma_mm, mocap_sigma_deg=mocap_sigma_deg, corner_sigma_px=corner_sigma_px,
     )
@@ -266,8 +294,8 @@ def register(app: typer.Typer) -> None:
         mocap_noise_mm: Annotated[float, typer.Option(help="1-sigma MoCap position noise.")] = 0.0,
         mocap_noise_deg: Annotated[float, typer.Option(help="1-sigma MoCap rotation noise.")] = 0.0,
         image_noise: Annotated[float, typer.Option(help="1-sigma image noise (grey levels).")] = 2.0,
-        motion: Annotated[str, typer.Option(help="'full', or 'one-axis' (degenerate, for testing errors).")] = "full",
-        image_encoding: Annotated[str, typer.Option(help="png or jpeg.")] = "png",
+        motion: Annotated[Motion, typer.Option(help="full, or one-axis (degenerate, for testing errors).")] = Motion.full,
+        image_encoding: Annotated[Encoding, typer.Option(help="Image format of the recordings.")] = Encoding.png,
     ):
         """Write synthetic calibration recordings with known truth (intrinsics/, extrinsic.mcap, pivot.mcap,
         pointing.mcap, session.toml, truth.json)."""
@@ -277,7 +305,7 @@ def register(app: typer.Typer) -> None:
         cfg = with_camera(CalibSynthConfig(
             seed=seed, board=board, intrinsic_views=views, blurred_views=blurred, extrinsic_stations=stations,
             fps=fps, mocap_noise_mm=mocap_noise_mm, mocap_noise_deg=mocap_noise_deg, image_noise=image_noise,
-            motion=motion, image_encoding=image_encoding), w, h)
+            motion=motion.value, image_encoding=image_encoding.value), w, h)
         synthesize_calibration(out_dir, cfg)
         typer.echo(f"wrote {out_dir}/: intrinsics/ ({views + blurred} images, {h}x{w} HxW), extrinsic.mcap, pivot.mcap, "
                    "pointing.mcap, session.toml (placeholders), truth.json")
