@@ -10,6 +10,8 @@ from . import labels, stats, tags
 from . import images, masks
 from . import split as split_cmd
 from . import calibrate
+from . import train as train_cmd
+from . import evaluate as evaluate_cmd
 
 app = typer.Typer(
     name="pointdata",
@@ -27,6 +29,8 @@ images.register(app)
 masks.register(app)
 split_cmd.register(app)
 calibrate.register(app)
+train_cmd.register(app)
+evaluate_cmd.register(app)
 
 
 def main() -> None:

@@ -3,6 +3,20 @@
 OUT_DIR/session.toml, OUT_DIR/recording.mcap (ROS 2 CDR: PoseStamped for both bodies at
 ``mocap_hz``, CompressedImage JPEG or raw Image frames at ``fps``) and OUT_DIR/truth.parquet
 (the exact label of every frame, from the continuous motion at its exposure time).
+
+With ``truth`` (default), the truth of the other sets, in the formats users import:
+
+    OUT_DIR/truth/masks.json        COCO instances (compressed RLE, category "arm") of every lifted arm, at the
+                                    recording's image size; file_name ``<session>/<frame_index:06d>.jpg`` (what
+                                    ``pointdata masks import DATASET masks.json --format coco`` matches)
+    OUT_DIR/truth/labels.csv        sample_id, pointing (1/0), tags (multi-user; sitting; dual-arm; gloves;
+                                    out-of-frame), phase, posture (``pointdata labels import ... --format csv``)
+    OUT_DIR/truth/depth/NNNNNN.png  the true depth per frame: uint16 millimetres along the optical axis, at the
+                                    recording's image size, 0 = no depth (``pointdata depth --provider truth``)
+
+``scenes`` scripts the person: phases (pointing, pointing with the other arm up, waving, holding an
+object, both arms up, arm down), postures (standing, walking, sitting, crouching), a bystander in
+some segments, body size, gloves and sleeves per session, distance 0.6-4.8 m, yaw up to +-122 deg.
 """
 
 from __future__ import annotations
@@ -63,6 +77,8 @@ class SynthConfig:
     environment: str = "synth-lab"
     tags: tuple[str, ...] = ()
     session: str | None = None
+    scenes: bool = False  # scripted phases: pointing / lifted not pointing / arm down, postures, a second person
+    truth: bool = True  # write SESSION/truth/: masks.json (COCO), labels.csv, depth/*.png
     camera: CameraIntrinsics = field(
         default_factory=lambda: CameraIntrinsics(640, 480, 610.0, 612.0, 318.5, 242.25, (0.0, 0.0, 0.0, 0.0, 0.0))
     )
@@ -128,7 +144,7 @@ def synthesize(out_dir: str | Path, cfg: SynthConfig = SynthConfig(), *, progres
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise PointdataError("output folder exists and is not empty", path=out)
     rng = np.random.default_rng(cfg.seed)
-    rig = Rig.from_seed(cfg.seed, camera_motion=cfg.camera_motion)
+    rig = Rig.from_seed(cfg.seed, camera_motion=cfg.camera_motion, scenes=cfg.scenes)
     name = cfg.session or out.resolve().name
     raw = cfg.image_encoding in ("rgb8", "bgr8", "mono8")
     session = Session(
@@ -197,6 +213,7 @@ def synthesize(out_dir: str | Path, cfg: SynthConfig = SynthConfig(), *, progres
     person = rig.person(t_exp)
 
     tmp = Path(tempfile.mkdtemp(prefix=".synth-", dir=out.parent if out.parent.exists() else None))
+    truth_w = _TruthWriter(tmp / "truth", name, cfg, rig) if cfg.truth else None
     try:
         with open(tmp / "recording.mcap", "wb") as f:
             w = Writer(f)
@@ -217,11 +234,21 @@ def synthesize(out_dir: str | Path, cfg: SynthConfig = SynthConfig(), *, progres
                                     log_ns)
                 else:
                     pp = {k: v[i] for k, v in person.items()}
-                    img = renderer.render(pp, opt_p[i], opt_r[i], tf_p[i])
+                    if truth_w is not None:
+                        img, mask, depth = renderer.render(pp, opt_p[i], opt_r[i], tf_p[i], truth=True,
+                                                           **truth_w.look)
+                        hp, hz = renderer._project(pp["head"], opt_p[i], opt_r[i])
+                        pp["_head_in_view"] = bool(hz[0] > 0 and 0 <= hp[0, 0] < cfg.camera.width
+                                                   and 0 <= hp[0, 1] < cfg.camera.height)
+                        truth_w.add(i, pp, mask, depth)
+                    else:
+                        img = renderer.render(pp, opt_p[i], opt_r[i], tf_p[i])
                     _write_image(w, img_schema, session.source.image_topic, int(stamp_ns[i]), img, cfg, log_ns)
                     if progress:
                         progress(1)
             w.finish()
+        if truth_w is not None:
+            truth_w.finish()
         (tmp / "session.toml").write_text(session_toml(session) + _synth_comment(cfg), encoding="utf-8")
         pd.DataFrame({
             "frame_index": np.arange(len(t_exp)),
@@ -238,6 +265,9 @@ def synthesize(out_dir: str | Path, cfg: SynthConfig = SynthConfig(), *, progres
             "v_px": uv.reshape(-1, 2)[:, 1],
             "design_yaw_deg": design["yaw"],
             "design_pitch_deg": design["pitch"],
+            **({"pointing": person["pointing"].astype(bool), "phase": person["phase"].astype(str),
+                "posture": person["posture"].astype(str), "second_person": person["second"].astype(bool)}
+               if cfg.scenes else {}),
         }).to_parquet(tmp / "truth.parquet", index=False)
         out.mkdir(parents=True, exist_ok=True)
         for p in tmp.iterdir():
@@ -245,6 +275,65 @@ def synthesize(out_dir: str | Path, cfg: SynthConfig = SynthConfig(), *, progres
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return replace(session, directory=out.resolve())
+
+
+class _TruthWriter:
+    """Streams the S / H / depth truth of each frame to OUT/truth/ (masks as RLE, so memory stays small)."""
+
+    def __init__(self, folder: Path, session: str, cfg: SynthConfig, rig: Rig):
+        self.folder, self.session, self.cfg = folder, session, cfg
+        (folder / "depth").mkdir(parents=True)
+        sc = rig.scenes
+        self.look = {"gloves": bool(sc and sc.gloves), "short_sleeves": bool(sc and sc.short_sleeves)}
+        self.images: list[dict] = []
+        self.anns: list[dict] = []
+        self.labels: list[tuple] = []
+
+    def add(self, i: int, person: dict, mask: np.ndarray, depth: np.ndarray) -> None:
+        from ..curation.masks.coco import counts_to_string, rle_encode
+
+        h, w = mask.shape
+        iid = len(self.images) + 1
+        self.images.append({"id": iid, "file_name": f"{self.session}/{i:06d}.jpg", "width": int(w), "height": int(h)})
+        if mask.any():
+            ys, xs = np.nonzero(mask)
+            self.anns.append({"id": len(self.anns) + 1, "image_id": iid, "category_id": 1, "iscrowd": 0,
+                              "segmentation": {"size": [int(h), int(w)], "counts": counts_to_string(rle_encode(mask))},
+                              "area": int((mask > 0).sum()),
+                              "bbox": [int(xs.min()), int(ys.min()), int(xs.max() - xs.min() + 1), int(ys.max() - ys.min() + 1)]})
+        mm = np.where(np.isfinite(depth) & (depth > 0), np.round(depth * 1000.0), 0).clip(0, 65535).astype(np.uint16)
+        if not cv2.imwrite(str(self.folder / "depth" / f"{i:06d}.png"), mm):
+            raise PointdataError("cannot write depth PNG", path=self.folder / "depth" / f"{i:06d}.png")
+        scenes = "scale" in person
+        pointing = bool(person["pointing"]) if scenes else True
+        tags = []
+        if scenes:
+            if bool(person["second"]):
+                tags.append("multi-user")
+            if person["posture"] == "sit":
+                tags.append("sitting")
+            if bool(person["main_lifted"]) and bool(person["other_lifted"]):
+                tags.append("dual-arm")
+            if self.look["gloves"]:
+                tags.append("gloves")
+            # out-of-frame: the head is not in the image (only the arm is seen)
+            if not bool(person.get("_head_in_view", True)):
+                tags.append("out-of-frame")
+        self.labels.append((f"{self.session}:{i:06d}", int(pointing), ";".join(tags),
+                            str(person["phase"]) if scenes else "point", str(person["posture"]) if scenes else "stand"))
+
+    def finish(self) -> None:
+        import csv
+        import json
+
+        doc = {"info": {"description": "synthetic arm masks (pointdata synth): every lifted arm"}, "licenses": [],
+               "images": self.images, "annotations": self.anns,
+               "categories": [{"id": 1, "name": "arm", "supercategory": ""}]}
+        (self.folder / "masks.json").write_text(json.dumps(doc) + "\n", encoding="utf-8")
+        with open(self.folder / "labels.csv", "w", newline="", encoding="utf-8") as f:
+            wr = csv.writer(f)
+            wr.writerow(["sample_id", "pointing", "tags", "phase", "posture"])
+            wr.writerows(self.labels)
 
 
 def _synth_comment(cfg: SynthConfig) -> str:

@@ -1,0 +1,138 @@
+"""From samples to batches: decode, crop, resize, augment, normalise (imports torch).
+
+:class:`TaskDataset` is a map-style torch Dataset over the rows of one split side. Per item it asks
+the task for the arrays of the sample (:meth:`pointdata.tasks.Task.load`), crops them to ``box`` when
+the task gives one, resizes to the recipe's ``[input]`` size (image: area / linear; masks: nearest),
+augments training items, and asks the task for the targets. Augmentation randomness comes from
+``numpy.random.default_rng([seed, epoch, index])``, so an item is the same whatever the worker, the
+process (DDP) or a resume.
+
+Item: ``input`` float32 (C, H, W) (RGB normalised with the ImageNet mean/std when ``[input] normalize``,
+then the task's extra ``channels`` as they are), ``index`` int64 (row of the side's frame), and the
+task's targets.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import pandas as pd
+import torch
+from torch.utils.data import Dataset
+
+from ..tasks import Task
+from .recipe import AugmentConfig, Recipe
+
+MEAN = np.array([0.485, 0.456, 0.406], np.float32)
+STD = np.array([0.229, 0.224, 0.225], np.float32)
+
+
+def _resize(a: np.ndarray, w: int, h: int, nearest: bool) -> np.ndarray:
+    if a.shape[1] == w and a.shape[0] == h:
+        return a
+    if nearest:
+        return cv2.resize(a, (w, h), interpolation=cv2.INTER_NEAREST)
+    shrink = a.shape[1] > w and a.shape[0] > h
+    out = cv2.resize(a, (w, h), interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)
+    return out if out.ndim == a.ndim else out[..., None]
+
+
+def augment(arrays: dict[str, Any], aug: AugmentConfig, rng: np.random.Generator) -> bool:
+    """In place; returns whether the item was flipped. Geometric: every spatial array; photometric: image."""
+    flipped = bool(aug.hflip and rng.uniform() < aug.hflip)
+    if flipped:
+        for k in ("image", "mask", "channels"):
+            if k in arrays:
+                arrays[k] = np.ascontiguousarray(arrays[k][:, ::-1])
+    img = arrays["image"]
+    if aug.color_jitter:
+        j = aug.color_jitter
+        f = img.astype(np.float32)
+        f = f * rng.uniform(1 - j, 1 + j)  # brightness
+        mean = f.mean()
+        f = (f - mean) * rng.uniform(1 - j, 1 + j) + mean  # contrast
+        grey = f.mean(axis=2, keepdims=True)
+        f = (f - grey) * rng.uniform(1 - j, 1 + j) + grey  # saturation
+        img = np.clip(f, 0, 255).astype(np.uint8)
+    if aug.blur and rng.uniform() < aug.blur:
+        img = cv2.GaussianBlur(img, (0, 0), float(rng.uniform(0.5, 1.5)))
+    if aug.cutout and rng.uniform() < aug.cutout:
+        h, w = img.shape[:2]
+        ch, cw = max(1, int(h * aug.cutout_size)), max(1, int(w * aug.cutout_size))
+        y, x = int(rng.integers(0, h - ch + 1)), int(rng.integers(0, w - cw + 1))
+        img = img.copy()
+        img[y:y + ch, x:x + cw] = 0
+    arrays["image"] = img
+    return flipped
+
+
+class TaskDataset(Dataset):
+    def __init__(self, root: str | Path, frame: pd.DataFrame, recipe: Recipe, task: Task, *, train: bool):
+        self.root = Path(root)
+        self.frame = frame.reset_index(drop=True)
+        self.recipe = recipe
+        self.task = task
+        self.options = task.parse_options(recipe.task)
+        self.train = train
+        self.epoch = 0
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = int(epoch)
+
+    def __len__(self) -> int:
+        return len(self.frame)
+
+    def arrays(self, i: int) -> dict[str, Any]:
+        """Decoded, cropped and resized arrays of item i (before augmentation)."""
+        row = self.frame.iloc[i]
+        a = self.task.load(self.root, row, self.recipe, self.options)
+        box = a.pop("box", None)
+        if box is not None:
+            x0, y0, x1, y1 = box
+            for k in ("image", "mask", "channels"):
+                if k in a:
+                    a[k] = a[k][y0:y1, x0:x1]
+        w, h = self.recipe.input.width, self.recipe.input.height
+        a["image"] = np.ascontiguousarray(_resize(np.ascontiguousarray(a["image"]), w, h, False))
+        if "mask" in a:
+            a["mask"] = _resize(np.ascontiguousarray(a["mask"]), w, h, True)
+        if "channels" in a:
+            a["channels"] = _resize(np.ascontiguousarray(a["channels"], dtype=np.float32), w, h, False)
+        return a
+
+    def __getitem__(self, i: int) -> dict[str, Any]:
+        a = self.arrays(i)
+        flipped = False
+        if self.train:
+            rng = np.random.default_rng([self.recipe.seed, self.epoch, i])
+            flipped = augment(a, self.recipe.augment, rng)
+        img = a["image"].astype(np.float32) / 255.0
+        if self.recipe.input.normalize:
+            img = (img - MEAN) / STD
+        chans = [img]
+        if "channels" in a:
+            chans.append(a["channels"].reshape(img.shape[0], img.shape[1], -1))
+        x = np.concatenate(chans, axis=2) if len(chans) > 1 else img
+        if x.shape[2] != self.recipe.input.channels:
+            from ..tasks import TaskError
+
+            raise TaskError(f"the task built {x.shape[2]} input channels but [input] channels = "
+                            f"{self.recipe.input.channels}", item=str(self.frame.iloc[i]["sample_id"]))
+        item = {"input": torch.from_numpy(np.ascontiguousarray(x.transpose(2, 0, 1))),
+                "index": torch.tensor(i, dtype=torch.int64)}
+        item.update(self.task.targets(self.frame.iloc[i], a, flipped=flipped, options=self.options))
+        return item
+
+
+def epoch_order(n: int, seed: int, epoch: int, rank: int = 0, world: int = 1, shuffle: bool = True) -> list[int]:
+    """The items one process sees in one epoch: a seeded permutation, padded to a multiple of ``world``
+    (so every DDP rank runs the same number of steps), taken every ``world``-th from ``rank``."""
+    order = np.random.default_rng([seed, epoch, 7]).permutation(n) if shuffle else np.arange(n)
+    if world > 1:
+        pad = (-n) % world
+        order = np.concatenate([order, order[:pad]])
+        order = order[rank::world]
+    return order.tolist()

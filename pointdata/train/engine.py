@@ -1,0 +1,509 @@
+"""The training engine behind ``pointdata train``: one loop for every task and model.
+
+RUN layout (every file written whole: staged then renamed)::
+
+    RUN/recipe.toml            the resolved recipe (every default filled in)
+    RUN/run.json               dataset, split, per-side fingerprints, command, device, status, epochs done
+    RUN/metrics.csv            per epoch: train_loss, val_loss, val_<metric>, lr, seconds
+    RUN/checkpoints/last.pt    model + optimizer + scheduler state, epoch, history, recipe, fingerprints
+    RUN/checkpoints/best.pt    the same at the epoch with the best validation metric
+
+Checkpoints hold only tensors and plain containers (``torch.load(weights_only=True)``) and the
+sha256 of their own weights, checked on load (a modified file is refused). ``resume=True`` continues
+from last.pt after a crash or ``kill -9``; the data order and augmentations of an epoch are functions
+of (seed, epoch, index), so a resumed run gives the same numbers as an uninterrupted one.
+
+Under ``torchrun --nproc-per-node N`` (env ``WORLD_SIZE`` > 1) the same call trains with
+DistributedDataParallel (gloo on CPU, nccl on CUDA); rank 0 validates and writes.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import io
+import json
+import os
+import platform
+import shutil
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from ..errors import DatasetError, PointdataError
+from ..tasks import Task, get_task
+from .recipe import Recipe, RecipeError, load_recipe, recipe_from_dict
+
+CHECKPOINT_FORMAT = "pointdata-checkpoint"
+CHECKPOINT_VERSION = 1
+RUN_FORMAT = "pointdata-run"
+FINGERPRINT_COLUMNS = ("sample_id", "image", "mask", "pointing", "label_ok", "x_m", "y_m", "z_m", "yaw_deg",
+                       "pitch_deg", "width", "height")
+
+
+class RunError(PointdataError):
+    """A run folder or checkpoint that cannot be used as asked."""
+
+
+# ------------------------------------------------------------------------------------------ data
+
+def fingerprint(root: Path, frame: pd.DataFrame) -> str:
+    """sha256 of what training reads from these samples: their label columns and mask file contents."""
+    h = hashlib.sha256()
+    cols = [c for c in FINGERPRINT_COLUMNS if c in frame]
+    f = frame.sort_values("sample_id")
+    h.update(f[cols].astype(str).to_csv(index=False).encode())
+    if "mask" in f:
+        for m in f["mask"]:
+            if isinstance(m, str):
+                p = root / m
+                h.update(p.read_bytes() if p.is_file() else b"<missing>")
+    return h.hexdigest()
+
+
+@dataclass
+class Sides:
+    frames: dict[str, pd.DataFrame]  # role (train / val / test) -> samples
+    names: dict[str, str]  # role -> split side name
+
+
+def load_sides(recipe: Recipe, task: Task, dataset: Path, split: str, *, roles=("train", "val", "test"),
+               recipe_path: str | Path | None = None) -> Sides:
+    """The task's samples on each side the recipe names; errors for missing sides, empty sets, unusable samples."""
+    from ..splits import SIDES, load_split
+
+    frames_all = load_split(dataset, split)
+    sets_frames = load_split(dataset, split, set=task.set, where=recipe.data.where or None)
+    out, names = {}, {}
+    for role in roles:
+        side = getattr(recipe.data, role)
+        if not side:
+            continue
+        if side not in SIDES:
+            raise RecipeError(f"no side {side!r} in a split (sides: {', '.join(SIDES)})", path=recipe_path, item=f"data.{role}")
+        all_side = getattr(frames_all, side)
+        if all_side.empty:
+            raise RecipeError(f"split {split!r} of {dataset} has no samples on side {side!r}", path=recipe_path,
+                              item=f"data.{role}")
+        f = getattr(sets_frames, side)
+        if f.empty:
+            what = {"S": "no masks (pointdata masks import)", "H": "no pointing labels (pointdata labels import)",
+                    "P": "no valid pointing labels (label_ok)"}.get(task.set, "no samples of the set")
+            raise DatasetError(f"side {side!r} of split {split!r} holds no {task.set} samples: {what}"
+                               + (f" matching where={recipe.data.where!r}" if recipe.data.where else ""),
+                               path=dataset, item=f"data.{role}")
+        out[role], names[role] = f, side
+    return Sides(out, names)
+
+
+def check_usable(task: Task, frame: pd.DataFrame, root: Path, recipe: Recipe, side: str) -> None:
+    why = task.unusable(frame, root, recipe)
+    bad = why.notna()
+    if bad.any():
+        first = frame.loc[bad[bad].index[0], "sample_id"]
+        raise DatasetError(f"{int(bad.sum())} of {len(frame)} samples on side {side!r} cannot be used: "
+                           f"{why[bad].iloc[0]} (first: {first})", path=root, item="data." + side)
+
+
+# ------------------------------------------------------------------------------------------ files
+
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def atomic_write_text(path: Path, text: str) -> None:
+    atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def state_sha256(state: dict[str, Any]) -> str:
+    import torch
+
+    h = hashlib.sha256()
+    for k in sorted(state):
+        v = state[k]
+        h.update(k.encode())
+        if isinstance(v, torch.Tensor):
+            t = v.detach().cpu().contiguous()
+            h.update(str(t.dtype).encode() + str(tuple(t.shape)).encode())
+            h.update(t.view(torch.uint8).numpy().tobytes() if t.numel() else b"")
+    return h.hexdigest()
+
+
+def save_checkpoint(path: Path, payload: dict[str, Any]) -> None:
+    import torch
+
+    payload = dict(payload, format=CHECKPOINT_FORMAT, version=CHECKPOINT_VERSION,
+                   model_sha256=state_sha256(payload["model"]))
+    buf = io.BytesIO()
+    torch.save(payload, buf)
+    atomic_write_bytes(path, buf.getvalue())
+
+
+def load_checkpoint(path: str | Path, *, recipe: Recipe | None = None) -> dict[str, Any]:
+    """A checkpoint, checked: readable with weights_only, our format, weights unmodified, same model as ``recipe``."""
+    import torch
+
+    path = Path(path)
+    if not path.is_file():
+        raise RunError("no such checkpoint", path=path)
+    try:
+        ck = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as err:  # noqa: BLE001 - pickle / zip errors of many types
+        raise RunError(f"not a readable checkpoint ({type(err).__name__}: {str(err).splitlines()[0][:120]})", path=path) from err
+    if not isinstance(ck, dict) or ck.get("format") != CHECKPOINT_FORMAT:
+        raise RunError("not a pointdata checkpoint", path=path)
+    if ck.get("version") != CHECKPOINT_VERSION:
+        raise RunError(f"checkpoint version {ck.get('version')!r}; this pointdata reads {CHECKPOINT_VERSION}", path=path)
+    if state_sha256(ck["model"]) != ck.get("model_sha256"):
+        raise RunError("checkpoint weights do not match their recorded sha256 (the file was modified)", path=path,
+                       item="model_sha256")
+    if recipe is not None:
+        theirs = ck.get("recipe", {}).get("model", {})
+        if theirs.get("name") != recipe.model.name or theirs.get("params") != recipe.model.params:
+            raise RunError(f"checkpoint is of model {theirs.get('name')!r} {theirs.get('params')}, the recipe's is "
+                           f"{recipe.model.name!r} {recipe.model.params}", path=path, item="recipe.model")
+        if ck.get("recipe", {}).get("data", {}).get("task") != recipe.data.task:
+            raise RunError(f"checkpoint is of task {ck.get('recipe', {}).get('data', {}).get('task')!r}", path=path,
+                           item="recipe.data.task")
+    return ck
+
+
+def read_run(run: str | Path) -> tuple[Recipe, dict[str, Any]]:
+    run = Path(run)
+    js = run / "run.json"
+    if not js.is_file():
+        raise RunError("not a run folder (no run.json)", path=run)
+    try:
+        doc = json.loads(js.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
+        raise RunError(f"not valid JSON: {err}", path=js) from err
+    if doc.get("format") != RUN_FORMAT:
+        raise RunError("not a pointdata run", path=js)
+    return load_recipe(run / "recipe.toml"), doc
+
+
+# ------------------------------------------------------------------------------------------ device / DDP
+
+@dataclass
+class Dist:
+    rank: int = 0
+    world: int = 1
+    local_rank: int = 0
+
+    @property
+    def main(self) -> bool:
+        return self.rank == 0
+
+
+def init_dist(device: str | None) -> tuple[Dist, Any]:
+    import torch
+
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    if device is None:
+        device = "cuda" if torch.cuda.is_available() else "cpu"
+    if world <= 1:
+        return Dist(), torch.device(device if device != "cuda" else "cuda:0")
+    import torch.distributed as dist
+
+    rank, local = int(os.environ["RANK"]), int(os.environ.get("LOCAL_RANK", "0"))
+    if not dist.is_initialized():
+        dist.init_process_group(backend="nccl" if device == "cuda" else "gloo")
+    dev = torch.device(f"cuda:{local}") if device == "cuda" else torch.device("cpu")
+    if device == "cuda":
+        torch.cuda.set_device(dev)
+    return Dist(rank, world, local), dev
+
+
+def set_determinism(recipe: Recipe, device) -> None:
+    import torch
+
+    if recipe.deterministic:
+        if device.type == "cuda":
+            os.environ.setdefault("CUBLAS_WORKSPACE_CONFIG", ":4096:8")
+            torch.backends.cudnn.benchmark = False
+        torch.use_deterministic_algorithms(True, warn_only=device.type == "cuda")
+
+
+# ------------------------------------------------------------------------------------------ the loop
+
+@dataclass
+class TrainResult:
+    run: Path
+    epochs: int
+    best_epoch: int
+    best_metric: float | None
+    metric: str
+    history: list[dict[str, Any]] = field(default_factory=list)
+    resumed_from: int = 0
+
+    def summary(self) -> str:
+        last = self.history[-1] if self.history else {}
+        return (f"trained {self.epochs} epochs -> {self.run} (best epoch {self.best_epoch}: val {self.metric} "
+                f"{_fmt(self.best_metric)}; last train loss {_fmt(last.get('train_loss'))}, val loss "
+                f"{_fmt(last.get('val_loss'))})" + (f"; resumed after epoch {self.resumed_from}" if self.resumed_from else ""))
+
+
+def _fmt(x) -> str:
+    return "-" if x is None or (isinstance(x, float) and not np.isfinite(x)) else f"{x:.4f}"
+
+
+def _stage_run(out: Path, recipe: Recipe, run_doc: dict[str, Any]) -> None:
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise RunError("run folder exists and is not empty (use --resume RUN to continue it, or another --out)", path=out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    stage = Path(tempfile.mkdtemp(prefix=f".{out.name}.staging-", dir=out.parent))
+    try:
+        (stage / "recipe.toml").write_text(recipe.to_toml(), encoding="utf-8")
+        (stage / "run.json").write_text(json.dumps(run_doc, indent=2) + "\n", encoding="utf-8")
+        (stage / "checkpoints").mkdir()
+        if out.exists():
+            out.rmdir()
+        os.rename(stage, out)
+    except BaseException:
+        shutil.rmtree(stage, ignore_errors=True)
+        raise
+
+
+def _write_metrics_csv(path: Path, history: list[dict[str, Any]]) -> None:
+    if not history:
+        return
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=list(history[0]), lineterminator="\n")
+    w.writeheader()
+    for row in history:
+        w.writerow({k: ("" if v is None else v) for k, v in row.items()})
+    atomic_write_text(path, buf.getvalue())
+
+
+def build_for(recipe: Recipe, task: Task, *, path: str | Path | None = None):
+    from ..models import build_model
+
+    return build_model(recipe.model.name, recipe.model.params, in_channels=recipe.input.channels, out_dim=task.out_dim,
+                       pretrained=recipe.model.pretrained, path=path)
+
+
+def make_loader(ds, recipe: Recipe, order: list[int] | None, *, batch: int | None = None):
+    import torch
+    from torch.utils.data import DataLoader
+
+    sampler = order if order is not None else list(range(len(ds)))
+    g = torch.Generator()
+    g.manual_seed(recipe.seed)
+    return DataLoader(ds, batch_size=batch or recipe.batch, sampler=sampler, num_workers=recipe.workers,
+                      persistent_workers=False, generator=g, pin_memory=False)
+
+
+def predict_frame(model, task: Task, ds, recipe: Recipe, device, *, progress: bool = False, desc: str = "predict"):
+    """(prediction rows, mean loss) of ``model`` over every item of ``ds``."""
+    import torch
+    from tqdm import tqdm
+
+    model.eval()
+    rows, losses, n = [], 0.0, 0
+    loader = make_loader(ds, recipe, None)
+    opts = ds.options
+    amp = recipe.amp and device.type == "cuda"
+    with torch.no_grad():
+        for batch in tqdm(loader, desc=desc, disable=not progress, leave=False, unit="batch"):
+            batch = {k: (v.to(device) if isinstance(v, torch.Tensor) else v) for k, v in batch.items()}
+            x = batch["input"]
+            if device.type == "cuda":
+                x = x.contiguous(memory_format=torch.channels_last)
+            with torch.autocast(device_type=device.type, dtype=torch.bfloat16, enabled=amp):
+                out = model(x)
+            loss = task.loss(out.float(), batch, recipe)
+            bs = x.shape[0]
+            losses += float(loss) * bs
+            n += bs
+            rows += task.predict(out.float(), batch, ds.frame, opts)
+    return rows, (losses / n if n else float("nan"))
+
+
+def score_rows(task: Task, rows: list[dict[str, Any]], samples: pd.DataFrame, root: Path) -> dict[str, Any]:
+    """Metrics of in-memory prediction rows (no files): arrays under ``_`` keys are passed to the task."""
+    from ..tasks import predictions_frame
+
+    arrays = {r["sample_id"]: r["_mask"] for r in rows if "_mask" in r}
+    pf = predictions_frame(rows, task.prediction_columns)
+    return task.metrics(pf, samples, root=root, pred_root=None, arrays=arrays or None)
+
+
+def train(recipe: Recipe | str | Path | None, dataset: str | Path | None, split: str | None, out: str | Path, *,
+          resume: bool = False, progress: bool = True, device: str | None = None, command: str = "",
+          stop_after_epochs: int | None = None) -> TrainResult:
+    """Train ``recipe`` on ``split`` of ``dataset`` into run folder ``out`` (or continue it with ``resume``).
+
+    ``stop_after_epochs``: stop after that many epochs of this call (tests use it to simulate a crash).
+    """
+    import torch
+    from tqdm import tqdm
+
+    from .data import TaskDataset, epoch_order
+
+    out = Path(out)
+    recipe_path = None
+    if resume:
+        run_recipe, run_doc = read_run(out)
+        recipe = run_recipe
+        dataset = Path(dataset) if dataset else Path(run_doc["dataset"])
+        split = split or run_doc["split"]
+    else:
+        if recipe is None or dataset is None or split is None:
+            raise RunError("train needs a recipe, --dataset and --split (or --resume RUN)")
+        if not isinstance(recipe, Recipe):
+            recipe_path = Path(recipe)
+            recipe = load_recipe(recipe_path)
+        dataset = Path(dataset)
+    task = get_task(recipe.data.task)
+    dist, dev = init_dist(device)
+    set_determinism(recipe, dev)
+    sides = load_sides(recipe, task, dataset, split, recipe_path=recipe_path)
+    for role in ("train", "val"):
+        if role in sides.frames:
+            check_usable(task, sides.frames[role], dataset, recipe, sides.names[role])
+    prints = {role: fingerprint(dataset, f) for role, f in sides.frames.items()}
+    from ..splits import read_split
+
+    split_doc = read_split(dataset, split)[1]
+
+    start_epoch, history, best, best_epoch = 0, [], None, 0
+    torch.manual_seed(recipe.seed)
+    model = build_for(recipe, task, path=recipe_path).to(dev)
+    if dev.type == "cuda":
+        model = model.to(memory_format=torch.channels_last)
+    opt = torch.optim.Adam(model.parameters(), lr=recipe.optim.lr, weight_decay=recipe.optim.weight_decay)
+    sched = torch.optim.lr_scheduler.ReduceLROnPlateau(opt, mode="min", factor=recipe.optim.plateau_factor,
+                                                       patience=recipe.optim.plateau_patience, min_lr=recipe.optim.min_lr)
+    if resume:
+        ck = load_checkpoint(out / "checkpoints" / "last.pt", recipe=recipe)
+        for role in ("train", "val"):
+            then = ck.get("fingerprints", {}).get(role)
+            if then is not None and role in prints and then != prints[role]:
+                raise DatasetError(f"the {role} samples changed since the run started (fingerprint {then[:12]} then, "
+                                   f"{prints[role][:12]} now); start a new run", path=dataset, item=f"data.{role}")
+        model.load_state_dict(ck["model"])
+        opt.load_state_dict(ck["optimizer"])
+        sched.load_state_dict(ck["scheduler"])
+        start_epoch, history = int(ck["epoch"]), list(ck["history"])
+        best, best_epoch = ck.get("best"), int(ck.get("best_epoch", 0))
+    elif dist.main:
+        run_doc = {
+            "format": RUN_FORMAT, "version": 1, "recipe": recipe.name, "recipe_sha256": recipe.sha256(),
+            "task": task.name, "set": task.set, "dataset": str(dataset.resolve()), "split": split,
+            "split_assignment_sha256": split_doc.get("assignment_sha256"), "sides": sides.names,
+            "fingerprints": prints, "counts": {r: len(f) for r, f in sides.frames.items()},
+            "command": command, "status": "running", "epochs_done": 0, "world_size": dist.world,
+            "device": str(dev), "torch": torch.__version__, "python": platform.python_version(),
+            "started_at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        }
+        _stage_run(out, recipe, run_doc)
+    if dist.world > 1:
+        import torch.distributed as tdist
+
+        tdist.barrier()
+        ddp = torch.nn.parallel.DistributedDataParallel(model, device_ids=[dev.index] if dev.type == "cuda" else None)
+    else:
+        ddp = model
+
+    train_ds = TaskDataset(dataset, sides.frames["train"], recipe, task, train=True)
+    val_ds = TaskDataset(dataset, sides.frames["val"], recipe, task, train=False) if "val" in sides.frames else None
+    amp = recipe.amp and dev.type == "cuda"
+    sign = 1.0 if task.metric_mode == "max" else -1.0
+    done_here = 0
+    for epoch in range(start_epoch, recipe.epochs):
+        t0 = time.perf_counter()
+        torch.manual_seed(recipe.seed * 100_003 + epoch)  # dropout etc.: a function of (seed, epoch)
+        train_ds.set_epoch(epoch)
+        order = epoch_order(len(train_ds), recipe.seed, epoch, dist.rank, dist.world)
+        loader = make_loader(train_ds, recipe, order)
+        ddp.train()
+        tot, n = 0.0, 0
+        bar = tqdm(loader, desc=f"epoch {epoch + 1}/{recipe.epochs}", disable=not (progress and dist.main), unit="batch",
+                   leave=False)
+        for batch in bar:
+            batch = {k: (v.to(dev) if isinstance(v, torch.Tensor) else v) for k, v in batch.items()}
+            x = batch["input"]
+            if dev.type == "cuda":
+                x = x.contiguous(memory_format=torch.channels_last)
+            with torch.autocast(device_type=dev.type, dtype=torch.bfloat16, enabled=amp):
+                outp = ddp(x)
+            loss = task.loss(outp.float(), batch, recipe)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            if recipe.optim.grad_clip > 0:
+                torch.nn.utils.clip_grad_norm_(model.parameters(), recipe.optim.grad_clip)
+            opt.step()
+            bs = x.shape[0]
+            tot += float(loss) * bs
+            n += bs
+            rate = n / max(time.perf_counter() - t0, 1e-9)
+            bar.set_postfix(loss=f"{tot / n:.4f}", rate=f"{rate:.1f} img/s")
+        train_loss = tot / max(n, 1)
+        if dist.world > 1:
+            import torch.distributed as tdist
+
+            t = torch.tensor([tot, float(n)], dtype=torch.float64)
+            tdist.all_reduce(t)
+            train_loss = float(t[0] / t[1])
+        val_loss, val_metric = float("nan"), None
+        if val_ds is not None and dist.main:
+            rows, val_loss = predict_frame(model, task, val_ds, recipe, dev, progress=False)
+            val_metric = score_rows(task, rows, sides.frames["val"], dataset).get(task.metric)
+        if dist.world > 1:
+            import torch.distributed as tdist
+
+            t = torch.tensor([val_loss], dtype=torch.float64)
+            tdist.broadcast(t, 0)
+            val_loss = float(t[0])
+        sched.step(val_loss if np.isfinite(val_loss) else train_loss)
+        row = {"epoch": epoch + 1, "train_loss": round(train_loss, 6),
+               "val_loss": None if not np.isfinite(val_loss) else round(val_loss, 6),
+               f"val_{task.metric}": None if val_metric is None else round(float(val_metric), 6),
+               "lr": opt.param_groups[0]["lr"], "seconds": round(time.perf_counter() - t0, 3)}
+        history.append(row)
+        score = val_metric if val_metric is not None else (-train_loss if task.metric_mode == "max" else train_loss)
+        improved = best is None or sign * float(score) > sign * float(best)
+        if improved:
+            best, best_epoch = float(score), epoch + 1
+        if dist.main:
+            payload = {"model": {k: v.detach().cpu() for k, v in model.state_dict().items()},
+                       "optimizer": opt.state_dict(), "scheduler": sched.state_dict(), "epoch": epoch + 1,
+                       "history": history, "best": best, "best_epoch": best_epoch, "recipe": recipe.to_dict(),
+                       "recipe_sha256": recipe.sha256(), "fingerprints": prints, "split": split,
+                       "dataset": str(Path(dataset).resolve()), "task": task.name}
+            save_checkpoint(out / "checkpoints" / "last.pt", payload)
+            if improved:
+                save_checkpoint(out / "checkpoints" / "best.pt", payload)
+            _write_metrics_csv(out / "metrics.csv", history)
+            doc = json.loads((out / "run.json").read_text(encoding="utf-8"))
+            doc.update(epochs_done=epoch + 1, best_epoch=best_epoch, best=best, metric=task.metric,
+                       status="done" if epoch + 1 == recipe.epochs else "running")
+            atomic_write_text(out / "run.json", json.dumps(doc, indent=2) + "\n")
+        if dist.world > 1:
+            import torch.distributed as tdist
+
+            tdist.barrier()
+        done_here += 1
+        if stop_after_epochs is not None and done_here >= stop_after_epochs and epoch + 1 < recipe.epochs:
+            break
+    return TrainResult(out, len(history), best_epoch, best, task.metric, history, resumed_from=start_epoch if resume else 0)
+
+
+__all__ = ["RunError", "TrainResult", "fingerprint", "load_checkpoint", "load_sides", "read_run", "recipe_from_dict",
+           "save_checkpoint", "train"]
