@@ -141,7 +141,7 @@ def state_sha256(state: dict[str, Any]) -> str:
         if isinstance(v, torch.Tensor):
             t = v.detach().cpu().contiguous()
             h.update(str(t.dtype).encode() + str(tuple(t.shape)).encode())
-            h.update(t.view(torch.uint8).numpy().tobytes() if t.numel() else b"")
+            h.update(t.reshape(-1).view(torch.uint8).numpy().tobytes() if t.numel() else b"")
     return h.hexdigest()
 
 
@@ -372,6 +372,23 @@ def train(recipe: Recipe | str | Path | None, dataset: str | Path | None, split:
         dataset = Path(dataset)
     task = get_task(recipe.data.task)
     dist, dev = init_dist(device)
+    threads_before = torch.get_num_threads()
+    if dev.type == "cpu" and recipe.threads:
+        torch.set_num_threads(recipe.threads)
+    try:
+        return _train(recipe, recipe_path, task, dist, dev, Path(dataset), str(split), out, resume=resume,
+                      progress=progress, command=command, stop_after_epochs=stop_after_epochs)
+    finally:
+        torch.set_num_threads(threads_before)
+
+
+def _train(recipe: Recipe, recipe_path, task: Task, dist: Dist, dev, dataset: Path, split: str, out: Path, *,
+           resume: bool, progress: bool, command: str, stop_after_epochs: int | None) -> TrainResult:
+    import torch
+    from tqdm import tqdm
+
+    from .data import TaskDataset, epoch_order
+
     set_determinism(recipe, dev)
     sides = load_sides(recipe, task, dataset, split, recipe_path=recipe_path)
     for role in ("train", "val"):
@@ -450,7 +467,7 @@ def train(recipe: Recipe | str | Path | None, dataset: str | Path | None, split:
                 torch.nn.utils.clip_grad_norm_(model.parameters(), recipe.optim.grad_clip)
             opt.step()
             bs = x.shape[0]
-            tot += float(loss) * bs
+            tot += float(loss.detach()) * bs
             n += bs
             rate = n / max(time.perf_counter() - t0, 1e-9)
             bar.set_postfix(loss=f"{tot / n:.4f}", rate=f"{rate:.1f} img/s")

@@ -115,6 +115,7 @@ class Recipe:
     batch: int = 8
     seed: int = 0
     workers: int = 0  # DataLoader worker processes
+    threads: int = 0  # torch intra-op threads on CPU (0 = torch's default); 1 is fastest on a shared 2-core machine
     amp: bool = True  # mixed precision when on CUDA
     deterministic: bool = True  # torch deterministic algorithms (same seed, same machine -> same numbers)
     data: DataConfig = field(default_factory=DataConfig)
@@ -217,7 +218,7 @@ def from_dict(cls: type, raw: dict[str, Any], *, path: str | Path | None = None,
 def _check_ranges(r: Recipe, path: str | Path | None) -> None:
     checks = [
         ("epochs", r.epochs >= 1, "must be >= 1"), ("batch", r.batch >= 1, "must be >= 1"),
-        ("workers", r.workers >= 0, "must be >= 0"),
+        ("workers", r.workers >= 0, "must be >= 0"), ("threads", r.threads >= 0, "must be >= 0"),
         ("input.height", r.input.height >= 8, "must be >= 8"), ("input.width", r.input.width >= 8, "must be >= 8"),
         ("input.channels", r.input.channels >= 1, "must be >= 1"),
         ("optim.lr", r.optim.lr > 0, "must be > 0"),
