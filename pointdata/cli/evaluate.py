@@ -16,6 +16,7 @@ def register(app: typer.Typer) -> None:
     @app.command()
     @friendly
     def evaluate(
+        ctx: typer.Context,
         run: Annotated[Optional[Path], typer.Argument(help="Run folder (pointdata train).")] = None,
         dataset: Annotated[Path, typer.Option("--dataset", help="Dataset folder.")] = Path("."),
         split: Annotated[str, typer.Option("--split", help="Split name.")] = "",
@@ -39,10 +40,10 @@ def register(app: typer.Typer) -> None:
             fail("give either RUN or --predictions FILE")
         if predictions is not None:
             res = evaluate_predictions(predictions, dataset, split, side=side, out=out, task=task, label=label,
-                                       command=command_line(), where=where, overwrite=overwrite)
+                                       command=command_line(ctx), where=where, overwrite=overwrite)
         else:
             res = evaluate_run(run, dataset, split, side=side, out=out, checkpoint=checkpoint, device=device,
-                               progress=not quiet and sys.stderr.isatty(), command=command_line(), label=label,
+                               progress=not quiet and sys.stderr.isatty(), command=command_line(ctx), label=label,
                                overwrite=overwrite)
         typer.echo(res.summary())
 

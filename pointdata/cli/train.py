@@ -12,14 +12,30 @@ import typer
 from ._common import fail, friendly
 
 
-def command_line() -> str:
-    return "pointdata " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+def command_line(ctx: typer.Context | None = None) -> str:
+    """The command being run, rebuilt from the parsed parameters (so it is right under CliRunner too)."""
+    if ctx is None:
+        return "pointdata " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    words = ["pointdata " + ctx.info_name if ctx.info_name else "pointdata"]
+    for p in ctx.command.params:
+        v = ctx.params.get(p.name)
+        if v is None or v == p.default or (isinstance(v, (list, tuple)) and not v):
+            continue
+        if getattr(p, "param_type_name", "") == "argument":
+            words += [str(x) for x in (v if isinstance(v, (list, tuple)) else [v])]
+        elif isinstance(v, bool):
+            words.append(p.opts[0])
+        else:
+            for x in (v if isinstance(v, (list, tuple)) else [v]):
+                words += [p.opts[0], str(x)]
+    return " ".join(shlex.quote(w) if w != words[0] else w for w in words)
 
 
 def register(app: typer.Typer) -> None:
     @app.command()
     @friendly
     def train(
+        ctx: typer.Context,
         recipe: Annotated[Optional[Path], typer.Argument(help="Recipe TOML (recipes/*.toml).")] = None,
         dataset: Annotated[Optional[Path], typer.Option("--dataset", help="Dataset folder.")] = None,
         split: Annotated[Optional[str], typer.Option("--split", help="Split name (pointdata split).")] = None,
@@ -38,12 +54,12 @@ def register(app: typer.Typer) -> None:
             if recipe is not None or out is not None:
                 fail("--resume RUN takes no RECIPE or --out (the run folder holds its recipe)")
             res = run_train(None, dataset, split, resume, resume=True, progress=not quiet and sys.stderr.isatty(),
-                            device=device, command=command_line())
+                            device=device, command=command_line(ctx))
         else:
             if recipe is None or dataset is None or split is None or out is None:
                 fail("give RECIPE --dataset DS --split NAME --out RUN (or --resume RUN)")
             res = run_train(recipe, dataset, split, out, progress=not quiet and sys.stderr.isatty(), device=device,
-                            command=command_line())
+                            command=command_line(ctx))
         import os
 
         if int(os.environ.get("RANK", "0")) == 0:

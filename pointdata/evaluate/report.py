@@ -39,7 +39,7 @@ def task_table(task: Task, docs: list[dict[str, Any]]) -> tuple[list[str], list[
             r = task.table_row(d)
             m = models.setdefault(r["model"], {"w/o": "-", "w/": "-", "cmd": []})
             m[r["segmentation"]] = f"{r['accuracy']} (n={r['n']}, {r['missing']} missing)"
-            m["cmd"].append(f"`{d.get('command') or d['path']}`")
+            m["cmd"].append(f"{r['segmentation']}: `{d.get('command') or d['path']}`")
         header = ["model", "accuracy w/o segmentation", "accuracy w/ segmentation", "commands"]
         return header, [[k, v["w/o"], v["w/"], "<br>".join(v["cmd"])] for k, v in models.items()]
     rows = [task.table_row(d) for d in docs]

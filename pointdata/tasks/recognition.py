@@ -218,8 +218,9 @@ class Recognition(Task):
 
     def table_row(self, doc):
         m = doc["metrics"]
-        crop = (doc.get("recipe") or {}).get("task", {}).get("crop", "arm")
-        return {"model": doc.get("label", ""), "segmentation": "w/" if crop == "arm" else "w/o",
+        recipe = doc.get("recipe") or {}
+        crop = recipe.get("task", {}).get("crop", "arm")
+        return {"model": recipe.get("model", {}).get("name") or doc.get("label", ""), "label": doc.get("label", ""), "segmentation": "w/" if crop == "arm" else "w/o",
                 "accuracy": _pct(m.get("accuracy")), "precision": _pct(m.get("precision")), "recall": _pct(m.get("recall")),
                 "n": m.get("n_predicted"), "missing": m.get("n_missing")}
 

@@ -1,0 +1,278 @@
+"""Training and evaluation machinery: recipes, engine (checkpoints, resume, determinism, DDP), evaluate, report."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from pointdata.cli import app
+from tests.models_helpers import RECIPES, shrunk_recipe, tiny_dataset
+
+torch = pytest.importorskip("torch")
+runner = CliRunner()
+REPO = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def ds(tmp_path_factory):
+    return tiny_dataset(tmp_path_factory.mktemp("models-ds"))
+
+
+@pytest.fixture(scope="module")
+def runs(ds, tmp_path_factory):
+    """One trained S run and two H runs (w/ and w/o segmentation) shared by the tests below."""
+    base = tmp_path_factory.mktemp("runs")
+    out = {}
+    for name in ("smoke-s-pointingnet", "smoke-h-cnn-seg", "smoke-h-cnn-noseg"):
+        rec = shrunk_recipe(name, base / f"{name}.toml")
+        res = runner.invoke(app, ["train", str(rec), "--dataset", str(ds), "--split", "main", "--out", str(base / name), "-q"])
+        assert res.exit_code == 0, res.output
+        out[name] = base / name
+    return out
+
+
+def _recompute_s(preds: pd.DataFrame, ds: Path, eval_dir: Path) -> dict:
+    import cv2
+
+    samples = pd.read_parquet(ds / "samples.parquet").set_index("sample_id")
+    done = preds[preds["reason"].isna()]
+    ious, inter_sum, union_sum = [], 0, 0
+    for sid, mp in zip(done["sample_id"], done["mask_pred"]):
+        t = cv2.imread(str(ds / samples.at[sid, "mask"]), cv2.IMREAD_GRAYSCALE) > 127
+        p = cv2.imread(str(eval_dir / mp), cv2.IMREAD_GRAYSCALE) > 127
+        i, u = int((t & p).sum()), int((t | p).sum())
+        ious.append(1.0 if u == 0 else i / u)
+        inter_sum += i
+        union_sum += u
+    return {"iou_mean": float(np.mean(ious)), "iou_pooled": inter_sum / union_sum, "n_missing": int(preds["reason"].notna().sum())}
+
+
+def _recompute_h(preds: pd.DataFrame, ds: Path) -> dict:
+    samples = pd.read_parquet(ds / "samples.parquet").set_index("sample_id")
+    done = preds[preds["reason"].isna()]
+    y = samples.loc[done["sample_id"], "pointing"].astype(bool).to_numpy()
+    p = done["pred_pointing"].astype(bool).to_numpy()
+    tp, tn = int((y & p).sum()), int((~y & ~p).sum())
+    fp, fn = int((~y & p).sum()), int((y & ~p).sum())
+    return {"accuracy": (tp + tn) / len(y), "confusion": [[tn, fp], [fn, tp]],
+            "precision": tp / (tp + fp) if tp + fp else None, "recall": tp / (tp + fn) if tp + fn else None}
+
+
+def test_train_writes_the_run_and_evaluate_scores_it(runs, ds, tmp_path):
+    from pointdata.train.recipe import load_recipe
+
+    s = runs["smoke-s-pointingnet"]
+    assert load_recipe(s / "recipe.toml").model.name == "pointingnet-s"
+    m = pd.read_csv(s / "metrics.csv")
+    assert list(m["epoch"]) == [1, 2] and {"train_loss", "val_loss", "val_iou_mean", "lr"} <= set(m.columns)
+    ck = torch.load(s / "checkpoints" / "best.pt", weights_only=True)
+    assert ck["recipe"]["model"]["name"] == "pointingnet-s" and set(ck["fingerprints"]) == {"train", "val", "test"}
+    assert (s / "checkpoints" / "last.pt").is_file() and json.loads((s / "run.json").read_text())["status"] == "done"
+
+    ev = tmp_path / "eval-s"
+    res = runner.invoke(app, ["evaluate", str(s), "--dataset", str(ds), "--split", "main", "--side", "test", "--out", str(ev), "-q"])
+    assert res.exit_code == 0, res.output
+    metrics = json.loads((ev / "metrics.json").read_text())
+    preds = pd.read_parquet(ev / "predictions.parquet")
+    test_ids = pd.read_parquet(ds / "splits" / "main.parquet").query("side == 'test'")["sample_id"]
+    assert set(preds["sample_id"]) == set(test_ids) and preds["mask_pred"].notna().all()
+    again = _recompute_s(preds, ds, ev)  # every number from predictions.parquet + the dataset alone
+    assert metrics["iou_mean"] == pytest.approx(again["iou_mean"]) and metrics["iou_pooled"] == pytest.approx(again["iou_pooled"])
+    assert metrics["n_missing"] == 0 and (ev / "report.md").read_text().count("IoU") >= 1
+    assert (ev / "segmentation.png").stat().st_size > 1000
+
+    for name in ("smoke-h-cnn-seg", "smoke-h-cnn-noseg"):
+        ev = tmp_path / f"eval-{name}"
+        res = runner.invoke(app, ["evaluate", str(runs[name]), "--dataset", str(ds), "--split", "main", "--out", str(ev), "-q"])
+        assert res.exit_code == 0, res.output
+        metrics = json.loads((ev / "metrics.json").read_text())
+        preds = pd.read_parquet(ev / "predictions.parquet")
+        again = _recompute_h(preds, ds)
+        assert metrics["accuracy"] == pytest.approx(again["accuracy"]) and metrics["confusion"] == again["confusion"]
+        assert metrics["precision"] == (pytest.approx(again["precision"]) if again["precision"] is not None else None)
+        assert sum(r["n"] for r in metrics["by_distance"]) == metrics["n_predicted"]
+        p = preds.set_index("sample_id")
+        for tag, tm in metrics["by_tag"].items():  # per-tag breakdown, recomputed
+            samples = pd.read_parquet(ds / "samples.parquet")
+            ids = samples[samples["tags"].apply(lambda t, tag=tag: tag in list(t))]["sample_id"]
+            sub = preds[preds["sample_id"].isin(ids)]
+            assert tm["n"] == len(sub) and tm["accuracy"] == pytest.approx(_recompute_h(sub, ds)["accuracy"])
+        assert ((p["p_pointing"] >= 0.5) == p["pred_pointing"]).all()
+
+    rep = runner.invoke(app, ["report", str(tmp_path / "eval-s"), str(tmp_path / "eval-smoke-h-cnn-seg"),
+                              str(tmp_path / "eval-smoke-h-cnn-noseg"), "--out", str(tmp_path / "report")])
+    assert rep.exit_code == 0, rep.output
+    text = (tmp_path / "report" / "report.md").read_text()
+    assert "Table 3" in text and "Table 4" in text and "pointdata evaluate" in text
+    assert "smoke-h-cnn-seg" in text and (tmp_path / "report" / "table-recognition.png").is_file()
+
+
+def test_same_seed_same_numbers_and_resume_after_kill9(ds, tmp_path):
+    rec = shrunk_recipe("smoke-h-cnn-seg", tmp_path / "r.toml", epochs=3)
+    from pointdata.train.engine import train
+
+    a = train(rec, ds, "main", tmp_path / "a", progress=False)
+    # a separate process killed with SIGKILL as soon as its first checkpoint is on disk
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    proc = subprocess.Popen([sys.executable, "-m", "pointdata.cli", "train", str(rec), "--dataset", str(ds), "--split",
+                             "main", "--out", str(tmp_path / "b"), "-q"], env=env, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    t0 = time.time()
+    while not (tmp_path / "b" / "checkpoints" / "last.pt").exists() and proc.poll() is None and time.time() - t0 < 120:
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert not list(tmp_path.glob(".b.staging-*"))
+    res = runner.invoke(app, ["train", "--resume", str(tmp_path / "b"), "-q"])
+    assert res.exit_code == 0, res.output
+    ma, mb = pd.read_csv(tmp_path / "a" / "metrics.csv"), pd.read_csv(tmp_path / "b" / "metrics.csv")
+    cols = ["epoch", "train_loss", "val_loss", "val_accuracy", "lr"]
+    pd.testing.assert_frame_equal(ma[cols], mb[cols])
+    wa = torch.load(tmp_path / "a" / "checkpoints" / "last.pt", weights_only=True)["model"]
+    wb = torch.load(tmp_path / "b" / "checkpoints" / "last.pt", weights_only=True)["model"]
+    assert all(torch.equal(wa[k], wb[k]) for k in wa)
+
+
+def test_ddp_under_torchrun_gloo_two_processes(ds, tmp_path):
+    rec = shrunk_recipe("smoke-h-cnn-seg", tmp_path / "r.toml", epochs=1)
+    env = dict(os.environ, PYTHONPATH=str(REPO), OMP_NUM_THREADS="1")
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc-per-node", "2", "--master-port", "29517",
+           "-m", "pointdata.cli", "train", str(rec), "--dataset", str(ds), "--split", "main", "--out", str(tmp_path / "ddp"), "-q"]
+    p = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr[-3000:]
+    doc = json.loads((tmp_path / "ddp" / "run.json").read_text())
+    assert doc["world_size"] == 2 and doc["status"] == "done"
+    assert len(pd.read_csv(tmp_path / "ddp" / "metrics.csv")) == 1
+    assert p.stdout.count("trained 1 epochs") == 1  # rank 0 reports
+
+
+def test_bad_inputs_are_one_line_errors_and_leave_no_run(runs, ds, tmp_path):
+    rec = shrunk_recipe("smoke-s-unet", tmp_path / "r.toml")
+
+    def train_err(recipe, *extra, out="x"):
+        res = runner.invoke(app, ["train", str(recipe), "--dataset", str(ds), "--split", "main", "--out", str(tmp_path / out), "-q", *extra])
+        assert res.exit_code == 1, res.output
+        assert not (tmp_path / out).exists() and not list(tmp_path.glob(f".{out}.staging-*"))
+        return res.output.strip()
+
+    bad = tmp_path / "bad.toml"
+    bad.write_text(rec.read_text().replace("[optim]", "[optim]\nlearning_rate = 0.1"))
+    assert "bad.toml [optim.learning_rate]: unknown key" in train_err(bad)
+    bad.write_text(rec.read_text().replace("epochs = 2", 'epochs = "two"'))
+    assert "bad.toml [epochs]: expected int, got str" in train_err(bad)
+    bad.write_text(rec.read_text().replace('"depth" = 3', '"depth" = 3\nheads = 2'))
+    assert "[model.params.heads]: unknown parameter of model 'unet'" in train_err(bad)
+    bad.write_text(rec.read_text().replace('task = "segmentation"', 'task = "counting"'))
+    assert "[data.task]: unknown task 'counting'" in train_err(bad)
+    bad.write_text(rec.read_text().replace('name = "unet"', 'name = "unet"\npretrained = "/nonexistent/unet.pth"'))
+    assert "has no pretrained backbone" in train_err(bad)
+    bad.write_text(rec.read_text().replace('task = "segmentation"', 'task = "segmentation"\nval = "holdout"'))
+    assert "[data.val]: no side 'holdout'" in train_err(bad)
+
+    # a split without the side the recipe names: a split with no validation participants
+    from pointdata.splits import make_split
+
+    make_split(ds, "noval", test_fraction=0.25, val_fraction=0.0, seed=0)
+    res = runner.invoke(app, ["train", str(rec), "--dataset", str(ds), "--split", "noval", "--out", str(tmp_path / "y"), "-q"])
+    assert res.exit_code == 1 and "[data.val]: split 'noval'" in res.output and "no samples on side 'val'" in res.output
+    assert not (tmp_path / "y").exists()
+
+    # a run folder that exists is not overwritten
+    (tmp_path / "taken").mkdir()
+    (tmp_path / "taken" / "keep").write_text("x")
+    res = runner.invoke(app, ["train", str(rec), "--dataset", str(ds), "--split", "main", "--out", str(tmp_path / "taken"), "-q"])
+    assert res.exit_code == 1 and "not empty" in res.output and (tmp_path / "taken" / "keep").read_text() == "x"
+
+    # checkpoints: tampered, garbage, of another model
+    import shutil
+
+    run = tmp_path / "run-copy"
+    shutil.copytree(runs["smoke-s-pointingnet"], run)
+    ck = torch.load(run / "checkpoints" / "best.pt", weights_only=True)
+    k = next(k for k, v in ck["model"].items() if v.dtype == torch.float32)
+    ck["model"][k] = ck["model"][k] + 1.0
+    torch.save(ck, run / "checkpoints" / "best.pt")
+    ev = ["--dataset", str(ds), "--split", "main", "--out", str(tmp_path / "ev"), "-q"]
+    res = runner.invoke(app, ["evaluate", str(run), *ev])
+    assert res.exit_code == 1 and "best.pt [model_sha256]: checkpoint weights do not match" in res.output
+    (run / "checkpoints" / "best.pt").write_bytes(b"not a zip")
+    res = runner.invoke(app, ["evaluate", str(run), *ev])
+    assert res.exit_code == 1 and "best.pt: not a readable checkpoint" in res.output
+    shutil.copyfile(runs["smoke-h-cnn-seg"] / "checkpoints" / "best.pt", run / "checkpoints" / "best.pt")
+    res = runner.invoke(app, ["evaluate", str(run), *ev])
+    assert res.exit_code == 1 and "checkpoint is of model 'pointing-cnn'" in res.output
+    assert not (tmp_path / "ev").exists()
+    # an arbitrary pickle is never unpickled (weights_only): a class instance in the file is refused
+    import pickle
+
+    (run / "checkpoints" / "best.pt").write_bytes(pickle.dumps(Path("x")))
+    res = runner.invoke(app, ["evaluate", str(run), *ev])
+    assert res.exit_code == 1 and "not a readable checkpoint" in res.output
+
+
+def test_dataset_changed_since_the_run_is_refused(runs, ds, tmp_path):
+    import shutil
+
+    import cv2
+
+    copy = tmp_path / "ds"
+    shutil.copytree(ds, copy)
+    run = tmp_path / "run"
+    shutil.copytree(runs["smoke-s-pointingnet"], run)
+    doc = json.loads((run / "run.json").read_text())
+    doc["dataset"] = str(copy.resolve())
+    (run / "run.json").write_text(json.dumps(doc))
+    samples = pd.read_parquet(copy / "samples.parquet")
+    test_ids = pd.read_parquet(copy / "splits" / "main.parquet").query("side == 'test'")["sample_id"]
+    row = samples[samples["sample_id"].isin(test_ids) & samples["mask"].notna()].iloc[0]
+    m = cv2.imread(str(copy / row["mask"]), cv2.IMREAD_GRAYSCALE)
+    cv2.imwrite(str(copy / row["mask"]), 255 - m)  # a corrected mask, after the run
+    res = runner.invoke(app, ["evaluate", str(run), "--dataset", str(copy), "--split", "main", "--out", str(tmp_path / "ev"), "-q"])
+    assert res.exit_code == 1 and "[test]: side 'test' changed since the run" in res.output
+    assert not (tmp_path / "ev").exists()
+
+
+def test_evaluate_external_predictions_counts_missing(ds, tmp_path):
+    split = pd.read_parquet(ds / "splits" / "main.parquet")
+    samples = pd.read_parquet(ds / "samples.parquet").merge(split, on="sample_id")
+    test = samples[(samples["side"] == "test") & samples["pointing"].notna()].reset_index(drop=True)
+    rng = np.random.default_rng(0)
+    p = rng.uniform(size=len(test))
+    df = pd.DataFrame({"sample_id": test["sample_id"], "p_pointing": p, "pred_pointing": pd.array(p >= 0.5, dtype="boolean"),
+                       "reason": None})
+    df.loc[:2, "p_pointing"] = np.nan
+    df.loc[:2, "pred_pointing"] = pd.NA
+    df.loc[:2, "reason"] = "no hand found"
+    df = df.iloc[:-2]  # two samples the baseline never listed
+    f = tmp_path / "baseline.parquet"
+    df.to_parquet(f)
+    out = tmp_path / "ev"
+    res = runner.invoke(app, ["evaluate", "--predictions", str(f), "--dataset", str(ds), "--split", "main", "--side", "test",
+                              "--out", str(out), "--label", "coin flip"])
+    assert res.exit_code == 0, res.output
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["task"] == "recognition" and m["n"] == len(test) and m["n_missing"] == 5
+    assert m["missing_reasons"] == {"no hand found": 3, "not in the predictions file": 2}
+    kept = df.iloc[3:]
+    y = test.set_index("sample_id").loc[kept["sample_id"], "pointing"].astype(bool).to_numpy()
+    assert m["accuracy"] == pytest.approx(float((y == kept["pred_pointing"].astype(bool).to_numpy()).mean()))
+    # a row for a sample that is not on the side is an error
+    other = samples[samples["side"] == "train"]["sample_id"].iloc[0]
+    pd.concat([df, pd.DataFrame([{"sample_id": other, "p_pointing": 0.1, "pred_pointing": False}])]).to_parquet(f)
+    res = runner.invoke(app, ["evaluate", "--predictions", str(f), "--dataset", str(ds), "--split", "main", "--out",
+                              str(tmp_path / "ev2")])
+    assert res.exit_code == 1 and "not H samples on side 'test'" in res.output and not (tmp_path / "ev2").exists()
+    pd.DataFrame({"sample_id": ["a"], "score": [1.0]}).to_parquet(f)
+    res = runner.invoke(app, ["evaluate", "--predictions", str(f), "--dataset", str(ds), "--split", "main", "--out",
+                              str(tmp_path / "ev3")])
+    assert res.exit_code == 1 and "matches no task" in res.output
