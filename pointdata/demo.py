@@ -15,7 +15,7 @@ from .synth.compare import LabelError, compare_to_truth
 MARKER = ".pointdata-demo"
 DEMO_CONFIG = SynthConfig(
     seconds=20.0, latency_s=0.045, clock_offset_s=0.25, jitter_s=0.002, dropouts=2, dropout_s=0.3, seed=7,
-    participant="P01", environment="synth-lab", session="demo-P01",
+    participant="P01", environment="synth-lab", session="demo-P01", scenes=True,
 )
 # three shorter sessions of other participants, so the demo dataset can be split by participant
 OTHER_PARTICIPANTS = tuple(
@@ -34,6 +34,7 @@ class DemoResult:
     problems: list[Problem]
     error: LabelError  # of the main session
     errors: dict[str, LabelError] = field(default_factory=dict)  # every session
+    truth_imports: list[str] = field(default_factory=list)  # masks import / labels import summaries
     split_summary: str = ""
     split_problems: list = field(default_factory=list)
     rrd_message: str = ""
@@ -58,6 +59,9 @@ class DemoResult:
             if name != DEMO_CONFIG.session:
                 lines.append(f"  {name}: agrees {er.agree}/{er.frames}, position max {er.pos_max_mm:.4f} mm,"
                              f" direction max {er.dir_max_deg:.4f} deg")
+        if self.truth_imports:
+            lines.append("S and H truth imported through the user's importers (masks import --format coco, labels import --format csv):")
+            lines += [f"  {t}" for t in self.truth_imports]
         if self.split_summary:
             lines.append(self.split_summary)
         if self.rrd_message:
@@ -92,6 +96,16 @@ def run_demo(out: str | Path = "pointdata-demo", *, progress: bool = True) -> De
     ds = Dataset.open(dataset)
     errors = {name: compare_to_truth(ds.samples, d, session=name) for name, d in dirs.items()}
     res = DemoResult(out, session_dir, dataset, report, problems, errors[DEMO_CONFIG.session], errors)
+
+    from .curation.labels import import_labels
+    from .curation.masks import import_masks
+
+    nm = nl = 0
+    for name, d in dirs.items():  # what synth wrote as an annotation tool would: COCO masks, a labels CSV
+        nm += import_masks(dataset, Path(d) / "truth" / "masks.json", fmt="coco", save_report=False).imported
+        nl += import_labels(dataset, Path(d) / "truth" / "labels.csv", "csv", save_report=False).imported
+    res.truth_imports = [f"{nm} masks from {len(dirs)} truth/masks.json, {nl} pointing labels (and edge-case tags) "
+                         f"from {len(dirs)} truth/labels.csv"]
 
     from .splits.demo import demo_split
 

@@ -19,6 +19,11 @@ def test_demo_runs_and_reports_label_error(tmp_path):
     for p in ("P02", "P03", "P04"):
         assert f"demo-{p}: agrees 120/120" in res.output
     assert "check: OK" in res.output and (tmp_path / "demo" / "dataset" / "splits" / "demo.parquet").is_file()
+    # S and H came in through masks import / labels import, and the split shows them
+    assert "960 masks from 4 truth/masks.json, 960 pointing labels" in res.output
+    split = json.loads((tmp_path / "demo" / "dataset" / "splits" / "demo.json").read_text())
+    assert all(split["sides"][s]["S"] > 0 and split["sides"][s]["H"] > 0 for s in ("train", "val", "test"))
+    assert 0 < split["sides"]["train"]["pointing_yes"] < split["sides"]["train"]["H"]
     assert (tmp_path / "demo" / "demo.rrd").stat().st_size > 1_000_000 and "rerun " in res.output
     # a folder the demo did not make is refused, and left as it was
     (tmp_path / "mine").mkdir()

@@ -42,6 +42,8 @@ def register(app: typer.Typer) -> None:
         environment: Annotated[str, typer.Option()] = "synth-lab",
         tags: Annotated[str, typer.Option(help="Comma-separated tags.")] = "",
         seed: Annotated[int, typer.Option(help="Random seed: same seed, same session.")] = 0,
+        scenes: Annotated[bool, typer.Option("--scenes", help="Scripted phases: pointing, lifted arm not pointing, arm "
+                                             "down, postures, a bystander (S / H truth with negatives).")] = False,
         mode: Annotated[str, typer.Option(help="'recording' (a pointing session) or 'calibration' (board views, "
                                                "extrinsic / pivot / pointing recordings of the same rig: see "
                                                "`pointdata synth-calibration --help` for all its options).")] = "recording",
@@ -67,10 +69,12 @@ def register(app: typer.Typer) -> None:
             jitter_s=jitter_s, mocap_noise_mm=mocap_noise_mm, mocap_noise_deg=mocap_noise_deg, dropouts=dropouts,
             dropout_s=dropout_s, dropout_mode=dropout_mode, camera_motion=camera_motion, image_encoding=image_encoding,
             participant=participant, environment=environment, tags=tuple(t for t in tags.split(",") if t), seed=seed,
+            scenes=scenes,
         )
         with tqdm(total=int(seconds * fps), unit="frame", desc="synth", disable=None) as bar:
             s = synthesize(out_dir, cfg, progress=bar.update)
-        typer.echo(f"wrote {out_dir}/session.toml, recording.mcap, truth.parquet (session {s.name})")
+        typer.echo(f"wrote {out_dir}/session.toml, recording.mcap, truth.parquet, truth/ (masks.json, labels.csv, "
+                   f"depth/) (session {s.name})")
 
     @app.command()
     @friendly

@@ -42,7 +42,7 @@ class PointingNetS(nn.Module):
     between them -> concatenation -> decoder with skips from the encoder stages -> 1x1 logits."""
 
     def __init__(self, in_channels=3, out_dim=1, encoder="wide_resnet101_2", branch_channels=256,
-                 decoder_channels=(256, 128, 64, 32), decoder_blocks=6, pretrained=""):
+                 decoder_channels=(256, 128, 64, 32), decoder_convs=12, pretrained=""):
         super().__init__()
         self.encoder = make_encoder(encoder, in_channels, pretrained)
         ch = self.encoder.channels  # strides 2, 4, 8, 16, 32
@@ -55,8 +55,12 @@ class PointingNetS(nn.Module):
         stages = []
         cin = decoder_channels[0]
         skips = [ch[3], ch[2], ch[1], ch[0]]
+        if decoder_convs < 2 or decoder_convs % 2:
+            raise ValueError("decoder_convs (per decoder stage) must be even and >= 2")
         for cs, cout in zip(skips, decoder_channels):
-            layers = [conv_bn(cin + cs, cout, 3)] + [ResConv(cout) for _ in range(decoder_blocks)]
+            # per stage: a conv fusing the upsampled path with the encoder skip, residual pairs, a closing conv
+            layers = ([conv_bn(cin + cs, cout, 3)] + [ResConv(cout) for _ in range((decoder_convs - 2) // 2)]
+                      + [conv_bn(cout, cout, 3)])
             stages.append(nn.Sequential(*layers))
             cin = cout
         self.decoder = nn.ModuleList(stages)
@@ -78,10 +82,10 @@ class PointingNetS(nn.Module):
 
 @register("pointingnet-s", task="segmentation", family="segmentation")
 def pointingnet_s(*, in_channels: int = 3, out_dim: int = 1, encoder: str = "wide_resnet101_2",
-                  branch_channels: int = 256, decoder_channels: tuple = (256, 128, 64, 32), decoder_blocks: int = 6,
+                  branch_channels: int = 256, decoder_channels: tuple = (256, 128, 64, 32), decoder_convs: int = 12,
                   pretrained: str = ""):
-    """PointingNet-S: WideResNet-101 encoder, 4 parallel convolutions, skip decoder (48 conv layers by default)."""
-    return PointingNetS(in_channels, out_dim, encoder, branch_channels, tuple(decoder_channels), decoder_blocks,
+    """PointingNet-S: WideResNet-101 encoder, 4 parallel convolutions, skip decoder (4 x 12 = 48 conv layers by default)."""
+    return PointingNetS(in_channels, out_dim, encoder, branch_channels, tuple(decoder_channels), decoder_convs,
                         pretrained)
 
 

@@ -181,7 +181,7 @@ POSTURES = ("stand", "walk", "sit", "crouch")
 POSTURE_P = (0.45, 0.2, 0.2, 0.15)
 POINTING_PHASES = ("point", "point-dual")
 LIFTED_MAX_PITCH_DEG = 55.0  # an arm pitched down less than this (from horizontal) counts as lifted (in S)
-BLEND_S = 0.4
+BLEND_S = 1.0
 
 
 def _smooth(x: np.ndarray) -> np.ndarray:
@@ -196,7 +196,7 @@ def _unit(v: np.ndarray) -> np.ndarray:
 @dataclass(frozen=True)
 class Scenes:
     """A script of segments (1.2-2.6 s): phase of the pointing arm, posture, and whether a second person
-    stands in the scene. Transitions blend over 0.4 s so the MoCap motion stays smooth."""
+    stands in the scene. Transitions blend over 1 s so the MoCap motion stays smooth."""
 
     starts: np.ndarray
     phase: np.ndarray  # index into PHASES
@@ -224,7 +224,7 @@ class Scenes:
         """Direction of the main arm for phase indices ``kind`` at times t (nominal camera frame)."""
         yaw = np.array(d["yaw"], dtype=float)
         pitch = np.array(d["pitch"], dtype=float)
-        wave = np.sin(2 * np.pi * 1.6 * t)
+        wave = np.sin(2 * np.pi * 0.8 * t)
         for k, (y, p) in {
             "wave": (25.0 * side + 0 * t, -52.0 + 14.0 * wave),
             "hold": (180.0 - 30.0 * side + 0 * t, 28.0 + 0 * t),

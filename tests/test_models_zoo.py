@@ -1,0 +1,65 @@
+"""The model registry: every model builds and has the right output; PointingNet-S's structure; local pretrained weights."""
+
+from __future__ import annotations
+
+import pytest
+
+torch = pytest.importorskip("torch")
+
+from pointdata.models import ModelError, build_model, models  # noqa: E402
+
+SMALL = {  # recipe params that keep every model small enough for a unit test
+    "pointingnet-s": dict(encoder="tiny:8", branch_channels=8, decoder_channels=[8, 8, 8, 8], decoder_convs=2),
+    "autoencoder": dict(width=4, depth=3), "unet": dict(width=4, depth=3), "unetpp": dict(width=4, depth=3),
+    "fpn": dict(encoder="tiny:8", pyramid=8, seg=8), "deeplabv3plus": dict(encoder="tiny:8", aspp=8, low=4),
+    "fcn": dict(encoder="tiny:8", head=8), "pointing-cnn": dict(widths=[4, 4, 8, 8], fc=[16, 16, 8, 8, 8, 8, 8]),
+    "resnet18": {}, "googlenet": {}, "vgg19": {},
+}
+
+
+def test_every_registered_model_builds_and_outputs_what_its_task_needs():
+    assert set(SMALL) <= set(models()), set(models()) - set(SMALL)
+    x = torch.randn(2, 3, 40, 56)
+    for name, spec in models().items():
+        if name not in SMALL:
+            continue  # models other issues registered test themselves
+        m = build_model(name, SMALL[name]).eval()
+        with torch.no_grad():
+            y = m(x if name != "vgg19" else torch.randn(1, 3, 32, 32))
+        if spec.task == "segmentation":
+            assert tuple(y.shape) == (2, 1, 40, 56), name
+        else:
+            assert tuple(y.shape) in ((2, 1), (1, 1)), name
+
+
+def test_pointingnet_s_has_the_papers_structure():
+    m = build_model("pointingnet-s", {"encoder": "tiny:8", "branch_channels": 8, "decoder_channels": [8, 8, 8, 8]})
+    convs = [b[0] for b in m.branches]
+    assert [c.kernel_size for c in convs] == [(11, 1), (1, 11), (3, 3), (3, 3)]
+    assert [c.dilation for c in convs] == [(1, 1), (1, 1), (2, 2), (3, 3)]
+    assert sum(isinstance(mod, torch.nn.Conv2d) for mod in m.decoder.modules()) == 48  # "a decoder of 48 conv layers"
+    wrn = build_model("pointingnet-s", {"decoder_channels": [8, 8, 8, 8], "branch_channels": 8, "decoder_convs": 2})
+    assert type(wrn.encoder).__name__ == "ResNetEncoder" and wrn.encoder.channels[-1] == 2048  # WideResNet-101-2
+    assert sum(p.numel() for p in wrn.encoder.parameters()) > 120e6
+
+
+def test_pretrained_weights_load_from_a_local_file_only(tmp_path, monkeypatch):
+    import torchvision
+
+    ref = torchvision.models.resnet18(weights=None)
+    f = tmp_path / "resnet18-local.pth"
+    torch.save(ref.state_dict(), f)
+    m = build_model("resnet18", {}, pretrained=str(f))
+    assert torch.equal(m.conv1.weight, ref.conv1.weight) and torch.equal(m.layer4[1].conv2.weight, ref.layer4[1].conv2.weight)
+    assert m.fc.out_features == 1  # the classifier head is the task's, not ImageNet's
+    fpn = build_model("fpn", {"encoder": "resnet18", "pyramid": 8, "seg": 8}, pretrained=str(f))
+    assert torch.equal(fpn.encoder.layers[0][0].conv1.weight, ref.layer1[0].conv1.weight)
+    with pytest.raises(ModelError, match=r"nowhere\.pth \[model\.pretrained\]: pretrained weights file not found"):
+        build_model("resnet18", {}, pretrained=str(tmp_path / "nowhere.pth"))
+    monkeypatch.setenv("TORCH_HOME", str(tmp_path / "torch-home"))
+    with pytest.raises(ModelError, match=r"hub/checkpoints/resnet18-f37072fd\.pth.*not in the torch hub cache"):
+        build_model("resnet18", {}, pretrained="hub")
+    bad = tmp_path / "vgg.pth"
+    torch.save({"features.0.weight": torch.zeros(3)}, bad)
+    with pytest.raises(ModelError, match="do not fit resnet18"):
+        build_model("resnet18", {}, pretrained=str(bad))
