@@ -214,6 +214,7 @@ def synthesize(out_dir: str | Path, cfg: SynthConfig = SynthConfig(), *, progres
 
     tmp = Path(tempfile.mkdtemp(prefix=".synth-", dir=out.parent if out.parent.exists() else None))
     truth_w = _TruthWriter(tmp / "truth", name, cfg, rig) if cfg.truth else None
+    look = {"gloves": bool(rig.scenes and rig.scenes.gloves), "short_sleeves": bool(rig.scenes and rig.scenes.short_sleeves)}
     try:
         with open(tmp / "recording.mcap", "wb") as f:
             w = Writer(f)
@@ -235,14 +236,13 @@ def synthesize(out_dir: str | Path, cfg: SynthConfig = SynthConfig(), *, progres
                 else:
                     pp = {k: v[i] for k, v in person.items()}
                     if truth_w is not None:
-                        img, mask, depth = renderer.render(pp, opt_p[i], opt_r[i], tf_p[i], truth=True,
-                                                           **truth_w.look)
+                        img, mask, depth = renderer.render(pp, opt_p[i], opt_r[i], tf_p[i], truth=True, **look)
                         hp, hz = renderer._project(pp["head"], opt_p[i], opt_r[i])
                         pp["_head_in_view"] = bool(hz[0] > 0 and 0 <= hp[0, 0] < cfg.camera.width
                                                    and 0 <= hp[0, 1] < cfg.camera.height)
                         truth_w.add(i, pp, mask, depth)
                     else:
-                        img = renderer.render(pp, opt_p[i], opt_r[i], tf_p[i])
+                        img = renderer.render(pp, opt_p[i], opt_r[i], tf_p[i], **look)
                     _write_image(w, img_schema, session.source.image_topic, int(stamp_ns[i]), img, cfg, log_ns)
                     if progress:
                         progress(1)
