@@ -63,3 +63,17 @@ def test_pretrained_weights_load_from_a_local_file_only(tmp_path, monkeypatch):
     torch.save({"features.0.weight": torch.zeros(3)}, bad)
     with pytest.raises(ModelError, match="do not fit resnet18"):
         build_model("resnet18", {}, pretrained=str(bad))
+
+
+def test_every_recipe_in_the_repository_loads():
+    from tests.models_helpers import RECIPES
+
+    from pointdata.train import load_recipe
+
+    names = sorted(p.stem for p in RECIPES.glob("*.toml"))
+    assert {"s-pointingnet", "h-cnn-seg", "h-cnn-noseg", "smoke-s-pointingnet", "smoke-h-cnn-seg"} <= set(names)
+    for n in names:
+        r = load_recipe(RECIPES / f"{n}.toml")
+        assert r.name == n
+        if not n.startswith("smoke-"):
+            assert (r.input.height, r.input.width) in ((288, 384), (128, 128)), n  # paper size (crops: 128x128)

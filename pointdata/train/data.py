@@ -7,9 +7,11 @@ augments training items, and asks the task for the targets. Augmentation randomn
 ``numpy.random.default_rng([seed, epoch, index])``, so an item is the same whatever the worker, the
 process (DDP) or a resume.
 
-Item: ``input`` float32 (C, H, W) (RGB normalised with the ImageNet mean/std when ``[input] normalize``,
-then the task's extra ``channels`` as they are), ``index`` int64 (row of the side's frame), and the
-task's targets.
+Item: ``image`` uint8 (3, H, W) RGB, optional ``channels`` float32 (k, H, W) (the task's extra input
+channels), ``index`` int64 (row of the side's frame), and the task's targets. :func:`model_input` turns a
+batch into the model's input on its device: RGB as float in [0, 1], normalised with the ImageNet
+mean/std when ``[input] normalize``, then the extra channels as they are (uint8 travels to the GPU,
+normalising happens there).
 """
 
 from __future__ import annotations
@@ -50,13 +52,11 @@ def augment(arrays: dict[str, Any], aug: AugmentConfig, rng: np.random.Generator
     img = arrays["image"]
     if aug.color_jitter:
         j = aug.color_jitter
-        f = img.astype(np.float32)
-        f = f * rng.uniform(1 - j, 1 + j)  # brightness
-        mean = f.mean()
-        f = (f - mean) * rng.uniform(1 - j, 1 + j) + mean  # contrast
-        grey = f.mean(axis=2, keepdims=True)
-        f = (f - grey) * rng.uniform(1 - j, 1 + j) + grey  # saturation
-        img = np.clip(f, 0, 255).astype(np.uint8)
+        b, c, s = rng.uniform(1 - j, 1 + j, 3)
+        mean = float(img.mean())
+        img = cv2.convertScaleAbs(img, alpha=b * c, beta=mean * b * (1 - c))  # brightness, then contrast about the mean
+        grey = cv2.cvtColor(cv2.cvtColor(img, cv2.COLOR_RGB2GRAY), cv2.COLOR_GRAY2RGB)
+        img = cv2.addWeighted(img, s, grey, 1 - s, 0)  # saturation
     if aug.blur and rng.uniform() < aug.blur:
         img = cv2.GaussianBlur(img, (0, 0), float(rng.uniform(0.5, 1.5)))
     if aug.cutout and rng.uniform() < aug.cutout:
@@ -109,22 +109,34 @@ class TaskDataset(Dataset):
         if self.train:
             rng = np.random.default_rng([self.recipe.seed, self.epoch, i])
             flipped = augment(a, self.recipe.augment, rng)
-        img = a["image"].astype(np.float32) / 255.0
-        if self.recipe.input.normalize:
-            img = (img - MEAN) / STD
-        chans = [img]
-        if "channels" in a:
-            chans.append(a["channels"].reshape(img.shape[0], img.shape[1], -1))
-        x = np.concatenate(chans, axis=2) if len(chans) > 1 else img
-        if x.shape[2] != self.recipe.input.channels:
+        img = a["image"]
+        n = 3 + (a["channels"].reshape(img.shape[0], img.shape[1], -1).shape[2] if "channels" in a else 0)
+        if n != self.recipe.input.channels:
             from ..tasks import TaskError
 
-            raise TaskError(f"the task built {x.shape[2]} input channels but [input] channels = "
-                            f"{self.recipe.input.channels}", item=str(self.frame.iloc[i]["sample_id"]))
-        item = {"input": torch.from_numpy(np.ascontiguousarray(x.transpose(2, 0, 1))),
+            raise TaskError(f"the task built {n} input channels but [input] channels = {self.recipe.input.channels}",
+                            item=str(self.frame.iloc[i]["sample_id"]))
+        item = {"image": torch.from_numpy(np.ascontiguousarray(img.transpose(2, 0, 1))),
                 "index": torch.tensor(i, dtype=torch.int64)}
+        if "channels" in a:
+            ch = a["channels"].reshape(img.shape[0], img.shape[1], -1)
+            item["channels"] = torch.from_numpy(np.ascontiguousarray(ch.transpose(2, 0, 1), dtype=np.float32))
         item.update(self.task.targets(self.frame.iloc[i], a, flipped=flipped, options=self.options))
         return item
+
+
+def model_input(batch: dict[str, Any], recipe: Recipe, device: Any) -> torch.Tensor:
+    """The model's input for a batch, on ``device``: normalised RGB, then the extra channels."""
+    x = batch["image"].to(device, non_blocking=True).float().div_(255.0)
+    if recipe.input.normalize:
+        mean = torch.tensor(MEAN, device=device).view(1, 3, 1, 1)
+        std = torch.tensor(STD, device=device).view(1, 3, 1, 1)
+        x = (x - mean) / std
+    if "channels" in batch:
+        x = torch.cat([x, batch["channels"].to(device, non_blocking=True).float()], 1)
+    if device.type == "cuda":
+        x = x.contiguous(memory_format=torch.channels_last)
+    return x
 
 
 def epoch_order(n: int, seed: int, epoch: int, rank: int = 0, world: int = 1, shuffle: bool = True) -> list[int]:

@@ -314,6 +314,8 @@ def predict_frame(model, task: Task, ds, recipe: Recipe, device, *, progress: bo
     import torch
     from tqdm import tqdm
 
+    from .data import model_input
+
     model.eval()
     rows, losses, n = [], 0.0, 0
     loader = make_loader(ds, recipe, None)
@@ -321,10 +323,8 @@ def predict_frame(model, task: Task, ds, recipe: Recipe, device, *, progress: bo
     amp = recipe.amp and device.type == "cuda"
     with torch.no_grad():
         for batch in tqdm(loader, desc=desc, disable=not progress, leave=False, unit="batch"):
+            x = model_input(batch, recipe, device)
             batch = {k: (v.to(device) if isinstance(v, torch.Tensor) else v) for k, v in batch.items()}
-            x = batch["input"]
-            if device.type == "cuda":
-                x = x.contiguous(memory_format=torch.channels_last)
             with torch.autocast(device_type=device.type, dtype=torch.bfloat16, enabled=amp):
                 out = model(x)
             loss = task.loss(out.float(), batch, recipe)
@@ -387,7 +387,7 @@ def _train(recipe: Recipe, recipe_path, task: Task, dist: Dist, dev, dataset: Pa
     import torch
     from tqdm import tqdm
 
-    from .data import TaskDataset, epoch_order
+    from .data import TaskDataset, epoch_order, model_input
 
     set_determinism(recipe, dev)
     sides = load_sides(recipe, task, dataset, split, recipe_path=recipe_path)
@@ -454,10 +454,8 @@ def _train(recipe: Recipe, recipe_path, task: Task, dist: Dist, dev, dataset: Pa
         bar = tqdm(loader, desc=f"epoch {epoch + 1}/{recipe.epochs}", disable=not (progress and dist.main), unit="batch",
                    leave=False)
         for batch in bar:
+            x = model_input(batch, recipe, dev)
             batch = {k: (v.to(dev) if isinstance(v, torch.Tensor) else v) for k, v in batch.items()}
-            x = batch["input"]
-            if dev.type == "cuda":
-                x = x.contiguous(memory_format=torch.channels_last)
             with torch.autocast(device_type=dev.type, dtype=torch.bfloat16, enabled=amp):
                 outp = ddp(x)
             loss = task.loss(outp.float(), batch, recipe)
