@@ -81,7 +81,7 @@ def side_samples(task: Task, dataset: Path, split: str, side: str, where: str = 
     frames = load_split(dataset, split)
     if getattr(frames, side).empty:
         raise EvaluateError(f"split {split!r} has no samples on side {side!r}", path=dataset, item="--side")
-    f = getattr(load_split(dataset, split, set=task.set, where=where or None), side)
+    f = task.select(getattr(load_split(dataset, split, where=where or None), side)).reset_index(drop=True)
     if f.empty:
         raise DatasetError(f"side {side!r} of split {split!r} holds no {task.set} samples", path=dataset, item=side)
     return f

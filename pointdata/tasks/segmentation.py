@@ -27,6 +27,17 @@ from . import Task, TaskError, coverage, finite, predictions_frame, register_tas
 @dataclass(frozen=True)
 class SegmentationOptions:
     threshold: float = 0.5  # sigmoid probability at which a pixel is arm
+    min_area: float = 0.0  # predicted blobs smaller than this fraction of the image are dropped (0 = keep all)
+
+
+def drop_small(mask: np.ndarray, min_px: int) -> np.ndarray:
+    """``mask`` (0/255) without the 8-connected components of fewer than ``min_px`` pixels."""
+    if min_px <= 0 or not mask.any():
+        return mask
+    n, lab, stats, _ = cv2.connectedComponentsWithStats((mask > 0).astype(np.uint8), connectivity=8)
+    keep = np.zeros(n, bool)
+    keep[1:] = stats[1:, cv2.CC_STAT_AREA] >= min_px
+    return np.where(keep[lab], 255, 0).astype(np.uint8)
 
 
 def read_binary(path: Path, what: str, sample_id: str) -> np.ndarray:
@@ -115,6 +126,7 @@ class Segmentation(Task):
             m = (prob[k] >= options.threshold).astype(np.uint8) * 255
             if m.shape != (h, w):
                 m = cv2.resize(m, (w, h), interpolation=cv2.INTER_NEAREST)
+            m = drop_small(m, int(round(options.min_area * w * h)))
             rows.append({"sample_id": r["sample_id"], "reason": None, "_mask": m, "_image": str(r["image"])})
         return rows
 

@@ -79,7 +79,7 @@ def load_sides(recipe: Recipe, task: Task, dataset: Path, split: str, *, roles=(
     from ..splits import SIDES, load_split
 
     frames_all = load_split(dataset, split)
-    sets_frames = load_split(dataset, split, set=task.set, where=recipe.data.where or None)
+    sets_frames = load_split(dataset, split, where=recipe.data.where or None)
     out, names = {}, {}
     for role in roles:
         side = getattr(recipe.data, role)
@@ -91,7 +91,7 @@ def load_sides(recipe: Recipe, task: Task, dataset: Path, split: str, *, roles=(
         if all_side.empty:
             raise RecipeError(f"split {split!r} of {dataset} has no samples on side {side!r}", path=recipe_path,
                               item=f"data.{role}")
-        f = getattr(sets_frames, side)
+        f = task.select(getattr(sets_frames, side)).reset_index(drop=True)
         if f.empty:
             what = {"S": "no masks (pointdata masks import)", "H": "no pointing labels (pointdata labels import)",
                     "P": "no valid pointing labels (label_ok)"}.get(task.set, "no samples of the set")
