@@ -54,7 +54,8 @@ def _recompute_s(preds: pd.DataFrame, ds: Path, eval_dir: Path) -> dict:
         ious.append(1.0 if u == 0 else i / u)
         inter_sum += i
         union_sum += u
-    return {"iou_mean": float(np.mean(ious)), "iou_pooled": inter_sum / union_sum, "n_missing": int(preds["reason"].notna().sum())}
+    return {"iou_mean": float(np.mean(ious)), "iou_pooled": inter_sum / union_sum if union_sum else 1.0,
+            "n_missing": int(preds["reason"].notna().sum())}
 
 
 def _recompute_h(preds: pd.DataFrame, ds: Path) -> dict:

@@ -114,7 +114,7 @@ def test_smoke_recipes_beat_the_trivial_predictors(tmp_path):
     from pointdata.synth.sets import small_camera, synth_dataset
     from pointdata.train.engine import train
 
-    sets = synth_dataset(tmp_path / "smoke", participants=8, seconds=12.0, fps=5.0, camera=small_camera(256, 192),
+    sets = synth_dataset(tmp_path / "smoke", participants=8, seconds=40.0, fps=1.5, camera=small_camera(256, 192),
                          size_hw=(96, 128))
     out = {}
     for name in ("smoke-s-pointingnet", "smoke-s-unet", "smoke-h-cnn-seg", "smoke-h-cnn-noseg"):
