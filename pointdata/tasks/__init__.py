@@ -113,7 +113,8 @@ class Task:
 
     # ---------------------------------------------------------------- items (torch)
     def load(self, root: Path, row: pd.Series, recipe: Recipe, options: Any) -> dict[str, Any]:
-        """*required*: arrays of one sample, at the stored size: ``image`` (H, W, 3) uint8 RGB, optional
+        """*required*: arrays of one sample (``row``: a dict of its samples.parquet columns), at the stored size:
+        ``image`` (H, W, 3) uint8 BGR as OpenCV decodes it, optional
         ``channels`` (H, W, k) float32 (more input channels: geometric augmentation only), optional
         ``mask`` (H, W) uint8 target (resized nearest), optional ``box`` (x0, y0, x1, y1) to crop all to."""
         raise NotImplementedError

@@ -122,7 +122,7 @@ class Recognition(Task):
         img = cv2.imread(str(root / row["image"]), cv2.IMREAD_COLOR)
         if img is None:
             raise TaskError("image missing or unreadable", path=root / row["image"], item=str(row["sample_id"]))
-        out: dict[str, Any] = {"image": img[:, :, ::-1]}
+        out: dict[str, Any] = {"image": img}
         box = self._box(root, row, options)
         if isinstance(box, str):
             raise TaskError(box, item=str(row["sample_id"]))

@@ -91,7 +91,7 @@ class Segmentation(Task):
         img = cv2.imread(str(root / row["image"]), cv2.IMREAD_COLOR)
         if img is None:
             raise TaskError("image missing or unreadable", path=root / row["image"], item=str(row["sample_id"]))
-        out = {"image": img[:, :, ::-1]}
+        out = {"image": img}
         if isinstance(row.get("mask"), str):
             m = cv2.imread(str(root / row["mask"]), cv2.IMREAD_GRAYSCALE)
             if m is None:

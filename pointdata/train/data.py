@@ -7,7 +7,7 @@ augments training items, and asks the task for the targets. Augmentation randomn
 ``numpy.random.default_rng([seed, epoch, index])``, so an item is the same whatever the worker, the
 process (DDP) or a resume.
 
-Item: ``image`` uint8 (3, H, W) RGB, optional ``channels`` float32 (k, H, W) (the task's extra input
+Item: ``image`` uint8 (H, W, 3) BGR as decoded (made RGB, channels-first on the device), optional ``channels`` float32 (k, H, W) (the task's extra input
 channels), ``index`` int64 (row of the side's frame), and the task's targets. :func:`model_input` turns a
 batch into the model's input on its device: RGB as float in [0, 1], normalised with the ImageNet
 mean/std when ``[input] normalize``, then the extra channels as they are (uint8 travels to the GPU,
@@ -53,9 +53,9 @@ def augment(arrays: dict[str, Any], aug: AugmentConfig, rng: np.random.Generator
     if aug.color_jitter:
         j = aug.color_jitter
         b, c, s = rng.uniform(1 - j, 1 + j, 3)
-        mean = float(img.mean())
+        mean = float(np.mean(cv2.mean(img)[:3]))
         img = cv2.convertScaleAbs(img, alpha=b * c, beta=mean * b * (1 - c))  # brightness, then contrast about the mean
-        grey = cv2.cvtColor(cv2.cvtColor(img, cv2.COLOR_RGB2GRAY), cv2.COLOR_GRAY2RGB)
+        grey = cv2.cvtColor(cv2.cvtColor(img, cv2.COLOR_BGR2GRAY), cv2.COLOR_GRAY2BGR)
         img = cv2.addWeighted(img, s, grey, 1 - s, 0)  # saturation
     if aug.blur and rng.uniform() < aug.blur:
         img = cv2.GaussianBlur(img, (0, 0), float(rng.uniform(0.5, 1.5)))
@@ -73,6 +73,7 @@ class TaskDataset(Dataset):
     def __init__(self, root: str | Path, frame: pd.DataFrame, recipe: Recipe, task: Task, *, train: bool):
         self.root = Path(root)
         self.frame = frame.reset_index(drop=True)
+        self.rows = self.frame.to_dict("records")  # plain dicts: pandas row access costs ~1 ms an item
         self.recipe = recipe
         self.task = task
         self.options = task.parse_options(recipe.task)
@@ -87,7 +88,7 @@ class TaskDataset(Dataset):
 
     def arrays(self, i: int) -> dict[str, Any]:
         """Decoded, cropped and resized arrays of item i (before augmentation)."""
-        row = self.frame.iloc[i]
+        row = self.rows[i]
         a = self.task.load(self.root, row, self.recipe, self.options)
         box = a.pop("box", None)
         if box is not None:
@@ -115,19 +116,19 @@ class TaskDataset(Dataset):
             from ..tasks import TaskError
 
             raise TaskError(f"the task built {n} input channels but [input] channels = {self.recipe.input.channels}",
-                            item=str(self.frame.iloc[i]["sample_id"]))
-        item = {"image": torch.from_numpy(np.ascontiguousarray(img.transpose(2, 0, 1))),
+                            item=str(self.rows[i]["sample_id"]))
+        item = {"image": torch.from_numpy(np.ascontiguousarray(img)),  # (H, W, 3) BGR: made RGB CHW on the device
                 "index": torch.tensor(i, dtype=torch.int64)}
         if "channels" in a:
             ch = a["channels"].reshape(img.shape[0], img.shape[1], -1)
             item["channels"] = torch.from_numpy(np.ascontiguousarray(ch.transpose(2, 0, 1), dtype=np.float32))
-        item.update(self.task.targets(self.frame.iloc[i], a, flipped=flipped, options=self.options))
+        item.update(self.task.targets(self.rows[i], a, flipped=flipped, options=self.options))
         return item
 
 
 def model_input(batch: dict[str, Any], recipe: Recipe, device: Any) -> torch.Tensor:
     """The model's input for a batch, on ``device``: normalised RGB, then the extra channels."""
-    x = batch["image"].to(device, non_blocking=True).float().div_(255.0)
+    x = batch["image"].to(device, non_blocking=True).permute(0, 3, 1, 2)[:, [2, 1, 0]].float().div_(255.0)
     if recipe.input.normalize:
         mean = torch.tensor(MEAN, device=device).view(1, 3, 1, 1)
         std = torch.tensor(STD, device=device).view(1, 3, 1, 1)
