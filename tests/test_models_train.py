@@ -180,6 +180,11 @@ def test_bad_inputs_are_one_line_errors_and_leave_no_run(runs, ds, tmp_path):
     bad.write_text(rec.read_text().replace('task = "segmentation"', 'task = "segmentation"\nval = "holdout"'))
     assert "[data.val]: no side 'holdout'" in train_err(bad)
 
+    # a set with no samples on a side (here: none matching [data] where): names the set and what makes it
+    bad.write_text(rec.read_text().replace('task = "segmentation"', 'task = "segmentation"\nwhere = "participant == \'nobody\'"'))
+    msg = train_err(bad)
+    assert "[data.train]: side 'train' of split 'main' holds no S samples: no masks (pointdata masks import)" in msg
+
     # a split without the side the recipe names: a split with no validation participants
     from pointdata.splits import make_split
 
