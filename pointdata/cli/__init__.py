@@ -11,6 +11,8 @@ from . import images, masks
 from . import split as split_cmd
 from . import calibrate
 from . import dataset as dataset_cmd
+from . import train as train_cmd
+from . import evaluate as evaluate_cmd
 
 app = typer.Typer(
     name="pointdata",
@@ -45,6 +47,8 @@ masks.register(app)
 split_cmd.register(app)
 calibrate.register(app)
 dataset_cmd.register(app)
+train_cmd.register(app)
+evaluate_cmd.register(app)
 
 
 def main() -> None:
