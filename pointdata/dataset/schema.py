@@ -85,6 +85,8 @@ COLUMNS: dict[str, tuple[pa.DataType, bool, str]] = {
     "finger_speed_m_s": (pa.float64(), True, "fingertip speed in the camera frame, m/s"),
     "mocap_error_m": (pa.float64(), True, "MoCap residual / mean marker error at the frame (sources that give one), m"),
     "quasi_static": (pa.bool_(), True, "label_ok and both speeds under [quality] quasi_static_* (docs/quality.md)"),
+    "depth": (pa.string(), True, "depth map PNG (uint16, 0 = none; encoding in pointdata.json `depth`), relative path; null until `pointdata depth`"),
+    "mask_predicted": (pa.string(), True, "arm mask predicted by a PointingNet-S run (0/255 PNG), relative path; null until `pointdata predict-masks`"),
 }
 
 SCHEMA = pa.schema([pa.field(k, t, nullable=n) for k, (t, n, _) in COLUMNS.items()])
@@ -104,6 +106,8 @@ class DatasetInfo:
     created_at: str = ""
     updated_at: str = ""
     sessions: dict[str, dict[str, Any]] = field(default_factory=dict)
+    depth: dict[str, Any] = field(default_factory=dict)  # `pointdata depth`: provider, kind, encoding, settings
+    predicted_masks: dict[str, Any] = field(default_factory=dict)  # `pointdata predict-masks`: run, checkpoint, threshold
 
     def to_json(self) -> str:
         return json.dumps(asdict(self), indent=2, sort_keys=False) + "\n"
