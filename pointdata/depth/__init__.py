@@ -34,7 +34,7 @@ from ..query import select
 from .providers import DepthError, DepthProvider, make_provider, provider_names, register_provider
 
 __all__ = ["DepthError", "DepthProvider", "DepthReport", "compute_depth", "depth_path", "encode_depth", "read_depth",
-           "render_depth_rgb", "provider_names", "register_provider", "DEPTH_DIR"]
+           "render_depth_rgb", "depth_to_u8", "INFERNO_RGB", "provider_names", "register_provider", "DEPTH_DIR"]
 
 DEPTH_DIR = "depth"
 ENCODINGS = {"metric": "metric_mm", "relative": "relative_inverse"}
@@ -77,28 +77,31 @@ def read_depth(root: str | Path, rel: str, *, shape: tuple[int, int] | None = No
     return d
 
 
-_INFERNO = cv2.applyColorMap(np.arange(256, dtype=np.uint8)[:, None], cv2.COLORMAP_INFERNO)[:, 0, ::-1].copy()  # RGB
+def depth_to_u8(depth_u16: np.ndarray, encoding: str) -> np.ndarray:
+    """Stored depth -> (H, W) uint8 inverse depth, min-max per image over valid pixels onto 1..255 (near =
+    255), 0 where there is no depth. ``encoding``: pointdata.json ``depth.encoding``."""
+    valid = depth_u16 > 0
+    if not valid.any():
+        return np.zeros(depth_u16.shape, np.uint8)
+    lo, hi = cv2.minMaxLoc(depth_u16, mask=valid.view(np.uint8))[:2]
+    lo, hi = int(lo), int(hi)
+    vals = np.arange(lo, hi + 1, dtype=np.float64)
+    inv = 1.0 / vals if encoding == "metric_mm" else vals  # relative encodings are inverse depth already
+    span = inv.max() - inv.min()
+    lut = np.zeros(65536, np.uint8)  # one lookup per pixel: cheaper than arithmetic on the image
+    lut[lo:hi + 1] = np.clip(np.round(1 + 254 * (inv - inv.min()) / span), 1, 255) if span > 0 else 255
+    return np.take(lut, depth_u16)
+
+
+# RGB rows of the colour map (index 0 = no depth = black)
+INFERNO_RGB = cv2.applyColorMap(np.arange(256, dtype=np.uint8)[:, None], cv2.COLORMAP_INFERNO)[:, 0, ::-1].copy()
+INFERNO_RGB[0] = 0
 
 
 def render_depth_rgb(depth_u16: np.ndarray, encoding: str) -> np.ndarray:
     """The paper's D: (H, W) stored depth -> (H, W, 3) RGB uint8. Near = bright (inverse depth), per-image
     min-max over valid pixels, inferno colour map; pixels without depth are black."""
-    d = depth_u16
-    valid = d > 0
-    if not valid.any():
-        return np.zeros(d.shape + (3,), np.uint8)
-    if encoding == "metric_mm":
-        inv = np.zeros(d.shape, np.float32)
-        np.divide(1.0, d, out=inv, where=valid)
-    else:
-        inv = d.astype(np.float32)
-    v = inv[valid]
-    lo, hi = float(v.min()), float(v.max())
-    scale = 255.0 / (hi - lo) if hi > lo else 0.0
-    u8 = np.clip((inv - lo) * scale + 0.5, 0, 255).astype(np.uint8)
-    rgb = _INFERNO[u8]
-    rgb[~valid] = 0
-    return rgb
+    return INFERNO_RGB[depth_to_u8(depth_u16, encoding)]
 
 
 @dataclass

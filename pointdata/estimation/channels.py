@@ -1,0 +1,120 @@
+"""The estimation input: C = I (3) + D (3) + B (1) from the stored files (paper, "Pointing Estimation").
+
+- I: the stored image (RGB).
+- D: the stored depth (``pointdata depth``) rendered as RGB: inverse depth min-max normalised per
+  image (near = bright), through the inferno colour map (as MiDaS's run.py writes its depth PNGs);
+  pixels without depth are black. ImageNet mean/std normalised like I.
+- B: the binary arm mask, ``mask = "predicted"`` (``pointdata predict-masks``: what PointingNet-S
+  predicts, the paper's B) or ``"annotated"`` (the S label); 0 / 1.
+
+Channel order: I, D, B for whichever the recipe's ``inputs`` turns on (``I``, ``I+D``, ``I+B``, ``C``).
+:func:`load_arrays` gives the task contract's ``image`` (uint8 RGB) and ``channels`` (float32 D, B);
+the engine's loader (pointdata.train.data) resizes them together and applies the recipe's
+augmentations: geometric ones (``hflip``) to all channels together, photometric ones
+(``color_jitter``, ``blur``, ``cutout``) to I only.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import pandas as pd
+
+from ..depth import INFERNO_RGB, depth_to_u8
+from ..depth.providers import DepthError
+from ..errors import PointdataError
+
+INPUTS = {"I": (False, False), "I+D": (True, False), "I+B": (False, True), "C": (True, True)}
+MEAN = np.array([0.485, 0.456, 0.406], np.float32)
+STD = np.array([0.229, 0.224, 0.225], np.float32)
+
+
+class ChannelError(PointdataError):
+    """The estimation input cannot be built from the dataset as the recipe asks."""
+
+
+def parse_inputs(inputs: str) -> tuple[bool, bool]:
+    """(uses D, uses B) of ``inputs``."""
+    if inputs not in INPUTS:
+        raise ChannelError(f"unknown inputs {inputs!r}; use one of {', '.join(INPUTS)}", item="task.inputs")
+    return INPUTS[inputs]
+
+
+def channel_count(inputs: str) -> int:
+    d, b = parse_inputs(inputs)
+    return 3 + 3 * d + b
+
+
+def mask_column(mask: str) -> str:
+    if mask not in ("predicted", "annotated"):
+        raise ChannelError(f"mask must be 'predicted' or 'annotated', not {mask!r}", item="task.mask")
+    return "mask_predicted" if mask == "predicted" else "mask"
+
+
+def missing_reasons(frame: pd.DataFrame, inputs: str, mask: str, dataset: str | Path = "DATASET") -> pd.Series:
+    """Per sample, why its input cannot be built (None when it can): a missing depth or mask, with the command
+    that makes it."""
+    use_d, use_b = parse_inputs(inputs)
+    col = mask_column(mask)
+    out = pd.Series([None] * len(frame), index=frame.index, dtype=object)
+    if use_b:
+        has = frame[col].notna() if col in frame else pd.Series(False, index=frame.index)
+        how = (f"pointdata predict-masks RUN_S {dataset}" if mask == "predicted"
+               else f"pointdata masks import {dataset} ... (or mask = \"predicted\")")
+        out[~has] = f"no {mask} mask ({how})"
+    if use_d:
+        has = frame["depth"].notna() if "depth" in frame else pd.Series(False, index=frame.index)
+        out[~has] = f"no depth map (pointdata depth {dataset} --provider NAME)"
+    return out
+
+
+INFERNO_NORM = ((INFERNO_RGB.astype(np.float32) / 255.0 - MEAN) / STD).astype(np.float32)  # (256, 3), normalised
+
+
+def render_d(depth_u16: np.ndarray, encoding: str) -> np.ndarray:
+    """The paper's D as uint8 RGB (H, W, 3)."""
+    return INFERNO_RGB[depth_to_u8(depth_u16, encoding)]
+
+
+def _read(root: Path, rel: Any, flags: int, what: str, sid: str, shape: tuple[int, int] | None) -> np.ndarray:
+    if not isinstance(rel, str):
+        raise ChannelError(f"no {what} for this sample", item=sid)
+    path = root / rel
+    a = cv2.imread(str(path), flags)
+    if a is None:
+        raise ChannelError(f"{what} missing or unreadable", path=path, item=sid)
+    if shape is not None and a.shape[:2] != tuple(shape):
+        err = DepthError if what == "depth map" else ChannelError
+        raise err(f"{what} is {a.shape[1]}x{a.shape[0]}, its image is {shape[1]}x{shape[0]} (width x height)",
+                  path=path, item=sid)
+    return a
+
+
+def load_arrays(root: str | Path, row: pd.Series | dict, inputs: str, mask: str,
+                depth_encoding: str = "relative_inverse") -> dict[str, np.ndarray]:
+    """``image`` (H, W, 3) uint8 RGB and, unless ``inputs == "I"``, ``channels`` (H, W, k) float32: D (3,
+    normalised) then B (1, 0/1), all at the stored size. Sizes are checked against the image."""
+    root = Path(root)
+    use_d, use_b = parse_inputs(inputs)
+    sid = str(row["sample_id"])
+    bgr = _read(root, row["image"], cv2.IMREAD_COLOR, "image", sid, None)
+    h, w = bgr.shape[:2]
+    out: dict[str, np.ndarray] = {"image": bgr[:, :, ::-1]}
+    if not (use_d or use_b):
+        return out
+    ch = np.empty((h, w, 3 * use_d + use_b), np.float32)
+    if use_d:
+        d16 = _read(root, row.get("depth"), cv2.IMREAD_UNCHANGED, "depth map", sid, (h, w))
+        if d16.dtype != np.uint16 or d16.ndim != 2:
+            raise DepthError(f"depth map must be single-channel uint16, got {d16.dtype} {d16.shape}",
+                             path=root / str(row["depth"]), item=sid)
+        ch[..., :3] = INFERNO_NORM[depth_to_u8(d16, depth_encoding)]
+    if use_b:
+        col = mask_column(mask)
+        m = _read(root, row.get(col), cv2.IMREAD_GRAYSCALE, f"{mask} mask", sid, (h, w))
+        ch[..., -1] = m > 127
+    out["channels"] = ch
+    return out

@@ -1,0 +1,184 @@
+"""PointingNet-E (paper, "Pointing Estimation"): ConvNeXt encoder with skip pathways + three FC heads.
+
+Output of every estimation model here: (N, 5) = x_m, y_m, z_m (fingertip in the camera frame O_c,
+metres), yaw_deg, pitch_deg (CONVENTIONS.md). Our reading of the paper (docs/models-estimation.md):
+
+- "eight-layers ConvNeXt encoder": torchvision's ConvNeXt ``features`` is exactly eight modules
+  (stem, stage 1, downsample, stage 2, downsample, stage 3, downsample, stage 4); those are the layers.
+- "the output of layer i is passed to layer i+1 and also concatenated with the output of layer i+2
+  after down-sampling": for k = 2..7, z_k = fuse_k(cat(f_k(z_{k-1}), avgpool2(z_{k-2}))), fuse_k a 1x1
+  convolution back to f_k's width, initialised to pass f_k through (so pretrained weights start
+  exactly as torchvision's). Each pair (k-2, k) differs by exactly one stride-2 step.
+- the first convolution takes the recipe's channel count (7 for C = I + D + B); from pretrained RGB
+  weights, extra input channels start as the mean of the RGB filters.
+- "three different FC-NN blocks ... four FC layers having ReLU activation functions in between ...
+  only the FC-NNs of the angles have a Sigmoid at the output": each head is
+  Linear-ReLU-Linear-ReLU-Linear-ReLU-Linear on the pooled, layer-normed encoder output; the angle
+  heads' sigmoid is mapped affinely onto the recipe's yaw / pitch range, the position head is linear.
+- loss = RMSE(position, metres) + lambda * MAE(yaw + pitch, radians): :func:`estimation_loss`.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Sequence
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+OUTPUTS = ("x_m", "y_m", "z_m", "yaw_deg", "pitch_deg")
+
+
+def _block_settings(variant: str | Sequence[Sequence[int]]):
+    from torchvision.models.convnext import CNBlockConfig
+
+    presets = {
+        "tiny": [(96, 3), (192, 3), (384, 9), (768, 3)],
+        "small": [(96, 3), (192, 3), (384, 27), (768, 3)],
+        "base": [(128, 3), (256, 3), (512, 27), (1024, 3)],
+        "micro": [(16, 1), (32, 1), (64, 1), (128, 1)],  # smoke recipes: trains on 2 CPU cores in seconds
+    }
+    spec = presets[variant] if isinstance(variant, str) else [tuple(s) for s in variant]
+    if isinstance(variant, str) and variant not in presets:
+        raise ValueError(f"unknown ConvNeXt variant {variant!r}; known: {', '.join(presets)}")
+    if len(spec) != 4:
+        raise ValueError("a ConvNeXt has four stages: give four (width, blocks) pairs")
+    return [CNBlockConfig(w, spec[i + 1][0] if i < 3 else None, n) for i, (w, n) in enumerate(spec)]
+
+
+def _features_widths(features: nn.Sequential, in_channels: int) -> list[int]:
+    with torch.no_grad():
+        x = torch.zeros(1, in_channels, 64, 64)
+        widths = []
+        for layer in features:
+            x = layer(x)
+            widths.append(x.shape[1])
+    return widths
+
+
+class Head(nn.Module):
+    """Four fully connected layers with ReLU in between."""
+
+    def __init__(self, in_features: int, widths: Sequence[int], out: int):
+        super().__init__()
+        dims = [in_features, *widths]
+        if len(widths) != 3:
+            raise ValueError("a head has four FC layers: give three hidden widths")
+        layers: list[nn.Module] = []
+        for a, b in zip(dims[:-1], dims[1:]):
+            layers += [nn.Linear(a, b), nn.ReLU(inplace=True)]
+        layers.append(nn.Linear(dims[-1], out))
+        self.net = nn.Sequential(*layers)
+
+    def forward(self, x):
+        return self.net(x)
+
+
+class EstimationHeads(nn.Module):
+    """Yaw (sigmoid onto yaw_range_deg), pitch (sigmoid onto pitch_range_deg), position (linear)."""
+
+    def __init__(self, in_features: int, widths: Sequence[int] = (512, 256, 128),
+                 yaw_range_deg: Sequence[float] = (-125.0, 125.0), pitch_range_deg: Sequence[float] = (-90.0, 90.0)):
+        super().__init__()
+        self.yaw = Head(in_features, widths, 1)
+        self.pitch = Head(in_features, widths, 1)
+        self.position = Head(in_features, widths, 3)
+        self.register_buffer("yaw_range", torch.tensor([float(v) for v in yaw_range_deg]))
+        self.register_buffer("pitch_range", torch.tensor([float(v) for v in pitch_range_deg]))
+
+    def set_position_prior(self, mean_xyz_m: Sequence[float]) -> None:
+        """Start the position head at the training set's mean fingertip (its last bias)."""
+        with torch.no_grad():
+            self.position.net[-1].bias.copy_(torch.as_tensor(mean_xyz_m, dtype=torch.float32))
+
+    def forward(self, feat):
+        lo, hi = self.yaw_range
+        yaw = lo + (hi - lo) * torch.sigmoid(self.yaw(feat))
+        lo, hi = self.pitch_range
+        pitch = lo + (hi - lo) * torch.sigmoid(self.pitch(feat))
+        return torch.cat([self.position(feat), yaw, pitch], dim=1)
+
+
+class SkipConvNeXt(nn.Module):
+    """torchvision ConvNeXt ``features`` (8 layers) with the paper's i -> i+2 skip pathways."""
+
+    def __init__(self, in_channels: int = 7, variant: str | Sequence[Sequence[int]] = "tiny",
+                 stochastic_depth_prob: float = 0.1, skips: bool = True, net: nn.Module | None = None):
+        super().__init__()
+        from torchvision.models.convnext import ConvNeXt
+
+        if net is None:  # ``net``: a torchvision ConvNeXt already holding pretrained weights
+            net = ConvNeXt(_block_settings(variant), stochastic_depth_prob=stochastic_depth_prob)
+        stem = net.features[0][0]
+        if in_channels != stem.in_channels:  # extra input channels start as the mean of the RGB filters
+            new = nn.Conv2d(in_channels, stem.out_channels, stem.kernel_size, stem.stride, stem.padding,
+                            bias=stem.bias is not None)
+            with torch.no_grad():
+                w = stem.weight
+                k = min(in_channels, w.shape[1])
+                new.weight[:, :k] = w[:, :k]
+                if in_channels > k:
+                    new.weight[:, k:] = w.mean(dim=1, keepdim=True)
+                if stem.bias is not None:
+                    new.bias.copy_(stem.bias)
+            net.features[0][0] = new
+        self.layers = net.features
+        self.skips = skips
+        widths = _features_widths(self.layers, in_channels)
+        self.fuse = nn.ModuleList()
+        if skips:
+            for k in range(2, len(widths)):
+                conv = nn.Conv2d(widths[k] + widths[k - 2], widths[k], 1)
+                with torch.no_grad():
+                    conv.weight.zero_()
+                    conv.bias.zero_()
+                    conv.weight[:, : widths[k], 0, 0] = torch.eye(widths[k])
+                self.fuse.append(conv)
+        from torchvision.models.convnext import LayerNorm2d
+
+        self.norm = LayerNorm2d(widths[-1], eps=1e-6)
+        self.out_features = widths[-1]
+
+    def forward(self, x):
+        outs: list[torch.Tensor] = []
+        for k, layer in enumerate(self.layers):
+            x = layer(x)
+            if self.skips and k >= 2:
+                s = outs[k - 2]
+                s = F.avg_pool2d(s, 2) if s.shape[-2:] != x.shape[-2:] else s
+                if s.shape[-2:] != x.shape[-2:]:
+                    s = F.adaptive_avg_pool2d(s, x.shape[-2:])
+                x = self.fuse[k - 2](torch.cat([x, s], dim=1))
+            outs.append(x)
+        return self.norm(F.adaptive_avg_pool2d(x, 1)).flatten(1)
+
+
+class PointingNetE(nn.Module):
+    """The estimation model: image channels (N, C, H, W) -> (N, 5) x, y, z [m], yaw, pitch [deg]."""
+
+    def __init__(self, in_channels: int = 7, variant: str | Sequence[Sequence[int]] = "tiny", *,
+                 head_widths: Sequence[int] = (512, 256, 128), yaw_range_deg=(-125.0, 125.0),
+                 pitch_range_deg=(-90.0, 90.0), stochastic_depth_prob: float = 0.1, skips: bool = True,
+                 net: nn.Module | None = None):
+        super().__init__()
+        self.encoder = SkipConvNeXt(in_channels, variant, stochastic_depth_prob, skips, net)
+        self.heads = EstimationHeads(self.encoder.out_features, head_widths, yaw_range_deg, pitch_range_deg)
+
+    def forward(self, x):
+        return self.heads(self.encoder(x))
+
+
+def estimation_loss(pred: torch.Tensor, target: torch.Tensor, lam: float = 1.0) -> tuple[torch.Tensor, dict[str, float]]:
+    """The paper's L = L_pos + lambda L_dir over (N, 5) [x, y, z (m), yaw, pitch (deg)].
+
+    L_pos = sqrt(mean_i |p_i - p~_i|^2) (metres); L_dir = mean_i (|yaw_i - yaw~_i| + |pitch_i - pitch~_i|)
+    in radians, the yaw difference wrapped into [-180, 180) degrees first.
+    """
+    dp = pred[:, :3] - target[:, :3]
+    l_pos = torch.sqrt((dp * dp).sum(dim=1).mean() + 1e-12)
+    dyaw = torch.remainder(pred[:, 3] - target[:, 3] + 180.0, 360.0) - 180.0
+    dpitch = pred[:, 4] - target[:, 4]
+    l_dir = (dyaw.abs() + dpitch.abs()).mean() * (math.pi / 180.0)
+    loss = l_pos + lam * l_dir
+    return loss, {"loss_pos_m": float(l_pos.detach()), "loss_dir_rad": float(l_dir.detach())}
