@@ -13,6 +13,7 @@ from . import calibrate
 from . import train as train_cmd
 from . import evaluate as evaluate_cmd
 from . import depth as depth_cmd
+from . import estimation as estimation_cmd
 
 app = typer.Typer(
     name="pointdata",
@@ -33,6 +34,7 @@ calibrate.register(app)
 train_cmd.register(app)
 evaluate_cmd.register(app)
 depth_cmd.register(app)
+estimation_cmd.register(app)
 
 
 def main() -> None:
