@@ -68,7 +68,30 @@ def missing_reasons(frame: pd.DataFrame, inputs: str, mask: str, dataset: str | 
     if use_d:
         has = frame["depth"].notna() if "depth" in frame else pd.Series(False, index=frame.index)
         out[~has] = f"no depth map (pointdata depth {dataset} --provider NAME)"
+    check_sizes(frame[out.isna()], dataset, ["depth"] * use_d + [col] * use_b)
     return out
+
+
+def check_sizes(frame: pd.DataFrame, dataset: str | Path, columns: list[str]) -> None:
+    """A stored depth map or mask whose size is not its image's is an error naming the file (PNG headers only)."""
+    from ..imageinfo import image_size
+
+    root = Path(dataset)
+    for c in columns:
+        for rel, w, h, sid in zip(frame[c], frame["width"], frame["height"], frame["sample_id"]):
+            if not isinstance(rel, str):
+                continue
+            path = root / rel
+            try:
+                size = image_size(path)
+            except OSError as err:
+                raise ChannelError(f"missing or unreadable ({err.strerror})", path=path, item=str(sid)) from err
+            if size is None:
+                raise ChannelError("not a PNG file, or its header is damaged", path=path, item=str(sid))
+            if tuple(size) != (int(w), int(h)):
+                err_t = DepthError if c == "depth" else ChannelError
+                raise err_t(f"{'depth map' if c == 'depth' else 'mask'} is {size[0]}x{size[1]}, its image is "
+                            f"{int(w)}x{int(h)} (width x height)", path=path, item=str(sid))
 
 
 INFERNO_NORM = ((INFERNO_RGB.astype(np.float32) / 255.0 - MEAN) / STD).astype(np.float32)  # (256, 3), normalised

@@ -1,0 +1,160 @@
+"""The estimation task end to end on a tiny synthetic P set: depth + masks -> train -> evaluate; every metric
+recomputed from predictions.parquet and samples.parquet alone; bad input."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import tomllib
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+pytest.importorskip("torch")
+
+from pointdata.cli import app  # noqa: E402
+from pointdata.dataset import DatasetInfo, read_samples  # noqa: E402
+from pointdata.dataset.writer import write_samples  # noqa: E402
+from tests.factories import make_dataset  # noqa: E402
+
+runner = CliRunner()
+RECIPES = Path(__file__).resolve().parents[1] / "recipes"
+
+
+def _recipe(tmp: Path, name: str, **over) -> Path:
+    """A smoke recipe shrunk for the test (1 epoch, 36x48): the file under test is the real one."""
+    from pointdata.train.recipe import dump_toml
+
+    raw = tomllib.loads((RECIPES / f"{name}.toml").read_text())
+    raw.update(epochs=1, batch=8)
+    raw["input"].update(height=36, width=48)
+    for k, v in over.items():
+        raw.setdefault(k, {}).update(v) if isinstance(v, dict) else raw.update({k: v})
+    p = tmp / f"{name}.toml"
+    p.write_text(dump_toml(raw))
+    return p
+
+
+@pytest.fixture(scope="module")
+def pset(tmp_path_factory):
+    """Four participants, 9 frames each, with truth masks (COCO import), truth depth and a split."""
+    from pointdata.curation.masks import import_masks
+    from pointdata.depth import compute_depth
+
+    root = tmp_path_factory.mktemp("est")
+    ds = make_dataset(root, {f"e{i}": {"participant": f"P0{i}", "seed": i, "seconds": 0.3} for i in (1, 2, 3, 4)})
+    for i in (1, 2, 3, 4):
+        import_masks(ds, root / f"e{i}" / "truth" / "masks.json", fmt="coco")
+    compute_depth(ds, "truth")
+    r = runner.invoke(app, ["split", str(ds), "--name", "main", "--test-fraction", "0.25", "--val-fraction", "0.25",
+                            "--seed", "0"])
+    assert r.exit_code == 0, r.output
+    return ds
+
+
+@pytest.fixture(scope="module")
+def run_c(pset, tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("run")
+    rec = _recipe(tmp, "smoke-e-pointingnet-C")
+    r = runner.invoke(app, ["train", str(rec), "--dataset", str(pset), "--split", "main", "--out", str(tmp / "run")])
+    assert r.exit_code == 0, r.output
+    return tmp / "run"
+
+
+def test_train_evaluate_and_recompute_every_metric(pset, run_c, tmp_path):
+    run, ev = run_c, tmp_path / "eval"
+    r = runner.invoke(app, ["evaluate", str(run), "--dataset", str(pset), "--split", "main", "--side", "test",
+                            "--out", str(ev)])
+    assert r.exit_code == 0, r.output
+    m = json.loads((ev / "metrics.json").read_text())
+    pred = pd.read_parquet(ev / "predictions.parquet")
+    assert list(pred.columns) == ["sample_id", "reason", "x_m_pred", "y_m_pred", "z_m_pred", "yaw_deg_pred",
+                                  "pitch_deg_pred"]
+    samples = read_samples(pset).set_index("sample_id")
+    done = pred[pred["reason"].isna()]
+    t = samples.loc[done["sample_id"]]
+    assert m["n_predicted"] == len(done) > 0 and t["label_ok"].all()
+    dp = (done[["x_m_pred", "y_m_pred", "z_m_pred"]].to_numpy() - t[["x_m", "y_m", "z_m"]].to_numpy()) * 1000
+    e = np.sqrt((dp ** 2).sum(1))
+    dyaw = np.abs((done["yaw_deg_pred"].to_numpy() - t["yaw_deg"].to_numpy() + 180) % 360 - 180)
+    dpitch = np.abs(done["pitch_deg_pred"].to_numpy() - t["pitch_deg"].to_numpy())
+    assert m["position_rmse_mm"] == pytest.approx(np.sqrt((e ** 2).mean()))
+    assert m["position_std_mm"] == pytest.approx(e.std())
+    assert m["yaw_mae_deg"] == pytest.approx(dyaw.mean()) and m["yaw_std_deg"] == pytest.approx(dyaw.std())
+    assert m["pitch_mae_deg"] == pytest.approx(dpitch.mean()) and m["pitch_std_deg"] == pytest.approx(dpitch.std())
+    assert sum(b["n"] for b in m["by_distance"]) == len(done)
+    assert sum(b["n"] for b in m["by_yaw"]) == len(done)
+    # predictions scored from the file alone give the same numbers (evaluate --predictions)
+    r = runner.invoke(app, ["evaluate", "--predictions", str(ev / "predictions.parquet"), "--dataset", str(pset),
+                            "--split", "main", "--side", "test", "--out", str(tmp_path / "again")])
+    assert r.exit_code == 0, r.output
+    again = json.loads((tmp_path / "again" / "metrics.json").read_text())
+    for k in ("position_rmse_mm", "yaw_mae_deg", "pitch_std_deg", "by_distance", "by_tag"):
+        assert again[k] == m[k]
+    report = (ev / "report.md").read_text()
+    for png in ("estimation_distance.png", "estimation_yaw_polar.png", "estimation_pitch_polar.png"):
+        assert png in report and (ev / png).is_file()
+
+
+def test_yaw_error_is_wrapped_and_missing_rows_keep_their_reason(pset):
+    from pointdata.tasks import get_task
+
+    samples = read_samples(pset)
+    p = samples[samples["label_ok"]].head(3)
+    preds = pd.DataFrame({"sample_id": p["sample_id"], "reason": [None, None, "no arm found"],
+                          "x_m_pred": p["x_m"] + [0.003, -0.004, np.nan], "y_m_pred": p["y_m"], "z_m_pred": p["z_m"],
+                          "yaw_deg_pred": p["yaw_deg"] + [359.0, -361.0, 0.0], "pitch_deg_pred": p["pitch_deg"] + [2.0, 0, 0]})
+    m = get_task("estimation").metrics(preds, samples, root=pset, pred_root=None)
+    assert m["n_missing"] == 1 and m["missing_reasons"] == {"no arm found": 1}
+    assert m["yaw_mae_deg"] == pytest.approx(1.0)  # +359 and -361 are 1 degree off, not 359
+    assert m["position_rmse_mm"] == pytest.approx(np.sqrt((9 + 16) / 2))
+    assert m["pitch_mae_deg"] == pytest.approx(1.0)
+
+
+def test_missing_depth_or_mask_names_samples_and_command(pset, tmp_path):
+    ds = tmp_path / "ds"
+    shutil.copytree(pset, ds)
+    s = read_samples(ds)
+    s.loc[s["frame_index"] < 2, "depth"] = None  # two samples of every session: every side lacks some
+    write_samples(ds / "samples.parquet", s)
+    rec = _recipe(tmp_path, "smoke-e-pointingnet-C")
+    r = runner.invoke(app, ["train", str(rec), "--dataset", str(ds), "--split", "main", "--out", str(tmp_path / "r")])
+    assert r.exit_code == 1
+    assert "pointdata depth" in r.output and "no depth map" in r.output and not (tmp_path / "r").exists()
+    rec = _recipe(tmp_path, "smoke-e-pointingnet-IB", task={"mask": "predicted"})
+    r = runner.invoke(app, ["train", str(rec), "--dataset", str(ds), "--split", "main", "--out", str(tmp_path / "r")])
+    assert r.exit_code == 1 and "pointdata predict-masks RUN_S" in r.output and "no predicted mask" in r.output
+    rec = _recipe(tmp_path, "smoke-e-pointingnet-C", input={"channels": 4})
+    r = runner.invoke(app, ["train", str(rec), "--dataset", str(ds), "--split", "main", "--out", str(tmp_path / "r")])
+    assert r.exit_code == 1 and "input.channels" in r.output and "7 channels" in r.output
+
+
+def test_depth_of_the_wrong_size(pset, tmp_path):
+    ds = tmp_path / "ds"
+    shutil.copytree(pset, ds)
+    from pointdata.splits import load_split
+
+    bad = load_split(ds, "main", set="P").train.iloc[0]
+    cv2.imwrite(str(ds / bad["depth"]), np.full((100, 120), 1500, np.uint16))
+    rec = _recipe(tmp_path, "smoke-e-pointingnet-ID")
+    r = runner.invoke(app, ["train", str(rec), "--dataset", str(ds), "--split", "main", "--out", str(tmp_path / "r")])
+    assert r.exit_code == 1
+    assert bad["depth"] in r.output and "120x100" in r.output and "384x288" in r.output
+    assert not (tmp_path / "r").exists()
+
+
+def test_evaluate_on_a_side_without_p_samples(pset, run_c, tmp_path):
+    from pointdata.splits import load_split
+
+    ds = tmp_path / "ds"
+    shutil.copytree(pset, ds)
+    s = read_samples(ds)
+    s.loc[s["participant"].isin(set(load_split(ds, "main").test["participant"])), "label_ok"] = False
+    write_samples(ds / "samples.parquet", s)
+    r = runner.invoke(app, ["evaluate", str(run_c), "--dataset", str(ds), "--split", "main", "--side", "test",
+                            "--out", str(tmp_path / "ev")])
+    assert r.exit_code == 1 and "holds no P samples" in r.output and not (tmp_path / "ev").exists()
