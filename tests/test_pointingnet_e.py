@@ -46,11 +46,11 @@ def test_heads_four_fc_layers_and_angle_ranges():
             assert y.shape == (3, 5)
             lo_y, lo_p = (125.0, 80.0) if sign > 0 else (-125.0, -60.0)
             assert torch.allclose(y[:, 3], torch.full((3,), lo_y)) and torch.allclose(y[:, 4], torch.full((3,), lo_p))
-    # position is linear (no squashing): a large bias comes straight through
+    # position is linear (no squashing, a fixed offset at 2.75 m ahead): a large bias comes straight through
     with torch.no_grad():
         m.heads.position.net[-1].bias.copy_(torch.tensor([7.0, -3.0, 2.0]))
         m.heads.position.net[-1].weight.zero_()
-    assert torch.allclose(m(torch.randn(1, 4, 48, 64))[0, :3], torch.tensor([7.0, -3.0, 2.0]))
+    assert torch.allclose(m(torch.randn(1, 4, 48, 64))[0, :3], torch.tensor([7.0 + 2.75, -3.0, 2.0]))  # + the offset
 
 
 def test_loss_is_rmse_position_plus_lambda_mae_angles_with_yaw_wrapped():

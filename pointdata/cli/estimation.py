@@ -26,3 +26,31 @@ def register(app: typer.Typer) -> None:
 
         typer.echo(predict_masks(run_s, dataset, where=where, force=force, checkpoint=checkpoint, device=device,
                                  progress=True).summary())
+
+    @app.command("predict")
+    @friendly
+    def predict_cmd(
+        run_s: Annotated[Path, typer.Argument(help="Segmentation run (PointingNet-S).")],
+        run_h: Annotated[Path, typer.Argument(help="Recognition run.")],
+        run_e: Annotated[Path, typer.Argument(help="Estimation run (PointingNet-E).")],
+        source: Annotated[Path, typer.Argument(metavar="INPUT", help="Video file, image folder, session folder or dataset.")],
+        out: Annotated[Path, typer.Option("--out", help="Output table (.parquet; a .json with fps and the score beside it).")],
+        camera_height: Annotated[Optional[float], typer.Option(help="Camera height above the floor, m: adds the floor target.")] = None,
+        where: Annotated[Optional[str], typer.Option(help="Dataset input: sample query.")] = None,
+        depth_provider: Annotated[Optional[str], typer.Option(help="Depth for E runs that read D, where the input has none stored.")] = None,
+        repo: Annotated[Optional[Path], typer.Option(help="midas: local repository.")] = None,
+        model: Annotated[Optional[str], typer.Option(help="midas: hub entry point.")] = None,
+        weights: Annotated[Optional[Path], typer.Option(help="midas: weights file.")] = None,
+        model_dir: Annotated[Optional[Path], typer.Option(help="depth-anything: model folder.")] = None,
+        device: Annotated[Optional[str], typer.Option(help="torch device.")] = None,
+        rrd: Annotated[Optional[Path], typer.Option(help="Also log predictions (and truth) to this Rerun .rrd file.")] = None,
+        overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace OUT.")] = False,
+    ):
+        """Per frame: S -> arm crop -> recognition -> (if pointing) E -> floor target; rows for every frame."""
+        from ..estimation.pipeline import predict_pipeline
+
+        res = predict_pipeline(run_s, run_h, run_e, source, out=out, camera_height_m=camera_height, where=where,
+                               depth_provider=depth_provider, depth_options={"repo": repo, "model": model,
+                                                                             "weights": weights, "model_dir": model_dir},
+                               device=device, overwrite=overwrite, rrd=rrd, progress=True)
+        typer.echo(res.summary())

@@ -116,28 +116,38 @@ def _read(root: Path, rel: Any, flags: int, what: str, sid: str, shape: tuple[in
     return a
 
 
+def build_arrays(rgb: np.ndarray, depth_u16: np.ndarray | None, mask: np.ndarray | None, inputs: str,
+                 depth_encoding: str = "relative_inverse") -> dict[str, np.ndarray]:
+    """The task's arrays from in-memory images: ``image`` (H, W, 3) uint8 RGB and, unless ``inputs == "I"``,
+    ``channels`` (H, W, k) float32: D (3, normalised) then B (1, 0/1)."""
+    use_d, use_b = parse_inputs(inputs)
+    out: dict[str, np.ndarray] = {"image": rgb}
+    if not (use_d or use_b):
+        return out
+    h, w = rgb.shape[:2]
+    ch = np.empty((h, w, 3 * use_d + use_b), np.float32)
+    if use_d:
+        ch[..., :3] = INFERNO_NORM[depth_to_u8(depth_u16, depth_encoding)]
+    if use_b:
+        ch[..., -1] = mask > 127
+    out["channels"] = ch
+    return out
+
+
 def load_arrays(root: str | Path, row: pd.Series | dict, inputs: str, mask: str,
                 depth_encoding: str = "relative_inverse") -> dict[str, np.ndarray]:
-    """``image`` (H, W, 3) uint8 RGB and, unless ``inputs == "I"``, ``channels`` (H, W, k) float32: D (3,
-    normalised) then B (1, 0/1), all at the stored size. Sizes are checked against the image."""
+    """:func:`build_arrays` from the stored files of a sample (sizes checked against the image)."""
     root = Path(root)
     use_d, use_b = parse_inputs(inputs)
     sid = str(row["sample_id"])
     bgr = _read(root, row["image"], cv2.IMREAD_COLOR, "image", sid, None)
     h, w = bgr.shape[:2]
-    out: dict[str, np.ndarray] = {"image": bgr[:, :, ::-1]}
-    if not (use_d or use_b):
-        return out
-    ch = np.empty((h, w, 3 * use_d + use_b), np.float32)
+    d16 = m = None
     if use_d:
         d16 = _read(root, row.get("depth"), cv2.IMREAD_UNCHANGED, "depth map", sid, (h, w))
         if d16.dtype != np.uint16 or d16.ndim != 2:
             raise DepthError(f"depth map must be single-channel uint16, got {d16.dtype} {d16.shape}",
                              path=root / str(row["depth"]), item=sid)
-        ch[..., :3] = INFERNO_NORM[depth_to_u8(d16, depth_encoding)]
     if use_b:
-        col = mask_column(mask)
-        m = _read(root, row.get(col), cv2.IMREAD_GRAYSCALE, f"{mask} mask", sid, (h, w))
-        ch[..., -1] = m > 127
-    out["channels"] = ch
-    return out
+        m = _read(root, row.get(mask_column(mask)), cv2.IMREAD_GRAYSCALE, f"{mask} mask", sid, (h, w))
+    return build_arrays(bgr[:, :, ::-1], d16, m, inputs, depth_encoding)

@@ -14,7 +14,8 @@ metres), yaw_deg, pitch_deg (CONVENTIONS.md). Our reading of the paper (docs/mod
 - "three different FC-NN blocks ... four FC layers having ReLU activation functions in between ...
   only the FC-NNs of the angles have a Sigmoid at the output": each head is
   Linear-ReLU-Linear-ReLU-Linear-ReLU-Linear on the pooled, layer-normed encoder output; the angle
-  heads' sigmoid is mapped affinely onto the recipe's yaw / pitch range, the position head is linear.
+  heads' sigmoid is mapped affinely onto the recipe's yaw / pitch range, the position head is linear
+  (plus a fixed offset, (2.75, 0, 0) m by default: the middle of the paper's distance range).
 - loss = RMSE(position, metres) + lambda * MAE(yaw + pitch, radians): :func:`estimation_loss`.
 """
 
@@ -79,25 +80,24 @@ class EstimationHeads(nn.Module):
     """Yaw (sigmoid onto yaw_range_deg), pitch (sigmoid onto pitch_range_deg), position (linear)."""
 
     def __init__(self, in_features: int, widths: Sequence[int] = (512, 256, 128),
-                 yaw_range_deg: Sequence[float] = (-125.0, 125.0), pitch_range_deg: Sequence[float] = (-90.0, 90.0)):
+                 yaw_range_deg: Sequence[float] = (-125.0, 125.0), pitch_range_deg: Sequence[float] = (-90.0, 90.0),
+                 position_offset_m: Sequence[float] = (2.75, 0.0, 0.0)):
         super().__init__()
         self.yaw = Head(in_features, widths, 1)
         self.pitch = Head(in_features, widths, 1)
         self.position = Head(in_features, widths, 3)
         self.register_buffer("yaw_range", torch.tensor([float(v) for v in yaw_range_deg]))
         self.register_buffer("pitch_range", torch.tensor([float(v) for v in pitch_range_deg]))
-
-    def set_position_prior(self, mean_xyz_m: Sequence[float]) -> None:
-        """Start the position head at the training set's mean fingertip (its last bias)."""
-        with torch.no_grad():
-            self.position.net[-1].bias.copy_(torch.as_tensor(mean_xyz_m, dtype=torch.float32))
+        # the linear position head predicts the offset from the middle of the paper's range (x forward 0.5-5 m):
+        # still linear (affine), and a freshly initialised model starts 2.75 m in front of the camera, not at it
+        self.register_buffer("position_offset", torch.tensor([float(v) for v in position_offset_m]))
 
     def forward(self, feat):
         lo, hi = self.yaw_range
         yaw = lo + (hi - lo) * torch.sigmoid(self.yaw(feat))
         lo, hi = self.pitch_range
         pitch = lo + (hi - lo) * torch.sigmoid(self.pitch(feat))
-        return torch.cat([self.position(feat), yaw, pitch], dim=1)
+        return torch.cat([self.position(feat) + self.position_offset, yaw, pitch], dim=1)
 
 
 class SkipConvNeXt(nn.Module):
