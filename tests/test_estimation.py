@@ -47,8 +47,11 @@ def pset(tmp_path_factory):
 
     root = tmp_path_factory.mktemp("est")
     ds = make_dataset(root, {f"e{i}": {"participant": f"P0{i}", "seed": i, "seconds": 0.3} for i in (1, 2, 3, 4)})
+    from pointdata.curation.labels import import_labels
+
     for i in (1, 2, 3, 4):
         import_masks(ds, root / f"e{i}" / "truth" / "masks.json", fmt="coco")
+        import_labels(ds, root / f"e{i}" / "truth" / "labels.csv", "csv")
     compute_depth(ds, "truth")
     r = runner.invoke(app, ["split", str(ds), "--name", "main", "--test-fraction", "0.25", "--val-fraction", "0.25",
                             "--seed", "0"])
@@ -158,3 +161,56 @@ def test_evaluate_on_a_side_without_p_samples(pset, run_c, tmp_path):
     r = runner.invoke(app, ["evaluate", str(run_c), "--dataset", str(ds), "--split", "main", "--side", "test",
                             "--out", str(tmp_path / "ev")])
     assert r.exit_code == 1 and "holds no P samples" in r.output and not (tmp_path / "ev").exists()
+
+
+def _train(pset, tmp, name, **over):
+    run = tmp / name
+    r = runner.invoke(app, ["train", str(_recipe(tmp, name, **over)), "--dataset", str(pset), "--split", "main",
+                            "--out", str(run)])
+    assert r.exit_code == 0, r.output
+    return run
+
+
+def test_predict_pipeline_on_a_dataset_and_a_video(pset, run_c, tmp_path):
+    import pyarrow.parquet as pq
+
+    run_s = _train(pset, tmp_path, "smoke-s-unet")
+    run_h = _train(pset, tmp_path, "smoke-h-cnn-seg")
+    out = tmp_path / "pred.parquet"
+    r = runner.invoke(app, ["predict", str(run_s), str(run_h), str(run_c), str(pset), "--out", str(out),
+                            "--camera-height", "1.2", "--rrd", str(tmp_path / "p.rrd")])
+    assert r.exit_code == 0, r.output
+    t = pd.read_parquet(out)
+    n = len(read_samples(pset))
+    assert len(t) == n  # every frame is a row
+    assert set(t.columns) >= {"frame", "time_s", "p_pointing", "x_m", "y_m", "z_m", "yaw_deg", "pitch_deg",
+                              "target_x_m", "reason"}
+    est = t["x_m"].notna()
+    assert (t.loc[~est, "reason"].notna()).all() and t.loc[est, "reason"].isna().all()
+    assert t.loc[t["reason"] == "no arm found", "p_pointing"].isna().all()
+    assert t.loc[t["reason"] == "not pointing", "p_pointing"].lt(0.5).all()
+    meta = json.loads(out.with_suffix(".json").read_text())
+    assert meta["fps"] > 0 and meta["frames"] == n and "frames/s" in r.output
+    assert meta["score"]["recognition_n"] == n and (tmp_path / "p.rrd").stat().st_size > 0
+    if est.any():  # the floor target is the existing geometry applied to the estimate
+        from pointdata.geometry import floor_target
+
+        row = t[est].iloc[0]
+        g = floor_target(np.array([[row.x_m, row.y_m, row.z_m]]), np.array([row.yaw_deg]), np.array([row.pitch_deg]), 1.2)[0]
+        assert np.allclose([row.target_x_m, row.target_y_m, row.target_z_m], g, equal_nan=True)
+    # a video: the E run reads depth, a video has none stored -> a clear error; an unreadable video too
+    video = tmp_path / "v.avi"
+    w = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"MJPG"), 10, (384, 288))
+    for _, row in read_samples(pset).head(4).iterrows():
+        w.write(cv2.imread(str(pset / row["image"])))
+    w.release()
+    r = runner.invoke(app, ["predict", str(run_s), str(run_h), str(run_c), str(video), "--out", str(tmp_path / "v.parquet")])
+    assert r.exit_code == 1 and "--depth-provider" in r.output and not (tmp_path / "v.parquet").exists()
+    run_i = _train(pset, tmp_path, "smoke-e-pointingnet-IB")
+    r = runner.invoke(app, ["predict", str(run_s), str(run_h), str(run_i), str(video), "--out", str(tmp_path / "v.parquet")])
+    assert r.exit_code == 0, r.output
+    assert len(pd.read_parquet(tmp_path / "v.parquet")) == 4
+    bad = tmp_path / "bad.mp4"
+    bad.write_bytes(b"not a video at all")
+    r = runner.invoke(app, ["predict", str(run_s), str(run_h), str(run_i), str(bad), "--out", str(tmp_path / "b.parquet")])
+    assert r.exit_code == 1 and "OpenCV cannot read" in r.output and "bad.mp4" in r.output

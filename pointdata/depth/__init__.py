@@ -198,11 +198,11 @@ def compute_depth(dataset: str | Path, provider: str | DepthProvider, *, force: 
                     if not cv2.imwrite(str(dst), encode_depth(d, prov.kind), [cv2.IMWRITE_PNG_COMPRESSION, 1]):
                         raise DepthError("cannot write depth map", path=dst)
                     new_paths[chunk[k][0]] = rel
-            if bar:
+            if bar is not None:
                 bar.update(len(chunk))
             elif callable(progress):
                 progress(len(chunk))
-        if bar:
+        if bar is not None:
             bar.close()
         # publish: files first (each an atomic rename; nothing refers to them yet), then the table, then
         # pointdata.json. --force swaps the whole folder (two renames) so no old and new maps mix.

@@ -288,7 +288,7 @@ def predict_pipeline(run_s: str | Path, run_h: str | Path, run_e: str | Path, so
                     g = floor_target(v[None, :3], np.array([v[3]]), np.array([v[4]]), camera_height_m)[0]
                     recs[k].update(target_x_m=g[0], target_y_m=g[1], target_z_m=g[2])
             rows.extend(recs)
-            if bar:
+            if bar is not None:
                 bar.update(len(buf))
             buf.clear()
 
@@ -298,7 +298,7 @@ def predict_pipeline(run_s: str | Path, run_h: str | Path, run_e: str | Path, so
                 flush()
         flush()
         seconds = time.perf_counter() - t0
-        if bar:
+        if bar is not None:
             bar.close()
         cols = ["frame", "time_s", "sample_id", "p_pointing", "pointing", "x_m", "y_m", "z_m", "yaw_deg", "pitch_deg",
                 "target_x_m", "target_y_m", "target_z_m", "arm_pixels", "reason"]

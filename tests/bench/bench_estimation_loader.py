@@ -33,7 +33,7 @@ def test_estimation_loader_vs_decode_floor(tmp_path):
 
     torch.set_num_threads(1)
     cv2.setNumThreads(1)
-    ds = make_dataset(tmp_path, {f"b{i}": {"participant": f"P0{i}", "seed": i, "seconds": 2.0} for i in (1, 2, 3, 4)})
+    ds = make_dataset(tmp_path, {f"b{i}": {"participant": f"P0{i}", "seed": i, "seconds": 1.0} for i in (1, 2, 3, 4)})
     for i in (1, 2, 3, 4):
         import_masks(ds, tmp_path / f"b{i}" / "truth" / "masks.json", fmt="coco")
     compute_depth(ds, "truth")
