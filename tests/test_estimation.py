@@ -214,3 +214,26 @@ def test_predict_pipeline_on_a_dataset_and_a_video(pset, run_c, tmp_path):
     bad.write_bytes(b"not a video at all")
     r = runner.invoke(app, ["predict", str(run_s), str(run_h), str(run_i), str(bad), "--out", str(tmp_path / "b.parquet")])
     assert r.exit_code == 1 and "OpenCV cannot read" in r.output and "bad.mp4" in r.output
+
+
+def test_study_grid_writes_cells_and_heatmaps(pset, tmp_path):
+    s = _recipe(tmp_path, "smoke-s-unet")
+    e = _recipe(tmp_path, "smoke-e-pointingnet-IB", task={"mask": "predicted"})
+    ds = tmp_path / "ds"
+    shutil.copytree(pset, ds)
+    out = tmp_path / "study"
+    r = runner.invoke(app, ["study", str(s), str(e), "--dataset", str(ds), "--split", "main", "--ns", "3,0", "--np",
+                            "4", "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    t = pd.read_csv(out / "study.csv")
+    from pointdata.splits import load_split
+
+    n_train_s = len(load_split(ds, "main", set="S").train)
+    assert list(t["n_s"]) == [3, n_train_s] and list(t["n_p"]) == [4, 4]
+    assert t["position_rmse_mm"].notna().all()
+    for name in ("yaw", "pitch", "position"):
+        assert (out / f"heatmap_{name}.png").stat().st_size > 0
+    # each cell trained on exactly its subset (the run records its sides' sizes)
+    run = json.loads((Path(t["run_e"][0]) / "run.json").read_text())
+    assert run["counts"]["train"] == 4
+    assert DatasetInfo.load(ds).predicted_masks["run"].endswith(f"s-ns{n_train_s}")

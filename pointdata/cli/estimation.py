@@ -54,3 +54,31 @@ def register(app: typer.Typer) -> None:
                                                                              "weights": weights, "model_dir": model_dir},
                                device=device, overwrite=overwrite, rrd=rrd, progress=True)
         typer.echo(res.summary())
+
+    @app.command("study")
+    @friendly
+    def study_cmd(
+        s_recipe: Annotated[Path, typer.Argument(help="Segmentation recipe (PointingNet-S).")],
+        e_recipe: Annotated[Path, typer.Argument(help="Estimation recipe reading predicted masks (inputs I+B or C).")],
+        dataset: Annotated[Path, typer.Option("--dataset", help="Dataset folder.")],
+        split: Annotated[str, typer.Option("--split", help="Split name.")],
+        ns: Annotated[str, typer.Option("--ns", help="Comma-separated N_s (0 = all S samples of the train side).")],
+        np_: Annotated[str, typer.Option("--np", help="Comma-separated N_p (0 = all P samples of the train side).")],
+        out: Annotated[Path, typer.Option("--out", help="Output folder (new).")],
+        seed: Annotated[int, typer.Option(help="Seed of the subsets.")] = 0,
+    ):
+        """Data-size study (paper Figures 15-17): N_s x N_p grid of S + E trainings, heatmaps of the E errors."""
+        from ..estimation.study import run_study
+
+        def ints(s: str, what: str) -> list[int]:
+            try:
+                return [int(x) for x in s.split(",") if x.strip()]
+            except ValueError:
+                from ._common import fail
+
+                fail(f"[{what}]: expected comma-separated integers, got {s!r}")
+
+        t = run_study(s_recipe, e_recipe, dataset, split, ns=ints(ns, "--ns"), np_=ints(np_, "--np"), out=out, seed=seed,
+                      progress=True)
+        typer.echo(t[["n_s", "n_p", "position_rmse_mm", "yaw_mae_deg", "pitch_mae_deg"]].to_string(index=False))
+        typer.echo(f"wrote {out}/study.csv, study.json, heatmap_yaw.png, heatmap_pitch.png, heatmap_position.png")

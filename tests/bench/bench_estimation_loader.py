@@ -24,7 +24,8 @@ def test_estimation_loader_vs_decode_floor(tmp_path):
     from pointdata.depth import compute_depth
     from pointdata.splits import load_split
     from pointdata.tasks import get_task
-    from pointdata.train.data import TaskDataset, make_loader
+    from pointdata.train.data import TaskDataset
+    from pointdata.train.engine import make_loader
     from pointdata.train.recipe import load_recipe
     from tests.factories import make_dataset
     from typer.testing import CliRunner
