@@ -138,30 +138,29 @@ def iter_dataset(root: Path, frame: pd.DataFrame, want_depth: bool) -> Iterator[
 
 # ------------------------------------------------------------------------------------------ models
 
-def _net_input(arrays: dict[str, np.ndarray], recipe) -> np.ndarray:
-    """As pointdata.train.data.TaskDataset: resize, ImageNet-normalise RGB, append channels -> (C, H, W)."""
-    from ..train.data import MEAN, STD, _resize
+def _net_input(arrays: dict[str, np.ndarray], recipe) -> dict[str, np.ndarray]:
+    """One item as pointdata.train.data.TaskDataset builds it (resized uint8 RGB (3, H, W), float channels)."""
+    from ..train.data import _resize
 
     w, h = recipe.input.width, recipe.input.height
-    img = _resize(np.ascontiguousarray(arrays["image"]), w, h, False).astype(np.float32) / 255.0
-    if recipe.input.normalize:
-        img = (img - MEAN) / STD
-    chans = [img]
+    item = {"image": np.ascontiguousarray(_resize(np.ascontiguousarray(arrays["image"]), w, h, False).transpose(2, 0, 1))}
     if "channels" in arrays:
-        c = _resize(np.ascontiguousarray(arrays["channels"], dtype=np.float32), w, h, False)
-        chans.append(c.reshape(h, w, -1))
-    x = np.concatenate(chans, axis=2) if len(chans) > 1 else img
-    return np.ascontiguousarray(x.transpose(2, 0, 1))
+        c = _resize(np.ascontiguousarray(arrays["channels"], dtype=np.float32), w, h, False).reshape(h, w, -1)
+        item["channels"] = np.ascontiguousarray(c.transpose(2, 0, 1))
+    return item
 
 
-def _run(loaded, xs: list[np.ndarray]):
+def _run(loaded, items: list[dict[str, np.ndarray]]):
+    """The model's output for items, through the engine's own model_input (normalisation on the device)."""
     import torch
 
-    if not xs:
+    from ..train.data import model_input
+
+    if not items:
         return None
-    x = torch.from_numpy(np.stack(xs)).to(loaded.device)
+    batch = {k: torch.from_numpy(np.stack([it[k] for it in items])) for k in items[0]}
     with torch.no_grad():
-        return loaded.model(x).float().cpu()
+        return loaded.model(model_input(batch, loaded.recipe, loaded.device)).float().cpu()
 
 
 def predict_pipeline(run_s: str | Path, run_h: str | Path, run_e: str | Path, source: str | Path, *, out: str | Path,
