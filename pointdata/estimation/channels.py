@@ -95,6 +95,7 @@ def check_sizes(frame: pd.DataFrame, dataset: str | Path, columns: list[str]) ->
 
 
 INFERNO_NORM = ((INFERNO_RGB.astype(np.float32) / 255.0 - MEAN) / STD).astype(np.float32)  # (256, 3), normalised
+_INFERNO_NORM_LUT = np.ascontiguousarray(INFERNO_NORM.reshape(1, 256, 3))
 
 
 def render_d(depth_u16: np.ndarray, encoding: str) -> np.ndarray:
@@ -124,12 +125,13 @@ def build_arrays(rgb: np.ndarray, depth_u16: np.ndarray | None, mask: np.ndarray
     out: dict[str, np.ndarray] = {"image": rgb}
     if not (use_d or use_b):
         return out
-    h, w = rgb.shape[:2]
-    ch = np.empty((h, w, 3 * use_d + use_b), np.float32)
-    if use_d:
-        ch[..., :3] = INFERNO_NORM[depth_to_u8(depth_u16, depth_encoding)]
+    parts = []
+    if use_d:  # colour map + normalisation in one table lookup per pixel (cv2.LUT with a float table)
+        u8 = depth_to_u8(depth_u16, depth_encoding)
+        parts.append(cv2.LUT(cv2.merge([u8, u8, u8]), _INFERNO_NORM_LUT))
     if use_b:
-        ch[..., -1] = mask > 127
+        parts.append((mask > 127).astype(np.float32))
+    ch = cv2.merge(parts) if len(parts) > 1 else (parts[0] if parts[0].ndim == 3 else parts[0][..., None])
     out["channels"] = ch
     return out
 
