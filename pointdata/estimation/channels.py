@@ -8,7 +8,7 @@
   predicts, the paper's B) or ``"annotated"`` (the S label); 0 / 1.
 
 Channel order: I, D, B for whichever the recipe's ``inputs`` turns on (``I``, ``I+D``, ``I+B``, ``C``).
-:func:`load_arrays` gives the task contract's ``image`` (uint8 RGB) and ``channels`` (float32 D, B);
+:func:`load_arrays` gives the task contract's ``image`` (uint8 BGR) and ``channels`` (float32 D, B);
 the engine's loader (pointdata.train.data) resizes them together and applies the recipe's
 augmentations: geometric ones (``hflip``) to all channels together, photometric ones
 (``color_jitter``, ``blur``, ``cutout``) to I only.
@@ -117,12 +117,13 @@ def _read(root: Path, rel: Any, flags: int, what: str, sid: str, shape: tuple[in
     return a
 
 
-def build_arrays(rgb: np.ndarray, depth_u16: np.ndarray | None, mask: np.ndarray | None, inputs: str,
+def build_arrays(bgr: np.ndarray, depth_u16: np.ndarray | None, mask: np.ndarray | None, inputs: str,
                  depth_encoding: str = "relative_inverse") -> dict[str, np.ndarray]:
-    """The task's arrays from in-memory images: ``image`` (H, W, 3) uint8 RGB and, unless ``inputs == "I"``,
-    ``channels`` (H, W, k) float32: D (3, normalised) then B (1, 0/1)."""
+    """The task's arrays from in-memory images: ``image`` (H, W, 3) uint8 BGR as OpenCV decodes it (the engine
+    makes it RGB on the device) and, unless ``inputs == "I"``, ``channels`` (H, W, k) float32: D (3, RGB colour
+    map, normalised) then B (1, 0/1)."""
     use_d, use_b = parse_inputs(inputs)
-    out: dict[str, np.ndarray] = {"image": rgb}
+    out: dict[str, np.ndarray] = {"image": bgr}
     if not (use_d or use_b):
         return out
     parts = []
@@ -152,4 +153,4 @@ def load_arrays(root: str | Path, row: pd.Series | dict, inputs: str, mask: str,
                              path=root / str(row["depth"]), item=sid)
     if use_b:
         m = _read(root, row.get(mask_column(mask)), cv2.IMREAD_GRAYSCALE, f"{mask} mask", sid, (h, w))
-    return build_arrays(bgr[:, :, ::-1], d16, m, inputs, depth_encoding)
+    return build_arrays(bgr, d16, m, inputs, depth_encoding)

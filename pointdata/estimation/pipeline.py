@@ -139,11 +139,11 @@ def iter_dataset(root: Path, frame: pd.DataFrame, want_depth: bool) -> Iterator[
 # ------------------------------------------------------------------------------------------ models
 
 def _net_input(arrays: dict[str, np.ndarray], recipe) -> dict[str, np.ndarray]:
-    """One item as pointdata.train.data.TaskDataset builds it (resized uint8 RGB (3, H, W), float channels)."""
+    """One item as pointdata.train.data.TaskDataset builds it (resized uint8 BGR (H, W, 3), float channels (k, H, W))."""
     from ..train.data import _resize
 
     w, h = recipe.input.width, recipe.input.height
-    item = {"image": np.ascontiguousarray(_resize(np.ascontiguousarray(arrays["image"]), w, h, False).transpose(2, 0, 1))}
+    item = {"image": np.ascontiguousarray(_resize(np.ascontiguousarray(arrays["image"]), w, h, False))}  # HWC BGR
     if "channels" in arrays:
         c = _resize(np.ascontiguousarray(arrays["channels"], dtype=np.float32), w, h, False).reshape(h, w, -1)
         item["channels"] = np.ascontiguousarray(c.transpose(2, 0, 1))
@@ -238,8 +238,8 @@ def predict_pipeline(run_s: str | Path, run_h: str | Path, run_e: str | Path, so
         def flush():
             if not buf:
                 return
-            rgbs = [f.bgr[:, :, ::-1] for f in buf]
-            so = _run(s, [_net_input({"image": r}, s.recipe) for r in rgbs])
+            bgrs = [f.bgr for f in buf]  # BGR: the engine's model_input makes it RGB
+            so = _run(s, [_net_input({"image": r}, s.recipe) for r in bgrs])
             masks = []
             for k, f in enumerate(buf):
                 p = torch.sigmoid(so[k, 0]).numpy()
@@ -253,7 +253,7 @@ def predict_pipeline(run_s: str | Path, run_h: str | Path, run_e: str | Path, so
                 if box is None:
                     rec["reason"] = "no arm found"
                 else:
-                    img = rgbs[k]
+                    img = bgrs[k]
                     if h_opts.crop == "arm":
                         x0, y0, x1, y1 = expand_box(box, hw[1], hw[0], crop_cfg)
                         img = img[y0:y1, x0:x1]
@@ -277,7 +277,7 @@ def predict_pipeline(run_s: str | Path, run_h: str | Path, run_e: str | Path, so
                 else:
                     depth = {k: buf[k].depth_u16 for k in e_idx}
             for k in e_idx:
-                arrays = build_arrays(rgbs[k], depth.get(k), masks[k], e_opts.inputs, encoding)
+                arrays = build_arrays(bgrs[k], depth.get(k), masks[k], e_opts.inputs, encoding)
                 e_in.append(_net_input(arrays, e.recipe))
             eo = _run(e, e_in)
             for j, k in enumerate(e_idx):
