@@ -3,19 +3,17 @@ transformers folder), storage in the dataset, skip/force, bad input."""
 
 from __future__ import annotations
 
-import json
 import textwrap
 from pathlib import Path
 
 import cv2
 import numpy as np
-import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
 from pointdata.cli import app
 from pointdata.dataset import DatasetInfo, read_samples
-from pointdata.depth import DepthError, compute_depth, read_depth, render_depth_rgb
+from pointdata.depth import read_depth, render_depth_rgb
 from tests.factories import make_dataset
 
 runner = CliRunner()

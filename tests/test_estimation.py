@@ -172,7 +172,6 @@ def _train(pset, tmp, name, **over):
 
 
 def test_predict_pipeline_on_a_dataset_and_a_video(pset, run_c, tmp_path):
-    import pyarrow.parquet as pq
 
     run_s = _train(pset, tmp_path, "smoke-s-unet")
     run_h = _train(pset, tmp_path, "smoke-h-cnn-seg")
