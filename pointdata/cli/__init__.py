@@ -13,6 +13,8 @@ from . import calibrate
 from . import dataset as dataset_cmd
 from . import train as train_cmd
 from . import evaluate as evaluate_cmd
+from . import depth as depth_cmd
+from . import estimation as estimation_cmd
 
 app = typer.Typer(
     name="pointdata",
@@ -49,6 +51,8 @@ calibrate.register(app)
 dataset_cmd.register(app)
 train_cmd.register(app)
 evaluate_cmd.register(app)
+depth_cmd.register(app)
+estimation_cmd.register(app)
 
 
 def main() -> None:
