@@ -4,6 +4,7 @@
 #   ./run.sh test [ARGS]   set up .venv and run the whole test suite (pytest ARGS)
 #   ./run.sh setup         only create / update .venv (pointdata command in .venv/bin/)
 #   ./run.sh bench         run the benchmarks (tests/bench, not part of the test suite)
+#   ./run.sh baselines     create / update .venv-baselines/ (MediaPipe 0.10.21 for `pointdata baseline skeleton`)
 set -euo pipefail
 cd "$(dirname "$0")"
 PY=${PYTHON:-python3}
@@ -24,12 +25,29 @@ setup() {
   fi
 }
 
+# The skeleton baseline's own environment: MediaPipe needs numpy<2 / protobuf<5 (never in .venv).
+BVENV=.venv-baselines
+BREQ=pointdata/baselines/requirements-mediapipe.txt
+baselines() {
+  if [ ! -x "$BVENV/bin/python" ]; then
+    "$PY" -c 'import sys; sys.exit(not (3, 9) <= sys.version_info[:2] <= (3, 12))' || { echo "error: MediaPipe 0.10.21 needs Python 3.9 .. 3.12 (set PYTHON=...)" >&2; exit 1; }
+    "$PY" -m venv "$BVENV"
+  fi
+  stamp="$BVENV/.pointdata-installed"
+  want=$(sha256sum "$BREQ" | cut -d' ' -f1)
+  if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
+    "$BVENV/bin/python" -m pip install -q -r "$BREQ"
+    echo "$want" > "$stamp"
+  fi
+}
+
 cmd=${1:-demo}
 shift || true
 case "$cmd" in
   setup) setup ;;
   demo) setup; exec "$VENV/bin/pointdata" demo "$@" ;;
-  test) setup; exec "$VENV/bin/python" -m pytest "$@" ;;
+  test) setup; baselines; exec "$VENV/bin/python" -m pytest "$@" ;;
   bench) setup; exec "$VENV/bin/python" -m pytest -m bench tests/bench -s "$@" ;;
-  *) echo "usage: ./run.sh {demo|test|setup|bench} [ARGS]" >&2; exit 2 ;;
+  baselines) baselines ;;
+  *) echo "usage: ./run.sh {demo|test|setup|bench|baselines} [ARGS]" >&2; exit 2 ;;
 esac

@@ -10,6 +10,7 @@ from . import labels, stats, tags
 from . import images, masks
 from . import split as split_cmd
 from . import calibrate
+from . import measures
 
 app = typer.Typer(
     name="pointdata",
@@ -27,6 +28,7 @@ images.register(app)
 masks.register(app)
 split_cmd.register(app)
 calibrate.register(app)
+measures.register(app)
 
 
 def main() -> None:

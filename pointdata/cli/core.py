@@ -44,7 +44,11 @@ def register(app: typer.Typer) -> None:
         seed: Annotated[int, typer.Option(help="Random seed: same seed, same session.")] = 0,
         mode: Annotated[str, typer.Option(help="'recording' (a pointing session) or 'calibration' (board views, "
                                                "extrinsic / pivot / pointing recordings of the same rig: see "
-                                               "`pointdata synth-calibration --help` for all its options).")] = "recording",
+                                               "`pointdata synth-calibration --help` for all its options), or "
+                                               "'markers' (a marker recording for `pointdata pointing-measures`).")] = "recording",
+        marker_format: Annotated[str, typer.Option(help="--mode markers: 'motive' (CSV) or 'c3d'.")] = "motive",
+        pointing: Annotated[str, typer.Option(help="--mode markers: [pointing] of session.toml, 'ranges' (the "
+                                                   "true holds) or 'detector' (quasi-static).")] = "ranges",
     ):
         """Write a synthetic recording session with known ground truth (session.toml, recording.mcap, truth.parquet)."""
         from tqdm.auto import tqdm
@@ -57,8 +61,17 @@ def register(app: typer.Typer) -> None:
             typer.echo(f"wrote {out_dir}/: intrinsics/, extrinsic.mcap, pivot.mcap, pointing.mcap, truth.json "
                        f"(the rig of `pointdata synth --seed {seed}`)")
             return
+        if mode == "markers":
+            from ..synth.markers import MarkerSynthConfig, synthesize_markers
+
+            synthesize_markers(out_dir, MarkerSynthConfig(seconds=seconds, rate_hz=mocap_hz, format=marker_format,
+                                                          selection=pointing, noise_mm=mocap_noise_mm,
+                                                          participant=participant, environment=environment, seed=seed))
+            typer.echo(f"wrote {out_dir}/session.toml, take.{'csv' if marker_format == 'motive' else 'c3d'}, "
+                       "truth.parquet, truth.json")
+            return
         if mode != "recording":
-            fail(f"--mode must be 'recording' or 'calibration', not {mode!r}")
+            fail(f"--mode must be 'recording', 'calibration' or 'markers', not {mode!r}")
 
         from ..synth import SynthConfig, synthesize
 
