@@ -290,7 +290,12 @@ def pointing_events(tracks: RoleTracks, sel: PointingSelection) -> np.ndarray:
     event = np.full(len(t), -1, dtype=np.int64)
     if sel.detector is None:
         for k, (a, b) in enumerate(sel.ranges_s):
-            event[(t >= a - 1e-9) & (t <= b + 1e-9) & (event < 0)] = k
+            inside = (t >= a - 1e-9) & (t <= b + 1e-9)
+            if not inside.any():
+                end = float(t[-1]) if len(t) else 0.0
+                raise MeasureError(f"[{a:g}, {b:g}] s holds no frame (the recording spans 0 .. {end:.3f} s)",
+                                   item=f"pointing.ranges_s[{k}]")
+            event[inside & (event < 0)] = k
     else:
         for k, (s, e) in enumerate(_runs(quasi_static(tracks, sel))):
             event[s:e] = k
@@ -328,7 +333,10 @@ class SessionMeasures:
 def measure_session(session: MarkerSession, tracks: RoleTracks | None = None) -> SessionMeasures:
     """Per pointing frame: e_FA, e_IF, e_EF (mm) and the nose-root-to-target distance (m)."""
     tracks = tracks or read_roles(session)
-    event = pointing_events(tracks, session.pointing)
+    try:
+        event = pointing_events(tracks, session.pointing)
+    except MeasureError as err:
+        raise MeasureError(err.detail, path=session.directory / SESSION_FILE, item=err.item) from None
     pointing = event >= 0
     seen = {r: np.isfinite(p).all(axis=1) for r, p in tracks.points.items()}
     skipped: dict[str, int] = {}
