@@ -54,7 +54,8 @@ from typing import Any, Callable
 import numpy as np
 import pandas as pd
 
-from .errors import PointdataError, SessionError, SourceError
+from .errors import PointdataError, SessionError
+from .geometry import pointing_error
 from .session import SESSION_FILE, SESSION_NAME_RE, _Table
 
 ROLES = ("target", "finger_tip", "knuckle", "wrist", "elbow", "nose_root")
@@ -305,17 +306,13 @@ def pointing_events(tracks: RoleTracks, sel: PointingSelection) -> np.ndarray:
 # --------------------------------------------------------------------------- the measure
 
 
-def line_distance(g: np.ndarray, p: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Shortest distance from points g to the lines through p along v (rows): |(g - p) x v| / |v|."""
-    return np.linalg.norm(np.cross(g - p, v), axis=-1) / np.linalg.norm(v, axis=-1)
-
-
 def method_errors(points: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-    """e_k in metres for k in FA, IF, EF, frame by frame (NaN where a role is unseen)."""
+    """e_k in metres for k in FA, IF, EF, frame by frame (NaN where a role is unseen);
+    :func:`pointdata.geometry.pointing_error` is the paper's e_k = |(g - p_k) x v_k| / |v_k|."""
     g = points["target"]
     out = {}
     for k, (a, b) in METHOD_ROLES.items():
-        out[k] = line_distance(g, points[b], points[b] - points[a])
+        out[k] = pointing_error(g, points[b], points[b] - points[a])
     return out
 
 

@@ -14,8 +14,8 @@ from typer.testing import CliRunner
 
 from pointdata.cli import app
 from pointdata.errors import PointdataError, SessionError
-from pointdata.pointing_measures import (MeasureError, line_distance, load_marker_session, measure_session,
-                                         pointing_measures, summarize)
+from pointdata.geometry import pointing_error as line_distance
+from pointdata.pointing_measures import MeasureError, load_marker_session, measure_session, pointing_measures, summarize
 from pointdata.synth.markers import MarkerSynthConfig, synthesize_markers
 
 
