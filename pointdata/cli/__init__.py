@@ -11,6 +11,7 @@ from . import images, masks
 from . import split as split_cmd
 from . import calibrate
 from . import measures
+from . import baseline
 
 app = typer.Typer(
     name="pointdata",
@@ -29,6 +30,7 @@ masks.register(app)
 split_cmd.register(app)
 calibrate.register(app)
 measures.register(app)
+baseline.register(app)
 
 
 def main() -> None:

@@ -1,0 +1,1 @@
+"""Reference baselines that run outside the main environment (see skeleton.py)."""
