@@ -30,13 +30,13 @@ BVENV=.venv-baselines
 BREQ=pointdata/baselines/requirements-mediapipe.txt
 baselines() {
   if [ ! -x "$BVENV/bin/python" ]; then
-    "$PY" -c 'import sys; sys.exit(not (3, 9) <= sys.version_info[:2] <= (3, 12))' || { echo "error: MediaPipe 0.10.21 needs Python 3.9 .. 3.12 (set PYTHON=...)" >&2; exit 1; }
-    "$PY" -m venv "$BVENV"
+    "$PY" -c 'import sys; sys.exit(not (3, 9) <= sys.version_info[:2] <= (3, 12))' || { echo "error: MediaPipe 0.10.21 needs Python 3.9 .. 3.12 (set PYTHON=...)" >&2; return 1; }
+    "$PY" -m venv "$BVENV" || return 1
   fi
   stamp="$BVENV/.pointdata-installed"
   want=$(sha256sum "$BREQ" | cut -d' ' -f1)
   if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
-    "$BVENV/bin/python" -m pip install -q -r "$BREQ"
+    "$BVENV/bin/python" -m pip install -q -r "$BREQ" || return 1
     echo "$want" > "$stamp"
   fi
 }
@@ -46,8 +46,9 @@ shift || true
 case "$cmd" in
   setup) setup ;;
   demo) setup; exec "$VENV/bin/pointdata" demo "$@" ;;
-  test) setup; baselines; exec "$VENV/bin/python" -m pytest "$@" ;;
+  test) setup; baselines || echo "warning: .venv-baselines/ could not be set up: the MediaPipe tests will be skipped" >&2
+        exec "$VENV/bin/python" -m pytest "$@" ;;
   bench) setup; exec "$VENV/bin/python" -m pytest -m bench tests/bench -s "$@" ;;
-  baselines) baselines ;;
+  baselines) baselines || exit 1 ;;
   *) echo "usage: ./run.sh {demo|test|setup|bench|baselines} [ARGS]" >&2; exit 2 ;;
 esac

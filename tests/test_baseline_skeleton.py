@@ -22,12 +22,22 @@ from pointdata.geometry import direction_from_yaw_pitch, to_optical
 from pointdata.splits import SplitConfig, make_split
 from tests.factories import make_dataset
 
-try:
-    BASELINES_PY = sk.baselines_python()
-except sk.BaselineError:
-    BASELINES_PY = None
+def _mediapipe_python():
+    """The baselines interpreter if it is there and imports MediaPipe (a half-made env counts as absent)."""
+    import subprocess
+
+    try:
+        py = sk.baselines_python()
+    except sk.BaselineError:
+        return None
+    ok = subprocess.run([str(py), "-E", "-s", "-c", "import mediapipe"], capture_output=True).returncode == 0
+    return py if ok else None
+
+
+BASELINES_PY = _mediapipe_python()
 needs_mediapipe = pytest.mark.skipif(BASELINES_PY is None, reason="MediaPipe's environment .venv-baselines/ is "
-                                     "not set up (./run.sh baselines; ./run.sh test makes it)")
+                                     "not set up, or does not import mediapipe (./run.sh baselines; ./run.sh test "
+                                     "makes it)")
 K = sk.Intrinsics(300.0, 300.0, 192.0, 144.0)
 
 
