@@ -177,10 +177,10 @@ def test_dataset_to_predictions_through_a_landmark_process(split_dataset, tmp_pa
     out = tmp_path / "eval"
     r = CliRunner().invoke(app, ["baseline", "skeleton", str(split_dataset), "--split", "s", "--out", str(out)])
     assert r.exit_code == 0, r.output
-    assert "no person found (pose): 1" in r.output and "pointdata evaluate --predictions" in r.output
+    assert "no person found (pose): 1" in r.output
     truth = test.set_index("sample_id")
     for m in sk.METHODS:
-        p = pd.read_parquet(out / m / "predictions.parquet")
+        p = pd.read_parquet(out / "predictions" / f"{m}.parquet")
         assert tuple(p.columns) == sk.PRED_COLUMNS and len(p) == len(test)
         assert set(p["sample_id"]) == set(test["sample_id"])
         ok = p[p["reason"].isna()].set_index("sample_id")
@@ -191,6 +191,15 @@ def test_dataset_to_predictions_through_a_landmark_process(split_dataset, tmp_pa
     doc = json.loads((out / "baseline.json").read_text())
     assert doc["samples"] == len(test) and doc["predicted"]["mediapipe-forearm"] == len(test) - 1
     assert doc["command"].startswith("pointdata baseline skeleton")
+    if sk._evaluator() is None:  # an install without `pointdata evaluate`: the commands to score them
+        assert "pointdata evaluate --predictions" in r.output
+    else:  # scored into one evaluation folder per method, the missing detection counted with its reason
+        for m in sk.METHODS:
+            metrics = json.loads((out / m / "metrics.json").read_text())
+            assert metrics["yaw_mae_deg"] < 1e-6 and metrics["pitch_mae_deg"] < 1e-6
+            assert metrics["n_predicted"] == len(test) - 1 and metrics["n_missing"] == 1
+            scored = pd.read_parquet(out / m / "predictions.parquet")
+            assert scored["reason"].dropna().tolist() == ["no person found (pose)"]
 
 
 # ------------------------------------------------------------------------- the real model (MediaPipe)

@@ -219,6 +219,18 @@ def predictions_table(landmarks: dict[str, Any], intrinsics: dict[str, Intrinsic
 # --------------------------------------------------------------------------- the command
 
 
+LABELS = {"mediapipe-forearm": "MediaPipe (forearm)", "mediapipe-index-finger": "MediaPipe (index finger)"}
+
+
+def _evaluator():
+    """``pointdata.evaluate.evaluate_predictions`` where this install has it, else None."""
+    try:
+        from ..evaluate import evaluate_predictions
+    except ImportError:
+        return None
+    return evaluate_predictions
+
+
 @dataclass
 class SkeletonReport:
     out: Path
@@ -226,21 +238,30 @@ class SkeletonReport:
     predicted: dict[str, int]
     reasons: dict[str, dict[str, int]]
     mediapipe: str
+    predictions: dict[str, Path]
+    evaluations: dict[str, Any] = field(default_factory=dict)  # method -> EvalResult, when evaluate ran
 
     def text(self) -> str:
         lines = [f"MediaPipe {self.mediapipe} on {self.samples} samples"]
         for m in METHODS:
             why = ", ".join(f"{k}: {v}" for k, v in self.reasons[m].items()) or "none"
             lines.append(f"  {m}: {self.predicted[m]} predicted, {self.samples - self.predicted[m]} without "
-                         f"a prediction ({why}) -> {self.out / m / 'predictions.parquet'}")
+                         f"a prediction ({why}) -> {self.predictions[m]}")
+            if m in self.evaluations:
+                lines.append(f"    {self.evaluations[m].summary()}")
         return "\n".join(lines)
 
 
 def skeleton_baseline(dataset: str | Path, split: str, out: str | Path, *, side: str = "test",
                       python: Path | None = None, progress: Callable[[int], None] | None = None,
-                      command: str | None = None) -> SkeletonReport:
-    """Run MediaPipe on the P samples of one side of a split; write OUT/<method>/predictions.parquet,
-    OUT/landmarks.json and OUT/baseline.json (the methods, counts and reasons)."""
+                      command: str | None = None, evaluate: bool = True) -> SkeletonReport:
+    """Run MediaPipe on the P samples of one side of a split.
+
+    Writes OUT/predictions/<method>.parquet, OUT/landmarks.json and OUT/baseline.json (the methods,
+    counts and reasons); then, with ``evaluate`` and where this install has ``pointdata evaluate``,
+    scores each file into the evaluation folder OUT/<method>/ (replaced if there), ready for
+    ``pointdata report``.
+    """
     from ..splits.store import load_split
 
     py = python or baselines_python()  # before any work: a missing environment is the first error
@@ -256,18 +277,25 @@ def skeleton_baseline(dataset: str | Path, split: str, out: str | Path, *, side:
     landmarks = run_mediapipe(images, python=py, progress=progress)
     tables = {m: predictions_table(landmarks, intr, m) for m in METHODS}
     o = Path(out)
-    o.mkdir(parents=True, exist_ok=True)
+    (o / "predictions").mkdir(parents=True, exist_ok=True)
+    paths = {m: o / "predictions" / f"{m}.parquet" for m in METHODS}
     for m, t in tables.items():
-        (o / m).mkdir(exist_ok=True)
-        t.to_parquet(o / m / "predictions.parquet", index=False)
+        t.to_parquet(paths[m], index=False)
     (o / "landmarks.json").write_text(json.dumps(landmarks), encoding="utf-8")
     reasons = {m: {str(k): int(v) for k, v in t["reason"].value_counts().items()} for m, t in tables.items()}
     predicted = {m: int(t["reason"].isna().sum()) for m, t in tables.items()}
+    cmd = command or " ".join(sys.argv)
     doc = {"baseline": "skeleton", "mediapipe": landmarks.get("mediapipe"), "models": landmarks.get("models"),
-           "dataset": str(dataset), "split": split, "side": side, "samples": len(frames),
-           "command": command or " ".join(sys.argv),
+           "dataset": str(dataset), "split": split, "side": side, "samples": len(frames), "command": cmd,
            "methods": {"mediapipe-forearm": "elbow -> wrist, pose world landmarks",
                        "mediapipe-index-finger": "index MCP -> tip, hand world landmarks"},
+           "predictions": {m: str(p) for m, p in paths.items()},
            "predicted": predicted, "no_prediction": reasons}
     (o / "baseline.json").write_text(json.dumps(doc, indent=2), encoding="utf-8")
-    return SkeletonReport(o, len(frames), predicted, reasons, str(landmarks.get("mediapipe")))
+    rep = SkeletonReport(o, len(frames), predicted, reasons, str(landmarks.get("mediapipe")), paths)
+    ev = _evaluator() if evaluate else None
+    if ev is not None:
+        for m in METHODS:
+            rep.evaluations[m] = ev(paths[m], dataset, split, side=side, out=o / m, label=LABELS[m], command=cmd,
+                                    overwrite=True)
+    return rep

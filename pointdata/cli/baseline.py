@@ -35,6 +35,7 @@ def register(app: typer.Typer) -> None:
         with tqdm(unit="image", desc="mediapipe", disable=None) as bar:
             rep = skeleton_baseline(dataset, split, out, side=side, progress=bar.update, command=cmd)
         typer.echo(rep.text())
-        for m in ("mediapipe-forearm", "mediapipe-index-finger"):
-            typer.echo(f"score with: pointdata evaluate --predictions {out / m / 'predictions.parquet'} "
-                       f"--dataset {dataset} --split {split} --side {side} --out {out / m}")
+        if not rep.evaluations:  # this install has no `pointdata evaluate`: say how to score them
+            for m, path in rep.predictions.items():
+                typer.echo(f"score with: pointdata evaluate --predictions {path} --dataset {dataset} --split {split} "
+                           f"--side {side} --out {out / m}")
