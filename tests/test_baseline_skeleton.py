@@ -199,7 +199,8 @@ def test_dataset_to_predictions_through_a_landmark_process(split_dataset, tmp_pa
             assert metrics["yaw_mae_deg"] < 1e-6 and metrics["pitch_mae_deg"] < 1e-6
             assert metrics["n_predicted"] == len(test) - 1 and metrics["n_missing"] == 1
             scored = pd.read_parquet(out / m / "predictions.parquet")
-            assert scored["reason"].dropna().tolist() == ["no person found (pose)"]
+            why = "no person found (pose)" if m == "mediapipe-forearm" else "no hand found"
+            assert scored["reason"].dropna().tolist() == [why]
 
 
 # ------------------------------------------------------------------------- the real model (MediaPipe)
