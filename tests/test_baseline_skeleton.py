@@ -5,10 +5,8 @@ hand choice, predictions.parquet in the estimation schema, the missing-environme
 from __future__ import annotations
 
 import json
-import os
 import stat
 import sys
-from pathlib import Path
 
 import cv2
 import numpy as np
