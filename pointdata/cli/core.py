@@ -71,7 +71,7 @@ def register(app: typer.Typer) -> None:
                        "truth.parquet, truth.json")
             return
         if mode != "recording":
-            fail(f"--mode must be 'recording', 'calibration' or 'markers', not {mode!r}")
+            fail(f"--mode must be 'recording' or 'calibration' (or 'markers'), not {mode!r}")
 
         from ..synth import SynthConfig, synthesize
 
