@@ -15,6 +15,8 @@ from . import train as train_cmd
 from . import evaluate as evaluate_cmd
 from . import depth as depth_cmd
 from . import estimation as estimation_cmd
+from . import measures
+from . import baseline
 
 app = typer.Typer(
     name="pointdata",
@@ -53,6 +55,8 @@ train_cmd.register(app)
 evaluate_cmd.register(app)
 depth_cmd.register(app)
 estimation_cmd.register(app)
+measures.register(app)
+baseline.register(app)
 
 
 def main() -> None:
