@@ -111,14 +111,17 @@ class IngestReport:
                          + (" (estimated)" if s.sync_estimate else " (from session.toml)"))
             e = s.sync_estimate
             if e:
-                lines.append(f"  shift {e['shift_s'] * 1000:.2f} ms = latency + offset; peak r {e['peak_r']:.3f}, "
-                             f"contrast {e['contrast']:.3f}, sharpness {e['sharpness']:.2f}, "
+                lines.append(f"  shift {e['shift_s'] * 1000:.2f} ms = latency + offset, +-{e.get('ci_s', float('nan')) * 1000:.2f} ms "
+                             f"(95 %), {e.get('stable', float('nan')):.0%} of bootstrap draws agree; "
+                             f"{e.get('motion_s', float('nan')):.1f} s of hand motion; peak r {e['peak_r']:.3f}, "
                              f"spread {e['spread_s'] * 1000:.2f} ms over {len(e['windows'])} windows")
                 lines.append(f"  window {e['window_ns'][0]} .. {e['window_ns'][1]} ns, {e['frames_used']} frames, "
                              f"searched [{e['search_s'][0]:.3f}, {e['search_s'][1]:.3f}] s")
                 if e["drift_applied"] or e["drift_detected"]:
                     state = "applied" if e["drift_applied"] else "DETECTED, not applied (set clock_drift_ppm = \"auto\")"
-                    lines.append(f"  clock drift {e['drift_ppm']:+.1f} ppm: {state}")
+                    lines.append(f"  clock drift {e['drift_ppm']:+.1f} +- {e.get('drift_se_ppm', float('nan')):.1f} ppm: {state}")
+                else:
+                    lines.append("  clock drift: none detected")
         return "\n".join(lines)
 
     def summary(self) -> str:
@@ -189,6 +192,7 @@ def _ingest_session(
     on_error: ErrorPolicy,
     tick: Callable[[int], None],
     inflight: int,
+    sync_window: tuple[float, float] | None = None,
 ) -> tuple[pd.DataFrame, SessionReport]:
     rec = open_recording(session)
     est: SyncEstimate | None = None
@@ -197,7 +201,7 @@ def _ingest_session(
         camera = rec.pose_track("camera")
         finger = rec.pose_track("finger")
         if session.sync.needs_estimate:
-            est, evidence = estimate_shift(session, camera, finger, rec.frames)
+            est, evidence = estimate_shift(session, camera, finger, rec.frames, time_range_s=sync_window)
             session = replace(session, sync=resolve_sync(session.sync, est))
         store = _FrameStore(session, stage, size_hw, quality)
         report = SessionReport(session.name)
@@ -302,7 +306,7 @@ _QUEUE = None
 
 
 def _session_job(session: Session, stage: Path, size_hw: tuple[int, int], quality: int, on_error: ErrorPolicy,
-                 workers: int) -> tuple[pd.DataFrame, SessionReport]:
+                 workers: int, sync_window: tuple[float, float] | None = None) -> tuple[pd.DataFrame, SessionReport]:
     """One session in a worker process; progress goes to the parent through the queue."""
     q = _QUEUE
     pending = [0]
@@ -314,13 +318,14 @@ def _session_job(session: Session, stage: Path, size_hw: tuple[int, int], qualit
             pending[0] = 0
 
     with ThreadPoolExecutor(max_workers=workers) as pool:
-        out = _ingest_session(session, stage, pool, size_hw, quality, on_error, tick, 4 * workers)
+        out = _ingest_session(session, stage, pool, size_hw, quality, on_error, tick, 4 * workers, sync_window)
     if pending[0] and q is not None:
         q.put(pending[0])
     return out
 
 
-def _run_parallel(loaded: list[Session], stage: Path, size_hw, quality, on_error, workers: int, jobs: int, bar):
+def _run_parallel(loaded: list[Session], stage: Path, size_hw, quality, on_error, workers: int, jobs: int, bar,
+                  sync_window=None):
     """Sessions across ``jobs`` processes (spawned: no forked threads), one progress bar here."""
     import multiprocessing as mp
     import queue as queue_mod
@@ -331,7 +336,7 @@ def _run_parallel(loaded: list[Session], stage: Path, size_hw, quality, on_error
     per = max(1, workers // jobs)
     ex = ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_init_worker, initargs=(q,))
     try:
-        futs = [ex.submit(_session_job, s, stage, size_hw, quality, on_error, per) for s in loaded]
+        futs = [ex.submit(_session_job, s, stage, size_hw, quality, on_error, per, sync_window) for s in loaded]
         todo = set(futs)
         while todo:
             done, todo = wait(todo, timeout=0.2)
@@ -397,6 +402,7 @@ def ingest(
     on_error: ErrorPolicy = "raise",
     progress: bool = True,
     jobs: int | None = 1,
+    sync_window: tuple[float, float] | None = None,
 ) -> IngestReport:
     """Ingest session folders into the dataset at ``out`` (created if absent).
 
@@ -408,6 +414,8 @@ def ingest(
     (``sessions[name]["sync_estimate"]``) and its evidence to ``DATASET/sync/<session>.parquet``.
     A truncated MCAP is an error by default; with ``on_error="skip"`` it is read up to the damage
     (:func:`salvage_mcap`), with a warning, and marked ``damaged_recording`` in pointdata.json.
+    ``sync_window``: ``(start, end)`` seconds from each session's first frame: the "auto" estimate uses only
+    those frames (where the sync gesture of docs/sync.md is).
     """
     loaded = [s if isinstance(s, Session) else load_session(s) for s in sessions]
     if not loaded:
@@ -455,14 +463,14 @@ def ingest(
             counts.append(rec.frame_count() or 0)
             getattr(rec, "close", lambda: None)()
         return _ingest_loaded(loaded, out, size_hw, jpeg_quality, workers, on_error, progress, jobs, counts, names,
-                              damaged)
+                              damaged, sync_window)
     finally:
         for tmp in salvage_dirs:
             shutil.rmtree(tmp, ignore_errors=True)
 
 
 def _ingest_loaded(loaded, out, size_hw, jpeg_quality, workers, on_error, progress, jobs, counts, names,
-                   damaged) -> IngestReport:
+                   damaged, sync_window=None) -> IngestReport:
     from tqdm.auto import tqdm
 
     h, w = size_hw
@@ -478,14 +486,15 @@ def _ingest_loaded(loaded, out, size_hw, jpeg_quality, workers, on_error, progre
             )
         with tqdm(total=sum(counts) or None, unit="frame", desc="ingest", disable=None if progress else True) as bar:
             if jobs > 1:
-                results = _run_parallel(loaded, staged.stage, size_hw, jpeg_quality, on_error, workers, jobs, bar)
+                results = _run_parallel(loaded, staged.stage, size_hw, jpeg_quality, on_error, workers, jobs, bar,
+                                        sync_window)
             else:
                 results = []
                 with ThreadPoolExecutor(max_workers=workers) as pool:
                     for s in loaded:
                         bar.set_postfix_str(s.name)
                         results.append(_ingest_session(s, staged.stage, pool, size_hw, jpeg_quality, on_error,
-                                                       bar.update, 4 * workers))
+                                                       bar.update, 4 * workers, sync_window))
         frames = [df for df, _ in results]
         reports = [rep for _, rep in results]
         new = pd.concat(frames, ignore_index=True)

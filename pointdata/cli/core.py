@@ -112,14 +112,26 @@ def register(app: typer.Typer) -> None:
                                                     help="Sessions ingested in parallel (default: the core count).")] = None,
         sync_report: Annotated[bool, typer.Option("--sync-report", help="Print each session's sync values and, "
                                                   "where [sync] said \"auto\", the estimate.")] = False,
+        sync_window: Annotated[Optional[str], typer.Option("--sync-window", help="START:END seconds from each "
+                                                           "session's first frame: estimate \"auto\" sync from these "
+                                                           "frames only (e.g. 0:6 for a sync gesture at the start).")] = None,
     ):
         """Turn sessions into a dataset: every frame a sample, labelled at its exposure time."""
         from ..ingest import ingest as ingest_fn
 
         if on_error not in ("raise", "skip"):
             fail(f"--on-error must be 'raise' or 'skip', not {on_error!r}")
+        window = None
+        if sync_window is not None:
+            try:
+                a, b = (float(v) for v in sync_window.split(":"))
+            except ValueError:
+                fail(f"--sync-window must be START:END in seconds such as 0:6, not {sync_window!r}")
+            if not b > a:
+                fail(f"--sync-window {sync_window}: END must be after START")
+            window = (a, b)
         rep = ingest_fn(sessions, out, size_hw=_size(size), jpeg_quality=jpeg_quality, workers=workers,
-                        on_error=on_error, progress=not quiet, jobs=jobs)  # type: ignore[arg-type]
+                        on_error=on_error, progress=not quiet, jobs=jobs, sync_window=window)  # type: ignore[arg-type]
         typer.echo(rep.summary())
         if sync_report:
             typer.echo(rep.sync_report())

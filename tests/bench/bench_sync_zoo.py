@@ -1,0 +1,117 @@
+"""``latency_s = "auto"`` over the test zoo (tests/zoo.py): share within 5 ms / refused / wrong.
+
+    nice -n 15 .venv/bin/python tests/bench/bench_sync_zoo.py --count 64 --root /tmp/zoo12 --estimator new
+    nice -n 15 .venv/bin/python tests/bench/bench_sync_zoo.py --count 64 --root /tmp/zoo12 --estimator legacy
+
+or ``pytest -m bench tests/bench/bench_sync_zoo.py -s`` (the whole zoo, new estimator: no wrong estimate).
+Sessions are generated once under ``--root`` and reused. An estimate is *right* when it is within
+5 ms of the true latency, *wrong* otherwise; a refusal (SyncError) is counted apart. ``--jobs``
+sessions run in parallel processes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pointdata.errors import SyncError
+from pointdata.session import load_session
+from pointdata.sources import open_recording
+from tests import zoo
+
+TOLERANCE_S = 0.005
+
+
+def run_one(session_dir: str | Path, estimator: str = "new", window: tuple[float, float] | None = None) -> dict:
+    d = Path(session_dir)
+    truth = zoo.truth(d)
+    s = load_session(d)
+    rec = open_recording(s)
+    cam, fin = rec.pose_track("camera"), rec.pose_track("finger")
+    row = {k: truth[k] for k in ("seed", "seconds", "fps", "mocap_hz", "latency_s", "width", "arm_scale", "arm_style",
+                                 "sleeve_matches_background", "second_person", "sway_m", "exposure_steps", "motion_blur",
+                                 "jpeg_quality", "motion", "camera_motion", "sweep_s", "drift_ppm")}
+    t0 = time.perf_counter()
+    try:
+        if estimator == "legacy":
+            from tests.bench.legacy_sync_estimate import estimate_shift as legacy
+
+            est, _ = legacy(s, cam, fin, rec.frames)
+        else:
+            from pointdata.sync_estimate import estimate_shift
+
+            est, _ = estimate_shift(s, cam, fin, rec.frames, time_range_s=window) if window else \
+                estimate_shift(s, cam, fin, rec.frames)
+        err = est.shift_s - truth["latency_s"]
+        row.update(outcome="right" if abs(err) <= TOLERANCE_S else "wrong", estimate_s=est.shift_s, error_ms=err * 1000,
+                   drift_claimed=bool(est.drift_detected or est.drift_applied), drift_ppm=est.drift_ppm)
+        extra = getattr(est, "ci_s", None)
+        if extra is not None:
+            row["ci_ms"] = extra * 1000
+    except SyncError as e:
+        row.update(outcome="refused", reason=str(e).split("shift: ", 1)[-1][:140])
+    row["cpu_s"] = time.perf_counter() - t0
+    return row
+
+
+def run(root: Path, count: int, estimator: str, jobs: int = 1, only: set[int] | None = None) -> list[dict]:
+    cfgs = [c for c in zoo.zoo_configs(count) if only is None or c.seed in only]
+    dirs = zoo.build(root, cfgs, jobs)
+    if jobs <= 1:
+        return [run_one(d, estimator) for d in dirs]
+    with ProcessPoolExecutor(jobs) as ex:
+        return list(ex.map(run_one, dirs, [estimator] * len(dirs)))
+
+
+def summary(rows: list[dict]) -> dict:
+    n = len(rows)
+    c = {k: sum(r["outcome"] == k for r in rows) for k in ("right", "refused", "wrong")}
+    swept = [r for r in rows if r["sweep_s"] >= 3.0]
+    return {"sessions": n, **c, "right_pct": 100 * c["right"] / n, "refused_pct": 100 * c["refused"] / n,
+            "wrong_pct": 100 * c["wrong"] / n, "swept_sessions": len(swept),
+            "swept_refused_pct": 100 * sum(r["outcome"] == "refused" for r in swept) / max(1, len(swept)),
+            "drift_claims": sum(bool(r.get("drift_claimed")) for r in rows)}
+
+
+def table(rows: list[dict]) -> str:
+    out = ["| seed | s | fps | MoCap Hz | px | arm | width x | motion | sweep s | latency ms | outcome | error ms |",
+           "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for r in rows:
+        err = f"{r['error_ms']:+.1f}" if "error_ms" in r else r.get("reason", "")[:70]
+        out.append(f"| {r['seed']} | {r['seconds']:.0f} | {r['fps']:.0f} | {r['mocap_hz']:.0f} | {r['width']} | "
+                   f"{r['arm_style']}{' sleeve=bg' if r['sleeve_matches_background'] else ''}"
+                   f"{' +person' if r['second_person'] else ''} | {r['arm_scale']:.2f} | {r['motion']} | "
+                   f"{r['sweep_s']:.1f} | {r['latency_s'] * 1000:.0f} | {r['outcome']} | {err} |")
+    return "\n".join(out)
+
+
+@pytest.mark.bench
+def test_bench_sync_zoo():
+    rows = run(Path("/tmp/zoo12"), 64, "new", jobs=2)
+    s = summary(rows)
+    print("\n" + table(rows) + "\n" + json.dumps(s))
+    assert s["wrong"] == 0 and s["drift_claims"] == 0
+    assert s["swept_refused_pct"] < 15
+
+
+if __name__ == "__main__":
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--root", type=Path, default=Path("/tmp/zoo12"))
+    ap.add_argument("--count", type=int, default=64)
+    ap.add_argument("--estimator", choices=("new", "legacy"), default="new")
+    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--only", default="")
+    ap.add_argument("--json", type=Path, default=None, help="also write the rows here")
+    a = ap.parse_args()
+    only = {int(x) for x in a.only.split(",")} if a.only else None
+    rows = run(a.root, a.count, a.estimator, a.jobs, only)
+    print(table(rows))
+    print(json.dumps(summary(rows)))
+    if a.json:
+        a.json.write_text(json.dumps(rows, indent=1))

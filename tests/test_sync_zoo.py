@@ -1,0 +1,82 @@
+"""latency_s = "auto" on sessions the project did not render (tests/zoo.py): right within 5 ms, or refused.
+
+The whole zoo (64 sessions) is a benchmark (tests/bench/bench_sync_zoo.py, figures in docs/sync.md);
+here a small fixed subset keeps the zero-wrong bound through the CLI, plus the sync gesture with
+``--sync-window`` and the drift standard on a drift-free session.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from pointdata.cli import app
+from pointdata.dataset.schema import DatasetInfo
+from tests import zoo
+from tests.factories import make_session
+
+SUBSET = (3, 9, 12, 18)  # gesture at 15 fps; sweeps (30 fps, sway); sweeps (JPEG 40, bent elbow); holds, hand only
+
+
+def _ingest(d: Path, out: Path, *extra: str):
+    return CliRunner().invoke(app, ["ingest", str(d), "--out", str(out), "-q", "--jobs", "1", "--sync-report", *extra])
+
+
+def _short(cfg: zoo.ZooConfig) -> zoo.ZooConfig:
+    return replace(cfg, seconds=min(cfg.seconds, 10.0))
+
+
+@pytest.fixture(scope="module")
+def zoo_dirs(tmp_path_factory) -> dict[int, Path]:
+    root = tmp_path_factory.mktemp("zoo")
+    cfgs = {c.seed: _short(c) for c in zoo.zoo_configs(64) if c.seed in SUBSET}
+    return {s: zoo.generate(root / c.name, c) for s, c in cfgs.items()}
+
+
+def test_zoo_subset_is_right_or_refused_never_wrong(zoo_dirs, tmp_path):
+    right = 0
+    for seed, d in zoo_dirs.items():
+        truth = zoo.truth(d)["latency_s"]
+        res = _ingest(d, tmp_path / f"ds{seed}")
+        if res.exit_code == 0:
+            est = DatasetInfo.load(tmp_path / f"ds{seed}").sessions[d.name]["sync_estimate"]
+            assert abs(est["shift_s"] - truth) <= 0.005, (seed, est["shift_s"], truth)
+            assert est["ci_s"] <= 0.005 and "(95 %)" in res.output and "none detected" in res.output
+            right += 1
+        else:
+            msg = res.output + str(res.exception or "")
+            assert "cannot estimate the camera time shift" in msg, msg
+            assert "sweeps" in msg and "--sync-window" in msg and "latency_s in seconds" in msg, msg
+            assert not (tmp_path / f"ds{seed}" / "pointdata.json").exists()  # nothing half-written
+    assert right >= 2  # the subset holds sessions that must be estimated, not only refused
+
+
+def test_sync_gesture_with_sync_window(zoo_dirs, tmp_path):
+    d = zoo_dirs[3]  # still, apart from three quick up-down flicks in the first 2.5 s
+    truth = zoo.truth(d)["latency_s"]
+    res = _ingest(d, tmp_path / "g", "--sync-window", "0:3")
+    assert res.exit_code == 0, res.output
+    est = DatasetInfo.load(tmp_path / "g").sessions[d.name]["sync_estimate"]
+    assert abs(est["shift_s"] - truth) <= 0.005
+    assert est["window_ns"][1] - est["window_ns"][0] <= 3.0e9  # only the window was used
+    still = _ingest(d, tmp_path / "s", "--sync-window", "4:10")  # the still part: nothing to go by
+    assert still.exit_code != 0 and "too little finger motion" in (still.output + str(still.exception))
+    bad = _ingest(d, tmp_path / "b", "--sync-window", "5")
+    assert bad.exit_code != 0 and "--sync-window must be START:END" in bad.output
+
+
+def test_no_drift_claim_on_a_drift_free_session(tmp_path):
+    d = make_session(tmp_path, "s2", seconds=6.0, seed=2, latency_s=0.062)
+    toml = d / "session.toml"
+    toml.write_text(re.sub(r"(?m)^latency_s = .*$", 'latency_s = "auto"', toml.read_text()))
+    res = _ingest(d, tmp_path / "ds")
+    assert res.exit_code == 0, res.output
+    est = DatasetInfo.load(tmp_path / "ds").sessions["s2"]["sync_estimate"]
+    assert not est["drift_detected"] and not est["drift_applied"] and est["drift_ppm"] == 0.0
+    assert "none detected" in res.output and "ppm (detected" not in res.output
+    json.dumps(est)  # the record is plain JSON
