@@ -56,7 +56,8 @@ MIN_MOTION_S = 1.0  # required seconds of informative motion
 MIN_PEAK_R = 0.2  # hand method: required share of the centroids explained by the line (wide search)
 ARM_MIN_PEAK_R = 0.05  # arm method: required correlation at the peak
 ARM_STEP_S = 0.002  # arm method: candidate spacing of its fine pass
-MAX_CI_S = 0.003  # required bootstrap 95 % half-width of the peak
+MAX_CI_S = 0.005  # hand method: required 95 % half-width of the shift (set on the zoo, docs/sync.md)
+ARM_MAX_CI_S = 0.004  # arm method: required bootstrap 95 % half-width (set on the zoo)
 SECOND_PEAK_RATIO = 0.85  # refuse when another peak (>= 2 frame periods away) reaches this fraction of the best
 BLOCK_S = 0.5  # bootstrap block length
 JUMP_S = 0.010  # a bootstrap draw farther than this from the estimate has jumped to another peak
@@ -65,6 +66,7 @@ BOOTSTRAP = 200
 WINDOW_S = 5.0  # windows for the per-window estimates and the drift
 DRIFT_MIN_CHANGE_S = 0.008  # a drift is reported when the fitted shift changes more than this over the take ...
 DRIFT_MIN_SIGMAS = 5.0  # ... and more than this many standard errors of the fitted change
+WINDOW_MIN_SE_S = 0.001  # a window's shift is never taken as more precise than this
 DEFAULT_LATENCY_RANGE_S = (-0.05, 0.5)  # search range of latency_s = "auto", added to the known offset
 DEFAULT_OFFSET_RANGE_S = (-0.5, 0.5)  # search range of clock_offset_s = "auto", around the known latency
 METHOD = "hand,arm"  # methods tried in turn: "hand" (centroid across the hand's line), "arm" (drawn arm); for the
@@ -775,14 +777,20 @@ def _estimate_one(
     present = np.intersect1d(np.unique(blk), np.unique(mov_blk))
     if len(present) == 0:
         present = np.unique(blk)
-    boots = np.asarray([_peak(grid, score(rng.choice(present, len(present), replace=True)))[0]
-                        for _ in range(BOOTSTRAP)])
-    dev = np.abs(boots - shift)
-    stable = float(np.mean(np.isfinite(boots) & (dev <= JUMP_S)))  # share of draws that stay at this peak
-    if method == "centroid":
-        ci = 1.96 * cfit.standard_error(shift, present)
-    else:  # correlation methods: the draws' robust spread
-        ci = float(1.96 * 1.4826 * np.nanmedian(dev)) if np.isfinite(boots).any() else float("inf")
+
+    def confidence(sc: Callable, g: np.ndarray, at: float, slope: float = 0.0) -> tuple[float, float]:
+        """(share of bootstrap draws within JUMP_S of ``at``, 95 % half-width) of the shift."""
+        boots = np.asarray([_peak(g, sc(rng.choice(present, len(present), replace=True)))[0]
+                            for _ in range(BOOTSTRAP)])
+        dev = np.abs(boots - at)
+        share = float(np.mean(np.isfinite(boots) & (dev <= JUMP_S)))  # draws that stay at this peak
+        if method == "centroid":
+            half = 1.96 * cfit.standard_error(at, present, slope)
+        else:  # correlation methods: the draws' robust spread
+            half = float(1.96 * 1.4826 * np.nanmedian(dev)) if np.isfinite(boots).any() else float("inf")
+        return share, half
+
+    stable, ci = confidence(score, grid, shift)
 
     side = np.interp([shift - period, shift + period], grid, r)
     sharp = float((peak - np.nanmax(side)) / abs(peak)) if peak != 0 else float("nan")
@@ -796,13 +804,6 @@ def _estimate_one(
     if second >= SECOND_PEAK_RATIO:
         raise _error(session, keys, f"two shifts explain the images about equally well (second peak "
                                     f"{second:.2f} of the best)")
-    if not stable >= MIN_STABLE:
-        raise _error(session, keys, f"the estimate {shift * 1000:.1f} ms is not stable over the take (only "
-                                    f"{stable:.0%} of bootstrap draws over its {BLOCK_S:g} s pieces stay within "
-                                    f"{JUMP_S * 1000:.0f} ms of it, need {MIN_STABLE:.0%})")
-    if not ci <= MAX_CI_S:
-        raise _error(session, keys, f"the estimate {shift * 1000:.1f} ms is not precise enough (95 % "
-                                    f"+-{ci * 1000:.1f} ms, need +-{MAX_CI_S * 1000:.0f} ms)")
 
     # per-window estimates, spread and drift
     n_win = int(max(3, min(200, round((stamps[-1] - stamps[0]) / 1e9 / window_s))))
@@ -822,10 +823,10 @@ def _estimate_one(
             if jw <= 0 or jw >= len(g) - 1:
                 continue
             bw = np.array([_peak(g, sc(rng.choice(bl, len(bl))))[0] for _ in range(50)])
-            if np.isnan(bw).mean() > 0.1:
-                continue
+            if not np.mean(np.isfinite(bw) & (np.abs(bw - sw) <= JUMP_S)) >= MIN_STABLE:
+                continue  # this window alone does not pin the shift: no vote on the drift
             out.append({"start_ns": int(edges[k]), "end_ns": int(edges[k + 1]), "shift_s": sw, "peak_r": float(rw[jw]),
-                        "se_s": float(np.nanstd(bw)) + 1e-4})
+                        "se_s": max(float(1.4826 * np.nanmedian(np.abs(bw - sw))), WINDOW_MIN_SE_S)})
         return out
 
     fine = np.arange(shift - 3 * period, shift + 3 * period + GRID_STEP_S / 2, GRID_STEP_S)
@@ -834,16 +835,24 @@ def _estimate_one(
     spread = float(1.4826 * np.median(np.abs(ws - np.median(ws)))) if len(ws) >= 2 else float("nan")
 
     def fit(wins: list[dict]) -> tuple[float, float, float, float]:
+        """Weighted line through the window estimates; windows over 4 sigma off the first line are left out."""
         tc_ = np.array([(w["start_ns"] + w["end_ns"]) / 2 - t0 for w in wins]) / 1e9
         y = np.array([w["shift_s"] for w in wins])
-        wt = 1.0 / np.array([w["se_s"] for w in wins]) ** 2
-        x = np.column_stack([tc_, np.ones_like(tc_)])
-        cov = np.linalg.inv(x.T @ (x * wt[:, None]))
-        slope, icpt = cov @ (x.T @ (wt * y))
-        resid = y - (slope * tc_ + icpt)
-        chi = float(np.sum(wt * resid**2) / max(1, len(tc_) - 2))
-        se = float(np.sqrt(cov[0, 0] * max(1.0, chi)))
-        return float(slope), float(icpt), se, float(tc_[-1] - tc_[0])
+        sd = np.array([w["se_s"] for w in wins])
+        keep_w = np.ones(len(y), bool)
+        for _ in range(2):
+            x = np.column_stack([tc_, np.ones_like(tc_)])[keep_w]
+            wt = 1.0 / sd[keep_w] ** 2
+            cov = np.linalg.inv(x.T @ (x * wt[:, None]))
+            slope, icpt = cov @ (x.T @ (wt * y[keep_w]))
+            resid = y - (slope * tc_ + icpt)
+            chi = float(np.sum(wt * resid[keep_w] ** 2) / max(1, keep_w.sum() - 2))
+            se = float(np.sqrt(cov[0, 0] * max(1.0, chi)))
+            new_keep = np.abs(resid) <= 4 * sd * np.sqrt(max(1.0, chi))
+            if new_keep.sum() < 3 or (new_keep == keep_w).all():
+                break
+            keep_w = new_keep
+        return float(slope), float(icpt), se, float(tc_[keep_w][-1] - tc_[keep_w][0])
 
     drift_ppm, drift_se, detected, applied = 0.0, float("nan"), False, False
     if len(windows) >= 3:
@@ -853,7 +862,8 @@ def _estimate_one(
         drift_ppm, drift_se = slope * 1e6, se * 1e6
         if sync.drift_auto and detected:
             for _ in range(2):  # refine with the drift applied: the shift at t_ref and the residual slope
-                g = np.arange(icpt - 2 * period, icpt + 2 * period + GRID_STEP_S / 2, GRID_STEP_S)
+                step = ARM_STEP_S if method == "arm" else GRID_STEP_S
+                g = np.arange(icpt - 2 * period, icpt + 2 * period + step / 2, step)
                 sc = prepare(g, slope)
                 rd = sc()
                 icpt, jd = _peak(g, rd)
@@ -868,6 +878,19 @@ def _estimate_one(
             res = np.array([w["shift_s"] for w in windows]) - icpt
             spread = float(1.4826 * np.median(np.abs(res - np.median(res))))
             applied, shift = True, float(icpt)
+            stable, ci = confidence(sc, g, shift, slope)  # the gates judge the drifting model
+    hint = ""
+    if detected and not applied:
+        hint = (f"; the shift drifts ({drift_ppm:+.0f} +- {drift_se:.0f} ppm over the take): set "
+                f"clock_drift_ppm = \"auto\"")
+    if not stable >= MIN_STABLE:
+        raise _error(session, keys, f"the estimate {shift * 1000:.1f} ms is not stable over the take (only "
+                                    f"{stable:.0%} of bootstrap draws over its {BLOCK_S:g} s pieces stay within "
+                                    f"{JUMP_S * 1000:.0f} ms of it, need {MIN_STABLE:.0%}){hint}")
+    max_ci = ARM_MAX_CI_S if method == "arm" else MAX_CI_S
+    if not ci <= max_ci:
+        raise _error(session, keys, f"the estimate {shift * 1000:.1f} ms is not precise enough (95 % "
+                                    f"+-{ci * 1000:.1f} ms, need +-{max_ci * 1000:.0f} ms){hint}")
     if sync.drift_auto and not applied:
         raise _error(session, "clock_drift_ppm", f"{len(windows)} of {n_win} time windows show a clear peak and "
                      f"they show no significant drift (drift {drift_ppm:+.0f} +- {drift_se:.0f} ppm; 3 windows and "

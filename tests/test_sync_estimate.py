@@ -135,9 +135,10 @@ def test_drift_is_estimated_and_applied(tmp_path):
     assert abs(est["shift_s"] - 0.05) < 0.010
     assert rep.sessions[0].sync["clock_drift_ppm"] == pytest.approx(est["drift_ppm"])
     assert "clock drift" in rep.sync_report() and "applied" in rep.sync_report()
-    # without clock_drift_ppm = "auto" the drift is detected and reported, not applied
+    # without clock_drift_ppm = "auto" one shift does not fit the take (40 ms apart at its ends): refused,
+    # and the refusal names the drift and the setting (issue 12: never a constant shift that is wrong somewhere)
     _auto(d, clock_drift_ppm="0.0")
     s = load_session(d)
     rec = open_recording(s)
-    est2, _ = estimate_shift(s, rec.pose_track("camera"), rec.pose_track("finger"), rec.frames)
-    assert est2.drift_detected and not est2.drift_applied and est2.drift_ppm > 1000
+    with pytest.raises(SyncError, match=r'drifts \(\+\d+ \+- \d+ ppm over the take\): set clock_drift_ppm = "auto"'):
+        estimate_shift(s, rec.pose_track("camera"), rec.pose_track("finger"), rec.frames)

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -51,18 +52,22 @@ def run_one(session_dir: str | Path, estimator: str = "new", window: tuple[float
         err = est.shift_s - truth["latency_s"]
         row.update(outcome="right" if abs(err) <= TOLERANCE_S else "wrong", estimate_s=est.shift_s, error_ms=err * 1000,
                    drift_claimed=bool(est.drift_detected or est.drift_applied), drift_ppm=est.drift_ppm)
-        extra = getattr(est, "ci_s", None)
-        if extra is not None:
-            row["ci_ms"] = extra * 1000
+        if hasattr(est, "ci_s"):
+            row.update(ci_ms=est.ci_s * 1000, stable=est.stable, method=est.method, motion_s=est.motion_s)
     except SyncError as e:
         row.update(outcome="refused", reason=str(e).split("shift: ", 1)[-1][:140])
     row["cpu_s"] = time.perf_counter() - t0
+    log = os.environ.get("ZOO_ROWS")  # optional: append each row as it is done (JSON lines)
+    if log:
+        with open(log, "a") as f:
+            f.write(json.dumps(row) + "\n")
     return row
 
 
 def run(root: Path, count: int, estimator: str, jobs: int = 1, only: set[int] | None = None) -> list[dict]:
     cfgs = [c for c in zoo.zoo_configs(count) if only is None or c.seed in only]
     dirs = zoo.build(root, cfgs, jobs)
+    dirs.sort(key=lambda d: -zoo.truth(d)["seconds"])  # long sessions first: the parallel run ends together
     if jobs <= 1:
         return [run_one(d, estimator) for d in dirs]
     with ProcessPoolExecutor(jobs) as ex:
@@ -111,6 +116,7 @@ if __name__ == "__main__":
     a = ap.parse_args()
     only = {int(x) for x in a.only.split(",")} if a.only else None
     rows = run(a.root, a.count, a.estimator, a.jobs, only)
+    rows.sort(key=lambda r: r["seed"])
     print(table(rows))
     print(json.dumps(summary(rows)))
     if a.json:
