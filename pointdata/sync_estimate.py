@@ -6,26 +6,29 @@ enter only as their sum, the *shift* ``s = latency_s + clock_offset_s``; from on
 MoCap stream only ``s`` can be measured (see :func:`resolve_sync` for how "auto" on one or both
 keys is resolved). With drift, ``s(t_stamp) = s0 + drift_ppm * 1e-6 * (t_stamp - t_ref)``.
 
-Method (docs/sync.md): *image motion at the hand against the motion the MoCap predicts there*,
-with no model of what the arm looks like. The MoCap says where the hand is in the image (the
-fingertip and a point :data:`HAND_BACK_M` back along the finger axis, projected through the
-intrinsics and the calibration). For every frame pair the image signal is measured in a region
-of interest (ROI) that follows the projected hand: how much the image changed there (frame
-difference, brightness-normalised so that auto-exposure steps cancel, minus the change over the
-whole image) and which way it moved (mean optical flow). The MoCap predicts, for a candidate
-shift ``s``, how far and which way the hand moved between the exposure times ``t_stamp - s`` of
-the two frames. The correlation of the two series over the recording peaks at the true shift:
-arm width, sleeves, elbow, lighting only scale the image signal, they do not move its timing.
+Methods (docs/sync.md), tried in turn (:data:`METHOD`); the first whose estimate passes its gates wins:
 
-The image signals do not depend on ``s``, so every candidate costs only a few array operations:
-two streaming passes over the frames (a wide ROI covering the whole search range, then one
-tight around the first estimate) and any number of candidates.
+- **hand** (shape-free, primary): the MoCap says where the hand is in the image (the fingertip and a
+  point :data:`HAND_BACK_M` back along the finger axis, projected through the intrinsics and the
+  calibration). Between two frames the image changes between the arm's two positions whatever its
+  width, colour, sleeve or elbow; across the hand's line the centroid of that change is where the hand
+  was half-way between the exposures. Frames are brightness-normalised (auto-exposure steps cancel) and
+  the previous one is warped by the camera's MoCap rotation. For a candidate shift ``s`` the signed
+  distances of the centroids from the hand's line predicted at ``t_mid - s`` are a constant plus noise
+  at the true shift and follow the hand's motion elsewhere. Two streaming passes (a wide band over the
+  whole range with a truncated cost, then a tight band and least squares), any number of candidates.
+- **arm** (:mod:`pointdata.sync_arm`, the estimator before issue 12): a drawn 0.5 m capsule's
+  predicted change correlated with the frame difference; it assumes an extended arm, so it is trusted
+  only behind the same bootstrap gates.
+- "diff", "flow", "flow+diff": correlation of the image motion in an ROI following the hand with the
+  MoCap-predicted motion; kept for the comparison in docs/sync.md, not used by default.
 
-Confidence: the sums of the correlation are kept per 1 s block; a block bootstrap gives the
-spread of the peak (``ci_s``, 95 %), and the estimate is refused unless it is below
-:data:`MAX_CI_S` (set on the zoo of tests/zoo.py so that a session is within 5 ms or refused),
-and unless the wide-ROI curve has no second peak close to the first. The motion gate counts
-seconds of informative motion (the hand moving faster than :data:`MIN_SPEED_RAD_S` in the image).
+Confidence: every sum is kept per :data:`BLOCK_S` block; a block bootstrap over the blocks with motion
+says whether the pieces of the take agree (:data:`MIN_STABLE` of the draws within :data:`JUMP_S`),
+and a 95 % half-width (``ci_s``) must be under :data:`MAX_CI_S` (hand) / :data:`ARM_MAX_CI_S` (arm);
+these thresholds are set on the zoo of tests/zoo.py so that an estimate is within 5 ms or refused.
+The motion gate counts seconds of informative motion (the hand faster than :data:`MIN_SPEED_RAD_S`
+in the image) over the whole window. A drift is claimed only when significant (:data:`DRIFT_MIN_SIGMAS`).
 """
 
 from __future__ import annotations
@@ -617,7 +620,7 @@ def _estimate_one(
     time_range_s: tuple[float, float] | None = None,
     method: str = "centroid",
 ) -> tuple[SyncEstimate, Evidence]:
-    """Estimate ``s = latency_s + clock_offset_s`` of a session (two streaming passes over ``frames()``).
+    """One method of :func:`estimate_shift` (see there); raises SyncError when its gates refuse.
 
     ``frames``: a callable returning a fresh iterator over the recording's frames. ``search_s``:
     the range of s searched (default :func:`default_search`). ``time_range_s``: only the frames
@@ -663,9 +666,7 @@ def _estimate_one(
         raise _error(session, keys, f"too little finger motion in view ({motion_s:.1f} s faster than "
                                     f"{MIN_SPEED_RAD_S} rad/s in the image, need {MIN_MOTION_S} s)")
 
-    # pass 1: wide ROI (the hand at every shift of the range), the image change only
-    probe = np.linspace(lo, hi, 12)
-
+    # pass 1: the whole search range (hand: a wide band; arm: a coarse grid; diff/flow: a wide ROI)
     def roi_for(shifts: np.ndarray):
         def centre_of(tp: int, tc: int):
             ts = np.concatenate([tp - shifts * 1e9, tc - shifts * 1e9])
@@ -695,7 +696,6 @@ def _estimate_one(
         coarse = arm_pass(frames(), geo, grid, block_of, n_blk, keep)
         r1 = _Curve.r_of(coarse.sum(axis=0))
         blk1, nb = np.arange(n_blk), n_blk
-        sig1 = None
     elif method == "centroid":
         probe = np.linspace(lo, hi, int(np.ceil((hi - lo) / 0.02)) + 1)
         tp, tc, cen, wts = _centroid_pass(frames(), hand, keep, probe)
@@ -704,7 +704,6 @@ def _estimate_one(
         wide = _CentroidFit(hand, tp, tc, cen, wts, t0, None, nb)
         coarse = wide.coarse_sums(grid, clip_px)
         r1 = _coarse_score(coarse, clip_px)
-        sig1 = _Signals(tp, tc, wts, np.full((len(tc), 2), np.nan))  # the evidence: change in the band
     else:
         sig1 = _roi_pass(frames(), hand, roi_for(np.linspace(lo, hi, 12)), keep, with_flow=False)
         blk1 = ((sig1.t_cur - t0) / 1e9 // BLOCK_S).astype(int)
