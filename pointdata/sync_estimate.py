@@ -70,6 +70,7 @@ WINDOW_S = 5.0  # windows for the per-window estimates and the drift
 DRIFT_MIN_CHANGE_S = 0.008  # a drift is reported when the fitted shift changes more than this over the take ...
 DRIFT_MIN_SIGMAS = 5.0  # ... and more than this many standard errors of the fitted change
 WINDOW_MIN_SE_S = 0.001  # a window's shift is never taken as more precise than this
+MIN_WINDOW_BLOCKS = 1  # a window votes on the drift only with this many blocks of motion
 DEFAULT_LATENCY_RANGE_S = (-0.05, 0.5)  # search range of latency_s = "auto", added to the known offset
 DEFAULT_OFFSET_RANGE_S = (-0.5, 0.5)  # search range of clock_offset_s = "auto", around the known latency
 METHOD = "hand,arm"  # methods tried in turn: "hand" (centroid across the hand's line), "arm" (drawn arm); for the
@@ -815,7 +816,7 @@ def _estimate_one(
         for k in range(n_win):
             bl = np.flatnonzero(win_of_blk == k)
             bl = bl[np.isin(bl, present)]
-            if len(bl) == 0:
+            if len(bl) < MIN_WINDOW_BLOCKS:  # a window with one burst of motion always "agrees" with itself
                 continue
             rw = sc(bl)
             sw, jw = _peak(g, rw)
@@ -857,7 +858,10 @@ def _estimate_one(
     if len(windows) >= 3:
         slope, icpt, se, span = fit(windows)
         change = abs(slope) * span
-        detected = bool(change > DRIFT_MIN_CHANGE_S and abs(slope) > DRIFT_MIN_SIGMAS * se)
+        # a drift that matters shows as pieces of the take that disagree on one shift: when the constant shift
+        # passes its gates, the windows' line is not evidence enough (zoo: z053 would claim -1373 ppm)
+        constant_ok = stable >= MIN_STABLE and ci <= (ARM_MAX_CI_S if method == "arm" else MAX_CI_S)
+        detected = bool(change > DRIFT_MIN_CHANGE_S and abs(slope) > DRIFT_MIN_SIGMAS * se and not constant_ok)
         drift_ppm, drift_se = slope * 1e6, se * 1e6
         if sync.drift_auto and detected:
             for _ in range(2):  # refine with the drift applied: the shift at t_ref and the residual slope
