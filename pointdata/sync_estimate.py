@@ -823,10 +823,10 @@ def _estimate_one(
             if jw <= 0 or jw >= len(g) - 1:
                 continue
             bw = np.array([_peak(g, sc(rng.choice(bl, len(bl))))[0] for _ in range(50)])
-            if not np.mean(np.isfinite(bw) & (np.abs(bw - sw) <= JUMP_S)) >= MIN_STABLE:
-                continue  # this window alone does not pin the shift: no vote on the drift
+            if np.isnan(bw).mean() > 0.1:
+                continue
             out.append({"start_ns": int(edges[k]), "end_ns": int(edges[k + 1]), "shift_s": sw, "peak_r": float(rw[jw]),
-                        "se_s": max(float(1.4826 * np.nanmedian(np.abs(bw - sw))), WINDOW_MIN_SE_S)})
+                        "se_s": max(float(np.nanstd(bw)), WINDOW_MIN_SE_S)})
         return out
 
     fine = np.arange(shift - 3 * period, shift + 3 * period + GRID_STEP_S / 2, GRID_STEP_S)
