@@ -102,7 +102,7 @@ def run_demo(out: str | Path = "pointdata-demo", *, progress: bool = True) -> De
 
     nm = nl = 0
     for name, d in dirs.items():  # what synth wrote as an annotation tool would: COCO masks, a labels CSV
-        nm += import_masks(dataset, Path(d) / "truth" / "masks.json", fmt="coco", save_report=False).imported
+        nm += import_masks(dataset, Path(d) / "truth" / "masks.json", fmt="coco", labels=["arm"], save_report=False, empty_ok=True).imported
         nl += import_labels(dataset, Path(d) / "truth" / "labels.csv", "csv", save_report=False).imported
     res.truth_imports = [f"{nm} masks from {len(dirs)} truth/masks.json, {nl} pointing labels (and edge-case tags) "
                          f"from {len(dirs)} truth/labels.csv"]

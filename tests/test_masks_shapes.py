@@ -233,3 +233,20 @@ def test_damaged_or_disagreeing_instance_files_are_reported(ds, tmp_path):  # no
     assert any("does not merge to the mask" in m for m in msgs)  # the third instance's pixels are in the mask
     np.savez_compressed(npz, instances=planes)
     assert validate(ds) == []
+
+
+def test_an_export_with_no_arm_at_all_is_refused_unless_empty_ok(tmp_path):
+    # a COCO file listing images with no annotation at all: refused (not a segmentation export),
+    # accepted with empty_ok as "no arm" on every listed image
+    import json
+
+    from pointdata.curation.masks import read_annotations
+    from pointdata.curation.masks.common import MaskError
+
+    f = tmp_path / "coco.json"
+    f.write_text(json.dumps({"images": [{"id": 1, "file_name": "a.png", "width": 8, "height": 6}],
+                             "annotations": [], "categories": [{"id": 1, "name": "arm"}]}))
+    with pytest.raises(MaskError, match="no image has an area shape"):
+        read_annotations(f, "coco", labels=["arm"])
+    dec = read_annotations(f, "coco", labels=["arm"], empty_ok=True)
+    assert len(dec.annotations) == 1 and not dec.annotations[0].instances

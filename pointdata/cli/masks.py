@@ -31,11 +31,14 @@ def register(app: typer.Typer) -> None:
         fmt: Annotated[str, typer.Option("--format", "-f", help="coco | cvat-xml | cvat-png | labelstudio | png")],
         label: Annotated[Optional[list[str]], typer.Option("--label", help="Annotation label that is an arm (repeat; default: every label drawn as an area in the file).")] = None,
         strict: Annotated[bool, typer.Option("--strict", help=f"On any bad input: write nothing, exit {EXIT_PROBLEMS}.")] = False,
+        empty_ok: Annotated[bool, typer.Option("--empty-ok", help="The file has no arm shape at all and that is right: "
+                                               "every image it lists is confirmed 'no arm' (default: refused, as it "
+                                               "is usually not a segmentation export).")] = False,
     ):
         """Import arm masks; bad input is listed (and saved in DATASET/reports/), the rest imported."""
         from ..curation.masks import import_masks
 
-        rep = import_masks(dataset, source, fmt=fmt, labels=label or None, strict=strict)
+        rep = import_masks(dataset, source, fmt=fmt, labels=label or None, strict=strict, empty_ok=empty_ok)
         typer.echo(rep.summary())
         items_not_imported(len(rep.issues), "items", rep.report_path)
 

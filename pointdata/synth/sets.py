@@ -7,7 +7,7 @@ split. The demo, the tests and the benchmarks use it; from the shell the same is
 
     pointdata synth s1 --scenes --participant P01 --seed 1     # ... one per participant
     pointdata ingest s1 s2 s3 s4 --out ds
-    pointdata masks import ds s1/truth/masks.json --format coco   # ... per session
+    pointdata masks import ds s1/truth/masks.json --format coco --label arm --empty-ok   # ... per session
     pointdata labels import ds s1/truth/labels.csv --format csv
     pointdata split ds --name main --test-fraction 0.25 --val-fraction 0.25
 """
@@ -61,7 +61,7 @@ def synth_dataset(out: str | Path, *, participants: int = 4, seconds: float = 4.
     ingest(dirs, ds, size_hw=size_hw, progress=progress)
     nm = nl = 0
     for d in dirs:
-        rep = import_masks(ds, d / "truth" / "masks.json", fmt="coco", save_report=False)
+        rep = import_masks(ds, d / "truth" / "masks.json", fmt="coco", labels=["arm"], save_report=False, empty_ok=True)
         nm += rep.imported
         lr = import_labels(ds, d / "truth" / "labels.csv", "csv", save_report=False)
         nl += lr.imported

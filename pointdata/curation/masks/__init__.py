@@ -94,7 +94,7 @@ def _locate(src: Path, fmt: str) -> Path:
     raise MaskError(f"no {fmt} annotation file in the folder", path=src)
 
 
-def read_annotations(src: str | Path, fmt: str, *, labels: list[str] | None = None) -> Decoded:
+def read_annotations(src: str | Path, fmt: str, *, labels: list[str] | None = None, empty_ok: bool = False) -> Decoded:
     """Decode an annotation export without touching a dataset: per-image arm instances and the issues found.
 
     Returns a ``Decoded`` (``annotations``, ``issues``, ``warnings``, ``non_area``); it unpacks as
@@ -110,7 +110,7 @@ def read_annotations(src: str | Path, fmt: str, *, labels: list[str] | None = No
 
     def decode(path: Path, shown: str) -> Decoded:
         anns, issues = reader(path, labels=lab)
-        warnings, non_area = resolve_shapes(anns, issues, lab, file=shown, label_free=fmt == "png")
+        warnings, non_area = resolve_shapes(anns, issues, lab, file=shown, label_free=fmt == "png", empty_ok=empty_ok)
         return Decoded(anns, issues, warnings, non_area)
 
     if src.is_file() and zipfile.is_zipfile(src):
@@ -134,7 +134,7 @@ def read_annotations(src: str | Path, fmt: str, *, labels: list[str] | None = No
 
 
 def import_masks(dataset: str | Path, src: str | Path, *, fmt: str, labels: list[str] | None = None,
-                 strict: bool = False, save_report: bool = True) -> ImportReport:
+                 strict: bool = False, save_report: bool = True, empty_ok: bool = False) -> ImportReport:
     """Import arm masks from an annotation export into ``dataset``.
 
     ``labels``: the annotation labels that are arms (default: every label drawn as an area somewhere
@@ -144,9 +144,10 @@ def import_masks(dataset: str | Path, src: str | Path, *, fmt: str, labels: list
     ``common.instances_path``). Shapes that are not areas (boxes, points, tags...) are ignored and
     counted. Bad input is listed in the report (saved as ``DATASET/reports/masks-import-<time>.json``)
     and skipped; ``strict=True`` raises MaskError instead and writes nothing. A file with no area
-    shape of the arm labels at all raises MaskError.
+    shape of the arm labels at all raises MaskError, unless ``empty_ok`` (the file confirms that
+    none of its images shows an arm: every listed image becomes a "no arm" mask).
     """
-    dec = read_annotations(src, fmt, labels=labels)
+    dec = read_annotations(src, fmt, labels=labels, empty_ok=empty_ok)
     return import_annotations(dataset, dec.annotations, dec.issues, source=str(src), fmt=fmt, strict=strict,
                               save=save_report, warnings=dec.warnings, non_area=dec.non_area)
 

@@ -173,10 +173,13 @@ def _kinds(counter: dict[str, int]) -> str:
 
 
 def resolve_shapes(anns: list[ImageAnnotation], issues: list[Issue], labels: frozenset[str] | None, *,
-                   file: str, label_free: bool = False) -> tuple[list[str], dict[str, int]]:
+                   file: str, label_free: bool = False, empty_ok: bool = False) -> tuple[list[str], dict[str, int]]:
     """Choose the arm labels, decode their area shapes into ``instances``; return (warnings, non-area counts).
 
     Arm labels: ``labels``, or by default every label that has an area shape somewhere in the file
+    ``empty_ok``: the user says the file confirms that none of its images shows an arm (e.g. a
+    synthetic session in which the arm is never lifted): no error when it has no area shape at all.
+
     (a label drawn only as boxes, points or tags is a detection or classification label, not an
     arm). Rules (issue kinds in docs/curation-masks.md):
 
@@ -219,7 +222,7 @@ def resolve_shapes(anns: list[ImageAnnotation], issues: list[Issue], labels: fro
         return any(lab in chosen for lab in sh.labels)
 
     n_area = sum(1 for a in anns for sh in a.shapes if sh.area and is_chosen(sh))
-    if not label_free and anns and not n_area:
+    if not label_free and anns and not n_area and not empty_ok:
         found = {}
         for d in other_by_label.values():
             for k, v in d.items():
