@@ -184,7 +184,9 @@ def issue_code(reason: str) -> str:
     """The fixed code of one reason: 'finger gap 0.083s > 0.050s' -> 'finger gap',
     'fast speed 1.62 m/s > 1.5' -> 'fast speed', 'out_of_range yaw=-131.2 distance=2.10' -> 'out_of_range'."""
     w = reason.split()
-    return " ".join(w[:2]) if w and w[0] in ("camera", "finger", "fast") else (w[0] if w else "")
+    code = " ".join(w[:2]) if w and w[0] in ("camera", "finger", "fast") else (w[0] if w else "")
+    # lost tracking sent as a (0, 0, 0, 0) quaternion is a reason of its own (a fixed code, no numbers)
+    return code + " (zero quaternion)" if reason.endswith("(zero quaternion)") else code
 
 
 def issue_codes(detail: str | None) -> str | None:

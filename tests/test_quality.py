@@ -37,7 +37,8 @@ def _label(d, **quality):
 
 def test_columns_are_in_the_contract_nullable_and_appended():
     names = list(COLUMNS)
-    assert names[-4:] == list(QUALITY_COLUMNS)
+    i = names.index(QUALITY_COLUMNS[0])  # one block, in order (later features append after it)
+    assert names[i:i + len(QUALITY_COLUMNS)] == list(QUALITY_COLUMNS)
     assert all(COLUMNS[c][1] for c in QUALITY_COLUMNS)
 
 

@@ -14,7 +14,7 @@ reason``):
 Axes. MediaPipe's world landmarks are metres in a frame with the orientation of the image: x to
 the right, y down, z away from the camera (its normalised landmarks' z, "smaller is closer", has the
 same sign); the origin is the hips' centre (pose) or the hand's centre (hand), not the camera. That
-is the orientation of the optical frame of ../shared/CONVENTIONS.md, so a landmark difference is an
+is the orientation of the optical frame of docs/CONVENTIONS.md, so a landmark difference is an
 optical-frame direction as seen along the line of sight to the person. The model sees a crop of the
 person, so "z away" is along the ray through the crop, not the optical axis: the direction is turned
 by the rotation that takes the optical axis onto the ray through the key point's pixel (the wrist for
