@@ -454,10 +454,10 @@ def _check_duplicate_recordings(info: DatasetInfo | None, sessions: list[Session
         if fp is None:
             continue
         if fp in seen:
-            where = "the dataset already holds it as session" if seen[fp] in (info.sessions if info else {}) else \
-                "it is also given as session"
+            where = "the dataset already holds as session" if seen[fp] in (info.sessions if info else {}) else \
+                "this ingest is also given as session"
             raise PointdataError(
-                f"{s.source_path} (session {s.name!r}) is the same recording as {where} {seen[fp]!r} (same size and "
+                f"{s.source_path} (session {s.name!r}) is the same recording that {where} {seen[fp]!r} (same size and "
                 f"sha256 of the first MiB); pass --allow-duplicate to ingest it twice", path=out)
         seen[fp] = s.name
 

@@ -107,7 +107,7 @@ def test_crop_view_reads_current_labels_and_refuses_stale_masks(ds):
 # 3. the same recording under two session names went in without a word
 def test_the_same_recording_twice_is_refused_and_split_check_finds_it(ds, tmp_path):
     src = make_session(tmp_path, "again", participant="P09", environment="lab-d", seed=5, seconds=0.5)
-    with pytest.raises(PointdataError, match="same recording as.*s-P05-lab-a.*--allow-duplicate"):
+    with pytest.raises(PointdataError, match="same recording that the dataset already holds as session .s-P05-lab-a.*--allow-duplicate"):
         ingest([src], ds, progress=False)
     ingest([src], ds, progress=False, allow_duplicate=True)
     res = make_split(ds, "m", test_participants=("P09",))

@@ -80,7 +80,8 @@ def make_sessions(root: Path, n_sessions: int, seconds: float, bases: int) -> li
 def ingest_proc(sessions: list[Path], out: Path, kill_at_frames: int | None = None) -> dict:
     code = "from pointdata.cli import main; main()"
     t0 = time.perf_counter()
-    proc = subprocess.Popen([sys.executable, "-c", code, "ingest", *map(str, sessions), "--out", str(out), "-q"],
+    proc = subprocess.Popen([sys.executable, "-c", code, "ingest", *map(str, sessions), "--out", str(out), "-q",
+                             "--allow-duplicate"],  # the sessions share a few base recordings (hard links)
                             cwd=ROOT, env={**os.environ, "PYTHONPATH": str(ROOT)}, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
     peak, killed = 0, False
