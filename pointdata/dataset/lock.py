@@ -71,7 +71,8 @@ def read_holder(path: str | Path) -> dict | None:
         return None
 
 
-def _alive(pid: int) -> bool:
+def pid_alive(pid: int) -> bool:
+    """Whether a process with this pid exists on this host (one we may not signal counts as alive)."""
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
@@ -138,7 +139,7 @@ def writer_lock(dataset_root: Path, command: str) -> Iterator[Path]:
         holder = read_holder(path)
         pid = holder.get("pid") if holder else None
         if (holder and holder.get("host") == socket.gethostname() and isinstance(pid, int)
-                and pid != os.getpid() and not _alive(pid)):
+                and pid != os.getpid() and not pid_alive(pid)):
             # held by an orphan (a child of a dead writer kept the file open): the writer is gone
             try:
                 os.unlink(path)

@@ -20,6 +20,7 @@ import pyarrow.parquet as pq
 from .. import __version__
 from .. import _fs
 from ..errors import DatasetError
+from .lock import pid_alive, writer_lock
 from .schema import COLUMNS, IMAGES_DIR, INFO_FILE, SAMPLES_FILE, SCHEMA, DatasetInfo
 
 
@@ -85,16 +86,6 @@ def write_info(dataset: Path, info: DatasetInfo) -> None:
 OWNER_FILE = ".owner-pid"
 
 
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
-
-
 JOURNAL_FILE = "COMMIT.json"  # in a staging folder: the commit had begun; the next writer finishes it
 
 
@@ -155,7 +146,7 @@ def remove_stale_staging(parent: Path, prefix: str) -> list[Path]:
             pid = int((d / OWNER_FILE).read_text().strip())
         except (OSError, ValueError):
             pid = None
-        if pid is None or (pid != os.getpid() and not _alive(pid)):
+        if pid is None or (pid != os.getpid() and not pid_alive(pid)):
             if (d / JOURNAL_FILE).is_file():
                 roll_forward(d, parent)
             shutil.rmtree(d, ignore_errors=True)
@@ -170,8 +161,6 @@ class StagedWrite:
     """
 
     def __init__(self, out: Path, command: str = "write"):
-        from .lock import writer_lock
-
         self.out = Path(out)
         # the dataset's writer lock (re-entrant: callers that took it already keep it), held until exit
         self._lock = writer_lock(self.out, command)
