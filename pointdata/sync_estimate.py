@@ -245,12 +245,10 @@ class _Signals:
     flow: np.ndarray  # (n, 2) mean optical flow in the ROI, full-resolution px per frame (NaN: none)
 
 
-def _roi_pass(frames: Iterable[Frame], hand: _HandTrack, centre_of: Callable[[int, int], np.ndarray | None],
-              keep: Callable[[int], bool], with_flow: bool) -> _Signals:
-    """One streaming pass: the image signals of each consecutive frame pair in the ROI given by ``centre_of``.
-
-    ``centre_of(t_prev, t_cur)``: full-resolution hand points (m, 2) and radii (m,) that the ROI must cover."""
-    tp, tc, dif, flo = [], [], [], []
+def _frame_pairs(frames: Iterable[Frame], width: int, keep: Callable[[int], bool], *, blur: bool):
+    """Consecutive kept frames as (t_prev, t, prev, cur, scale): grey, working width, divided by their mean
+    (auto-exposure steps: a gain change cancels), optionally 3x3-blurred. A frame outside ``keep`` breaks the
+    chain; a size change restarts it."""
     prev: np.ndarray | None = None
     prev_t = 0
     for frame in frames:
@@ -258,11 +256,22 @@ def _roi_pass(frames: Iterable[Frame], hand: _HandTrack, centre_of: Callable[[in
         if not keep(t):
             prev = None
             continue
-        img, scale = _decode_gray(frame, hand.width)
-        norm = img / max(float(img.mean()), 1.0)  # auto-exposure steps: a gain change cancels
-        if prev is None or prev.shape != norm.shape:
-            prev, prev_t = norm, t
-            continue
+        img, scale = _decode_gray(frame, width)
+        norm = img / max(float(img.mean()), 1.0)
+        if blur:
+            norm = cv2.GaussianBlur(norm, (3, 3), 0)
+        if prev is not None and prev.shape == norm.shape:
+            yield prev_t, t, prev, norm, scale
+        prev, prev_t = norm, t
+
+
+def _roi_pass(frames: Iterable[Frame], hand: _HandTrack, centre_of: Callable[[int, int], np.ndarray | None],
+              keep: Callable[[int], bool], with_flow: bool) -> _Signals:
+    """One streaming pass: the image signals of each consecutive frame pair in the ROI given by ``centre_of``.
+
+    ``centre_of(t_prev, t_cur)``: full-resolution hand points (m, 2) and radii (m,) that the ROI must cover."""
+    tp, tc, dif, flo = [], [], [], []
+    for prev_t, t, prev, norm, scale in _frame_pairs(frames, hand.width, keep, blur=False):
         d_val, f_val = np.nan, (np.nan, np.nan)
         roi = centre_of(prev_t, t)
         if roi is not None:
@@ -284,7 +293,6 @@ def _roi_pass(frames: Iterable[Frame], hand: _HandTrack, centre_of: Callable[[in
         tc.append(t)
         dif.append(d_val)
         flo.append(f_val)
-        prev, prev_t = norm, t
     return _Signals(np.asarray(tp, np.int64), np.asarray(tc, np.int64), np.asarray(dif, float),
                     np.asarray(flo, float).reshape(-1, 2))
 
@@ -297,18 +305,7 @@ def _centroid_pass(frames: Iterable[Frame], hand: _HandTrack, keep: Callable[[in
     The change between two frames lies between the arm's two positions, whatever its width or colour; its
     centroid, across the hand's line, is where the hand was half-way between the two exposures."""
     tp, tc, cen, wts = [], [], [], []
-    prev: np.ndarray | None = None
-    prev_t = 0
-    for frame in frames:
-        t = int(frame.t_ns)
-        if not keep(t):
-            prev = None
-            continue
-        img, scale = _decode_gray(frame, hand.width)
-        norm = cv2.GaussianBlur(img / max(float(img.mean()), 1.0), (3, 3), 0)
-        if prev is None or prev.shape != norm.shape:
-            prev, prev_t = norm, t
-            continue
+    for prev_t, t, prev, norm, scale in _frame_pairs(frames, hand.width, keep, blur=True):
         c_val, w_val = (np.nan, np.nan), 0.0
         s_mid = float(np.mean(shifts)) * 1e9
         hom = hand.homography(prev_t - s_mid, t - s_mid, scale)
@@ -343,7 +340,6 @@ def _centroid_pass(frames: Iterable[Frame], hand: _HandTrack, keep: Callable[[in
         tc.append(t)
         cen.append(c_val)
         wts.append(w_val)
-        prev, prev_t = norm, t
     return (np.asarray(tp, np.int64), np.asarray(tc, np.int64), np.asarray(cen, float).reshape(-1, 2),
             np.asarray(wts, float))
 
