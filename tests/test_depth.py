@@ -165,6 +165,9 @@ def test_depth_anything_provider_from_local_folder(ds, tmp_path, monkeypatch):
     cfg = DepthAnythingConfig(backbone_config=bb, fusion_hidden_size=8, neck_hidden_sizes=[4, 8, 16, 16],
                               reassemble_hidden_size=16, head_hidden_size=4)
     model_dir = tmp_path / "da"
+    import torch
+
+    torch.manual_seed(0)  # a random tiny head can come out flat (all ReLU-zero), which stores as all 1: seed it
     DepthAnythingForDepthEstimation(cfg).save_pretrained(model_dir)
     DPTImageProcessor(size={"height": 42, "width": 42}, keep_aspect_ratio=True, ensure_multiple_of=14).save_pretrained(model_dir)
     r = runner.invoke(app, ["depth", str(root), "--provider", "depth-anything", "--model-dir", str(model_dir),
