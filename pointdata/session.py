@@ -11,7 +11,7 @@ import re
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -118,13 +118,32 @@ class QualityConfig:
 
 # --------------------------------------------------------------------------- [source] configs
 
-TIME_SOURCES = ("header", "log_time")
+
+class SourceConfig(Protocol):
+    """What the session needs of a ``[source]`` config. Each kind's frozen dataclass lives in its own
+    module of :mod:`pointdata.sources` and registers itself there (:mod:`pointdata.sources.registry`)."""
+
+    kind: str
+
+    @property
+    def path(self) -> str:
+        """The recording file, relative to the session folder (what :attr:`Session.source_path` resolves)."""
+        ...
+
+    @property
+    def image_topic(self) -> str:
+        """Where the images come from, for messages."""
+        ...
+
+    def toml_items(self) -> dict[str, Any]:
+        """The ``[source]`` keys as written to session.toml (optional keys at their default left out)."""
+        ...
 
 
-def _toml_plain(v: Any) -> Any:
+def toml_plain(v: Any) -> Any:
     """A config value as the plain TOML value tomlkit writes (tuples -> lists, numpy scalars -> Python)."""
     if isinstance(v, (tuple, list)):
-        return [_toml_plain(x) for x in v]
+        return [toml_plain(x) for x in v]
     if isinstance(v, (bool, np.bool_)):
         return bool(v)
     if isinstance(v, (int, np.integer)):
@@ -134,14 +153,14 @@ def _toml_plain(v: Any) -> Any:
     return v
 
 
-def _source_items(cfg: Any, keys: tuple[str, ...], defaults: dict[str, Any]) -> dict[str, Any]:
+def source_items(cfg: Any, keys: tuple[str, ...], defaults: dict[str, Any]) -> dict[str, Any]:
     """``kind`` and ``keys`` of a source config, leaving out optional keys at their default."""
     out: dict[str, Any] = {"kind": cfg.kind}
     for k in keys:
         v = getattr(cfg, k)
         if k in defaults and v == defaults[k]:
             continue
-        out[k] = _toml_plain(v)
+        out[k] = toml_plain(v)
     return out
 
 
@@ -154,140 +173,16 @@ def _toml_table(items: dict[str, Any]) -> Any:
     return table
 
 
-_TF_DEFAULTS: dict[str, Any] = {
-    "camera_parent_frame": None, "camera_child_frame": None,
-    "finger_parent_frame": None, "finger_child_frame": None, "time_source": "header",
-}
-_TOPIC_KEYS = ("path", "image_topic", "camera_pose_topic", "finger_pose_topic", *_TF_DEFAULTS)
+def __getattr__(name: str) -> Any:
+    """The config classes of the registered source kinds, by class name (``from pointdata.session import
+    McapSourceConfig`` as before they moved to their modules); nothing is listed here."""
+    if name.endswith("SourceConfig"):
+        from .sources.registry import formats
 
-
-@dataclass(frozen=True)
-class _TopicSourceConfig:
-    """Keys shared by the topic-based containers (``mcap``, ``rosbag1``)."""
-
-    path: str
-    image_topic: str
-    camera_pose_topic: str
-    finger_pose_topic: str
-    kind: str
-    camera_parent_frame: str | None = None
-    camera_child_frame: str | None = None
-    finger_parent_frame: str | None = None
-    finger_child_frame: str | None = None
-    time_source: str = "header"
-
-    def tf_frames(self, body: str) -> tuple[str | None, str | None]:
-        """(parent, child) frame names configured for ``body`` ("camera" or "finger")."""
-        return getattr(self, f"{body}_parent_frame"), getattr(self, f"{body}_child_frame")
-
-    def toml_items(self) -> dict[str, Any]:
-        """The ``[source]`` keys as written to session.toml (optional keys at their default left out)."""
-        return _source_items(self, _TOPIC_KEYS, _TF_DEFAULTS)
-
-
-@dataclass(frozen=True)
-class McapSourceConfig(_TopicSourceConfig):
-    """``kind = "mcap"``: one MCAP file (ROS 2 CDR, or Foxglove schemas in protobuf / JSON).
-
-    A pose topic carries PoseStamped / TransformStamped / foxglove.PoseInFrame messages for one
-    body, or TF (tf2_msgs/msg/TFMessage, foxglove.FrameTransform(s)): then ``<body>_parent_frame``
-    and ``<body>_child_frame`` pick the transform ``child_in_parent`` that is ``body_in_world``.
-    ``time_source``: "header" (the message's own stamp, default) or "log_time" (when the recorder
-    received it).
-    """
-
-    kind: str = "mcap"
-
-
-@dataclass(frozen=True)
-class Rosbag1SourceConfig(_TopicSourceConfig):
-    """``kind = "rosbag1"``: one ROS 1 .bag file; the same keys and message types as ``mcap``."""
-
-    kind: str = "rosbag1"
-
-
-_BODY_DEFAULTS: dict[str, Any] = {
-    "frame_times": None, "camera_body": None, "finger_body": None, "camera_markers": (), "finger_markers": (),
-    "camera_marker_positions_m": None, "finger_marker_positions_m": None,
-}
-
-
-@dataclass(frozen=True)
-class MotiveSourceConfig:
-    """``kind = "motive"``: an OptiTrack Motive CSV export plus a video file.
-
-    ``camera_body`` / ``finger_body``: rigid body names as in the take; or, for takes exported
-    without rigid bodies (Motive 3's default), ``<body>_markers`` (and optionally
-    ``<body>_marker_positions_m``) name a marker cluster fitted as in the ``c3d`` kind.
-    ``frame_times``: optional CSV ``frame_index,t_ns`` (camera clock); without it the video
-    container's timestamps are used.
-    """
-
-    csv: str
-    video: str
-    camera_body: str | None = None
-    finger_body: str | None = None
-    frame_times: str | None = None
-    kind: str = "motive"
-    camera_markers: tuple[str, ...] = ()
-    finger_markers: tuple[str, ...] = ()
-    camera_marker_positions_m: tuple[tuple[float, float, float], ...] | None = None
-    finger_marker_positions_m: tuple[tuple[float, float, float], ...] | None = None
-
-    @property
-    def path(self) -> str:
-        """The MoCap file (what ``Session.source_path`` resolves)."""
-        return self.csv
-
-    @property
-    def image_topic(self) -> str:
-        """Where the images come from, for messages."""
-        return self.video
-
-    def toml_items(self) -> dict[str, Any]:
-        """The ``[source]`` keys as written to session.toml (optional keys at their default left out)."""
-        keys = ("csv", "video", "frame_times", "camera_body", "camera_markers", "camera_marker_positions_m",
-                "finger_body", "finger_markers", "finger_marker_positions_m")
-        return _source_items(self, keys, _BODY_DEFAULTS)
-
-
-@dataclass(frozen=True)
-class C3dSourceConfig:
-    """``kind = "c3d"``: a C3D file (read with ezc3d) plus a video file.
-
-    Each body comes either from the C3D ROTATION group (``<body>_body = "label"``) or is fitted to a
-    marker cluster (``<body>_markers = [labels]``, least-squares rigid fit). The cluster's body frame
-    is ``<body>_marker_positions_m`` (one [x, y, z] per marker, metres) when given, else the markers'
-    centroid with the world axes, shaped by the first frame where every marker is seen.
-    """
-
-    c3d: str
-    video: str
-    camera_body: str | None = None
-    finger_body: str | None = None
-    camera_markers: tuple[str, ...] = ()
-    finger_markers: tuple[str, ...] = ()
-    camera_marker_positions_m: tuple[tuple[float, float, float], ...] | None = None
-    finger_marker_positions_m: tuple[tuple[float, float, float], ...] | None = None
-    frame_times: str | None = None
-    kind: str = "c3d"
-
-    @property
-    def path(self) -> str:
-        return self.c3d
-
-    @property
-    def image_topic(self) -> str:
-        return self.video
-
-    def toml_items(self) -> dict[str, Any]:
-        """The ``[source]`` keys as written to session.toml (optional keys at their default left out)."""
-        keys = ("c3d", "video", "frame_times", "camera_body", "camera_markers", "camera_marker_positions_m",
-                "finger_body", "finger_markers", "finger_marker_positions_m")
-        return _source_items(self, keys, _BODY_DEFAULTS)
-
-
-SourceConfig = McapSourceConfig | MotiveSourceConfig | Rosbag1SourceConfig | C3dSourceConfig
+        for fmt in formats():
+            if fmt.config is not None and fmt.config.__name__ == name:
+                return fmt.config
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 @dataclass(frozen=True)
@@ -321,14 +216,19 @@ class Session:
 # --------------------------------------------------------------------------- loading
 
 
-class _Table:
-    """Reads one TOML table, tracking which keys were used so unknown keys can be reported."""
+class Table:
+    """Reads one TOML table, tracking which keys were used so unknown keys can be reported.
+
+    Each source kind's ``load_config`` gets its ``[source]`` table as one of these: ``get`` / ``floats`` /
+    ``str_list`` / ``points`` check a key's type; ``key(k)`` is its dotted name for an error's item.
+    """
 
     def __init__(self, data: dict, where: str, path: Path):
         self.data, self.where, self.path = data, where, path
         self.used: set[str] = set()
 
-    def _key(self, key: str) -> str:
+    def key(self, key: str) -> str:
+        """``key`` with the table's dotted name (``source.csv``), as errors name it."""
         return f"{self.where}.{key}" if self.where else key
 
     def get(self, key: str, kind: type | tuple[type, ...], *, required: bool = True, default: Any = None) -> Any:
@@ -337,7 +237,7 @@ class _Table:
             if required:
                 near = difflib.get_close_matches(key, [k for k in self.data if k not in self.used], n=1, cutoff=0.6)
                 hint = f" (the table has an unknown key {near[0]!r}: a typo for {key!r}?)" if near else ""
-                raise SessionError("missing required key" + hint, path=self.path, item=self._key(key))
+                raise SessionError("missing required key" + hint, path=self.path, item=self.key(key))
             return default
         value = self.data[key]
         if kind is float and isinstance(value, int) and not isinstance(value, bool):
@@ -345,7 +245,7 @@ class _Table:
         if isinstance(value, bool) and kind is not bool or not isinstance(value, kind):
             want = kind.__name__ if isinstance(kind, type) else " or ".join(k.__name__ for k in kind)
             raise SessionError(
-                f"expected {want}, got {type(value).__name__} {value!r}", path=self.path, item=self._key(key)
+                f"expected {want}, got {type(value).__name__} {value!r}", path=self.path, item=self.key(key)
             )
         return value
 
@@ -355,15 +255,37 @@ class _Table:
             return default
         ok = len(value) == n and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)
         if not ok:
-            raise SessionError(f"expected a list of {n} numbers, got {value!r}", path=self.path, item=self._key(key))
+            raise SessionError(f"expected a list of {n} numbers, got {value!r}", path=self.path, item=self.key(key))
         out = tuple(float(v) for v in value)
         if not all(np.isfinite(out)):
-            raise SessionError(f"values must be finite, got {value!r}", path=self.path, item=self._key(key))
+            raise SessionError(f"values must be finite, got {value!r}", path=self.path, item=self.key(key))
         return out
 
-    def table(self, key: str) -> _Table:
+    def table(self, key: str) -> Table:
         value = self.get(key, dict)
-        return _Table(value, self._key(key), self.path)
+        return Table(value, self.key(key), self.path)
+
+    def str_list(self, key: str) -> tuple[str, ...]:
+        """An optional list of non-empty names (``()`` when absent)."""
+        value = self.get(key, list, required=False, default=[])
+        if not all(isinstance(v, str) and v for v in value):
+            raise SessionError(f"expected a list of names, got {value!r}", path=self.path, item=self.key(key))
+        return tuple(value)
+
+    def points(self, key: str, n: int) -> tuple[tuple[float, float, float], ...] | None:
+        """An optional list of ``n`` points ``[x, y, z]`` (None when absent)."""
+        value = self.get(key, list, required=False, default=None)
+        if value is None:
+            return None
+        ok = len(value) == n and all(
+            isinstance(p, list) and len(p) == 3 and all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                                                        for v in p)
+            for p in value
+        )
+        if not ok:
+            raise SessionError(f"expected {n} points [x, y, z] (one per marker), got {value!r}", path=self.path,
+                               item=self.key(key))
+        return tuple(tuple(float(v) for v in p) for p in value)  # type: ignore[misc]
 
     def finish(self) -> None:
         unknown = sorted(set(self.data) - self.used)
@@ -372,8 +294,11 @@ class _Table:
                                              cutoff=0.6)
             hint = f"did you mean {near[0]!r}? " if near else ""
             raise SessionError(
-                f"unknown key ({hint}known: {', '.join(sorted(self.used))})", path=self.path, item=self._key(unknown[0])
+                f"unknown key ({hint}known: {', '.join(sorted(self.used))})", path=self.path, item=self.key(unknown[0])
             )
+
+
+_Table = Table  # the name modules outside this file still use
 
 
 def _positive(value: float, path: Path, item: str) -> float:
@@ -403,111 +328,34 @@ def _unit_quaternion(q: tuple[float, ...], path: Path, item: str) -> tuple[float
     return _normalised(q, n)  # type: ignore[return-value]
 
 
-def _str_list(src: _Table, key: str) -> tuple[str, ...]:
-    value = src.get(key, list, required=False, default=[])
-    if not all(isinstance(v, str) and v for v in value):
-        raise SessionError(f"expected a list of names, got {value!r}", path=src.path, item=src._key(key))
-    return tuple(value)
+def _load_source(src: Table) -> SourceConfig:
+    """``[source]``: ``kind`` picks the registered format, whose loader reads and checks its keys."""
+    from .sources.registry import source_format, session_kinds
 
-
-def _points(src: _Table, key: str, n: int) -> tuple[tuple[float, float, float], ...] | None:
-    value = src.get(key, list, required=False, default=None)
-    if value is None:
-        return None
-    ok = len(value) == n and all(
-        isinstance(p, list) and len(p) == 3 and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in p)
-        for p in value
-    )
-    if not ok:
-        raise SessionError(f"expected {n} points [x, y, z] (one per marker), got {value!r}", path=src.path,
-                           item=src._key(key))
-    return tuple(tuple(float(v) for v in p) for p in value)  # type: ignore[misc]
-
-
-def _load_topic_source(src: _Table, path: Path, cls: type) -> McapSourceConfig | Rosbag1SourceConfig:
-    kw: dict[str, Any] = {k: src.get(k, str) for k in ("path", "image_topic", "camera_pose_topic", "finger_pose_topic")}
-    for body in ("camera", "finger"):
-        parent = src.get(f"{body}_parent_frame", str, required=False)
-        child = src.get(f"{body}_child_frame", str, required=False)
-        if (parent is None) != (child is None):
-            missing = f"{body}_child_frame" if child is None else f"{body}_parent_frame"
-            raise SessionError(f"give both {body}_parent_frame and {body}_child_frame for a TF pose topic",
-                               path=path, item=src._key(missing))
-        kw[f"{body}_parent_frame"], kw[f"{body}_child_frame"] = parent, child
-    kw["time_source"] = src.get("time_source", str, required=False, default="header")
-    if kw["time_source"] not in TIME_SOURCES:
-        raise SessionError(f"must be one of {', '.join(TIME_SOURCES)}, got {kw['time_source']!r}", path=path,
-                           item=src._key("time_source"))
-    return cls(**kw)
-
-
-def _bodies(src: _Table, path: Path, what: str) -> dict[str, Any]:
-    """Per body: ``<body>_body`` (a named rigid body) or ``<body>_markers`` (+ optional positions), not both."""
-    kw: dict[str, Any] = {}
-    for body in ("camera", "finger"):
-        name = src.get(f"{body}_body", str, required=False)
-        markers = _str_list(src, f"{body}_markers")
-        if (name is None) == (not markers):
-            raise SessionError(
-                f"give either {body}_body ({what}) or {body}_markers (marker labels), not "
-                + ("both" if name else "neither"), path=path, item=src._key(f"{body}_body"))
-        if markers and len(markers) < 3:
-            raise SessionError(f"a rigid fit needs at least 3 markers, got {len(markers)}", path=path,
-                               item=src._key(f"{body}_markers"))
-        if len(set(markers)) != len(markers):
-            raise SessionError("marker named twice", path=path, item=src._key(f"{body}_markers"))
-        positions = _points(src, f"{body}_marker_positions_m", len(markers))
-        if positions is not None and not markers:
-            raise SessionError(f"only used with {body}_markers", path=path, item=src._key(f"{body}_marker_positions_m"))
-        kw.update({f"{body}_body": name, f"{body}_markers": markers, f"{body}_marker_positions_m": positions})
-    return kw
-
-
-def _load_motive(src: _Table, path: Path) -> MotiveSourceConfig:
-    return MotiveSourceConfig(csv=src.get("csv", str), video=src.get("video", str),
-                              frame_times=src.get("frame_times", str, required=False),
-                              **_bodies(src, path, "a rigid body of the take"))
-
-
-def _load_c3d(src: _Table, path: Path) -> C3dSourceConfig:
-    return C3dSourceConfig(c3d=src.get("c3d", str), video=src.get("video", str),
-                           frame_times=src.get("frame_times", str, required=False),
-                           **_bodies(src, path, "a ROTATION group label"))
-
-
-_SOURCE_LOADERS = {
-    "mcap": lambda src, path: _load_topic_source(src, path, McapSourceConfig),
-    "rosbag1": lambda src, path: _load_topic_source(src, path, Rosbag1SourceConfig),
-    "motive": _load_motive,
-    "c3d": _load_c3d,
-}
-
-
-def _load_source(src: _Table, path: Path) -> SourceConfig:
-    """``[source]``: ``kind`` picks the typed config; each kind's keys are in its dataclass docstring."""
     kind = src.get("kind", str)
-    loader = _SOURCE_LOADERS.get(kind)
-    if loader is None:
-        supported = ", ".join(repr(k) for k in _SOURCE_LOADERS)
-        raise SessionError(f"unsupported source kind {kind!r} (supported: {supported})", path=path, item="source.kind")
-    cfg = loader(src, path)
+    fmt = source_format(kind)
+    if fmt is None or fmt.load_config is None:
+        supported = ", ".join(repr(k) for k in session_kinds())
+        raise SessionError(f"unsupported source kind {kind!r} (supported: {supported})", path=src.path,
+                           item="source.kind")
+    cfg = fmt.load_config(src)
     src.finish()
     return cfg
 
 
-def _sync_seconds(table: _Table, key: str, *, required: bool = True, default: float = 0.0) -> tuple[float, bool]:
+def _sync_seconds(table: Table, key: str, *, required: bool = True, default: float = 0.0) -> tuple[float, bool]:
     """A [sync] value in seconds (or ppm), or the string "auto": (value, is_auto)."""
     value = table.get(key, (float, int, str), required=required, default=default)
     if isinstance(value, str):
         if value.strip().lower() != AUTO:
-            raise SessionError(f"expected a number of seconds or \"auto\", got {value!r}", path=table.path, item=table._key(key))
+            raise SessionError(f"expected a number of seconds or \"auto\", got {value!r}", path=table.path, item=table.key(key))
         return 0.0, True
     if not np.isfinite(value):
-        raise SessionError("must be finite", path=table.path, item=table._key(key))
+        raise SessionError("must be finite", path=table.path, item=table.key(key))
     return float(value), False
 
 
-def _load_sync(sy: _Table, path: Path) -> SyncConfig:
+def _load_sync(sy: Table, path: Path) -> SyncConfig:
     offset, offset_auto = _sync_seconds(sy, "clock_offset_s")
     latency, latency_auto = _sync_seconds(sy, "latency_s")
     drift, drift_auto = _sync_seconds(sy, "clock_drift_ppm", required=False)
@@ -531,7 +379,7 @@ def _load_sync(sy: _Table, path: Path) -> SyncConfig:
     return sync
 
 
-def _load_quality(top: _Table, path: Path) -> QualityConfig:
+def _load_quality(top: Table, path: Path) -> QualityConfig:
     if "quality" not in top.data:
         top.used.add("quality")
         return QualityConfig()
@@ -554,7 +402,7 @@ def _load_quality(top: _Table, path: Path) -> QualityConfig:
     return cfg
 
 
-def _load_camera(cam: _Table, path: Path) -> CameraIntrinsics:
+def _load_camera(cam: Table, path: Path) -> CameraIntrinsics:
     distortion = cam.get("distortion", list, required=False, default=None)
     if distortion is not None:
         if not (len(distortion) in (4, 5, 8, 12, 14) and all(isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v) for v in distortion)):
@@ -598,7 +446,7 @@ def load_session(session_dir: str | Path) -> Session:
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
         raise SessionError(f"not valid TOML: {err}", path=path) from err
 
-    top = _Table(raw, "", path)
+    top = Table(raw, "", path)
     name = top.get("session", str, required=False, default=path.parent.resolve().name)
     if not SESSION_NAME_RE.match(name):
         raise SessionError(
@@ -640,7 +488,7 @@ def load_session(session_dir: str | Path) -> Session:
     sync = _load_sync(top.table("sync"), path)
     quality = _load_quality(top, path)
 
-    source = _load_source(top.table("source"), path)
+    source = _load_source(top.table("source"))
     top.finish()
     return Session(
         name=name,
@@ -670,7 +518,7 @@ def load_camera_and_sync(session_dir: str | Path) -> tuple[CameraIntrinsics | No
         raw = tomllib.loads(path.read_text(encoding="utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
         raise SessionError(f"not valid TOML: {err}", path=path) from err
-    top = _Table(raw, "", path)
+    top = Table(raw, "", path)
     camera = _load_camera(top.table("camera"), path) if "camera" in raw else None
     sync = _load_sync(top.table("sync"), path) if "sync" in raw else None
     return camera, sync
@@ -692,12 +540,12 @@ def session_toml(session: Session) -> str:
     doc.add(tomlkit.nl())
     doc.add("camera", _toml_table({
         "width": int(c.width), "height": int(c.height), "fx": float(c.fx), "fy": float(c.fy),
-        "cx": float(c.cx), "cy": float(c.cy), "distortion": _toml_plain(c.distortion)}))
-    calibration = _toml_table({"fingertip_offset_m": _toml_plain(cal.fingertip_offset_m),
-                               "finger_axis": _toml_plain(cal.finger_axis)})
+        "cx": float(c.cx), "cy": float(c.cy), "distortion": toml_plain(c.distortion)}))
+    calibration = _toml_table({"fingertip_offset_m": toml_plain(cal.fingertip_offset_m),
+                               "finger_axis": toml_plain(cal.finger_axis)})
     calibration.add(tomlkit.nl())
     calibration.add("optical_in_camera_body", _toml_table({
-        "translation_m": _toml_plain(oic.translation_m), "rotation_xyzw": _toml_plain(oic.rotation_xyzw)}))
+        "translation_m": toml_plain(oic.translation_m), "rotation_xyzw": toml_plain(oic.rotation_xyzw)}))
     doc.add("calibration", calibration)
     doc.add("sync", _toml_table(_sync_items(session.sync)))
     quality = _quality_items(session.quality)
@@ -722,4 +570,4 @@ def _sync_items(s: SyncConfig) -> dict[str, Any]:
 
 def _quality_items(q: QualityConfig) -> dict[str, Any]:
     """The [quality] keys that differ from the defaults (an empty dict: no [quality] table)."""
-    return {k: _toml_plain(v) for k, v in q.__dict__.items() if v is not None and v != getattr(QualityConfig, k)}
+    return {k: toml_plain(v) for k, v in q.__dict__.items() if v is not None and v != getattr(QualityConfig, k)}

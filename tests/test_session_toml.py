@@ -11,20 +11,20 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from pointdata.session import (
-    TIME_SOURCES,
-    C3dSourceConfig,
     Calibration,
     CameraIntrinsics,
-    McapSourceConfig,
-    MotiveSourceConfig,
     QualityConfig,
     RigidTransform,
-    Rosbag1SourceConfig,
     Session,
     SyncConfig,
     load_session,
     session_toml,
 )
+from pointdata.sources.c3d import C3dSourceConfig
+from pointdata.sources.mcap import McapSourceConfig
+from pointdata.sources.motive import MotiveSourceConfig
+from pointdata.sources.rosbag1 import Rosbag1SourceConfig
+from pointdata.sources.topics import TIME_SOURCES
 
 # any unicode text but lone surrogates (not encodable as UTF-8, so not in any file); quotes, backslashes,
 # newlines, control characters and emoji included

@@ -1,4 +1,7 @@
-"""Recording formats, one module each, behind :class:`~pointdata.sources.base.Recording`."""
+"""Recording formats, one module each, behind :class:`~pointdata.sources.base.Recording`.
+
+Each module registers its format (:mod:`pointdata.sources.registry`); nothing here lists them.
+"""
 
 from __future__ import annotations
 
@@ -7,36 +10,32 @@ from pathlib import Path
 from ..errors import SourceError
 from ..session import Session
 from .base import Frame, PoseTrack, ProbeReport, Recording, TopicInfo, decode_frame
-from .c3d import C3dRecording, probe_c3d
-from .mcap import McapRecording, probe_mcap
-from .motive import MotiveRecording, probe_motive
-from .rosbag1 import Rosbag1Recording, probe_rosbag1
-from .video import VIDEO_SUFFIXES, probe_video
+from .registry import SourceFormat, format_for_suffix, formats, probe_suffixes, register, session_kinds, source_format
 
 __all__ = [
     "Frame",
     "PoseTrack",
     "ProbeReport",
     "Recording",
+    "SourceFormat",
     "TopicInfo",
     "decode_frame",
+    "formats",
     "open_recording",
     "probe",
-    "SOURCES",
-    "PROBES",
+    "register",
+    "session_kinds",
+    "source_format",
 ]
-
-# source kind (session.toml [source] kind) -> reader class
-SOURCES = {"mcap": McapRecording, "motive": MotiveRecording, "rosbag1": Rosbag1Recording, "c3d": C3dRecording}
-# file suffix -> probe function
-PROBES = {".mcap": probe_mcap, ".csv": probe_motive, ".bag": probe_rosbag1, ".c3d": probe_c3d,
-          **{suffix: probe_video for suffix in VIDEO_SUFFIXES}}
 
 
 def open_recording(session: Session) -> Recording:
-    """Open the recording a session points at, with the reader its ``[source] kind`` names."""
-    cls = SOURCES[session.source.kind]
-    return cls(session.source_path, session.source, directory=session.directory)
+    """Open the recording a session points at, with the reader its ``[source] kind`` registered."""
+    fmt = source_format(session.source.kind)
+    if fmt is None or fmt.open is None:
+        raise SourceError(f"unsupported source kind {session.source.kind!r} (supported: "
+                          f"{', '.join(session_kinds())})", path=session.directory)
+    return fmt.open(session.source_path, session.source, directory=session.directory)
 
 
 def probe(path: str | Path) -> ProbeReport:
@@ -53,8 +52,8 @@ def probe(path: str | Path) -> ProbeReport:
             raise SourceError("is a pointdata dataset, not a recording (`pointdata sessions DATASET` lists its "
                               "sessions; `pointdata probe` takes a recording file or a session folder)", path=p)
         raise SourceError("a folder without session.toml: give a recording file "
-                          f"({', '.join(PROBES)}) or a session folder", path=p)
-    fn = PROBES.get(p.suffix.lower())
-    if fn is None:
-        raise SourceError(f"unknown recording format {p.suffix!r} (supported: {', '.join(PROBES)})", path=p)
-    return fn(p)
+                          f"({', '.join(probe_suffixes())}) or a session folder", path=p)
+    fmt = format_for_suffix(p.suffix)
+    if fmt is None or fmt.probe is None:
+        raise SourceError(f"unknown recording format {p.suffix!r} (supported: {', '.join(probe_suffixes())})", path=p)
+    return fmt.probe(p)

@@ -2,7 +2,7 @@
 
 A source gives (1) the poses of the two rigid bodies over time, as arrays, and (2) a stream of
 image frames with their camera stamps. Sync and labelling only ever see these records, so a
-new format is one module in this package plus one line in :data:`pointdata.sources.SOURCES`.
+new format is one module in this package that registers itself (:mod:`pointdata.sources.registry`).
 """
 
 from __future__ import annotations

@@ -23,17 +23,53 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
 from ..errors import SourceError
-from ..session import C3dSourceConfig
+from ..session import source_items
 from .base import PoseTrack, ProbeReport, TopicInfo
-from .video import TakeWithVideo
+from .registry import SourceFormat, register
+from .video import BODY_DEFAULTS, BODY_KEYS, TakeWithVideo, load_take_config
 
 UNITS = {"mm": 0.001, "cm": 0.01, "m": 1.0, "meters": 1.0, "millimeters": 0.001}
 COLLINEAR_TOL = 1e-3  # second singular value / first, below which a cluster gives no rotation
+
+
+@dataclass(frozen=True)
+class C3dSourceConfig:
+    """``kind = "c3d"``: a C3D file (read with ezc3d) plus a video file.
+
+    Each body comes either from the C3D ROTATION group (``<body>_body = "label"``) or is fitted to a
+    marker cluster (``<body>_markers = [labels]``, least-squares rigid fit). The cluster's body frame
+    is ``<body>_marker_positions_m`` (one [x, y, z] per marker, metres) when given, else the markers'
+    centroid with the world axes, shaped by the first frame where every marker is seen.
+    """
+
+    c3d: str
+    video: str
+    camera_body: str | None = None
+    finger_body: str | None = None
+    camera_markers: tuple[str, ...] = ()
+    finger_markers: tuple[str, ...] = ()
+    camera_marker_positions_m: tuple[tuple[float, float, float], ...] | None = None
+    finger_marker_positions_m: tuple[tuple[float, float, float], ...] | None = None
+    frame_times: str | None = None
+    kind: str = "c3d"
+
+    @property
+    def path(self) -> str:
+        return self.c3d
+
+    @property
+    def image_topic(self) -> str:
+        return self.video
+
+    def toml_items(self) -> dict[str, Any]:
+        """The ``[source]`` keys as written to session.toml (optional keys at their default left out)."""
+        return source_items(self, ("c3d", "video", *BODY_KEYS), BODY_DEFAULTS)
 
 
 @dataclass
@@ -247,3 +283,8 @@ def probe_c3d(path: str | Path) -> ProbeReport:
         details={"rate_hz": take.rate_hz, "first_frame": take.first_frame, "units_to_m": take.length_scale,
                  "points": len(take.labels), "rigid_bodies": take.rotation_labels},
     )
+
+
+register(SourceFormat(
+    "c3d", config=C3dSourceConfig, open=C3dRecording, probe=probe_c3d, suffixes=(".c3d",),
+    load_config=lambda src: load_take_config(src, C3dSourceConfig, "c3d", "a ROTATION group label")))

@@ -13,7 +13,7 @@ from __future__ import annotations
 import json
 import struct
 from collections import defaultdict
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import IO, Any, Callable, Iterable, Iterator
 
@@ -23,13 +23,29 @@ from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
 from ..errors import SourceError
-from ..session import QUATERNION_TOLERANCE, McapSourceConfig, Rosbag1SourceConfig
+from ..session import QUATERNION_TOLERANCE
 from . import tf
 from .base import Frame, PoseTrack, ProbeReport, TopicInfo
+from .registry import SourceFormat, register
+from .topics import TopicSourceConfig, load_topic_config
 
 POSE_TYPES = tf.ALL_POSE_TYPES
 IMAGE_TYPES = tf.IMAGE_TYPES
 ENCODINGS = ("cdr", "protobuf", "json")
+
+
+@dataclass(frozen=True)
+class McapSourceConfig(TopicSourceConfig):
+    """``kind = "mcap"``: one MCAP file (ROS 2 CDR, or Foxglove schemas in protobuf / JSON).
+
+    A pose topic carries PoseStamped / TransformStamped / foxglove.PoseInFrame messages for one
+    body, or TF (tf2_msgs/msg/TFMessage, foxglove.FrameTransform(s)): then ``<body>_parent_frame``
+    and ``<body>_child_frame`` pick the transform ``child_in_parent`` that is ``body_in_world``.
+    ``time_source``: "header" (the message's own stamp, default) or "log_time" (when the recorder
+    received it).
+    """
+
+    kind: str = "mcap"
 
 
 class JsonDecoderFactory(_McapDecoderFactory):
@@ -385,7 +401,7 @@ def _pose_stamped_cdr(messages, use_log_time: bool):
     return np.array(t, np.int64), v[:, :3], v[:, 3:]
 
 
-TopicConfig = McapSourceConfig | Rosbag1SourceConfig
+TopicConfig = TopicSourceConfig  # mcap and rosbag1 configs
 
 
 def static_tf(reader) -> Iterator[tuple[str, Any, int]]:
@@ -569,3 +585,7 @@ def read_pose_track(path: str | Path, topic: str, *, parent_frame: str | None = 
         return collect_track(m.iter_typed(topic), "camera", topic, cfg, m.path, static=lambda: static_tf(m))
     finally:
         m.close()
+
+
+register(SourceFormat("mcap", config=McapSourceConfig, open=McapRecording, probe=probe_mcap, suffixes=(".mcap",),
+                      load_config=lambda src: load_topic_config(src, McapSourceConfig)))

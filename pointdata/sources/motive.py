@@ -25,22 +25,60 @@ import warnings
 from dataclasses import dataclass, field, replace
 from datetime import datetime
 from pathlib import Path
-from typing import Iterable
+from typing import Any, Iterable
 
 import numpy as np
 import pandas as pd
 from scipy.spatial.transform import Rotation
 
 from ..errors import SourceError
-from ..session import MotiveSourceConfig
+from ..session import source_items
 from .base import PoseTrack, ProbeReport, TopicInfo
-from .video import TakeWithVideo
+from .registry import SourceFormat, register
+from .video import BODY_DEFAULTS, BODY_KEYS, TakeWithVideo, load_take_config
 
 LENGTH_UNITS = {"meters": 1.0, "centimeters": 0.01, "millimeters": 0.001}
 EULER_ORDERS = ("XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX")
 ERROR_COMPONENTS = ("Mean Marker Error", "Error Per Marker")
 HEADER_LABELS = ("Type", "Name", "ID", "Parent")
 TIME_WARN_S = 1e-3
+
+
+@dataclass(frozen=True)
+class MotiveSourceConfig:
+    """``kind = "motive"``: an OptiTrack Motive CSV export plus a video file.
+
+    ``camera_body`` / ``finger_body``: rigid body names as in the take; or, for takes exported
+    without rigid bodies (Motive 3's default), ``<body>_markers`` (and optionally
+    ``<body>_marker_positions_m``) name a marker cluster fitted as in the ``c3d`` kind.
+    ``frame_times``: optional CSV ``frame_index,t_ns`` (camera clock); without it the video
+    container's timestamps are used.
+    """
+
+    csv: str
+    video: str
+    camera_body: str | None = None
+    finger_body: str | None = None
+    frame_times: str | None = None
+    kind: str = "motive"
+    camera_markers: tuple[str, ...] = ()
+    finger_markers: tuple[str, ...] = ()
+    camera_marker_positions_m: tuple[tuple[float, float, float], ...] | None = None
+    finger_marker_positions_m: tuple[tuple[float, float, float], ...] | None = None
+
+    @property
+    def path(self) -> str:
+        """The MoCap file (what ``Session.source_path`` resolves)."""
+        return self.csv
+
+    @property
+    def image_topic(self) -> str:
+        """Where the images come from, for messages."""
+        return self.video
+
+    def toml_items(self) -> dict[str, Any]:
+        """The ``[source]`` keys as written to session.toml (optional keys at their default left out)."""
+        return source_items(self, ("csv", "video", *BODY_KEYS), BODY_DEFAULTS)
 
 
 @dataclass(frozen=True)
@@ -359,3 +397,8 @@ def probe_motive(path: str | Path) -> ProbeReport:
         details={**take.metadata, "frames": n, "rigid_bodies": take.rigid_bodies, "markers": len(take.markers),
                  "capture_start": take.capture_start.isoformat() if take.capture_start else None},
     )
+
+
+register(SourceFormat(
+    "motive", config=MotiveSourceConfig, open=MotiveRecording, probe=probe_motive, suffixes=(".csv",),
+    load_config=lambda src: load_take_config(src, MotiveSourceConfig, "csv", "a rigid body of the take")))

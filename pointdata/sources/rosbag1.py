@@ -9,14 +9,23 @@ the bag's receive time of each message.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterator
 
 from ..errors import SourceError
-from ..session import Rosbag1SourceConfig
 from . import tf
 from .base import Frame, PoseTrack, ProbeReport, TopicInfo
 from .mcap import check_frames, collect_track, frames_from, static_tf
+from .registry import SourceFormat, register
+from .topics import TopicSourceConfig, load_topic_config
+
+
+@dataclass(frozen=True)
+class Rosbag1SourceConfig(TopicSourceConfig):
+    """``kind = "rosbag1"``: one ROS 1 .bag file; the same keys and message types as ``mcap``."""
+
+    kind: str = "rosbag1"
 
 
 def _reader_types():
@@ -149,3 +158,7 @@ def probe_rosbag1(path: str | Path) -> ProbeReport:
                            message_count=sum(t.count for t in topics), topics=topics)
     finally:
         bag.close()
+
+
+register(SourceFormat("rosbag1", config=Rosbag1SourceConfig, open=Rosbag1Recording, probe=probe_rosbag1,
+                      suffixes=(".bag",), load_config=lambda src: load_topic_config(src, Rosbag1SourceConfig)))

@@ -16,13 +16,15 @@ from __future__ import annotations
 
 import csv
 from pathlib import Path
-from typing import Iterator
+from typing import Any, Iterator
 
 import cv2
 import numpy as np
 
-from ..errors import SourceError
+from ..errors import SessionError, SourceError
+from ..session import Table
 from .base import Frame, PoseTrack, ProbeReport, TopicInfo
+from .registry import SourceFormat, register
 
 VIDEO_SUFFIXES = (".mp4", ".avi", ".mkv", ".mov", ".m4v", ".webm", ".mpg", ".mpeg", ".wmv")
 FRAME_TIMES_HEADER = ("frame_index", "t_ns")
@@ -130,6 +132,41 @@ class VideoFrames:
 
 
 
+# [source] keys of the take + video kinds (motive, c3d), after the take file and "video"
+BODY_KEYS = ("frame_times", "camera_body", "camera_markers", "camera_marker_positions_m",
+             "finger_body", "finger_markers", "finger_marker_positions_m")
+BODY_DEFAULTS: dict[str, Any] = {
+    "frame_times": None, "camera_body": None, "finger_body": None, "camera_markers": (), "finger_markers": (),
+    "camera_marker_positions_m": None, "finger_marker_positions_m": None,
+}
+
+
+def load_take_config(src: Table, cls: type, file_key: str, what: str) -> Any:
+    """A ``[source]`` table of a take + video kind -> ``cls``: ``file_key`` (the take file), ``video``,
+    ``frame_times``, and per body ``<body>_body`` (``what``: a named body) or ``<body>_markers``
+    (+ optional ``<body>_marker_positions_m``), not both."""
+    kw: dict[str, Any] = {file_key: src.get(file_key, str), "video": src.get("video", str),
+                          "frame_times": src.get("frame_times", str, required=False)}
+    for body in ("camera", "finger"):
+        name = src.get(f"{body}_body", str, required=False)
+        markers = src.str_list(f"{body}_markers")
+        if (name is None) == (not markers):
+            raise SessionError(
+                f"give either {body}_body ({what}) or {body}_markers (marker labels), not "
+                + ("both" if name else "neither"), path=src.path, item=src.key(f"{body}_body"))
+        if markers and len(markers) < 3:
+            raise SessionError(f"a rigid fit needs at least 3 markers, got {len(markers)}", path=src.path,
+                               item=src.key(f"{body}_markers"))
+        if len(set(markers)) != len(markers):
+            raise SessionError("marker named twice", path=src.path, item=src.key(f"{body}_markers"))
+        positions = src.points(f"{body}_marker_positions_m", len(markers))
+        if positions is not None and not markers:
+            raise SessionError(f"only used with {body}_markers", path=src.path,
+                               item=src.key(f"{body}_marker_positions_m"))
+        kw.update({f"{body}_body": name, f"{body}_markers": markers, f"{body}_marker_positions_m": positions})
+    return cls(**kw)
+
+
 class TakeWithVideo:
     """A recording made of a MoCap take file (rigid bodies, or marker clusters fitted to bodies) and a
     video: the shape of the ``motive`` and ``c3d`` sources. ``take`` has ``rigid_body(name)`` and
@@ -179,3 +216,6 @@ def probe_video(path: str | Path) -> ProbeReport:
     return ProbeReport(path=str(path), format=f"video ({Path(path).suffix.lstrip('.')})",
                        size_bytes=Path(path).stat().st_size, start_ns=topic.start_ns, end_ns=topic.end_ns,
                        message_count=n, topics=(topic,), details={"fps": v.fps, "width": v.width, "height": v.height})
+
+
+register(SourceFormat("video", probe=probe_video, suffixes=VIDEO_SUFFIXES))
