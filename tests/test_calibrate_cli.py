@@ -174,3 +174,31 @@ def test_error_wrapper_turns_library_value_errors_into_one_line(capsys):
         bad()
     assert exc.value.exit_code == 1
     assert capsys.readouterr().err == "error: could not convert string to float: 'auto'\n"
+
+
+def test_tf_session_with_log_time_and_a_bag_are_read_with_the_session_readers_rules(tmp_path):
+    """Calibration read a session's pose topics as PoseStamped with header stamps (a /tf session failed,
+    ``time_source = "log_time"`` was ignored) and took no ROS 1 bag; it now reads through open_topics."""
+    from dataclasses import replace
+
+    from pointdata.calibrate.images import iter_images
+    from pointdata.calibrate.recording import CalibrationRecording
+    from pointdata.sources import open_recording
+    from tests.source_factories import base_session, write_ros2_tf_mcap, write_rosbag1
+
+    base = base_session(tmp_path, seconds=0.4)
+    d = write_ros2_tf_mcap(tmp_path / "tf", base, stamp_shift_ns=10**9)  # header stamps 1 s off the log times
+    s = load_session(d)
+    (d / "session.toml").write_text(session_toml(replace(s, source=replace(s.source, time_source="log_time"))))
+    with CalibrationRecording(d) as rec, open_recording(load_session(d)) as want:
+        for body in ("camera", "finger"):
+            got, ref = rec.pose(None, body), want.pose_track(body)
+            assert np.array_equal(got.t_ns, base.mocap_ns + 2_000_000) and np.array_equal(got.t_ns, ref.t_ns)
+            assert np.array_equal(got.position_m, ref.position_m, equal_nan=True)
+        stamps = [f.t_ns for f in rec.frames()]
+        assert stamps == [f.t_ns for f in want.frames()] == list(base.stamps_ns + 8_000_000)
+    bag = write_rosbag1(tmp_path / "bag", base) / "recording.bag"
+    assert [name for name, _ in iter_images(bag)] == [f"recording.bag#{i}" for i in range(len(base.frames))]
+    with CalibrationRecording(bag) as rec:  # a topic by name, from a bag
+        with pytest.raises(CalibrationError, match=r"pose topic '/nope' not in the recording \(pose topics: /tf"):
+            rec.pose("/nope", "board")

@@ -11,7 +11,7 @@ from scipy.spatial.transform import Rotation
 from pointdata.calibrate import CalibrationError, ExtrinsicConfig, calibrate_extrinsic, parse_board, read_pose_topic
 from pointdata.calibrate.extrinsic import solve_extrinsic
 from pointdata.calibrate.geometry import T_from_pose, inv_T, rotation_angle_deg
-from pointdata.calibrate.images import mcap_frame_records
+from pointdata.calibrate.recording import topic_frames
 from pointdata.geometry import Poses, label_from_poses
 from pointdata.session import CameraIntrinsics, RigidTransform
 from pointdata.synth.calibration import (
@@ -40,7 +40,7 @@ def _camera(truth: dict) -> CameraIntrinsics:
 def _run(folder, **cfg):
     truth = load_truth(folder)
     mcap = folder / "extrinsic.mcap"
-    res = calibrate_extrinsic(mcap_frame_records(mcap, None), read_pose_topic(mcap, CAMERA_TOPIC),
+    res = calibrate_extrinsic(topic_frames(mcap, None), read_pose_topic(mcap, CAMERA_TOPIC),
                               read_pose_topic(mcap, BOARD_TOPIC), parse_board(BOARD), _camera(truth),
                               ExtrinsicConfig(latency_s=0.03, **cfg))
     return res, truth
@@ -149,7 +149,7 @@ def test_static_board_without_its_own_track(recording):
     """The synthetic board never moves: solved with board body = world, Z is then board_in_world."""
     truth = load_truth(recording)
     mcap = recording / "extrinsic.mcap"
-    res = calibrate_extrinsic(mcap_frame_records(mcap, None), read_pose_topic(mcap, CAMERA_TOPIC), None,
+    res = calibrate_extrinsic(topic_frames(mcap, None), read_pose_topic(mcap, CAMERA_TOPIC), None,
                               parse_board(BOARD), _camera(truth), ExtrinsicConfig(latency_s=0.03))
     mm, deg = _err(res.optical_in_camera_body, truth["optical_in_camera_body"])
     assert mm < 1.0 and deg < 0.1, (mm, deg)

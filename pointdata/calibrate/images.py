@@ -13,11 +13,11 @@ from typing import Iterator
 import cv2
 import numpy as np
 
+from ..sources.registry import topic_suffixes
 from .errors import CalibrationError
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp", ".pgm", ".ppm")
 VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv", ".webm", ".m4v", ".mpg", ".mpeg")
-MCAP_IMAGE_TYPES = ("sensor_msgs/msg/CompressedImage", "sensor_msgs/msg/Image")
 
 
 def iter_images(paths: list[str | Path] | str | Path, *, every: int = 1, image_topic: str | None = None
@@ -55,12 +55,13 @@ def _one(path: Path, image_topic: str | None) -> Iterator[tuple[str, np.ndarray]
         yield path.name, img
     elif path.suffix.lower() in VIDEO_SUFFIXES:
         yield from _video_frames(path)
-    elif path.suffix.lower() == ".mcap":
-        yield from mcap_frames(path, image_topic)
+    elif path.suffix.lower() in topic_suffixes():
+        yield from topic_images(path, image_topic)
     else:
         raise CalibrationError(
             f"unknown input {path.suffix!r}: give image files or a folder of them, a video "
-            f"({', '.join(VIDEO_SUFFIXES)}), an .mcap recording or a session folder", path=path)
+            f"({', '.join(VIDEO_SUFFIXES)}), a recording ({', '.join(topic_suffixes())}) or a session folder",
+            path=path)
 
 
 def _video_frames(path: Path) -> Iterator[tuple[str, np.ndarray]]:
@@ -81,49 +82,12 @@ def _video_frames(path: Path) -> Iterator[tuple[str, np.ndarray]]:
         cap.release()
 
 
-def find_image_topic(path: Path, image_topic: str | None) -> str:
-    """The image topic to use: the one given, or the recording's only image topic."""
-    from ..sources.mcap import _Mcap
+def topic_images(path: Path, image_topic: str | None) -> Iterator[tuple[str, np.ndarray]]:
+    """Decoded frames of a recording's image topic (:func:`pointdata.calibrate.recording.topic_frames`)."""
+    from .recording import topic_frames
 
-    m = _Mcap(path)
-    try:
-        topics = sorted(t for t, (mtype, _, _) in m.channels.items() if mtype in MCAP_IMAGE_TYPES)
-    finally:
-        m.close()
-    if image_topic is not None:
-        if image_topic not in topics:
-            raise CalibrationError(f"image topic {image_topic!r} not in the recording (image topics: "
-                                   f"{', '.join(topics) or 'none'})", path=path)
-        return image_topic
-    if len(topics) != 1:
-        raise CalibrationError(f"recording has {len(topics)} image topics ({', '.join(topics) or 'none'}); "
-                               "name one with --image-topic", path=path)
-    return topics[0]
-
-
-def mcap_frames(path: Path, image_topic: str | None) -> Iterator[tuple[str, np.ndarray]]:
-    for frame in mcap_frame_records(path, image_topic):
+    for frame in topic_frames(path, image_topic):
         yield f"{path.name}#{frame.index}", frame.decode()
-
-
-def mcap_frame_records(path: Path, image_topic: str | None):
-    """:class:`pointdata.sources.Frame` records of an MCAP file's image topic (not decoded)."""
-    from ..sources.base import Frame
-    from ..sources.mcap import _Mcap, _stamp_ns
-
-    topic = find_image_topic(path, image_topic)
-    m = _Mcap(path)
-    try:
-        raw = m.channels[topic][0] == "sensor_msgs/msg/Image"
-        origin = f"{path} {topic}"
-        for i, (_, msg) in enumerate(m.iter_decoded(topic)):
-            if raw:
-                yield Frame(i, _stamp_ns(msg.header), msg.encoding, msg.data, msg.width, msg.height, msg.step,
-                            origin=origin)
-            else:
-                yield Frame(i, _stamp_ns(msg.header), "compressed", msg.data, fmt=msg.format, origin=origin)
-    finally:
-        m.close()
 
 
 def _session_frames(folder: Path) -> Iterator[tuple[str, np.ndarray]]:

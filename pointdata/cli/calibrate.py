@@ -124,7 +124,7 @@ def _write(session: Optional[Path], no_write: bool, **values) -> None:
 @calibrate_app.command()
 @friendly
 def intrinsics(
-    inputs: Annotated[list[Path], typer.Argument(help="Image files or folders, videos, .mcap recordings or a "
+    inputs: Annotated[list[Path], typer.Argument(help="Image files or folders, videos, .mcap / .bag recordings or a "
                                                       "session folder.")],
     board: Annotated[str, typer.Option(help="checkerboard:COLSxROWS:SQUARE_M (inner corners) or "
                                             "charuco:SXxSY:SQUARE_M:MARKER_M[:DICT] (squares).")],
@@ -134,7 +134,7 @@ def intrinsics(
     max_views: Annotated[int, typer.Option(help="Most views to calibrate with (spread evenly).")] = 40,
     min_views: Annotated[int, typer.Option(help="Fewest usable views accepted.")] = 6,
     max_blur_px: Annotated[float, typer.Option(help="Reject views whose board edges are wider than this.")] = 3.0,
-    image_topic: Annotated[Optional[str], typer.Option(help="Image topic of an .mcap input.")] = None,
+    image_topic: Annotated[Optional[str], typer.Option(help="Image topic of an .mcap / .bag input.")] = None,
     report_dir: ReportOpt = None,
     no_write: NoWriteOpt = False,
     as_json: JsonOpt = False,
@@ -158,7 +158,7 @@ def intrinsics(
 @calibrate_app.command()
 @friendly
 def extrinsic(
-    recording: Annotated[Path, typer.Argument(help="An .mcap recording, or a session folder (any source kind).")],
+    recording: Annotated[Path, typer.Argument(help="An .mcap / .bag recording, or a session folder (any source kind).")],
     board: Annotated[str, typer.Option(help="Board spec, as for intrinsics.")],
     session: SessionOpt = None,
     intrinsics_from: Annotated[Optional[Path], typer.Option(
@@ -227,7 +227,7 @@ def extrinsic(
 @calibrate_app.command()
 @friendly
 def fingertip(
-    recording: Annotated[Path, typer.Argument(help="Pivot recording (.mcap or session folder).")],
+    recording: Annotated[Path, typer.Argument(help="Pivot recording (.mcap / .bag or session folder).")],
     finger_topic: Annotated[Optional[str], typer.Option(
         help="Finger rigid body pose topic (default: the session's, else /mocap/finger/pose).")] = None,
     window: Annotated[Optional[str], typer.Option(help="Pivot part START:END (s from the recording start).")] = None,

@@ -6,11 +6,24 @@ Each module registers its format (:mod:`pointdata.sources.registry`); nothing he
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from ..errors import SourceError
 from ..session import Session
 from .base import Frame, PoseTrack, ProbeReport, Recording, TopicInfo, decode_frame
-from .registry import SourceFormat, format_for_suffix, formats, probe_suffixes, register, session_kinds, source_format
+from .registry import (
+    SourceFormat,
+    format_for_suffix,
+    formats,
+    probe_suffixes,
+    register,
+    session_kinds,
+    source_format,
+    topic_suffixes,
+)
+
+if TYPE_CHECKING:
+    from .mcap import TopicFile
 
 __all__ = [
     "Frame",
@@ -22,6 +35,7 @@ __all__ = [
     "decode_frame",
     "formats",
     "open_recording",
+    "open_topics",
     "probe",
     "register",
     "session_kinds",
@@ -36,6 +50,20 @@ def open_recording(session: Session) -> Recording:
         raise SourceError(f"unsupported source kind {session.source.kind!r} (supported: "
                           f"{', '.join(session_kinds())})", path=session.directory)
     return fmt.open(session.source_path, session.source, directory=session.directory)
+
+
+def open_topics(path: str | Path) -> TopicFile:
+    """Any pose or image topic of a recording by name (an ``.mcap`` file, a ROS 1 ``.bag``: the formats
+    registered with ``topics``), read with the same rules as its session reader: TF with frame names,
+    Foxglove schemas, ``time_source`` (:class:`~pointdata.sources.mcap.TopicFile`)."""
+    p = Path(path)
+    fmt = format_for_suffix(p.suffix)
+    if fmt is None or fmt.topics is None:
+        raise SourceError(f"topics are read by name from {', '.join(topic_suffixes())} recordings, not {p.suffix or 'this file'!r}",
+                          path=p)
+    if not p.is_file():
+        raise SourceError("recording not found", path=p)
+    return fmt.topics(p)
 
 
 def probe(path: str | Path) -> ProbeReport:

@@ -27,7 +27,7 @@ from ..session import QUATERNION_TOLERANCE
 from . import tf
 from .base import Frame, PoseTrack, ProbeReport, TopicInfo
 from .registry import SourceFormat, register
-from .topics import TopicSourceConfig, load_topic_config
+from .topics import TIME_SOURCES, TopicSourceConfig, load_topic_config
 
 POSE_TYPES = tf.ALL_POSE_TYPES
 IMAGE_TYPES = tf.IMAGE_TYPES
@@ -576,16 +576,84 @@ def read_pose_track(path: str | Path, topic: str, *, parent_frame: str | None = 
     For TF topics give ``parent_frame`` and ``child_frame``: the track is ``child_in_parent``.
     ``time_source``: "header" (message stamps) or "log_time" (receive times).
     """
-    cfg = McapSourceConfig(path=str(path), image_topic="", camera_pose_topic=topic, finger_pose_topic=topic,
-                           camera_parent_frame=parent_frame, camera_child_frame=child_frame, time_source=time_source)
-    m = _Mcap(path)
-    try:
-        mtype = m.require(topic, POSE_TYPES, "pose")
-        check_frames(m.path, "camera", topic, mtype, cfg)
-        return collect_track(m.iter_typed(topic), "camera", topic, cfg, m.path, static=lambda: static_tf(m))
-    finally:
-        m.close()
+    with TopicFile(_Mcap(path)) as f:
+        return f.pose_track(topic, parent_frame=parent_frame, child_frame=child_frame, time_source=time_source,
+                            role="camera")
+
+
+class TopicFile:
+    """Any pose or image topic of a topic container (an MCAP file; a ROS 1 bag through
+    :mod:`pointdata.sources.rosbag1`) read by name, with the session readers' rules: every pose type
+    (PoseStamped, TransformStamped, TF with frame names and /tf_static chains, Foxglove), every image
+    type, and ``time_source``. What :func:`pointdata.sources.open_topics` returns; the calibration
+    tools read their board, target and tip topics with it."""
+
+    def __init__(self, container):
+        self._c = container
+        self.path = container.path
+
+    @property
+    def channels(self) -> dict[str, tuple[str, str, int]]:
+        """topic -> (message type, message encoding, count)."""
+        return self._c.channels
+
+    def pose_topics(self) -> list[str]:
+        return sorted(t for t, (mtype, _, _) in self._c.channels.items() if mtype in POSE_TYPES)
+
+    def image_topics(self) -> list[str]:
+        return sorted(t for t, (mtype, _, _) in self._c.channels.items() if mtype in IMAGE_TYPES)
+
+    def pose_track(self, topic: str, *, parent_frame: str | None = None, child_frame: str | None = None,
+                   time_source: str = "header", role: str = "body") -> PoseTrack:
+        """The poses on ``topic`` (``role`` names it in errors: "board" -> "board pose topic ...").
+        TF topics need ``parent_frame`` and ``child_frame``: the track is ``child_in_parent``."""
+        if time_source not in TIME_SOURCES:
+            raise SourceError(f"time_source must be one of {', '.join(TIME_SOURCES)}, got {time_source!r}",
+                              path=self.path)
+        sel = _OneTopic(topic, parent_frame, child_frame, time_source)
+        mtype = self._c.require(topic, POSE_TYPES, f"{role} pose")
+        check_frames(self.path, role, topic, mtype, sel)
+        use_log = time_source == "log_time"
+        if (isinstance(self._c, _Mcap) and mtype == "geometry_msgs/msg/PoseStamped" and parent_frame is None
+                and self._c.channels[topic][1] == "cdr"):
+            fast = _pose_stamped_cdr(self._c.iter_raw([topic]), use_log)
+            if fast is not None:
+                return make_track(topic, *fast, self.path)
+        return collect_track(self._c.iter_typed(topic), role, topic, sel, self.path, static=lambda: static_tf(self._c))
+
+    def frames(self, topic: str, *, time_source: str = "header") -> Iterator[Frame]:
+        """The image frames on ``topic``, in recording order (not decoded)."""
+        self._c.require(topic, IMAGE_TYPES, "image")
+        sel = _OneTopic(topic, None, None, time_source)
+        if isinstance(self._c, _Mcap):
+            fast = fast_frames(self._c, topic, sel, self.path)
+            if fast is not None:
+                return fast
+        return frames_from(self._c.iter_typed(topic), sel, self.path)
+
+    def close(self) -> None:
+        self._c.close()
+
+    def __enter__(self) -> TopicFile:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+@dataclass(frozen=True)
+class _OneTopic:
+    """The config :func:`collect_track` / :func:`frames_from` read, for one topic named on its own."""
+
+    image_topic: str
+    parent_frame: str | None
+    child_frame: str | None
+    time_source: str
+
+    def tf_frames(self, body: str) -> tuple[str | None, str | None]:
+        return self.parent_frame, self.child_frame
 
 
 register(SourceFormat("mcap", config=McapSourceConfig, open=McapRecording, probe=probe_mcap, suffixes=(".mcap",),
-                      load_config=lambda src: load_topic_config(src, McapSourceConfig)))
+                      load_config=lambda src: load_topic_config(src, McapSourceConfig),
+                      topics=lambda path: TopicFile(_Mcap(path))))

@@ -100,3 +100,8 @@ def format_for_suffix(suffix: str) -> SourceFormat | None:
 def probe_suffixes() -> list[str]:
     """Every file suffix a probe reads, format by format."""
     return [s for f in formats() if f.probe is not None for s in f.suffixes]
+
+
+def topic_suffixes() -> list[str]:
+    """File suffixes of the formats whose topics are read by name (``open_topics``)."""
+    return [s for f in formats() if f.topics is not None for s in f.suffixes]

@@ -16,7 +16,7 @@ from typing import Any, Iterator
 from ..errors import SourceError
 from . import tf
 from .base import Frame, PoseTrack, ProbeReport, TopicInfo
-from .mcap import check_frames, collect_track, frames_from, static_tf
+from .mcap import TopicFile, check_frames, collect_track, frames_from, static_tf
 from .registry import SourceFormat, register
 from .topics import TopicSourceConfig, load_topic_config
 
@@ -161,4 +161,5 @@ def probe_rosbag1(path: str | Path) -> ProbeReport:
 
 
 register(SourceFormat("rosbag1", config=Rosbag1SourceConfig, open=Rosbag1Recording, probe=probe_rosbag1,
-                      suffixes=(".bag",), load_config=lambda src: load_topic_config(src, Rosbag1SourceConfig)))
+                      suffixes=(".bag",), load_config=lambda src: load_topic_config(src, Rosbag1SourceConfig),
+                      topics=lambda path: TopicFile(_Bag(path))))
