@@ -13,7 +13,7 @@ All functions are vectorised over a leading axis N (shapes in the docstrings).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -24,14 +24,43 @@ R_OPTICAL_TO_CAMERA = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0
 
 @dataclass(frozen=True)
 class Poses:
-    """Rigid poses ``body_in_world`` at N instants. ``t``: (N, 3) metres, ``q``: (N, 4) xyzw."""
+    """Rigid poses ``body_in_world`` at N instants. ``t``: (N, 3) metres, ``q``: (N, 4) xyzw.
+
+    ``r``: the same rotations as a scipy Rotation where the maker already has them (so that a chain of
+    poses is not rounded through quaternions at every step); None: made from ``q``.
+    """
 
     t: np.ndarray
     q: np.ndarray
+    r: Rotation | None = field(default=None, compare=False, repr=False)
 
     @property
     def rotation(self) -> Rotation:
-        return Rotation.from_quat(self.q)
+        return self.r if self.r is not None else Rotation.from_quat(self.q)
+
+    @classmethod
+    def of(cls, pose) -> Poses:
+        """One pose with ``translation_m`` and ``rotation_xyzw`` (a session's RigidTransform) as Poses of 1."""
+        return cls(np.array([pose.translation_m], dtype=float), np.array([pose.rotation_xyzw], dtype=float))
+
+
+def optical_in_world(camera_body_in_world, optical_in_camera_body):
+    """The camera's optical frame in the world: ``T_optical_in_world = T_camera_body_in_world @
+    optical_in_camera_body`` (docs/CONVENTIONS.md "The pointing label"), the one frame chain of the rig.
+
+    ``camera_body_in_world``: :class:`Poses` (N); ``optical_in_camera_body``: :class:`Poses` of 1 or N, or a
+    pose with ``translation_m`` / ``rotation_xyzw`` (the session's RigidTransform) -> :class:`Poses` (N).
+    Or both as (…, 4, 4) homogeneous matrices -> (…, 4, 4) (the calibration's form; "world" is then
+    whatever frame the camera body's pose is given in, e.g. the board body).
+    """
+    if isinstance(camera_body_in_world, np.ndarray):
+        return camera_body_in_world @ np.asarray(optical_in_camera_body, dtype=float)
+    oc = optical_in_camera_body if isinstance(optical_in_camera_body, Poses) else Poses.of(optical_in_camera_body)
+    r_cb = camera_body_in_world.rotation
+    r_ow = r_cb * oc.rotation
+    t_oc = np.asarray(oc.t, dtype=float).reshape(-1, 3)
+    t_ow = np.asarray(camera_body_in_world.t, dtype=float) + r_cb.apply(t_oc[0] if len(t_oc) == 1 else t_oc)
+    return Poses(t_ow, r_ow.as_quat(), r_ow)
 
 
 def to_camera(v_optical: np.ndarray) -> np.ndarray:
@@ -96,11 +125,8 @@ def label_from_poses(
     ``fingertip_offset_m``, ``finger_axis``: (3,) in the finger body frame (axis need not be unit).
     Convention: exactly docs/CONVENTIONS.md "The pointing label".
     """
-    r_cb = camera_body_in_world.rotation
-    r_oc = optical_in_camera_body.rotation
-    # T_optical_in_world = T_camera_body_in_world @ optical_in_camera_body
-    r_ow = r_cb * r_oc
-    t_ow = camera_body_in_world.t + r_cb.apply(np.asarray(optical_in_camera_body.t, dtype=float).reshape(3))
+    ow = optical_in_world(camera_body_in_world, optical_in_camera_body)
+    r_ow, t_ow = ow.rotation, ow.t
     r_fw = finger_body_in_world.rotation
     tip_world = finger_body_in_world.t + r_fw.apply(np.asarray(fingertip_offset_m, dtype=float))
     r_wo = r_ow.inv()

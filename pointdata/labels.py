@@ -67,7 +67,7 @@ def _label(session: Session, cam, fin, ok: np.ndarray) -> tuple[np.ndarray, np.n
         lab = label_from_poses(
             Poses(cam.poses.t[ok], cam.poses.q[ok]),
             Poses(fin.poses.t[ok], fin.poses.q[ok]),
-            Poses(np.array([oic.translation_m]), np.array([oic.rotation_xyzw])),
+            Poses.of(oic),
             np.array(cal.fingertip_offset_m),
             np.array(cal.finger_axis),
         )

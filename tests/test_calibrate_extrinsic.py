@@ -158,3 +158,22 @@ def test_static_board_without_its_own_track(recording):
         np.array(truth["board_in_board_body"]["translation_m"]), np.array(truth["board_in_board_body"]["rotation_xyzw"]))
     z = res.board_in_board_body
     assert np.linalg.norm(np.array(z.translation_m) - board_in_world[:3, 3]) < 2e-3
+
+
+def test_exposure_times_follow_the_sessions_sync_rule_drift_included(recording):
+    """The extrinsic computed its exposure times as stamp - latency - offset and dropped [sync]
+    clock_drift_ppm; it now uses SyncConfig.exposure_ns, the rule of ingest."""
+    from pointdata.calibrate.extrinsic import collect_views
+    from pointdata.session import SyncConfig
+
+    mcap = recording / "extrinsic.mcap"
+    frames = list(topic_frames(mcap, None))
+    stamps = np.array([f.t_ns for f in frames], np.int64)
+    cfg = ExtrinsicConfig(latency_s=0.03, clock_offset_s=0.002, clock_drift_ppm=2000.0, max_speed_deg_s=1e9,
+                          max_speed_m_s=1e9, max_views=10**6)
+    want = SyncConfig(clock_offset_s=0.002, latency_s=0.03, max_gap_s=0.05, clock_drift_ppm=2000.0).exposure_ns(stamps)
+    assert np.array_equal(cfg.exposure_ns(stamps), want) and (want != stamps - 32_000_000).any()
+    views, seen, _ = collect_views(frames, read_pose_topic(mcap, CAMERA_TOPIC), read_pose_topic(mcap, BOARD_TOPIC),
+                                   parse_board(BOARD), _camera(load_truth(recording)), cfg)
+    assert seen == len(frames) and views
+    assert [v.t_ns for v in views] == [int(want[v.frame]) for v in views]

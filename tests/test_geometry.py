@@ -14,6 +14,7 @@ from pointdata.geometry import (
     direction_from_yaw_pitch,
     floor_target,
     label_from_poses,
+    optical_in_world,
     pointing_error,
     project_optical,
     scale_intrinsics,
@@ -86,6 +87,32 @@ def test_convention_a_in_b_composition():
     lab = label([0, 0, -2.0], [0, 0, 0, 1], axis=(0, 0, -1), cam=cam)
     np.testing.assert_allclose(lab.p, [[2.0, 0, 0]], atol=1e-12)
     assert lab.yaw_deg[0] == pytest.approx(0.0)
+
+
+
+def test_convention_optical_in_world_is_camera_body_then_extrinsic():
+    """T_optical_in_world = T_camera_body_in_world @ optical_in_camera_body, in every form it takes."""
+    from pointdata.calibrate.geometry import T_from_pose
+    from pointdata.session import RigidTransform
+
+    rng = np.random.default_rng(0)
+    cam = Poses(rng.normal(size=(5, 3)), Rotation.random(5, random_state=1).as_quat())
+    oic = RigidTransform((0.1, -0.02, 0.05), tuple(Rotation.from_euler("xz", [90, 10], degrees=True).as_quat()))
+    ow = optical_in_world(cam, oic)
+    # by hand: the optical origin is the camera body's position plus its rotation of the extrinsic translation
+    np.testing.assert_allclose(ow.t, cam.t + cam.rotation.apply(oic.translation_m), atol=1e-12)
+    assert (ow.rotation.inv() * cam.rotation * Rotation.from_quat(oic.rotation_xyzw)).magnitude().max() < 1e-12
+    same = optical_in_world(cam, Poses.of(oic))  # a RigidTransform or Poses of 1: the same
+    assert np.array_equal(same.t, ow.t) and np.array_equal(same.q, ow.q)
+    T = optical_in_world(np.stack([T_from_pose(t, q) for t, q in zip(cam.t, cam.q)]),
+                         T_from_pose(np.array(oic.translation_m), np.array(oic.rotation_xyzw)))
+    np.testing.assert_allclose(T[:, :3, 3], ow.t, atol=1e-12)
+    np.testing.assert_allclose(T[:, :3, :3], ow.rotation.as_matrix(), atol=1e-12)
+    # the label's chain is this one: a fingertip at the optical origin + 2 m along optical z is at p = (2, 0, 0)
+    tip = ow.t + ow.rotation.apply([0, 0, 2.0])
+    lab = label_from_poses(cam, Poses(tip, np.tile([0, 0, 0, 1.0], (5, 1))), Poses.of(oic), np.zeros(3),
+                           np.array([1.0, 0, 0]))
+    np.testing.assert_allclose(lab.p, np.tile([2.0, 0, 0], (5, 1)), atol=1e-9)
 
 
 unit = st.floats(-1, 1, allow_nan=False)

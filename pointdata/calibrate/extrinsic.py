@@ -29,7 +29,8 @@ import cv2
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from ..session import CameraIntrinsics, RigidTransform
+from ..geometry import optical_in_world
+from ..session import CameraIntrinsics, RigidTransform, SyncConfig
 from ..sources.base import Frame, PoseTrack
 from ..sync import interpolate
 from .board import BoardSpec, Detection
@@ -52,6 +53,8 @@ class ExtrinsicConfig:
     latency_s: float = 0.0
     clock_offset_s: float = 0.0
     max_gap_s: float = 0.05
+    clock_drift_ppm: float = 0.0  # camera clock rate - MoCap clock rate, as [sync] clock_drift_ppm
+    drift_ref_ns: int | None = None  # stamp where the drift term is zero (None: the first frame's)
     max_speed_deg_s: float = 5.0  # relative camera / board turn rate above which a frame is not used
     max_speed_m_s: float = 0.02
     speed_window_s: float = 0.2  # speeds from the poses 0.1 s before and after (long enough to beat MoCap noise)
@@ -63,6 +66,12 @@ class ExtrinsicConfig:
     corner_sigma_px: float = 0.3  # noise model of the refinement: detected corners,
     mocap_sigma_mm: float = 0.2  # ... MoCap rigid-body positions
     mocap_sigma_deg: float = 0.1  # ... MoCap rigid-body rotations (0 and 0: trust the MoCap exactly)
+
+    def exposure_ns(self, stamps_ns: np.ndarray) -> np.ndarray:
+        """Camera stamps -> exposure times in the MoCap clock, by the one rule of ingest
+        (:meth:`pointdata.session.SyncConfig.exposure_ns`: latency, clock offset and drift)."""
+        return SyncConfig(clock_offset_s=self.clock_offset_s, latency_s=self.latency_s, max_gap_s=self.max_gap_s,
+                          clock_drift_ppm=self.clock_drift_ppm, drift_ref_ns=self.drift_ref_ns).exposure_ns(stamps_ns)
 
 
 @dataclass
@@ -192,7 +201,7 @@ def collect_views(frames: Iterable[Frame], camera_track: PoseTrack, board_track:
     if not frames:
         raise CalibrationError("the recording has no image frames")
     stamps = np.array([f.t_ns for f in frames], np.int64)
-    t_exp = stamps - int(round((cfg.latency_s + cfg.clock_offset_s) * 1e9))
+    t_exp = cfg.exposure_ns(stamps)
     A, ok = relative_poses(camera_track, board_track, t_exp, cfg.max_gap_s)
     deg, mps = _speeds(camera_track, board_track, t_exp, cfg)
     views = []
@@ -309,7 +318,7 @@ def _handeye_init(A: np.ndarray, B: np.ndarray, board: BoardSpec, views, camera)
         if not np.all(np.isfinite(r)) or not np.all(np.isfinite(t)) or np.linalg.det(r) <= 0:
             continue  # some methods return a reflection on inconsistent data
         X = make_T(Rotation.from_matrix(r).as_matrix(), np.ravel(t))
-        Z = mean_T(A @ X @ B)
+        Z = mean_T(optical_in_world(A, X) @ B)
         cost = float(np.sum(_reproj(views, board, camera, X, Z) ** 2))
         if best is None or cost < best[0]:
             best = (cost, X, Z)
@@ -319,11 +328,12 @@ def _handeye_init(A: np.ndarray, B: np.ndarray, board: BoardSpec, views, camera)
 
 
 def _predicted_board_in_optical(views, X: np.ndarray, Z: np.ndarray, deltas: np.ndarray | None = None) -> np.ndarray:
-    """board_in_optical predicted through the MoCap chain, inv(X) @ inv(A_i @ D_i) @ Z (D_i: pose corrections)."""
+    """board_in_optical predicted through the MoCap chain, inv(A_i @ D_i @ X) @ Z (D_i: pose corrections):
+    the optical frame in the board body by :func:`pointdata.geometry.optical_in_world`, inverted."""
     A = np.stack([v.A for v in views])
     if deltas is not None:
         A = A @ np.stack([T_from_vec(d) for d in deltas])
-    return inv_T(X)[None] @ inv_T(A) @ Z[None]
+    return inv_T(optical_in_world(A, X[None])) @ Z[None]
 
 
 def _reproj(views, board: BoardSpec, camera: CameraIntrinsics, X: np.ndarray, Z: np.ndarray,

@@ -97,13 +97,15 @@ def _read_camera_sync(path: Path):
     return camera, sync or SyncConfig(clock_offset_s=0.0, latency_s=0.0, max_gap_s=0.05)
 
 
-def _sync_value(given: Optional[float], value: float, auto: bool, key: str, option: str) -> float:
+def _sync_value(given: Optional[float], value: float, auto: bool, key: str, option: Optional[str]) -> float:
     """An option, else the session's [sync] value; an "auto" value (estimated at ingest) counts as 0 here."""
     if given is not None:
         return given
     if auto:
-        typer.echo(f'{key} is "auto" in [sync]: using 0 s (only still frames are used, so a latency error does '
-                   f"not enter; give {option} to set it)")
+        unit = "ppm" if key.endswith("_ppm") else "s"
+        hint = f"; give {option} to set it" if option else ""
+        typer.echo(f'{key} is "auto" in [sync]: using 0 {unit} (only still frames are used, so a latency error does '
+                   f"not enter{hint})")
         return 0.0
     return value
 
@@ -206,6 +208,7 @@ def extrinsic(
         latency_s=_sync_value(latency_s, sync.latency_s, sync.latency_auto, "latency_s", "--latency-s"),
         clock_offset_s=_sync_value(clock_offset_s, sync.clock_offset_s, sync.clock_offset_auto, "clock_offset_s",
                                    "--clock-offset-s"),
+        clock_drift_ppm=_sync_value(None, sync.clock_drift_ppm, sync.drift_auto, "clock_drift_ppm", None),
         max_gap_s=sync.max_gap_s, every=every, max_views=max_views,
         max_speed_deg_s=max_speed_deg_s, max_speed_m_s=max_speed_m_s, board_in_body=known,
         mocap_sigma_mm=mocap_sigma_mm, mocap_sigma_deg=mocap_sigma_deg, corner_sigma_px=corner_sigma_px,

@@ -14,10 +14,9 @@ import cv2
 import numpy as np
 import pandas as pd
 import rerun as rr
-from scipy.spatial.transform import Rotation
 
 from ..errors import PointdataError
-from ..geometry import R_OPTICAL_TO_CAMERA
+from ..geometry import R_OPTICAL_TO_CAMERA, Poses, optical_in_world
 from ..labels import label_frames
 from ..session import Session, load_session
 from ..sources import Frame, PoseTrack, open_recording
@@ -75,14 +74,10 @@ def _camera_in_world(session: Session, camera: PoseTrack, exposure_ns: np.ndarra
     T = np.full((n, 4, 4), np.nan)
     ok = iv.ok
     if ok.any():
-        oic = session.calibration.optical_in_camera_body
-        r_cb = Rotation.from_quat(iv.poses.q[ok])
-        r_oc = Rotation.from_quat(oic.rotation_xyzw)
-        r_ow = (r_cb * r_oc).as_matrix()
-        t_ow = iv.poses.t[ok] + r_cb.apply(np.asarray(oic.translation_m, dtype=float))
+        ow = optical_in_world(Poses(iv.poses.t[ok], iv.poses.q[ok]), session.calibration.optical_in_camera_body)
         T[ok] = np.eye(4)
-        T[ok, :3, :3] = r_ow @ R_OPTICAL_TO_CAMERA.T
-        T[ok, :3, 3] = t_ow
+        T[ok, :3, :3] = ow.rotation.as_matrix() @ R_OPTICAL_TO_CAMERA.T
+        T[ok, :3, 3] = ow.t
     return T
 
 
