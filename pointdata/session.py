@@ -1,7 +1,9 @@
 """session.toml as typed dataclasses: load, validate, clear errors.
 
 The keys below are the public contract (see README "session.toml"). Unknown keys, missing
-required keys and wrong types are errors naming the key and the file.
+required keys and wrong types are errors naming the key and the file. The ``[source]`` table is
+read by the format its ``kind`` names: each format's config dataclass and loader live in its module
+of :mod:`pointdata.sources`, which registers them (:mod:`pointdata.sources.registry`).
 """
 
 from __future__ import annotations

@@ -128,3 +128,11 @@ def test_awkward_participant_from_synth_loads(tmp_path, participant):
 
     s = synthesize(tmp_path / "s", SynthConfig(seconds=0.2, participant=participant))
     assert load_session(tmp_path / "s").participant == participant == s.participant
+
+
+def test_the_round_trip_covers_every_registered_kind():
+    """A new format module registers itself; this fails until its config is drawn above too."""
+    from pointdata.sources import session_kinds
+
+    drawn = {McapSourceConfig.kind, Rosbag1SourceConfig.kind, MotiveSourceConfig.kind, C3dSourceConfig.kind}
+    assert drawn == set(session_kinds())
