@@ -177,14 +177,14 @@ def test_error_wrapper_turns_library_value_errors_into_one_line(capsys):
 
 
 def test_tf_session_with_log_time_and_a_bag_are_read_with_the_session_readers_rules(tmp_path):
-    """Calibration read a session's pose topics as PoseStamped with header stamps (a /tf session failed,
-    ``time_source = "log_time"`` was ignored) and took no ROS 1 bag; it now reads through open_topics."""
+    """Calibration read a session's pose topics as PoseStamped with header stamps (a /tf or Foxglove session
+    failed, ``time_source = "log_time"`` was ignored) and took no ROS 1 bag; it now reads through open_topics."""
     from dataclasses import replace
 
     from pointdata.calibrate.images import iter_images
     from pointdata.calibrate.recording import CalibrationRecording
     from pointdata.sources import open_recording
-    from tests.source_factories import base_session, write_ros2_tf_mcap, write_rosbag1
+    from tests.source_factories import base_session, write_foxglove_mcap, write_ros2_tf_mcap, write_rosbag1
 
     base = base_session(tmp_path, seconds=0.4)
     d = write_ros2_tf_mcap(tmp_path / "tf", base, stamp_shift_ns=10**9)  # header stamps 1 s off the log times
@@ -197,6 +197,11 @@ def test_tf_session_with_log_time_and_a_bag_are_read_with_the_session_readers_ru
             assert np.array_equal(got.position_m, ref.position_m, equal_nan=True)
         stamps = [f.t_ns for f in rec.frames()]
         assert stamps == [f.t_ns for f in want.frames()] == list(base.stamps_ns + 8_000_000)
+    fox = write_foxglove_mcap(tmp_path / "fox", base, encoding="json", image="RawImage")  # Foxglove schemas
+    with CalibrationRecording(fox) as rec, open_recording(load_session(fox)) as want:
+        got, ref = rec.pose(None, "finger"), want.pose_track("finger")
+        assert np.array_equal(got.t_ns, ref.t_ns) and np.array_equal(got.position_m, ref.position_m, equal_nan=True)
+        assert [f.t_ns for f in rec.frames()] == [f.t_ns for f in want.frames()] == list(base.stamps_ns)
     bag = write_rosbag1(tmp_path / "bag", base) / "recording.bag"
     assert [name for name, _ in iter_images(bag)] == [f"recording.bag#{i}" for i in range(len(base.frames))]
     with CalibrationRecording(bag) as rec:  # a topic by name, from a bag
