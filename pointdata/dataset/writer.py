@@ -12,6 +12,7 @@ import os
 import shutil
 import time
 from pathlib import Path
+from typing import Iterable
 
 import pandas as pd
 import pyarrow as pa
@@ -188,7 +189,14 @@ class StagedWrite:
         finally:
             self._lock.__exit__(None, None, None)
 
-    def commit(self, samples: pd.DataFrame, info: DatasetInfo, sessions: list[str]) -> None:
+    def commit(self, samples: pd.DataFrame, info: DatasetInfo, sessions: Iterable[str] = (), *,
+               replace: Iterable[str] | None = None) -> None:
+        """Publish the staged files with ``samples`` and ``info`` (written here, last).
+
+        ``replace``: the staged paths (relative, folders or files) that replace the dataset's; by default
+        the image folders of ``sessions``, a session whose folder is not staged losing its folder
+        (``remove``). Anything else in the stage is published only for a new dataset.
+        """
         if not self.existing:
             info.created_at = info.created_at or now_iso()
             write_samples(self.stage / SAMPLES_FILE, samples)
@@ -200,8 +208,12 @@ class StagedWrite:
         else:  # everything staged first, then a journalled commit (rolled forward if killed half-way)
             write_samples(self.stage / SAMPLES_FILE, samples)
             write_info(self.stage, info)
-            folders = [f"{IMAGES_DIR}/{s}" for s in sessions]
+            if replace is None:
+                folders = [f"{IMAGES_DIR}/{s}" for s in sessions]
+                replace = [f for f in folders if (self.stage / f).exists()]
+                remove = [f for f in folders if not (self.stage / f).exists()]
+            else:
+                replace, remove = list(replace), []
             self.committed = True  # from here on the journal decides: never delete the stage on an error
-            publish(self.stage, self.out, [f for f in folders if (self.stage / f).exists()] + [SAMPLES_FILE, INFO_FILE],
-                    [f for f in folders if not (self.stage / f).exists()])
+            publish(self.stage, self.out, [*replace, SAMPLES_FILE, INFO_FILE], remove)
         self.committed = True

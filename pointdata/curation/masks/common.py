@@ -21,7 +21,6 @@ from __future__ import annotations
 import json
 import os
 import shutil
-import tempfile
 import warnings
 import zipfile
 from dataclasses import asdict, dataclass, field
@@ -33,9 +32,9 @@ import numpy as np
 import pandas as pd
 
 from ...dataset.reader import read_samples
-from ...dataset.schema import SAMPLES_FILE, DatasetInfo
+from ...dataset.schema import DatasetInfo
 from ...dataset.lock import locks_dataset
-from ...dataset.writer import OWNER_FILE, now_iso, publish, remove_stale_staging, write_info, write_samples
+from ...dataset.writer import StagedWrite, now_iso
 from ...errors import PointdataError, StrictImportError
 
 MASKS_DIR = "masks"
@@ -573,11 +572,9 @@ def merge(instances: list[np.ndarray], size_wh: tuple[int, int]) -> np.ndarray:
 def _store(root: Path, info: DatasetInfo, samples: pd.DataFrame, chosen: dict[int, ImageAnnotation],
            report: ImportReport) -> None:
     sessions = sorted({str(samples.at[i, "session"]) for i in chosen})
-    remove_stale_staging(root, ".staging-")  # a killed writer's leftovers (finishing a commit it had begun)
-    stage = Path(tempfile.mkdtemp(prefix=".staging-masks-", dir=root))
-    (stage / OWNER_FILE).write_text(f"{os.getpid()}\n")
-    published = False
-    try:
+    # staged, then the session mask folders, table and info published in one journalled commit
+    with StagedWrite(root, command="masks import") as staged:
+        stage = staged.stage
         new_paths: dict[int, str] = {}
         counts: dict[int, int] = {}
         fresh: set[str] = set()  # re-imported masks: their old instance files must not be kept
@@ -628,14 +625,7 @@ def _store(root: Path, info: DatasetInfo, samples: pd.DataFrame, chosen: dict[in
         for idx, rel in new_paths.items():
             samples.at[idx, "mask"] = rel
             samples.at[idx, "mask_instances"] = counts[idx]
-        write_samples(stage / SAMPLES_FILE, samples)  # fail here (bad table) before touching anything
-        write_info(stage, info)
-        # commit (journalled: a writer killed half-way is finished by the next): session folders, table, info
-        published = True
-        publish(stage, root, [f"{MASKS_DIR}/{s}" for s in sessions] + [SAMPLES_FILE, "pointdata.json"])
-    finally:
-        if not published:
-            shutil.rmtree(stage, ignore_errors=True)
+        staged.commit(samples, info, replace=[f"{MASKS_DIR}/{s}" for s in sessions])
 
 
 def read_mask_png(path: Path) -> np.ndarray | str:
