@@ -24,7 +24,8 @@ import pandas as pd
 
 from .dataset.annotations import ANNOTATION_COLUMNS, carry_annotations
 from .dataset.reader import read_samples
-from .dataset.schema import DEFAULT_SIZE_HW, IMAGES_DIR, DatasetInfo, image_path, sample_id
+from .dataset.schema import (COLUMNS, DEFAULT_SIZE_HW, IMAGES_DIR, TOOL_COLUMNS, DatasetInfo, SessionRecord, image_path,
+                             sample_id, samples_frame)
 from .dataset.lock import writer_lock
 from .dataset.writer import StagedWrite, now_iso
 from .errors import PointdataError, SourceError
@@ -260,7 +261,7 @@ def _ingest_session(
     fx, fy, cx, cy = scale_intrinsics(cam.fx, cam.fy, cam.cx, cam.cy, (cam.width, cam.height), (w, h))
     sx, sy = w / cam.width, h / cam.height
     n = len(frame_index)
-    df = pd.DataFrame({
+    df = samples_frame(n, {
         "sample_id": [sample_id(session.name, int(i)) for i in frame_index],
         "session": session.name,
         "participant": session.participant,
@@ -404,12 +405,12 @@ def _check_same_sessions(info: DatasetInfo, sessions: list[Session], out: Path) 
         old = info.sessions.get(s.name)
         if not old:
             continue
-        if old.get("kind") == "images":
+        if old.kind == "images":
             raise PointdataError(f"the dataset already holds an image collection (add-images) named {s.name!r}, from "
-                                 f"{old.get('source_path')}; give this recording another name (`session = \"...\"` "
+                                 f"{old.source_path}; give this recording another name (`session = \"...\"` "
                                  f"in its session.toml)", path=out)
-        fp, now = old.get("source_fingerprint"), source_fingerprint(s.source_path)
-        same_path = old.get("source_path") in (None, str(s.source_path))
+        fp, now = old.source_fingerprint, source_fingerprint(s.source_path)
+        same_path = old.source_path in (None, str(s.source_path))
         if fp is not None and now is not None:
             if fp == now:
                 continue  # the same recording (perhaps moved)
@@ -417,8 +418,8 @@ def _check_same_sessions(info: DatasetInfo, sessions: list[Session], out: Path) 
             continue  # nothing to compare by: trust the path
         where = "the same path now holds another recording" if same_path else f"{s.source_path} is a different recording"
         raise PointdataError(
-            f"the dataset already holds a session {s.name!r} from {old.get('source_path')} "
-            f"(ingested {old.get('ingested_at', '?')}); {where} (content differs), so re-ingesting would hand its "
+            f"the dataset already holds a session {s.name!r} from {old.source_path} "
+            f"(ingested {old.added_at or '?'}); {where} (content differs), so re-ingesting would hand its "
             f"samples' masks and labels to other frames: give this one another name (`session = \"...\"` in its "
             f"session.toml)", path=out)
 
@@ -428,7 +429,7 @@ def carried_over(new: pd.DataFrame, old: pd.DataFrame, info: DatasetInfo, sessio
     tags added after ingest; and the annotated samples whose ids the new recording no longer has."""
     n = new[new["session"] == session]
     o = old[old["session"] == session]
-    toml_tags = set(info.sessions.get(session, {}).get("tags", ()))
+    toml_tags = set(info.sessions[session].tags if session in info.sessions else ())
 
     def extra_tags(tags) -> bool:
         return any(t not in toml_tags for t in (tags if isinstance(tags, (list, np.ndarray)) else ()))
@@ -447,8 +448,7 @@ def _check_duplicate_recordings(info: DatasetInfo | None, sessions: list[Session
     seen: dict[str, str] = {}
     if info is not None:
         names = {s.name for s in sessions}
-        seen = {v["source_fingerprint"]: k for k, v in info.sessions.items()
-                if v.get("source_fingerprint") and k not in names}
+        seen = {v.source_fingerprint: k for k, v in info.sessions.items() if v.source_fingerprint and k not in names}
     for s in sessions:
         fp = source_fingerprint(s.source_path)
         if fp is None:
@@ -466,8 +466,8 @@ def _carry_annotations(new: pd.DataFrame, old: pd.DataFrame, info: DatasetInfo, 
     """Re-ingested samples keep what users added to them: masks, pointing labels, columns other tools
     added, and tags added after ingest (tags that came from the old session.toml follow the new one)."""
     carried = old[old["session"].isin(names)].set_index("sample_id")
-    columns = [*ANNOTATION_COLUMNS, *(c for c in old.columns if c not in new.columns)]
-    return carry_annotations(new, carried, columns, {n: set(info.sessions.get(n, {}).get("tags", ())) for n in names})
+    columns = [*ANNOTATION_COLUMNS, *TOOL_COLUMNS, *(c for c in old.columns if c not in COLUMNS)]
+    return carry_annotations(new, carried, columns, {n: set(info.sessions[n].tags if n in info.sessions else ()) for n in names})
 
 
 def ingest(
@@ -594,24 +594,18 @@ def _ingest_loaded(loaded, out, size_hw, jpeg_quality, workers, on_error, progre
         else:
             samples = new
         for s, rep in zip(loaded, reports):
-            info.sessions[s.name] = {
-                **s.to_dict(),
-                "sync": rep.sync,
-                "sync_estimate": rep.sync_estimate,
-                "source_path": str(s.source_path),
-                "source_fingerprint": source_fingerprint(s.source_path),
-                "ingested_at": now_iso(),
-                "frames": rep.frames,
-                "labelled": rep.labelled,
-                "unlabelled_by_reason": rep.issues,
-                "skipped_frames": rep.skipped,
-                **({"damaged_recording": damaged[s.name]} if s.name in damaged else {}),
-            }
+            rec = SessionRecord.from_dict(s.to_dict())  # name, participant, environment, tags, directory, settings
+            rec.kind, rec.sync, rec.sync_estimate = "recording", rep.sync, rep.sync_estimate
+            rec.source_path, rec.source_fingerprint = str(s.source_path), source_fingerprint(s.source_path)
+            rec.added_at, rec.frames, rec.labelled = now_iso(), rep.frames, rep.labelled
+            rec.unlabelled_by_reason, rec.skipped_frames = rep.issues, rep.skipped
             if s.name in damaged:
-                info.sessions[s.name]["source_path"] = damaged[s.name]["source_path"]
-                info.sessions[s.name]["source_fingerprint"] = source_fingerprint(Path(damaged[s.name]["source_path"]))
-                info.sessions[s.name]["directory"] = str(Path(damaged[s.name]["source_path"]).parent)
+                rec.damaged_recording = damaged[s.name]
+                rec.source_path = damaged[s.name]["source_path"]
+                rec.source_fingerprint = source_fingerprint(Path(damaged[s.name]["source_path"]))
+                rec.directory = str(Path(damaged[s.name]["source_path"]).parent)
                 rep.damaged = damaged[s.name]
+            info.sessions[s.name] = rec
         if not staged.existing:  # renamed into place with the rest
             for rep in reports:
                 if rep.evidence is not None:

@@ -47,6 +47,46 @@ def test_add_folder_creates_valid_dataset(tmp_path):
         assert rel.startswith("images/park-shoot/") and rel.endswith(".jpg")
     assert validate(ds) == []
     assert Path(rep.report_path).parent == ds / "reports"
+    rec = info.sessions["park-shoot"]
+    assert (rec.kind, rec.name, rec.tags, rec.frames, rec.next_frame_index) == ("images", "park-shoot", ["gloves"], 4, 4)
+    # defect: add-images wrote its tags as `given_tags`, so `inspect` (which reads `tags`) showed none
+    from pointdata.inspect import FrameSelection
+    from pointdata.inspect.dataset import session_properties
+    props = session_properties(rec.to_dict(), dataset=ds, selection=FrameSelection(), where=None)
+    assert props["session"]["tags"] == ["gloves"] and props["session"]["name"] == "park-shoot"
+
+
+def test_old_pointdata_json_keys_are_read(tmp_path):
+    """pointdata.json written before SessionRecord (add-images: `given_tags`, `session`, `added_at`;
+    ingest: `ingested_at`) reads as the same record, and is written back with the current keys."""
+    import json
+
+    from pointdata.dataset.writer import write_info
+
+    src = make_images(tmp_path / "coll")
+    ds = tmp_path / "ds"
+    add_images(scan_folder(src, participant="P01", environment="lab", tags=("gloves",)), ds)
+    raw = json.loads((ds / "pointdata.json").read_text())
+    rec = raw["sessions"]["coll"]
+    rec["given_tags"] = rec.pop("tags")
+    rec["session"] = rec.pop("name")
+    raw["sessions"]["rec"] = {"name": "rec", "participant": "P02", "environment": "lab", "tags": ["sitting"],
+                              "ingested_at": "2026-01-01T00:00:00Z", "camera": {"fx": 100.0}, "frames": 0}
+    (ds / "pointdata.json").write_text(json.dumps(raw))
+    info = DatasetInfo.load(ds)
+    old = info.sessions["coll"]
+    assert (old.name, old.tags, old.kind) == ("coll", ["gloves"], "images")
+    r = info.sessions["rec"]
+    assert (r.kind, r.added_at, r.settings, r["camera"], r.get("given_tags")) == (
+        "recording", "2026-01-01T00:00:00Z", {"camera": {"fx": 100.0}}, {"fx": 100.0}, ["sitting"])
+    write_info(ds, info)
+    again = json.loads((ds / "pointdata.json").read_text())["sessions"]
+    assert "given_tags" not in again["coll"] and again["coll"]["tags"] == ["gloves"]
+    assert again["rec"]["added_at"] == "2026-01-01T00:00:00Z" and "ingested_at" not in again["rec"]
+    assert DatasetInfo.load(ds).sessions == info.sessions
+    # tags given with the old record still follow a re-add (dropped here: not given this time)
+    add_images(scan_folder(src, participant="P01", environment="lab"), ds)
+    assert read_samples(ds)["tags"].map(list).tolist() == [[]] * 3
 
 
 def test_readding_keeps_ids_and_annotations(tmp_path):

@@ -33,7 +33,8 @@ import pandas as pd
 
 from ..dataset.annotations import ANNOTATION_COLUMNS, carry_annotations
 from ..dataset.reader import read_samples
-from ..dataset.schema import COLUMNS, DEFAULT_SIZE_HW, DatasetInfo, image_path, sample_id
+from ..dataset.schema import (COLUMNS, DEFAULT_SIZE_HW, TOOL_COLUMNS, DatasetInfo, SessionRecord, image_path, sample_id,
+                              samples_frame)
 from ..dataset.lock import writer_lock
 from ..dataset.writer import StagedWrite, now_iso
 from ..errors import PointdataError, StrictImportError
@@ -194,7 +195,7 @@ def _match_by_content(entries: list[ImageEntry], hashes: dict, prev: pd.DataFram
         rows = prev[prev["session"] == s]
         if not len(rows):
             continue
-        old_src = (info.sessions.get(s) or {}).get("source_path")
+        old_src = info.sessions[s].source_path if s in info.sessions else None
         new_src = str(_collection_root(mine[0]))
         same_place = old_src is None or old_src == new_src
         old_hash = rows["original_sha256"] if "original_sha256" in rows else pd.Series(None, index=rows.index)
@@ -234,6 +235,119 @@ def _match_by_content(entries: list[ImageEntry], hashes: dict, prev: pd.DataFram
 
 
 
+def _check_entries(entries: list[ImageEntry]) -> None:
+    if not entries:
+        raise ImagesError("no images given")
+    keys = [(e.session, e.name) for e in entries]
+    if len(set(keys)) != len(keys):
+        dup = next(k for k in keys if keys.count(k) > 1)
+        raise ImagesError(f"image {dup[1]!r} given twice for session {dup[0]!r}")
+
+
+def _open_target(staged: StagedWrite, out: Path, size_hw: tuple[int, int] | None,
+                 sessions: list[str]) -> tuple[DatasetInfo, pd.DataFrame | None]:
+    """The dataset's pointdata.json and samples (a new one when absent); refuses another stored size and
+    sessions that hold recorded frames."""
+    if staged.existing:
+        info, old = DatasetInfo.load(out), read_samples(out)
+    else:
+        h, w = size_hw or DEFAULT_SIZE_HW
+        info, old = DatasetInfo(image_height=h, image_width=w), None
+    size = (info.image_height, info.image_width)
+    if size_hw is not None and tuple(size_hw) != size:
+        raise ImagesError(f"dataset stores {size[0]}x{size[1]} images; asked for {size_hw[0]}x{size_hw[1]}", path=out)
+    if old is not None:
+        clash = old[old["session"].isin(sessions) & old.get("original_name", pd.Series(None, index=old.index)).isna()]
+        if len(clash):
+            raise ImagesError(f"session {clash['session'].iloc[0]!r} holds recorded (MoCap) frames; give another --session", path=out)
+    return info, old
+
+
+def _assign_indices(entries: list[ImageEntry], index: dict[tuple[str, str], int], prev: pd.DataFrame | None,
+                    info: DatasetInfo, sessions: list[str]) -> dict[str, int]:
+    """Give the images not matched to a stored one new frame indices (in ``index``); returns each
+    session's next free index. An index is never reused: a removed image's id must not pass to a new one."""
+    nxt = {s: max([i + 1 for (ss, _), i in index.items() if ss == s]
+                  + ([int(i) + 1 for i in prev.loc[prev["session"] == s, "frame_index"]] if prev is not None else [])
+                  + [int(info.sessions[s].next_frame_index or 0) if s in info.sessions else 0]) for s in sessions}
+    for e in entries:
+        if (e.session, e.name) not in index:
+            index[(e.session, e.name)] = nxt[e.session]
+            nxt[e.session] += 1
+    return nxt
+
+
+def _keep_unreadable(jobs: list[tuple[ImageEntry, int]], results: list, prev: pd.DataFrame | None, out: Path,
+                     stage: Path, report: AddImagesReport) -> tuple[list[tuple[ImageEntry, int, tuple[int, int]]], list]:
+    """Split the stored images from the unreadable ones (listed in ``report.skipped``). An unreadable
+    image that was stored before keeps its old copy and row (the index of ``prev`` returned)."""
+    rows, kept_old = [], []
+    prev_by_name = ({(s, n): i for s, n, i in zip(prev["session"], prev["original_name"], prev.index)}
+                    if prev is not None and len(prev) else {})
+    assigned = {(e.session, fi) for (e, fi), res in zip(jobs, results) if not isinstance(res, str)}
+    for (e, fi), res in zip(jobs, results):
+        if not isinstance(res, str):
+            rows.append((e, fi, res))
+            continue
+        item = {"file": str(e.path), "item": e.name, "session": e.session, "reason": res}
+        at = prev_by_name.get((e.session, e.name))
+        if at is not None and (e.session, int(prev.at[at, "frame_index"])) not in assigned:
+            row = prev.loc[at]
+            dst = stage / row["image"]
+            dst.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(out / row["image"], dst)
+            kept_old.append(at)
+            item["reason"] += "; the copy stored before (and its annotations) kept"
+        report.skipped.append(item)
+    return rows, kept_old
+
+
+def _image_rows(rows: list[tuple[ImageEntry, int, tuple[int, int]]], size: tuple[int, int],
+                hashes: dict[tuple[str, str], str | None]) -> pd.DataFrame:
+    """Samples of stored still images: no MoCap, so no label, stamps or intrinsics."""
+    n, (h, w) = len(rows), size
+    src_w = np.array([r[0] for _, _, r in rows], np.int32)
+    src_h = np.array([r[1] for _, _, r in rows], np.int32)
+    return samples_frame(n, {
+        "sample_id": [sample_id(e.session, fi) for e, fi, _ in rows],
+        "session": [e.session for e, _, _ in rows],
+        "participant": [e.participant for e, _, _ in rows],
+        "environment": [e.environment for e, _, _ in rows],
+        "tags": [list(e.tags) for e, _, _ in rows],
+        "frame_index": np.array([fi for _, fi, _ in rows], np.int64),
+        "image": [image_path(e.session, fi) for e, fi, _ in rows],
+        "width": np.full(n, w, np.int32),
+        "height": np.full(n, h, np.int32),
+        "label_ok": np.zeros(n, bool),
+        "label_issue": NO_MOCAP,
+        "in_view": np.zeros(n, bool),
+        "in_range": np.zeros(n, bool),
+        "source_width": src_w,
+        "source_height": src_h,
+        "original_width": src_w.copy(),
+        "original_height": src_h.copy(),
+        "original_name": [e.name for e, _, _ in rows],
+        "original_path": [str(e.path.resolve()) for e, _, _ in rows],
+        "original_sha256": [hashes[(e.session, e.name)] for e, _, _ in rows],
+    })
+
+
+def _record_sessions(info: DatasetInfo, entries: list[ImageEntry], samples: pd.DataFrame, prev: pd.DataFrame | None,
+                     nxt: dict[str, int], sessions: list[str], report: AddImagesReport) -> None:
+    """Each collection's counts in ``report`` and its record in pointdata.json."""
+    for s in sessions:
+        mine = samples[samples["session"] == s]
+        kept = int(prev["sample_id"].isin(mine["sample_id"]).sum()) if prev is not None and len(prev) else 0
+        before = int((prev["session"] == s).sum()) if prev is not None and len(prev) else 0
+        report.sessions[s] = {"images": len(mine), "new": len(mine) - kept, "kept": kept, "removed": before - kept}
+        first = next(e for e in entries if e.session == s)
+        info.sessions[s] = SessionRecord(
+            name=s, kind="images", participant=first.participant, environment=first.environment,
+            tags=sorted({t for e in entries if e.session == s for t in e.tags}),
+            source_path=str(_collection_root(first)), added_at=now_iso(), frames=len(mine),
+            next_frame_index=nxt[s], labelled=0, skipped_images=[k for k in report.skipped if k["session"] == s])
+
+
 def add_images(entries: list[ImageEntry], dataset: str | Path, *, size_hw: tuple[int, int] | None = None,
                jpeg_quality: int = 95, strict: bool = False, workers: int | None = None,
                save: bool = True) -> AddImagesReport:
@@ -242,126 +356,41 @@ def add_images(entries: list[ImageEntry], dataset: str | Path, *, size_hw: tuple
     Unreadable images are skipped and listed (``strict``: raise, nothing written). The dataset is
     written through StagedWrite: a failure leaves it as it was.
     """
-    if not entries:
-        raise ImagesError("no images given")
+    _check_entries(entries)
     out = Path(dataset)
-    keys = [(e.session, e.name) for e in entries]
-    if len(set(keys)) != len(keys):
-        dup = next(k for k in keys if keys.count(k) > 1)
-        raise ImagesError(f"image {dup[1]!r} given twice for session {dup[0]!r}")
     report = AddImagesReport(str(out))
+    sessions = list(dict.fromkeys(e.session for e in entries))
     with writer_lock(out, "add-images"), StagedWrite(out) as staged:
-        if staged.existing:
-            info = DatasetInfo.load(out)
-            old = read_samples(out)
-        else:
-            h, w = size_hw or DEFAULT_SIZE_HW
-            info, old = DatasetInfo(image_height=h, image_width=w), None
+        info, old = _open_target(staged, out, size_hw, sessions)
         size = (info.image_height, info.image_width)
-        if size_hw is not None and tuple(size_hw) != size:
-            raise ImagesError(f"dataset stores {size[0]}x{size[1]} images; asked for {size_hw[0]}x{size_hw[1]}", path=out)
-        sessions = list(dict.fromkeys(e.session for e in entries))
         workers = workers or min(4, len(os.sched_getaffinity(0)) + 1)
-        if old is not None:
-            clash = old[old["session"].isin(sessions) & old.get("original_name", pd.Series(None, index=old.index)).isna()]
-            if len(clash):
-                raise ImagesError(f"session {clash['session'].iloc[0]!r} holds recorded (MoCap) frames; give another --session", path=out)
         # stable frame indices, matched by content (sha256 of the file), never by file name alone
         hashes = _hash_all(entries, workers)
         prev = old[old["session"].isin(sessions)] if old is not None else None
         index = _match_by_content(entries, hashes, prev, info, sessions, out)
-        nxt = {s: max([i + 1 for (ss, _), i in index.items() if ss == s]
-                      + ([int(i) + 1 for i in prev.loc[prev["session"] == s, "frame_index"]] if prev is not None else [])
-                      + [int((info.sessions.get(s) or {}).get("next_frame_index", 0))]) for s in sessions}
-        for e in entries:  # never reuse an index: a removed image's id must not pass to a new image
-            if (e.session, e.name) not in index:
-                index[(e.session, e.name)] = nxt[e.session]
-                nxt[e.session] += 1
+        nxt = _assign_indices(entries, index, prev, info, sessions)
         jobs = [(e, index[(e.session, e.name)]) for e in entries]
         with ThreadPoolExecutor(max_workers=workers) as pool:
             results = list(pool.map(lambda j: _store(j[0], staged.stage / image_path(j[0].session, j[1]), size, jpeg_quality), jobs))
-        rows = []
-        prev_by_name = ({(s, n): i for s, n, i in zip(prev["session"], prev["original_name"], prev.index)}
-                        if prev is not None and len(prev) else {})
-        assigned = {(e.session, fi) for (e, fi), res in zip(jobs, results) if not isinstance(res, str)}
-        kept_old = []  # rows of images that are still there but unreadable now: keep what was stored before
-        for (e, fi), res in zip(jobs, results):
-            if isinstance(res, str):
-                item = {"file": str(e.path), "item": e.name, "session": e.session, "reason": res}
-                at = prev_by_name.get((e.session, e.name))
-                if at is not None and (e.session, int(prev.at[at, "frame_index"])) not in assigned:
-                    row = prev.loc[at]
-                    dst = staged.stage / row["image"]
-                    dst.parent.mkdir(parents=True, exist_ok=True)
-                    shutil.copy2(out / row["image"], dst)
-                    kept_old.append(at)
-                    item["reason"] += "; the copy stored before (and its annotations) kept"
-                report.skipped.append(item)
-                continue
-            rows.append((e, fi, res))
+        rows, kept_old = _keep_unreadable(jobs, results, prev, out, staged.stage, report)
         if report.skipped and strict:
             s = report.skipped[0]
             raise _StrictImagesError(f"{len(report.skipped)} images not readable (strict; nothing written); first: "
                                      f"{s['reason']}", path=s["file"])
         if not rows and not kept_old:
             raise ImagesError("none of the images could be read", path=str(entries[0].path.parent))
-        n = len(rows)
-        h, w = size
-        new = pd.DataFrame({c: pd.Series([None] * n, dtype=object) for c in COLUMNS})
-        new["sample_id"] = [sample_id(e.session, fi) for e, fi, _ in rows]
-        new["session"] = [e.session for e, _, _ in rows]
-        new["participant"] = [e.participant for e, _, _ in rows]
-        new["environment"] = [e.environment for e, _, _ in rows]
-        new["tags"] = [list(e.tags) for e, _, _ in rows]
-        new["frame_index"] = np.array([fi for _, fi, _ in rows], np.int64)
-        new["t_ns"] = pd.array([None] * n, dtype="Int64")
-        new["exposure_t_ns"] = pd.array([None] * n, dtype="Int64")
-        new["image"] = [image_path(e.session, fi) for e, fi, _ in rows]
-        new["width"] = np.full(n, w, np.int32)
-        new["height"] = np.full(n, h, np.int32)
-        for c in ("fx", "fy", "cx", "cy", "x_m", "y_m", "z_m", "yaw_deg", "pitch_deg", "distance_m", "gap_s", "u_px", "v_px"):
-            new[c] = np.full(n, np.nan)
-        new["label_ok"] = False
-        new["label_issue"] = NO_MOCAP
-        new["in_view"] = False
-        new["in_range"] = False
-        new["source_width"] = np.array([r[0] for _, _, r in rows], np.int32)
-        new["source_height"] = np.array([r[1] for _, _, r in rows], np.int32)
-        new["original_width"] = new["source_width"].to_numpy()
-        new["original_height"] = new["source_height"].to_numpy()
-        new["original_name"] = [e.name for e, _, _ in rows]
-        new["original_path"] = [str(e.path.resolve()) for e, _, _ in rows]
-        new["original_sha256"] = [hashes[(e.session, e.name)] for e, _, _ in rows]
-        new["mask_instances"] = pd.array([None] * n, dtype="Int32")
+        new = _image_rows(rows, size, hashes)
         if old is not None:
             carried = old[old["session"].isin(sessions)].set_index("sample_id")
             # same picture (matched by content above) = same id: what users added to it follows it
             carried = carried.loc[carried.index.isin(new["sample_id"])]
             # annotations and tags added later (`tags add`) survive; tags given here follow this command
-            new = carry_annotations(new, carried, [*ANNOTATION_COLUMNS, *(c for c in old.columns if c not in COLUMNS)],
-                                    {x: set((info.sessions.get(x) or {}).get("given_tags", ())) for x in sessions})
+            new = carry_annotations(new, carried, [*ANNOTATION_COLUMNS, *TOOL_COLUMNS, *(c for c in old.columns if c not in COLUMNS)],
+                                    {x: set(info.sessions[x].tags if x in info.sessions else ()) for x in sessions})
             samples = pd.concat([old[~old["session"].isin(sessions)], new, prev.loc[kept_old]], ignore_index=True)
         else:
             samples = new
-        for s in sessions:
-            mine = samples[samples["session"] == s]
-            kept = int(prev["sample_id"].isin(mine["sample_id"]).sum()) if prev is not None and len(prev) else 0
-            before = int((prev["session"] == s).sum()) if prev is not None and len(prev) else 0
-            report.sessions[s] = {"images": len(mine), "new": len(mine) - kept, "kept": kept, "removed": before - kept}
-            first = next(e for e in entries if e.session == s)
-            info.sessions[s] = {
-                "kind": "images",
-                "session": s,
-                "source_path": str(_collection_root(first)),
-                "participant": first.participant,
-                "environment": first.environment,
-                "added_at": now_iso(),
-                "frames": len(mine),
-                "next_frame_index": nxt[s],
-                "labelled": 0,
-                "skipped_images": [k for k in report.skipped if k["session"] == s],
-                "given_tags": sorted({t for e in entries if e.session == s for t in e.tags}),
-            }
+        _record_sessions(info, entries, samples, prev, nxt, sessions, report)
         staged.commit(samples, info, sessions)
     report.total_samples = len(samples)
     if save:

@@ -1,7 +1,7 @@
 """The dataset contract: schema + pointdata.json, writer, reader, validate."""
 
 from .reader import Dataset, read_samples, sets
-from .schema import COLUMNS, SCHEMA, SCHEMA_VERSION, DatasetInfo, image_path, sample_id
+from .schema import COLUMNS, SCHEMA, SCHEMA_VERSION, DatasetInfo, SessionRecord, image_path, sample_id
 from .validate import Problem, validate
 
 __all__ = [
@@ -11,6 +11,7 @@ __all__ = [
     "Dataset",
     "DatasetInfo",
     "Problem",
+    "SessionRecord",
     "image_path",
     "read_samples",
     "sample_id",

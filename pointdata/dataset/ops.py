@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import os
 import shutil
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import pandas as pd
@@ -19,7 +19,7 @@ import pandas as pd
 from ..errors import DatasetError
 from ..query import select
 from .reader import read_samples, sets
-from .schema import IMAGES_DIR, DatasetInfo
+from .schema import IMAGES_DIR, DatasetInfo, SessionRecord
 from .lock import locks_dataset
 from .writer import StagedWrite, now_iso
 
@@ -38,19 +38,19 @@ def list_sessions(dataset: str | Path) -> pd.DataFrame:
     counts = m.groupby("session").agg(samples=("S", "size"), S=("S", "sum"), H=("H", "sum"), P=("P", "sum"))
     rows = []
     for name in sorted(set(info.sessions) | set(counts.index)):
-        meta = info.sessions.get(name, {})
+        meta = info.sessions.get(name) or SessionRecord(name=name)
         c = counts.loc[name] if name in counts.index else None
         rows.append({
             "session": name,
-            "kind": meta.get("kind", "recording"),
-            "participant": meta.get("participant", ""),
-            "environment": meta.get("environment", ""),
+            "kind": meta.kind,
+            "participant": meta.participant,
+            "environment": meta.environment,
             "samples": int(c["samples"]) if c is not None else 0,
             "S": int(c["S"]) if c is not None else 0,
             "H": int(c["H"]) if c is not None else 0,
             "P": int(c["P"]) if c is not None else 0,
-            "source": meta.get("source_path", ""),
-            "added": meta.get("ingested_at") or meta.get("added_at", ""),
+            "source": meta.source_path or "",
+            "added": meta.added_at,
         })
     return pd.DataFrame(rows, columns=["session", "kind", "participant", "environment", "samples", "S", "H", "P",
                                        "source", "added"])
@@ -179,10 +179,9 @@ def export_dataset(dataset: str | Path, out: str | Path, *, where: str | None = 
     names = sorted(set(df["session"].astype(str)))
     new = _new_info(info)
     for n in names:
-        meta = dict(info.sessions.get(n, {}))
         part = int((df["session"] == n).sum())
-        meta["exported_from"] = {"dataset": str(root.resolve()), "where": where, "samples": part, "at": now_iso()}
-        new.sessions[n] = meta
+        new.sessions[n] = replace(info.sessions.get(n) or SessionRecord(name=n), exported_from={
+            "dataset": str(root.resolve()), "where": where, "samples": part, "at": now_iso()})
     with StagedWrite(out, command="export") as staged:
         _copy_files(root, df, staged.stage, copy)
         staged.commit(df, new, names)
@@ -212,7 +211,7 @@ def merge_datasets(datasets: list[str | Path], out: str | Path, *, copy: bool = 
                                    "(`pointdata remove DATASET --session NAME`) or re-ingest it under another name",
                                    path=out)
             owner[n] = r
-            fp = meta.get("source_fingerprint")
+            fp = meta.source_fingerprint
             if fp:
                 if fp in prints:
                     pr, pn = prints[fp]
@@ -224,7 +223,7 @@ def merge_datasets(datasets: list[str | Path], out: str | Path, *, copy: bool = 
     new = _new_info(infos[0])
     for r, info in zip(roots, infos):
         for n, meta in info.sessions.items():
-            new.sessions[n] = {**meta, "merged_from": str(r.resolve())}
+            new.sessions[n] = replace(meta, merged_from=str(r.resolve()))
     names = sorted(new.sessions)
     with StagedWrite(out, command="merge") as staged:
         for r, df in zip(roots, frames):

@@ -81,7 +81,7 @@ def validate(dataset: str | Path, *, check_images: bool = True, check_masks: boo
     unknown = sorted(set(df["session"]) - set(info.sessions))
     if unknown:
         problems.append(Problem("sessions", f"sessions not recorded in {INFO_FILE}", len(unknown), tuple(unknown[:MAX_LISTED])))
-    empty = sorted(s for s, meta in info.sessions.items() if s not in set(df["session"]) and meta.get("frames", 1))
+    empty = sorted(s for s, meta in info.sessions.items() if s not in set(df["session"]) and (1 if meta.frames is None else meta.frames))
     if empty:
         problems.append(Problem("sessions", f"sessions in {INFO_FILE} with no samples", len(empty), tuple(empty[:MAX_LISTED])))
 

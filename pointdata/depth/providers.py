@@ -24,6 +24,7 @@ import numpy as np
 import pandas as pd
 
 from ..errors import PointdataError
+from ..dataset.schema import SessionRecord
 
 
 class DepthError(PointdataError):
@@ -61,15 +62,15 @@ class TruthProvider(DepthProvider):
     kind = "metric"
     batch_size = 32
 
-    def __init__(self, sessions: dict[str, dict[str, Any]]):
+    def __init__(self, sessions: dict[str, SessionRecord]):
         self.sessions = sessions
 
     def settings(self) -> dict[str, Any]:
         return {"source": str(TRUTH_DEPTH_DIR / "{frame_index:06d}.png"), "unit": "mm"}
 
     def path(self, row: pd.Series) -> Path:
-        info = self.sessions.get(str(row["session"]), {})
-        directory = info.get("directory")
+        rec = self.sessions.get(str(row["session"]))
+        directory = rec.directory if rec is not None else None
         if not directory:
             raise DepthError("the truth provider needs the sample's session folder; this sample has none "
                              "(still images from add-images have no rendered depth)", item=str(row["sample_id"]))
@@ -258,7 +259,7 @@ def _load_entry_points() -> None:
             _REGISTRY[ep.name] = ep.load()
 
 
-def make_provider(name: str, *, sessions: dict[str, dict[str, Any]] | None = None, **options: Any) -> DepthProvider:
+def make_provider(name: str, *, sessions: dict[str, SessionRecord] | None = None, **options: Any) -> DepthProvider:
     """The provider ``name`` built with ``options`` (None values dropped)."""
     _load_entry_points()
     if name not in _REGISTRY:

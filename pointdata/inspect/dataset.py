@@ -109,7 +109,7 @@ def log_dataset_session(rec: rr.RecordingStream, root: Path, info: DatasetInfo, 
         rows = all_rows = rows[~still]
     rows = rows.iloc[selection.indices(rows["t_ns"].to_numpy(np.int64))]
     first = rows.iloc[0]
-    meta = info.sessions.get(name, {})
+    meta = info.sessions[name].to_dict() if name in info.sessions else {}
     dist = tuple((meta.get("camera") or {}).get("distortion") or ())
     k = Intrinsics(int(first["width"]), int(first["height"]), float(first["fx"]), float(first["fy"]),
                    float(first["cx"]), float(first["cy"]), dist)
@@ -216,7 +216,7 @@ def log_still_session(rec: rr.RecordingStream, root: Path, info: DatasetInfo, ro
                              "use --every or --max-frames")
     rows = rows.sort_values("frame_index")
     rows = rows.iloc[selection.indices(np.zeros(len(rows), np.int64))]
-    meta = info.sessions.get(name, {})
+    meta = info.sessions[name].to_dict() if name in info.sessions else {}
     scene = StillScene(rec)
     if mask_opacity is not None:
         scene.mask_opacity = mask_opacity

@@ -252,7 +252,7 @@ def _duplicate_recordings(root: Path, df: pd.DataFrame) -> list[Problem]:
         info = DatasetInfo.load(root)
     except PointdataError:
         return []
-    fp = {name: s.get("source_fingerprint") for name, s in info.sessions.items() if s.get("source_fingerprint")}
+    fp = {name: s.source_fingerprint for name, s in info.sessions.items() if s.source_fingerprint}
     side_of = df.groupby("session", sort=True)["side"].agg(lambda v: ",".join(sorted(set(map(str, v)))))
     by_fp: dict[str, list[str]] = {}
     for sess in side_of.index:
