@@ -114,6 +114,24 @@ def test_readding_keeps_ids_and_annotations(tmp_path):
     assert validate(ds) == []
 
 
+def test_readding_keeps_columns_later_tools_set(tmp_path):
+    """defect: re-adding a collection dropped the `depth` / `mask_predicted` of the pictures it kept
+    (re-ingest kept them); both now keep the columns later tools set (schema.TOOL_COLUMNS)."""
+    from pointdata.dataset.writer import write_samples
+
+    src = make_images(tmp_path / "coll")
+    ds = tmp_path / "ds"
+    add_images(scan_folder(src, participant="P01", environment="lab"), ds)
+    df = read_samples(ds)
+    df["depth"] = pd.Series(["depth/coll/000000.png"] + [None] * (len(df) - 1), dtype=object)
+    df["mask_predicted"] = pd.Series([None, "masks_predicted/coll/000001.png"] + [None] * (len(df) - 2), dtype=object)
+    write_samples(ds / "samples.parquet", df)
+    add_images(scan_folder(src, participant="P01", environment="lab"), ds)
+    after = read_samples(ds).set_index("frame_index")
+    assert after.loc[0, "depth"] == "depth/coll/000000.png"
+    assert after.loc[1, "mask_predicted"] == "masks_predicted/coll/000001.png"
+
+
 def test_manifest_per_image_metadata(tmp_path):
     src = make_images(tmp_path / "shots")
     csv = tmp_path / "shots" / "manifest.csv"
