@@ -46,6 +46,17 @@ def test_each_bad_item_reported_rest_imported(ds, tmp_path):  # noqa: F811
     assert "4 not imported" in rep.summary()
 
 
+def test_issue_kind_comes_from_the_error_type_not_its_wording(ds, tmp_path):  # noqa: F811
+    """defect: kinds were read off the message, so a segmentation that is neither a polygon nor an RLE
+    (its message names "RLE") was reported as bad-rle."""
+    doc = coco_doc()
+    doc["annotations"][0]["segmentation"] = "not a shape"
+    doc["annotations"][2]["segmentation"] = [[1, 1, 5, 1]]  # 2 vertices: too few points
+    rep = import_masks(ds, write(tmp_path, doc), fmt="coco", labels=["arm"])
+    by_item = {i.item.split(" (")[0]: i.kind for i in rep.issues}
+    assert by_item == {"annotation id=10": "bad-annotation", "annotation id=12": "bad-annotation"}
+
+
 def test_coco_image_id_listed_twice_says_neither_is_imported(ds, tmp_path):  # noqa: F811
     doc = coco_doc()
     first = doc["images"][0]

@@ -20,7 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .common import ImageAnnotation, Issue, MaskError, Shape, polygon_problem, rasterize_polygon
+from .common import (ImageAnnotation, Issue, MaskError, RLEError, Shape, ShapeError, polygon_problem,
+                     rasterize_polygon)
 
 
 def rle_encode(mask: np.ndarray) -> list[int]:
@@ -40,10 +41,10 @@ def rle_decode(counts: list[int], height: int, width: int) -> np.ndarray:
     """Uncompressed COCO counts -> ``(height, width)`` bool. Raises ValueError on bad counts."""
     c = np.asarray(counts, dtype=np.int64)
     if c.ndim != 1 or (c < 0).any():
-        raise ValueError("RLE counts must be non-negative integers")
+        raise RLEError("RLE counts must be non-negative integers")
     total = int(c.sum())
     if total != height * width:
-        raise ValueError(f"RLE counts sum to {total}, not height*width = {height}*{width} = {height * width}")
+        raise RLEError(f"RLE counts sum to {total}, not height*width = {height}*{width} = {height * width}")
     vals = (np.arange(len(c)) % 2).astype(bool)
     return np.repeat(vals, c).reshape(width, height).T.copy()
 
@@ -75,10 +76,10 @@ def string_to_counts(s: str | bytes) -> list[int]:
         x, k, more = 0, 0, True
         while more:
             if p >= len(data):
-                raise ValueError("compressed RLE string ends inside a count")
+                raise RLEError("compressed RLE string ends inside a count")
             c = data[p] - 48
             if not 0 <= c < 64:
-                raise ValueError(f"compressed RLE string has an invalid character {chr(data[p])!r}")
+                raise RLEError(f"compressed RLE string has an invalid character {chr(data[p])!r}")
             x |= (c & 0x1F) << (5 * k)
             more = bool(c & 0x20)
             p += 1
@@ -95,32 +96,32 @@ def segmentation_to_mask(seg, width: int, height: int) -> np.ndarray:
     """One COCO ``segmentation`` -> ``(height, width)`` bool. Raises ValueError with the reason."""
     if isinstance(seg, list):
         if not seg:
-            raise ValueError("empty polygon list")
+            raise ShapeError("empty polygon list")
         if all(isinstance(v, (int, float)) for v in seg):
             seg = [seg]  # a single flat polygon (some writers omit the outer list)
         out = np.zeros((height, width), bool)
         for poly in seg:
             if not isinstance(poly, list) or not all(isinstance(v, (int, float)) for v in poly):
-                raise ValueError("polygon is not a list of numbers")
+                raise ShapeError("polygon is not a list of numbers")
             why = polygon_problem(poly, width, height)
             if why:
-                raise ValueError(why)
+                raise why
             out |= rasterize_polygon(poly, width, height)
         return out
     if isinstance(seg, dict) and "counts" in seg and "size" in seg:
         size = seg["size"]
         if not (isinstance(size, list) and len(size) == 2):
-            raise ValueError(f"RLE size must be [height, width], got {size!r}")
+            raise RLEError(f"RLE size must be [height, width], got {size!r}")
         h, w = int(size[0]), int(size[1])
         if (h, w) != (height, width):
-            raise ValueError(f"RLE size {h}x{w} (h x w) differs from the image's {height}x{width}")
+            raise RLEError(f"RLE size {h}x{w} (h x w) differs from the image's {height}x{width}")
         counts = seg["counts"]
         if isinstance(counts, (str, bytes)):
             counts = string_to_counts(counts)
         elif not isinstance(counts, list):
-            raise ValueError("RLE counts must be a list or a string")
+            raise RLEError("RLE counts must be a list or a string")
         return rle_decode(counts, h, w)
-    raise ValueError("segmentation is neither a polygon list nor an RLE {size, counts}")
+    raise ShapeError("segmentation is neither a polygon list nor an RLE {size, counts}")
 
 
 def read_coco(path: str | Path, *, labels: frozenset[str] | None = None) -> tuple[list[ImageAnnotation], list[Issue]]:

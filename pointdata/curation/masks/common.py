@@ -163,8 +163,28 @@ AREA_WORDS = "polygons, masks, brush strokes"
 MOSTLY_EMPTY = 0.5  # warn when more than this share of the listed images have no arm shape
 
 
-def _issue_kind(msg: str) -> str:
-    return "outside-image" if "outside" in msg else "bad-rle" if "RLE" in msg else "bad-annotation"
+class ShapeError(ValueError):
+    """A shape that cannot be decoded into a mask. ``kind`` is its Issue kind (docs/curation-masks.md);
+    the decoders raise the subclass that says what is wrong, so the kind never depends on the wording."""
+
+    kind = "bad-annotation"
+
+
+class OutsideImageError(ShapeError):
+    """A polygon vertex more than POLYGON_TOLERANCE_PX outside the image, or a mask box past the border."""
+
+    kind = "outside-image"
+
+
+class RLEError(ShapeError):
+    """Run-length counts that cannot be decoded (damaged string, wrong total, wrong size)."""
+
+    kind = "bad-rle"
+
+
+def issue_kind(err: BaseException) -> str:
+    """The Issue kind of a decoding error: its ShapeError kind, else ``bad-annotation``."""
+    return err.kind if isinstance(err, ShapeError) else "bad-annotation"
 
 
 def _kinds(counter: dict[str, int]) -> str:
@@ -250,7 +270,7 @@ def resolve_shapes(anns: list[ImageAnnotation], issues: list[Issue], labels: fro
             try:
                 a.instances.append(sh.decode())  # type: ignore[misc]
             except (ValueError, TypeError, IndexError, KeyError) as err:
-                issues.append(Issue(_issue_kind(str(err)), a.file, sh.item, f"{err}; image not imported"))
+                issues.append(Issue(issue_kind(err), a.file, sh.item, f"{err}; image not imported"))
                 a.failed = True
         if arm_other and not got_area and not a.failed:
             labs = sorted({lab for sh in arm_other for lab in sh.labels if lab in chosen})
@@ -290,18 +310,20 @@ def rasterize_polygon(xy: Iterable[float], width: int, height: int) -> np.ndarra
         return mask_utils.decode(rle)[:, :, 0].astype(bool)
 
 
-def polygon_problem(xy: list[float], width: int, height: int) -> str | None:
-    """Why a polygon cannot be used (too few points, not numbers, outside the image), or None."""
+def polygon_problem(xy: list[float], width: int, height: int) -> ShapeError | None:
+    """Why a polygon cannot be used (too few points, not numbers, outside the image), or None.
+
+    The reason is the error to raise (``OutsideImageError`` when it lies outside the image)."""
     if len(xy) < 6 or len(xy) % 2:
-        return f"polygon needs at least 3 (x, y) points, got {len(xy)} numbers"
+        return ShapeError(f"polygon needs at least 3 (x, y) points, got {len(xy)} numbers")
     a = np.asarray(xy, float)
     if not np.isfinite(a).all():
-        return "polygon has non-finite coordinates"
+        return ShapeError("polygon has non-finite coordinates")
     x, y = a[0::2], a[1::2]
     t = POLYGON_TOLERANCE_PX
     if x.min() < -t or y.min() < -t or x.max() > width + t or y.max() > height + t:
-        return (f"polygon outside the {width}x{height} image (x in [{x.min():.1f}, {x.max():.1f}], "
-                f"y in [{y.min():.1f}, {y.max():.1f}])")
+        return OutsideImageError(f"polygon outside the {width}x{height} image (x in [{x.min():.1f}, {x.max():.1f}], "
+                                 f"y in [{y.min():.1f}, {y.max():.1f}])")
     return None
 
 

@@ -27,17 +27,18 @@ from xml.sax.saxutils import quoteattr
 import cv2
 import numpy as np
 
-from .common import ImageAnnotation, Issue, MaskError, Shape, polygon_problem, rasterize_polygon
+from .common import (ImageAnnotation, Issue, MaskError, OutsideImageError, RLEError, Shape, ShapeError,
+                     polygon_problem, rasterize_polygon)
 
 
 def cvat_rle_decode(counts: list[int], width: int, height: int) -> np.ndarray:
     """CVAT box RLE (row-major, background first) -> ``(height, width)`` bool. ValueError if bad."""
     c = np.asarray(counts, dtype=np.int64)
     if (c < 0).any():
-        raise ValueError("RLE counts must be non-negative")
+        raise RLEError("RLE counts must be non-negative")
     total = int(c.sum())
     if total != width * height:
-        raise ValueError(f"RLE counts sum to {total}, not width*height = {width}*{height} = {width * height}")
+        raise RLEError(f"RLE counts sum to {total}, not width*height = {width}*{height} = {width * height}")
     vals = (np.arange(len(c)) % 2).astype(bool)
     return np.repeat(vals, c).reshape(height, width)
 
@@ -67,7 +68,7 @@ OTHER_TAGS = ("box", "polyline", "points", "cuboid", "skeleton", "tag")
 def _polygon(xy: list[float], w: int, h: int) -> np.ndarray:
     why = polygon_problem(xy, w, h)
     if why:
-        raise ValueError(why)
+        raise why
     return rasterize_polygon(xy, w, h)
 
 
@@ -76,14 +77,14 @@ def _mask(attrib: dict, w: int, h: int) -> np.ndarray:
     bw, bh = int(attrib["width"]), int(attrib["height"])
     counts = [int(v) for v in attrib["rle"].replace(" ", "").split(",") if v]
     if left < 0 or top < 0 or left + bw > w or top + bh > h or bw <= 0 or bh <= 0:
-        raise ValueError(f"mask box {bw}x{bh} at ({left}, {top}) is outside the {w}x{h} image")
+        raise OutsideImageError(f"mask box {bw}x{bh} at ({left}, {top}) is outside the {w}x{h} image")
     m = np.zeros((h, w), bool)
     m[top:top + bh, left:left + bw] = cvat_rle_decode(counts, bw, bh)
     return m
 
 
 def _unsupported(tag: str) -> np.ndarray:
-    raise ValueError(f"<{tag}> areas are not supported: convert them to polygons or masks in CVAT")
+    raise ShapeError(f"<{tag}> areas are not supported: convert them to polygons or masks in CVAT")
 
 
 def read_cvat_xml(path: str | Path, *, labels: frozenset[str] | None = None) -> tuple[list[ImageAnnotation], list[Issue]]:

@@ -28,7 +28,8 @@ from urllib.parse import unquote, urlparse
 
 import numpy as np
 
-from .common import ImageAnnotation, Issue, MaskError, Shape, polygon_problem, rasterize_polygon
+from .common import (ImageAnnotation, Issue, MaskError, RLEError, Shape, ShapeError, polygon_problem,
+                     rasterize_polygon)
 
 _UPLOAD_PREFIX = re.compile(r"^[0-9a-f]{8}-")
 
@@ -43,7 +44,7 @@ def brush_decode(rle: list[int] | bytes) -> np.ndarray:
     def read(n: int) -> int:
         nonlocal pos
         if pos + n > len(s):
-            raise ValueError("brush RLE bitstream ends early")
+            raise RLEError("brush RLE bitstream ends early")
         v = int(s[pos:pos + n], 2)
         pos += n
         return v
@@ -52,14 +53,14 @@ def brush_decode(rle: list[int] | bytes) -> np.ndarray:
     word = read(5) + 1
     sizes = [read(4) + 1 for _ in range(4)]
     if word > 8:
-        raise ValueError(f"brush RLE word size {word} bits; Label Studio writes 8")
+        raise RLEError(f"brush RLE word size {word} bits; Label Studio writes 8")
     out = np.zeros(num, np.uint8)
     i = 0
     while i < num:
         flag = read(1)
         j = i + 1 + read(sizes[read(2)])
         if j > num:
-            raise ValueError(f"brush RLE run ends at value {j}, past the {num} values declared")
+            raise RLEError(f"brush RLE run ends at value {j}, past the {num} values declared")
         if flag:
             out[i:j] = read(word)
         else:
@@ -153,31 +154,31 @@ def _labels_of(value: dict) -> tuple[str, ...]:
 def _decode_area(typ: str, r: dict, val: dict) -> np.ndarray:
     """One area result -> ``(h, w)`` bool, or 1-D ``h*w`` bool when the result gives no size (brush only)."""
     if typ.startswith("ellipse"):
-        raise ValueError("ellipse areas are not supported: draw arms with the brush or polygons")
+        raise ShapeError("ellipse areas are not supported: draw arms with the brush or polygons")
     w = r.get("original_width")
     h = r.get("original_height")
     brush = "rle" in val or typ in ("brushlabels", "brush", "magicwand")
     if brush:
         rle = val.get("rle", r.get("rle"))
         if rle is None:
-            raise ValueError("brush result has no RLE")
+            raise RLEError("brush result has no RLE")
         flat = brush_decode(rle)
         if w is None or h is None:
             if flat.size % 4:
-                raise ValueError(f"brush RLE holds {flat.size} values, not a multiple of 4 (RGBA)")
+                raise RLEError(f"brush RLE holds {flat.size} values, not a multiple of 4 (RGBA)")
             return flat.reshape(-1, 4)[:, 3] > 0
         w, h = int(w), int(h)
         if flat.size != w * h * 4:
-            raise ValueError(f"brush RLE holds {flat.size} values, not width*height*4 = {w * h * 4}")
+            raise RLEError(f"brush RLE holds {flat.size} values, not width*height*4 = {w * h * 4}")
         return flat.reshape(h, w, 4)[:, :, 3] > 0
     if w is None or h is None:
-        raise ValueError("result lacks original_width/original_height")
+        raise ShapeError("result lacks original_width/original_height")
     w, h = int(w), int(h)
     pts = val.get("points") or []
     xy = [float(v) for p in pts for v in (p[0] * w / 100.0, p[1] * h / 100.0)]
     why = polygon_problem(xy, w, h)
     if why:
-        raise ValueError(why)
+        raise why
     return rasterize_polygon(xy, w, h)
 
 
