@@ -11,7 +11,7 @@ import pytest
 
 from pointdata.curation.images import add_images, scan_folder
 from pointdata.curation.masks import MaskError, import_masks, read_annotations
-from pointdata.curation.masks.coco import counts_to_string, rle_decode, rle_encode, string_to_counts
+from pointdata.curation.masks.coco import mask_to_rle, rle_decode, segmentation_to_mask, string_to_counts
 from pointdata.curation.masks.cvat import cvat_rle_decode, cvat_rle_encode
 from pointdata.curation.masks.labelstudio import brush_decode, brush_encode, mask_to_brush
 from pointdata.dataset import read_samples, validate
@@ -43,15 +43,19 @@ def rect(x0, y0, x1, y1) -> np.ndarray:
 # --- codecs against pycocotools and the documented layouts -------------------------------------------
 
 def test_coco_rle_matches_pycocotools():
+    """Export encodes with pycocotools; the validating decoder reads what pycocotools writes."""
     mu = pytest.importorskip("pycocotools.mask")
     rng = np.random.default_rng(1)
     for _ in range(50):
         h, w = rng.integers(1, 30, 2)
         m = rng.uniform(size=(h, w)) < rng.uniform()
         ref = mu.encode(np.asfortranarray(m.astype(np.uint8)))
-        assert counts_to_string(rle_encode(m)) == ref["counts"].decode()
-        assert np.array_equal(rle_decode(string_to_counts(ref["counts"]), h, w), m)
-        un = mu.frPyObjects({"size": [int(h), int(w)], "counts": rle_encode(m)}, int(h), int(w))
+        rle = mask_to_rle(m)
+        assert rle["size"] == [h, w] and isinstance(rle["counts"], str)
+        assert np.array_equal(segmentation_to_mask(rle, int(w), int(h)), m)  # a JSON round trip of the export
+        counts = string_to_counts(ref["counts"])
+        assert np.array_equal(rle_decode(counts, h, w), m)
+        un = mu.frPyObjects({"size": [int(h), int(w)], "counts": counts}, int(h), int(w))  # uncompressed form
         assert np.array_equal(mu.decode(un).astype(bool), m)
 
 

@@ -291,7 +291,7 @@ class _TruthWriter:
         self.labels: list[tuple] = []
 
     def add(self, i: int, person: dict, mask: np.ndarray, depth: np.ndarray) -> None:
-        from ..curation.masks.coco import counts_to_string, rle_encode
+        from ..curation.masks.coco import mask_to_rle
 
         h, w = mask.shape
         iid = len(self.images) + 1
@@ -299,7 +299,7 @@ class _TruthWriter:
         if mask.any():
             ys, xs = np.nonzero(mask)
             self.anns.append({"id": len(self.anns) + 1, "image_id": iid, "category_id": 1, "iscrowd": 0,
-                              "segmentation": {"size": [int(h), int(w)], "counts": counts_to_string(rle_encode(mask))},
+                              "segmentation": mask_to_rle(mask > 0),
                               "area": int((mask > 0).sum()),
                               "bbox": [int(xs.min()), int(ys.min()), int(xs.max() - xs.min() + 1), int(ys.max() - ys.min() + 1)]})
         mm = np.where(np.isfinite(depth) & (depth > 0), np.round(depth * 1000.0), 0).clip(0, 65535).astype(np.uint16)

@@ -24,17 +24,15 @@ from .common import (ImageAnnotation, Issue, MaskError, RLEError, Shape, ShapeEr
                      rasterize_polygon)
 
 
-def rle_encode(mask: np.ndarray) -> list[int]:
-    """``(height, width)`` bool -> uncompressed COCO counts (column-major, zeros first)."""
-    flat = np.asarray(mask, bool).T.ravel()
-    if flat.size == 0:
-        return []
-    change = np.flatnonzero(flat[1:] != flat[:-1]) + 1
-    bounds = np.concatenate([[0], change, [flat.size]])
-    counts = np.diff(bounds).tolist()
-    if flat[0]:
-        counts.insert(0, 0)
-    return [int(c) for c in counts]
+def mask_to_rle(mask: np.ndarray) -> dict:
+    """``(height, width)`` bool -> COCO compressed RLE ``{"size": [h, w], "counts": str}``, encoded by
+    pycocotools (``mask.encode``), as COCO tools write it. Decoding untrusted files stays with the
+    validating :func:`segmentation_to_mask`."""
+    from pycocotools import mask as mask_utils
+
+    m = np.asfortranarray(np.asarray(mask, bool).astype(np.uint8))
+    rle = mask_utils.encode(m)
+    return {"size": [int(m.shape[0]), int(m.shape[1])], "counts": rle["counts"].decode("ascii")}
 
 
 def rle_decode(counts: list[int], height: int, width: int) -> np.ndarray:
@@ -47,24 +45,6 @@ def rle_decode(counts: list[int], height: int, width: int) -> np.ndarray:
         raise RLEError(f"RLE counts sum to {total}, not height*width = {height}*{width} = {height * width}")
     vals = (np.arange(len(c)) % 2).astype(bool)
     return np.repeat(vals, c).reshape(width, height).T.copy()
-
-
-def counts_to_string(counts: list[int]) -> str:
-    """Uncompressed counts -> compressed COCO string (pycocotools ``rleToString``)."""
-    out = []
-    for i, x in enumerate(counts):
-        x = int(x)
-        if i > 2:
-            x -= int(counts[i - 2])
-        more = True
-        while more:
-            c = x & 0x1F
-            x >>= 5
-            more = (x != -1) if (c & 0x10) else (x != 0)
-            if more:
-                c |= 0x20
-            out.append(chr(c + 48))
-    return "".join(out)
 
 
 def string_to_counts(s: str | bytes) -> list[int]:
@@ -197,7 +177,7 @@ def write_coco(path: str | Path, items: list[tuple[str, np.ndarray | list[np.nda
             bbox = [int(xs.min()), int(ys.min()), int(xs.max() - xs.min() + 1), int(ys.max() - ys.min() + 1)]
             anns.append({
                 "id": len(anns) + 1, "image_id": i, "category_id": 1, "iscrowd": 0,
-                "segmentation": {"size": [int(h), int(w)], "counts": counts_to_string(rle_encode(m))},
+                "segmentation": mask_to_rle(m),
                 "area": int(m.sum()), "bbox": bbox,
             })
     doc = {
