@@ -18,6 +18,8 @@ def _values(constant) -> list[str]:
     (["stats"], "--by", "pointdata.curation.stats:BY"),
     (["crops"], "--empty", ["skip", "full"]),
     (["masks", "export"], "--format", "pointdata.curation.masks:EXPORT_FORMATS"),
+    (["masks", "import"], "--format", "pointdata.curation.masks:FORMATS"),
+    (["labels", "import"], "--format", "pointdata.curation.labels:FORMATS"),
     (["calibrate", "intrinsics"], "--model", "pointdata.calibrate.intrinsics:MODELS"),
     (["synth-calibration"], "--motion", "pointdata.synth.calibration:MOTIONS"),
     (["synth-calibration"], "--image-encoding", ["png", "jpeg"]),

@@ -11,6 +11,14 @@ import typer
 
 from ._common import EXIT_PROBLEMS, fail, friendly, items_not_imported
 
+class LabelFormat(str, Enum):
+    """``labels import --format`` (pointdata.curation.labels.FORMATS; tests/test_cli_choices.py keeps them equal)."""
+
+    csv = "csv"
+    folders = "folders"
+    labelstudio = "labelstudio"
+
+
 class Empty(str, Enum):
     """``crops --empty``: what a sample whose mask has no arm gets (pointdata.curation.crops.CropConfig.empty)."""
 
@@ -45,8 +53,8 @@ def register(app: typer.Typer) -> None:
     def import_(
         dataset: Annotated[Path, typer.Argument(help="Dataset folder.")],
         file: Annotated[Path, typer.Argument(help="Label file (csv, labelstudio) or folder (folders).")],
-        fmt: Annotated[Optional[str], typer.Option("--format", "-f", help="csv | folders | labelstudio (default: "
-                                                   "from the content: a folder, JSON, or CSV)")] = None,
+        fmt: Annotated[Optional[LabelFormat], typer.Option("--format", "-f", help="Label file format (default: from "
+                                                           "the content: a folder, JSON, or CSV).")] = None,
         from_name: Annotated[Optional[str], typer.Option("--from-name", help="Label Studio: the <Choices name=...> to read.")] = None,
         dry_run: Annotated[bool, typer.Option("--dry-run", help="Match and report; write nothing.")] = False,
         strict: Annotated[bool, typer.Option("--strict", help=f"If any entry cannot be imported: write nothing, exit {EXIT_PROBLEMS}.")] = False,
@@ -55,7 +63,7 @@ def register(app: typer.Typer) -> None:
         """Import pointing / not-pointing labels, matched by original file name or sample_id."""
         from ..curation.labels import import_labels
 
-        rep = import_labels(dataset, file, fmt, dry_run=dry_run, from_name=from_name, strict=strict)
+        rep = import_labels(dataset, file, fmt.value if fmt else None, dry_run=dry_run, from_name=from_name, strict=strict)
         typer.echo(json.dumps(rep.to_dict(), indent=2) if as_json else rep.summary())
         items_not_imported(rep.problems, "entries", rep.report_path)
 

@@ -11,6 +11,16 @@ import typer
 from ._common import EXIT_PROBLEMS, fail, friendly, items_not_imported
 
 
+class ImportFormat(str, Enum):
+    """``masks import --format`` (pointdata.curation.masks.FORMATS; tests/test_cli_choices.py keeps them equal)."""
+
+    coco = "coco"
+    cvat_xml = "cvat-xml"
+    cvat_png = "cvat-png"
+    labelstudio = "labelstudio"
+    png = "png"
+
+
 class ExportFormat(str, Enum):
     """``masks export --format`` (pointdata.curation.masks.EXPORT_FORMATS)."""
 
@@ -28,7 +38,7 @@ def register(app: typer.Typer) -> None:
     def import_(
         dataset: Annotated[Path, typer.Argument(help="Dataset folder.")],
         source: Annotated[Path, typer.Argument(help="Annotation file, or export folder.")],
-        fmt: Annotated[str, typer.Option("--format", "-f", help="coco | cvat-xml | cvat-png | labelstudio | png")],
+        fmt: Annotated[ImportFormat, typer.Option("--format", "-f", help="Annotation format of SOURCE.")],
         label: Annotated[Optional[list[str]], typer.Option("--label", help="Annotation label that is an arm (repeat; default: every label drawn as an area in the file).")] = None,
         strict: Annotated[bool, typer.Option("--strict", help=f"On any bad input: write nothing, exit {EXIT_PROBLEMS}.")] = False,
         empty_ok: Annotated[bool, typer.Option("--empty-ok", help="The file has no arm shape at all and that is right: "
@@ -38,7 +48,7 @@ def register(app: typer.Typer) -> None:
         """Import arm masks; bad input is listed (and saved in DATASET/reports/), the rest imported."""
         from ..curation.masks import import_masks
 
-        rep = import_masks(dataset, source, fmt=fmt, labels=label or None, strict=strict, empty_ok=empty_ok)
+        rep = import_masks(dataset, source, fmt=fmt.value, labels=label or None, strict=strict, empty_ok=empty_ok)
         typer.echo(rep.summary())
         items_not_imported(len(rep.issues), "items", rep.report_path)
 
