@@ -134,6 +134,20 @@ def _ls_task(tid, image, *choices_per_annotation, cancelled=()):
     return {"id": tid, "data": {"image": image}, "annotations": anns, "predictions": []}
 
 
+def test_labelstudio_names_are_read_as_masks_import_reads_them(ds, tmp_path):
+    """One matcher (curation/matching.py) for masks and labels. defect: labels took everything after
+    ``?d=`` as the file name, so a local-files URL with another parameter matched no sample; and a
+    ``data.image`` that is no file name (``/image2``) now falls back to ``file_upload`` as for masks."""
+    tasks = [_ls_task(1, "/data/local-files/?d=frames/000001.jpg&x=1", "Pointing"),
+             {**_ls_task(2, "/image2", "Not pointing"), "file_upload": "e97d4735-000002.jpg"}]
+    f = tmp_path / "ls.json"
+    f.write_text(json.dumps(tasks))
+    rep = import_labels(ds, f, "labelstudio")
+    assert rep.imported == 2 and rep.unmatched == [], rep.summary()
+    got = _pointing(ds)
+    assert (got["s1:000001"], got["s1:000002"]) == (True, False)
+
+
 def test_labelstudio_export(ds, tmp_path):
     tasks = [
         _ls_task(1, "/data/upload/3/1a2b3c4d-000000.jpg", "Pointing"),      # upload prefix stripped

@@ -12,10 +12,11 @@ Import from the files annotation tools write:
 - ``labelstudio``: a Label Studio JSON export (a list of tasks with ``annotations[].result[]`` of
   ``type: "choices"``), or its JSON-MIN variant (flat records with a ``choice`` key).
 
-Entries are matched to samples by the image's original file name (column ``original_name``
-where present, else the basename of ``image``), or by ``sample_id``; then by file stem
-(``IMG_1.png`` matches a sample stored from ``IMG_1.jpg``); Label Studio's upload prefix
-(``/data/upload/3/1a2b3c4d-IMG_1.jpg``) is stripped. Nothing is skipped silently: every entry
+Entries are matched to samples by the rule masks import uses too (:mod:`pointdata.curation.matching`):
+``sample_id``; the original file name (``original_name``, with its folders, else its file name),
+else the stored image's name; then by file stem (``IMG_1.png`` matches a sample stored from
+``IMG_1.jpg``); Label Studio's upload prefix (``/data/upload/3/1a2b3c4d-IMG_1.jpg``) is stripped.
+Nothing is skipped silently: every entry
 that matches no sample, several samples, or a sample another entry labels differently is
 listed in the :class:`ImportReport`, saved as ``DATASET/reports/labels-import-<UTC time>.json``;
 the rest is imported.
@@ -30,7 +31,6 @@ import time
 from collections import defaultdict
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from urllib.parse import unquote
 
 import pandas as pd
 
@@ -39,6 +39,7 @@ from ..dataset.reader import read_samples
 from ..dataset.schema import DatasetInfo
 from ..errors import PointdataError, StrictImportError
 from ..query import select
+from .matching import SampleMatcher, label_studio_image, label_studio_names
 from .tags import TagError, _save, as_list, parse_tags
 
 FORMATS = ("csv", "folders", "labelstudio")
@@ -50,7 +51,6 @@ REPORTS_DIR = "reports"
 _TRUE = {"1", "true", "t", "yes", "y", "pointing", "point", "pos", "positive"}
 _FALSE = {"0", "false", "f", "no", "n", "not_pointing", "notpointing", "non_pointing", "nonpointing", "no_pointing",
           "neg", "negative"}
-_LS_UPLOAD = re.compile(r"^[0-9a-f]{8}-(.+)$")  # Label Studio prefixes uploaded files with 8 hex digits
 
 
 class LabelImportError(PointdataError):
@@ -78,6 +78,7 @@ class LabelEntry:
     where: str
     by_id: bool = False  # the key is a sample_id (CSV column ``sample_id``)
     tags: str = ""  # CSV column ``tags``: edge-case tags to add, comma / semicolon separated
+    alt_keys: tuple[str, ...] = ()  # tried when ``key`` names no single sample (Label Studio: the name as uploaded)
 
     @property
     def pointing(self) -> bool | None:
@@ -154,8 +155,8 @@ def read_labelstudio(path: str | Path, *, from_name: str | None = None) -> list[
         if not isinstance(task, dict):
             raise LabelImportError("task is not an object", path=path, item=f"task #{n}")
         where = f"{path.name} task {task.get('id', '#' + str(n))}"
-        data = task.get("data") if isinstance(task.get("data"), dict) else task
-        key = _task_image(data) or str(task.get("file_upload") or "")
+        key = label_studio_image(task) or str(task.get("file_upload") or "")  # reported as written
+        alt = label_studio_names(task)
         if "annotations" in task:
             values = []
             for ann in task.get("annotations") or []:
@@ -164,102 +165,15 @@ def read_labelstudio(path: str | Path, *, from_name: str | None = None) -> list[
                 for res in ann.get("result") or []:
                     if res.get("type") == "choices" and (from_name is None or res.get("from_name") == from_name):
                         values += [str(c) for c in (res.get("value") or {}).get("choices") or []]
-            out += [LabelEntry(key, v, where) for v in values] or [LabelEntry(key, "", where)]
+            out += [LabelEntry(key, v, where, alt_keys=alt) for v in values] or [LabelEntry(key, "", where, alt_keys=alt)]
         else:  # JSON-MIN: {"image": ..., "<from_name>": "Pointing" or {"choices": [...]}, ...}
             keys = (from_name,) if from_name else LABEL_COLUMNS
             v = next((task[c] for c in keys if c in task), "")
             if isinstance(v, dict):
                 v = v.get("choices", "")
             for item in v if isinstance(v, list) else [v]:
-                out.append(LabelEntry(key, str(item), where))
+                out.append(LabelEntry(key, str(item), where, alt_keys=alt))
     return out
-
-
-def _task_image(data: dict) -> str | None:
-    for k in ("image", "img", "url", "file", "path"):
-        if isinstance(data.get(k), str):
-            return data[k]
-    return next((v for v in data.values() if isinstance(v, str) and Path(v.split("?")[0]).suffix.lower() in IMAGE_EXTS), None)
-
-
-# ---------------------------------------------------------------------------------------------- matching
-
-
-def _basename(key: str) -> str:
-    """File name of a path, URL, or Label Studio local-files URL (``/data/local-files/?d=dir/x.jpg``)."""
-    key = unquote(key.split("?d=", 1)[1] if "?d=" in key else key.split("?")[0])
-    return key.replace("\\", "/").rstrip("/").rsplit("/", 1)[-1]
-
-
-def _stem(name: str) -> str:
-    return name.rsplit(".", 1)[0] if "." in name else name
-
-
-class Matcher:
-    """Sample lookup for label entries: ``match(entry)`` -> row labels (0, 1 or more samples).
-
-    Order: ``sample_id``; the key exactly as ``original_name`` (add-images records the path relative
-    to the folder, ``P03/IMG_1.jpg``); then the file name against ``original_name``, then against the
-    stored image's file name; then the same by stem (extension ignored). A name several samples
-    share is narrowed by ``original_path`` when the key holds a path (``phone-b/IMG_1.jpg``).
-    Label Studio's upload prefix (8 hex digits and ``-``) is tried stripped too.
-    """
-
-    def __init__(self, samples: pd.DataFrame):
-        index = samples.index.tolist()
-        self.by_id = dict(zip(samples["sample_id"].tolist(), index))
-        self.by_original: dict[str, list] = defaultdict(list)  # original_name as recorded (may hold a relative path)
-        levels = []
-        if "original_name" in samples:
-            orig = [(ix, str(v).replace("\\", "/")) for ix, v in zip(index, samples["original_name"].tolist())
-                    if isinstance(v, str) and v]
-            for ix, v in orig:
-                self.by_original[v].append(ix)
-            levels.append([(ix, _basename(v)) for ix, v in orig])
-        levels.append([(ix, _basename(v)) for ix, v in zip(index, samples["image"].tolist())])
-        self.names: list[dict[str, list]] = []
-        self.stems: list[dict[str, list]] = []
-        for pairs in levels:
-            names, stems = defaultdict(list), defaultdict(list)
-            for ix, n in pairs:
-                names[n].append(ix)
-                stems[_stem(n)].append(ix)
-            self.names.append(names)
-            self.stems.append(stems)
-        self.paths = {}
-        if "original_path" in samples:
-            self.paths = {ix: v.replace("\\", "/") for ix, v in zip(index, samples["original_path"].tolist())
-                          if isinstance(v, str) and v}
-
-    def match(self, entry: LabelEntry) -> list:
-        key = entry.key
-        if key in self.by_id:
-            return [self.by_id[key]]
-        if entry.by_id:
-            return []
-        exact = key.replace("\\", "/")
-        exact = exact[2:] if exact.startswith("./") else exact
-        if exact in self.by_original:
-            return list(self.by_original[exact])
-        name = _basename(key)
-        candidates = [name]
-        m = _LS_UPLOAD.match(name)
-        if m:
-            candidates.append(m.group(1))
-        for index, strip in ((self.names, lambda n: n), (self.stems, _stem)):
-            for level in index:
-                for n in candidates:
-                    if strip(n) in level:
-                        return self._narrow(key, list(level[strip(n)]))
-        return []
-
-    def _narrow(self, key: str, hits: list) -> list:
-        """Several samples share the file name: keep those whose original_path ends with the key's path."""
-        tail = key.replace("\\", "/").lstrip("./")
-        if len(hits) < 2 or "/" not in tail:
-            return hits
-        narrowed = [h for h in hits if self.paths.get(h, "").endswith("/" + tail) or self.paths.get(h) == tail]
-        return narrowed or hits
 
 
 # ---------------------------------------------------------------------------------------------- import
@@ -373,7 +287,7 @@ def import_labels(dataset: str | Path, file: str | Path, fmt: str | None = None,
     entries, read_problems = read_entries(file, fmt, from_name=from_name)
     rep = ImportReport(str(root), str(file), fmt, entries=len(entries), dry_run=dry_run)
     rep.invalid += read_problems
-    matcher = Matcher(df)
+    matcher = SampleMatcher(df)
     per_sample: dict[object, list[tuple[LabelEntry, bool]]] = defaultdict(list)
     sid = df["sample_id"]
     for e in entries:
@@ -391,7 +305,7 @@ def import_labels(dataset: str | Path, file: str | Path, fmt: str | None = None,
         except TagError as err:
             rep.invalid.append({**item, "detail": err.detail})
             continue
-        hits = e.key and matcher.match(e)
+        hits = list(matcher.match(e.key, by_id=e.by_id, alt_names=e.alt_keys).hits)
         if not hits:
             rep.unmatched.append({**item, "detail": "matches no sample (by original_name, sample_id or image name)"})
         elif len(hits) > 1:

@@ -24,7 +24,7 @@ import shutil
 import warnings
 import zipfile
 from dataclasses import asdict, dataclass, field
-from pathlib import Path, PurePosixPath
+from pathlib import Path
 from typing import Callable, Iterable
 
 import cv2
@@ -36,6 +36,7 @@ from ...dataset.schema import DatasetInfo
 from ...dataset.lock import locks_dataset
 from ...dataset.writer import StagedWrite, now_iso
 from ...errors import PointdataError, StrictImportError
+from ..matching import SampleMatcher, export_names  # noqa: F401  (export_names: part of this module's API)
 
 MASKS_DIR = "masks"
 REPORTS_DIR = "reports"
@@ -346,67 +347,6 @@ def original_size(row: pd.Series) -> tuple[int, int]:
     return int(row["width"]), int(row["height"])
 
 
-def export_names(samples: pd.DataFrame) -> pd.Series:
-    """The image name written for each sample by ``masks export`` and matched back by import.
-
-    ``original_name`` when it is unique among ``samples``; ``<session>/<original_name>`` when two
-    sessions hold the same name; the stored image path without ``images/`` for ingested (MoCap)
-    samples, which have no original file.
-    """
-    orig = samples["original_name"] if "original_name" in samples else pd.Series(None, index=samples.index, dtype=object)
-    stored = samples["image"].astype(str).str.replace(r"^images/", "", regex=True)
-    names = orig.where(orig.notna(), stored).astype(str)
-    dup = names.duplicated(keep=False) & orig.notna()
-    return names.where(~dup, samples["session"].astype(str) + "/" + names)
-
-
-class Matcher:
-    """Image name (as an annotation tool wrote it) -> sample index, or why it matches none."""
-
-    def __init__(self, samples: pd.DataFrame):
-        self.by_key: dict[str, list[int]] = {}
-        orig = samples["original_name"] if "original_name" in samples else pd.Series(None, index=samples.index, dtype=object)
-        exp = export_names(samples)
-        for idx, sid, name, en, img in zip(samples.index, samples["sample_id"], orig, exp, samples["image"]):
-            keys = {str(sid), str(en), str(img), str(img).removeprefix("images/")}
-            if name is not None and not pd.isna(name):
-                keys |= {str(name), f"{samples.at[idx, 'session']}/{name}"}
-            for k in keys:
-                self.by_key.setdefault(k, []).append(idx)
-        self.by_base: dict[str, list[int]] = {}
-        self.by_stem: dict[str, list[int]] = {}
-        for idx, name, en, sid in zip(samples.index, orig, exp, samples["sample_id"]):
-            self.by_stem.setdefault(str(sid), []).append(idx)  # "<sample_id>.png" matches by its stem
-            if name is not None and not pd.isna(name):
-                self.by_base.setdefault(PurePosixPath(str(name)).name, []).append(idx)
-            stem = PurePosixPath(str(en))
-            self.by_stem.setdefault(str(stem.with_suffix("")), []).append(idx)
-            self.by_stem.setdefault(stem.stem, []).append(idx)
-
-    def match(self, name: str) -> tuple[int | None, str | None]:
-        """(sample index, None) or (None, reason)."""
-        name = name.replace("\\", "/")
-        for key in (name, name.lstrip("./")):
-            hits = sorted(set(self.by_key.get(key, [])))
-            if len(hits) == 1:
-                return hits[0], None
-            if len(hits) > 1:
-                return None, f"{len(hits)} samples have this name; give the full name <session>/<file>"
-        hits = sorted(set(self.by_base.get(PurePosixPath(name).name, [])))
-        if len(hits) == 1:
-            return hits[0], None
-        if len(hits) > 1:
-            return None, f"{len(hits)} samples have the file name {PurePosixPath(name).name!r}"
-        p = PurePosixPath(name)  # a mask file named like its image: img_001.png for img_001.jpg
-        for key in (str(p.with_suffix("")) if p.suffix else name, p.stem):
-            hits = sorted(set(self.by_stem.get(key, [])))
-            if len(hits) == 1:
-                return hits[0], None
-            if len(hits) > 1:
-                return None, f"{len(hits)} samples have the file stem {key!r}"
-        return None, "matches no sample (by original file name or sample_id)"
-
-
 # ---------------------------------------------------------------------------------------------- report
 
 @dataclass
@@ -504,7 +444,7 @@ def import_annotations(
     by_name: dict[str, list[ImageAnnotation]] = {}
     for a in annotations:
         by_name.setdefault(a.name.replace("\\", "/"), []).append(a)
-    matcher = Matcher(samples)
+    matcher = SampleMatcher(samples)
     chosen: dict[int, ImageAnnotation] = {}
     for name, group in by_name.items():
         if len(group) > 1:
@@ -514,19 +454,11 @@ def import_annotations(
         a = group[0]
         if a.failed:
             continue  # its Issue is already listed
-        idx, why = matcher.match(name)
-        for alt in a.alt_names:
-            if idx is not None:
-                break
-            idx = matcher.match(alt)[0]
-        if idx is not None and a.subset and not _under(samples.loc[idx], a.subset):
-            why = (f"is in subset {a.subset!r} but the only sample of that file name, "
-                   f"{samples.at[idx, 'session']}/{samples.at[idx, 'original_name']}, is not under a folder or session "
-                   f"named {a.subset!r}")
-            idx = None
+        m = matcher.match(name, subset=a.subset, alt_names=a.alt_names)
+        idx = m.index
         if idx is None:
-            kind = "ambiguous-match" if "samples have" in (why or "") else "no-match"
-            report.issues.append(Issue(kind, a.file, a.item, f"{name!r} {why}"))
+            kind = "ambiguous-match" if m.ambiguous else "no-match"
+            report.issues.append(Issue(kind, a.file, a.item, f"{name!r} {m.reason}"))
             continue
         if idx in chosen:
             other = chosen.pop(idx)
@@ -573,13 +505,6 @@ def import_annotations(
     if save:
         report.report_path = str(save_report(root, "masks-import", report.to_dict()))
     return report
-
-
-def _under(row: pd.Series, folder: str) -> bool:
-    """Whether a sample's ``<session>/<original_name>`` has ``folder`` as a path component."""
-    name = row.get("original_name")
-    parts = [str(row["session"]), *PurePosixPath(str(name if isinstance(name, str) else row["image"])).parts[:-1]]
-    return folder.casefold() in (p.casefold() for p in parts)
 
 
 def merge(instances: list[np.ndarray], size_wh: tuple[int, int]) -> np.ndarray:

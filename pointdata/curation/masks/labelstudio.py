@@ -24,14 +24,13 @@ from __future__ import annotations
 import json
 import re
 from pathlib import Path, PurePosixPath
-from urllib.parse import unquote, urlparse
 
 import numpy as np
 
+from ..matching import label_studio_names
 from .common import (ImageAnnotation, Issue, MaskError, RLEError, Shape, ShapeError, polygon_problem,
                      rasterize_polygon)
 
-_UPLOAD_PREFIX = re.compile(r"^[0-9a-f]{8}-")
 
 
 def brush_decode(rle: list[int] | bytes) -> np.ndarray:
@@ -100,38 +99,9 @@ def mask_to_brush(mask: np.ndarray) -> list[int]:
     return brush_encode(np.repeat(np.asarray(mask, bool).ravel().astype(np.uint8) * 255, 4))
 
 
-def _strip_upload(name: str) -> str:
-    return name[9:] if _UPLOAD_PREFIX.match(name) else name
-
-
 def task_image_names(task: dict) -> tuple[str, ...]:
-    """The names to match a task's image by, best first: the original file name (URL basename with
-    Label Studio's upload prefix removed), then the name as uploaded (prefix kept).
-
-    When ``data.image`` is not a file path (``"/image2"``: no file extension), the name is taken
-    from ``file_upload`` (``e97d4735-000000000025.jpg``, its 8-hex prefix removed).
-    """
-    data = task.get("data") or {}
-    url = next((v for k, v in data.items() if k in ("image", "img", "url") and isinstance(v, str)), None)
-    if url is None:
-        url = next((v for v in data.values() if isinstance(v, str)), None)
-    upload = task.get("file_upload") if isinstance(task.get("file_upload"), str) else None
-    name = None
-    if url is not None:
-        parsed = urlparse(url)
-        path = unquote(parsed.path or url)
-        # local-files/?d=folder/img.jpg: the "d" parameter only (a signed URL's ?GoogleAccessId=... is no name);
-        # unquote, not unquote_plus: a "+" in a file name stays
-        local = [unquote(q[2:]) for q in parsed.query.split("&") if q.startswith("d=")]
-        if local:
-            path = local[0]
-        name = PurePosixPath(path).name
-        if "/data/upload/" in path and _UPLOAD_PREFIX.match(name):
-            return (name[9:], name)
-    if (name is None or not PurePosixPath(name).suffix) and upload:
-        up = PurePosixPath(upload).name
-        return tuple(dict.fromkeys((_strip_upload(up), up)))
-    return (name,) if name else ()
+    """The names to match a task's image by, best first (:func:`pointdata.curation.matching.label_studio_names`)."""
+    return label_studio_names(task)
 
 
 def task_image_name(task: dict) -> str | None:
