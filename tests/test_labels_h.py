@@ -88,6 +88,12 @@ def test_csv_import_matches_and_reports_every_problem(ds, tmp_path):
     saved = json.loads(Path(rep.report_path).read_text())
     assert Path(rep.report_path).parent == ds / "reports"
     assert saved["unmatched"][0]["key"] == "nothing.jpg" and saved["imported"] == 5
+    # one report type for masks and labels: the issues by kind, as masks import writes them
+    from pointdata.curation.reports import ImportReport
+
+    assert isinstance(rep, ImportReport) and rep.problems == len(rep.issues) == 4
+    assert saved["issues_by_kind"] == {"ambiguous-match": 1, "conflict": 1, "invalid": 1, "no-match": 1}
+    assert {(i["kind"], i["item"], i["key"]) for i in saved["issues"]} >= {("no-match", "labels.csv:5", "nothing.jpg")}
     # contract kept: unknown column survives, dataset still valid
     df = read_samples(ds)
     assert (df["my_note"] == "keep me").all()

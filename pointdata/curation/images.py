@@ -38,7 +38,7 @@ from ..dataset.schema import (COLUMNS, DEFAULT_SIZE_HW, TOOL_COLUMNS, DatasetInf
 from ..dataset.lock import writer_lock
 from ..dataset.writer import StagedWrite, now_iso
 from ..errors import PointdataError, StrictImportError
-from .masks.common import save_report
+from .reports import save_report
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".webp")
 NO_MOCAP = "no mocap (still image)"

@@ -27,9 +27,8 @@ from __future__ import annotations
 import csv
 import json
 import re
-import time
 from collections import defaultdict
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import pandas as pd
@@ -40,13 +39,13 @@ from ..dataset.schema import DatasetInfo
 from ..errors import PointdataError, StrictImportError
 from ..query import select
 from .matching import SampleMatcher, label_studio_image, label_studio_names
+from .reports import ImportReport as _ImportReport, Issue
 from .tags import TagError, _save, as_list, parse_tags
 
 FORMATS = ("csv", "folders", "labelstudio")
 KEY_COLUMNS = ("original_name", "file", "filename", "file_name", "image", "path", "name", "sample_id")
 LABEL_COLUMNS = ("pointing", "label", "class", "choice")
 IMAGE_EXTS = {".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".webp"}
-REPORTS_DIR = "reports"
 
 _TRUE = {"1", "true", "t", "yes", "y", "pointing", "point", "pos", "positive"}
 _FALSE = {"0", "false", "f", "no", "n", "not_pointing", "notpointing", "non_pointing", "nonpointing", "no_pointing",
@@ -179,40 +178,57 @@ def read_labelstudio(path: str | Path, *, from_name: str | None = None) -> list[
 # ---------------------------------------------------------------------------------------------- import
 
 
+LABEL_PROBLEMS = {"unmatched": "no-match", "ambiguous": "ambiguous-match", "conflicting": "conflict",
+                  "invalid": "invalid"}  # report list -> Issue kind
+
+
 @dataclass
-class ImportReport:
-    """What :func:`import_labels` did. Each problem list holds ``{"where", "key", "detail"}`` dicts.
+class LabelImportReport(_ImportReport):
+    """What :func:`import_labels` did. ``issues`` holds every entry not imported (an Issue: kind, file,
+    item = where in the file, key, message); the lists below show them as ``{"where", "key", "detail"}``.
 
     ``imported``: samples whose label was set (``changed`` of them had no or another label before);
     ``unmatched``: entries naming no sample; ``ambiguous``: entries naming several samples;
     ``conflicting``: samples labelled both ways (none of those entries imported);
-    ``duplicates``: samples labelled more than once the same way (imported once);
+    ``duplicates``: samples labelled more than once the same way (imported once: not an issue);
     ``invalid``: entries whose value is not a label or whose key is empty.
     """
 
-    dataset: str
-    file: str
-    format: str
     entries: int = 0
-    imported: int = 0
     changed: int = 0
     pointing: int = 0
     not_pointing: int = 0
     tagged: int = 0  # samples that got new tags from a CSV ``tags`` column
-    unmatched: list[dict] = field(default_factory=list)
-    ambiguous: list[dict] = field(default_factory=list)
-    conflicting: list[dict] = field(default_factory=list)
     duplicates: list[dict] = field(default_factory=list)
-    invalid: list[dict] = field(default_factory=list)
     dry_run: bool = False
-    report_path: str | None = None
+
+    @property
+    def file(self) -> str:
+        return self.source
+
+    def add(self, problem: str, where: str, key: str, detail: str) -> None:
+        """Record an entry not imported; ``problem``: one of LABEL_PROBLEMS."""
+        self.issues.append(Issue(LABEL_PROBLEMS[problem], self.source, where, detail, key=str(key)))
+
+    def _listed(self, problem: str) -> list[dict]:
+        kind = LABEL_PROBLEMS[problem]
+        return [{"where": i.item, "key": i.key, "detail": i.message} for i in self.issues if i.kind == kind]
+
+    unmatched = property(lambda self: self._listed("unmatched"))
+    ambiguous = property(lambda self: self._listed("ambiguous"))
+    conflicting = property(lambda self: self._listed("conflicting"))
+    invalid = property(lambda self: self._listed("invalid"))
 
     @property
     def problems(self) -> int:
-        return len(self.unmatched) + len(self.ambiguous) + len(self.conflicting) + len(self.invalid)
+        return len(self.issues)
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        d = super().to_dict()
+        d["file"] = self.source
+        for name in LABEL_PROBLEMS:
+            d[name] = self._listed(name)
+        return d
 
     def summary(self, *, listed: int = 5) -> str:
         lines = [
@@ -232,6 +248,9 @@ class ImportReport:
         if self.report_path:
             lines.append(f"  report: {self.report_path}")
         return "\n".join(lines)
+
+
+ImportReport = LabelImportReport  # the name this module always exported
 
 
 def detect_format(file: str | Path) -> str:
@@ -272,7 +291,7 @@ class _StrictLabelError(LabelImportError, StrictImportError):
 
 @locks_dataset("labels import", unless="dry_run")
 def import_labels(dataset: str | Path, file: str | Path, fmt: str | None = None, *, dry_run: bool = False,
-                  save_report: bool = True, from_name: str | None = None, strict: bool = False) -> ImportReport:
+                  save_report: bool = True, from_name: str | None = None, strict: bool = False) -> LabelImportReport:
     """Set ``pointing`` from a label file; report every entry not imported (module docstring).
 
     ``strict``: if any entry would not be imported (unmatched, ambiguous, conflicting, invalid),
@@ -285,32 +304,32 @@ def import_labels(dataset: str | Path, file: str | Path, fmt: str | None = None,
     df = read_samples(root)
     fmt = fmt or detect_format(file)
     entries, read_problems = read_entries(file, fmt, from_name=from_name)
-    rep = ImportReport(str(root), str(file), fmt, entries=len(entries), dry_run=dry_run)
-    rep.invalid += read_problems
+    rep = LabelImportReport(str(root), str(file), fmt, entries=len(entries), dry_run=dry_run)
+    for p in read_problems:
+        rep.add("invalid", p["where"], p["key"], p["detail"])
     matcher = SampleMatcher(df)
     per_sample: dict[object, list[tuple[LabelEntry, bool]]] = defaultdict(list)
     sid = df["sample_id"]
     for e in entries:
-        item = {"where": e.where, "key": e.key}
         if not e.key:
-            rep.invalid.append({**item, "detail": "no file name / sample_id"})
+            rep.add("invalid", e.where, e.key, "no file name / sample_id")
             continue
         value = e.pointing
         if value is None:
-            rep.invalid.append({**item, "detail": f"label {e.value!r} is not pointing / not pointing" if e.value else "no label"})
+            rep.add("invalid", e.where, e.key, f"label {e.value!r} is not pointing / not pointing" if e.value else "no label")
             continue
         try:
             if e.tags:
                 parse_tags(e.tags.replace(";", ","))
         except TagError as err:
-            rep.invalid.append({**item, "detail": err.detail})
+            rep.add("invalid", e.where, e.key, err.detail)
             continue
         hits = list(matcher.match(e.key, by_id=e.by_id, alt_names=e.alt_keys).hits)
         if not hits:
-            rep.unmatched.append({**item, "detail": "matches no sample (by original_name, sample_id or image name)"})
+            rep.add("unmatched", e.where, e.key, "matches no sample (by original_name, sample_id or image name)")
         elif len(hits) > 1:
             ids = ", ".join(sid[h] for h in hits[:5])
-            rep.ambiguous.append({**item, "detail": f"matches {len(hits)} samples ({ids}); use sample_id"})
+            rep.add("ambiguous", e.where, e.key, f"matches {len(hits)} samples ({ids}); use sample_id")
         else:
             per_sample[hits[0]].append((e, value))
     new, add_tags = {}, {}
@@ -318,7 +337,7 @@ def import_labels(dataset: str | Path, file: str | Path, fmt: str | None = None,
         values = {v for _, v in got}
         if len(values) > 1:
             where = "; ".join(f"{e.where}={e.value}" for e, _ in got)
-            rep.conflicting.append({"where": got[0][0].where, "key": sid[ix], "detail": f"labelled both ways ({where}); not imported"})
+            rep.add("conflicting", got[0][0].where, sid[ix], f"labelled both ways ({where}); not imported")
             continue
         if len(got) > 1:
             rep.duplicates.append({"where": got[0][0].where, "key": sid[ix],
@@ -334,7 +353,7 @@ def import_labels(dataset: str | Path, file: str | Path, fmt: str | None = None,
     for ix, tags in add_tags.items():
         rep.tagged += int(not set(tags) <= set(as_list(df.at[ix, "tags"])))
     if strict and rep.problems:
-        first = next(it for name in ("unmatched", "ambiguous", "conflicting", "invalid") for it in getattr(rep, name))
+        first = next(it for name in LABEL_PROBLEMS for it in getattr(rep, name))
         raise _StrictLabelError(f"{rep.problems} entries not importable (strict; nothing written): first: "
                                 f"{first['where']}: {first['key']!r}: {first['detail']}", path=file)
     if new and not dry_run:
@@ -346,22 +365,8 @@ def import_labels(dataset: str | Path, file: str | Path, fmt: str | None = None,
                                     for ix, t in zip(df.index, df["tags"])], index=df.index, dtype=object)
         _save(root, df)
     if save_report and not dry_run:
-        rep.report_path = str(save_report_json(root, "labels-import", rep.to_dict()))
+        rep.save("labels-import")
     return rep
-
-
-def save_report_json(root: Path, kind: str, payload: dict) -> Path:
-    """Write ``DATASET/reports/<kind>-<UTC time>.json`` (a new file each run) and return its path."""
-    folder = root / REPORTS_DIR
-    folder.mkdir(exist_ok=True)
-    stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
-    path = folder / f"{kind}-{stamp}.json"
-    n = 1
-    while path.exists():
-        n += 1
-        path = folder / f"{kind}-{stamp}-{n}.json"
-    path.write_text(json.dumps(payload, indent=2, default=str) + "\n", encoding="utf-8")
-    return path
 
 
 # ---------------------------------------------------------------------------------------------- set / unset

@@ -29,6 +29,7 @@ from .common import (
     ImportReport,
     Issue,
     MaskError,
+    MaskImportReport,
     export_names,
     import_annotations,
     mask_path,
@@ -48,6 +49,7 @@ __all__ = [
     "ImportReport",
     "Issue",
     "MaskError",
+    "MaskImportReport",
     "export_masks",
     "import_masks",
     "instances_path",
@@ -134,7 +136,7 @@ def read_annotations(src: str | Path, fmt: str, *, labels: list[str] | None = No
 
 
 def import_masks(dataset: str | Path, src: str | Path, *, fmt: str, labels: list[str] | None = None,
-                 strict: bool = False, save_report: bool = True, empty_ok: bool = False) -> ImportReport:
+                 strict: bool = False, save_report: bool = True, empty_ok: bool = False) -> MaskImportReport:
     """Import arm masks from an annotation export into ``dataset``.
 
     ``labels``: the annotation labels that are arms (default: every label drawn as an area somewhere

@@ -18,12 +18,11 @@ Conventions (docs/CONVENTIONS.md, "Images"):
 
 from __future__ import annotations
 
-import json
 import os
 import shutil
 import warnings
 import zipfile
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Iterable
 
@@ -37,9 +36,9 @@ from ...dataset.lock import locks_dataset
 from ...dataset.writer import StagedWrite, now_iso
 from ...errors import PointdataError, StrictImportError
 from ..matching import SampleMatcher, export_names  # noqa: F401  (export_names: part of this module's API)
+from ..reports import REPORTS_DIR, ImportReport, Issue, kinds_text, save_report  # noqa: F401  (re-exported)
 
 MASKS_DIR = "masks"
-REPORTS_DIR = "reports"
 POLYGON_TOLERANCE_PX = 0.5  # vertices this far outside the image are accepted (tools clamp to the border)
 FORMATS = ("coco", "cvat-xml", "cvat-png", "labelstudio", "png")
 EXPORT_FORMATS = ("coco", "cvat-xml")
@@ -84,19 +83,6 @@ def read_instances(root: Path, mask: str, *, item: str | None = None) -> np.ndar
         raise MaskError(f"instance file holds a {inst.dtype} array of shape {inst.shape}, not (N, height, width) "
                         "bool; delete it to use the mask as one instance", path=p, item=item)
     return inst.astype(bool)
-
-
-@dataclass
-class Issue:
-    """One piece of bad input, with the file and the item (image, annotation) it concerns."""
-
-    kind: str  # no-match, ambiguous-match, unreadable, outside-image, bad-rle, duplicate, size-mismatch, bad-values, not-annotated, bad-annotation, no-area
-    file: str
-    item: str
-    message: str
-
-    def __str__(self) -> str:
-        return f"{self.file} [{self.item}]: {self.kind}: {self.message}"
 
 
 @dataclass
@@ -188,8 +174,7 @@ def issue_kind(err: BaseException) -> str:
     return err.kind if isinstance(err, ShapeError) else "bad-annotation"
 
 
-def _kinds(counter: dict[str, int]) -> str:
-    return ", ".join(f"{n} {k}" for k, n in sorted(counter.items(), key=lambda kv: (-kv[1], kv[0])))
+_kinds = kinds_text
 
 
 def resolve_shapes(anns: list[ImageAnnotation], issues: list[Issue], labels: frozenset[str] | None, *,
@@ -350,33 +335,14 @@ def original_size(row: pd.Series) -> tuple[int, int]:
 # ---------------------------------------------------------------------------------------------- report
 
 @dataclass
-class ImportReport:
+class MaskImportReport(ImportReport):
     """What ``import_masks`` did. ``issues`` lists every annotation not imported and why."""
 
-    dataset: str
-    source: str
-    format: str
-    imported: int = 0
     empty: int = 0  # imported with no arm (all-zero mask)
     replaced: int = 0  # samples that had a mask before
     instances: int = 0
     ignored_labels: int = 0
     non_area: dict[str, int] = field(default_factory=dict)  # shapes that are not areas (ignored), by kind
-    warnings: list[str] = field(default_factory=list)
-    issues: list[Issue] = field(default_factory=list)
-    report_path: str | None = None
-    created_at: str = field(default_factory=now_iso)
-
-    def to_dict(self) -> dict:
-        d = asdict(self)
-        d["issues_by_kind"] = self.counts()
-        return d
-
-    def counts(self) -> dict[str, int]:
-        out: dict[str, int] = {}
-        for i in self.issues:
-            out[i.kind] = out.get(i.kind, 0) + 1
-        return dict(sorted(out.items()))
 
     def summary(self, max_listed: int = 10) -> str:
         lines = [f"{self.format} {self.source}: {self.imported} masks imported ({self.empty} with no arm, "
@@ -394,20 +360,6 @@ class ImportReport:
         if self.report_path:
             lines.append(f"  report: {self.report_path}")
         return "\n".join(lines)
-
-
-def save_report(dataset: Path, kind: str, payload: dict) -> Path:
-    """Write ``DATASET/reports/<kind>-<UTC timestamp>.json`` (never overwriting) and return its path."""
-    d = dataset / REPORTS_DIR
-    d.mkdir(exist_ok=True)
-    stamp = now_iso().replace(":", "").replace("-", "")
-    path = d / f"{kind}-{stamp}.json"
-    n = 1
-    while path.exists():
-        path = d / f"{kind}-{stamp}-{n}.json"
-        n += 1
-    path.write_text(json.dumps(payload, indent=2, default=str) + "\n", encoding="utf-8")
-    return path
 
 
 # ---------------------------------------------------------------------------------------------- import
@@ -428,7 +380,7 @@ def import_annotations(
     save: bool = True,
     warnings: list[str] | None = None,
     non_area: dict[str, int] | None = None,
-) -> ImportReport:
+) -> MaskImportReport:
     """Match, check, merge, resize and store decoded annotations; set ``mask`` / ``mask_instances``.
 
     Bad items become Issues (the rest is imported); with ``strict`` any issue raises MaskError and
@@ -438,8 +390,8 @@ def import_annotations(
     root = Path(dataset)
     info = DatasetInfo.load(root)
     samples = read_samples(root)
-    report = ImportReport(str(root), source, fmt, issues=list(issues), warnings=list(warnings or []),
-                          non_area=dict(non_area or {}))
+    report = MaskImportReport(str(root), source, fmt, issues=list(issues), warnings=list(warnings or []),
+                              non_area=dict(non_area or {}))
 
     by_name: dict[str, list[ImageAnnotation]] = {}
     for a in annotations:
@@ -503,7 +455,7 @@ def import_annotations(
     if chosen:
         _store(root, info, samples, chosen, report)
     if save:
-        report.report_path = str(save_report(root, "masks-import", report.to_dict()))
+        report.save("masks-import")
     return report
 
 
@@ -517,7 +469,7 @@ def merge(instances: list[np.ndarray], size_wh: tuple[int, int]) -> np.ndarray:
 
 
 def _store(root: Path, info: DatasetInfo, samples: pd.DataFrame, chosen: dict[int, ImageAnnotation],
-           report: ImportReport) -> None:
+           report: MaskImportReport) -> None:
     sessions = sorted({str(samples.at[i, "session"]) for i in chosen})
     # staged, then the session mask folders, table and info published in one journalled commit
     with StagedWrite(root, command="masks import") as staged:
