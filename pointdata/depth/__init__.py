@@ -16,9 +16,6 @@ min-max normalised per image, through the inferno colour map, as MiDaS's run.py 
 
 from __future__ import annotations
 
-import os
-import shutil
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
@@ -30,7 +27,7 @@ import pandas as pd
 from ..dataset.lock import locks_dataset
 from ..dataset.reader import read_samples
 from ..dataset.schema import DatasetInfo
-from ..dataset.writer import OWNER_FILE, now_iso, remove_stale_staging, write_info, write_samples
+from ..dataset.writer import StagedWrite, now_iso
 from ..query import select
 from .providers import DepthError, DepthProvider, make_provider, provider_names, register_provider
 
@@ -160,10 +157,8 @@ def compute_depth(dataset: str | Path, provider: str | DepthProvider, *, force: 
                          settings=settings)
     if len(todo) == 0 and not force:
         return report
-    remove_stale_staging(root, ".staging-depth-")
-    stage = Path(tempfile.mkdtemp(prefix=".staging-depth-", dir=root))
-    (stage / OWNER_FILE).write_text(f"{os.getpid()}\n")
-    try:
+    with StagedWrite(root, command="depth") as staged:
+        stage = staged.stage
         bar = None
         if progress is True:
             from tqdm import tqdm
@@ -205,27 +200,15 @@ def compute_depth(dataset: str | Path, provider: str | DepthProvider, *, force: 
                 progress(len(chunk))
         if bar is not None:
             bar.close()
-        # publish: files first (each an atomic rename; nothing refers to them yet), then the table, then
-        # pointdata.json. --force swaps the whole folder (two renames) so no old and new maps mix.
-        target = root / DEPTH_DIR
-        if force:
-            (stage / DEPTH_DIR).mkdir(exist_ok=True)
-            if target.exists():
-                os.rename(target, stage / ".replaced")
-            os.rename(stage / DEPTH_DIR, target)
-        else:
-            for rel in new_paths.values():
-                dst = root / rel
-                dst.parent.mkdir(parents=True, exist_ok=True)
-                os.replace(stage / rel, dst)
         col = col.copy()
         for idx, rel in new_paths.items():
             col.loc[idx] = rel
         samples = samples.assign(depth=col.astype(object))
-        write_samples(root / "samples.parquet", samples)
         info.depth = {"provider": prov.name, "kind": prov.kind, "encoding": ENCODINGS[prov.kind], "settings": settings,
                       "computed_at": now_iso(), "samples": int(samples["depth"].notna().sum())}
-        write_info(root, info)
-    finally:
-        shutil.rmtree(stage, ignore_errors=True)
+        # publish (journalled, see dataset/writer.py): the new maps, then the table, then pointdata.json;
+        # --force swaps the whole folder, so no old and new maps mix
+        if force:
+            (stage / DEPTH_DIR).mkdir(exist_ok=True)
+        staged.commit(samples, info, replace=[DEPTH_DIR] if force else list(new_paths.values()))
     return report

@@ -11,9 +11,6 @@ pointdata.json are replaced last.
 
 from __future__ import annotations
 
-import os
-import shutil
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -24,7 +21,7 @@ import pandas as pd
 from ..dataset.lock import locks_dataset
 from ..dataset.reader import read_samples
 from ..dataset.schema import DatasetInfo
-from ..dataset.writer import OWNER_FILE, now_iso, remove_stale_staging, write_info, write_samples
+from ..dataset.writer import StagedWrite, now_iso
 from ..errors import DatasetError
 from ..query import select
 from .runs import load_run
@@ -78,10 +75,8 @@ def predict_masks(run_s: str | Path, dataset: str | Path, *, where: str | None =
     todo = samples[sel & ~done]
     if not len(todo) and not force:
         return PredictMasksReport(root, run.path, 0, int(done.sum()), float("nan"))
-    remove_stale_staging(root, ".staging-masks-")
-    stage = Path(tempfile.mkdtemp(prefix=".staging-masks-", dir=root))
-    (stage / OWNER_FILE).write_text(f"{os.getpid()}\n")
-    try:
+    with StagedWrite(root, command="predict-masks") as staged:
+        stage = staged.stage
         recipe = run.recipe if batch is None else run.recipe.replace(batch=batch)
         ds = TaskDataset(root, todo, recipe, run.task, train=False)
         rows, _ = predict_frame(run.model, run.task, ds, recipe, run.device, progress=progress, desc="predict-masks")
@@ -100,23 +95,13 @@ def predict_masks(run_s: str | Path, dataset: str | Path, *, where: str | None =
                 raise DatasetError("cannot write predicted mask", path=stage / rel)
             new[idx] = rel
             frac.append(float((m > 127).mean()))
-        target = root / PRED_DIR
-        if force:
-            (stage / PRED_DIR).mkdir(exist_ok=True)
-            if target.exists():
-                os.rename(target, stage / ".replaced")
-            os.rename(stage / PRED_DIR, target)
-        else:
-            for rel in new.values():
-                (root / rel).parent.mkdir(parents=True, exist_ok=True)
-                os.replace(stage / rel, root / rel)
         col = col.copy()
         for idx, rel in new.items():
             col.loc[idx] = rel
         samples = samples.assign(mask_predicted=col.astype(object))
-        write_samples(root / "samples.parquet", samples)
         info.predicted_masks = {**record, "created_at": now_iso(), "samples": int(samples["mask_predicted"].notna().sum())}
-        write_info(root, info)
-    finally:
-        shutil.rmtree(stage, ignore_errors=True)
+        # publish (journalled, dataset/writer.py): the new masks (--force: the whole folder), table, info
+        if force:
+            (stage / PRED_DIR).mkdir(exist_ok=True)
+        staged.commit(samples, info, replace=[PRED_DIR] if force else list(new.values()))
     return PredictMasksReport(root, run.path, len(new), int(done.sum()), float(np.mean(frac)) if frac else float("nan"))
