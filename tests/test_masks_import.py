@@ -109,6 +109,29 @@ def test_reimport_replaces_and_keeps_other_masks(ds, tmp_path):  # noqa: F811
     assert not [p for p in ds.iterdir() if p.name.startswith(".staging")]
 
 
+def test_masks_import_finishes_a_killed_writers_commit(ds, tmp_path):  # noqa: F811
+    """masks import writes through the one StagedWrite: a staging folder left by a killed writer is
+    cleaned up, and one whose journalled commit had begun is rolled forward first."""
+    import json as _json
+
+    from pointdata.dataset.writer import JOURNAL_FILE, OWNER_FILE
+
+    dead = 2 ** 22 + 12345  # beyond pid_max on Linux: no such process
+    junk = ds / ".staging-left"
+    junk.mkdir()
+    (junk / OWNER_FILE).write_text(f"{dead}\n")
+    (junk / "half.png").write_bytes(b"x")
+    begun = ds / ".staging-begun"
+    (begun / "notes").mkdir(parents=True)
+    (begun / "notes" / "a.txt").write_text("published by the roll-forward")
+    (begun / OWNER_FILE).write_text(f"{dead}\n")
+    (begun / JOURNAL_FILE).write_text(_json.dumps({"replace": ["notes"], "remove": []}))
+    import_masks(ds, DATA / "coco" / "instances.json", fmt="coco", labels=["arm"])
+    assert not [p for p in ds.iterdir() if p.name.startswith(".staging")]
+    assert (ds / "notes" / "a.txt").read_text() == "published by the roll-forward"
+    assert validate(ds) == []
+
+
 def test_cli_masks_import_exit_codes(ds, tmp_path):  # noqa: F811
     r = CliRunner().invoke(app, ["masks", "import", str(ds), str(DATA / "coco" / "instances.json"), "--format", "coco",
                                  "--label", "arm"])
