@@ -124,8 +124,17 @@ def test_reingest_reports_what_it_kept(ds, tmp_path):
     _annotate(ds)
     info = json.loads((ds / "pointdata.json").read_text())
     src = Path(info["sessions"]["b1"]["directory"])
+    from pointdata.dataset.writer import write_samples
+
+    df = read_samples(ds)
+    first = df.index[df["session"] == "b1"][0]
+    df["depth"] = df["depth"].astype(object)
+    df.loc[first, "depth"] = "depth/b1/000000.png"  # set by `pointdata depth`: a re-ingest keeps it
+    write_samples(ds / "samples.parquet", df)
     rep = ingest([src], ds, progress=False)
     assert rep.sessions[0].carried == {"masks": 0, "pointing": 12, "tagged": 0, "dropped": 0, "dropped_ids": []}
+    after = read_samples(ds)
+    assert after.loc[after["sample_id"] == df.at[first, "sample_id"], "depth"].tolist() == ["depth/b1/000000.png"]
     assert "re-ingested: kept 0 masks, 12 pointing labels" in rep.summary()
 
 
