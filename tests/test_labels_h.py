@@ -88,6 +88,12 @@ def test_csv_import_matches_and_reports_every_problem(ds, tmp_path):
     saved = json.loads(Path(rep.report_path).read_text())
     assert Path(rep.report_path).parent == ds / "reports"
     assert saved["unmatched"][0]["key"] == "nothing.jpg" and saved["imported"] == 5
+    # one report type for masks and labels: the issues by kind, as masks import writes them
+    from pointdata.curation.reports import ImportReport
+
+    assert isinstance(rep, ImportReport) and rep.problems == len(rep.issues) == 4
+    assert saved["issues_by_kind"] == {"ambiguous-match": 1, "conflict": 1, "invalid": 1, "no-match": 1}
+    assert {(i["kind"], i["item"], i["key"]) for i in saved["issues"]} >= {("no-match", "labels.csv:5", "nothing.jpg")}
     # contract kept: unknown column survives, dataset still valid
     df = read_samples(ds)
     assert (df["my_note"] == "keep me").all()
@@ -132,6 +138,20 @@ def _ls_task(tid, image, *choices_per_annotation, cancelled=()):
         res = [{"from_name": "pointing", "to_name": "image", "type": "choices", "value": {"choices": [ch]}}] if ch else []
         anns.append({"id": 100 + i, "result": res, "was_cancelled": i in cancelled})
     return {"id": tid, "data": {"image": image}, "annotations": anns, "predictions": []}
+
+
+def test_labelstudio_names_are_read_as_masks_import_reads_them(ds, tmp_path):
+    """One matcher (curation/matching.py) for masks and labels. defect: labels took everything after
+    ``?d=`` as the file name, so a local-files URL with another parameter matched no sample; and a
+    ``data.image`` that is no file name (``/image2``) now falls back to ``file_upload`` as for masks."""
+    tasks = [_ls_task(1, "/data/local-files/?d=frames/000001.jpg&x=1", "Pointing"),
+             {**_ls_task(2, "/image2", "Not pointing"), "file_upload": "e97d4735-000002.jpg"}]
+    f = tmp_path / "ls.json"
+    f.write_text(json.dumps(tasks))
+    rep = import_labels(ds, f, "labelstudio")
+    assert rep.imported == 2 and rep.unmatched == [], rep.summary()
+    got = _pointing(ds)
+    assert (got["s1:000001"], got["s1:000002"]) == (True, False)
 
 
 def test_labelstudio_export(ds, tmp_path):

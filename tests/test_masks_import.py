@@ -46,6 +46,17 @@ def test_each_bad_item_reported_rest_imported(ds, tmp_path):  # noqa: F811
     assert "4 not imported" in rep.summary()
 
 
+def test_issue_kind_comes_from_the_error_type_not_its_wording(ds, tmp_path):  # noqa: F811
+    """defect: kinds were read off the message, so a segmentation that is neither a polygon nor an RLE
+    (its message names "RLE") was reported as bad-rle."""
+    doc = coco_doc()
+    doc["annotations"][0]["segmentation"] = "not a shape"
+    doc["annotations"][2]["segmentation"] = [[1, 1, 5, 1]]  # 2 vertices: too few points
+    rep = import_masks(ds, write(tmp_path, doc), fmt="coco", labels=["arm"])
+    by_item = {i.item.split(" (")[0]: i.kind for i in rep.issues}
+    assert by_item == {"annotation id=10": "bad-annotation", "annotation id=12": "bad-annotation"}
+
+
 def test_coco_image_id_listed_twice_says_neither_is_imported(ds, tmp_path):  # noqa: F811
     doc = coco_doc()
     first = doc["images"][0]
@@ -96,6 +107,29 @@ def test_reimport_replaces_and_keeps_other_masks(ds, tmp_path):  # noqa: F811
     assert not np.array_equal(now["img_b.jpg"], first["img_b.jpg"])
     assert validate(ds) == []
     assert not [p for p in ds.iterdir() if p.name.startswith(".staging")]
+
+
+def test_masks_import_finishes_a_killed_writers_commit(ds, tmp_path):  # noqa: F811
+    """masks import writes through the one StagedWrite: a staging folder left by a killed writer is
+    cleaned up, and one whose journalled commit had begun is rolled forward first."""
+    import json as _json
+
+    from pointdata.dataset.writer import JOURNAL_FILE, OWNER_FILE
+
+    dead = 2 ** 22 + 12345  # beyond pid_max on Linux: no such process
+    junk = ds / ".staging-left"
+    junk.mkdir()
+    (junk / OWNER_FILE).write_text(f"{dead}\n")
+    (junk / "half.png").write_bytes(b"x")
+    begun = ds / ".staging-begun"
+    (begun / "notes").mkdir(parents=True)
+    (begun / "notes" / "a.txt").write_text("published by the roll-forward")
+    (begun / OWNER_FILE).write_text(f"{dead}\n")
+    (begun / JOURNAL_FILE).write_text(_json.dumps({"replace": ["notes"], "remove": []}))
+    import_masks(ds, DATA / "coco" / "instances.json", fmt="coco", labels=["arm"])
+    assert not [p for p in ds.iterdir() if p.name.startswith(".staging")]
+    assert (ds / "notes" / "a.txt").read_text() == "published by the roll-forward"
+    assert validate(ds) == []
 
 
 def test_cli_masks_import_exit_codes(ds, tmp_path):  # noqa: F811

@@ -18,14 +18,12 @@ Conventions (docs/CONVENTIONS.md, "Images"):
 
 from __future__ import annotations
 
-import json
 import os
 import shutil
-import tempfile
 import warnings
 import zipfile
-from dataclasses import asdict, dataclass, field
-from pathlib import Path, PurePosixPath
+from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Callable, Iterable
 
 import cv2
@@ -33,13 +31,14 @@ import numpy as np
 import pandas as pd
 
 from ...dataset.reader import read_samples
-from ...dataset.schema import SAMPLES_FILE, DatasetInfo
+from ...dataset.schema import DatasetInfo
 from ...dataset.lock import locks_dataset
-from ...dataset.writer import OWNER_FILE, now_iso, publish, remove_stale_staging, write_info, write_samples
+from ...dataset.writer import StagedWrite, now_iso
 from ...errors import PointdataError, StrictImportError
+from ..matching import SampleMatcher, export_names  # noqa: F401  (export_names: part of this module's API)
+from ..reports import REPORTS_DIR, ImportReport, Issue, kinds_text, save_report  # noqa: F401  (re-exported)
 
 MASKS_DIR = "masks"
-REPORTS_DIR = "reports"
 POLYGON_TOLERANCE_PX = 0.5  # vertices this far outside the image are accepted (tools clamp to the border)
 FORMATS = ("coco", "cvat-xml", "cvat-png", "labelstudio", "png")
 EXPORT_FORMATS = ("coco", "cvat-xml")
@@ -84,19 +83,6 @@ def read_instances(root: Path, mask: str, *, item: str | None = None) -> np.ndar
         raise MaskError(f"instance file holds a {inst.dtype} array of shape {inst.shape}, not (N, height, width) "
                         "bool; delete it to use the mask as one instance", path=p, item=item)
     return inst.astype(bool)
-
-
-@dataclass
-class Issue:
-    """One piece of bad input, with the file and the item (image, annotation) it concerns."""
-
-    kind: str  # no-match, ambiguous-match, unreadable, outside-image, bad-rle, duplicate, size-mismatch, bad-values, not-annotated, bad-annotation, no-area
-    file: str
-    item: str
-    message: str
-
-    def __str__(self) -> str:
-        return f"{self.file} [{self.item}]: {self.kind}: {self.message}"
 
 
 @dataclass
@@ -164,12 +150,31 @@ AREA_WORDS = "polygons, masks, brush strokes"
 MOSTLY_EMPTY = 0.5  # warn when more than this share of the listed images have no arm shape
 
 
-def _issue_kind(msg: str) -> str:
-    return "outside-image" if "outside" in msg else "bad-rle" if "RLE" in msg else "bad-annotation"
+class ShapeError(ValueError):
+    """A shape that cannot be decoded into a mask. ``kind`` is its Issue kind (docs/curation-masks.md);
+    the decoders raise the subclass that says what is wrong, so the kind never depends on the wording."""
+
+    kind = "bad-annotation"
 
 
-def _kinds(counter: dict[str, int]) -> str:
-    return ", ".join(f"{n} {k}" for k, n in sorted(counter.items(), key=lambda kv: (-kv[1], kv[0])))
+class OutsideImageError(ShapeError):
+    """A polygon vertex more than POLYGON_TOLERANCE_PX outside the image, or a mask box past the border."""
+
+    kind = "outside-image"
+
+
+class RLEError(ShapeError):
+    """Run-length counts that cannot be decoded (damaged string, wrong total, wrong size)."""
+
+    kind = "bad-rle"
+
+
+def issue_kind(err: BaseException) -> str:
+    """The Issue kind of a decoding error: its ShapeError kind, else ``bad-annotation``."""
+    return err.kind if isinstance(err, ShapeError) else "bad-annotation"
+
+
+_kinds = kinds_text
 
 
 def resolve_shapes(anns: list[ImageAnnotation], issues: list[Issue], labels: frozenset[str] | None, *,
@@ -251,7 +256,7 @@ def resolve_shapes(anns: list[ImageAnnotation], issues: list[Issue], labels: fro
             try:
                 a.instances.append(sh.decode())  # type: ignore[misc]
             except (ValueError, TypeError, IndexError, KeyError) as err:
-                issues.append(Issue(_issue_kind(str(err)), a.file, sh.item, f"{err}; image not imported"))
+                issues.append(Issue(issue_kind(err), a.file, sh.item, f"{err}; image not imported"))
                 a.failed = True
         if arm_other and not got_area and not a.failed:
             labs = sorted({lab for sh in arm_other for lab in sh.labels if lab in chosen})
@@ -291,18 +296,20 @@ def rasterize_polygon(xy: Iterable[float], width: int, height: int) -> np.ndarra
         return mask_utils.decode(rle)[:, :, 0].astype(bool)
 
 
-def polygon_problem(xy: list[float], width: int, height: int) -> str | None:
-    """Why a polygon cannot be used (too few points, not numbers, outside the image), or None."""
+def polygon_problem(xy: list[float], width: int, height: int) -> ShapeError | None:
+    """Why a polygon cannot be used (too few points, not numbers, outside the image), or None.
+
+    The reason is the error to raise (``OutsideImageError`` when it lies outside the image)."""
     if len(xy) < 6 or len(xy) % 2:
-        return f"polygon needs at least 3 (x, y) points, got {len(xy)} numbers"
+        return ShapeError(f"polygon needs at least 3 (x, y) points, got {len(xy)} numbers")
     a = np.asarray(xy, float)
     if not np.isfinite(a).all():
-        return "polygon has non-finite coordinates"
+        return ShapeError("polygon has non-finite coordinates")
     x, y = a[0::2], a[1::2]
     t = POLYGON_TOLERANCE_PX
     if x.min() < -t or y.min() < -t or x.max() > width + t or y.max() > height + t:
-        return (f"polygon outside the {width}x{height} image (x in [{x.min():.1f}, {x.max():.1f}], "
-                f"y in [{y.min():.1f}, {y.max():.1f}])")
+        return OutsideImageError(f"polygon outside the {width}x{height} image (x in [{x.min():.1f}, {x.max():.1f}], "
+                                 f"y in [{y.min():.1f}, {y.max():.1f}])")
     return None
 
 
@@ -325,97 +332,17 @@ def original_size(row: pd.Series) -> tuple[int, int]:
     return int(row["width"]), int(row["height"])
 
 
-def export_names(samples: pd.DataFrame) -> pd.Series:
-    """The image name written for each sample by ``masks export`` and matched back by import.
-
-    ``original_name`` when it is unique among ``samples``; ``<session>/<original_name>`` when two
-    sessions hold the same name; the stored image path without ``images/`` for ingested (MoCap)
-    samples, which have no original file.
-    """
-    orig = samples["original_name"] if "original_name" in samples else pd.Series(None, index=samples.index, dtype=object)
-    stored = samples["image"].astype(str).str.replace(r"^images/", "", regex=True)
-    names = orig.where(orig.notna(), stored).astype(str)
-    dup = names.duplicated(keep=False) & orig.notna()
-    return names.where(~dup, samples["session"].astype(str) + "/" + names)
-
-
-class Matcher:
-    """Image name (as an annotation tool wrote it) -> sample index, or why it matches none."""
-
-    def __init__(self, samples: pd.DataFrame):
-        self.by_key: dict[str, list[int]] = {}
-        orig = samples["original_name"] if "original_name" in samples else pd.Series(None, index=samples.index, dtype=object)
-        exp = export_names(samples)
-        for idx, sid, name, en, img in zip(samples.index, samples["sample_id"], orig, exp, samples["image"]):
-            keys = {str(sid), str(en), str(img), str(img).removeprefix("images/")}
-            if name is not None and not pd.isna(name):
-                keys |= {str(name), f"{samples.at[idx, 'session']}/{name}"}
-            for k in keys:
-                self.by_key.setdefault(k, []).append(idx)
-        self.by_base: dict[str, list[int]] = {}
-        self.by_stem: dict[str, list[int]] = {}
-        for idx, name, en, sid in zip(samples.index, orig, exp, samples["sample_id"]):
-            self.by_stem.setdefault(str(sid), []).append(idx)  # "<sample_id>.png" matches by its stem
-            if name is not None and not pd.isna(name):
-                self.by_base.setdefault(PurePosixPath(str(name)).name, []).append(idx)
-            stem = PurePosixPath(str(en))
-            self.by_stem.setdefault(str(stem.with_suffix("")), []).append(idx)
-            self.by_stem.setdefault(stem.stem, []).append(idx)
-
-    def match(self, name: str) -> tuple[int | None, str | None]:
-        """(sample index, None) or (None, reason)."""
-        name = name.replace("\\", "/")
-        for key in (name, name.lstrip("./")):
-            hits = sorted(set(self.by_key.get(key, [])))
-            if len(hits) == 1:
-                return hits[0], None
-            if len(hits) > 1:
-                return None, f"{len(hits)} samples have this name; give the full name <session>/<file>"
-        hits = sorted(set(self.by_base.get(PurePosixPath(name).name, [])))
-        if len(hits) == 1:
-            return hits[0], None
-        if len(hits) > 1:
-            return None, f"{len(hits)} samples have the file name {PurePosixPath(name).name!r}"
-        p = PurePosixPath(name)  # a mask file named like its image: img_001.png for img_001.jpg
-        for key in (str(p.with_suffix("")) if p.suffix else name, p.stem):
-            hits = sorted(set(self.by_stem.get(key, [])))
-            if len(hits) == 1:
-                return hits[0], None
-            if len(hits) > 1:
-                return None, f"{len(hits)} samples have the file stem {key!r}"
-        return None, "matches no sample (by original file name or sample_id)"
-
-
 # ---------------------------------------------------------------------------------------------- report
 
 @dataclass
-class ImportReport:
+class MaskImportReport(ImportReport):
     """What ``import_masks`` did. ``issues`` lists every annotation not imported and why."""
 
-    dataset: str
-    source: str
-    format: str
-    imported: int = 0
     empty: int = 0  # imported with no arm (all-zero mask)
     replaced: int = 0  # samples that had a mask before
     instances: int = 0
     ignored_labels: int = 0
     non_area: dict[str, int] = field(default_factory=dict)  # shapes that are not areas (ignored), by kind
-    warnings: list[str] = field(default_factory=list)
-    issues: list[Issue] = field(default_factory=list)
-    report_path: str | None = None
-    created_at: str = field(default_factory=now_iso)
-
-    def to_dict(self) -> dict:
-        d = asdict(self)
-        d["issues_by_kind"] = self.counts()
-        return d
-
-    def counts(self) -> dict[str, int]:
-        out: dict[str, int] = {}
-        for i in self.issues:
-            out[i.kind] = out.get(i.kind, 0) + 1
-        return dict(sorted(out.items()))
 
     def summary(self, max_listed: int = 10) -> str:
         lines = [f"{self.format} {self.source}: {self.imported} masks imported ({self.empty} with no arm, "
@@ -433,20 +360,6 @@ class ImportReport:
         if self.report_path:
             lines.append(f"  report: {self.report_path}")
         return "\n".join(lines)
-
-
-def save_report(dataset: Path, kind: str, payload: dict) -> Path:
-    """Write ``DATASET/reports/<kind>-<UTC timestamp>.json`` (never overwriting) and return its path."""
-    d = dataset / REPORTS_DIR
-    d.mkdir(exist_ok=True)
-    stamp = now_iso().replace(":", "").replace("-", "")
-    path = d / f"{kind}-{stamp}.json"
-    n = 1
-    while path.exists():
-        path = d / f"{kind}-{stamp}-{n}.json"
-        n += 1
-    path.write_text(json.dumps(payload, indent=2, default=str) + "\n", encoding="utf-8")
-    return path
 
 
 # ---------------------------------------------------------------------------------------------- import
@@ -467,7 +380,7 @@ def import_annotations(
     save: bool = True,
     warnings: list[str] | None = None,
     non_area: dict[str, int] | None = None,
-) -> ImportReport:
+) -> MaskImportReport:
     """Match, check, merge, resize and store decoded annotations; set ``mask`` / ``mask_instances``.
 
     Bad items become Issues (the rest is imported); with ``strict`` any issue raises MaskError and
@@ -477,13 +390,13 @@ def import_annotations(
     root = Path(dataset)
     info = DatasetInfo.load(root)
     samples = read_samples(root)
-    report = ImportReport(str(root), source, fmt, issues=list(issues), warnings=list(warnings or []),
-                          non_area=dict(non_area or {}))
+    report = MaskImportReport(str(root), source, fmt, issues=list(issues), warnings=list(warnings or []),
+                              non_area=dict(non_area or {}))
 
     by_name: dict[str, list[ImageAnnotation]] = {}
     for a in annotations:
         by_name.setdefault(a.name.replace("\\", "/"), []).append(a)
-    matcher = Matcher(samples)
+    matcher = SampleMatcher(samples)
     chosen: dict[int, ImageAnnotation] = {}
     for name, group in by_name.items():
         if len(group) > 1:
@@ -493,19 +406,11 @@ def import_annotations(
         a = group[0]
         if a.failed:
             continue  # its Issue is already listed
-        idx, why = matcher.match(name)
-        for alt in a.alt_names:
-            if idx is not None:
-                break
-            idx = matcher.match(alt)[0]
-        if idx is not None and a.subset and not _under(samples.loc[idx], a.subset):
-            why = (f"is in subset {a.subset!r} but the only sample of that file name, "
-                   f"{samples.at[idx, 'session']}/{samples.at[idx, 'original_name']}, is not under a folder or session "
-                   f"named {a.subset!r}")
-            idx = None
+        m = matcher.match(name, subset=a.subset, alt_names=a.alt_names)
+        idx = m.index
         if idx is None:
-            kind = "ambiguous-match" if "samples have" in (why or "") else "no-match"
-            report.issues.append(Issue(kind, a.file, a.item, f"{name!r} {why}"))
+            kind = "ambiguous-match" if m.ambiguous else "no-match"
+            report.issues.append(Issue(kind, a.file, a.item, f"{name!r} {m.reason}"))
             continue
         if idx in chosen:
             other = chosen.pop(idx)
@@ -550,15 +455,8 @@ def import_annotations(
     if chosen:
         _store(root, info, samples, chosen, report)
     if save:
-        report.report_path = str(save_report(root, "masks-import", report.to_dict()))
+        report.save("masks-import")
     return report
-
-
-def _under(row: pd.Series, folder: str) -> bool:
-    """Whether a sample's ``<session>/<original_name>`` has ``folder`` as a path component."""
-    name = row.get("original_name")
-    parts = [str(row["session"]), *PurePosixPath(str(name if isinstance(name, str) else row["image"])).parts[:-1]]
-    return folder.casefold() in (p.casefold() for p in parts)
 
 
 def merge(instances: list[np.ndarray], size_wh: tuple[int, int]) -> np.ndarray:
@@ -571,13 +469,11 @@ def merge(instances: list[np.ndarray], size_wh: tuple[int, int]) -> np.ndarray:
 
 
 def _store(root: Path, info: DatasetInfo, samples: pd.DataFrame, chosen: dict[int, ImageAnnotation],
-           report: ImportReport) -> None:
+           report: MaskImportReport) -> None:
     sessions = sorted({str(samples.at[i, "session"]) for i in chosen})
-    remove_stale_staging(root, ".staging-")  # a killed writer's leftovers (finishing a commit it had begun)
-    stage = Path(tempfile.mkdtemp(prefix=".staging-masks-", dir=root))
-    (stage / OWNER_FILE).write_text(f"{os.getpid()}\n")
-    published = False
-    try:
+    # staged, then the session mask folders, table and info published in one journalled commit
+    with StagedWrite(root, command="masks import") as staged:
+        stage = staged.stage
         new_paths: dict[int, str] = {}
         counts: dict[int, int] = {}
         fresh: set[str] = set()  # re-imported masks: their old instance files must not be kept
@@ -628,14 +524,7 @@ def _store(root: Path, info: DatasetInfo, samples: pd.DataFrame, chosen: dict[in
         for idx, rel in new_paths.items():
             samples.at[idx, "mask"] = rel
             samples.at[idx, "mask_instances"] = counts[idx]
-        write_samples(stage / SAMPLES_FILE, samples)  # fail here (bad table) before touching anything
-        write_info(stage, info)
-        # commit (journalled: a writer killed half-way is finished by the next): session folders, table, info
-        published = True
-        publish(stage, root, [f"{MASKS_DIR}/{s}" for s in sessions] + [SAMPLES_FILE, "pointdata.json"])
-    finally:
-        if not published:
-            shutil.rmtree(stage, ignore_errors=True)
+        staged.commit(samples, info, replace=[f"{MASKS_DIR}/{s}" for s in sessions])
 
 
 def read_mask_png(path: Path) -> np.ndarray | str:

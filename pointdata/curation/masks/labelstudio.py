@@ -24,13 +24,13 @@ from __future__ import annotations
 import json
 import re
 from pathlib import Path, PurePosixPath
-from urllib.parse import unquote, urlparse
 
 import numpy as np
 
-from .common import ImageAnnotation, Issue, MaskError, Shape, polygon_problem, rasterize_polygon
+from ..matching import label_studio_names
+from .common import (ImageAnnotation, Issue, MaskError, RLEError, Shape, ShapeError, polygon_problem,
+                     rasterize_polygon)
 
-_UPLOAD_PREFIX = re.compile(r"^[0-9a-f]{8}-")
 
 
 def brush_decode(rle: list[int] | bytes) -> np.ndarray:
@@ -43,7 +43,7 @@ def brush_decode(rle: list[int] | bytes) -> np.ndarray:
     def read(n: int) -> int:
         nonlocal pos
         if pos + n > len(s):
-            raise ValueError("brush RLE bitstream ends early")
+            raise RLEError("brush RLE bitstream ends early")
         v = int(s[pos:pos + n], 2)
         pos += n
         return v
@@ -52,14 +52,14 @@ def brush_decode(rle: list[int] | bytes) -> np.ndarray:
     word = read(5) + 1
     sizes = [read(4) + 1 for _ in range(4)]
     if word > 8:
-        raise ValueError(f"brush RLE word size {word} bits; Label Studio writes 8")
+        raise RLEError(f"brush RLE word size {word} bits; Label Studio writes 8")
     out = np.zeros(num, np.uint8)
     i = 0
     while i < num:
         flag = read(1)
         j = i + 1 + read(sizes[read(2)])
         if j > num:
-            raise ValueError(f"brush RLE run ends at value {j}, past the {num} values declared")
+            raise RLEError(f"brush RLE run ends at value {j}, past the {num} values declared")
         if flag:
             out[i:j] = read(word)
         else:
@@ -99,38 +99,9 @@ def mask_to_brush(mask: np.ndarray) -> list[int]:
     return brush_encode(np.repeat(np.asarray(mask, bool).ravel().astype(np.uint8) * 255, 4))
 
 
-def _strip_upload(name: str) -> str:
-    return name[9:] if _UPLOAD_PREFIX.match(name) else name
-
-
 def task_image_names(task: dict) -> tuple[str, ...]:
-    """The names to match a task's image by, best first: the original file name (URL basename with
-    Label Studio's upload prefix removed), then the name as uploaded (prefix kept).
-
-    When ``data.image`` is not a file path (``"/image2"``: no file extension), the name is taken
-    from ``file_upload`` (``e97d4735-000000000025.jpg``, its 8-hex prefix removed).
-    """
-    data = task.get("data") or {}
-    url = next((v for k, v in data.items() if k in ("image", "img", "url") and isinstance(v, str)), None)
-    if url is None:
-        url = next((v for v in data.values() if isinstance(v, str)), None)
-    upload = task.get("file_upload") if isinstance(task.get("file_upload"), str) else None
-    name = None
-    if url is not None:
-        parsed = urlparse(url)
-        path = unquote(parsed.path or url)
-        # local-files/?d=folder/img.jpg: the "d" parameter only (a signed URL's ?GoogleAccessId=... is no name);
-        # unquote, not unquote_plus: a "+" in a file name stays
-        local = [unquote(q[2:]) for q in parsed.query.split("&") if q.startswith("d=")]
-        if local:
-            path = local[0]
-        name = PurePosixPath(path).name
-        if "/data/upload/" in path and _UPLOAD_PREFIX.match(name):
-            return (name[9:], name)
-    if (name is None or not PurePosixPath(name).suffix) and upload:
-        up = PurePosixPath(upload).name
-        return tuple(dict.fromkeys((_strip_upload(up), up)))
-    return (name,) if name else ()
+    """The names to match a task's image by, best first (:func:`pointdata.curation.matching.label_studio_names`)."""
+    return label_studio_names(task)
 
 
 def task_image_name(task: dict) -> str | None:
@@ -153,31 +124,31 @@ def _labels_of(value: dict) -> tuple[str, ...]:
 def _decode_area(typ: str, r: dict, val: dict) -> np.ndarray:
     """One area result -> ``(h, w)`` bool, or 1-D ``h*w`` bool when the result gives no size (brush only)."""
     if typ.startswith("ellipse"):
-        raise ValueError("ellipse areas are not supported: draw arms with the brush or polygons")
+        raise ShapeError("ellipse areas are not supported: draw arms with the brush or polygons")
     w = r.get("original_width")
     h = r.get("original_height")
     brush = "rle" in val or typ in ("brushlabels", "brush", "magicwand")
     if brush:
         rle = val.get("rle", r.get("rle"))
         if rle is None:
-            raise ValueError("brush result has no RLE")
+            raise RLEError("brush result has no RLE")
         flat = brush_decode(rle)
         if w is None or h is None:
             if flat.size % 4:
-                raise ValueError(f"brush RLE holds {flat.size} values, not a multiple of 4 (RGBA)")
+                raise RLEError(f"brush RLE holds {flat.size} values, not a multiple of 4 (RGBA)")
             return flat.reshape(-1, 4)[:, 3] > 0
         w, h = int(w), int(h)
         if flat.size != w * h * 4:
-            raise ValueError(f"brush RLE holds {flat.size} values, not width*height*4 = {w * h * 4}")
+            raise RLEError(f"brush RLE holds {flat.size} values, not width*height*4 = {w * h * 4}")
         return flat.reshape(h, w, 4)[:, :, 3] > 0
     if w is None or h is None:
-        raise ValueError("result lacks original_width/original_height")
+        raise ShapeError("result lacks original_width/original_height")
     w, h = int(w), int(h)
     pts = val.get("points") or []
     xy = [float(v) for p in pts for v in (p[0] * w / 100.0, p[1] * h / 100.0)]
     why = polygon_problem(xy, w, h)
     if why:
-        raise ValueError(why)
+        raise why
     return rasterize_polygon(xy, w, h)
 
 
