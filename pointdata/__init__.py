@@ -9,13 +9,12 @@ The library is usable without the CLI::
     ds.samples.query("label_ok")                  # pandas DataFrame
 """
 
-__version__ = "0.1.0"
-
-from .dataset import Dataset, validate  # noqa: E402
-from .ingest import IngestReport, ingest  # noqa: E402
-from .session import Session, load_session  # noqa: E402
-from .sources import probe  # noqa: E402
-from .synth import SynthConfig, synthesize  # noqa: E402
+from ._version import __version__
+from .dataset import Dataset, validate
+from .ingest import IngestReport, ingest
+from .session import Session, load_session
+from .sources import probe
+from .synth import SynthConfig, synthesize
 
 __all__ = [
     "Dataset",

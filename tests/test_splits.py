@@ -29,7 +29,7 @@ from pointdata.splits import (
     write_split,
 )
 from pointdata.splits.assign import assign, seeded_order
-from pointdata.splits.build import assignment_sha256
+from pointdata.splits.hashing import assignment_sha256
 from pointdata.splits.check import hamming_pairs
 from tests.factories import make_dataset, synthetic_samples
 

@@ -40,7 +40,7 @@ from pointdata.session import (
     session_toml,
 )
 from pointdata.synth import SynthConfig, msgdefs
-from pointdata.synth.session import CAMERA_TOPIC, EPOCH_NS, FINGER_TOPIC, IMAGE_TOPIC, _write_image, _write_pose
+from pointdata.synth.session import CAMERA_TOPIC, EPOCH_NS, FINGER_TOPIC, IMAGE_TOPIC, write_image as _write_image, write_pose as _write_pose
 
 ARM_STYLES = ("straight", "bent", "hand")
 MOTIONS = ("sweeps", "holds", "gesture")  # continuous sweeping / point-and-hold / still + sync gesture only

@@ -17,8 +17,8 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from .. import __version__
 from .. import _fs
+from .._version import __version__
 from ..errors import DatasetError
 from .lock import pid_alive, writer_lock
 from .schema import COLUMNS, IMAGES_DIR, INFO_FILE, SAMPLES_FILE, SCHEMA, DatasetInfo

@@ -15,9 +15,10 @@ from ..dataset.reader import read_samples
 from ..dataset.schema import DatasetInfo
 from ..errors import DatasetError, PointdataError
 from ..query import select
-from .scene import (FRAME, IMAGE, OK, STATUS_2D, STATUS_TEXT_2D, Intrinsics, Scene, _property_values,
+from .scene import (FRAME, IMAGE, OK, STATUS_2D, STATUS_TEXT_2D, Intrinsics, Scene, property_values,
                     log_mask_context, log_status_anchor, media_type, status_text)
 from .select import FrameSelection
+from .world import WORLD_UP, camera_in_world, check_world_up, log_bodies
 
 SYNC_DIR = "sync"  # DATASET/sync/<session>.parquet: latency estimate evidence (t_ns, image_motion, mocap_speed)
 SYNC_COLUMNS = ("t_ns", "image_motion", "mocap_speed")
@@ -118,10 +119,7 @@ def log_dataset_session(rec: rr.RecordingStream, root: Path, info: DatasetInfo, 
         scene.mask_opacity = mask_opacity
     poses = None
     if world_up is not None:
-        from .recording import WORLD_UP
-
-        if world_up not in WORLD_UP:
-            raise PointdataError(f"--world-up must be one of {', '.join(WORLD_UP)}, got {world_up!r}")
+        check_world_up(world_up)
         poses = _world_poses(meta, name, root)
     scene.setup(world="camera" if poses is None else WORLD_UP[world_up], camera_fixed=poses is None, session=name,
                 properties=session_properties({"name": name, **meta}, dataset=root, selection=selection, where=where))
@@ -132,9 +130,7 @@ def log_dataset_session(rec: rr.RecordingStream, root: Path, info: DatasetInfo, 
         masks = [_read_mask(root, m) for m in part["mask"]] if part["mask"].notna().any() else None
         batch = _batch(part, images, types, masks)
         if poses is not None:
-            from .recording import _camera_in_world
-
-            batch.camera_in_world = _camera_in_world(poses[0], poses[1], part["exposure_t_ns"].to_numpy(np.int64))
+            batch.camera_in_world = camera_in_world(poses[0], poses[1], part["exposure_t_ns"].to_numpy(np.int64))
         scene.log_batch(batch)
 
     fi, t = rows["frame_index"].to_numpy(np.int64), rows["t_ns"].to_numpy(np.int64)
@@ -149,9 +145,7 @@ def log_dataset_session(rec: rr.RecordingStream, root: Path, info: DatasetInfo, 
         scene.log_series("plot/quality/quasi_static", fi, t, rows["quasi_static"].astype(float).to_numpy(float))
     _log_sync_evidence(scene, root / SYNC_DIR / f"{name}.parquet", all_rows)
     if poses is not None:
-        from .recording import _log_bodies
-
-        _log_bodies(scene, {"camera_body": poses[1], "finger_body": poses[2]}, t,
+        log_bodies(scene, {"camera_body": poses[1], "finger_body": poses[2]}, t,
                     rows["exposure_t_ns"].to_numpy(np.int64), fi)
     scene.finish_trajectory()
     return scene
@@ -225,7 +219,7 @@ def log_still_session(rec: rr.RecordingStream, root: Path, info: DatasetInfo, ro
     rec.send_recording_name(name)
     props = session_properties({"name": name, **meta}, dataset=root, selection=selection, where=where)
     for key, values in props.items():
-        values = _property_values(values)
+        values = property_values(values)
         if values:
             rec.send_property(key, rr.AnyValues(**values))
     log_mask_context(rec)

@@ -14,22 +14,19 @@ import cv2
 import numpy as np
 import pandas as pd
 import rerun as rr
-from scipy.spatial.transform import Rotation
 
 from ..errors import PointdataError
-from ..geometry import R_OPTICAL_TO_CAMERA
 from ..labels import label_frames
 from ..session import Session, load_session
 from ..sources import Frame, PoseTrack, open_recording
-from ..sync import interpolate
 from .dataset import log_sync_evidence, session_properties, speed_group
-from .scene import FRAME, IMAGE, MOCAP, MOCAP_TIME, TIME, FrameBatch, Intrinsics, Scene, media_type
+from .scene import IMAGE, FrameBatch, Intrinsics, Scene, media_type
 from .select import FrameSelection
+from .world import WORLD_UP, camera_in_world, check_world_up, log_bodies
 
 BATCH = 128
 # containers whose video track Rerun decodes itself (H.264, H.265, AV1, VP9 in MP4); others are logged as JPEG
 ASSET_VIDEO_SUFFIXES = (".mp4",)
-WORLD_UP = {"y": "y_up", "z": "z_up"}
 JPEG_QUALITY = 90  # raw (uncompressed) frames are JPEG-encoded for logging
 
 
@@ -64,28 +61,6 @@ def video_asset(origin: str | None) -> tuple[rr.AssetVideo, np.ndarray] | tuple[
     return asset, pts
 
 
-def _camera_in_world(session: Session, camera: PoseTrack, exposure_ns: np.ndarray) -> np.ndarray:
-    """(N, 4, 4) pose of O_c in the world at the exposure times (NaN where the camera body has no pose).
-
-    T_optical_in_world = T_camera_body_in_world(t) @ optical_in_camera_body; O_c shares the optical
-    origin, rotated: T_camera_in_world = T_optical_in_world @ [R^T | 0] with p_camera = R p_optical.
-    """
-    iv = interpolate(camera, exposure_ns, session.sync.max_gap_s)
-    n = len(exposure_ns)
-    T = np.full((n, 4, 4), np.nan)
-    ok = iv.ok
-    if ok.any():
-        oic = session.calibration.optical_in_camera_body
-        r_cb = Rotation.from_quat(iv.poses.q[ok])
-        r_oc = Rotation.from_quat(oic.rotation_xyzw)
-        r_ow = (r_cb * r_oc).as_matrix()
-        t_ow = iv.poses.t[ok] + r_cb.apply(np.asarray(oic.translation_m, dtype=float))
-        T[ok] = np.eye(4)
-        T[ok, :3, :3] = r_ow @ R_OPTICAL_TO_CAMERA.T
-        T[ok, :3, 3] = t_ow
-    return T
-
-
 def _log_batch(scene: Scene, session: Session, camera: PoseTrack, finger: PoseTrack, frames: list[Frame],
                series: dict[str, list[np.ndarray]], video_pts: np.ndarray | None) -> np.ndarray:
     stamps = np.array([f.t_ns for f in frames], dtype=np.int64)
@@ -102,7 +77,7 @@ def _log_batch(scene: Scene, session: Session, camera: PoseTrack, finger: PoseTr
         frame_index=fi, t_ns=stamps, images=[e[0] for e in enc], media_types=[e[1] for e in enc],
         label_ok=lab.label_ok, label_issue=list(lab.label_issue), in_range=lab.in_range,
         p_camera=np.column_stack([lab.x_m, lab.y_m, lab.z_m]), yaw_deg=lab.yaw_deg, pitch_deg=lab.pitch_deg,
-        uv=np.column_stack([lab.u_px, lab.v_px]), camera_in_world=_camera_in_world(session, camera, lab.exposure_t_ns),
+        uv=np.column_stack([lab.u_px, lab.v_px]), camera_in_world=camera_in_world(session, camera, lab.exposure_t_ns),
         video_pts_ns=None if video_pts is None else video_pts[fi],
     ))
     dist = np.where(lab.label_ok, lab.distance_m, np.nan)
@@ -120,39 +95,6 @@ def _log_batch(scene: Scene, session: Session, camera: PoseTrack, finger: PoseTr
     return lab.exposure_t_ns
 
 
-def _log_bodies(scene: Scene, tracks: dict[str, PoseTrack], stamps_ns: np.ndarray, exposure_ns: np.ndarray,
-                frame_index: np.ndarray) -> None:
-    """Each rigid body's pose at every MoCap sample, in the world frame.
-
-    Timelines: ``mocap_time`` (MoCap clock); ``camera_time`` = t + latency + clock offset, the camera
-    stamp of a frame exposed at t, so the bodies line up with the images; ``frame``: the first logged
-    frame exposed at or after t.
-    """
-    # the stamp - exposure shift the labels used (latency + clock offset; median, in case of a drift)
-    shift = int(np.median(np.asarray(stamps_ns, np.int64) - np.asarray(exposure_ns, np.int64)))
-    order = np.argsort(exposure_ns, kind="stable")
-    exp_sorted, fi_sorted = exposure_ns[order], frame_index[order]
-    for name, track in tracks.items():
-        ent = f"{MOCAP}/{name}"
-        scene.rec.log(ent, rr.TransformAxes3D(0.1), static=True)
-        v = track.valid
-        t = track.t_ns[v]
-        if not len(t):
-            continue
-        pos = np.searchsorted(exp_sorted, t, side="left")
-        inside = pos < len(exp_sorted)
-        t, p, q = t[inside], track.position_m[v][inside], track.rotation_xyzw[v][inside]
-        idx = [
-            rr.TimeColumn(MOCAP_TIME, timestamp=t.astype("datetime64[ns]")),
-            rr.TimeColumn(TIME, timestamp=(t + shift).astype("datetime64[ns]")),
-            rr.TimeColumn(FRAME, sequence=fi_sorted[pos[inside]]),
-        ]
-        scene.rec.send_columns(ent, indexes=idx, columns=rr.Transform3D.columns(translation=p, quaternion=q))
-        if len(t) >= 2:
-            speed = np.linalg.norm(np.diff(p, axis=0), axis=1) / (np.diff(t) / 1e9)
-            scene.log_series(f"plot/speed/{name}_m_s", None, t[1:] + shift, speed)
-
-
 def log_recording_session(rec: rr.RecordingStream, session_dir: str | Path, *, selection: FrameSelection,
                           floor_height_m: float | None, world_up: str = "y",
                           video: bool = True) -> tuple[Scene, Session]:
@@ -161,8 +103,7 @@ def log_recording_session(rec: rr.RecordingStream, session_dir: str | Path, *, s
     ``video``: when the frames come from an MP4 that Rerun plays, log the file once as an
     AssetVideo and each frame as a VideoFrameReference (else, and when False: JPEG per frame).
     """
-    if world_up not in WORLD_UP:
-        raise PointdataError(f"--world-up must be one of {', '.join(WORLD_UP)}, got {world_up!r}")
+    check_world_up(world_up)
     session = load_session(session_dir)
     src = open_recording(session)
     try:
@@ -209,7 +150,7 @@ def log_recording_session(rec: rr.RecordingStream, session_dir: str | Path, *, s
             _log_batch(scene, session, camera, finger, batch, series, pts)
         if not series:
             raise PointdataError("the recording has no image frames", path=session.source_path)
-        _log_bodies(scene, {"camera_body": camera, "finger_body": finger}, np.concatenate(series["stamps"]),
+        log_bodies(scene, {"camera_body": camera, "finger_body": finger}, np.concatenate(series["stamps"]),
                     np.concatenate(series["exposure"]), np.concatenate(series["frame_index"]))
         if evidence is not None:
             stamps = pd.DataFrame(every_stamp, columns=["t_ns", "frame_index"])

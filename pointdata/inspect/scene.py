@@ -202,7 +202,7 @@ class Scene:
         rec, k = self.rec, self.intrinsics
         rec.send_recording_name(session)
         for name, values in properties.items():
-            rec.send_property(name, rr.AnyValues(**_property_values(values)))
+            rec.send_property(name, rr.AnyValues(**property_values(values)))
         coords = {"camera": rr.ViewCoordinates.FLU, "y_up": rr.ViewCoordinates.RIGHT_HAND_Y_UP,
                   "z_up": rr.ViewCoordinates.RIGHT_HAND_Z_UP}[world]
         rec.log(WORLD, coords, static=True)
@@ -501,7 +501,7 @@ def _direction(yaw_deg: np.ndarray, pitch_deg: np.ndarray) -> np.ndarray:
     return direction_from_yaw_pitch(np.asarray(yaw_deg, dtype=float), np.asarray(pitch_deg, dtype=float))
 
 
-def _property_values(values: dict) -> dict:
+def property_values(values: dict) -> dict:
     """Recording-property values Rerun accepts: no None, no empty lists, tuples as lists."""
     out = {}
     for key, v in values.items():

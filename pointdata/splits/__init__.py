@@ -17,11 +17,12 @@ from __future__ import annotations
 
 from typing import Any
 
+from .api import make_split
 from .build import SplitResult, build_split
 from .check import check_split, dhash
 from .config import SIDES, GroupInfo, SplitConfig, SplitError
 from .demo import DemoSplit, demo_split
-from .store import SplitFrames, list_splits, load_split, make_split, read_split, write_split
+from .store import SplitFrames, list_splits, load_split, read_split, write_split
 
 
 def torch_datasets(dataset: Any, name: str, **kwargs: Any) -> Any:

@@ -29,8 +29,8 @@ import pandas as pd
 from ..dataset.reader import read_samples
 from ..dataset.validate import Problem
 from ..errors import PointdataError
-from .build import assignment_sha256, ids_sha256
 from .config import SIDES, SplitError
+from .hashing import assignment_sha256, ids_sha256
 from .store import read_split, split_config, split_paths
 
 MAX_LISTED = 8

@@ -7,10 +7,10 @@ from pathlib import Path
 
 from ..dataset.reader import read_samples
 from ..dataset.validate import Problem
+from .api import make_split
 from .build import SplitResult
 from .check import check_split
 from .config import SplitConfig
-from .store import make_split
 
 
 @dataclass

@@ -1,4 +1,4 @@
-"""Split files in a dataset, and the one-call API: :func:`make_split`, :func:`load_split`.
+"""Split files in a dataset: writing, reading and :func:`load_split` (making one: :mod:`.api`).
 
 A split NAME of a dataset is two small files::
 
@@ -24,10 +24,12 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from .. import _fs
+from .._version import __version__
 from ..dataset.reader import read_samples, sets
 from ..query import select
-from .build import SplitResult, assignment_sha256, build_split, ids_sha256
+from .build import SplitResult
 from .config import SIDES, SPLIT_FORMAT, SPLIT_VERSION, SPLITS_DIR, SplitConfig, SplitError, check_name
+from .hashing import assignment_sha256
 
 
 def split_paths(dataset: str | Path, name: str) -> tuple[Path, Path]:
@@ -62,8 +64,6 @@ def _atomic_write(path: Path, write) -> None:
 
 
 def split_json(result: SplitResult) -> dict[str, Any]:
-    from .. import __version__
-
     sides = {}
     for side in SIDES:
         st = dict(result.stats["sides"][side])
@@ -187,56 +187,6 @@ def split_config(doc: dict[str, Any]) -> SplitConfig:
         raise SplitError(f"bad config in split file: {err}") from err
 
 
-def make_split(dataset: str | Path, name: str, config: SplitConfig | None = None, *, rebuild: bool = False,
-               write: bool = True, check: bool = True, **options: Any) -> SplitResult:
-    """Build (or update) split ``name`` of ``dataset``, write it and check it. Options as SplitConfig fields.
-
-    If the split exists and ``rebuild`` is false, its samples keep their side and fold; only groups
-    new to it are assigned (the arguments must be the same as when it was made). ``rebuild=True``
-    reshuffles from scratch. After writing, :func:`pointdata.splits.check_split` runs and its
-    problems are in ``result.problems`` (always empty for a split pointdata wrote).
-    """
-    check_name(name)
-    cfg = config if config is not None else SplitConfig(**options)
-    if config is not None and options:
-        cfg = SplitConfig.from_dict({**config.to_dict(), **options})
-    if write:
-        from ..dataset.lock import writer_lock
-
-        with writer_lock(Path(dataset), f"split make --name {name}"):
-            recover_split(dataset, name)
-            return _make_split(dataset, name, cfg, rebuild, write, check)
-    return _make_split(dataset, name, cfg, rebuild, write, check)
-
-
-def _make_split(dataset, name: str, cfg: SplitConfig, rebuild: bool, write: bool, check: bool) -> SplitResult:
-    samples = read_samples(dataset)
-    prior = None
-    pq_path, js_path = split_paths(dataset, name)
-    if js_path.exists() and not rebuild:
-        prior, doc = read_split(dataset, name)
-        old = split_config(doc)
-        if old != cfg:
-            new_d, old_d = cfg.to_dict(), old.to_dict()
-            diff = [k for k in new_d if new_d[k] != old_d[k]]
-
-            def arg(k: str, v) -> str:
-                return f"--{k.replace('_', '-')} {','.join(v) if isinstance(v, list) else v}"
-
-            raise SplitError(f"split {name!r} exists with other arguments ("
-                             + "; ".join(f"{arg(k, old_d[k])} when made, {arg(k, new_d[k])} now" for k in diff)
-                             + "); repeat its arguments to update it, pass --rebuild to replace it, or choose another "
-                               "--name", path=js_path)
-    result = build_split(samples, cfg, name=name, prior=prior)
-    if write:
-        result.paths = write_split(dataset, result)
-        if check:
-            from .check import check_split
-
-            result.problems = check_split(dataset, name)
-    return result
-
-
 @dataclass
 class SplitFrames:
     """The samples of a split, one pandas DataFrame per side (dataset columns + ``side``, [``fold``, ``subset``]).
@@ -299,5 +249,5 @@ def load_split(dataset: str | Path, name: str, *, set: str | None = None, where:
 
 
 
-__all__ = ["SplitFrames", "list_splits", "load_split", "make_split", "read_split", "split_paths", "write_split",
-           "assignment_sha256", "ids_sha256"]
+__all__ = ["SplitFrames", "list_splits", "load_split", "read_split", "recover_split", "split_config", "split_paths",
+           "write_split"]

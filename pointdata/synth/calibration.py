@@ -43,7 +43,7 @@ from ..session import (
 from ..sources.base import PoseTrack
 from . import msgdefs
 from .rig import Rig
-from .session import EPOCH_NS, _write_image, _write_pose
+from .session import EPOCH_NS, write_image, write_pose
 
 IMAGE_TOPIC = "/camera/image/compressed"
 CAMERA_TOPIC = "/mocap/camera/pose"
@@ -408,14 +408,14 @@ def _write_extrinsic(path: Path, spec: BoardSpec, cfg: CalibSynthConfig, rng: np
         cq, bq = cam_r.as_quat(), bb_r.as_quat()
         for log_ns, kind, i in events:
             if kind == 0:
-                _write_pose(w, pose_schema, CAMERA_TOPIC, "mocap", int(mocap_ns[i]), cam_p[i], cq[i], log_ns)
-                _write_pose(w, pose_schema, BOARD_TOPIC, "mocap", int(mocap_ns[i]), bb_p[i], bq[i], log_ns)
+                write_pose(w, pose_schema, CAMERA_TOPIC, "mocap", int(mocap_ns[i]), cam_p[i], cq[i], log_ns)
+                write_pose(w, pose_schema, BOARD_TOPIC, "mocap", int(mocap_ns[i]), bb_p[i], bq[i], log_ns)
             else:
                 r_bo = er[i].inv() * board_w
                 t_bo = er[i].inv().apply(board_t - ep[i])
                 gray = renderer.render(r_bo.as_matrix(), t_bo, rng, noise=cfg.image_noise)
-                _write_image(w, img_schema, IMAGE_TOPIC, int(stamp_ns[i]), cv2.cvtColor(gray, cv2.COLOR_GRAY2BGR),
-                             cfg, log_ns)  # type: ignore[arg-type]
+                write_image(w, img_schema, IMAGE_TOPIC, int(stamp_ns[i]), cv2.cvtColor(gray, cv2.COLOR_GRAY2BGR),
+                            cfg, log_ns)  # type: ignore[arg-type]
         w.finish()
 
 
@@ -428,7 +428,7 @@ def _pose_writer(path: Path, topics: dict[str, tuple[np.ndarray, np.ndarray, np.
                         for i in range(len(t)))
         for t_ns, name, i in events:
             _, p, q = topics[name]
-            _write_pose(w, schema, name, "mocap", t_ns, p[i], q[i], t_ns + 2_000_000)
+            write_pose(w, schema, name, "mocap", t_ns, p[i], q[i], t_ns + 2_000_000)
         w.finish()
 
 

@@ -227,13 +227,13 @@ def synthesize(out_dir: str | Path, cfg: SynthConfig = SynthConfig(), *, progres
             events.sort()
             for log_ns, kind, i in events:
                 if kind == 0:
-                    _write_pose(w, pose_schema, CAMERA_TOPIC, "mocap", int(mocap_ns[i]), cam_p[i], cam_q[i], log_ns)
+                    write_pose(w, pose_schema, CAMERA_TOPIC, "mocap", int(mocap_ns[i]), cam_p[i], cam_q[i], log_ns)
                     if finger_published[i]:
                         nan = not finger_tracked[i]
                         lost = 0.0 if cfg.dropout_mode == "zero" else np.nan  # (0,0,0,0): what bridges send
-                        _write_pose(w, pose_schema, FINGER_TOPIC, "mocap", int(mocap_ns[i]),
-                                    np.full(3, lost) if nan else fin_p[i], np.full(4, lost) if nan else fin_q[i],
-                                    log_ns)
+                        write_pose(w, pose_schema, FINGER_TOPIC, "mocap", int(mocap_ns[i]),
+                                   np.full(3, lost) if nan else fin_p[i], np.full(4, lost) if nan else fin_q[i],
+                                   log_ns)
                 else:
                     pp = {k: v[i] for k, v in person.items()}
                     if truth_w is not None:
@@ -244,7 +244,7 @@ def synthesize(out_dir: str | Path, cfg: SynthConfig = SynthConfig(), *, progres
                         truth_w.add(i, pp, mask, depth)
                     else:
                         img = renderer.render(pp, opt_p[i], opt_r[i], tf_p[i], **look)
-                    _write_image(w, img_schema, session.source.image_topic, int(stamp_ns[i]), img, cfg, log_ns)
+                    write_image(w, img_schema, session.source.image_topic, int(stamp_ns[i]), img, cfg, log_ns)
                     if progress:
                         progress(1)
             w.finish()
@@ -345,7 +345,8 @@ def _synth_comment(cfg: SynthConfig) -> str:
     )
 
 
-def _write_pose(w: Writer, schema, topic: str, frame_id: str, t_ns: int, p, q, log_ns: int) -> None:
+def write_pose(w: Writer, schema, topic: str, frame_id: str, t_ns: int, p, q, log_ns: int) -> None:
+    """One geometry_msgs/PoseStamped message (position ``p`` m, quaternion ``q`` x,y,z,w) on ``topic``."""
     w.write_message(topic, schema, {
         "header": msgdefs.header(t_ns, frame_id),
         "pose": {"position": {"x": float(p[0]), "y": float(p[1]), "z": float(p[2])},
@@ -353,7 +354,8 @@ def _write_pose(w: Writer, schema, topic: str, frame_id: str, t_ns: int, p, q, l
     }, log_time=log_ns, publish_time=log_ns)
 
 
-def _write_image(w: Writer, schema, topic: str, t_ns: int, bgr: np.ndarray, cfg: SynthConfig, log_ns: int) -> None:
+def write_image(w: Writer, schema, topic: str, t_ns: int, bgr: np.ndarray, cfg: SynthConfig, log_ns: int) -> None:
+    """One image message: sensor_msgs/CompressedImage (jpeg/png) or sensor_msgs/Image, as ``cfg.image_encoding``."""
     head = msgdefs.header(t_ns, "camera_optical")
     if cfg.image_encoding in ("jpeg", "png"):
         ext, params = (".jpg", [cv2.IMWRITE_JPEG_QUALITY, cfg.jpeg_quality]) if cfg.image_encoding == "jpeg" else (".png", [])
