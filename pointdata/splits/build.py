@@ -9,7 +9,6 @@ a group's samples must share one side, and no two groups share a participant, an
 
 from __future__ import annotations
 
-import hashlib
 import math
 from dataclasses import dataclass, field
 from typing import Any
@@ -25,6 +24,7 @@ from ..dataset.reader import sets
 from ..query import select
 from . import assign as _assign
 from .config import DISTANCE_BINS_M, SIDES, YAW_BINS_DEG, GroupInfo, SplitConfig, SplitError
+from .hashing import assignment_sha256, ids_sha256
 
 REQUIRED = ("sample_id", "participant", "environment", "session")
 FAMILY_WEIGHTS = {"samples": 3.0, "sets": 1.0, "pointing": 1.0, "distance": 1.0, "yaw": 1.0}
@@ -125,48 +125,6 @@ class SplitResult:
         return "\n".join(lines)
 
 
-def _as_sorted(ids: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
-    """(ids sorted, the order used or None when already sorted). Python string order: code points."""
-    if len(ids) < 2 or bool((ids[1:] >= ids[:-1]).all()):
-        return ids, None
-    order = pc.sort_indices(pa.array(ids, pa.string())).to_numpy()  # UTF-8 byte order = code-point order
-    return ids[order], order
-
-
-def ids_sha256(ids: pd.Series | list[str] | np.ndarray) -> str:
-    """sha256 of the sorted sample ids, one per line (UTF-8)."""
-    arr = np.asarray(pd.Series(ids).astype(str).to_numpy(object), dtype=object)
-    return hashlib.sha256("\n".join(_as_sorted(arr)[0].tolist()).encode()).hexdigest()
-
-
-def assignment_sha256(assignment: pd.DataFrame) -> str:
-    """sha256 over ``sample_id<TAB>side<TAB>fold<TAB>subset`` lines, sorted by sample id (empty field: none)."""
-    a = assignment
-    ids = a["sample_id"].astype(str).to_numpy(object)
-    ids, order = _as_sorted(ids)
-    n = len(ids)
-
-    def col(name: str) -> np.ndarray:
-        out = np.full(n, "", dtype=object)
-        if name not in a:
-            return out
-        if name == "fold":
-            f = pd.to_numeric(a["fold"], errors="coerce").to_numpy(float, na_value=np.nan)
-            ok = ~np.isnan(f)
-            out[ok] = f[ok].astype(np.int64).astype(str).astype(object)
-        else:
-            v = a[name].astype(object).to_numpy(object)
-            ok = pd.notna(v)
-            out[ok] = v[ok].astype(str)
-        return out if order is None else out[order]
-
-    side = a["side"].astype(str).to_numpy(object)
-    side = side if order is None else side[order]
-    fold, subset = col("fold"), col("subset")
-    text = "\n".join([f"{i}\t{s}\t{f}\t{u}" for i, s, f, u in zip(ids.tolist(), side.tolist(), fold.tolist(), subset.tolist())])
-    return hashlib.sha256(text.encode()).hexdigest()
-
-
 # ---------------------------------------------------------------------------------------------
 # groups and features
 
@@ -254,9 +212,9 @@ def _sample_features(sel: pd.DataFrame) -> _SampleFeatures:
     return _SampleFeatures(S, H, P, yes, db, yb)
 
 
-def _feature_matrix(code: np.ndarray, g: int, f: _SampleFeatures, keep: np.ndarray | None = None) -> np.ndarray:
+def _feature_matrix(code: np.ndarray, g: int, f: _SampleFeatures) -> np.ndarray:
     """(G, len(FEATURES)) counts per group."""
-    w = np.ones(len(code)) if keep is None else keep.astype(float)
+    w = np.ones(len(code))
     cols = [np.bincount(code, weights=w, minlength=g)]
     for a in (f.S, f.H, f.P, f.H & f.yes, f.H & ~f.yes):
         cols.append(np.bincount(code, weights=w * a, minlength=g))
@@ -346,6 +304,32 @@ def build_split(samples: pd.DataFrame, config: SplitConfig | None = None, *, nam
     data cannot satisfy the request, saying what it would take.
     """
     cfg = config or SplitConfig()
+    sel = _selected(samples, cfg)
+    ids = sel["sample_id"].astype(str).to_numpy(object)
+    feats = _sample_features(sel)
+    tag_hit = _tag_hits(sel, cfg.test_tags)
+    _check_test_requests(sel, cfg, tag_hit)
+    prior_side = _prior_codes(ids, prior, "side", list(SIDES))
+    notes: list[str] = []
+    pl = _place_groups(sel, cfg, feats, tag_hit, ids, prior, prior_side, notes)
+    grp, keep = pl.groups, pl.keep
+    if cfg.cross_validation and pl.fold_of_group is None:
+        pl.fold_of_group = _assign_folds(grp, feats, pl.side_of_group, ids, prior, cfg)
+    new_groups = _mark_groups(grp, pl.side_of_group, pl.fold_of_group, prior_side if prior is not None else None)
+    side_code = pl.side_of_group[grp.code]
+    fold_code = pl.fold_of_group[grp.code] if pl.fold_of_group is not None else np.full(len(sel), -1, np.int64)
+    assignment = _assignment_table(ids, keep, side_code, fold_code, tag_hit, cfg)
+    dropped = {"left out by --drop-crossing": int((~keep).sum())} if pl.mode == "drop-crossing" else {}
+    removed = int((~pd.Index(prior["sample_id"].astype(str)).isin(ids)).sum()) if prior is not None else 0
+    return SplitResult(name, cfg, assignment, [gi for gi in grp.infos if gi.samples],
+                       _stats(grp, feats, keep, side_code, fold_code, cfg),
+                       _split_balance(feats, keep, side_code, fold_code, cfg), pl.mode, pl.env_sides, dropped,
+                       _subset_counts(assignment, cfg), new_groups, removed, prior is not None, notes,
+                       sessions_seen=sorted(set(sel["session"].astype(str).tolist())))
+
+
+def _selected(samples: pd.DataFrame, cfg: SplitConfig) -> pd.DataFrame:
+    """The samples ``--where`` selects, checked: the group columns present, some rows, unique sample ids."""
     missing = [c for c in REQUIRED if c not in samples]
     if missing:
         raise SplitError(f"samples table has no column {missing[0]!r}")
@@ -354,12 +338,11 @@ def build_split(samples: pd.DataFrame, config: SplitConfig | None = None, *, nam
         raise SplitError(f"no samples to split (--where {cfg.where!r} matches none)" if cfg.where else "no samples to split")
     if sel["sample_id"].duplicated().any():
         raise SplitError(f"duplicate sample_id {sel.loc[sel['sample_id'].duplicated(), 'sample_id'].iloc[0]!r}; run pointdata validate")
-    ids = sel["sample_id"].astype(str).to_numpy(object)
-    feats = _sample_features(sel)
-    tag_hit = _tag_hits(sel, cfg.test_tags)
-    prior_side = _prior_codes(ids, prior, "side", list(SIDES))
-    notes: list[str] = []
+    return sel
 
+
+def _check_test_requests(sel: pd.DataFrame, cfg: SplitConfig, tag_hit: np.ndarray) -> None:
+    """--test-participants must name participants of the samples, --test-tags tags some sample carries."""
     known = set(sel["participant"].astype(str).unique().tolist())
     unknown = [p for p in cfg.test_participants if p not in known]
     if unknown:
@@ -368,67 +351,90 @@ def build_split(samples: pd.DataFrame, config: SplitConfig | None = None, *, nam
     if cfg.test_tags and not any(v is not None for v in tag_hit):
         raise SplitError(f"--test-tags: no sample carries {', '.join(cfg.test_tags)}")
 
-    strict = _components(sel, cfg.by)
-    mode, keep, env_sides = "strict", np.ones(len(sel), bool), {}
+
+@dataclass
+class _Placement:
+    """Where the groups went: ``side_of_group`` (0 train, 1 val, 2 test) and, when already decided,
+    ``fold_of_group`` (-1: no fold); ``keep``: per sample, False where --drop-crossing left it out."""
+
+    groups: _Groups
+    side_of_group: np.ndarray
+    keep: np.ndarray
+    mode: str = "strict"
+    env_sides: dict[str, str] = field(default_factory=dict)
     fold_of_group: np.ndarray | None = None
+
+
+def _place_groups(sel, cfg: SplitConfig, feats, tag_hit, ids, prior, prior_side, notes: list[str]) -> _Placement:
+    """Sides for the groups of ``cfg.by``; when participants and environments cannot both be disjoint,
+    the participant groups with each environment on one side (--drop-crossing) or the error saying so."""
+    strict = _components(sel, cfg.by)
     try:
-        grp, side_of_group = strict, _assign_sides(sel, strict, feats, tag_hit, prior_side, cfg, notes)
+        side_of_group = _assign_sides(strict, feats, tag_hit, prior_side, cfg, notes)
+        return _Placement(strict, side_of_group, np.ones(len(sel), bool))
     except _Infeasible as inf:
         if "environment" not in cfg.by or "participant" not in cfg.by:
             raise SplitError(inf.message) from None
-        by_p = tuple(k for k in cfg.by if k != "environment")
-        grp = _components(sel, by_p)
-        notes.clear()
-        try:
-            side_of_group = _assign_sides(sel, grp, feats, tag_hit, prior_side, cfg, notes)
-        except _Infeasible as inf2:
-            raise SplitError(inf2.message) from None
-        # environments go to one side each and, with --folds, to one fold of train each (a held-out fold
-        # shares no environment with the folds it is tested against); labels: 0-2 sides, 3 + k fold k
-        label_of_group, prior_label = side_of_group.copy(), prior_side.copy()
-        if cfg.cross_validation:
-            fold_of_group = _assign_folds(sel, grp, feats, side_of_group, ids, prior, cfg)
-            cv = (side_of_group == 0) & (fold_of_group >= 0)
-            label_of_group[cv] = 3 + fold_of_group[cv]
-            pf = _prior_codes(ids, prior, "fold", list(range(int(fold_of_group.max()) + 1)))
-            prior_label = np.where((prior_side == 0) & (pf >= 0), 3 + pf, prior_side)
-        keep, env_sides = _environment_sides(sel, grp, label_of_group, prior_label)
-        if not cfg.drop_crossing:
-            n_drop = int((~keep).sum())
-            raise SplitError(
-                f"cannot keep both participants and environments disjoint: {inf.message}. "
-                f"It would take leaving out {n_drop} of {len(sel)} samples ({n_drop / len(sel):.0%}): those of test "
-                f"participants in training environments and vice versa (environments would go "
-                + "; ".join(f"{s}: {','.join(e for e, v in env_sides.items() if v == s)}"
-                            for s in sorted(set(env_sides.values()), key=_label_order))
-                + "). Pass --drop-crossing to do that, record test participants in environments of their own, "
-                "or split --by participant") from None
-        mode = "drop-crossing"
-        if not keep.any():
-            raise SplitError("--drop-crossing leaves no samples")
-        notes.append(f"{int((~keep).sum())} samples left out so that environments are disjoint too")
-        for gi, n in zip(grp.infos, np.bincount(grp.code[keep], minlength=len(grp.infos)).tolist()):
-            gi.samples = n
+        return _drop_crossing(sel, cfg, feats, tag_hit, ids, prior, prior_side, notes, inf)
 
-    side_code = side_of_group[grp.code]
-    # folds over the non-test groups
-    fold_code = np.full(len(sel), -1, np.int64)
+
+def _drop_crossing(sel, cfg: SplitConfig, feats, tag_hit, ids, prior, prior_side, notes: list[str],
+                   inf: _Infeasible) -> _Placement:
+    """Groups by participant only; each environment then goes to one side and the samples of participants
+    in another side's environment are left out — only with --drop-crossing, else an error with the count."""
+    grp = _components(sel, tuple(k for k in cfg.by if k != "environment"))
+    notes.clear()
+    try:
+        side_of_group = _assign_sides(grp, feats, tag_hit, prior_side, cfg, notes)
+    except _Infeasible as inf2:
+        raise SplitError(inf2.message) from None
+    # environments go to one side each and, with --folds, to one fold of train each (a held-out fold
+    # shares no environment with the folds it is tested against); labels: 0-2 sides, 3 + k fold k
+    label_of_group, prior_label = side_of_group.copy(), prior_side.copy()
+    fold_of_group = None
     if cfg.cross_validation:
-        if fold_of_group is None:
-            fold_of_group = _assign_folds(sel, grp, feats, side_of_group, ids, prior, cfg)
-        fold_code = fold_of_group[grp.code]
-        for i, gi in enumerate(grp.infos):
-            gi.fold = int(fold_of_group[i]) if fold_of_group[i] >= 0 else None
+        fold_of_group = _assign_folds(grp, feats, side_of_group, ids, prior, cfg)
+        cv = (side_of_group == 0) & (fold_of_group >= 0)
+        label_of_group[cv] = 3 + fold_of_group[cv]
+        pf = _prior_codes(ids, prior, "fold", list(range(int(fold_of_group.max()) + 1)))
+        prior_label = np.where((prior_side == 0) & (pf >= 0), 3 + pf, prior_side)
+    keep, env_sides = _environment_sides(grp, label_of_group, prior_label)
+    if not cfg.drop_crossing:
+        n_drop = int((~keep).sum())
+        raise SplitError(
+            f"cannot keep both participants and environments disjoint: {inf.message}. "
+            f"It would take leaving out {n_drop} of {len(sel)} samples ({n_drop / len(sel):.0%}): those of test "
+            f"participants in training environments and vice versa (environments would go "
+            + "; ".join(f"{s}: {','.join(e for e, v in env_sides.items() if v == s)}"
+                        for s in sorted(set(env_sides.values()), key=_label_order))
+            + "). Pass --drop-crossing to do that, record test participants in environments of their own, "
+            "or split --by participant") from None
+    if not keep.any():
+        raise SplitError("--drop-crossing leaves no samples")
+    notes.append(f"{int((~keep).sum())} samples left out so that environments are disjoint too")
+    for gi, n in zip(grp.infos, np.bincount(grp.code[keep], minlength=len(grp.infos)).tolist()):
+        gi.samples = n
+    return _Placement(grp, side_of_group, keep, "drop-crossing", env_sides, fold_of_group)
+
+
+def _mark_groups(grp: _Groups, side_of_group: np.ndarray, fold_of_group: np.ndarray | None,
+                 prior_side: np.ndarray | None) -> list[str]:
+    """Write side, fold and (updating a split: ``prior_side`` given) new-ness on the group infos; the new groups."""
     for i, gi in enumerate(grp.infos):
         gi.side = SIDES[side_of_group[i]]
-    new_groups = []
-    if prior is not None:
-        had = np.zeros(len(grp.infos), bool)
-        had[np.unique(grp.code[prior_side >= 0])] = True
-        for i, gi in enumerate(grp.infos):
-            gi.new = not had[i]
-        new_groups = [gi.name for gi in grp.infos if gi.new]
+        if fold_of_group is not None:
+            gi.fold = int(fold_of_group[i]) if fold_of_group[i] >= 0 else None
+    if prior_side is None:
+        return []
+    had = np.zeros(len(grp.infos), bool)
+    had[np.unique(grp.code[prior_side >= 0])] = True
+    for i, gi in enumerate(grp.infos):
+        gi.new = not had[i]
+    return [gi.name for gi in grp.infos if gi.new]
 
+
+def _assignment_table(ids, keep, side_code, fold_code, tag_hit, cfg: SplitConfig) -> pd.DataFrame:
+    """sample_id, side[, fold][, subset] of the kept samples, in code-point order of sample_id."""
     assignment = pd.DataFrame({"sample_id": ids[keep], "side": np.array(SIDES, dtype=object)[side_code[keep]]})
     if cfg.cross_validation:
         assignment["fold"] = pd.array(np.where(fold_code[keep] >= 0, fold_code[keep], 0), dtype="Int32")
@@ -436,28 +442,23 @@ def build_split(samples: pd.DataFrame, config: SplitConfig | None = None, *, nam
     if cfg.test_tags:
         sub = np.where(side_code == 2, tag_hit, None)
         assignment["subset"] = pd.Series(sub[keep], dtype=object)
-    order = pc.sort_indices(pa.array(assignment["sample_id"].to_numpy(object), pa.string())).to_numpy()  # code-point order
-    assignment = assignment.iloc[order].reset_index(drop=True)
+    order = pc.sort_indices(pa.array(assignment["sample_id"].to_numpy(object), pa.string())).to_numpy()
+    return assignment.iloc[order].reset_index(drop=True)
 
-    stats = _stats(grp, feats, keep, side_code, fold_code, cfg)
+
+def _split_balance(feats, keep, side_code, fold_code, cfg: SplitConfig) -> dict[str, Any]:
+    """The balance across sides and, with folds, across the folds of train."""
     balance = _balance(feats, keep, side_code, cfg)
     if cfg.cross_validation:
         n_folds = int(fold_code.max()) + 1 if (fold_code >= 0).any() else 0
         fb = _balance(feats, keep & (fold_code >= 0), fold_code, cfg, tuple(str(k) for k in range(n_folds)))
         balance["folds_max_pp"], balance["folds_by_fold"] = fb["max_pp"], fb["by_side"]
-    dropped = {"left out by --drop-crossing": int((~keep).sum())} if mode == "drop-crossing" else {}
-    subsets: dict[str, int] = {}
-    if cfg.test_tags:
-        for t in cfg.test_tags:
-            n = sum(1 for v in assignment["subset"].dropna() if t in v.split(","))
-            subsets[t] = n
-    removed = 0
-    if prior is not None:
-        removed = int((~pd.Index(prior["sample_id"].astype(str)).isin(ids)).sum())
-    groups_used = [gi for gi in grp.infos if gi.samples]
-    return SplitResult(name, cfg, assignment, groups_used, stats, balance, mode, env_sides, dropped, subsets,
-                       new_groups, removed, prior is not None, notes,
-                       sessions_seen=sorted(set(sel["session"].astype(str).tolist())))
+    return balance
+
+
+def _subset_counts(assignment: pd.DataFrame, cfg: SplitConfig) -> dict[str, int]:
+    """Per --test-tags tag, how many test samples carry it."""
+    return {t: sum(1 for v in assignment["subset"].dropna() if t in v.split(",")) for t in cfg.test_tags}
 
 
 class _Infeasible(Exception):
@@ -466,7 +467,7 @@ class _Infeasible(Exception):
         self.message = message
 
 
-def _assign_sides(sel, grp: _Groups, feats, tag_hit, prior_side, cfg: SplitConfig, notes: list[str]) -> np.ndarray:
+def _assign_sides(grp: _Groups, feats, tag_hit, prior_side, cfg: SplitConfig, notes: list[str]) -> np.ndarray:
     g = len(grp.infos)
     X = _feature_matrix(grp.code, g, feats)
     fixed = _fixed_from_prior(grp.code, g, prior_side, grp.infos, "side")
@@ -520,7 +521,7 @@ def _assign_sides(sel, grp: _Groups, feats, tag_hit, prior_side, cfg: SplitConfi
     return side
 
 
-def _assign_folds(sel, grp: _Groups, feats, side_of_group, ids, prior, cfg: SplitConfig) -> np.ndarray:
+def _assign_folds(grp: _Groups, feats, side_of_group, ids, prior, cfg: SplitConfig) -> np.ndarray:
     g = len(grp.infos)
     out = np.full(g, -1, np.int64)
     cand = np.flatnonzero(side_of_group == 0)
@@ -564,7 +565,7 @@ def _label_name(label: int) -> str:
     return SIDES[label] if label < 3 else f"train fold {label - 3}"
 
 
-def _environment_sides(sel, grp: _Groups, label_of_group, prior_label) -> tuple[np.ndarray, dict[str, str]]:
+def _environment_sides(grp: _Groups, label_of_group, prior_label) -> tuple[np.ndarray, dict[str, str]]:
     """--drop-crossing: each environment goes to the side (or, with folds, the fold) holding most of
     its samples; labels 0-2 are the sides, 3 + k fold k of train."""
     side = label_of_group[grp.code]
