@@ -11,7 +11,7 @@ MoCap says where the pointing arm is in every frame: the segment from the finger
 the finger axis (:data:`ARM_LENGTH_M`, an extended pointing arm lies along it), projected through
 the intrinsics and the calibration at the exposure times ``t_stamp - s`` of this frame and the
 previous one, drawn as anti-aliased capsules of radius :data:`ARM_RADIUS_M`. Their absolute
-difference predicts which pixels changed; the frame difference (half resolution, colour,
+difference predicts which pixels changed; the frame difference (full resolution, colour,
 thresholded) says which did. The Pearson correlation of prediction and observation, pooled over
 the pixels near the arm in all frames, peaks at the true shift with a width of about one frame
 period, because a wrong shift moves the predicted band of change off the observed one.
@@ -53,8 +53,9 @@ DEFAULT_LATENCY_RANGE_S = (-0.05, 0.5)  # search range of latency_s = "auto", ad
 DEFAULT_OFFSET_RANGE_S = (-0.5, 0.5)  # search range of clock_offset_s = "auto", around the known latency
 
 
-def half_res(frame: Frame) -> np.ndarray:
-    """A frame decoded at half resolution, BGR uint8 (JPEG decodes directly at 1/2 scale)."""
+def compared_image(frame: Frame) -> np.ndarray:
+    """A frame decoded as BGR uint8 at the size compared: full resolution (FULL_RESOLUTION), else half
+    (a JPEG decodes directly at 1/2 scale)."""
     if FULL_RESOLUTION:
         img = frame.decode()
         return cv2.cvtColor(img, cv2.COLOR_GRAY2BGR) if img.ndim == 2 else img
@@ -120,7 +121,7 @@ class Evidence:
 
 
 class _Geometry:
-    """Projects the arm segment of the MoCap finger into the half-resolution image at MoCap times."""
+    """Projects the arm segment of the MoCap finger into the compared image (full or half resolution, FULL_RESOLUTION) at MoCap times."""
 
     def __init__(self, session: Session, camera: PoseTrack, finger: PoseTrack, scale: float):
         self.camera, self.finger = camera, finger
@@ -200,7 +201,7 @@ def _stream_pass(
     used = 0
     sh = np.round(shifts * 1e9).astype(np.int64)
     for frame in frames:
-        img = half_res(frame).astype(np.int16)
+        img = compared_image(frame).astype(np.int16)
         t = int(frame.t_ns)
         if prev is None or prev.shape != img.shape or prev_t is None:
             prev, prev_t = img, t
