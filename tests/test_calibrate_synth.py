@@ -1,4 +1,5 @@
-"""`pointdata synth --mode calibration` writes the calibration recordings of the same rig."""
+"""`pointdata synth-calibration` (the one command for synthetic calibration data) writes the calibration
+recordings of the rig of `pointdata synth` with the same seed."""
 
 from __future__ import annotations
 
@@ -18,8 +19,8 @@ from pointdata.synth.rig import Rig
 runner = CliRunner()
 
 
-def test_synth_calibration_mode_writes_the_recordings_of_the_same_rig(tmp_path):
-    res = runner.invoke(app, ["synth", str(tmp_path / "cal"), "--mode", "calibration", "--seed", "3"])
+def test_synth_calibration_writes_the_recordings_of_the_same_rig(tmp_path):
+    res = runner.invoke(app, ["synth-calibration", str(tmp_path / "cal"), "--seed", "3"])
     assert res.exit_code == 0, res.output
     for name in ("extrinsic.mcap", "pivot.mcap", "pointing.mcap", "truth.json"):
         assert (tmp_path / "cal" / name).is_file()
@@ -59,6 +60,7 @@ def test_synth_calibration_mode_writes_the_recordings_of_the_same_rig(tmp_path):
     assert cos.min() > np.cos(np.radians(0.01))
     assert set(truth) == {"camera", "board", "optical_in_camera_body", "board_in_board_body", "fingertip_offset_m",
                           "finger_axis", "pivot_point_world_m", "target_world_m"}
-    res = runner.invoke(app, ["synth", str(tmp_path / "x"), "--mode", "board"])
-    assert res.exit_code == 1 and "--mode must be 'recording' or 'calibration'" in res.output
+    res = runner.invoke(app, ["synth", str(tmp_path / "x"), "--mode", "calibration"])  # one command, not two
+    assert res.exit_code == 1 and "pointdata synth-calibration" in res.output, res.output
+    assert not (tmp_path / "x").exists()
 

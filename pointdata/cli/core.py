@@ -40,10 +40,9 @@ def register(app: typer.Typer) -> None:
         seed: Annotated[int, typer.Option(help="Random seed: same seed, same session.")] = 0,
         scenes: Annotated[bool, typer.Option("--scenes", help="Scripted phases: pointing, lifted arm not pointing, arm "
                                              "down, postures, a bystander (S / H truth with negatives).")] = False,
-        mode: Annotated[str, typer.Option(help="'recording' (a pointing session) or 'calibration' (board views, "
-                                               "extrinsic / pivot / pointing recordings of the same rig: see "
-                                               "`pointdata synth-calibration --help` for all its options), or "
-                                               "'markers' (a marker recording for `pointdata pointing-measures`).")] = "recording",
+        mode: Annotated[str, typer.Option(help="'recording' (a pointing session) or 'markers' (a marker recording for "
+                                               "`pointdata pointing-measures`). Calibration recordings of the same "
+                                               "rig: `pointdata synth-calibration`.")] = "recording",
         marker_format: Annotated[str, typer.Option(help="--mode markers: 'motive' (CSV) or 'c3d'.")] = "motive",
         pointing: Annotated[str, typer.Option(help="--mode markers: [pointing] of session.toml, 'ranges' (the "
                                                    "true holds) or 'detector' (quasi-static).")] = "ranges",
@@ -51,14 +50,6 @@ def register(app: typer.Typer) -> None:
         """Write a synthetic recording session with known ground truth (session.toml, recording.mcap, truth.parquet)."""
         from tqdm.auto import tqdm
 
-        if mode == "calibration":
-            from ..synth.calibration import CalibSynthConfig, synthesize_calibration
-
-            synthesize_calibration(out_dir, CalibSynthConfig(seed=seed, mocap_noise_mm=mocap_noise_mm,
-                                                             mocap_noise_deg=mocap_noise_deg))
-            typer.echo(f"wrote {out_dir}/: intrinsics/, extrinsic.mcap, pivot.mcap, pointing.mcap, truth.json "
-                       f"(the rig of `pointdata synth --seed {seed}`)")
-            return
         if mode == "markers":
             from ..synth.markers import MarkerSynthConfig, synthesize_markers
 
@@ -69,7 +60,8 @@ def register(app: typer.Typer) -> None:
                        "truth.parquet, truth.json")
             return
         if mode != "recording":
-            fail(f"--mode must be 'recording' or 'calibration' (or 'markers'), not {mode!r}")
+            fail(f"--mode must be 'recording' or 'markers', not {mode!r}"
+                 + (" (calibration recordings: pointdata synth-calibration)" if mode == "calibration" else ""))
 
         from ..synth import SynthConfig, synthesize
 
