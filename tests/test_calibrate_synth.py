@@ -61,6 +61,8 @@ def test_synth_calibration_writes_the_recordings_of_the_same_rig(tmp_path):
     assert set(truth) == {"camera", "board", "optical_in_camera_body", "board_in_board_body", "fingertip_offset_m",
                           "finger_axis", "pivot_point_world_m", "target_world_m"}
     res = runner.invoke(app, ["synth", str(tmp_path / "x"), "--mode", "calibration"])  # one command, not two
-    assert res.exit_code == 1 and "pointdata synth-calibration" in res.output, res.output
+    assert res.exit_code == 2 and "'calibration' is not one of" in res.output, res.output
     assert not (tmp_path / "x").exists()
+    res = runner.invoke(app, ["synth", "--help"], env={"COLUMNS": "250"})
+    assert "pointdata synth-calibration" in res.output, res.output
 

@@ -21,6 +21,15 @@ def _values(constant) -> list[str]:
     (["calibrate", "intrinsics"], "--model", "pointdata.calibrate.intrinsics:MODELS"),
     (["synth-calibration"], "--motion", "pointdata.synth.calibration:MOTIONS"),
     (["synth-calibration"], "--image-encoding", ["png", "jpeg"]),
+    (["synth"], "--mode", ["recording", "markers"]),  # calibration data: synth-calibration, the one command
+    (["synth"], "--dropout-mode", "pointdata.synth.session:DROPOUT_MODES"),
+    (["synth"], "--image-encoding", "pointdata.synth.session:IMAGE_ENCODINGS"),
+    (["synth"], "--marker-format", "pointdata.synth.markers:MARKER_FORMATS"),
+    (["synth"], "--pointing", "pointdata.synth.markers:POINTING_SELECTIONS"),
+    (["ingest"], "--on-error", ["raise", "skip"]),
+    (["inspect"], "--world-up", "pointdata.inspect.world:WORLD_UP"),
+    (["evaluate"], "--side", "pointdata.splits:SIDES"),
+    (["baseline", "skeleton"], "--side", "pointdata.splits:SIDES"),
 ])
 def test_help_lists_the_values_the_library_takes(command, option, values):
     if isinstance(values, str):  # the library's own list: the CLI offers exactly what it accepts

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from enum import Enum
+
 import functools
 import sys
 import warnings
@@ -75,3 +77,11 @@ def parse_size_hw(value: str, option: str = "--size") -> tuple[int, int]:
     if not (MIN_SIDE_PX <= h <= MAX_SIDE_PX and MIN_SIDE_PX <= w <= MAX_SIDE_PX):
         raise PointdataError(f"{h}x{w} (HEIGHTxWIDTH): each side must be {MIN_SIDE_PX} to {MAX_SIDE_PX} px", item=option)
     return h, w
+
+
+class Side(str, Enum):
+    """A split's side (pointdata.splits.SIDES), for ``--side``."""
+
+    train = "train"
+    val = "val"
+    test = "test"

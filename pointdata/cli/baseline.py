@@ -8,7 +8,7 @@ from typing import Annotated
 
 import typer
 
-from ._common import friendly
+from ._common import Side, friendly
 
 
 def register(app: typer.Typer) -> None:
@@ -22,9 +22,10 @@ def register(app: typer.Typer) -> None:
         dataset: Annotated[Path, typer.Argument(help="Dataset folder.")],
         split: Annotated[str, typer.Option(help="Split name.")],
         out: Annotated[Path, typer.Option("--out", "-o", help="Folder: <method>/predictions.parquet, landmarks.json, baseline.json.")],
-        side: Annotated[str, typer.Option(help="Side of the split: train, val or test.")] = "test",
+        side: Annotated[Side, typer.Option(help="Side of the split: train, val or test.")] = Side.test,
     ):
         """MediaPipe 0.10.21 pose + hand landmarks -> forearm and index-finger directions per P sample."""
+        side = side.value
         from tqdm.auto import tqdm
 
         from ..baselines.skeleton import baselines_python, skeleton_baseline

@@ -3,12 +3,59 @@
 from __future__ import annotations
 
 import json
+from enum import Enum
 from pathlib import Path
 from typing import Annotated, Optional
 
 import typer
 
 from ._common import EXIT_PROBLEMS, fail, friendly, items_not_imported, parse_size_hw
+
+
+class SynthMode(str, Enum):
+    """``synth --mode`` (calibration recordings: ``pointdata synth-calibration``)."""
+
+    recording = "recording"
+    markers = "markers"
+
+
+class DropoutMode(str, Enum):
+    """``synth --dropout-mode`` (pointdata.synth.session.DROPOUT_MODES)."""
+
+    nan = "nan"
+    zero = "zero"
+    missing = "missing"
+
+
+class ImageEncoding(str, Enum):
+    """``synth --image-encoding`` (pointdata.synth.session.IMAGE_ENCODINGS)."""
+
+    jpeg = "jpeg"
+    png = "png"
+    rgb8 = "rgb8"
+    bgr8 = "bgr8"
+    mono8 = "mono8"
+
+
+class MarkerFormat(str, Enum):
+    """``synth --marker-format`` (pointdata.synth.markers.MARKER_FORMATS)."""
+
+    motive = "motive"
+    c3d = "c3d"
+
+
+class PointingSelection(str, Enum):
+    """``synth --pointing`` (pointdata.synth.markers.POINTING_SELECTIONS)."""
+
+    ranges = "ranges"
+    detector = "detector"
+
+
+class OnError(str, Enum):
+    """``ingest --on-error`` (pointdata.ingest.ErrorPolicy)."""
+
+    raise_ = "raise"
+    skip = "skip"
 
 
 def _size(value: str) -> tuple[int, int]:
@@ -31,44 +78,40 @@ def register(app: typer.Typer) -> None:
         mocap_noise_deg: Annotated[float, typer.Option(help="1-sigma MoCap rotation noise.")] = 0.0,
         dropouts: Annotated[int, typer.Option("--dropout", "--dropouts", help="Number of finger dropouts.")] = 0,
         dropout_s: Annotated[float, typer.Option(help="Length of each dropout.")] = 0.3,
-        dropout_mode: Annotated[str, typer.Option(help="'nan' (NaN poses), 'zero' (all-zero poses: lost tracking) or 'missing' (no messages).")] = "nan",
+        dropout_mode: Annotated[DropoutMode, typer.Option(help="'nan' (NaN poses), 'zero' (all-zero poses: lost tracking) or 'missing' (no messages).")] = DropoutMode.nan,
         camera_motion: Annotated[float, typer.Option(help="Camera sway scale; 0 = static camera.")] = 1.0,
-        image_encoding: Annotated[str, typer.Option(help="jpeg, png (CompressedImage) or rgb8, bgr8, mono8 (Image).")] = "jpeg",
+        image_encoding: Annotated[ImageEncoding, typer.Option(help="jpeg, png (CompressedImage) or rgb8, bgr8, mono8 (Image).")] = ImageEncoding.jpeg,
         participant: Annotated[str, typer.Option()] = "P01",
         environment: Annotated[str, typer.Option()] = "synth-lab",
         tags: Annotated[str, typer.Option(help="Comma-separated tags.")] = "",
         seed: Annotated[int, typer.Option(help="Random seed: same seed, same session.")] = 0,
         scenes: Annotated[bool, typer.Option("--scenes", help="Scripted phases: pointing, lifted arm not pointing, arm "
                                              "down, postures, a bystander (S / H truth with negatives).")] = False,
-        mode: Annotated[str, typer.Option(help="'recording' (a pointing session) or 'markers' (a marker recording for "
+        mode: Annotated[SynthMode, typer.Option(help="'recording' (a pointing session) or 'markers' (a marker recording for "
                                                "`pointdata pointing-measures`). Calibration recordings of the same "
-                                               "rig: `pointdata synth-calibration`.")] = "recording",
-        marker_format: Annotated[str, typer.Option(help="--mode markers: 'motive' (CSV) or 'c3d'.")] = "motive",
-        pointing: Annotated[str, typer.Option(help="--mode markers: [pointing] of session.toml, 'ranges' (the "
-                                                   "true holds) or 'detector' (quasi-static).")] = "ranges",
+                                               "rig: `pointdata synth-calibration`.")] = SynthMode.recording,
+        marker_format: Annotated[MarkerFormat, typer.Option(help="--mode markers: 'motive' (CSV) or 'c3d'.")] = MarkerFormat.motive,
+        pointing: Annotated[PointingSelection, typer.Option(help="--mode markers: [pointing] of session.toml, 'ranges' (the "
+                                                   "true holds) or 'detector' (quasi-static).")] = PointingSelection.ranges,
     ):
         """Write a synthetic recording session with known ground truth (session.toml, recording.mcap, truth.parquet)."""
         from tqdm.auto import tqdm
 
-        if mode == "markers":
+        if mode == SynthMode.markers:
             from ..synth.markers import MarkerSynthConfig, synthesize_markers
 
-            synthesize_markers(out_dir, MarkerSynthConfig(seconds=seconds, rate_hz=mocap_hz, format=marker_format,
-                                                          selection=pointing, noise_mm=mocap_noise_mm,
+            synthesize_markers(out_dir, MarkerSynthConfig(seconds=seconds, rate_hz=mocap_hz, format=marker_format.value,
+                                                          selection=pointing.value, noise_mm=mocap_noise_mm,
                                                           participant=participant, environment=environment, seed=seed))
-            typer.echo(f"wrote {out_dir}/session.toml, take.{'csv' if marker_format == 'motive' else 'c3d'}, "
+            typer.echo(f"wrote {out_dir}/session.toml, take.{'csv' if marker_format == MarkerFormat.motive else 'c3d'}, "
                        "truth.parquet, truth.json")
             return
-        if mode != "recording":
-            fail(f"--mode must be 'recording' or 'markers', not {mode!r}"
-                 + (" (calibration recordings: pointdata synth-calibration)" if mode == "calibration" else ""))
-
         from ..synth import SynthConfig, synthesize
 
         cfg = SynthConfig(
             seconds=seconds, fps=fps, mocap_hz=mocap_hz, latency_s=latency_s, clock_offset_s=clock_offset_s, drift_ppm=drift_ppm,
             jitter_s=jitter_s, mocap_noise_mm=mocap_noise_mm, mocap_noise_deg=mocap_noise_deg, dropouts=dropouts,
-            dropout_s=dropout_s, dropout_mode=dropout_mode, camera_motion=camera_motion, image_encoding=image_encoding,
+            dropout_s=dropout_s, dropout_mode=dropout_mode.value, camera_motion=camera_motion, image_encoding=image_encoding.value,
             participant=participant, environment=environment, tags=tuple(t for t in tags.split(",") if t), seed=seed,
             scenes=scenes,
         )
@@ -114,7 +157,7 @@ def register(app: typer.Typer) -> None:
         size: Annotated[str, typer.Option(help="Stored image size HEIGHTxWIDTH.")] = "288x384",
         jpeg_quality: Annotated[int, typer.Option(min=1, max=100)] = 95,
         workers: Annotated[Optional[int], typer.Option(help="Encoding threads (default: cores + 1, at most 8).")] = None,
-        on_error: Annotated[str, typer.Option(help="'raise': stop, write nothing. 'skip': store what can be, list the rest.")] = "raise",
+        on_error: Annotated[OnError, typer.Option(help="'raise': stop, write nothing. 'skip': store what can be, list the rest.")] = OnError.raise_,
         quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")] = False,
         jobs: Annotated[Optional[int], typer.Option("--jobs", "-j", min=1,
                                                     help="Sessions ingested in parallel (default: the core count).")] = None,
@@ -129,8 +172,6 @@ def register(app: typer.Typer) -> None:
         """Turn sessions into a dataset: every frame a sample, labelled at its exposure time."""
         from ..ingest import ingest as ingest_fn
 
-        if on_error not in ("raise", "skip"):
-            fail(f"--on-error must be 'raise' or 'skip', not {on_error!r}")
         window = None
         if sync_window is not None:
             try:
@@ -141,7 +182,7 @@ def register(app: typer.Typer) -> None:
                 fail(f"--sync-window {sync_window}: END must be after START")
             window = (a, b)
         rep = ingest_fn(sessions, out, size_hw=_size(size), jpeg_quality=jpeg_quality, workers=workers,
-                        on_error=on_error, progress=not quiet, jobs=jobs,  # type: ignore[arg-type]
+                        on_error=on_error.value, progress=not quiet, jobs=jobs,  # type: ignore[arg-type]
                         allow_duplicate=allow_duplicate, sync_window=window)
         typer.echo(rep.summary())
         items_not_imported(sum(len(s.skipped) for s in rep.sessions), "frames",

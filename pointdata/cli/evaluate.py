@@ -8,7 +8,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from ._common import fail, friendly
+from ._common import Side, fail, friendly
 from .train import command_line
 
 
@@ -20,7 +20,7 @@ def register(app: typer.Typer) -> None:
         run: Annotated[Optional[Path], typer.Argument(help="Run folder (pointdata train).")] = None,
         dataset: Annotated[Path, typer.Option("--dataset", help="Dataset folder.")] = Path("."),
         split: Annotated[str, typer.Option("--split", help="Split name.")] = "",
-        side: Annotated[str, typer.Option("--side", help="train | val | test")] = "test",
+        side: Annotated[Side, typer.Option("--side", help="Side of the split.")] = Side.test,
         out: Annotated[Optional[Path], typer.Option("--out", help="Evaluation folder to create.")] = None,
         predictions: Annotated[Optional[Path], typer.Option("--predictions", help="Score this predictions file (parquet/CSV) instead of a run.")] = None,
         task: Annotated[Optional[str], typer.Option("--task", help="Task of --predictions (default: from its columns).")] = None,
@@ -39,10 +39,10 @@ def register(app: typer.Typer) -> None:
         if (run is None) == (predictions is None):
             fail("give either RUN or --predictions FILE")
         if predictions is not None:
-            res = evaluate_predictions(predictions, dataset, split, side=side, out=out, task=task, label=label,
+            res = evaluate_predictions(predictions, dataset, split, side=side.value, out=out, task=task, label=label,
                                        command=command_line(ctx), where=where, overwrite=overwrite)
         else:
-            res = evaluate_run(run, dataset, split, side=side, out=out, checkpoint=checkpoint, device=device,
+            res = evaluate_run(run, dataset, split, side=side.value, out=out, checkpoint=checkpoint, device=device,
                                progress=not quiet and sys.stderr.isatty(), command=command_line(ctx), label=label,
                                overwrite=overwrite)
         typer.echo(res.summary())

@@ -2,12 +2,20 @@
 
 from __future__ import annotations
 
+from enum import Enum
 from pathlib import Path
 from typing import Annotated, Optional
 
 import typer
 
 from ._common import fail, friendly
+
+
+class WorldUp(str, Enum):
+    """``inspect --world-up`` (pointdata.inspect.world.WORLD_UP)."""
+
+    y = "y"
+    z = "z"
 
 
 def register(app: typer.Typer) -> None:
@@ -25,7 +33,7 @@ def register(app: typer.Typer) -> None:
         rate: Annotated[Optional[float], typer.Option(help="Log at most this many frames per second of recording.")] = None,
         max_frames: Annotated[Optional[int], typer.Option(help="Log at most this many frames.")] = None,
         floor_height: Annotated[Optional[float], typer.Option(help="Camera height above the floor, m: show the floor target g and the floor plane.")] = None,
-        world_up: Annotated[Optional[str], typer.Option(help="The MoCap world's up axis, y (Motive) or z. Raw recordings: default y. Datasets: show the MoCap world (re-reads the session's recording) instead of the camera frame.")] = None,
+        world_up: Annotated[Optional[WorldUp], typer.Option(help="The MoCap world's up axis, y (Motive) or z. Raw recordings: default y. Datasets: show the MoCap world (re-reads the session's recording) instead of the camera frame.")] = None,
         no_video: Annotated[bool, typer.Option("--no-video", help="Raw recordings from an MP4: log JPEG frames, not the video.")] = False,
         mask_opacity: Annotated[float, typer.Option(help="Opacity of the arm-mask overlay, 0..1 (hide/show it with its eye icon in the viewer).")] = 0.55,
         web_port: Annotated[int, typer.Option(help="--serve: HTTP port of the web viewer.")] = 9090,
@@ -36,6 +44,7 @@ def register(app: typer.Typer) -> None:
         Without --save/--spawn/--serve it writes ./<session>.rrd. Rerun's usage analytics are off in
         the viewers it starts (POINTDATA_RERUN_ANALYTICS=1 leaves them as Rerun is configured).
         """
+        world_up = world_up.value if world_up is not None else None
         from ..inspect import (FrameSelection, inspect_all_sessions, inspect_path, inspect_sessions,
                                no_display_reason, open_viewer, private_rrd, web_url)
 

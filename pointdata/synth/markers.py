@@ -38,6 +38,8 @@ STANCES = {"standing": 1.62, "sitting": 1.22, "crouching": 0.98}  # nose-root he
 MEAN_ERR_M = {"FA": 0.492, "IF": 0.333, "EF": 0.158}  # the paper's overall means, for plausible draws
 REST_S, MOVE_S = 1.0, 0.6
 TARGET_CENTRE = np.array([0.0, 1.0, 0.0])
+MARKER_FORMATS = ("motive", "c3d")  # Motive CSV export, C3D
+POINTING_SELECTIONS = ("ranges", "detector")  # session.toml [pointing]: the true holds, or the quasi-static detector
 
 
 @dataclass(frozen=True)
@@ -116,9 +118,9 @@ def synthesize_markers(out_dir: str | Path, cfg: MarkerSynthConfig = MarkerSynth
     out = Path(out_dir)
     if out.exists() and any(out.iterdir()):
         raise DatasetError("output folder exists and is not empty", path=out)
-    if cfg.format not in ("motive", "c3d"):
+    if cfg.format not in MARKER_FORMATS:
         raise DatasetError(f"marker format must be 'motive' or 'c3d', not {cfg.format!r}")
-    if cfg.selection not in ("ranges", "detector"):
+    if cfg.selection not in POINTING_SELECTIONS:
         raise DatasetError(f"pointing selection must be 'ranges' or 'detector', not {cfg.selection!r}")
     rng = np.random.default_rng(cfg.seed)
     n_events = max(1, int(cfg.seconds // cfg.event_s))

@@ -50,6 +50,7 @@ from .rig import Rig
 
 EPOCH_NS = 1_765_000_000_000_000_000  # recordings start in Dec 2025 (MoCap clock)
 IMAGE_ENCODINGS = ("jpeg", "png", "rgb8", "bgr8", "mono8")
+DROPOUT_MODES = ("nan", "zero", "missing")
 
 
 @dataclass(frozen=True)
@@ -90,7 +91,7 @@ class SynthConfig:
             (self.latency_s >= 0, "latency_s must be >= 0"),
             (self.jitter_s >= 0 and self.mocap_noise_mm >= 0 and self.mocap_noise_deg >= 0, "noise must be >= 0"),
             (self.dropouts >= 0 and self.dropout_s > 0, "dropouts must be >= 0 and dropout_s > 0"),
-            (self.dropout_mode in ("nan", "zero", "missing"), f"dropout_mode must be 'nan', 'zero' or 'missing', not {self.dropout_mode!r}"),
+            (self.dropout_mode in DROPOUT_MODES, f"dropout_mode must be one of {DROPOUT_MODES}, not {self.dropout_mode!r}"),
             (self.image_encoding in IMAGE_ENCODINGS, f"image_encoding must be one of {IMAGE_ENCODINGS}"),
         ]
         for ok, msg in checks:
