@@ -63,7 +63,6 @@ ARROW_3D = "world/pointing/arrow"
 TRAJ_3D = "world/pointing/trajectory"
 FLOOR_3D = "world/pointing/floor_target"
 MOCAP = "world/mocap"
-PLOT = "plot"
 
 # colours (RGBA): labelled and in the paper's ranges / labelled but out of range / no label
 OK = (40, 200, 90, 255)
