@@ -551,6 +551,19 @@ def test_a_served_viewer_that_fails_to_start_is_an_error(ds, tmp_path, monkeypat
     assert open_viewer(tmp_path / "x.rrd", "serve").returncode == 0  # ended cleanly: no error
 
 
+def test_a_signal_while_the_viewer_starts_is_held_until_it_can_be_stopped():
+    """SIGTERM inside subprocess.Popen (seen under load) must not escape before open_viewer holds the process."""
+    import os
+    import signal
+
+    from pointdata.inspect import _stop_on_term, _Terminated
+
+    with _stop_on_term() as term:
+        os.kill(os.getpid(), signal.SIGTERM)  # delivered now, before arm(): held
+        with pytest.raises(_Terminated):
+            term.arm()
+
+
 class _Proc:
     pid = -1
     returncode = 0

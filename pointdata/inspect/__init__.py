@@ -399,9 +399,10 @@ def open_viewer(rrd: str | Path | list[str | Path], mode: ViewerMode, *, web_por
     # the viewer has its own process group, so the terminal's signals do not reach it: a SIGTERM
     # (kill) or SIGHUP (terminal or ssh session closed) to pointdata must stop it as Ctrl-C does
     stopped = False
-    with _stop_on_term():
+    with _stop_on_term() as term:
         proc = subprocess.Popen(cmd, start_new_session=True, env=viewer_env())
         try:
+            term.arm()  # a signal that came while the viewer was starting is raised here, now proc can be stopped
             proc.wait()
         except (KeyboardInterrupt, _Terminated):
             stopped = True
@@ -418,10 +419,30 @@ class _Terminated(Exception):
     """SIGTERM / SIGHUP while a served viewer runs."""
 
 
+class _TermState:
+    """SIGTERM / SIGHUP raise _Terminated once armed; before (the viewer still starting, inside
+    subprocess.Popen, where an exception would lose the started process) they are held until arm()."""
+
+    def __init__(self) -> None:
+        self.armed = False
+        self.pending: int | None = None
+
+    def handler(self, signum, frame) -> None:
+        if not self.armed:
+            self.pending = signum
+            return
+        raise _Terminated(signum)
+
+    def arm(self) -> None:
+        self.armed = True
+        if self.pending is not None:
+            raise _Terminated(self.pending)
+
+
 @contextlib.contextmanager
 def _stop_on_term():
-    def handler(signum, frame):
-        raise _Terminated(signum)
+    state = _TermState()
+    handler = state.handler
 
     old = {}
     for sig in (signal.SIGTERM, getattr(signal, "SIGHUP", None)):
@@ -432,7 +453,7 @@ def _stop_on_term():
         except ValueError:  # not the main thread: signals cannot be caught here
             pass
     try:
-        yield
+        yield state
     finally:
         for sig, h in old.items():
             signal.signal(sig, h)
