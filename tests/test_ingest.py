@@ -181,7 +181,9 @@ def test_ingest_is_streaming(tmp_path):
     for seconds in (1.0, 4.0):
         s = make_session(tmp_path, f"s{seconds}", seconds=seconds)
         tracemalloc.start()
-        ingest([s], tmp_path / f"ds{seconds}", progress=False, workers=2)
+        # one encoding thread: with two, how many decoded 640x480 frames (0.9 MB each) overlap at the peak
+        # depends on scheduling (1.0-2.1 MB of growth measured under load), not on the number of frames
+        ingest([s], tmp_path / f"ds{seconds}", progress=False, workers=1)
         peaks.append(tracemalloc.get_traced_memory()[1])
         tracemalloc.stop()
     frame_bytes = 60_000  # one 640x480 JPEG frame is ~60-90 kB: 90 more frames would add > 5 MB
