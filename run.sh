@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # pointdata developer entry point.
 #   ./run.sh demo [ARGS]   set up .venv and run `pointdata demo` (synth -> ingest -> validate -> score)
-#   ./run.sh test [ARGS]   set up .venv and run the whole test suite (pytest ARGS); as root with apt-get,
+#   ./run.sh test [ARGS]   set up .venv and run the whole test suite in parallel (pytest -n auto --dist loadfile ARGS); as root with apt-get,
 #                          installs Chromium first for the viewer screenshot test (POINTDATA_NO_CHROMIUM=1: don't)
 #   ./run.sh setup         only create / update .venv (pointdata command in .venv/bin/)
 #   ./run.sh bench         run the benchmarks (tests/bench, not part of the test suite)
@@ -61,7 +61,9 @@ case "$cmd" in
   demo) setup; exec "$VENV/bin/pointdata" demo "$@" ;;
   test) setup; browser
         baselines || echo "warning: .venv-baselines/ could not be set up: the MediaPipe tests will be skipped" >&2
-        exec "$VENV/bin/python" -m pytest "$@" ;;
+        # in parallel (pytest-xdist): a worker per core, each test file on one worker (its module fixtures built
+        # once); `./run.sh test -n 0` runs serially
+        exec "$VENV/bin/python" -m pytest -n auto --dist loadfile "$@" ;;
   bench) setup; exec "$VENV/bin/python" -m pytest -m bench tests/bench -s "$@" ;;
   baselines) baselines || exit 1 ;;
   *) echo "usage: ./run.sh {demo|test|setup|bench|baselines} [ARGS]" >&2; exit 2 ;;
