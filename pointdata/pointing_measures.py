@@ -56,7 +56,7 @@ import pandas as pd
 
 from .errors import PointdataError, SessionError
 from .geometry import pointing_error
-from .session import SESSION_FILE, SESSION_NAME_RE, _Table
+from .session import SESSION_FILE, SESSION_NAME_RE, Table
 
 ROLES = ("target", "finger_tip", "knuckle", "wrist", "elbow", "nose_root")
 METHODS = ("FA", "IF", "EF")
@@ -106,7 +106,7 @@ class MarkerSession:
 # --------------------------------------------------------------------------- session.toml
 
 
-def _role_names(tab: _Table, role: str) -> tuple[str, ...]:
+def _role_names(tab: Table, role: str) -> tuple[str, ...]:
     value = tab.get(role, (str, list), required=False)
     if value is None:
         raise MeasureError(f"marker role {role!r} is not mapped (roles: {', '.join(ROLES)})", path=tab.path,
@@ -120,7 +120,7 @@ def _role_names(tab: _Table, role: str) -> tuple[str, ...]:
     return names
 
 
-def _load_pointing(top: _Table, path: Path) -> PointingSelection:
+def _load_pointing(top: Table, path: Path) -> PointingSelection:
     if "pointing" not in top.data:
         raise SessionError("missing [pointing]: give ranges_s = [[start, end], ...] or detector = "
                            f"\"{DETECTOR}\"", path=path, item="pointing")
@@ -172,7 +172,7 @@ def load_marker_session(session_dir: str | Path) -> MarkerSession:
     if "roles" not in raw:
         raise SessionError("not a marker recording: no [roles] table mapping marker names to "
                            f"{', '.join(ROLES)}", path=path, item="roles")
-    top = _Table(raw, "", path)
+    top = Table(raw, "", path)
     name = top.get("session", str, required=False, default=path.parent.resolve().name)
     if not SESSION_NAME_RE.match(name):
         raise SessionError(f"session name {name!r} must be letters, digits, '.', '_' or '-'", path=path,

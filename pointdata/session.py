@@ -300,7 +300,6 @@ class Table:
             )
 
 
-_Table = Table  # the name modules outside this file still use
 
 
 def _positive(value: float, path: Path, item: str) -> float:

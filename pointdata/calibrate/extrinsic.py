@@ -327,7 +327,7 @@ def _handeye_init(A: np.ndarray, B: np.ndarray, board: BoardSpec, views, camera)
     return best[1], best[2]
 
 
-def _predicted_board_in_optical(views, X: np.ndarray, Z: np.ndarray, deltas: np.ndarray | None = None) -> np.ndarray:
+def predicted_board_in_optical(views, X: np.ndarray, Z: np.ndarray, deltas: np.ndarray | None = None) -> np.ndarray:
     """board_in_optical predicted through the MoCap chain, inv(A_i @ D_i @ X) @ Z (D_i: pose corrections):
     the optical frame in the board body by :func:`pointdata.geometry.optical_in_world`, inverted."""
     A = np.stack([v.A for v in views])
@@ -339,7 +339,7 @@ def _predicted_board_in_optical(views, X: np.ndarray, Z: np.ndarray, deltas: np.
 def _reproj(views, board: BoardSpec, camera: CameraIntrinsics, X: np.ndarray, Z: np.ndarray,
             deltas: np.ndarray | None = None) -> np.ndarray:
     """Stacked (detected - projected) residuals (px) of every corner of every view."""
-    P = _predicted_board_in_optical(views, X, Z, deltas)
+    P = predicted_board_in_optical(views, X, Z, deltas)
     obj = board.object_points()
     pts = []
     for v, T in zip(views, P):
@@ -475,7 +475,7 @@ def _levenberg_marquardt(fun, jac, x0: np.ndarray, *, huber: float = 3.0, iters:
 
 
 def _residuals(views, board, camera, X, Z) -> None:
-    P = _predicted_board_in_optical(views, X, Z)
+    P = predicted_board_in_optical(views, X, Z)
     obj = board.object_points()
     centre = board.outline().mean(axis=0)
     for v, T in zip(views, P):
@@ -495,7 +495,7 @@ def _residuals(views, board, camera, X, Z) -> None:
 def _fix_flips(views, board: BoardSpec, camera, X, Z) -> int:
     """Reverse the corner order of views that fit the model far better that way; returns how many."""
     n = 0
-    P = _predicted_board_in_optical(views, X, Z)
+    P = predicted_board_in_optical(views, X, Z)
     obj = board.object_points()
     for v, T in zip(views, P):
         rvec = cv2.Rodrigues(T[:3, :3])[0]

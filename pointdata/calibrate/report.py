@@ -120,7 +120,7 @@ def intrinsics_figure(res: IntrinsicsResult) -> np.ndarray:
 
 
 def extrinsic_figure(res, board, camera, frame_image: np.ndarray | None = None) -> np.ndarray:
-    from .extrinsic import _predicted_board_in_optical
+    from .extrinsic import predicted_board_in_optical
 
     views = res.views
     panels = [
@@ -136,7 +136,7 @@ def extrinsic_figure(res, board, camera, frame_image: np.ndarray | None = None) 
                         np.array(res.optical_in_camera_body.rotation_xyzw))
         Z = T_from_pose(np.array(res.board_in_board_body.translation_m), np.array(res.board_in_board_body.rotation_xyzw))
         v = views[len(views) // 2]
-        T = _predicted_board_in_optical([v], X, Z)[0]
+        T = predicted_board_in_optical([v], X, Z)[0]
         obj = board.object_points()[v.detection.ids]
         proj, _ = cv2.projectPoints(obj, cv2.Rodrigues(T[:3, :3])[0], T[:3, 3], camera.matrix,
                                     np.array(camera.distortion, float))

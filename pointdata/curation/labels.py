@@ -40,7 +40,7 @@ from ..errors import PointdataError, StrictImportError
 from ..query import select
 from .matching import SampleMatcher, label_studio_image, label_studio_names
 from .reports import ImportReport as _ImportReport, Issue
-from .tags import TagError, _save, as_list, parse_tags
+from .tags import TagError, save_samples, as_list, parse_tags
 
 FORMATS = ("csv", "folders", "labelstudio")
 KEY_COLUMNS = ("original_name", "file", "filename", "file_name", "image", "path", "name", "sample_id")
@@ -363,7 +363,7 @@ def import_labels(dataset: str | Path, file: str | Path, fmt: str | None = None,
         if add_tags:
             df["tags"] = pd.Series([sorted(set(as_list(t)) | set(add_tags[ix])) if ix in add_tags else t
                                     for ix, t in zip(df.index, df["tags"])], index=df.index, dtype=object)
-        _save(root, df)
+        save_samples(root, df)
     if save_report and not dry_run:
         rep.save("labels-import")
     return rep
@@ -399,5 +399,5 @@ def set_labels(dataset: str | Path, where: str | None, pointing: bool | None, *,
         col = df["pointing"].astype(object)
         col.loc[picked] = pointing
         df["pointing"] = col
-        _save(root, df)
+        save_samples(root, df)
     return LabelEdit(len(picked), changed, pointing)

@@ -113,12 +113,12 @@ def edit_tags(dataset: str | Path, action: str, tags: str | list[str], *, where:
         new_col[pos[ix]] = new
     if changed and not dry_run:
         df["tags"] = pd.Series(new_col, index=df.index, dtype=object)
-        _save(root, df)
+        save_samples(root, df)
     unknown = tuple(t for t in names if t not in KNOWN_TAGS)
     return TagEdit(action, tuple(names), len(picked), changed, unknown)
 
 
-def _save(root: Path, df: pd.DataFrame) -> None:
+def save_samples(root: Path, df: pd.DataFrame) -> None:
     """Replace samples.parquet atomically and bump pointdata.json's updated_at."""
     write_samples(root / SAMPLES_FILE, df)
     write_info(root, DatasetInfo.load(root))

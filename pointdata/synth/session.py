@@ -50,6 +50,7 @@ from .rig import Rig
 
 EPOCH_NS = 1_765_000_000_000_000_000  # recordings start in Dec 2025 (MoCap clock)
 IMAGE_ENCODINGS = ("jpeg", "png", "rgb8", "bgr8", "mono8")
+DROPOUT_MODES = ("nan", "zero", "missing")
 
 
 @dataclass(frozen=True)
@@ -90,7 +91,7 @@ class SynthConfig:
             (self.latency_s >= 0, "latency_s must be >= 0"),
             (self.jitter_s >= 0 and self.mocap_noise_mm >= 0 and self.mocap_noise_deg >= 0, "noise must be >= 0"),
             (self.dropouts >= 0 and self.dropout_s > 0, "dropouts must be >= 0 and dropout_s > 0"),
-            (self.dropout_mode in ("nan", "zero", "missing"), f"dropout_mode must be 'nan', 'zero' or 'missing', not {self.dropout_mode!r}"),
+            (self.dropout_mode in DROPOUT_MODES, f"dropout_mode must be one of {DROPOUT_MODES}, not {self.dropout_mode!r}"),
             (self.image_encoding in IMAGE_ENCODINGS, f"image_encoding must be one of {IMAGE_ENCODINGS}"),
         ]
         for ok, msg in checks:
@@ -227,13 +228,13 @@ def synthesize(out_dir: str | Path, cfg: SynthConfig = SynthConfig(), *, progres
             events.sort()
             for log_ns, kind, i in events:
                 if kind == 0:
-                    _write_pose(w, pose_schema, CAMERA_TOPIC, "mocap", int(mocap_ns[i]), cam_p[i], cam_q[i], log_ns)
+                    write_pose(w, pose_schema, CAMERA_TOPIC, "mocap", int(mocap_ns[i]), cam_p[i], cam_q[i], log_ns)
                     if finger_published[i]:
                         nan = not finger_tracked[i]
                         lost = 0.0 if cfg.dropout_mode == "zero" else np.nan  # (0,0,0,0): what bridges send
-                        _write_pose(w, pose_schema, FINGER_TOPIC, "mocap", int(mocap_ns[i]),
-                                    np.full(3, lost) if nan else fin_p[i], np.full(4, lost) if nan else fin_q[i],
-                                    log_ns)
+                        write_pose(w, pose_schema, FINGER_TOPIC, "mocap", int(mocap_ns[i]),
+                                   np.full(3, lost) if nan else fin_p[i], np.full(4, lost) if nan else fin_q[i],
+                                   log_ns)
                 else:
                     pp = {k: v[i] for k, v in person.items()}
                     if truth_w is not None:
@@ -244,7 +245,7 @@ def synthesize(out_dir: str | Path, cfg: SynthConfig = SynthConfig(), *, progres
                         truth_w.add(i, pp, mask, depth)
                     else:
                         img = renderer.render(pp, opt_p[i], opt_r[i], tf_p[i], **look)
-                    _write_image(w, img_schema, session.source.image_topic, int(stamp_ns[i]), img, cfg, log_ns)
+                    write_image(w, img_schema, session.source.image_topic, int(stamp_ns[i]), img, cfg, log_ns)
                     if progress:
                         progress(1)
             w.finish()
@@ -345,7 +346,8 @@ def _synth_comment(cfg: SynthConfig) -> str:
     )
 
 
-def _write_pose(w: Writer, schema, topic: str, frame_id: str, t_ns: int, p, q, log_ns: int) -> None:
+def write_pose(w: Writer, schema, topic: str, frame_id: str, t_ns: int, p, q, log_ns: int) -> None:
+    """One geometry_msgs/PoseStamped message (position ``p`` m, quaternion ``q`` x,y,z,w) on ``topic``."""
     w.write_message(topic, schema, {
         "header": msgdefs.header(t_ns, frame_id),
         "pose": {"position": {"x": float(p[0]), "y": float(p[1]), "z": float(p[2])},
@@ -353,7 +355,8 @@ def _write_pose(w: Writer, schema, topic: str, frame_id: str, t_ns: int, p, q, l
     }, log_time=log_ns, publish_time=log_ns)
 
 
-def _write_image(w: Writer, schema, topic: str, t_ns: int, bgr: np.ndarray, cfg: SynthConfig, log_ns: int) -> None:
+def write_image(w: Writer, schema, topic: str, t_ns: int, bgr: np.ndarray, cfg: SynthConfig, log_ns: int) -> None:
+    """One image message: sensor_msgs/CompressedImage (jpeg/png) or sensor_msgs/Image, as ``cfg.image_encoding``."""
     head = msgdefs.header(t_ns, "camera_optical")
     if cfg.image_encoding in ("jpeg", "png"):
         ext, params = (".jpg", [cv2.IMWRITE_JPEG_QUALITY, cfg.jpeg_quality]) if cfg.image_encoding == "jpeg" else (".png", [])
