@@ -5,13 +5,14 @@
   image (near = bright), through the inferno colour map (as MiDaS's run.py writes its depth PNGs);
   pixels without depth are black. ImageNet mean/std normalised like I.
 - B: the binary arm mask, ``mask = "predicted"`` (``pointdata predict-masks``: what PointingNet-S
-  predicts, the paper's B) or ``"annotated"`` (the S label); 0 / 1.
+  predicts, the paper's B) or ``"annotated"`` (the S label); the stored 0 / 255 mask / 255.
 
 Channel order: I, D, B for whichever the recipe's ``inputs`` turns on (``I``, ``I+D``, ``I+B``, ``C``).
-:func:`load_arrays` gives the task contract's ``image`` (uint8 BGR) and ``channels`` (float32 D, B);
-the engine's loader (pointdata.train.data) resizes them together and applies the recipe's
-augmentations: geometric ones (``hflip``) to all channels together, photometric ones
-(``color_jitter``, ``blur``, ``cutout``) to I only.
+:func:`load_arrays` gives the task contract's ``image`` (uint8 BGR) and ``planes`` as stored (the 16-bit depth
+map, the 0 / 255 mask); the engine's loader (pointdata.train.data) crops, resizes (depth: nearest) and
+flips (``hflip``) them together with the image and batches them; :func:`input_channels` renders D and B
+from the batch on the device (the per-pixel work), and the photometric augmentations (``color_jitter``,
+``blur``, ``cutout``) act on I only, on the batch, before it.
 """
 
 from __future__ import annotations
@@ -95,7 +96,41 @@ def check_sizes(frame: pd.DataFrame, dataset: str | Path, columns: list[str]) ->
 
 
 INFERNO_NORM = ((INFERNO_RGB.astype(np.float32) / 255.0 - MEAN) / STD).astype(np.float32)  # (256, 3), normalised
-_INFERNO_NORM_LUT = np.ascontiguousarray(INFERNO_NORM.reshape(1, 256, 3))
+
+
+def depth_levels(depth: Any, encodings: list[str]) -> Any:
+    """:func:`pointdata.depth.depth_to_u8` on a batch, on its device: (B, H, W) stored depth (torch) -> (B, H, W)
+    int64 levels 0..255 (inverse depth min-max per image over valid pixels onto 1..255, 0 = no depth), float64
+    as the lookup table is built, so the levels are the same as the CPU function's."""
+    import torch
+
+    d = depth.to(torch.float64)
+    valid = d > 0
+    metric = torch.tensor([e == "metric_mm" for e in encodings], device=d.device).view(-1, 1, 1)
+    v = torch.where(metric & valid, 1.0 / d.clamp(min=1.0), d)  # relative encodings are inverse depth already
+    inf = torch.tensor(float("inf"), dtype=d.dtype, device=d.device)
+    lo = torch.where(valid, v, inf).amin((1, 2), keepdim=True)
+    hi = torch.where(valid, v, -inf).amax((1, 2), keepdim=True)
+    span = hi - lo
+    u = torch.where(span > 0, 1 + 254 * (v - lo) / torch.where(span > 0, span, 1.0), torch.full_like(v, 255.0))
+    return torch.where(valid, u.round().clamp(1, 255), 0).long()
+
+
+def input_channels(planes: dict[str, Any], info: dict[str, list], inputs: str) -> Any:
+    """D (3, the normalised colour map of :func:`depth_levels`) then B (1, mask / 255) of a batch, on the
+    planes' device: float (B, k, H, W). ``planes`` from :func:`load_arrays` (``depth`` raw 16-bit, ``b`` the
+    stored 0 / 255 mask), resized and flipped with the image by the loader."""
+    import torch
+
+    use_d, use_b = parse_inputs(inputs)
+    parts = []
+    if use_d:
+        dep = planes["depth"]
+        lut = torch.from_numpy(INFERNO_NORM).to(dep.device)
+        parts.append(lut[depth_levels(dep, list(info["depth_encoding"]))].permute(0, 3, 1, 2))
+    if use_b:
+        parts.append(planes["b"].to(torch.float32).div(255.0).unsqueeze(1))
+    return torch.cat(parts, 1)
 
 
 def render_d(depth_u16: np.ndarray, encoding: str) -> np.ndarray:
@@ -118,22 +153,22 @@ def _read(root: Path, rel: Any, flags: int, what: str, sid: str, shape: tuple[in
 
 
 def build_arrays(bgr: np.ndarray, depth_u16: np.ndarray | None, mask: np.ndarray | None, inputs: str,
-                 depth_encoding: str = "relative_inverse") -> dict[str, np.ndarray]:
-    """The task's arrays from in-memory images: ``image`` (H, W, 3) uint8 BGR as OpenCV decodes it (the engine
-    makes it RGB on the device) and, unless ``inputs == "I"``, ``channels`` (H, W, k) float32: D (3, RGB colour
-    map, normalised) then B (1, 0/1)."""
+                 depth_encoding: str = "relative_inverse") -> dict[str, Any]:
+    """The task's arrays from in-memory images, as stored (no per-pixel work: that is :func:`input_channels`,
+    on the device): ``image`` (H, W, 3) uint8 BGR as OpenCV decodes it and, unless ``inputs == "I"``,
+    ``planes`` ``{"depth": (H, W) uint16, "b": (H, W) uint8 0 / 255}`` (those ``inputs`` uses) and ``info``
+    ``{"depth_encoding": ...}``."""
     use_d, use_b = parse_inputs(inputs)
-    out: dict[str, np.ndarray] = {"image": bgr}
+    out: dict[str, Any] = {"image": bgr}
     if not (use_d or use_b):
         return out
-    parts = []
-    if use_d:  # colour map + normalisation in one table lookup per pixel (cv2.LUT with a float table)
-        u8 = depth_to_u8(depth_u16, depth_encoding)
-        parts.append(cv2.LUT(cv2.merge([u8, u8, u8]), _INFERNO_NORM_LUT))
+    planes = {}
+    if use_d:
+        planes["depth"] = depth_u16
     if use_b:
-        parts.append((mask > 127).astype(np.float32))
-    ch = cv2.merge(parts) if len(parts) > 1 else (parts[0] if parts[0].ndim == 3 else parts[0][..., None])
-    out["channels"] = ch
+        planes["b"] = mask
+    out["planes"] = planes
+    out["info"] = {"depth_encoding": depth_encoding}
     return out
 
 

@@ -139,26 +139,21 @@ def iter_dataset(root: Path, frame: pd.DataFrame, want_depth: bool) -> Iterator[
 # ------------------------------------------------------------------------------------------ models
 
 def _net_input(arrays: dict[str, np.ndarray], recipe) -> dict[str, np.ndarray]:
-    """One item as pointdata.train.data.TaskDataset builds it (resized uint8 BGR (H, W, 3), float channels (k, H, W))."""
-    from ..train.data import _resize
+    """One item as pointdata.train.data.TaskDataset builds it (resized uint8 BGR (H, W, 3), planes as stored)."""
+    from ..train.data import net_item
 
-    w, h = recipe.input.width, recipe.input.height
-    item = {"image": np.ascontiguousarray(_resize(np.ascontiguousarray(arrays["image"]), w, h, False))}  # HWC BGR
-    if "channels" in arrays:
-        c = _resize(np.ascontiguousarray(arrays["channels"], dtype=np.float32), w, h, False).reshape(h, w, -1)
-        item["channels"] = np.ascontiguousarray(c.transpose(2, 0, 1))
-    return item
+    return net_item(arrays, recipe)
 
 
 def _run(loaded, items: list[dict[str, np.ndarray]]):
     """The model's output for items, through the engine's own model_input (normalisation on the device)."""
     import torch
 
-    from ..train.data import model_input
+    from ..train.data import collate, model_input
 
     if not items:
         return None
-    batch = {k: torch.from_numpy(np.stack([it[k] for it in items])) for k in items[0]}
+    batch = collate(items)
     with torch.no_grad():
         return loaded.model(model_input(batch, loaded.recipe, loaded.device)).float().cpu()
 

@@ -114,10 +114,26 @@ class Task:
     # ---------------------------------------------------------------- items (torch)
     def load(self, root: Path, row: pd.Series, recipe: Recipe, options: Any) -> dict[str, Any]:
         """*required*: arrays of one sample (``row``: a dict of its samples.parquet columns), at the stored size:
-        ``image`` (H, W, 3) uint8 BGR as OpenCV decodes it, optional
-        ``channels`` (H, W, k) float32 (more input channels: geometric augmentation only), optional
-        ``mask`` (H, W) uint8 target (resized nearest), optional ``box`` (x0, y0, x1, y1) to crop all to."""
+        ``image`` (H, W, 3) uint8 BGR as OpenCV decodes it, optional ``mask`` (H, W) uint8 target (resized
+        nearest), optional ``box`` (x0, y0, x1, y1) to crop all to, optional ``planes``: more model input as
+        stored, ``{name: (H, W) array}`` (any integer dtype: a 16-bit depth map, a mask), cropped, resized
+        (nearest for :attr:`nearest_planes`, else area / linear) and flipped with the image, turned into
+        input channels on the device by :meth:`input_channels`; optional ``info``: ``{name: str | number}``
+        about the planes (e.g. the depth encoding), passed to :meth:`input_channels` as lists."""
         raise NotImplementedError
+
+    nearest_planes: ClassVar[tuple[str, ...]] = ()
+
+    def extra_channels(self, options: Any) -> int:
+        """How many input channels :meth:`input_channels` adds to the RGB image's 3 (default 0)."""
+        return 0
+
+    def input_channels(self, planes: dict[str, Any], info: dict[str, list], options: Any) -> Any:
+        """The extra input channels of a batch, on the planes' device: ``planes`` ``{name: (B, H, W) tensor}`` as
+        :meth:`load` gave them (resized, flipped, batched) -> float (B, k, H, W), normalised. *Required* for a
+        task whose ``load`` gives ``planes``: this is where per-pixel work on them belongs (on the GPU when
+        training on one), not in the loader's workers."""
+        raise TaskError(f"task {self.name!r} gives input planes but defines no input_channels")
 
     def targets(self, row: pd.Series, arrays: dict[str, Any], *, flipped: bool, options: Any) -> dict[str, Any]:
         """*required*: the target tensors of one item (after resizing/augmenting ``arrays``); ``flipped``

@@ -105,7 +105,7 @@ class Segmentation(Task):
         m = arrays.get("mask")
         if m is None:
             m = np.zeros(arrays["image"].shape[:2], np.uint8)
-        return {"target": torch.from_numpy((m > 127).astype(np.float32))[None]}
+        return {"target": torch.from_numpy((m > 127).view(np.uint8))[None]}  # 0/1 uint8; the loss casts it
 
     def loss(self, outputs, batch, recipe):
         import torch

@@ -2,16 +2,22 @@
 
 :class:`TaskDataset` is a map-style torch Dataset over the rows of one split side. Per item it asks
 the task for the arrays of the sample (:meth:`pointdata.tasks.Task.load`), crops them to ``box`` when
-the task gives one, resizes to the recipe's ``[input]`` size (image: area / linear; masks: nearest),
-augments training items, and asks the task for the targets. Augmentation randomness comes from
-``numpy.random.default_rng([seed, epoch, index])``, so an item is the same whatever the worker, the
-process (DDP) or a resume.
+the task gives one, resizes to the recipe's ``[input]`` size (image and planes: area / linear;
+masks and the task's nearest planes: nearest), applies the geometric augmentation (``hflip``: image, planes and
+mask together,
+``cv2.flip``) and draws the photometric one, and asks the task for the targets. Augmentation randomness
+comes from ``numpy.random.default_rng([seed, epoch, index])``, so an item is the same whatever the
+worker, the process (DDP) or a resume.
 
-Item: ``image`` uint8 (H, W, 3) BGR as decoded (made RGB, channels-first on the device), optional ``channels`` float32 (k, H, W) (the task's extra input
-channels), ``index`` int64 (row of the side's frame), and the task's targets. :func:`model_input` turns a
-batch into the model's input on its device: RGB as float in [0, 1], normalised with the ImageNet
-mean/std when ``[input] normalize``, then the extra channels as they are (uint8 travels to the GPU,
-normalising happens there).
+Item (everything a worker hands over is stored pixels plus a few numbers; no per-pixel float work in
+workers): ``image`` uint8 (H, W, 3) BGR as decoded, optional ``planes`` ``{name: (H, W) tensor}`` as the task
+stored them (PointingNet-E's 16-bit depth map and mask) and ``info`` (their per-sample notes), optional
+``photo`` float32 (8,) (the item's photometric augmentation parameters, training only, see
+:func:`photometric`), ``index`` int64 (row of the side's frame), and the task's targets.
+
+:func:`model_input` turns a batch into the model's input on its device: RGB in [0, 1], the photometric
+augmentation on the batch (colour jitter, blur, cutout: on I only), ImageNet mean/std when ``[input]
+normalize``, then the task's extra channels from the planes (:meth:`~pointdata.tasks.Task.input_channels`).
 """
 
 from __future__ import annotations
@@ -25,48 +31,102 @@ import pandas as pd
 import torch
 from torch.utils.data import Dataset
 
-from ..tasks import Task
+from ..tasks import Task, TaskError, get_task
 from .recipe import AugmentConfig, Recipe
 
 MEAN = np.array([0.485, 0.456, 0.406], np.float32)
 STD = np.array([0.229, 0.224, 0.225], np.float32)
+GREY_RGB = (0.299, 0.587, 0.114)  # luma weights (as cv2's BGR2GRAY) for the saturation jitter
+BLUR_RADIUS = 5  # taps each side of the Gaussian blur kernel (cv2 takes 11 taps for its largest sigma, 1.5)
+PHOTO_LEN = 8  # alpha, beta, saturation, sigma, cutout y, x, h, w
 
 
 def _resize(a: np.ndarray, w: int, h: int, nearest: bool) -> np.ndarray:
     if a.shape[1] == w and a.shape[0] == h:
         return a
+    a = np.ascontiguousarray(a)
     if nearest:
-        return cv2.resize(a, (w, h), interpolation=cv2.INTER_NEAREST)
-    shrink = a.shape[1] > w and a.shape[0] > h
-    out = cv2.resize(a, (w, h), interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)
+        out = cv2.resize(a, (w, h), interpolation=cv2.INTER_NEAREST)
+    else:
+        shrink = a.shape[1] > w and a.shape[0] > h
+        out = cv2.resize(a, (w, h), interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)
     return out if out.ndim == a.ndim else out[..., None]
 
 
-def augment(arrays: dict[str, Any], aug: AugmentConfig, rng: np.random.Generator) -> bool:
-    """In place; returns whether the item was flipped. Geometric: every spatial array; photometric: image."""
-    flipped = bool(aug.hflip and rng.uniform() < aug.hflip)
-    if flipped:
-        for k in ("image", "mask", "channels"):
-            if k in arrays:
-                arrays[k] = np.ascontiguousarray(arrays[k][:, ::-1])
-    img = arrays["image"]
+def _flip(a: np.ndarray) -> np.ndarray:
+    """Mirror left-right (cv2.flip: ~10x faster than a contiguous copy of ``a[:, ::-1]``)."""
+    out = cv2.flip(np.ascontiguousarray(a), 1)
+    return out if out.ndim == a.ndim else out[..., None]
+
+
+def photo_params(aug: AugmentConfig, rng: np.random.Generator, h: int, w: int) -> np.ndarray | None:
+    """The photometric augmentation of one item as numbers (None when the recipe has none), drawn from ``rng``.
+
+    ``[alpha, beta, s, sigma, y, x, ch, cw]``: brightness b and contrast c as ``x' = alpha x + beta mean(x)``
+    (alpha = b c, beta = b (1 - c)), saturation s, blur sigma (px, 0 = none), cutout rectangle (ch = 0: none).
+    """
+    if not (aug.color_jitter or aug.blur or aug.cutout):
+        return None
+    p = np.array([1, 0, 1, 0, 0, 0, 0, 0], np.float32)
     if aug.color_jitter:
         j = aug.color_jitter
         b, c, s = rng.uniform(1 - j, 1 + j, 3)
-        mean = float(np.mean(cv2.mean(img)[:3]))
-        img = cv2.convertScaleAbs(img, alpha=b * c, beta=mean * b * (1 - c))  # brightness, then contrast about the mean
-        grey = cv2.cvtColor(cv2.cvtColor(img, cv2.COLOR_BGR2GRAY), cv2.COLOR_GRAY2BGR)
-        img = cv2.addWeighted(img, s, grey, 1 - s, 0)  # saturation
+        p[0], p[1], p[2] = b * c, b * (1 - c), s
     if aug.blur and rng.uniform() < aug.blur:
-        img = cv2.GaussianBlur(img, (0, 0), float(rng.uniform(0.5, 1.5)))
+        p[3] = rng.uniform(0.5, 1.5)
     if aug.cutout and rng.uniform() < aug.cutout:
-        h, w = img.shape[:2]
         ch, cw = max(1, int(h * aug.cutout_size)), max(1, int(w * aug.cutout_size))
-        y, x = int(rng.integers(0, h - ch + 1)), int(rng.integers(0, w - cw + 1))
-        img = img.copy()
-        img[y:y + ch, x:x + cw] = 0
-    arrays["image"] = img
-    return flipped
+        p[4:] = int(rng.integers(0, h - ch + 1)), int(rng.integers(0, w - cw + 1)), ch, cw
+    return p
+
+
+def augment(arrays: dict[str, Any], aug: AugmentConfig, rng: np.random.Generator) -> tuple[bool, np.ndarray | None]:
+    """In place: the geometric augmentation on every spatial array (image, planes, mask together);
+    returns (flipped, the photometric parameters for :func:`photometric`, None when there are none)."""
+    flipped = bool(aug.hflip and rng.uniform() < aug.hflip)
+    if flipped:
+        for k in ("image", "mask"):
+            if k in arrays:
+                arrays[k] = _flip(arrays[k])
+        if "planes" in arrays:
+            arrays["planes"] = {k: _flip(v) for k, v in arrays["planes"].items()}
+    h, w = arrays["image"].shape[:2]
+    return flipped, photo_params(aug, rng, h, w)
+
+
+def photometric(x: torch.Tensor, photo: torch.Tensor) -> torch.Tensor:
+    """The photometric augmentation of a batch ``x`` (B, 3, H, W) RGB in [0, 1] (the image only, never the
+    extra channels), with per-item parameters ``photo`` (B, 8) from :func:`photo_params`: brightness and
+    contrast about the image's mean, saturation towards its luma (each clamped to [0, 1]), Gaussian blur
+    (separable, reflected border), cutout to black. Deterministic (elementwise ops and convolutions)."""
+    import torch.nn.functional as F
+
+    p = photo.detach().to("cpu", torch.float32)  # decisions and rectangles on the host; values on the device
+    pd_ = photo.to(x.device, torch.float32)
+    n = x.shape[0]
+    if bool(((p[:, 0] != 1) | (p[:, 1] != 0)).any()):
+        mean = x.mean((1, 2, 3))
+        x = (x * pd_[:, 0].view(n, 1, 1, 1) + (pd_[:, 1] * mean).view(n, 1, 1, 1)).clamp_(0, 1)
+    if bool((p[:, 2] != 1).any()):
+        grey = (x * torch.tensor(GREY_RGB, device=x.device, dtype=x.dtype).view(1, 3, 1, 1)).sum(1, keepdim=True)
+        x = torch.lerp(grey.expand_as(x), x, pd_[:, 2].view(n, 1, 1, 1)).clamp_(0, 1)
+    sel = torch.nonzero(p[:, 3] > 0).flatten()
+    if len(sel):
+        r = BLUR_RADIUS
+        s = pd_[sel.to(x.device), 3].view(-1, 1)
+        t = torch.arange(-r, r + 1, device=x.device, dtype=x.dtype).view(1, -1)
+        k = torch.exp(-0.5 * (t / s) ** 2)
+        k = (k / k.sum(1, keepdim=True)).repeat_interleave(3, 0)  # (m * 3, 2r + 1)
+        m, _, hh, ww = len(sel), *x.shape[1:]
+        mode = "reflect" if min(hh, ww) > r else "replicate"
+        y = x[sel.to(x.device)].reshape(1, m * 3, hh, ww)
+        y = F.conv2d(F.pad(y, (r, r, 0, 0), mode=mode), k.view(m * 3, 1, 1, -1), groups=m * 3)
+        y = F.conv2d(F.pad(y, (0, 0, r, r), mode=mode), k.view(m * 3, 1, -1, 1), groups=m * 3)
+        x[sel.to(x.device)] = y.view(m, 3, hh, ww)
+    for i in torch.nonzero(p[:, 6] > 0).flatten().tolist():
+        y0, x0, ch, cw = (int(v) for v in p[i, 4:])
+        x[i, :, y0:y0 + ch, x0:x0 + cw] = 0
+    return x
 
 
 class TaskDataset(Dataset):
@@ -79,6 +139,10 @@ class TaskDataset(Dataset):
         self.options = task.parse_options(recipe.task)
         self.train = train
         self.epoch = 0
+        n = 3 + task.extra_channels(self.options)
+        if n != recipe.input.channels:
+            raise TaskError(f"task {task.name!r} builds {n} input channels but [input] channels = {recipe.input.channels}",
+                            item="input.channels")
 
     def set_epoch(self, epoch: int) -> None:
         self.epoch = int(epoch)
@@ -93,51 +157,91 @@ class TaskDataset(Dataset):
         box = a.pop("box", None)
         if box is not None:
             x0, y0, x1, y1 = box
-            for k in ("image", "mask", "channels"):
+            for k in ("image", "mask"):
                 if k in a:
                     a[k] = a[k][y0:y1, x0:x1]
-        w, h = self.recipe.input.width, self.recipe.input.height
-        a["image"] = np.ascontiguousarray(_resize(np.ascontiguousarray(a["image"]), w, h, False))
-        if "mask" in a:
-            a["mask"] = _resize(np.ascontiguousarray(a["mask"]), w, h, True)
-        if "channels" in a:
-            a["channels"] = _resize(np.ascontiguousarray(a["channels"], dtype=np.float32), w, h, False)
-        return a
+            if "planes" in a:
+                a["planes"] = {k: v[y0:y1, x0:x1] for k, v in a["planes"].items()}
+        return resize_arrays(a, self.recipe, self.task.nearest_planes)
 
     def __getitem__(self, i: int) -> dict[str, Any]:
         a = self.arrays(i)
-        flipped = False
+        flipped, photo = False, None
         if self.train:
             rng = np.random.default_rng([self.recipe.seed, self.epoch, i])
-            flipped = augment(a, self.recipe.augment, rng)
-        img = a["image"]
-        n = 3 + (a["channels"].reshape(img.shape[0], img.shape[1], -1).shape[2] if "channels" in a else 0)
-        if n != self.recipe.input.channels:
-            from ..tasks import TaskError
-
-            raise TaskError(f"the task built {n} input channels but [input] channels = {self.recipe.input.channels}",
-                            item=str(self.rows[i]["sample_id"]))
-        item = {"image": torch.from_numpy(np.ascontiguousarray(img)),  # (H, W, 3) BGR: made RGB CHW on the device
-                "index": torch.tensor(i, dtype=torch.int64)}
-        if "channels" in a:
-            ch = a["channels"].reshape(img.shape[0], img.shape[1], -1)
-            item["channels"] = torch.from_numpy(np.ascontiguousarray(ch.transpose(2, 0, 1), dtype=np.float32))
+            flipped, photo = augment(a, self.recipe.augment, rng)
+        item = {"image": torch.from_numpy(a["image"]),  # (H, W, 3) BGR uint8: made RGB CHW float on the device
+                "index": i}
+        if "planes" in a:
+            item["planes"] = {k: torch.from_numpy(v) for k, v in a["planes"].items()}
+            item["info"] = a.get("info", {})
+        if photo is not None:
+            item["photo"] = torch.from_numpy(photo)
         item.update(self.task.targets(self.rows[i], a, flipped=flipped, options=self.options))
         return item
 
 
+def resize_arrays(a: dict[str, Any], recipe: Recipe, nearest_planes: tuple[str, ...] = ()) -> dict[str, Any]:
+    """``image`` and ``planes`` (area / linear; nearest for ``nearest_planes``) and ``mask`` (nearest) resized to
+    the recipe's input size."""
+    w, h = recipe.input.width, recipe.input.height
+    a["image"] = np.ascontiguousarray(_resize(a["image"], w, h, False))
+    if "mask" in a:
+        a["mask"] = _resize(a["mask"], w, h, True)
+    if "planes" in a:
+        a["planes"] = {k: np.ascontiguousarray(_resize(v, w, h, k in nearest_planes)) for k, v in a["planes"].items()}
+    return a
+
+
+def net_item(arrays: dict[str, Any], recipe: Recipe) -> dict[str, Any]:
+    """One inference item as :class:`TaskDataset` builds it (no augmentation), from a task's arrays (``image``,
+    optional ``planes`` / ``info``); batch items with :func:`collate` and pass the batch to :func:`model_input`."""
+    task = get_task(recipe.data.task)
+    a = resize_arrays({k: v for k, v in arrays.items() if k in ("image", "planes")}, recipe, task.nearest_planes)
+    item = {"image": torch.from_numpy(a["image"])}
+    if "planes" in a:
+        item["planes"] = {k: torch.from_numpy(v) for k, v in a["planes"].items()}
+        item["info"] = dict(arrays.get("info", {}))
+    return item
+
+
+def collate(items: list[dict[str, Any]]) -> dict[str, Any]:
+    """Items -> a batch, as the DataLoader does it (torch's default_collate)."""
+    from torch.utils.data import default_collate
+
+    return default_collate(items)
+
+
 def model_input(batch: dict[str, Any], recipe: Recipe, device: Any) -> torch.Tensor:
-    """The model's input for a batch, on ``device``: normalised RGB, then the extra channels."""
+    """The model's input for a batch, on ``device``: RGB in [0, 1], the photometric augmentation when the batch
+    has ``photo``, ImageNet-normalised (``[input] normalize``), then the task's channels from ``planes``."""
     x = batch["image"].to(device, non_blocking=True).permute(0, 3, 1, 2)[:, [2, 1, 0]].float().div_(255.0)
+    if "photo" in batch:
+        x = photometric(x, batch["photo"])
     if recipe.input.normalize:
         mean = torch.tensor(MEAN, device=device).view(1, 3, 1, 1)
         std = torch.tensor(STD, device=device).view(1, 3, 1, 1)
         x = (x - mean) / std
-    if "channels" in batch:
-        x = torch.cat([x, batch["channels"].to(device, non_blocking=True).float()], 1)
+    if "planes" in batch:
+        task = get_task(recipe.data.task)
+        planes = {k: v.to(device, non_blocking=True) for k, v in batch["planes"].items()}
+        c = task.input_channels(planes, batch.get("info", {}), _options(task, recipe))
+        x = torch.cat([x, c.to(x.dtype)], 1)
     if device.type == "cuda":
         x = x.contiguous(memory_format=torch.channels_last)
     return x
+
+
+_OPTIONS: dict[tuple[str, str], Any] = {}
+
+
+def _options(task: Task, recipe: Recipe) -> Any:
+    import json
+
+    key = (task.name, json.dumps(recipe.task, sort_keys=True, default=str))
+    if key not in _OPTIONS:
+        _OPTIONS[key] = task.parse_options(recipe.task)
+    return _OPTIONS[key]
 
 
 def epoch_order(n: int, seed: int, epoch: int, rank: int = 0, world: int = 1, shuffle: bool = True) -> list[int]:

@@ -1,72 +1,54 @@
-"""Benchmark: the estimation loader (7 channels C = I + D + B from the stored files, resize, augment, batch)
-against the decode floor of the same files (JPEG + 16-bit depth PNG + mask PNG, cv2.imread alone), on one
-core, best of interleaved rounds.
+"""Benchmark: the estimation loader (7 channels C = I + D + B from the stored files: JPEG + 16-bit depth PNG
++ mask PNG; resize, hflip on all channels, photometric parameters for I, batch) against the decode floor of
+the same files on the same worker count, by CPU time, interleaved rounds (tests/bench/loader_timing.py).
 
-    .venv/bin/pytest -m bench tests/bench/bench_estimation_loader.py -s
+    nice -n 15 .venv/bin/pytest -m bench tests/bench/bench_estimation_loader.py -s
 """
 
 from __future__ import annotations
 
-import os
-
-import cv2
 import pytest
-
-from tests.bench.timing import best_of
 
 pytestmark = pytest.mark.bench
 
 
-def test_estimation_loader_vs_decode_floor(tmp_path):
-    import torch
-
-    from pointdata.curation.masks import import_masks
-    from pointdata.depth import compute_depth
-    from pointdata.splits import load_split
-    from pointdata.tasks import get_task
-    from pointdata.train.data import TaskDataset
-    from pointdata.train.engine import make_loader
-    from pointdata.train.recipe import load_recipe
-    from tests.factories import make_dataset
+@pytest.fixture(scope="module")
+def pds(tmp_path_factory):
     from typer.testing import CliRunner
 
     from pointdata.cli import app
+    from pointdata.curation.masks import import_masks
+    from pointdata.depth import compute_depth
+    from tests.factories import make_dataset
 
-    torch.set_num_threads(1)
-    cv2.setNumThreads(1)
-    ds = make_dataset(tmp_path, {f"b{i}": {"participant": f"P0{i}", "seed": i, "seconds": 1.0} for i in (1, 2, 3, 4)})
+    tmp = tmp_path_factory.mktemp("est-loader")
+    ds = make_dataset(tmp, {f"b{i}": {"participant": f"P0{i}", "seed": i, "seconds": 1.0} for i in (1, 2, 3, 4)})
     for i in (1, 2, 3, 4):
-        import_masks(ds, tmp_path / f"b{i}" / "truth" / "masks.json", fmt="coco")
+        import_masks(ds, tmp / f"b{i}" / "truth" / "masks.json", fmt="coco")
     compute_depth(ds, "truth")
     assert CliRunner().invoke(app, ["split", str(ds), "--name", "main", "--test-fraction", "0.25", "--val-fraction",
                                     "0.25"]).exit_code == 0
-    frame = load_split(ds, "main", set="P").train
-    root = os.fspath(ds)
-    files = [(os.path.join(root, r["image"]), os.path.join(root, r["depth"]), os.path.join(root, r["mask"]))
-             for _, r in frame.iterrows()]
+    return ds
 
-    def floor():
-        for a, b, c in files:
-            cv2.imread(a, cv2.IMREAD_COLOR)
-            cv2.imread(b, cv2.IMREAD_UNCHANGED)
-            cv2.imread(c, cv2.IMREAD_GRAYSCALE)
+
+@pytest.mark.parametrize("workers", [0, 2])
+def test_estimation_loader_vs_decode_floor(pds, workers):
+    from pointdata.splits import load_split
+    from pointdata.tasks import get_task
+    from pointdata.train.recipe import load_recipe
+    from tests.bench.loader_timing import loader_rate
 
     task = get_task("estimation")
-    for name, size in (("paper size 288x384", None), ("smoke 72x96", (72, 96))):
+    frame = load_split(pds, "main", set="P").train
+    rows = []
+    print()
+    for inputs, size in (("C", None), ("C", (72, 96)), ("I+D", None)):
         recipe = load_recipe("recipes/e-pointingnet-C.toml")
-        recipe = recipe.replace(task={"inputs": "C", "mask": "annotated"}, batch=16)
-        if size:
-            recipe = recipe.replace(input=recipe.input.__class__(height=size[0], width=size[1], channels=7))
-        dsx = TaskDataset(ds, frame, recipe, task, train=True)
-
-        def load():
-            for _ in make_loader(dsx, recipe, list(range(len(dsx)))):
-                pass
-
-        t_floor, t_load = [], []
-        for _ in range(3):  # interleaved rounds
-            t_floor.append(best_of(floor, 1))
-            t_load.append(best_of(load, 1))
-        n = len(files)
-        f, l_ = n / min(t_floor), n / min(t_load)
-        print(f"\n{name}: {n} samples; decode floor {f:.0f}/s, loader {l_:.0f}/s, loader / floor = {l_ / f:.2f}")
+        recipe = recipe.replace(task={"inputs": inputs, "mask": "annotated"}, batch=16)
+        k = 3 + 3 * ("D" in inputs or inputs == "C") + (inputs in ("C", "I+B"))
+        recipe = recipe.replace(input=recipe.input.__class__(height=(size or (288, 384))[0], width=(size or (288, 384))[1],
+                                                             channels=k))
+        rows.append(loader_rate(pds, frame, recipe, task, label=f"e {inputs} {recipe.input.height}x{recipe.input.width} +photo",
+                                workers=workers))
+        print(rows[-1].line())
+    assert all(r.ratio >= 0.9 for r in rows), [(r.label, round(r.ratio, 2)) for r in rows]

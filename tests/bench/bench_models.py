@@ -1,6 +1,7 @@
 """Benchmarks of the training machinery (``pytest -m bench tests/bench/bench_models.py -s``).
 
-- the loader (decode, resize, augment, batch) against the decode floor of the same files, same core
+- the loader (decode, resize, augment, batch) against the decode floor of the same files, same cores and
+  worker count (tests/bench/loader_timing.py; with bench_estimation_loader.py for E's 7 channels)
 - per model: parameters, forward time per image on CPU (GPU when present), train step time, at the recipe's size
 - the smoke recipes on the synthetic sets: S IoU and H accuracy against the trivial predictors, test participants
 
@@ -33,45 +34,34 @@ def demo_ds(tmp_path_factory):
     return synth_dataset(tmp_path_factory.mktemp("bench-ds"), participants=4, seconds=6.0, fps=10).dataset
 
 
-def _loader_rate(ds: Path, recipe_name: str, **input_kw) -> tuple[float, float, int]:
-    from torch.utils.data import DataLoader
+LOADER_RECIPES = ("h-cnn-noseg", "h-cnn-seg", "s-unet", "smoke-s-unet")
 
+
+def _loader_rates(ds: Path, workers: int):
     from pointdata.splits import load_split
     from pointdata.tasks import get_task
     from pointdata.train import load_recipe
-    from pointdata.train.data import TaskDataset
+    from tests.bench.loader_timing import loader_rate
 
-    r = load_recipe(REPO / "recipes" / f"{recipe_name}.toml")
-    r = r.replace(input=r.input.__class__(**{**r.input.__dict__, **input_kw}))
-    task = get_task(r.data.task)
-    frame = load_split(ds, "main", set=task.set).train
-    data = TaskDataset(ds, frame, r, task, train=True)
-    files = [ds / p for p in frame["image"]] + ([ds / p for p in frame["mask"]] if task.name == "segmentation" else [])
-
-    def floor():
-        for f in files:
-            cv2.imread(str(f), cv2.IMREAD_UNCHANGED)
-
-    def loader():
-        for _ in DataLoader(data, batch_size=r.batch, num_workers=0):
-            pass
-
-    cv2.setNumThreads(1)
-    torch.set_num_threads(1)
-    tf, tl = [], []
-    for _ in range(3):  # interleaved rounds, best of each
-        tf.append(best_of(floor, 1))
-        tl.append(best_of(loader, 1))
-    return len(frame) / min(tf), len(frame) / min(tl), len(frame)
+    out = []
+    for name in LOADER_RECIPES:
+        r = load_recipe(REPO / "recipes" / f"{name}.toml")
+        task = get_task(r.data.task)
+        frame = load_split(ds, "main", set=task.set).train
+        aug = r.augment
+        label = f"{name} {r.input.height}x{r.input.width}" + (" +photo" if aug.color_jitter or aug.blur or aug.cutout else "")
+        out.append(loader_rate(ds, frame, r, task, label=label, workers=workers))
+        print(out[-1].line())
+    return out
 
 
-def test_loader_keeps_up_with_the_decode_floor(demo_ds):
-    rows = []
-    for recipe, kw in (("h-cnn-noseg", {}), ("s-unet", {}), ("smoke-s-unet", {})):
-        f, l, n = _loader_rate(demo_ds, recipe, **kw)
-        rows.append((recipe, n, f, l, l / f))
-        print(f"loader {recipe:14s} {n} samples: decode floor {f:7.1f} img/s, loader {l:7.1f} img/s, ratio {l / f:.2f}")
-    assert all(r[4] >= 0.9 for r in rows), rows
+@pytest.mark.parametrize("workers", [0, 2])
+def test_loader_keeps_up_with_the_decode_floor(demo_ds, workers):
+    """S and H loaders (decode, resize, flip, photometric parameters, batch; IPC with workers) >= 0.9x the
+    decode floor of the same files on the same worker count, by CPU time."""
+    print()
+    rows = _loader_rates(demo_ds, workers)
+    assert all(r.ratio >= 0.9 for r in rows), [(r.label, round(r.ratio, 2)) for r in rows]
 
 
 def test_per_model_parameters_forward_and_train_step():
