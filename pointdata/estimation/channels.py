@@ -189,3 +189,34 @@ def load_arrays(root: str | Path, row: pd.Series | dict, inputs: str, mask: str,
     if use_b:
         m = _read(root, row.get(mask_column(mask)), cv2.IMREAD_GRAYSCALE, f"{mask} mask", sid, (h, w))
     return build_arrays(bgr, d16, m, inputs, depth_encoding)
+
+
+def stored_arrays(root: str | Path, row: pd.Series | dict, inputs: str, mask: str,
+                  depth_encoding: str = "relative_inverse") -> dict[str, Any]:
+    """:func:`load_arrays` as :class:`pointdata.tasks.Stored` files, decoded by the engine's loader (straight into
+    the batch when they have the recipe's size; the loader checks each plane's size against the image's)."""
+    from ..tasks import Stored, stored_image
+
+    root = Path(root)
+    use_d, use_b = parse_inputs(inputs)
+    sid = str(row["sample_id"])
+    img = stored_image(root, row)
+    out: dict[str, Any] = {"image": img}
+    if not (use_d or use_b):
+        return out
+    planes = {}
+    if use_d:
+        rel = row.get("depth")
+        if not isinstance(rel, str):
+            raise ChannelError("no depth map for this sample", item=sid)
+        planes["depth"] = Stored(f"{root}/{rel}", cv2.IMREAD_UNCHANGED, "depth map", sid, size=img.size, ndim=2,
+                                 dtype="uint16", error=DepthError)
+    if use_b:
+        rel = row.get(mask_column(mask))
+        if not isinstance(rel, str):
+            raise ChannelError(f"no {mask} mask for this sample", item=sid)
+        planes["b"] = Stored(f"{root}/{rel}", cv2.IMREAD_GRAYSCALE, f"{mask} mask", sid, size=img.size, ndim=2,
+                             error=ChannelError)
+    out["planes"] = planes
+    out["info"] = {"depth_encoding": depth_encoding}
+    return out

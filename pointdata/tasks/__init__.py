@@ -42,6 +42,74 @@ class TaskError(PointdataError):
 
 
 @dataclass(frozen=True)
+class Stored:
+    """A stored file that :meth:`Task.load` names instead of decoding it, so that the engine's loader can decode
+    it straight into the batch (``cv2.imread`` into the batch tensor: no copy) when no crop or resize is needed.
+
+    ``size``: (width, height) as stored when the samples table says (the loader decodes in place only when it
+    is the recipe's input size); ``shape_ndim`` / ``dtype``: what the decoded array must be; errors are
+    ``error(..., path=path, item=item)``.
+    """
+
+    path: Path | str
+    flag: int  # cv2.imread flag
+    what: str  # "image", "mask", "depth map", ... (in error messages)
+    item: str  # the sample_id
+    size: tuple[int, int] | None = None
+    ndim: int = 3
+    dtype: str = "uint8"
+    error: type = None  # a PointdataError subclass (default TaskError)
+
+    def _err(self, msg: str) -> PointdataError:
+        return (self.error or TaskError)(msg, path=self.path, item=self.item)
+
+    def _check(self, a: np.ndarray) -> np.ndarray:
+        if a.dtype != np.dtype(self.dtype) or a.ndim != self.ndim:
+            raise self._err(f"{self.what} must be {self.ndim}-dimensional {self.dtype}, got {a.dtype} {a.shape}")
+        return a
+
+    def read(self) -> np.ndarray:
+        import cv2
+
+        a = cv2.imread(str(self.path), self.flag)
+        if a is None:
+            raise self._err(f"{self.what} missing or unreadable")
+        return self._check(a)
+
+    def read_into(self, dst: np.ndarray) -> bool:
+        """Decode into ``dst`` (contiguous, the stored shape and dtype); False when that did not happen (another
+        size or type, an unreadable file: then :meth:`read` says why)."""
+        import cv2
+
+        head = dst.reshape(-1).view(np.uint8)[:16]
+        head[:] = _SENTINEL  # cv2.imread(path, dst) leaves dst as it was when it cannot read the file
+        try:
+            out = cv2.imread(str(self.path), dst, self.flag)
+        except cv2.error:
+            return False
+        return (out is not None and out.ctypes.data == dst.ctypes.data and out.shape == dst.shape
+                and head.tobytes() != _SENTINEL_BYTES)
+
+
+_SENTINEL = np.array([17, 231, 5, 199, 88, 3, 250, 64, 141, 9, 222, 37, 170, 101, 58, 244], np.uint8)
+_SENTINEL_BYTES = _SENTINEL.tobytes()
+
+
+def stored_image(root: Path, row: dict[str, Any]) -> Stored:
+    """The sample's image as a :class:`Stored` file (BGR, its stored size from the samples table)."""
+    import cv2
+
+    w, h = row.get("width"), row.get("height")
+    size = (int(w), int(h)) if w is not None and h is not None and w == w and h == h else None  # x == x: not NaN
+    return Stored(f"{root}/{row['image']}", cv2.IMREAD_COLOR, "image", str(row["sample_id"]), size=size)
+
+
+def read_stored(v: Any) -> Any:
+    """``v`` decoded when it is a :class:`Stored`, else ``v``."""
+    return v.read() if isinstance(v, Stored) else v
+
+
+@dataclass(frozen=True)
 class NoOptions:
     """A task without ``[task]`` options."""
 
@@ -115,7 +183,8 @@ class Task:
     def load(self, root: Path, row: pd.Series, recipe: Recipe, options: Any) -> dict[str, Any]:
         """*required*: arrays of one sample (``row``: a dict of its samples.parquet columns), at the stored size:
         ``image`` (H, W, 3) uint8 BGR as OpenCV decodes it, optional ``mask`` (H, W) uint8 target (resized
-        nearest), optional ``box`` (x0, y0, x1, y1) to crop all to, optional ``planes``: more model input as
+        nearest); each of these and of the planes may instead be a :class:`Stored` file (decoded by the
+        loader, into the batch when it can), optional ``box`` (x0, y0, x1, y1) to crop all to, optional ``planes``: more model input as
         stored, ``{name: (H, W) array}`` (any integer dtype: a 16-bit depth map, a mask), cropped, resized
         (nearest for :attr:`nearest_planes`, else area / linear) and flipped with the image, turned into
         input channels on the device by :meth:`input_channels`; optional ``info``: ``{name: str | number}``
@@ -286,6 +355,6 @@ def bin_order(bins: tuple[float, ...] = DISTANCE_BINS_M) -> list[str]:
     return [f"< {bins[0]}"] + [f"[{a}, {b})" for a, b in zip(bins[:-1], bins[1:])] + [f">= {bins[-1]}", "unknown"]
 
 
-__all__ = ["BASE_COLUMNS", "DISTANCE_BINS_M", "NoOptions", "Task", "TaskError", "bin_order", "coverage",
+__all__ = ["BASE_COLUMNS", "DISTANCE_BINS_M", "NoOptions", "Stored", "read_stored", "stored_image", "Task", "TaskError", "bin_order", "coverage",
            "distance_bin", "finite", "get_task", "infer_task", "missing_rows", "predictions_frame", "register_task",
            "tag_groups", "tasks"]

@@ -24,7 +24,7 @@ from typing import Any, Literal
 import numpy as np
 import pandas as pd
 
-from ..estimation.channels import channel_count, input_channels, load_arrays, missing_reasons
+from ..estimation.channels import channel_count, input_channels, missing_reasons, stored_arrays
 from ..estimation.metrics import PRED_COLUMNS, errors, join_truth, summarize
 from . import Task, TaskError, bin_order, coverage, distance_bin, predictions_frame, register_task, tag_groups
 
@@ -93,7 +93,7 @@ class Estimation(Task):
         return cache[root]
 
     def load(self, root, row, recipe, options):
-        return load_arrays(root, row, options.inputs, options.mask, self._encoding(Path(root)))
+        return stored_arrays(root, row, options.inputs, options.mask, self._encoding(Path(root)))
 
     nearest_planes = ("depth",)  # stored depth values are not interpolated (0 = no depth)
 

@@ -23,7 +23,7 @@ import pandas as pd
 
 from ..curation.crops import CropConfig, expand_box, mask_box, predicted_mask_path
 from . import (Task, TaskError, bin_order, coverage, distance_bin, finite, predictions_frame, register_task,
-               tag_groups)
+               stored_image, tag_groups)
 
 
 @dataclass(frozen=True)
@@ -119,10 +119,7 @@ class Recognition(Task):
         return pd.Series(out, index=frame.index, dtype=object)
 
     def load(self, root, row, recipe, options):
-        img = cv2.imread(str(root / row["image"]), cv2.IMREAD_COLOR)
-        if img is None:
-            raise TaskError("image missing or unreadable", path=root / row["image"], item=str(row["sample_id"]))
-        out: dict[str, Any] = {"image": img}
+        out: dict[str, Any] = {"image": stored_image(root, row)}  # decoded by the loader (into the batch when it can)
         box = self._box(root, row, options)
         if isinstance(box, str):
             raise TaskError(box, item=str(row["sample_id"]))

@@ -21,7 +21,7 @@ import cv2
 import numpy as np
 import pandas as pd
 
-from . import Task, TaskError, coverage, finite, predictions_frame, register_task, tag_groups
+from . import Stored, Task, TaskError, coverage, finite, predictions_frame, register_task, stored_image, tag_groups
 
 
 @dataclass(frozen=True)
@@ -88,15 +88,9 @@ class Segmentation(Task):
         return pd.Series([None if isinstance(m, str) else "no mask" for m in frame["mask"]], index=frame.index, dtype=object)
 
     def load(self, root, row, recipe, options):
-        img = cv2.imread(str(root / row["image"]), cv2.IMREAD_COLOR)
-        if img is None:
-            raise TaskError("image missing or unreadable", path=root / row["image"], item=str(row["sample_id"]))
-        out = {"image": img}
+        out = {"image": stored_image(root, row)}  # decoded by the loader (into the batch when it can)
         if isinstance(row.get("mask"), str):
-            m = cv2.imread(str(root / row["mask"]), cv2.IMREAD_GRAYSCALE)
-            if m is None:
-                raise TaskError("mask missing or unreadable", path=root / row["mask"], item=str(row["sample_id"]))
-            out["mask"] = m
+            out["mask"] = Stored(root / row["mask"], cv2.IMREAD_GRAYSCALE, "mask", str(row["sample_id"]), ndim=2)
         return out
 
     def targets(self, row, arrays, *, flipped, options):

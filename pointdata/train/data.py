@@ -2,12 +2,13 @@
 
 :class:`TaskDataset` is a map-style torch Dataset over the rows of one split side. Per item it asks
 the task for the arrays of the sample (:meth:`pointdata.tasks.Task.load`), crops them to ``box`` when
-the task gives one, resizes to the recipe's ``[input]`` size (image and planes: area / linear;
-masks and the task's nearest planes: nearest), applies the geometric augmentation (``hflip``: image, planes and
-mask together,
-``cv2.flip``) and draws the photometric one, and asks the task for the targets. Augmentation randomness
-comes from ``numpy.random.default_rng([seed, epoch, index])``, so an item is the same whatever the
-worker, the process (DDP) or a resume.
+the task gives one, resizes to the recipe's ``[input]`` size (image and planes: area / linear; masks
+and the task's :attr:`~pointdata.tasks.Task.nearest_planes`: nearest), applies the geometric
+augmentation (``hflip``: image, planes and mask together, ``cv2.flip``), draws the photometric one,
+and asks the task for the targets. :meth:`TaskDataset.batch` builds a whole batch in place (what the
+engine's loader uses: each pixel is copied once, into the batch). Augmentation randomness is row
+``index`` of ``numpy.random.default_rng([seed, epoch, 11]).random((n, 9))`` (:func:`draws`), so an
+item is the same whatever the worker, the process (DDP), the batch or a resume.
 
 Item (everything a worker hands over is stored pixels plus a few numbers; no per-pixel float work in
 workers): ``image`` uint8 (H, W, 3) BGR as decoded, optional ``planes`` ``{name: (H, W) tensor}`` as the task
@@ -31,7 +32,7 @@ import pandas as pd
 import torch
 from torch.utils.data import Dataset
 
-from ..tasks import Task, TaskError, get_task
+from ..tasks import Stored, Task, TaskError, get_task, read_stored
 from .recipe import AugmentConfig, Recipe
 
 MEAN = np.array([0.485, 0.456, 0.406], np.float32)
@@ -59,8 +60,18 @@ def _flip(a: np.ndarray) -> np.ndarray:
     return out if out.ndim == a.ndim else out[..., None]
 
 
-def photo_params(aug: AugmentConfig, rng: np.random.Generator, h: int, w: int) -> np.ndarray | None:
-    """The photometric augmentation of one item as numbers (None when the recipe has none), drawn from ``rng``.
+N_DRAWS = 9  # uniforms per item and epoch: flip, brightness, contrast, saturation, blur?, sigma, cutout?, y, x
+
+
+def draws(seed: int, epoch: int, n: int) -> np.ndarray:
+    """(n, N_DRAWS) uniforms in [0, 1): row i drives item i's augmentation in this epoch. One generator per
+    (seed, epoch), so an item's augmentation depends on (seed, epoch, index) only: not on the worker, the
+    process (DDP), the batch or a resume."""
+    return np.random.default_rng([seed, epoch, 11]).random((n, N_DRAWS))
+
+
+def photo_params(aug: AugmentConfig, u: np.ndarray, h: int, w: int) -> np.ndarray | None:
+    """The photometric augmentation of one item as numbers (None when the recipe has none), from its uniforms ``u``.
 
     ``[alpha, beta, s, sigma, y, x, ch, cw]``: brightness b and contrast c as ``x' = alpha x + beta mean(x)``
     (alpha = b c, beta = b (1 - c)), saturation s, blur sigma (px, 0 = none), cutout rectangle (ch = 0: none).
@@ -70,28 +81,31 @@ def photo_params(aug: AugmentConfig, rng: np.random.Generator, h: int, w: int) -
     p = np.array([1, 0, 1, 0, 0, 0, 0, 0], np.float32)
     if aug.color_jitter:
         j = aug.color_jitter
-        b, c, s = rng.uniform(1 - j, 1 + j, 3)
+        b, c, s = (1 - j) + 2 * j * u[1:4]
         p[0], p[1], p[2] = b * c, b * (1 - c), s
-    if aug.blur and rng.uniform() < aug.blur:
-        p[3] = rng.uniform(0.5, 1.5)
-    if aug.cutout and rng.uniform() < aug.cutout:
+    if aug.blur and u[4] < aug.blur:
+        p[3] = 0.5 + u[5]
+    if aug.cutout and u[6] < aug.cutout:
         ch, cw = max(1, int(h * aug.cutout_size)), max(1, int(w * aug.cutout_size))
-        p[4:] = int(rng.integers(0, h - ch + 1)), int(rng.integers(0, w - cw + 1)), ch, cw
+        p[4:] = min(int(u[7] * (h - ch + 1)), h - ch), min(int(u[8] * (w - cw + 1)), w - cw), ch, cw
     return p
 
 
-def augment(arrays: dict[str, Any], aug: AugmentConfig, rng: np.random.Generator) -> tuple[bool, np.ndarray | None]:
-    """In place: the geometric augmentation on every spatial array (image, planes, mask together);
-    returns (flipped, the photometric parameters for :func:`photometric`, None when there are none)."""
-    flipped = bool(aug.hflip and rng.uniform() < aug.hflip)
+def augment(arrays: dict[str, Any], aug: AugmentConfig, u: np.ndarray, *, flip_image: bool = True
+            ) -> tuple[bool, np.ndarray | None]:
+    """In place: the geometric augmentation on every spatial array (image, planes, mask together), from the
+    item's uniforms ``u`` (:func:`draws`); returns (flipped, the photometric parameters for :func:`photometric`,
+    None when there are none). ``flip_image=False``: the caller flips image and planes itself (into the batch)."""
+    flipped = bool(aug.hflip and u[0] < aug.hflip)
     if flipped:
-        for k in ("image", "mask"):
-            if k in arrays:
-                arrays[k] = _flip(arrays[k])
-        if "planes" in arrays:
-            arrays["planes"] = {k: _flip(v) for k, v in arrays["planes"].items()}
+        if "mask" in arrays:
+            arrays["mask"] = _flip(arrays["mask"])
+        if flip_image:
+            arrays["image"] = _flip(arrays["image"])
+            if "planes" in arrays:
+                arrays["planes"] = {k: _flip(v) for k, v in arrays["planes"].items()}
     h, w = arrays["image"].shape[:2]
-    return flipped, photo_params(aug, rng, h, w)
+    return flipped, photo_params(aug, u, h, w)
 
 
 def photometric(x: torch.Tensor, photo: torch.Tensor) -> torch.Tensor:
@@ -146,14 +160,39 @@ class TaskDataset(Dataset):
 
     def set_epoch(self, epoch: int) -> None:
         self.epoch = int(epoch)
+        self._draws = None
+
+    def uniforms(self, i: int) -> np.ndarray:
+        """Item i's augmentation uniforms in this epoch (:func:`draws`)."""
+        if getattr(self, "_draws", None) is None:
+            self._draws = draws(self.recipe.seed, self.epoch, len(self))
+        return self._draws[i]
 
     def __len__(self) -> int:
         return len(self.frame)
 
     def arrays(self, i: int) -> dict[str, Any]:
         """Decoded, cropped and resized arrays of item i (before augmentation)."""
-        row = self.rows[i]
-        a = self.task.load(self.root, row, self.recipe, self.options)
+        return self._prepare(self.task.load(self.root, self.rows[i], self.recipe, self.options), {})
+
+    def _prepare(self, a: dict[str, Any], done: dict[str, np.ndarray]) -> dict[str, Any]:
+        """Decode what the task left as :class:`~pointdata.tasks.Stored` files (the keys in ``done`` were decoded
+        into the batch already: those arrays), check the planes' sizes against the image's, crop to ``box`` and
+        resize."""
+        a["image"] = img = done["image"] if "image" in done else read_stored(a["image"])
+        if "planes" in a:
+            planes = {}
+            for k, v in a["planes"].items():
+                p = done[f"planes.{k}"] if f"planes.{k}" in done else read_stored(v)
+                if p.shape[:2] != img.shape[:2]:
+                    src = v if isinstance(v, Stored) else None
+                    raise ((src.error or TaskError) if src else TaskError)(
+                        f"{src.what if src else k} is {p.shape[1]}x{p.shape[0]}, its image is {img.shape[1]}x{img.shape[0]} "
+                        "(width x height)", path=src.path if src else None, item=src.item if src else None)
+                planes[k] = p
+            a["planes"] = planes
+        if "mask" in a:
+            a["mask"] = read_stored(a["mask"])
         box = a.pop("box", None)
         if box is not None:
             x0, y0, x1, y1 = box
@@ -165,11 +204,11 @@ class TaskDataset(Dataset):
         return resize_arrays(a, self.recipe, self.task.nearest_planes)
 
     def __getitem__(self, i: int) -> dict[str, Any]:
+        """One item (what :meth:`batch` gives for a batch of one, unbatched)."""
         a = self.arrays(i)
         flipped, photo = False, None
         if self.train:
-            rng = np.random.default_rng([self.recipe.seed, self.epoch, i])
-            flipped, photo = augment(a, self.recipe.augment, rng)
+            flipped, photo = augment(a, self.recipe.augment, self.uniforms(i))
         item = {"image": torch.from_numpy(a["image"]),  # (H, W, 3) BGR uint8: made RGB CHW float on the device
                 "index": i}
         if "planes" in a:
@@ -179,6 +218,103 @@ class TaskDataset(Dataset):
             item["photo"] = torch.from_numpy(photo)
         item.update(self.task.targets(self.rows[i], a, flipped=flipped, options=self.options))
         return item
+
+    def batch(self, indices: list[int]) -> dict[str, Any]:
+        """The batch of ``indices``, as ``default_collate([self[i] for i in indices])`` gives it, built in place: a
+        stored file of the recipe's size is decoded straight into the batch tensor (``cv2.imread`` into it; flipped
+        there in place when its item is), any other image or plane is written into it once (flipped on the way);
+        in shared memory inside a DataLoader worker, as torch's collate does. So a pixel is copied at most once."""
+        from torch.utils.data import default_collate
+
+        n = len(indices)
+        w, h = self.recipe.input.width, self.recipe.input.height
+        aug = self.recipe.augment
+        bufs: dict[str, np.ndarray] = {}
+        rest, photos, info = [], [], []
+        for j, i in enumerate(indices):
+            a = self.task.load(self.root, self.rows[i], self.recipe, self.options)
+            u = self.uniforms(i) if self.train else None
+            flipped = bool(u is not None and aug.hflip and u[0] < aug.hflip)
+            done: dict[str, np.ndarray] = {}
+            if a.get("box") is None:
+                spatial = {"image": a["image"], **{f"planes.{k}": v for k, v in a.get("planes", {}).items()}}
+                for k, v in spatial.items():
+                    if isinstance(v, Stored) and v.size == (w, h):
+                        if k not in bufs:
+                            bufs[k] = _batch_buffer((n, h, w, 3)[:v.ndim + 1], np.dtype(v.dtype))
+                        if bufs[k][j].shape == ((h, w, 3)[:v.ndim]) and v.read_into(bufs[k][j]):
+                            done[k] = bufs[k][j]
+                            if flipped:
+                                cv2.flip(done[k], 1, dst=done[k])
+            a = self._prepare(a, done)
+            photo = None
+            if u is not None:
+                flipped, photo = augment(a, aug, u, flip_image=False)
+            spatial = {"image": a["image"], **{f"planes.{k}": v for k, v in a.get("planes", {}).items()}}
+            for k, v in spatial.items():
+                if k in done:
+                    continue
+                if k not in bufs:
+                    bufs[k] = _batch_buffer((n, *v.shape), v.dtype)
+                dst = bufs[k][j]
+                if dst.shape != v.shape or dst.dtype != v.dtype:
+                    raise TaskError(f"item {k} is {v.dtype} {v.shape}, the batch's {dst.dtype} {dst.shape}",
+                                    item=str(self.rows[i]["sample_id"]))
+                if flipped:
+                    cv2.flip(v, 1, dst=dst)
+                else:
+                    np.copyto(dst, v)
+            a["image"] = bufs["image"][j]  # as the targets see it: final size, flipped
+            if "planes" in a:
+                a["planes"] = {k: bufs[f"planes.{k}"][j] for k in a["planes"]}
+            if photo is not None:
+                photos.append(photo)
+            if "planes" in a:
+                info.append(a.get("info", {}))
+            rest.append(self.task.targets(self.rows[i], a, flipped=flipped, options=self.options))
+        out: dict[str, Any] = {"image": torch.from_numpy(bufs.pop("image")), "index": torch.tensor(indices, dtype=torch.int64)}
+        if bufs:
+            out["planes"] = {k.split(".", 1)[1]: torch.from_numpy(v) for k, v in bufs.items()}
+            out["info"] = default_collate(info)
+        if photos:
+            out["photo"] = torch.from_numpy(np.stack(photos))
+        out.update(default_collate(rest))
+        return out
+
+
+def _batch_buffer(shape: tuple[int, ...], dtype: np.dtype) -> np.ndarray:
+    """An empty array for a batch: in shared memory inside a DataLoader worker (sent to the main process
+    without a copy, as torch's default_collate does)."""
+    from torch.utils.data import get_worker_info
+
+    t = torch.from_numpy(np.empty(0, dtype))
+    if get_worker_info() is not None:
+        storage = t._typed_storage()._new_shared(int(np.prod(shape)), device=t.device)
+        t = t.new(storage).resize_(*shape)
+    else:
+        t = torch.empty(shape, dtype=t.dtype)
+    return t.numpy()
+
+
+class BatchedView(Dataset):
+    """``ds`` for a DataLoader with ``batch_size``: its fetcher calls ``__getitems__`` (= ``ds.batch``) once per batch
+    and the collate function passes the built batch through (:func:`pass_batch`)."""
+
+    def __init__(self, ds: TaskDataset):
+        self.ds = ds
+
+    def __len__(self) -> int:
+        return len(self.ds)
+
+    def __getitem__(self, i: int) -> dict[str, Any]:
+        return self.ds[i]
+
+    def __getitems__(self, indices: list[int]) -> dict[str, Any]:
+        return self.ds.batch(list(indices))
+
+
+def pass_batch(batch: dict[str, Any]) -> dict[str, Any]:
+    return batch
 
 
 def resize_arrays(a: dict[str, Any], recipe: Recipe, nearest_planes: tuple[str, ...] = ()) -> dict[str, Any]:

@@ -302,11 +302,13 @@ def make_loader(ds, recipe: Recipe, order: list[int] | None, *, batch: int | Non
     import torch
     from torch.utils.data import DataLoader
 
+    from .data import BatchedView, pass_batch
+
     sampler = order if order is not None else list(range(len(ds)))
     g = torch.Generator()
     g.manual_seed(recipe.seed)
-    return DataLoader(ds, batch_size=batch or recipe.batch, sampler=sampler, num_workers=recipe.workers,
-                      persistent_workers=False, generator=g, pin_memory=False)
+    return DataLoader(BatchedView(ds), batch_size=batch or recipe.batch, sampler=sampler, num_workers=recipe.workers,
+                      persistent_workers=False, generator=g, pin_memory=False, collate_fn=pass_batch)
 
 
 def predict_frame(model, task: Task, ds, recipe: Recipe, device, *, progress: bool = False, desc: str = "predict"):
