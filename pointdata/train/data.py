@@ -278,22 +278,49 @@ class TaskDataset(Dataset):
             out["info"] = default_collate(info)
         if photos:
             out["photo"] = torch.from_numpy(np.stack(photos))
-        out.update(default_collate(rest))
+        out.update(_collate_targets(rest))
         return out
+
+
+def _collate_targets(rest: list[dict[str, Any]]) -> dict[str, Any]:
+    """default_collate of the items' targets; tensors of one shape stacked into a batch array (:func:`_batch_buffer`)."""
+    from torch.utils.data import default_collate
+
+    out = {}
+    for k in rest[0]:
+        vals = [r[k] for r in rest]
+        v0 = vals[0]
+        if isinstance(v0, torch.Tensor) and all(isinstance(v, torch.Tensor) and v.shape == v0.shape and v.dtype == v0.dtype
+                                                for v in vals):
+            buf = torch.from_numpy(_batch_buffer((len(vals), *v0.shape), torch.empty(0, dtype=v0.dtype).numpy().dtype))
+            out[k] = torch.stack(vals, out=buf)
+        else:
+            out[k] = default_collate(vals)
+    return out
+
+
+_POOL: list[np.ndarray] = []  # batch arrays of the main process, reused once nothing else refers to them
 
 
 def _batch_buffer(shape: tuple[int, ...], dtype: np.dtype) -> np.ndarray:
     """An empty array for a batch: in shared memory inside a DataLoader worker (sent to the main process
-    without a copy, as torch's default_collate does)."""
+    without a copy, as torch's default_collate does); in the main process one of the pool's arrays that no
+    batch refers to any more (the tensors of a batch hold a reference to their array), else a new one."""
+    import sys
+
     from torch.utils.data import get_worker_info
 
-    t = torch.from_numpy(np.empty(0, dtype))
     if get_worker_info() is not None:
+        t = torch.from_numpy(np.empty(0, dtype))
         storage = t._typed_storage()._new_shared(int(np.prod(shape)), device=t.device)
-        t = t.new(storage).resize_(*shape)
-    else:
-        t = torch.empty(shape, dtype=t.dtype)
-    return t.numpy()
+        return t.new(storage).resize_(*shape).numpy()
+    for a in _POOL:
+        if a.shape == shape and a.dtype == dtype and sys.getrefcount(a) == 3:  # the pool, ``a`` and getrefcount's argument
+            return a
+    a = np.empty(shape, dtype)
+    _POOL.append(a)
+    del _POOL[:-8]
+    return a
 
 
 class BatchedView(Dataset):
