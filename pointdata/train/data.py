@@ -300,6 +300,7 @@ def _collate_targets(rest: list[dict[str, Any]]) -> dict[str, Any]:
 
 
 _POOL: list[np.ndarray] = []  # batch arrays of the main process, reused once nothing else refers to them
+_POOL_LOCK = __import__("threading").Lock()
 
 
 def _batch_buffer(shape: tuple[int, ...], dtype: np.dtype) -> np.ndarray:
@@ -314,13 +315,14 @@ def _batch_buffer(shape: tuple[int, ...], dtype: np.dtype) -> np.ndarray:
         t = torch.from_numpy(np.empty(0, dtype))
         storage = t._typed_storage()._new_shared(int(np.prod(shape)), device=t.device)
         return t.new(storage).resize_(*shape).numpy()
-    for a in _POOL:
-        if a.shape == shape and a.dtype == dtype and sys.getrefcount(a) == 3:  # the pool, ``a`` and getrefcount's argument
-            return a
-    a = np.empty(shape, dtype)
-    _POOL.append(a)
-    del _POOL[:-8]
-    return a
+    with _POOL_LOCK:  # loader threads share the pool; a returned array is referenced by its caller, so never re-issued
+        for a in _POOL:
+            if a.shape == shape and a.dtype == dtype and sys.getrefcount(a) == 3:  # the pool, ``a``, getrefcount's argument
+                return a
+        a = np.empty(shape, dtype)
+        _POOL.append(a)
+        del _POOL[:-32]
+        return a
 
 
 class BatchedView(Dataset):
@@ -342,6 +344,40 @@ class BatchedView(Dataset):
 
 def pass_batch(batch: dict[str, Any]) -> dict[str, Any]:
     return batch
+
+
+class ThreadedBatches:
+    """The batches of ``order`` (``batch`` items each, the last one shorter), built by :meth:`TaskDataset.batch` in
+    ``threads`` threads of this process and yielded in order (``2 * threads`` batches ahead). Decoding
+    (cv2.imread) releases the GIL, so threads decode in parallel; a batch never crosses a process boundary
+    (no shared-memory copy, no pickling): what the engine uses for ``workers > 0``."""
+
+    def __init__(self, ds: TaskDataset, order: list[int], batch: int, threads: int):
+        self.ds, self.threads = ds, max(1, int(threads))
+        self.batches = [order[k:k + batch] for k in range(0, len(order), batch)]
+
+    def __len__(self) -> int:
+        return len(self.batches)
+
+    def __iter__(self):
+        from collections import deque
+        from concurrent.futures import ThreadPoolExecutor
+
+        ex = ThreadPoolExecutor(self.threads, thread_name_prefix="pointdata-loader")
+        try:
+            todo, ahead = iter(self.batches), deque()
+            for b in todo:
+                ahead.append(ex.submit(self.ds.batch, b))
+                if len(ahead) >= 2 * self.threads:
+                    break
+            while ahead:
+                out = ahead.popleft().result()
+                nxt = next(todo, None)
+                if nxt is not None:
+                    ahead.append(ex.submit(self.ds.batch, nxt))
+                yield out
+        finally:
+            ex.shutdown(wait=True, cancel_futures=True)
 
 
 def resize_arrays(a: dict[str, Any], recipe: Recipe, nearest_planes: tuple[str, ...] = ()) -> dict[str, Any]:

@@ -302,9 +302,11 @@ def make_loader(ds, recipe: Recipe, order: list[int] | None, *, batch: int | Non
     import torch
     from torch.utils.data import DataLoader
 
-    from .data import BatchedView, pass_batch
+    from .data import BatchedView, ThreadedBatches, pass_batch
 
     sampler = order if order is not None else list(range(len(ds)))
+    if recipe.workers > 0:  # loader threads (pointdata.train.data.ThreadedBatches): no worker processes, no IPC
+        return ThreadedBatches(ds, list(sampler), batch or recipe.batch, recipe.workers)
     g = torch.Generator()
     g.manual_seed(recipe.seed)
     return DataLoader(BatchedView(ds), batch_size=batch or recipe.batch, sampler=sampler, num_workers=recipe.workers,

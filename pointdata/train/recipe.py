@@ -114,7 +114,7 @@ class Recipe:
     epochs: int = 1
     batch: int = 8
     seed: int = 0
-    workers: int = 0  # DataLoader worker processes
+    workers: int = 0  # loader threads building batches beside the training loop (0: built in the loop)
     threads: int = 0  # torch intra-op threads on CPU (0 = torch's default); 1 is fastest on a shared 2-core machine
     amp: bool = True  # mixed precision when on CUDA
     deterministic: bool = True  # torch deterministic algorithms (same seed, same machine -> same numbers)

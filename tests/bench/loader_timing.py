@@ -1,10 +1,10 @@
 """The loader against the decode floor, shared by bench_models.py (S, H) and bench_estimation_loader.py (E).
 
 - floor: decoding the files the task reads for each sample (cv2.imread, the same flags as the task) and
-  resizing each decoded array to the recipe's input size, as a loader must; through a DataLoader with the
-  same worker count whose items are a byte count (so no pixels are batched or sent between processes).
-- loader: the engine's own ``make_loader(TaskDataset(..., train=True))``, the recipe's augmentations
-  (geometric ones and the photometric parameters in the items), batched, sent from the workers.
+  resizing each decoded array to the recipe's input size, as a loader must; in this thread (workers = 0)
+  or in ``workers`` threads (the engine's loader threads), nothing batched or kept.
+- loader: the engine's own ``make_loader(TaskDataset(..., train=True))`` with ``workers`` loader threads,
+  the recipe's augmentations (the flip, and the photometric parameters the items carry), batched.
 - model_input: the same batches turned into the model's input by ``pointdata.train.data.model_input`` on the
   CPU (RGB float, photometric augmentation on the batch, normalisation): the work a GPU does in training,
   reported beside the loader (not part of the ratio).
@@ -16,6 +16,7 @@ machine do not enter the ratio; interleaved rounds, the smallest time of each. O
 from __future__ import annotations
 
 import resource
+from concurrent.futures import ThreadPoolExecutor
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -114,8 +115,12 @@ def loader_rate(root: Path, frame, recipe, task, *, label: str, workers: int = 0
     cpu = torch.device("cpu")
 
     def floor():
-        for _ in DataLoader(floor_ds, batch_size=recipe.batch, num_workers=workers, collate_fn=sum):
-            pass
+        if workers:  # the same number of decoding threads (cv2.imread releases the GIL), no batching
+            with ThreadPoolExecutor(workers) as ex:
+                sum(ex.map(floor_ds.__getitem__, order, chunksize=recipe.batch))
+        else:
+            for _ in DataLoader(floor_ds, batch_size=recipe.batch, num_workers=0, collate_fn=sum):
+                pass
 
     def loader():
         for _ in make_loader(data, recipe, order):
