@@ -236,3 +236,84 @@ def test_study_grid_writes_cells_and_heatmaps(pset, tmp_path):
     run = json.loads((Path(t["run_e"][0]) / "run.json").read_text())
     assert run["counts"]["train"] == 4
     assert DatasetInfo.load(ds).predicted_masks["run"].endswith(f"s-ns{n_train_s}")
+
+
+def test_loader_flips_every_plane_with_the_image_and_jitters_i_only(pset, tmp_path):
+    """The engine's loader on C at the stored size (decoded straight into the batch) and resized: a flipped item
+    has its image, depth and mask planes mirrored together and y / yaw negated; the photometric augmentation
+    (on the batch, in model_input) leaves D and B exactly as without it; D / B equal the CPU rendering; a batch
+    is the same built in place, item by item, or in loader threads, and for the same seed."""
+    import torch
+    from torch.utils.data import default_collate
+
+    from pointdata.depth import depth_to_u8
+    from pointdata.estimation.channels import INFERNO_NORM
+    from pointdata.splits import load_split
+    from pointdata.tasks import Stored, TaskError, get_task
+    from pointdata.train.data import TaskDataset, model_input
+    from pointdata.train.engine import make_loader
+    from pointdata.train.recipe import AugmentConfig, load_recipe
+
+    def same(a, b):
+        if isinstance(a, dict):
+            return a.keys() == b.keys() and all(same(a[k], b[k]) for k in a)
+        if isinstance(a, torch.Tensor):
+            return a.dtype == b.dtype and a.shape == b.shape and bool((a == b).all())
+        return a == b
+
+    frame = load_split(pset, "main", set="P").train
+    h0, w0 = int(frame["height"].iloc[0]), int(frame["width"].iloc[0])
+    task, cpu = get_task("estimation"), torch.device("cpu")
+    enc = DatasetInfo.load(pset).depth["encoding"]
+    for hw in ((h0, w0), (h0 // 2, w0 // 2)):
+        r = load_recipe(RECIPES / "smoke-e-pointingnet-C.toml").replace(task={"inputs": "C", "mask": "annotated"})
+        r = r.replace(input=r.input.__class__(height=hw[0], width=hw[1], channels=7),
+                      augment=AugmentConfig(hflip=1.0, color_jitter=0.3, blur=1.0, cutout=1.0))
+        tr, ev = TaskDataset(pset, frame, r, task, train=True), TaskDataset(pset, frame, r, task, train=False)
+        idx = list(range(min(6, len(tr))))
+        b, e = tr.batch(idx), ev.batch(idx)
+        assert same(b, default_collate([tr[i] for i in idx]))
+        assert same(b, TaskDataset(pset, frame, r, task, train=True).batch(idx))  # same seed, same batch
+        assert torch.equal(b["image"], e["image"].flip(2))
+        for k in ("depth", "b"):
+            assert torch.equal(b["planes"][k], e["planes"][k].flip(2)), k
+        assert torch.allclose(b["target"][:, [1, 3]], -e["target"][:, [1, 3]]) and torch.equal(b["target"][:, [0, 2, 4]],
+                                                                                              e["target"][:, [0, 2, 4]])
+        xt, xe = model_input(b, r, cpu), model_input(e, r, cpu)
+        assert torch.equal(xt[:, 3:], xe[:, 3:].flip(3))  # photometric: I only
+        assert not torch.allclose(xt[:, :3], xe[:, :3].flip(3), atol=1e-3)
+        if hw == (h0, w0):
+            row = ev.rows[0]
+            d = INFERNO_NORM[depth_to_u8(cv2.imread(str(pset / row["depth"]), cv2.IMREAD_UNCHANGED), enc)]
+            assert np.array_equal(xe[0, 3:6].permute(1, 2, 0).numpy(), d)
+            m = cv2.imread(str(pset / row["mask"]), cv2.IMREAD_GRAYSCALE) > 127
+            assert np.array_equal(xe[0, 6].numpy(), m.astype(np.float32))
+        threaded = list(make_loader(tr, r.replace(workers=2), idx[::-1], batch=4))
+        assert all(same(x, y) for x, y in zip(threaded, make_loader(tr, r, idx[::-1], batch=4)))
+    # a stored file that cannot be decoded into the batch is read the usual way, whose error names it
+    bad = tmp_path / "bad.jpg"
+    bad.write_bytes(b"not a jpeg")
+    s = Stored(bad, cv2.IMREAD_COLOR, "image", "x", size=(w0, h0))
+    assert not s.read_into(np.empty((h0, w0, 3), np.uint8))
+    with pytest.raises(TaskError, match="image missing or unreadable") as err:
+        s.read()
+    assert str(bad) in str(err.value)
+
+
+def test_segmentation_loader_flips_the_mask_target_with_the_image(pset):
+    import torch
+
+    from pointdata.splits import load_split
+    from pointdata.tasks import get_task
+    from pointdata.train.data import TaskDataset
+    from pointdata.train.recipe import AugmentConfig, load_recipe
+
+    frame = load_split(pset, "main", set="S").train
+    r = load_recipe(RECIPES / "smoke-s-unet.toml")
+    r = r.replace(input=r.input.__class__(height=int(frame["height"].iloc[0]), width=int(frame["width"].iloc[0])),
+                  augment=AugmentConfig(hflip=1.0))
+    task = get_task("segmentation")
+    idx = list(range(min(4, len(frame))))
+    b, e = TaskDataset(pset, frame, r, task, train=True).batch(idx), TaskDataset(pset, frame, r, task, train=False).batch(idx)
+    assert torch.equal(b["image"], e["image"].flip(2)) and torch.equal(b["target"], e["target"].flip(3))
+    assert b["target"].dtype == torch.uint8 and int(b["target"].max()) == 1
