@@ -144,6 +144,7 @@ def loader_rate(root: Path, frame, recipe, task, *, label: str, workers: int = 0
         fc.append(c), fw.append(w)
         c, w = timed(loader)
         lc.append(c), lw.append(w)
-        ic.append(timed(inputs)[0])
+        if len(ic) < 2:
+            ic.append(timed(inputs)[0])
     return LoaderRate(label, len(data), workers, min(fc), min(lc), min(fw), min(lw), min(ic))
 
