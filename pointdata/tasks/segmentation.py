@@ -99,7 +99,7 @@ class Segmentation(Task):
         m = arrays.get("mask")
         if m is None:
             m = np.zeros(arrays["image"].shape[:2], np.uint8)
-        return {"target": torch.from_numpy((m > 127).view(np.uint8))[None]}  # 0/1 uint8; the loss casts it
+        return {"target": torch.from_numpy(cv2.threshold(m, 127, 1, cv2.THRESH_BINARY)[1])[None]}  # 0/1 uint8; the loss casts it
 
     def loss(self, outputs, batch, recipe):
         import torch

@@ -78,17 +78,18 @@ def photo_params(aug: AugmentConfig, u: np.ndarray, h: int, w: int) -> np.ndarra
     """
     if not (aug.color_jitter or aug.blur or aug.cutout):
         return None
-    p = np.array([1, 0, 1, 0, 0, 0, 0, 0], np.float32)
+    u = u.tolist()
+    p = [1.0, 0.0, 1.0, 0.0, 0, 0, 0, 0]
     if aug.color_jitter:
         j = aug.color_jitter
-        b, c, s = (1 - j) + 2 * j * u[1:4]
+        b, c, s = ((1 - j) + 2 * j * v for v in u[1:4])
         p[0], p[1], p[2] = b * c, b * (1 - c), s
     if aug.blur and u[4] < aug.blur:
         p[3] = 0.5 + u[5]
     if aug.cutout and u[6] < aug.cutout:
         ch, cw = max(1, int(h * aug.cutout_size)), max(1, int(w * aug.cutout_size))
         p[4:] = min(int(u[7] * (h - ch + 1)), h - ch), min(int(u[8] * (w - cw + 1)), w - cw), ch, cw
-    return p
+    return np.array(p, np.float32)
 
 
 def augment(arrays: dict[str, Any], aug: AugmentConfig, u: np.ndarray, *, flip_image: bool = True
