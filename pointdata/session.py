@@ -464,6 +464,11 @@ def load_session(session_dir: str | Path) -> Session:
     if not all(isinstance(t, str) for t in tags):
         raise SessionError(f"expected a list of strings, got {tags!r}", path=path, item="tags")
 
+    if "camera" not in raw and ("roles" in raw or "pointing" in raw):
+        raise SessionError(
+            "missing required key: this is a marker recording ([roles] / [pointing], no camera); "
+            f"measure it with `pointdata pointing-measures {path.parent} --out OUT`, not ingest",
+            path=path, item="camera")
     camera = _load_camera(top.table("camera"), path)
 
     cal = top.table("calibration")

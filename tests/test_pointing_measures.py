@@ -102,6 +102,10 @@ def test_synth_cli_markers_mode(tmp_path):
     assert r.exit_code == 0, r.output
     s = load_marker_session(tmp_path / "m")
     assert s.kind == "c3d" and s.pointing.detector == "quasi-static" and (tmp_path / "m" / "take.c3d").is_file()
+    # ingest of a marker recording says what to run instead of only "missing [camera]"
+    r = CliRunner().invoke(app, ["ingest", str(tmp_path / "m"), "--out", str(tmp_path / "ds")])
+    assert r.exit_code == 1 and "marker recording" in r.output and "pointdata pointing-measures" in r.output
+    assert not (tmp_path / "ds").exists()
 
 
 # --------------------------------------------------------------------------------------- bad input
