@@ -5,7 +5,7 @@ re-encoded by a bounded thread pool (OpenCV releases the GIL); the labels of a s
 computed in one vectorised pass over all its frame stamps.
 Memory stays flat in the number of frames, apart from one small row per frame.
 
-Sessions with ``[sync]`` values "auto" are first estimated (:mod:`pointdata.sync_estimate`: two
+Sessions with ``[sync]`` values "auto" are first estimated (:mod:`pointdata.sync.estimate`: two
 more streaming passes). ``jobs > 1`` ingests sessions in parallel worker processes, each writing
 its images into the same staging folder; the rows come back to this process, which commits once.
 """
@@ -32,7 +32,7 @@ from .geometry import scale_intrinsics
 from .labels import label_frames
 from .session import Session, load_session
 from .sources import Frame, open_recording
-from .sync_estimate import Evidence, SyncEstimate, estimate_shift, resolve_sync, write_evidence
+from .sync import Evidence, SyncEstimate, estimate_shift, resolve_sync, write_evidence
 
 SYNC_DIR = "sync"  # DATASET/sync/<session>.parquet: the evidence of an estimated shift
 

@@ -63,7 +63,7 @@ class SyncConfig:
 
     ``latency_s`` / ``clock_offset_s`` / ``clock_drift_ppm`` may be "auto" in session.toml: the
     value fields then hold 0 and the ``*_auto`` flags are set until ingest estimates them
-    (:func:`pointdata.sync_estimate.resolve_sync`); :meth:`exposure_ns` refuses unresolved values.
+    (:func:`pointdata.sync.resolve_sync`); :meth:`exposure_ns` refuses unresolved values.
     """
 
     clock_offset_s: float  # camera clock = MoCap clock + offset

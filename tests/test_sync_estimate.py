@@ -17,7 +17,7 @@ from pointdata.ingest import ingest
 from pointdata.session import load_session
 from pointdata.sources import open_recording
 from pointdata.sources.base import PoseTrack
-from pointdata.sync_estimate import SyncEstimate, estimate_shift, resolve_sync
+from pointdata.sync import SyncEstimate, estimate_shift, resolve_sync
 from pointdata.synth.compare import compare_to_truth
 from tests.factories import make_session
 

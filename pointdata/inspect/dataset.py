@@ -302,7 +302,7 @@ def log_sync_evidence(scene: Scene, ev: pd.DataFrame, rows: pd.DataFrame) -> Non
     """The two motion signals a latency estimate correlated, under ``plot/sync/...``.
 
     ``ev``: columns t_ns, image_motion, mocap_speed, t_ns being each frame's camera stamp
-    (pointdata.sync_estimate.Evidence): logged on ``camera_time``, and on ``frame`` too when every
+    (pointdata.sync.Evidence): logged on ``camera_time``, and on ``frame`` too when every
     stamp is one of ``rows``' (columns t_ns, frame_index).
     """
     t = ev["t_ns"].to_numpy(np.int64)

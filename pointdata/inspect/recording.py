@@ -170,7 +170,7 @@ def log_recording_session(rec: rr.RecordingStream, session_dir: str | Path, *, s
         finger = src.pose_track("finger")
         evidence, notes = None, []
         if getattr(session.sync, "needs_estimate", False):  # [sync] "auto": estimate as ingest does
-            from ..sync_estimate import estimate_shift, resolve_sync
+            from ..sync import estimate_shift, resolve_sync
 
             est, evidence = estimate_shift(session, camera, finger, src.frames)
             session = replace(session, sync=resolve_sync(session.sync, est))

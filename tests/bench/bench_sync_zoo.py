@@ -45,7 +45,7 @@ def run_one(session_dir: str | Path, estimator: str = "new", window: tuple[float
 
             est, _ = legacy(s, cam, fin, rec.frames)
         else:
-            from pointdata.sync_estimate import estimate_shift
+            from pointdata.sync import estimate_shift
 
             est, _ = estimate_shift(s, cam, fin, rec.frames, time_range_s=window) if window else \
                 estimate_shift(s, cam, fin, rec.frames)
@@ -64,8 +64,9 @@ def run_one(session_dir: str | Path, estimator: str = "new", window: tuple[float
     return row
 
 
-def run(root: Path, count: int, estimator: str, jobs: int = 1, only: set[int] | None = None) -> list[dict]:
-    cfgs = [c for c in zoo.zoo_configs(count) if only is None or c.seed in only]
+def run(root: Path, count: int, estimator: str, jobs: int = 1, only: set[int] | None = None,
+        seed_offset: int = 0) -> list[dict]:
+    cfgs = [c for c in zoo.zoo_configs(count, seed_offset) if only is None or c.seed in only]
     dirs = zoo.build(root, cfgs, jobs)
     dirs.sort(key=lambda d: -zoo.truth(d)["seconds"])  # long sessions first: the parallel run ends together
     if jobs <= 1:
@@ -112,10 +113,11 @@ if __name__ == "__main__":
     ap.add_argument("--estimator", choices=("new", "legacy"), default="new")
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--only", default="")
+    ap.add_argument("--seed-offset", type=int, default=0, help=f"{zoo.HELD_OUT}: the held-out zoo (other seeds)")
     ap.add_argument("--json", type=Path, default=None, help="also write the rows here")
     a = ap.parse_args()
     only = {int(x) for x in a.only.split(",")} if a.only else None
-    rows = run(a.root, a.count, a.estimator, a.jobs, only)
+    rows = run(a.root, a.count, a.estimator, a.jobs, only, a.seed_offset)
     rows.sort(key=lambda r: r["seed"])
     print(table(rows))
     print(json.dumps(summary(rows)))

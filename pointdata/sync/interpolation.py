@@ -13,8 +13,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from .geometry import Poses
-from .sources.base import PoseTrack
+from ..geometry import Poses
+from ..sources.base import PoseTrack
 
 # Reasons a frame gets no label (label_issue holds one or more, joined by "; ").
 ISSUE_OUTSIDE = "outside_recording"

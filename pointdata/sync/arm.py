@@ -1,4 +1,4 @@
-"""The "arm" evidence for :mod:`pointdata.sync_estimate`: image change against a drawn arm.
+"""The "arm" evidence for :mod:`pointdata.sync.estimate`: image change against a drawn arm.
 
 For a candidate shift ``s`` the MoCap finger is taken at the exposure times ``t_stamp - s`` of a
 frame and of the frame before; the segment from the fingertip :data:`ARM_LENGTH_M` back along the
@@ -7,7 +7,7 @@ radius :data:`ARM_RADIUS_M`. Their difference predicts which pixels changed; the
 difference says which did; the Pearson sums of the two, pooled over the pixels near the arm, are kept
 per (time block, candidate), so that a block bootstrap can test the peak. This assumes an arm shape
 (a straight, extended arm of about that width): on its own it can be confidently wrong on other arms
-(issue 12), so sync_estimate uses it only behind its bootstrap gate, after the shape-free hand method.
+(issue 12), so the estimator uses it only behind its bootstrap gate, after the shape-free hand method.
 """
 
 from __future__ import annotations
@@ -18,9 +18,9 @@ import cv2
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from .session import Session
-from .sources.base import Frame, PoseTrack
-from .sync import interpolate
+from ..session import Session
+from ..sources.base import Frame, PoseTrack
+from .interpolation import interpolate
 
 ARM_LENGTH_M = 0.5
 ARM_RADIUS_M = 0.045

@@ -1,0 +1,120 @@
+"""The hand method's fit: the centroid of the image change against the hand's predicted line.
+
+For a candidate shift ``s`` the signed distance of each frame pair's centroid from the hand's line at
+mid-exposure ``t_mid - s`` is a constant (the arm need not be centred on the finger axis) plus noise at
+the true shift, and follows the hand's motion across its line elsewhere. Sums are kept per bootstrap
+block, so any set of blocks (a bootstrap draw, a window) is scored without touching the frames again.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .correlation import CHUNK
+from .gates import BLOCK_S
+from .hand_track import HandTrack
+
+
+class CentroidFit:
+    """Least squares across the hand's line: d_k(s) = n_k(s) . (c_k - tip_k(s)) = b + noise at the true s.
+
+    Sums per (block, candidate) of 1, d, d^2 (frames chosen once, at the reference shift), so the cost
+    sum(d^2) - sum(d)^2 / n of any set of blocks is a sum of sums (bootstrap, windows)."""
+
+    def __init__(self, hand: HandTrack, tp: np.ndarray, tc: np.ndarray, cen: np.ndarray, wts: np.ndarray,
+                 t0: int, s_ref: float | None, n_blocks: int):
+        self.hand, self.tp, self.tc, self.cen, self.t0, self.nb = hand, tp, tc, cen, t0, n_blocks
+        self.block = ((tc - t0) / 1e9 // BLOCK_S).astype(int)
+        self.active = np.isfinite(cen).all(axis=1) & (wts > 0)
+        self.use = self.active.copy()
+        if s_ref is not None:
+            self.trim(s_ref, wts)
+
+    def trim(self, s_ref: float, wts: np.ndarray) -> None:
+        """Choose the frames for the least-squares fit: moving across the line at ``s_ref``, no outliers."""
+        d, perp = self.residuals(np.array([s_ref]))
+        d, perp = d[:, 0], perp[:, 0]
+        ok = np.isfinite(d) & (wts > 0) & (np.abs(perp) >= 1.0)
+        if ok.sum() >= 5:
+            med = np.median(d[ok])
+            mad = 1.4826 * np.median(np.abs(d[ok] - med))
+            ok &= np.abs(d - med) <= max(3.0, 4 * mad) + 2 * np.abs(perp)
+        self.use = ok
+
+    def residuals(self, shifts: np.ndarray, slope: float = 0.0, rows: slice = slice(None)):
+        """(n, s) signed distance of the centroid from the predicted hand line at mid-exposure, and (n, s) the
+        predicted motion across the line (px per frame)."""
+        tm = 0.5 * (self.tp[rows] + self.tc[rows]).astype(float)
+        sh = np.asarray(shifts, float)[None, :] * 1e9 + slope * (tm - self.t0)[:, None]
+        mid, _ = self.hand.at(tm[:, None] - sh)
+        a, _ = self.hand.at(self.tp[rows][:, None] - sh)
+        b, _ = self.hand.at(self.tc[rows][:, None] - sh)
+        axis = mid[..., 0, :] - mid[..., 1, :]
+        length = np.linalg.norm(axis, axis=-1)
+        nrm = np.stack([-axis[..., 1], axis[..., 0]], axis=-1) / np.where(length > 3.0, length, np.nan)[..., None]
+        d = ((self.cen[rows][:, None, :] - mid[..., 0, :]) * nrm).sum(-1)
+        perp = ((b[..., 0, :] - a[..., 0, :]) * nrm).sum(-1)
+        return d, perp
+
+    def standard_error(self, shift: float, blocks: np.ndarray, slope: float = 0.0) -> float:
+        """Standard error of the shift (s) from the residual scatter and the motion across the line, inflated
+        by how much the residuals of one 0.5 s block go together (robust to a few outliers)."""
+        d, perp = self.residuals(np.array([shift]), slope)
+        d, perp = d[:, 0], perp[:, 0]
+        ok = self.use & np.isfinite(d) & np.isin(self.block, blocks)
+        if ok.sum() < 5:
+            return float("inf")
+        res = d[ok] - np.median(d[ok])
+        sigma = max(1.4826 * float(np.median(np.abs(res))), 0.1)
+        v = perp[ok] / ((self.tc - self.tp)[ok] / 1e9)  # px/s across the line
+        info = float(np.sum(v * v))
+        blk = self.block[ok]
+        means = np.array([res[blk == b].mean() for b in np.unique(blk)])
+        counts = np.array([(blk == b).sum() for b in np.unique(blk)])
+        inflation = max(1.0, float(np.mean(counts * means**2) / sigma**2))
+        return float(sigma / np.sqrt(info) * np.sqrt(inflation)) if info > 0 else float("inf")
+
+    def sums(self, grid: np.ndarray, slope: float = 0.0) -> np.ndarray:
+        a = np.zeros((self.nb, len(grid), 3))
+        n = len(self.tc)
+        for i in range(0, n, CHUNK):
+            sl = slice(i, min(n, i + CHUNK))
+            d, _ = self.residuals(grid, slope, sl)
+            ok = np.isfinite(d) & self.use[sl][:, None]
+            d = np.where(ok, d, 0.0)
+            np.add.at(a, self.block[sl], np.stack([ok.astype(float), d, d * d], axis=-1))
+        return a
+
+    def coarse_sums(self, grid: np.ndarray, clip_px: float) -> np.ndarray:
+        """Per (block, candidate): frames, and sum of min(d^2, clip^2) (the hand's line through the centroid, b = 0)."""
+        a = np.zeros((self.nb, len(grid), 2))
+        n = len(self.tc)
+        for i in range(0, n, CHUNK):
+            sl = slice(i, min(n, i + CHUNK))
+            d, perp = self.residuals(grid, 0.0, sl)
+            ok = np.isfinite(d) & self.active[sl][:, None]
+            c = np.where(ok, np.minimum(d * d, clip_px**2), 0.0)
+            np.add.at(a, self.block[sl], np.stack([ok.astype(float), c], axis=-1))
+        return a
+
+
+def coarse_score(a: np.ndarray, clip_px: float, blocks: np.ndarray | None = None) -> np.ndarray:
+    """Higher is better: 1 - mean truncated squared distance / clip^2 (0: nothing explained, 1: every centroid on
+    the line)."""
+    t = (a if blocks is None else a[blocks]).sum(axis=0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return 1.0 - t[..., 1] / (t[..., 0] * clip_px**2)
+
+
+def centroid_score(a: np.ndarray, blocks: np.ndarray | None = None) -> np.ndarray:
+    """-(RMS residual across the line), px: higher is better (peaks at the true shift).
+
+    The offset b of the centroid from the line (the arm is not exactly centred on the finger axis) is one
+    constant of the rig, fitted on all the frames; a subset of blocks (bootstrap draw, window) is scored with it,
+    so a piece of the take with motion in one direction only still pins the shift."""
+    tot = a.sum(axis=0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        off = tot[..., 1] / tot[..., 0]
+        t = tot if blocks is None else a[blocks].sum(axis=0)
+        n, s1, s2 = t[..., 0], t[..., 1], t[..., 2]
+        return -np.sqrt(np.maximum(s2 - 2 * off * s1 + n * off * off, 0) / n)

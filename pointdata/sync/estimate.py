@@ -1,0 +1,494 @@
+"""Estimate the camera time shift (latency + clock offset) and clock drift from the data itself.
+
+Convention (docs/CONVENTIONS.md "Time alignment"): a frame stamped ``t_stamp`` (camera clock) was
+exposed at ``t = t_stamp - latency_s - clock_offset_s`` in the MoCap clock. The two constants
+enter only as their sum, the *shift* ``s = latency_s + clock_offset_s``; from one camera and one
+MoCap stream only ``s`` can be measured (see :func:`resolve_sync` for how "auto" on one or both
+keys is resolved). With drift, ``s(t_stamp) = s0 + drift_ppm * 1e-6 * (t_stamp - t_ref)``.
+
+Methods (docs/sync.md), tried in turn (:data:`METHOD`); the first whose estimate passes its gates wins:
+
+- **hand** (shape-free, primary): the MoCap says where the hand is in the image (the fingertip and a
+  point ``HAND_BACK_M`` (10 cm) back along the finger axis, projected through the intrinsics and the
+  calibration). Between two frames the image changes between the arm's two positions whatever its
+  width, colour, sleeve or elbow; across the hand's line the centroid of that change is where the hand
+  was half-way between the exposures. Frames are brightness-normalised (auto-exposure steps cancel) and
+  the previous one is warped by the camera's MoCap rotation. For a candidate shift ``s`` the signed
+  distances of the centroids from the hand's line predicted at ``t_mid - s`` are a constant plus noise
+  at the true shift and follow the hand's motion elsewhere. Two streaming passes (a wide band over the
+  whole range with a truncated cost, then a tight band and least squares), any number of candidates.
+- **arm** (:mod:`pointdata.sync.arm`, the estimator before issue 12): a drawn 0.5 m capsule's
+  predicted change correlated with the frame difference; it assumes an extended arm, so it is trusted
+  only behind the same bootstrap gates.
+- "diff", "flow", "flow+diff": correlation of the image motion in an ROI following the hand with the
+  MoCap-predicted motion; kept for the comparison in docs/sync.md, not used by default.
+
+Confidence (:mod:`pointdata.sync.gates`): every sum is kept per ``BLOCK_S`` block; a block bootstrap over the blocks with motion
+says whether the pieces of the take agree (``MIN_STABLE`` of the draws within ``JUMP_S``),
+and a 95 % half-width (``ci_s``) must be under ``MAX_CI_S`` (hand) / ``ARM_MAX_CI_S`` (arm);
+these thresholds are set on the zoo of tests/zoo.py so that an estimate is within 5 ms or refused.
+The motion gate counts seconds of informative motion (the hand faster than ``MIN_SPEED_RAD_S``
+in the image) over the whole window. A drift is claimed only when significant (``DRIFT_MIN_SIGMAS``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field, replace
+from typing import Callable, Iterable
+
+import numpy as np
+
+from ..errors import SyncError
+from ..session import Session, SyncConfig
+from ..sources.base import Frame, PoseTrack
+from .correlation import peak
+from .evidence import Evidence, measure_evidence
+from .gates import (
+    ADVICE,
+    ARM_STEP_S,
+    BLOCK_S,
+    BOOTSTRAP,
+    DRIFT_MIN_CHANGE_S,
+    DRIFT_MIN_SIGMAS,
+    GRID_STEP_S,
+    JUMP_S,
+    MIN_FRAMES,
+    MIN_MOTION_S,
+    MIN_SPEED_RAD_S,
+    MIN_STABLE,
+    MIN_WINDOW_BLOCKS,
+    SECOND_PEAK_RATIO,
+    WINDOW_BOOTSTRAP,
+    WINDOW_MIN_SE_S,
+    WINDOW_S,
+    auto_keys,
+    default_search,
+    max_ci_s,
+    min_peak_r,
+    refusal,
+)
+from .hand_track import HandTrack
+from .methods import FineFit, WideCurve, method_named
+
+METHOD = "hand,arm"  # methods tried in turn: "hand" (centroid across the hand's line), "arm" (drawn arm); for the
+# comparison in docs/sync.md also "diff", "flow", "flow+diff" (correlation of ROI motion with MoCap motion)
+
+@dataclass(frozen=True)
+class SyncEstimate:
+    """What :func:`estimate_shift` found. Times in seconds; ``window_ns`` in camera-clock stamps."""
+
+    shift_s: float  # latency_s + clock_offset_s (at t_ref_ns when a drift is applied)
+    drift_ppm: float  # slope of the window estimates (reported; applied only when drift_applied)
+    t_ref_ns: int  # the first frame's stamp
+    peak_r: float  # correlation of image and MoCap motion at the peak
+    contrast: float  # peak_r minus the median correlation over the searched range
+    sharpness: float  # 1 - r(one frame period from the peak) / peak_r
+    spread_s: float  # robust spread (1.4826 MAD) of the per-window estimates
+    window_ns: tuple[int, int]  # first and last stamp used
+    frames_used: int
+    search_s: tuple[float, float]
+    windows: list[dict] = field(default_factory=list)  # per window: start_ns, end_ns, shift_s, peak_r
+    drift_applied: bool = False
+    drift_detected: bool = False
+    ci_s: float = float("nan")  # 95 % half-width of the shift
+    stable: float = float("nan")  # share of bootstrap draws within JUMP_S of the shift
+    motion_s: float = float("nan")  # seconds of informative motion in the window used
+    second_peak_ratio: float = float("nan")  # best other peak / best peak (wide ROI)
+    method: str = METHOD
+    drift_se_ppm: float = float("nan")  # standard error of the drift fit
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["window_ns"] = list(self.window_ns)
+        d["search_s"] = list(self.search_s)
+        return d
+
+    def summary(self) -> str:
+        drift = ""
+        if self.drift_applied or self.drift_detected:
+            drift = f", drift {self.drift_ppm:+.0f} ppm ({'applied' if self.drift_applied else 'detected, not applied'})"
+        return (f"shift {self.shift_s * 1000:.1f} ms (latency + offset) +- {self.ci_s * 1000:.1f} ms (95 %), peak r "
+                f"{self.peak_r:.3f}, {self.motion_s:.1f} s of motion, spread over {len(self.windows)} windows "
+                f"{self.spread_s * 1000:.1f} ms{drift}, {self.frames_used} frames")
+
+
+@dataclass
+class Take:
+    """The frames and MoCap an estimate is made from: the window used, its motion, the search range."""
+
+    session: Session
+    camera: PoseTrack
+    finger: PoseTrack
+    frames: Callable[[], Iterable[Frame]]
+    hand: HandTrack
+    keys: str  # the [sync] keys estimated, for refusals
+    lo: float  # search range of the shift, s
+    hi: float
+    stamps: np.ndarray  # the window's frame stamps (camera clock, ns)
+    a_ns: int  # the window, inclusive
+    b_ns: int
+    moving: np.ndarray  # (len(stamps) - 1,) frame intervals with informative motion
+    motion_s: float  # seconds of informative motion
+
+    @property
+    def t0(self) -> int:
+        return int(self.stamps[0])
+
+    @property
+    def period(self) -> float:
+        return float(np.median(np.diff(self.stamps))) / 1e9
+
+    @property
+    def n_blocks(self) -> int:
+        return int((self.stamps[-1] - self.t0) / 1e9 // BLOCK_S) + 1
+
+    def keep(self, t: int) -> bool:
+        return self.a_ns <= t <= self.b_ns
+
+    def block_of(self, t: int) -> int:
+        return int(min(self.n_blocks - 1, max(0, (t - self.t0) / 1e9 // BLOCK_S)))
+
+    def motion_blocks(self) -> np.ndarray:
+        """The bootstrap blocks that hold informative motion."""
+        return np.unique(((self.stamps[1:][self.moving] - self.t0) / 1e9 // BLOCK_S).astype(int))
+
+    def refuse(self, why: str) -> SyncError:
+        return refusal(self.session, self.keys, why)
+
+
+def _open_take(session: Session, camera: PoseTrack, finger: PoseTrack, frames: Callable[[], Iterable[Frame]],
+               search_s: tuple[float, float] | None, time_range_s: tuple[float, float] | None) -> Take:
+    """The window to estimate from; refuses too few frames and too little informative motion (the same for
+    every method)."""
+    keys = auto_keys(session.sync)
+    lo, hi = search_s if search_s is not None else default_search(session.sync)
+    if not hi > lo:
+        raise SyncError(f"search range [{lo}, {hi}] is empty", path=session.directory / "session.toml", item="sync.search_s")
+    hand = HandTrack(session, camera, finger)
+    stamps = np.array([f.t_ns for f in frames()], np.int64)
+    if len(stamps) < 2:
+        raise refusal(session, keys, f"only {len(stamps)} frames")
+    t_first = int(stamps[0])
+    if time_range_s is not None:
+        a_ns, b_ns = (t_first + int(round(v * 1e9)) for v in time_range_s)
+        stamps = stamps[(stamps >= a_ns) & (stamps <= b_ns)]
+    else:
+        a_ns, b_ns = t_first, int(stamps[-1])
+    if len(stamps) < MIN_FRAMES:
+        where = f" in the sync window {list(time_range_s)} s" if time_range_s is not None else ""
+        raise refusal(session, keys, f"only {len(stamps)} frames{where} (at least {MIN_FRAMES} needed)")
+    moving, motion_s = _informative_motion(hand, stamps, lo, hi)
+    if motion_s < MIN_MOTION_S:
+        raise refusal(session, keys, f"too little finger motion in view ({motion_s:.1f} s faster than "
+                                     f"{MIN_SPEED_RAD_S} rad/s in the image, need {MIN_MOTION_S} s)")
+    return Take(session, camera, finger, frames, hand, keys, float(lo), float(hi), stamps, a_ns, b_ns, moving, motion_s)
+
+
+def _informative_motion(hand: HandTrack, stamps: np.ndarray, lo: float, hi: float) -> tuple[np.ndarray, float]:
+    """Frame intervals in which the fingertip is in the image and moves faster than MIN_SPEED_RAD_S, and their
+    seconds (taken at the middle of the search range; the speed barely depends on the shift)."""
+    mid_uv, _ = hand.at(stamps.astype(float) - 0.5 * (lo + hi) * 1e9)
+    tip = mid_uv[:, 0]
+    dt = np.diff(stamps / 1e9)
+    speed = np.linalg.norm(np.diff(tip, axis=0), axis=1) / dt / hand.fx  # rad/s in the image
+    inside = (tip[1:, 0] > 0) & (tip[1:, 0] < hand.width) & (tip[1:, 1] > 0) & (tip[1:, 1] < hand.height)
+    moving = np.isfinite(speed) & inside & (speed > MIN_SPEED_RAD_S)
+    return moving, float(np.sum(dt[moving]))
+
+
+def _second_peak(wide: WideCurve, i1: int, period: float) -> float:
+    """The best other local peak of the wide curve (>= 2 frame periods from the best), as a fraction of the
+    best, both measured above the curve's median."""
+    r1, grid = wide.r, wide.grid
+    far = np.abs(grid - grid[i1]) >= 2 * period
+    loc = np.r_[False, (r1[1:-1] >= r1[:-2]) & (r1[1:-1] >= r1[2:]), False] & far & np.isfinite(r1)
+    base = float(np.nanmedian(r1))
+    return float((np.nanmax(r1[loc]) - base) / (r1[i1] - base)) if loc.any() and r1[i1] > base else 0.0
+
+
+def _ambiguity(take: Take, wide: WideCurve, s1: float) -> float | None:
+    """How often a block-bootstrap draw of the wide curve peaks >= 2 frame periods from ``s1``, scaled so that
+    10 % elsewhere reads as 1.0 (a second peak as high as the best); None for methods without a block score."""
+    if wide.score is None:
+        return None
+    rng = np.random.default_rng(1)
+    pres = np.intersect1d(np.unique(wide.blocks), take.motion_blocks())
+    if not len(pres):
+        return None
+    pk = np.array([peak(wide.grid, wide.score(rng.choice(pres, len(pres))))[0] for _ in range(BOOTSTRAP)])
+    return float(np.mean(~(np.abs(pk - s1) <= 2 * take.period))) * 10
+
+
+def _confidence(fit: FineFit, score, grid: np.ndarray, at: float, present: np.ndarray, rng: np.random.Generator,
+                slope: float = 0.0) -> tuple[float, float]:
+    """(share of bootstrap draws within JUMP_S of ``at``, 95 % half-width) of the shift."""
+    boots = np.asarray([peak(grid, score(rng.choice(present, len(present), replace=True)))[0]
+                        for _ in range(BOOTSTRAP)])
+    dev = np.abs(boots - at)
+    share = float(np.mean(np.isfinite(boots) & (dev <= JUMP_S)))  # draws that stay at this peak
+    return share, float(fit.half_width(at, present, slope, dev))
+
+
+def _check_peak(take: Take, method: str, shift: float, j: int, grid: np.ndarray, r_wide: float, second: float) -> None:
+    """The edge, fit and ambiguity gates."""
+    lo, hi, period = take.lo, take.hi, take.period
+    if shift <= lo + period / 2 or shift >= hi - period / 2 or j in (0, len(grid) - 1):
+        raise take.refuse(f"the best shift {shift:.3f} s is on the edge of the search range "
+                          f"[{lo:.3f}, {hi:.3f}] s (set [sync] search_s to widen it)")
+    need = min_peak_r(method)
+    if not r_wide >= need:
+        raise take.refuse(f"the image does not change where and when the MoCap says the hand moves "
+                          f"(peak r {r_wide:.3f}, need {need})")
+    if second >= SECOND_PEAK_RATIO:
+        raise take.refuse(f"two shifts explain the images about equally well (second peak {second:.2f} of the best)")
+
+
+class _Windows:
+    """The take cut into windows of about ``window_s`` (at least 3); per window a shift and its standard error."""
+
+    def __init__(self, take: Take, fit: FineFit, present: np.ndarray, rng: np.random.Generator, window_s: float):
+        stamps = take.stamps
+        self.n = int(max(3, min(200, round((stamps[-1] - stamps[0]) / 1e9 / window_s))))
+        self.edges = np.linspace(stamps[0], stamps[-1] + 1, self.n + 1)
+        centres = take.t0 + (np.arange(fit.n_blocks) + 0.5) * BLOCK_S * 1e9
+        self.win_of_blk = np.clip(np.searchsorted(self.edges, centres, side="right") - 1, 0, self.n - 1)
+        self.present, self.rng, self.t0 = present, rng, take.t0
+
+    def estimates(self, score, grid: np.ndarray) -> list[dict]:
+        out = []
+        for k in range(self.n):
+            bl = np.flatnonzero(self.win_of_blk == k)
+            bl = bl[np.isin(bl, self.present)]
+            if len(bl) < MIN_WINDOW_BLOCKS:  # a window with one burst of motion always "agrees" with itself
+                continue
+            rw = score(bl)
+            sw, jw = peak(grid, rw)
+            if jw <= 0 or jw >= len(grid) - 1:
+                continue
+            bw = np.array([peak(grid, score(self.rng.choice(bl, len(bl))))[0] for _ in range(WINDOW_BOOTSTRAP)])
+            if np.isnan(bw).mean() > 0.1:
+                continue
+            out.append({"start_ns": int(self.edges[k]), "end_ns": int(self.edges[k + 1]), "shift_s": sw,
+                        "peak_r": float(rw[jw]), "se_s": max(float(np.nanstd(bw)), WINDOW_MIN_SE_S)})
+        return out
+
+
+def _spread(values: np.ndarray) -> float:
+    """Robust spread (1.4826 MAD); NaN under 2 values."""
+    return float(1.4826 * np.median(np.abs(values - np.median(values)))) if len(values) >= 2 else float("nan")
+
+
+def _fit_line(wins: list[dict], t0: int) -> tuple[float, float, float, float]:
+    """Weighted line through the window estimates: (slope, shift at t0, slope's standard error, time span used);
+    windows over 4 sigma off the first line are left out once."""
+    tc = np.array([(w["start_ns"] + w["end_ns"]) / 2 - t0 for w in wins]) / 1e9
+    y = np.array([w["shift_s"] for w in wins])
+    sd = np.array([w["se_s"] for w in wins])
+    keep = np.ones(len(y), bool)
+    for _ in range(2):
+        x = np.column_stack([tc, np.ones_like(tc)])[keep]
+        wt = 1.0 / sd[keep] ** 2
+        cov = np.linalg.inv(x.T @ (x * wt[:, None]))
+        slope, icpt = cov @ (x.T @ (wt * y[keep]))
+        resid = y - (slope * tc + icpt)
+        chi = float(np.sum(wt * resid[keep] ** 2) / max(1, keep.sum() - 2))
+        se = float(np.sqrt(cov[0, 0] * max(1.0, chi)))
+        new_keep = np.abs(resid) <= 4 * sd * np.sqrt(max(1.0, chi))
+        if new_keep.sum() < 3 or (new_keep == keep).all():
+            break
+        keep = new_keep
+    return float(slope), float(icpt), se, float(tc[keep][-1] - tc[keep][0])
+
+
+@dataclass
+class _Fit:
+    """The shift and its confidence, with the drift as claimed (and applied) or not."""
+
+    shift: float
+    stable: float
+    ci: float
+    windows: list[dict]
+    spread: float
+    drift_ppm: float = 0.0
+    drift_se_ppm: float = float("nan")
+    detected: bool = False
+    applied: bool = False
+
+
+def _drift(take: Take, method: str, fit: FineFit, wins: _Windows, present: np.ndarray, rng: np.random.Generator,
+           cur: _Fit) -> _Fit:
+    """Claim a drift when the window estimates' line is significant and one constant shift fails its gates;
+    with clock_drift_ppm = "auto" apply it (the shift at the first frame and the slope refined twice)."""
+    if len(cur.windows) < 3:
+        return cur
+    slope, icpt, se, span = _fit_line(cur.windows, take.t0)
+    # a drift that matters shows as pieces of the take that disagree on one shift: when the constant shift
+    # passes its gates, the windows' line is not evidence enough (zoo: z053 would claim -1373 ppm)
+    constant_ok = cur.stable >= MIN_STABLE and cur.ci <= max_ci_s(method)
+    detected = bool(abs(slope) * span > DRIFT_MIN_CHANGE_S and abs(slope) > DRIFT_MIN_SIGMAS * se and not constant_ok)
+    out = replace(cur, drift_ppm=slope * 1e6, drift_se_ppm=se * 1e6, detected=detected)
+    if not (take.session.sync.drift_auto and detected):
+        return out
+    windows = cur.windows
+    step = ARM_STEP_S if method == "arm" else GRID_STEP_S
+    for _ in range(2):  # refine with the drift applied: the shift at t_ref and the residual slope
+        g = np.arange(icpt - 2 * take.period, icpt + 2 * take.period + step / 2, step)
+        sc = fit.prepare(g, slope)
+        icpt, _ = peak(g, sc())
+        wd = wins.estimates(sc, g)
+        if len(wd) < 3:
+            break
+        ds, _, se, _ = _fit_line(wd, take.t0)
+        slope += ds
+        windows = wd
+    res = np.array([w["shift_s"] for w in windows]) - icpt
+    stable, ci = _confidence(fit, sc, g, float(icpt), present, rng, slope)  # the gates judge the drifting model
+    return replace(out, shift=float(icpt), stable=stable, ci=ci, windows=windows,
+                   spread=float(1.4826 * np.median(np.abs(res - np.median(res)))), drift_ppm=slope * 1e6,
+                   drift_se_ppm=se * 1e6, applied=True)
+
+
+def _check_constant(take: Take, method: str, f: _Fit, n_windows: int) -> None:
+    """The agreement and precision gates; with clock_drift_ppm = "auto", a drift must have been claimed."""
+    hint = ""
+    if f.detected and not f.applied:
+        hint = (f"; the shift drifts ({f.drift_ppm:+.0f} +- {f.drift_se_ppm:.0f} ppm over the take): set "
+                f"clock_drift_ppm = \"auto\"")
+    if not f.stable >= MIN_STABLE:
+        raise take.refuse(f"the estimate {f.shift * 1000:.1f} ms is not stable over the take (only "
+                          f"{f.stable:.0%} of bootstrap draws over its {BLOCK_S:g} s pieces stay within "
+                          f"{JUMP_S * 1000:.0f} ms of it, need {MIN_STABLE:.0%}){hint}")
+    need = max_ci_s(method)
+    if not f.ci <= need:
+        raise take.refuse(f"the estimate {f.shift * 1000:.1f} ms is not precise enough (95 % "
+                          f"+-{f.ci * 1000:.1f} ms, need +-{need * 1000:.0f} ms){hint}")
+    if take.session.sync.drift_auto and not f.applied:
+        raise refusal(take.session, "clock_drift_ppm", f"{len(f.windows)} of {n_windows} time windows show a clear "
+                      f"peak and they show no significant drift (drift {f.drift_ppm:+.0f} +- {f.drift_se_ppm:.0f} "
+                      f"ppm; 3 windows and a change over {DRIFT_MIN_CHANGE_S * 1000:.0f} ms needed); set "
+                      "clock_drift_ppm = 0")
+
+
+def estimate_shift(
+    session: Session,
+    camera: PoseTrack,
+    finger: PoseTrack,
+    frames: Callable[[], Iterable[Frame]],
+    *,
+    search_s: tuple[float, float] | None = None,
+    window_s: float = WINDOW_S,
+    time_range_s: tuple[float, float] | None = None,
+    method: str | None = None,
+) -> tuple[SyncEstimate, Evidence]:
+    """Estimate ``s = latency_s + clock_offset_s`` of a session from its images and MoCap (docs/sync.md).
+
+    ``frames``: a callable returning a fresh iterator over the recording's frames. ``search_s``:
+    the range of s searched (default :func:`default_search`). ``time_range_s``: only the frames
+    stamped in ``[first stamp + a, first stamp + b]`` seconds (``--sync-window``; e.g. where the
+    sync gesture is). With ``[sync] clock_drift_ppm = "auto"`` the drift found over the windows is
+    applied. The methods of ``method`` (default :data:`METHOD`: the shape-free hand method, then the
+    arm method) are tried in turn; the first whose evidence passes its confidence gates gives the
+    estimate. Raises :class:`SyncError`, saying why and what the user can do, when none does.
+    """
+    take = _open_take(session, camera, finger, frames, search_s, time_range_s)  # refusals common to all methods
+    errors: list[SyncError] = []
+    for m in (method or METHOD).split(","):
+        try:
+            return _estimate_with(take, m, window_s)
+        except SyncError as err:
+            if "clock_drift_ppm" in (err.item or ""):
+                raise
+            errors.append(err)
+    first = errors[0]
+    if len(errors) > 1:
+        why = "; ".join(str(e).split("shift: ", 1)[-1].split("; record")[0] for e in errors)
+        raise SyncError(f"cannot estimate the camera time shift: {why}; " + ADVICE.format(keys=take.keys),
+                        path=first.path, item=first.item)
+    raise first
+
+
+def _estimate_with(take: Take, name: str, window_s: float) -> tuple[SyncEstimate, Evidence]:
+    """One method of :func:`estimate_shift`: wide search, fine fit, bootstrap, windows and drift, gates.
+    Raises SyncError when one of its gates refuses."""
+    meth = method_named(name)
+    method = meth.name
+    # pass 1: the whole search range
+    wide = meth.wide(take)
+    if not np.isfinite(wide.r).any():
+        raise take.refuse("the hand is never in view with a valid pose")
+    s1, i1 = peak(wide.grid, wide.r)
+    r_wide = float(wide.r[i1])
+    second = _second_peak(wide, i1, take.period)
+    elsewhere = _ambiguity(take, wide, s1)
+    if elsewhere is not None:
+        second = max(second, elsewhere)
+    # pass 2: around the first estimate
+    fit = meth.fine(take, s1)
+    score = fit.prepare(fit.grid)
+    r = score()
+    shift, j = peak(fit.grid, r)
+    if j < 0:
+        raise take.refuse("the hand is never in view with a valid pose")
+    contrast = float(r[j] - np.nanmedian(r))
+    side = np.interp([shift - take.period, shift + take.period], fit.grid, r)
+    sharp = float((r[j] - np.nanmax(side)) / abs(r[j])) if r[j] != 0 else float("nan")
+    _check_peak(take, method, shift, j, fit.grid, r_wide, second)
+    # bootstrap over the blocks with informative motion, windows and drift
+    rng = np.random.default_rng(0)
+    present = np.intersect1d(np.unique(fit.blocks), take.motion_blocks())
+    if len(present) == 0:
+        present = np.unique(fit.blocks)
+    stable, ci = _confidence(fit, score, fit.grid, shift, present, rng)
+    wins = _Windows(take, fit, present, rng, window_s)
+    fine = np.arange(shift - 3 * take.period, shift + 3 * take.period + GRID_STEP_S / 2, GRID_STEP_S)
+    windows = wins.estimates(fit.prepare(fine), fine)
+    f = _Fit(shift, stable, ci, windows, _spread(np.array([w["shift_s"] for w in windows])))
+    f = _drift(take, method, fit, wins, present, rng, f)
+    _check_constant(take, method, f, wins.n)
+    # the evidence: image change in the ROI at the hand, and the MoCap hand motion, at the estimate
+    ev = measure_evidence(take.frames(), take.hand, take.keep, take.t0, f.shift, f.drift_ppm * 1e-6 if f.applied else 0.0)
+    est = SyncEstimate(
+        shift_s=float(f.shift),
+        drift_ppm=f.drift_ppm if (f.applied or f.detected) else 0.0,
+        t_ref_ns=take.t0,
+        peak_r=r_wide,
+        contrast=contrast,
+        sharpness=sharp,
+        spread_s=f.spread,
+        window_ns=(int(take.stamps[0]), int(take.stamps[-1])),
+        frames_used=fit.frames_used,
+        search_s=(take.lo, take.hi),
+        windows=f.windows,
+        drift_applied=f.applied,
+        drift_detected=f.detected,
+        ci_s=f.ci,
+        stable=f.stable,
+        motion_s=take.motion_s,
+        second_peak_ratio=second,
+        method={"centroid": "hand"}.get(method, method),
+        drift_se_ppm=f.drift_se_ppm,
+    )
+    return est, ev
+
+
+def resolve_sync(sync: SyncConfig, est: SyncEstimate) -> SyncConfig:
+    """A :class:`SyncConfig` with the "auto" keys replaced by the estimate.
+
+    - only ``latency_s`` auto: ``latency_s = s - clock_offset_s``;
+    - only ``clock_offset_s`` auto: ``clock_offset_s = s - latency_s``;
+    - both auto: they cannot be told apart, so ``clock_offset_s = s`` and ``latency_s = 0``.
+    A drift applied by the estimate sets ``clock_drift_ppm`` and its reference stamp.
+    """
+    s = est.shift_s
+    lat, off = sync.latency_s, sync.clock_offset_s
+    if sync.latency_auto and sync.clock_offset_auto:
+        lat, off = 0.0, s
+    elif sync.latency_auto:
+        lat = s - off
+    elif sync.clock_offset_auto:
+        off = s - lat
+    out = replace(sync, latency_s=float(lat), clock_offset_s=float(off), latency_auto=False, clock_offset_auto=False,
+                  estimated=True)
+    if est.drift_applied:
+        out = replace(out, clock_drift_ppm=est.drift_ppm, drift_auto=False, drift_ref_ns=est.t_ref_ns)
+    return out

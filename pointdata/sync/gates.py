@@ -1,0 +1,83 @@
+"""The estimator's search settings and its gates: when an estimate is refused, and the refusal's wording.
+
+The thresholds of the gates (docs/sync.md "Gates") are set on the test zoo of tests/zoo.py so that an
+accepted estimate is within 5 ms of the truth; docs/sync.md says on which sessions they were set and on
+which they are reported.
+"""
+
+from __future__ import annotations
+
+from ..errors import SyncError
+from ..session import Session, SyncConfig
+
+# search
+GRID_STEP_S = 0.001  # candidate spacing
+FINE_HALF_RANGE_S = 0.12  # correlation methods: the tight ROI covers the first estimate +- this
+CENTROID_HALF_RANGE_S = 0.04  # hand method: the tight centroid band covers the first estimate +- this
+CLIP_FRACTION = 0.03  # wide search: a centroid farther than this (x image width) from the line counts as this far
+ARM_STEP_S = 0.002  # arm method: candidate spacing of its fine pass
+DEFAULT_LATENCY_RANGE_S = (-0.05, 0.5)  # search range of latency_s = "auto", added to the known offset
+DEFAULT_OFFSET_RANGE_S = (-0.5, 0.5)  # search range of clock_offset_s = "auto", around the known latency
+
+# motion gate
+MIN_SPEED_RAD_S = 0.1  # informative motion: the hand moves faster than this in the image (px/s / fx)
+MIN_MOTION_S = 1.0  # required seconds of informative motion
+MIN_FRAMES = 30  # required frames in the window
+
+# fit and ambiguity gates
+MIN_PEAK_R = 0.2  # hand method: required share of the centroids explained by the line (wide search)
+ARM_MIN_PEAK_R = 0.05  # arm method: required correlation at the peak
+SECOND_PEAK_RATIO = 0.85  # refuse when another peak (>= 2 frame periods away) reaches this fraction of the best
+
+# agreement and precision gates (block bootstrap)
+BLOCK_S = 0.5  # bootstrap block length
+BOOTSTRAP = 200  # draws
+JUMP_S = 0.010  # a bootstrap draw farther than this from the estimate has jumped to another peak
+MIN_STABLE = 0.9  # required share of bootstrap draws within JUMP_S of the estimate
+MAX_CI_S = 0.005  # hand method: required 95 % half-width of the shift
+ARM_MAX_CI_S = 0.004  # arm method: required bootstrap 95 % half-width
+
+# windows and drift
+WINDOW_S = 5.0  # windows for the per-window estimates and the drift
+WINDOW_BOOTSTRAP = 50  # draws per window (its standard error)
+DRIFT_MIN_CHANGE_S = 0.008  # a drift is reported when the fitted shift changes more than this over the take ...
+DRIFT_MIN_SIGMAS = 5.0  # ... and more than this many standard errors of the fitted change
+WINDOW_MIN_SE_S = 0.001  # a window's shift is never taken as more precise than this
+MIN_WINDOW_BLOCKS = 1  # a window votes on the drift only with this many blocks of motion
+
+ADVICE = ("record a few seconds of quick pointing sweeps in view (or the sync gesture of docs/sync.md and point "
+          "`--sync-window` at it), or give {keys} in seconds in [sync] instead of \"auto\"")
+
+
+def auto_keys(sync: SyncConfig) -> str:
+    """The [sync] keys being estimated, as a refusal names them ("latency_s and clock_offset_s")."""
+    keys = " and ".join(k for k, a in (("latency_s", sync.latency_auto), ("clock_offset_s", sync.clock_offset_auto)) if a)
+    return keys or "latency_s"
+
+
+def refusal(session: Session, keys: str, why: str) -> SyncError:
+    """The error of a refused estimate: why, and what the user can do."""
+    return SyncError(
+        f"cannot estimate the camera time shift: {why}; " + ADVICE.format(keys=keys),
+        path=session.directory / "session.toml",
+        item=f"sync.{keys.split()[0]}",
+    )
+
+
+def min_peak_r(method: str) -> float:
+    return ARM_MIN_PEAK_R if method == "arm" else MIN_PEAK_R
+
+
+def max_ci_s(method: str) -> float:
+    return ARM_MAX_CI_S if method == "arm" else MAX_CI_S
+
+
+def default_search(sync: SyncConfig) -> tuple[float, float]:
+    """The range of s = latency + offset searched when [sync] search_s is not set."""
+    if sync.search_s is not None:
+        return float(sync.search_s[0]), float(sync.search_s[1])
+    if sync.clock_offset_auto:
+        lat = 0.0 if sync.latency_auto else sync.latency_s
+        return lat + DEFAULT_OFFSET_RANGE_S[0], lat + DEFAULT_OFFSET_RANGE_S[1] + (
+            DEFAULT_LATENCY_RANGE_S[1] if sync.latency_auto else 0.0)
+    return sync.clock_offset_s + DEFAULT_LATENCY_RANGE_S[0], sync.clock_offset_s + DEFAULT_LATENCY_RANGE_S[1]

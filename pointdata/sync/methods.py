@@ -1,0 +1,153 @@
+"""The estimator's methods, each as two passes over the frames: a wide search, then a fine fit.
+
+- :class:`CentroidMethod` ("hand", shape-free, primary): centroid of the image change across the
+  hand's predicted line (:mod:`pointdata.sync.centroid`);
+- :class:`ArmMethod` ("arm", the estimator before issue 12): a drawn capsule's change correlated with
+  the frame difference (:mod:`pointdata.sync.arm`);
+- :class:`CorrelationMethod` ("diff", "flow", "flow+diff"): ROI motion correlated with the MoCap motion
+  (:mod:`pointdata.sync.correlation`), kept for the comparison in docs/sync.md.
+
+A method's wide pass gives a curve over the whole search range (and, for the ambiguity test, a score
+of any set of blocks); its fine pass gives ``prepare(grid, slope) -> score(blocks)`` around the first
+estimate and a 95 % half-width of the shift.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Callable
+
+import numpy as np
+
+from .arm import ArmGeometry, arm_pass
+from .centroid import CentroidFit, centroid_score, coarse_score
+from .correlation import Curve, MotionModel, combined_r, curves
+from .gates import ARM_STEP_S, BLOCK_S, CENTROID_HALF_RANGE_S, CLIP_FRACTION, FINE_HALF_RANGE_S, GRID_STEP_S
+from .images import centroid_pass, hand_roi, roi_pass
+
+if TYPE_CHECKING:
+    from .estimate import Take
+
+Score = Callable[..., np.ndarray]  # score(blocks=None) -> curve over a grid (higher is better)
+
+
+@dataclass
+class WideCurve:
+    """Pass 1: the curve over the whole search range."""
+
+    grid: np.ndarray
+    r: np.ndarray
+    blocks: np.ndarray  # block of each frame pair
+    score: Callable[[np.ndarray], np.ndarray] | None  # the curve of a set of blocks (None: no ambiguity test)
+
+
+@dataclass
+class FineFit:
+    """Pass 2: around the first estimate."""
+
+    grid: np.ndarray
+    blocks: np.ndarray  # block of each frame pair
+    n_blocks: int
+    frames_used: int
+    prepare: Callable[..., Score]  # prepare(grid, slope=0.0) -> score
+    half_width: Callable[[float, np.ndarray, float, np.ndarray], float]  # (at, blocks, slope, |draws - at|)
+
+
+def _blocks(t_cur: np.ndarray, t0: int) -> tuple[np.ndarray, int]:
+    blk = ((t_cur - t0) / 1e9 // BLOCK_S).astype(int)
+    return blk, int(blk.max()) + 1 if len(blk) else 1
+
+
+def _draw_spread(dev: np.ndarray) -> float:
+    """95 % half-width from the bootstrap draws' robust spread (1.96 x 1.4826 MAD)."""
+    return float(1.96 * 1.4826 * np.nanmedian(dev)) if np.isfinite(dev).any() else float("inf")
+
+
+class CentroidMethod:
+    name = "centroid"
+
+    def wide(self, take: Take) -> WideCurve:
+        grid = np.arange(take.lo, take.hi + GRID_STEP_S / 2, GRID_STEP_S)
+        clip_px = CLIP_FRACTION * take.hand.width
+        probe = np.linspace(take.lo, take.hi, int(np.ceil((take.hi - take.lo) / 0.02)) + 1)
+        tp, tc, cen, wts = centroid_pass(take.frames(), take.hand, take.keep, probe)
+        blk, nb = _blocks(tc, take.t0)
+        coarse = CentroidFit(take.hand, tp, tc, cen, wts, take.t0, None, nb).coarse_sums(grid, clip_px)
+        return WideCurve(grid, coarse_score(coarse, clip_px), blk, lambda bl: coarse_score(coarse, clip_px, bl))
+
+    def fine(self, take: Take, s1: float) -> FineFit:
+        near = s1 + np.linspace(-CENTROID_HALF_RANGE_S, CENTROID_HALF_RANGE_S, 7)
+        tp, tc, cen, wts = centroid_pass(take.frames(), take.hand, take.keep, near)
+        blk, nb = _blocks(tc, take.t0)
+        cfit = CentroidFit(take.hand, tp, tc, cen, wts, take.t0, s1, nb)
+
+        def prepare(g: np.ndarray, slope: float = 0.0) -> Score:
+            sums = cfit.sums(g, slope)
+            return lambda bl=None: centroid_score(sums, bl)
+
+        grid = np.arange(s1 - CENTROID_HALF_RANGE_S, s1 + CENTROID_HALF_RANGE_S + GRID_STEP_S / 2, GRID_STEP_S)
+        return FineFit(grid, blk, nb, int(cfit.use.sum()), prepare,
+                       lambda at, blocks, slope, dev: 1.96 * cfit.standard_error(at, blocks, slope))
+
+
+class ArmMethod:
+    name = "arm"
+
+    def __init__(self) -> None:
+        self.geo: ArmGeometry | None = None
+
+    def wide(self, take: Take) -> WideCurve:
+        self.geo = ArmGeometry(take.session, take.camera, take.finger)
+        grid = np.arange(take.lo, take.hi + take.period / 4, take.period / 2)
+        coarse = arm_pass(take.frames(), self.geo, grid, take.block_of, take.n_blocks, take.keep)
+        return WideCurve(grid, Curve.r_of(coarse.sum(axis=0)), np.arange(take.n_blocks),
+                         lambda bl: Curve.r_of(coarse[bl].sum(axis=0)))
+
+    def fine(self, take: Take, s1: float) -> FineFit:
+        geo = self.geo or ArmGeometry(take.session, take.camera, take.finger)
+
+        def prepare(g: np.ndarray, slope: float = 0.0) -> Score:
+            sums = arm_pass(take.frames(), geo, g, take.block_of, take.n_blocks, take.keep, slope, take.t0)
+            return lambda bl=None: Curve.r_of((sums if bl is None else sums[bl]).sum(axis=0))
+
+        grid = np.arange(s1 - 1.5 * take.period, s1 + 1.5 * take.period + ARM_STEP_S / 2, ARM_STEP_S)
+        return FineFit(grid, np.arange(take.n_blocks), take.n_blocks, len(take.stamps), prepare,
+                       lambda at, blocks, slope, dev: _draw_spread(dev))
+
+
+class CorrelationMethod:
+    def __init__(self, name: str):
+        self.name = name  # "diff", "flow" or "flow+diff"
+        self.grid: np.ndarray | None = None
+
+    def wide(self, take: Take) -> WideCurve:
+        grid = np.arange(take.lo, take.hi + GRID_STEP_S / 2, GRID_STEP_S)
+        sig = roi_pass(take.frames(), take.hand, hand_roi(take.hand, np.linspace(take.lo, take.hi, 12)), take.keep,
+                       with_flow=False)
+        blk, nb = _blocks(sig.t_cur, take.t0)
+        self.grid = grid
+        return WideCurve(grid, curves(MotionModel(take.hand, sig, take.t0), sig, grid, blk, nb, "diff")["diff"].r(),
+                         blk, None)
+
+    def fine(self, take: Take, s1: float) -> FineFit:
+        near = np.linspace(s1 - FINE_HALF_RANGE_S, s1 + FINE_HALF_RANGE_S, 7)
+        sig = roi_pass(take.frames(), take.hand, hand_roi(take.hand, near), take.keep, with_flow="flow" in self.name)
+        blk, nb = _blocks(sig.t_cur, take.t0)
+        model = MotionModel(take.hand, sig, take.t0)
+
+        def prepare(g: np.ndarray, slope: float = 0.0) -> Score:
+            cv = curves(model, sig, g, blk, nb, self.name, slope)
+            return lambda bl=None: combined_r(cv, bl)
+
+        grid = self.grid if self.grid is not None else np.arange(take.lo, take.hi + GRID_STEP_S / 2, GRID_STEP_S)
+        return FineFit(grid, blk, nb, int(np.isfinite(sig.diff).sum()), prepare,
+                       lambda at, blocks, slope, dev: _draw_spread(dev))
+
+
+def method_named(name: str):
+    """"centroid" (or its public name "hand"), "arm", "diff", "flow", "flow+diff"."""
+    if name in ("centroid", "hand"):
+        return CentroidMethod()
+    if name == "arm":
+        return ArmMethod()
+    return CorrelationMethod(name)
