@@ -15,6 +15,7 @@ width) over a textured background, with the nuisances real recordings have:
   the sync gesture (docs/sync.md: three quick up-down flicks at the start); 10 s to 120 s.
 
     python -m tests.zoo /tmp/zoo12 --count 64      # writes /tmp/zoo12/z000 ... (skips existing ones)
+    python -m tests.zoo /tmp/zoo12b --count 64 --seed-offset 1000   # the held-out zoo: z1000 ...
 """
 
 from __future__ import annotations
@@ -72,15 +73,21 @@ class ZooConfig:
         return f"z{self.seed:03d}"
 
 
-def zoo_configs(count: int = 64) -> list[ZooConfig]:
-    """The zoo: ``count`` sessions drawn from seed 1000 + i, covering every factor of issue 12."""
+HELD_OUT = 1000  # seed offset of the held-out zoo: thresholds are set on zoo 0, reported on both (docs/sync.md)
+
+
+def zoo_configs(count: int = 64, seed_offset: int = 0) -> list[ZooConfig]:
+    """The zoo: ``count`` sessions drawn from seed 1000 + seed_offset + i, covering every factor of issue 12.
+
+    ``seed_offset`` gives another zoo of the same design (the same mix of lengths, arm styles and takes)
+    with other draws and other renderings: :data:`HELD_OUT` is the one the gates were not tuned on."""
     out = []
     for i in range(count):
-        r = np.random.default_rng(1000 + i)
+        r = np.random.default_rng(1000 + seed_offset + i)
         long = i % 16 == 5  # 4 of 64 are 120 s long
         big = i % 5 == 0
         out.append(ZooConfig(
-            seed=i,
+            seed=seed_offset + i,
             seconds=120.0 if long else float(r.choice([10.0, 10.0, 12.0, 20.0])),
             fps=float(r.choice([15.0, 30.0, 30.0, 60.0])) if not long else 15.0,
             mocap_hz=float(r.choice([100.0, 120.0, 240.0])),
@@ -400,9 +407,10 @@ if __name__ == "__main__":
     ap.add_argument("root", type=Path)
     ap.add_argument("--count", type=int, default=64)
     ap.add_argument("--only", default="", help="comma-separated seeds")
+    ap.add_argument("--seed-offset", type=int, default=0, help=f"{HELD_OUT}: the held-out zoo")
     ap.add_argument("--jobs", type=int, default=1)
     a = ap.parse_args()
-    cfgs = zoo_configs(a.count)
+    cfgs = zoo_configs(a.count, a.seed_offset)
     if a.only:
         keep = {int(s) for s in a.only.split(",")}
         cfgs = [c for c in cfgs if c.seed in keep]
