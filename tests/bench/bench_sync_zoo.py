@@ -29,7 +29,8 @@ from tests import zoo
 TOLERANCE_S = 0.005
 
 
-def run_one(session_dir: str | Path, estimator: str = "new", window: tuple[float, float] | None = None) -> dict:
+def run_one(session_dir: str | Path, estimator: str = "new", window: tuple[float, float] | None = None,
+            method: str | None = None) -> dict:
     d = Path(session_dir)
     truth = zoo.truth(d)
     s = load_session(d)
@@ -47,8 +48,7 @@ def run_one(session_dir: str | Path, estimator: str = "new", window: tuple[float
         else:
             from pointdata.sync import estimate_shift
 
-            est, _ = estimate_shift(s, cam, fin, rec.frames, time_range_s=window) if window else \
-                estimate_shift(s, cam, fin, rec.frames)
+            est, _ = estimate_shift(s, cam, fin, rec.frames, time_range_s=window, method=method)
         err = est.shift_s - truth["latency_s"]
         row.update(outcome="right" if abs(err) <= TOLERANCE_S else "wrong", estimate_s=est.shift_s, error_ms=err * 1000,
                    drift_claimed=bool(est.drift_detected or est.drift_applied), drift_ppm=est.drift_ppm)
@@ -65,14 +65,14 @@ def run_one(session_dir: str | Path, estimator: str = "new", window: tuple[float
 
 
 def run(root: Path, count: int, estimator: str, jobs: int = 1, only: set[int] | None = None,
-        seed_offset: int = 0) -> list[dict]:
+        seed_offset: int = 0, method: str | None = None) -> list[dict]:
     cfgs = [c for c in zoo.zoo_configs(count, seed_offset) if only is None or c.seed in only]
     dirs = zoo.build(root, cfgs, jobs)
     dirs.sort(key=lambda d: -zoo.truth(d)["seconds"])  # long sessions first: the parallel run ends together
     if jobs <= 1:
-        return [run_one(d, estimator) for d in dirs]
+        return [run_one(d, estimator, None, method) for d in dirs]
     with ProcessPoolExecutor(jobs) as ex:
-        return list(ex.map(run_one, dirs, [estimator] * len(dirs)))
+        return list(ex.map(run_one, dirs, [estimator] * len(dirs), [None] * len(dirs), [method] * len(dirs)))
 
 
 def summary(rows: list[dict]) -> dict:
@@ -113,11 +113,12 @@ if __name__ == "__main__":
     ap.add_argument("--estimator", choices=("new", "legacy"), default="new")
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--only", default="")
+    ap.add_argument("--method", default=None, help="new estimator's methods, e.g. diff or flow+diff (default: hand,arm)")
     ap.add_argument("--seed-offset", type=int, default=0, help=f"{zoo.HELD_OUT}: the held-out zoo (other seeds)")
     ap.add_argument("--json", type=Path, default=None, help="also write the rows here")
     a = ap.parse_args()
     only = {int(x) for x in a.only.split(",")} if a.only else None
-    rows = run(a.root, a.count, a.estimator, a.jobs, only, a.seed_offset)
+    rows = run(a.root, a.count, a.estimator, a.jobs, only, a.seed_offset, a.method)
     rows.sort(key=lambda r: r["seed"])
     print(table(rows))
     print(json.dumps(summary(rows)))
