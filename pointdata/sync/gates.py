@@ -33,7 +33,8 @@ SECOND_PEAK_RATIO = 0.85  # refuse when another peak (>= 2 frame periods away) r
 BLOCK_S = 0.5  # bootstrap block length
 BOOTSTRAP = 200  # draws
 JUMP_S = 0.010  # a bootstrap draw farther than this from the estimate has jumped to another peak
-MIN_STABLE = 0.9  # required share of bootstrap draws within JUMP_S of the estimate
+MIN_STABLE = 0.75  # required share of bootstrap draws within JUMP_S of the estimate: set on zoo 0 (right sessions
+# refused at 0.90 had 78-87 % of draws, wrong point estimates 58 %), reported on the held-out zoo (docs/sync.md)
 MAX_CI_S = 0.005  # hand method: required 95 % half-width of the shift
 ARM_MAX_CI_S = 0.004  # arm method: required bootstrap 95 % half-width
 
