@@ -18,6 +18,7 @@ import cv2
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from ..geometry import Poses, optical_in_world
 from ..session import Session
 from ..sources.base import Frame, PoseTrack
 from .interpolation import interpolate
@@ -33,9 +34,7 @@ class ArmGeometry:
     def __init__(self, session: Session, camera: PoseTrack, finger: PoseTrack):
         self.camera, self.finger = camera, finger
         cal = session.calibration
-        oic = cal.optical_in_camera_body
-        self.r_oc = Rotation.from_quat(oic.rotation_xyzw)
-        self.t_oc = np.asarray(oic.translation_m, float)
+        self.oic = cal.optical_in_camera_body
         axis = np.asarray(cal.finger_axis, float)
         tip = np.asarray(cal.fingertip_offset_m, float)
         self.pts = np.stack([tip, tip - ARM_LENGTH_M * axis])
@@ -53,9 +52,8 @@ class ArmGeometry:
         z = np.full((n, len(self.pts)), np.nan)
         if not ok.any():
             return uv, z
-        r_cb = Rotation.from_quat(cam.poses.q[ok])
-        r_wo = (r_cb * self.r_oc).inv()
-        t_ow = cam.poses.t[ok] + r_cb.apply(self.t_oc)
+        ow = optical_in_world(Poses(cam.poses.t[ok], cam.poses.q[ok]), self.oic)  # the one frame chain
+        r_wo, t_ow = ow.rotation.inv(), ow.t
         r_fw = Rotation.from_quat(fin.poses.q[ok])
         p_opt = np.stack([r_wo.apply(fin.poses.t[ok] + r_fw.apply(p) - t_ow) for p in self.pts], axis=1)
         depth = p_opt[..., 2]

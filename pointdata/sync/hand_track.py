@@ -11,6 +11,7 @@ import cv2
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from ..geometry import Poses, optical_in_world
 from ..session import Session
 from ..sources.base import PoseTrack
 from .interpolation import interpolate
@@ -23,9 +24,6 @@ class HandTrack:
 
     def __init__(self, session: Session, camera: PoseTrack, finger: PoseTrack):
         cal = session.calibration
-        oic = cal.optical_in_camera_body
-        r_oc = Rotation.from_quat(oic.rotation_xyzw)
-        t_oc = np.asarray(oic.translation_m, float)
         axis = np.asarray(cal.finger_axis, float)
         axis = axis / np.linalg.norm(axis)
         tip = np.asarray(cal.fingertip_offset_m, float)
@@ -39,9 +37,8 @@ class HandTrack:
         uv = np.full((len(t), 2, 2), np.nan)
         z = np.full(len(t), np.nan)
         if ok.any():
-            r_cb = Rotation.from_quat(cam.poses.q[ok])
-            r_wo = (r_cb * r_oc).inv()
-            t_ow = cam.poses.t[ok] + r_cb.apply(t_oc)
+            ow = optical_in_world(Poses(cam.poses.t[ok], cam.poses.q[ok]), cal.optical_in_camera_body)  # the one frame chain
+            r_wo, t_ow = ow.rotation.inv(), ow.t
             r_fw = Rotation.from_quat(fin.poses.q[ok])
             p = np.stack([r_wo.apply(fin.poses.t[ok] + r_fw.apply(q) - t_ow) for q in pts], axis=1)  # (n, 2, 3)
             front = (p[..., 2] > 0.1).all(axis=1)
