@@ -92,7 +92,7 @@ def ingest_proc(sessions: list[Path], out: Path, kill_at_frames: int | None = No
             proc.send_signal(signal.SIGKILL)
             killed = True
             break
-        time.sleep(0.2)
+        time.sleep(0.2 if kill_at_frames is None else 1.0)  # counting staged frames costs CPU: less often
     _, err = proc.communicate()
     wall = time.perf_counter() - t0
     if not killed and proc.returncode != 0:
@@ -100,7 +100,12 @@ def ingest_proc(sessions: list[Path], out: Path, kill_at_frames: int | None = No
     return {"wall_s": wall, "peak_rss_mib": peak / 1024, "killed": killed}
 
 
-def run(n_sessions: int, seconds: float, bases: int) -> dict:
+def _say(msg: str) -> None:
+    """Each phase's figures as soon as it ends (a long run cut short still tells what it measured)."""
+    print(f"[{time.strftime('%H:%M:%S')}] {msg}", flush=True)
+
+
+def run(n_sessions: int, seconds: float, bases: int, verbose: bool = False) -> dict:
     import pandas as pd
 
     from pointdata.dataset import read_samples, validate
@@ -110,14 +115,24 @@ def run(n_sessions: int, seconds: float, bases: int) -> dict:
         t = time.perf_counter()
         sessions = make_sessions(root, n_sessions, seconds, bases)
         synth_s = time.perf_counter() - t
+        if verbose:
+            _say(f"made {n_sessions} sessions from {bases} bases in {synth_s:.0f} s")
         full = ingest_proc(sessions, root / "full")
         df = read_samples(root / "full")
         frames = len(df)
+        if verbose:
+            _say(f"full ingest: {frames} frames in {full['wall_s']:.0f} s "
+                 f"({frames / full['wall_s']:.1f} frames/s), peak RSS {full['peak_rss_mib']:.0f} MiB")
         assert validate(root / "full", check_images=False) == []
         half = ingest_proc(sessions, root / "again", kill_at_frames=frames // 2)
         left = {"dataset_exists": (root / "again" / "pointdata.json").exists(),
                 "staging_left": len(list(root.glob(".again.staging-*")))}
+        if verbose:
+            _say(f"killed at half the frames after {half['wall_s']:.0f} s (peak RSS {half['peak_rss_mib']:.0f} "
+                 f"MiB): {left}")
         rerun = ingest_proc(sessions, root / "again")
+        if verbose:
+            _say(f"re-run: {rerun['wall_s']:.0f} s, peak RSS {rerun['peak_rss_mib']:.0f} MiB")
         same = read_samples(root / "again").sort_values("sample_id").reset_index(drop=True)
         ref = df.sort_values("sample_id").reset_index(drop=True)
         pd.testing.assert_frame_equal(same, ref)
@@ -144,6 +159,8 @@ def report(r: dict) -> str:
         f"extrapolated to 186,000 frames at this rate: {per * 186_000 / 60:.0f} min "
         f"(+ {per * 186_000 / 2 / 60:.0f} min lost to a kill halfway)",
     ]
+    if f >= 0.95 * 186_000:  # measured at paper size: nothing to extrapolate
+        lines.pop()
     return "\n".join(lines)
 
 
@@ -159,5 +176,6 @@ if __name__ == "__main__":
     ap.add_argument("--sessions", type=int, default=20)
     ap.add_argument("--seconds", type=float, default=60.0)
     ap.add_argument("--bases", type=int, default=2)
+    ap.add_argument("--verbose", action="store_true", help="print each phase's figures as it ends")
     a = ap.parse_args()
-    print(report(run(a.sessions, a.seconds, a.bases)), flush=True)
+    print(report(run(a.sessions, a.seconds, a.bases, a.verbose)), flush=True)
