@@ -44,6 +44,22 @@ class SourceError(PointdataError):
     """A recording cannot be read: corrupt file, missing topic, unknown encoding, bad pose."""
 
 
+class DamagedRecordingError(SourceError):
+    """A recording that is damaged (cut short, corrupt) and whose source can still read the part before the damage.
+
+    Raised by the source (the MCAP reader). ``salvage(dst)``, set by the source (None where nothing can be
+    kept), writes that readable start as a well-formed recording at ``dst`` and returns where it stopped:
+    ``{"messages", "last_log_time_ns", "stopped_at_byte", "size_bytes", "reason"}``. ``format`` names the
+    file format for messages ("MCAP").
+    """
+
+    def __init__(self, message: str, *, path: str | Path | None = None, item: str | None = None,
+                 salvage=None, format: str = "recording"):
+        super().__init__(message, path=path, item=item)
+        self.salvage = salvage  # Callable[[Path], dict] | None; picklable (a worker process may raise this)
+        self.format = format
+
+
 class DatasetError(PointdataError):
     """A dataset folder is not a pointdata dataset, or cannot be written safely."""
 

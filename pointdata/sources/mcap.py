@@ -14,6 +14,7 @@ import json
 import struct
 from collections import defaultdict
 from dataclasses import replace
+from functools import partial
 from pathlib import Path
 from typing import IO, Any, Callable, Iterable, Iterator
 
@@ -22,7 +23,7 @@ from mcap.decoder import DecoderFactory as _McapDecoderFactory
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
-from ..errors import SourceError
+from ..errors import DamagedRecordingError, SourceError
 from ..session import QUATERNION_TOLERANCE, McapSourceConfig, Rosbag1SourceConfig
 from . import tf
 from .base import Frame, PoseTrack, ProbeReport, TopicInfo
@@ -71,12 +72,13 @@ class _Mcap:
             raise self.corrupt(err) from err
         self.channels = self._channels()
 
-    def corrupt(self, err: Exception) -> SourceError:
+    def corrupt(self, err: Exception) -> DamagedRecordingError:
         detail = str(err) or type(err).__name__
         if len(detail) > 160:
             detail = detail[:157] + "..."
-        return SourceError(f"truncated or corrupt MCAP file ({type(err).__name__}: {detail}); "
-                           "`pointdata ingest --on-error skip` keeps the frames before the damage", path=self.path)
+        return DamagedRecordingError(f"truncated or corrupt MCAP file ({type(err).__name__}: {detail}); "
+                                     "`pointdata ingest --on-error skip` keeps the frames before the damage",
+                                     path=self.path, salvage=partial(salvage_mcap, self.path), format="MCAP")
 
     def _channels(self) -> dict[str, tuple[str, str, int]]:
         """topic -> (message type, message encoding, count)."""
@@ -139,6 +141,51 @@ class _Mcap:
 
     def close(self) -> None:
         self._file.close()
+
+
+def salvage_mcap(src: Path, dst: Path) -> dict:
+    """Copy the readable start of a damaged MCAP ``src`` into a well-formed ``dst``.
+
+    Reads records with mcap's non-seeking stream reader (no footer or summary needed) until the
+    first error, so a file cut short keeps every complete chunk before the cut. Returns where it
+    stopped: ``{"messages", "last_log_time_ns", "stopped_at_byte", "size_bytes", "reason"}``.
+    The ``salvage`` of the :class:`~pointdata.errors.DamagedRecordingError` an MCAP file raises.
+    """
+    from mcap.records import Channel, Header, Message, Schema
+    from mcap.stream_reader import StreamReader
+    from mcap.writer import Writer
+
+    n, last, reason, good = 0, None, "end of file", 0
+    schema_ids: dict[int, int] = {}
+    channel_ids: dict[int, int] = {}
+    with open(src, "rb") as f, open(dst, "wb") as g:
+        w = Writer(g)
+        started = False
+        try:
+            for rec in StreamReader(f, skip_magic=False).records:
+                if isinstance(rec, Header):
+                    w.start(rec.profile, rec.library)
+                    started = True
+                elif not started:
+                    continue
+                elif isinstance(rec, Schema):
+                    schema_ids[rec.id] = w.register_schema(rec.name, rec.encoding, rec.data)
+                elif isinstance(rec, Channel):
+                    channel_ids[rec.id] = w.register_channel(rec.topic, rec.message_encoding,
+                                                             schema_ids.get(rec.schema_id, 0), dict(rec.metadata))
+                elif isinstance(rec, Message) and rec.channel_id in channel_ids:
+                    w.add_message(channel_ids[rec.channel_id], rec.log_time, rec.data, rec.publish_time, rec.sequence)
+                    n += 1
+                    last = int(rec.log_time)
+                    good = f.tell()  # end of the last record read whole (a chunk is read at once)
+        except Exception as err:  # the damage: anything the stream reader cannot parse
+            reason = f"{type(err).__name__}: {err}"
+        stopped = good
+        if not started:
+            w.start()
+        w.finish()
+    return {"messages": n, "last_log_time_ns": last, "stopped_at_byte": stopped,
+            "size_bytes": Path(src).stat().st_size, "reason": reason}
 
 
 class McapRecording:

@@ -1,0 +1,102 @@
+"""What an ingest tells its caller: one :class:`SessionReport` per session, one :class:`IngestReport`."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from ..sync_estimate import Evidence
+
+
+@dataclass
+class SessionReport:
+    session: str
+    frames: int = 0
+    labelled: int = 0
+    issues: dict[str, int] = field(default_factory=dict)
+    skipped: list[dict] = field(default_factory=list)  # frames that could not be stored (policy "skip")
+    sync_estimate: dict | None = None  # SyncEstimate.to_dict() when [sync] had "auto" values
+    sync: dict | None = None  # the sync values used (after estimation)
+    evidence: Evidence | None = field(default=None, repr=False)
+    damaged: dict | None = None  # a damaged recording read up to the damage (on_error="skip")
+    carried: dict | None = None  # re-ingest: what the previous rows' annotations gave the new ones (carried_over)
+
+
+@dataclass
+class IngestReport:
+    dataset: Path
+    sessions: list[SessionReport]
+    total_samples: int
+
+    def sync_report(self) -> str:
+        """One block per session: the sync values used and, where estimated, the estimate."""
+        lines = []
+        for s in self.sessions:
+            sy = s.sync or {}
+            lines.append(f"{s.session}: latency_s {sy.get('latency_s', float('nan')):.4f}, clock_offset_s "
+                         f"{sy.get('clock_offset_s', float('nan')):.4f}, clock_drift_ppm {sy.get('clock_drift_ppm', 0.0):g}"
+                         + (" (estimated)" if s.sync_estimate else " (from session.toml)"))
+            e = s.sync_estimate
+            if e:
+                lines += _estimate_lines(e)
+        return "\n".join(lines)
+
+    def summary(self) -> str:
+        lines = []
+        for s in self.sessions:
+            iss = ", ".join(f"{k}: {v}" for k, v in sorted(s.issues.items())) or "none"
+            lines.append(f"{s.session}: {s.frames} frames, {s.labelled} labelled (label_ok), unlabelled by reason: {iss}")
+            if s.skipped:
+                lines.append(f"  {len(s.skipped)} frames skipped (not stored): first: {s.skipped[0]}")
+            if s.carried:
+                c = s.carried
+                lines.append(f"  re-ingested: kept {c['masks']} masks, {c['pointing']} pointing labels, "
+                             f"{c['tagged']} samples' added tags"
+                             + (f"; {c['dropped']} annotated samples are no longer in the recording and lost their "
+                                f"annotations ({', '.join(c['dropped_ids'])}{', ...' if c['dropped'] > len(c['dropped_ids']) else ''})"
+                                if c["dropped"] else ""))
+            if s.damaged:
+                d = s.damaged
+                lines.append(f"  WARNING damaged recording read up to byte {d['stopped_at_byte']} of {d['size_bytes']} "
+                             f"({d['messages']} messages, last log time {d['last_log_time_ns']} ns): {d['reason']}")
+        lines.append(f"dataset {self.dataset}: {self.total_samples} samples")
+        return "\n".join(lines)
+
+
+def _estimate_lines(e: dict) -> list[str]:
+    """The lines of :meth:`IngestReport.sync_report` for one estimated shift (``SyncEstimate.to_dict()``)."""
+    lines = [f"  shift {e['shift_s'] * 1000:.2f} ms = latency + offset, +-{e.get('ci_s', float('nan')) * 1000:.2f} ms "
+             f"(95 %), {e.get('stable', float('nan')):.0%} of bootstrap draws agree; "
+             f"{e.get('motion_s', float('nan')):.1f} s of hand motion; peak r {e['peak_r']:.3f}, "
+             f"spread {e['spread_s'] * 1000:.2f} ms over {len(e['windows'])} windows",
+             f"  window {e['window_ns'][0]} .. {e['window_ns'][1]} ns, {e['frames_used']} frames, "
+             f"searched [{e['search_s'][0]:.3f}, {e['search_s'][1]:.3f}] s"]
+    if e["drift_applied"] or e["drift_detected"]:
+        state = "applied" if e["drift_applied"] else "DETECTED, not applied (set clock_drift_ppm = \"auto\")"
+        lines.append(f"  clock drift {e['drift_ppm']:+.1f} +- {e.get('drift_se_ppm', float('nan')):.1f} ppm: {state}")
+    else:
+        lines.append("  clock drift: none detected")
+    return lines
+
+
+def issue_kind(issue: str) -> str:
+    """'finger gap 0.083s > 0.050s; camera untracked' -> 'camera untracked, finger gap' (for counting).
+
+    Pose reasons keep two words (body and reason); quality reasons (docs/quality.md) keep two
+    words for "fast ..." and one otherwise ("out_of_range", "out_of_view", "mocap_error").
+    """
+    def kind(p: str) -> str:
+        w = p.split()
+        k = " ".join(w[:2]) if w and w[0] in ("camera", "finger", "fast") else (w[0] if w else "")
+        return k + " (zero quaternion)" if p.endswith("(zero quaternion)") else k
+
+    return ", ".join(sorted(kind(p) for p in issue.split("; ")))
+
+
+def count_issues(issues) -> dict[str, int]:
+    """Unlabelled frames per reason kind (:func:`issue_kind`), from their ``label_issue`` strings."""
+    out: dict[str, int] = {}
+    for iss in issues:
+        k = issue_kind(iss)
+        out[k] = out.get(k, 0) + 1
+    return out
