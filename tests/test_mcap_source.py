@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from mcap_ros2.writer import Writer
 
-from pointdata.errors import SourceError
+from pointdata.errors import DamagedRecordingError, SourceError
 from pointdata.session import load_session
 from pointdata.sources import open_recording, probe
 from pointdata.synth import msgdefs
@@ -152,14 +152,20 @@ def test_wrong_message_type_for_a_topic(tmp_path):
 def test_truncated_and_corrupt_mcap_are_clear_errors(tmp_path):
     s = make_session(tmp_path, "s", seconds=0.5)
     data = (s / "recording.mcap").read_bytes()
-    (s / "recording.mcap").write_bytes(data[: len(data) // 2])
-    with pytest.raises(SourceError, match="truncated or corrupt MCAP"):
+    cut_at = int(len(data) * 0.9)  # the first of its two chunks stays whole
+    (s / "recording.mcap").write_bytes(data[:cut_at])
+    with pytest.raises(DamagedRecordingError, match="truncated or corrupt MCAP") as cut:
         rec = open_recording(load_session(s))
         rec.pose_track("camera")
         list(rec.frames())
+    # the typed error carries the source's salvage: the readable start, as a well-formed MCAP
+    where = cut.value.salvage(tmp_path / "salvaged.mcap")
+    assert cut.value.format == "MCAP" and 0 < where["stopped_at_byte"] <= cut_at and where["messages"] > 0
+    assert probe(tmp_path / "salvaged.mcap").topics
     (s / "recording.mcap").write_bytes(b"\x89MCAP0\r\n" + b"garbage" * 50)
-    with pytest.raises(SourceError, match="truncated or corrupt MCAP"):
+    with pytest.raises(DamagedRecordingError, match="truncated or corrupt MCAP") as bad:
         open_recording(load_session(s))
+    assert bad.value.salvage(tmp_path / "nothing.mcap")["messages"] == 0  # corrupt from the start: nothing kept
 
 
 def test_poses_use_header_stamps_not_log_time(tmp_path):
