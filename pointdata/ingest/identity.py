@@ -93,7 +93,8 @@ def check_duplicate_recordings(info: DatasetInfo | None, sessions: list[Session]
         seen[fp] = s.name
 
 
-def carry_previous_annotations(new: pd.DataFrame, old: pd.DataFrame, info: DatasetInfo, names: list[str]) -> pd.DataFrame:
+def carry_previous_annotations(new: pd.DataFrame, old: pd.DataFrame, info: DatasetInfo,
+                               names: list[str]) -> pd.DataFrame:
     """Re-ingested samples keep what users added to them: masks, pointing labels, columns other tools
     added, and tags added after ingest (tags that came from the old session.toml follow the new one)."""
     carried = old[old["session"].isin(names)].set_index("sample_id")

@@ -15,9 +15,10 @@ session name and participant), as many sessions of a study would be. Then three 
    the folder must then hold no dataset (nothing half-written: a new dataset appears in one rename);
 3. the same command again: it must finish, and give the same samples as (1).
 
-The PointingNet paper's set P has about 186,000 frames; on a shared 2-core machine the default
-(36,000 frames) is what fits in bounded time, and time scales linearly with frames (memory does not
-grow with the recording length, docs/scale.md), so the paper-size figure is an extrapolation, said so.
+The PointingNet paper's set P has about 186,000 frames: ``--sessions 103 --seconds 60`` (185,400
+frames, about 7 GB of dataset, over an hour on a shared 2-core machine) is that size, measured in
+docs/scale.md. The default (36,000 frames) fits in less time; below paper size the report adds a
+linear extrapolation, said so.
 """
 
 from __future__ import annotations
