@@ -139,17 +139,40 @@ def _truth_ok(t_exp: np.ndarray, mocap_t: np.ndarray, tracked: np.ndarray, publi
 
 
 def synthesize(out_dir: str | Path, cfg: SynthConfig = SynthConfig(), *, progress: Callable | None = None) -> Session:
-    """Write a synthetic session to ``out_dir`` (created; must be empty or absent). Returns the Session."""
+    """Write a synthetic session to ``out_dir`` (created; must be empty or absent). Returns the Session.
+
+    The steps, in the order their random draws are made: the session's description, the clocks (exposure
+    times, MoCap dropouts, integer-ns stamps), the MoCap poses (with noise), the exact label at every
+    exposure, then the recording, the truth files and session.toml, staged and moved into place."""
     cfg.validate()
     out = Path(out_dir)
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise PointdataError("output folder exists and is not empty", path=out)
     rng = np.random.default_rng(cfg.seed)
     rig = Rig.from_seed(cfg.seed, camera_motion=cfg.camera_motion, scenes=cfg.scenes)
-    name = cfg.session or out.resolve().name
     raw = cfg.image_encoding in ("rgb8", "bgr8", "mono8")
-    session = Session(
-        name=name,
+    session = _session_of(cfg, rig, out, raw)
+    clock = _clocks(cfg, rng)
+    poses = _mocap_poses(cfg, rig, rng, clock.mocap_t)
+    truth = _exposure_truth(cfg, rig, clock)
+
+    tmp = Path(_fs.mkdtemp(prefix=".synth-", dir=out.parent if out.parent.exists() else None))
+    try:
+        _write_recording(tmp, session, cfg, rig, clock, poses, truth, raw, progress)
+        (tmp / "session.toml").write_text(session_toml(session) + _synth_comment(cfg), encoding="utf-8")
+        _truth_frame(cfg, clock, truth).to_parquet(tmp / "truth.parquet", index=False)
+        out.mkdir(parents=True, exist_ok=True)
+        for p in tmp.iterdir():
+            shutil.move(str(p), out / p.name)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return replace(session, directory=out.resolve())
+
+
+def _session_of(cfg: SynthConfig, rig: Rig, out: Path, raw: bool) -> Session:
+    """The session.toml of the synthetic recording: the rig's true calibration, cfg's sync values."""
+    return Session(
+        name=cfg.session or out.resolve().name,
         participant=cfg.participant,
         environment=cfg.environment,
         tags=tuple(cfg.tags),
@@ -171,6 +194,21 @@ def synthesize(out_dir: str | Path, cfg: SynthConfig = SynthConfig(), *, progres
         directory=out.resolve(),
     )
 
+
+@dataclass(frozen=True)
+class _Clocks:
+    """Integer-ns clocks of one synthetic session: MoCap samples, exposures and camera stamps."""
+
+    mocap_t: np.ndarray          # MoCap sample times, s from the start
+    mocap_ns: np.ndarray
+    finger_tracked: np.ndarray   # the finger body is tracked at this MoCap sample
+    finger_published: np.ndarray  # a message is sent (tracked, or NaN / zero pose while lost)
+    t_exp: np.ndarray            # exposure times, s, exactly what the stamps imply
+    exp_ns: np.ndarray
+    stamp_ns: np.ndarray         # camera stamps: exposure + latency + clock offset, with drift
+
+
+def _clocks(cfg: SynthConfig, rng: np.random.Generator) -> _Clocks:
     t_exp = _exposure_times(cfg, rng)
     n_mocap = int(np.floor((cfg.seconds + 1.0) * cfg.mocap_hz)) + 1
     mocap_t = np.arange(n_mocap) / cfg.mocap_hz
@@ -179,104 +217,115 @@ def synthesize(out_dir: str | Path, cfg: SynthConfig = SynthConfig(), *, progres
     for a, b in windows:
         finger_tracked &= ~((mocap_t >= a) & (mocap_t <= b))
     finger_published = finger_tracked | (cfg.dropout_mode in ("nan", "zero"))
-
-    # integer-ns clocks: MoCap stamps, exposure times and camera stamps
     mocap_ns = EPOCH_NS + np.round(mocap_t * 1e9).astype(np.int64)
     exp_ns = EPOCH_NS + np.round(t_exp * 1e9).astype(np.int64)
     stamp_ns = exp_ns + int(round((cfg.latency_s + cfg.clock_offset_s) * 1e9))
     stamp_ns = stamp_ns + np.round((exp_ns - exp_ns[0]) * (cfg.drift_ppm * 1e-6)).astype(np.int64)
-    t_exp = (exp_ns - EPOCH_NS) / 1e9  # what the stamps imply, exactly
+    return _Clocks(mocap_t, mocap_ns, finger_tracked, finger_published, (exp_ns - EPOCH_NS) / 1e9, exp_ns, stamp_ns)
 
-    # poses (continuous truth and the published, possibly noisy, samples)
+
+def _mocap_poses(cfg: SynthConfig, rig: Rig, rng: np.random.Generator, mocap_t: np.ndarray) -> dict[str, np.ndarray]:
+    """The published MoCap samples of both bodies (position, quaternion), with cfg's noise."""
     cam_p, cam_r = rig.camera_body_in_world(mocap_t)
     fin_p, fin_r = rig.finger_body_in_world(mocap_t)
     if cfg.mocap_noise_mm > 0 or cfg.mocap_noise_deg > 0:
+        n = len(mocap_t)
         s_p, s_r = cfg.mocap_noise_mm / 1000.0, np.radians(cfg.mocap_noise_deg)
         cam_p = cam_p + rng.normal(0, s_p, cam_p.shape)
         fin_p = fin_p + rng.normal(0, s_p, fin_p.shape)
-        cam_r = Rotation.from_rotvec(rng.normal(0, s_r, (n_mocap, 3))) * cam_r
-        fin_r = Rotation.from_rotvec(rng.normal(0, s_r, (n_mocap, 3))) * fin_r
-    cam_q, fin_q = cam_r.as_quat(), fin_r.as_quat()
+        cam_r = Rotation.from_rotvec(rng.normal(0, s_r, (n, 3))) * cam_r
+        fin_r = Rotation.from_rotvec(rng.normal(0, s_r, (n, 3))) * fin_r
+    return {"cam_p": cam_p, "cam_q": cam_r.as_quat(), "fin_p": fin_p, "fin_q": fin_r.as_quat()}
 
-    # the exact label at every exposure time
+
+def _exposure_truth(cfg: SynthConfig, rig: Rig, clock: _Clocks) -> dict:
+    """The exact label at every exposure time (from the continuous rig, not the published samples)."""
+    t_exp = clock.t_exp
     oic = Poses(rig.optical_in_camera_body_t[None], rig.optical_in_camera_body_q[None])
     tc_p, tc_r = rig.camera_body_in_world(t_exp)
     tf_p, tf_r = rig.finger_body_in_world(t_exp)
-    truth = label_from_poses(Poses(tc_p, tc_r.as_quat()), Poses(tf_p, tf_r.as_quat()), oic,
+    label = label_from_poses(Poses(tc_p, tc_r.as_quat()), Poses(tf_p, tf_r.as_quat()), oic,
                              rig.fingertip_offset_m, rig.finger_axis)
-    ok = _truth_ok(t_exp, mocap_t, finger_tracked, finger_published, cfg.max_gap_s)
-    uv, _ = cv2.projectPoints(to_optical(truth.p).reshape(-1, 1, 3), np.zeros(3), np.zeros(3), cfg.camera.matrix,
+    ok = _truth_ok(t_exp, clock.mocap_t, clock.finger_tracked, clock.finger_published, cfg.max_gap_s)
+    uv, _ = cv2.projectPoints(to_optical(label.p).reshape(-1, 1, 3), np.zeros(3), np.zeros(3), cfg.camera.matrix,
                               np.array(cfg.camera.distortion))
-    design = rig.design(t_exp)
+    return {"label": label, "ok": ok, "uv": uv.reshape(-1, 2), "design": rig.design(t_exp),
+            "person": rig.person(t_exp), "finger_p": tf_p}
 
+
+def _write_recording(tmp: Path, session: Session, cfg: SynthConfig, rig: Rig, clock: _Clocks, poses: dict,
+                     truth: dict, raw: bool, progress: Callable | None) -> None:
+    """recording.mcap (poses and rendered frames merged by log time) and, with cfg.truth, truth/."""
     renderer = Renderer(cfg.camera, cfg.seed)
+    t_exp = clock.t_exp
     opt_p, opt_r = rig.optical_in_world(t_exp)
-    person = rig.person(t_exp)
-
-    tmp = Path(_fs.mkdtemp(prefix=".synth-", dir=out.parent if out.parent.exists() else None))
-    truth_w = _TruthWriter(tmp / "truth", name, cfg, rig) if cfg.truth else None
+    person, tf_p = truth["person"], truth["finger_p"]
+    truth_w = _TruthWriter(tmp / "truth", session.name, cfg, rig) if cfg.truth else None
     look = {"gloves": bool(rig.scenes and rig.scenes.gloves), "short_sleeves": bool(rig.scenes and rig.scenes.short_sleeves)}
-    try:
-        with open(tmp / "recording.mcap", "wb") as f:
-            w = Writer(f)
-            pose_schema = w.register_msgdef("geometry_msgs/msg/PoseStamped", msgdefs.POSE_STAMPED)
-            img_schema = (w.register_msgdef("sensor_msgs/msg/Image", msgdefs.IMAGE) if raw
-                          else w.register_msgdef("sensor_msgs/msg/CompressedImage", msgdefs.COMPRESSED_IMAGE))
-            # merge the two streams by log time (receive time): poses +2 ms, images +8 ms after stamp
-            events = [(int(mocap_ns[i]) + 2_000_000, 0, i) for i in range(n_mocap)]
-            events += [(int(stamp_ns[k]) + 8_000_000, 1, k) for k in range(len(t_exp))]
-            events.sort()
-            for log_ns, kind, i in events:
-                if kind == 0:
-                    write_pose(w, pose_schema, CAMERA_TOPIC, "mocap", int(mocap_ns[i]), cam_p[i], cam_q[i], log_ns)
-                    if finger_published[i]:
-                        nan = not finger_tracked[i]
-                        lost = 0.0 if cfg.dropout_mode == "zero" else np.nan  # (0,0,0,0): what bridges send
-                        write_pose(w, pose_schema, FINGER_TOPIC, "mocap", int(mocap_ns[i]),
-                                   np.full(3, lost) if nan else fin_p[i], np.full(4, lost) if nan else fin_q[i],
-                                   log_ns)
-                else:
-                    pp = {k: v[i] for k, v in person.items()}
-                    if truth_w is not None:
-                        img, mask, depth = renderer.render(pp, opt_p[i], opt_r[i], tf_p[i], truth=True, **look)
-                        hp, hz = renderer._project(pp["head"], opt_p[i], opt_r[i])
-                        pp["_head_in_view"] = bool(hz[0] > 0 and 0 <= hp[0, 0] < cfg.camera.width
-                                                   and 0 <= hp[0, 1] < cfg.camera.height)
-                        truth_w.add(i, pp, mask, depth)
-                    else:
-                        img = renderer.render(pp, opt_p[i], opt_r[i], tf_p[i], **look)
-                    write_image(w, img_schema, session.source.image_topic, int(stamp_ns[i]), img, cfg, log_ns)
-                    if progress:
-                        progress(1)
-            w.finish()
-        if truth_w is not None:
-            truth_w.finish()
-        (tmp / "session.toml").write_text(session_toml(session) + _synth_comment(cfg), encoding="utf-8")
-        pd.DataFrame({
-            "frame_index": np.arange(len(t_exp)),
-            "t_ns": stamp_ns,
-            "exposure_t_ns": exp_ns,
-            "x_m": truth.p[:, 0],
-            "y_m": truth.p[:, 1],
-            "z_m": truth.p[:, 2],
-            "yaw_deg": truth.yaw_deg,
-            "pitch_deg": truth.pitch_deg,
-            "distance_m": truth.distance_m,
-            "label_ok": ok,
-            "u_px": uv.reshape(-1, 2)[:, 0],
-            "v_px": uv.reshape(-1, 2)[:, 1],
-            "design_yaw_deg": design["yaw"],
-            "design_pitch_deg": design["pitch"],
-            **({"pointing": person["pointing"].astype(bool), "phase": person["phase"].astype(str),
-                "posture": person["posture"].astype(str), "second_person": person["second"].astype(bool)}
-               if cfg.scenes else {}),
-        }).to_parquet(tmp / "truth.parquet", index=False)
-        out.mkdir(parents=True, exist_ok=True)
-        for p in tmp.iterdir():
-            shutil.move(str(p), out / p.name)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
-    return replace(session, directory=out.resolve())
+    with open(tmp / "recording.mcap", "wb") as f:
+        w = Writer(f)
+        pose_schema = w.register_msgdef("geometry_msgs/msg/PoseStamped", msgdefs.POSE_STAMPED)
+        img_schema = (w.register_msgdef("sensor_msgs/msg/Image", msgdefs.IMAGE) if raw
+                      else w.register_msgdef("sensor_msgs/msg/CompressedImage", msgdefs.COMPRESSED_IMAGE))
+        # merge the two streams by log time (receive time): poses +2 ms, images +8 ms after stamp
+        events = [(int(clock.mocap_ns[i]) + 2_000_000, 0, i) for i in range(len(clock.mocap_ns))]
+        events += [(int(clock.stamp_ns[k]) + 8_000_000, 1, k) for k in range(len(t_exp))]
+        events.sort()
+        for log_ns, kind, i in events:
+            if kind == 0:
+                _write_mocap_sample(w, pose_schema, cfg, clock, poses, i, log_ns)
+                continue
+            pp = {k: v[i] for k, v in person.items()}
+            if truth_w is not None:
+                img, mask, depth = renderer.render(pp, opt_p[i], opt_r[i], tf_p[i], truth=True, **look)
+                hp, hz = renderer._project(pp["head"], opt_p[i], opt_r[i])
+                pp["_head_in_view"] = bool(hz[0] > 0 and 0 <= hp[0, 0] < cfg.camera.width
+                                           and 0 <= hp[0, 1] < cfg.camera.height)
+                truth_w.add(i, pp, mask, depth)
+            else:
+                img = renderer.render(pp, opt_p[i], opt_r[i], tf_p[i], **look)
+            write_image(w, img_schema, session.source.image_topic, int(clock.stamp_ns[i]), img, cfg, log_ns)
+            if progress:
+                progress(1)
+        w.finish()
+    if truth_w is not None:
+        truth_w.finish()
+
+
+def _write_mocap_sample(w, pose_schema, cfg: SynthConfig, clock: _Clocks, poses: dict, i: int, log_ns: int) -> None:
+    """One MoCap sample: the camera body always; the finger when published (NaN or zero pose when lost)."""
+    t_ns = int(clock.mocap_ns[i])
+    write_pose(w, pose_schema, CAMERA_TOPIC, "mocap", t_ns, poses["cam_p"][i], poses["cam_q"][i], log_ns)
+    if clock.finger_published[i]:
+        lost = not clock.finger_tracked[i]
+        bad = 0.0 if cfg.dropout_mode == "zero" else np.nan  # (0,0,0,0): what bridges send
+        write_pose(w, pose_schema, FINGER_TOPIC, "mocap", t_ns,
+                   np.full(3, bad) if lost else poses["fin_p"][i], np.full(4, bad) if lost else poses["fin_q"][i],
+                   log_ns)
+
+
+def _truth_frame(cfg: SynthConfig, clock: _Clocks, truth: dict) -> pd.DataFrame:
+    """truth.parquet: the exact label of every frame, and the scripted phases of a scenes session."""
+    label, person, uv = truth["label"], truth["person"], truth["uv"]
+    return pd.DataFrame({
+        "frame_index": np.arange(len(clock.t_exp)),
+        "t_ns": clock.stamp_ns,
+        "exposure_t_ns": clock.exp_ns,
+        "x_m": label.p[:, 0],
+        "y_m": label.p[:, 1],
+        "z_m": label.p[:, 2],
+        "yaw_deg": label.yaw_deg,
+        "pitch_deg": label.pitch_deg,
+        "distance_m": label.distance_m,
+        "label_ok": truth["ok"],
+        "u_px": uv[:, 0],
+        "v_px": uv[:, 1],
+        "design_yaw_deg": truth["design"]["yaw"],
+        "design_pitch_deg": truth["design"]["pitch"],
+        **({"pointing": person["pointing"].astype(bool), "phase": person["phase"].astype(str),
+            "posture": person["posture"].astype(str), "second_person": person["second"].astype(bool)}
+           if cfg.scenes else {}),
+    })
 
 
 class _TruthWriter:
