@@ -13,10 +13,10 @@ from .backbones import adapt_first_conv, load_pretrained
 
 
 class PointingCNN(nn.Module):
-    """4 x (3x3 conv, BN, ReLU, 2x2 max-pool) -> adaptive pool to pool x pool -> flatten -> 8 FC layers."""
+    """4 x (3x3 conv, BN, ReLU, 2x2 max-pool) -> adaptive (avg or max) pool to pool x pool -> flatten -> 8 FC layers."""
 
     def __init__(self, in_channels=3, out_dim=1, widths=(32, 64, 128, 256), pool=4, fc=(512, 256, 128, 64, 32, 16, 8),
-                 dropout=0.2):
+                 dropout=0.2, pool_mode="avg"):
         super().__init__()
         if len(widths) != 4 or len(fc) != 7:
             raise ValueError("the paper's CNN has 4 conv layers (widths) and 8 FC layers (7 hidden widths + output)")
@@ -24,13 +24,35 @@ class PointingCNN(nn.Module):
         for w in widths:
             layers += [nn.Conv2d(c, w, 3, padding=1, bias=False), nn.BatchNorm2d(w), nn.ReLU(inplace=True), nn.MaxPool2d(2)]
             c = w
-        self.features = nn.Sequential(*layers, nn.AdaptiveAvgPool2d(pool), nn.Flatten())
+        if pool_mode not in ("avg", "max"):
+            raise ValueError("pool_mode is 'avg' or 'max'")
+        # "max": the strongest response per cell, whatever its size (a small arm in a whole image is not averaged away)
+        head = nn.AdaptiveAvgPool2d(pool) if pool_mode == "avg" else nn.AdaptiveMaxPool2d(pool)
+        self.features = nn.Sequential(*layers, head, nn.Flatten())
         fcs, n = [], c * pool * pool
         for i, w in enumerate(fc):
             fcs += [nn.Linear(n, w), nn.ReLU(inplace=True)] + ([nn.Dropout(dropout)] if i < 2 and dropout else [])
             n = w
         fcs.append(nn.Linear(n, out_dim))
         self.classifier = nn.Sequential(*fcs)
+        self.reset_parameters()
+
+    def reset_parameters(self) -> None:
+        """He (Kaiming) initialisation for the ReLU layers, as torchvision's ResNets / VGG do.
+
+        torch's default ``nn.Linear`` init (uniform, a = sqrt(5)) shrinks the signal's variance about
+        threefold per ReLU layer; through the 8 FC layers that is ~1/6000 and the network outputs a constant
+        (training loss stays at ln 2, every sample predicted as the majority class). He init keeps the
+        variance through the stack."""
+        for mod in self.modules():
+            if isinstance(mod, nn.Conv2d):
+                nn.init.kaiming_normal_(mod.weight, mode="fan_out", nonlinearity="relu")
+            elif isinstance(mod, nn.Linear):
+                nn.init.kaiming_normal_(mod.weight, mode="fan_in", nonlinearity="relu")
+                nn.init.zeros_(mod.bias)
+        last = self.classifier[-1]
+        nn.init.normal_(last.weight, std=0.01)  # the logit starts near 0 (p = 0.5) for every input
+        nn.init.zeros_(last.bias)
 
     def forward(self, x):
         return self.classifier(self.features(x))
@@ -38,9 +60,9 @@ class PointingCNN(nn.Module):
 
 @register("pointing-cnn", task="recognition", family="recognition")
 def pointing_cnn(*, in_channels: int = 3, out_dim: int = 1, widths: tuple = (32, 64, 128, 256), pool: int = 4,
-                 fc: tuple = (512, 256, 128, 64, 32, 16, 8), dropout: float = 0.2):
+                 fc: tuple = (512, 256, 128, 64, 32, 16, 8), dropout: float = 0.2, pool_mode: str = "avg"):
     """The paper's recognition CNN: 4 convolutional layers, 8 fully connected layers, sigmoid output."""
-    return PointingCNN(in_channels, out_dim, tuple(widths), pool, tuple(fc), dropout)
+    return PointingCNN(in_channels, out_dim, tuple(widths), pool, tuple(fc), dropout, pool_mode)
 
 
 @register("resnet18", task="recognition", family="recognition")

@@ -33,6 +33,21 @@ class ResConv(nn.Module):
         return F.relu(self.b(self.a(x)) + x)
 
 
+ARM_PRIOR = 0.02  # about the share of arm pixels in the synthetic and the paper's images
+
+
+def head_prior(conv: nn.Conv2d, prior: float = ARM_PRIOR) -> nn.Conv2d:
+    """Start the logit head at the class prior (bias log(p / (1 - p)), RetinaNet's trick for rare positives).
+
+    With a zero bias every pixel starts at p = 0.5, and the first epochs are spent learning that almost
+    every pixel is background (the models predicted all background for several epochs). Returns ``conv``."""
+    import math
+
+    nn.init.normal_(conv.weight, std=0.01)
+    nn.init.constant_(conv.bias, math.log(prior / (1 - prior)))
+    return conv
+
+
 def _up(x, ref):
     return F.interpolate(x, size=ref.shape[-2:], mode="bilinear", align_corners=False)
 
@@ -64,7 +79,7 @@ class PointingNetS(nn.Module):
             stages.append(nn.Sequential(*layers))
             cin = cout
         self.decoder = nn.ModuleList(stages)
-        self.head = nn.Conv2d(cin, out_dim, 1)
+        self.head = head_prior(nn.Conv2d(cin, out_dim, 1))
 
     def forward(self, x):
         size = x.shape[-2:]
@@ -102,7 +117,7 @@ class AutoEncoder(nn.Module):
             cout = width * 2 ** max(i - 1, 0)
             dec += [nn.ConvTranspose2d(c, cout, 2, stride=2), nn.BatchNorm2d(cout), nn.ReLU(inplace=True), conv_bn(cout, cout)]
             c = cout
-        self.enc, self.dec, self.head = nn.Sequential(*enc), nn.Sequential(*dec), nn.Conv2d(c, out_dim, 1)
+        self.enc, self.dec, self.head = nn.Sequential(*enc), nn.Sequential(*dec), head_prior(nn.Conv2d(c, out_dim, 1))
         self.depth = depth
 
     def forward(self, x):
@@ -127,7 +142,7 @@ class UNet(nn.Module):
                                   [nn.Sequential(conv_bn(w[i], w[i + 1]), conv_bn(w[i + 1], w[i + 1])) for i in range(depth)])
         self.up = nn.ModuleList([nn.ConvTranspose2d(w[i + 1], w[i], 2, stride=2) for i in reversed(range(depth))])
         self.dec = nn.ModuleList([nn.Sequential(conv_bn(2 * w[i], w[i]), conv_bn(w[i], w[i])) for i in reversed(range(depth))])
-        self.head = nn.Conv2d(w[0], out_dim, 1)
+        self.head = head_prior(nn.Conv2d(w[0], out_dim, 1))
 
     def forward(self, x):
         skips = []
@@ -161,7 +176,7 @@ class UNetPP(nn.Module):
             for i in range(depth + 1 - j):
                 cin = w[i] * j + w[i + 1]
                 self.nodes[f"{i}_{j}"] = nn.Sequential(conv_bn(cin, w[i]), conv_bn(w[i], w[i]))
-        self.head = nn.Conv2d(w[0], out_dim, 1)
+        self.head = head_prior(nn.Conv2d(w[0], out_dim, 1))
 
     def forward(self, x):
         X = {}
@@ -189,7 +204,7 @@ class FPN(nn.Module):
         ch = self.encoder.channels
         self.lateral = nn.ModuleList([nn.Conv2d(c, pyramid, 1) for c in ch[1:]])  # strides 4..32
         self.smooth = nn.ModuleList([conv_bn(pyramid, seg) for _ in ch[1:]])
-        self.head = nn.Sequential(conv_bn(seg, seg), nn.Conv2d(seg, out_dim, 1))
+        self.head = nn.Sequential(conv_bn(seg, seg), head_prior(nn.Conv2d(seg, out_dim, 1)))
 
     def forward(self, x):
         size = x.shape[-2:]
@@ -230,7 +245,7 @@ class DeepLabV3Plus(nn.Module):
         ch = self.encoder.channels
         self.aspp = ASPP(ch[4], aspp, tuple(rates))
         self.low = conv_bn(ch[1], low, 1)
-        self.dec = nn.Sequential(conv_bn(aspp + low, aspp), conv_bn(aspp, aspp), nn.Conv2d(aspp, out_dim, 1))
+        self.dec = nn.Sequential(conv_bn(aspp + low, aspp), conv_bn(aspp, aspp), head_prior(nn.Conv2d(aspp, out_dim, 1)))
 
     def forward(self, x):
         size = x.shape[-2:]
@@ -254,7 +269,7 @@ class FCN(nn.Module):
         super().__init__()
         self.encoder = make_encoder(encoder, in_channels, pretrained)
         c = self.encoder.channels[4]
-        self.head = nn.Sequential(conv_bn(c, head), nn.Dropout(0.1), nn.Conv2d(head, out_dim, 1))
+        self.head = nn.Sequential(conv_bn(c, head), nn.Dropout(0.1), head_prior(nn.Conv2d(head, out_dim, 1)))
 
     def forward(self, x):
         return F.interpolate(self.head(self.encoder(x)[4]), size=x.shape[-2:], mode="bilinear", align_corners=False)

@@ -47,6 +47,19 @@ def read_binary(path: Path, what: str, sample_id: str) -> np.ndarray:
     return m > 127
 
 
+def soft_dice_loss(logits, target, smooth: float = 1.0):
+    """Mean over the batch of 1 - (2 |p t| + smooth) / (|p| + |t| + smooth), p = sigmoid(logits), per image.
+
+    Per image, as ``iou_mean`` scores: an image with no arm is only right when its prediction is empty
+    (its loss is then |p| / (|p| + smooth)), and a small arm weighs as much as a large one."""
+    import torch
+
+    p = torch.sigmoid(logits).flatten(1)
+    t = target.flatten(1)
+    inter = (p * t).sum(1)
+    return (1 - (2 * inter + smooth) / (p.sum(1) + t.sum(1) + smooth)).mean()
+
+
 def iou_counts(pred: np.ndarray, truth: np.ndarray) -> tuple[int, int]:
     return int(np.logical_and(pred, truth).sum()), int(np.logical_or(pred, truth).sum())
 
@@ -68,7 +81,7 @@ class Segmentation(Task):
     metric = "iou_mean"
     metric_mode = "max"
     default_loss = "bce"
-    losses = ("bce",)
+    losses = ("bce", "bce_dice")
     options = SegmentationOptions
     table = "Table 3: arm segmentation (PointingNet-S and baselines), IoU on the test participants"
 
@@ -77,12 +90,19 @@ class Segmentation(Task):
 
         @dataclass(frozen=True)
         class BCE:
-            pos_weight: float = 1.0
+            pos_weight: float = 1.0  # weight of the arm pixels' BCE term
 
-        try:
-            return from_dict(BCE, loss.params, path=path, prefix="loss.params").__dict__
-        except RecipeError:
-            raise
+        @dataclass(frozen=True)
+        class BCEDice(BCE):
+            dice_weight: float = 1.0  # weight of the soft Dice term (per image, averaged over the batch)
+            smooth: float = 1.0  # added to numerator and denominator: an empty truth wants an empty prediction
+
+        cls = BCEDice if (loss.name or self.default_loss) == "bce_dice" else BCE
+        params = from_dict(cls, loss.params, path=path, prefix="loss.params").__dict__
+        for k, v in params.items():
+            if v < 0 or (k == "smooth" and v == 0):
+                raise RecipeError("must be > 0" if k == "smooth" else "must be >= 0", path=path, item=f"loss.params.{k}")
+        return params
 
     def unusable(self, frame, root, recipe):
         return pd.Series([None if isinstance(m, str) else "no mask" for m in frame["mask"]], index=frame.index, dtype=object)
@@ -111,9 +131,13 @@ class Segmentation(Task):
         import torch
         import torch.nn.functional as F
 
-        pw = float(recipe.loss.params.get("pos_weight", 1.0))
+        params = recipe.loss.params
+        pw = float(params.get("pos_weight", 1.0))
         target = batch["target"].to(outputs.dtype)
-        return F.binary_cross_entropy_with_logits(outputs, target, pos_weight=torch.tensor(pw, device=outputs.device))
+        loss = F.binary_cross_entropy_with_logits(outputs, target, pos_weight=torch.tensor(pw, device=outputs.device))
+        if (recipe.loss.name or self.default_loss) == "bce_dice":
+            loss = loss + float(params.get("dice_weight", 1.0)) * soft_dice_loss(outputs, target, float(params.get("smooth", 1.0)))
+        return loss
 
     def predict(self, outputs, batch, frame, options):
         import torch

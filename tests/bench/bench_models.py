@@ -74,39 +74,81 @@ def test_loader_keeps_up_with_the_decode_floor(demo_ds):
     assert all(r[4] >= 0.9 for r in rows), rows
 
 
-def test_per_model_parameters_forward_and_train_step():
+def measure_model(name: str, *, batch: int = 8, threads: int = 1) -> dict:
+    """Parameters, forward time per image (batch 1, no grad) and one Adam train step on a batch of ``batch``
+    at the recipe's input size, random init, ``threads`` torch threads. Each time as wall seconds and as
+    this thread's CPU seconds (``time.thread_time``: with 1 torch thread the work runs on the calling thread,
+    so on a shared machine it is the better estimate of what an idle core takes). Best of 2 after a warm-up."""
     from pointdata.models import count_parameters
     from pointdata.tasks import get_task
     from pointdata.train import load_recipe
     from pointdata.train.engine import build_for
 
-    torch.set_num_threads(2)
+    torch.set_num_threads(threads)
     dev = torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    names = sorted(p.stem for p in (REPO / "recipes").glob("*.toml"))
-    print(f"\n{'recipe':22s} {'model':14s} {'params':>10s} {'fwd ms/img':>11s} {'step ms (b=2)':>14s}  device={dev}")
+    r = load_recipe(REPO / "recipes" / f"{name}.toml")
+    r = r.replace(model=r.model.__class__(r.model.name, "", r.model.params))  # random init for timing
+    task = get_task(r.data.task)
+    torch.manual_seed(0)
+    m = build_for(r, task).to(dev)
+    x = torch.randn(batch, r.input.channels, r.input.height, r.input.width, device=dev)
+    seg = task.name == "segmentation"
+    out_shape = (batch, task.out_dim, r.input.height, r.input.width) if seg else (batch, task.out_dim)
+    tgt = torch.zeros(out_shape, device=dev)
+
+    def timed(fn, repeat):
+        best_w = best_c = float("inf")
+        for _ in range(repeat):
+            w, c = time.perf_counter(), time.thread_time()
+            fn()
+            if dev.type == "cuda":
+                torch.cuda.synchronize()
+            best_w, best_c = min(best_w, time.perf_counter() - w), min(best_c, time.thread_time() - c)
+        return best_w, best_c
+
+    m.eval()
+    with torch.no_grad():
+        m(x[:1])  # warm-up
+        fw, fc = timed(lambda: m(x[:1]), 2)
+    m.train()
+    opt = torch.optim.Adam(m.parameters(), 1e-4)
+
+    def step():
+        out = m(x)
+        loss = torch.nn.functional.binary_cross_entropy_with_logits(out.reshape(tgt.shape), tgt)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+
+    step()  # warm-up (allocates Adam's state)
+    sw, sc = timed(step, 1 if r.input.height * r.input.width > 100_000 else 2)
+    return {"recipe": name, "model": r.model.name, "params": count_parameters(m), "input": f"{r.input.height}x{r.input.width}",
+            "device": str(dev), "threads": threads, "batch": batch, "fwd_wall_s": fw, "fwd_cpu_s": fc,
+            "step_wall_s": sw, "step_cpu_s": sc}
+
+
+def per_model_table(names: list[str], out: Path | None = None, **kw) -> list[dict]:
+    """Measure every recipe of ``names`` in this process, one after the other; rows as markdown (and JSON
+    lines appended to ``out`` as each finishes, so a bounded run keeps what it measured)."""
+    rows = []
     for name in names:
-        r = load_recipe(REPO / "recipes" / f"{name}.toml")
-        r = r.replace(model=r.model.__class__(r.model.name, "", r.model.params))  # random init for timing
-        task = get_task(r.data.task)
-        m = build_for(r, task).to(dev)
-        x = torch.randn(2, r.input.channels, r.input.height, r.input.width, device=dev)
-        m.eval()
-        with torch.no_grad():
-            fwd = best_of(lambda: m(x[:1]), 2)
-        m.train()
-        opt = torch.optim.Adam(m.parameters(), 1e-4)
-        tgt = torch.zeros(2, 1, r.input.height, r.input.width, device=dev) if task.name == "segmentation" else torch.zeros(2, 1, device=dev)
+        row = measure_model(name, **kw)
+        rows.append(row)
+        if out is not None:
+            with out.open("a") as f:
+                f.write(json.dumps(row) + "\n")
+        print(f"| {name} | {row['model']} | {row['params']:,} | {row['input']} | {1000 * row['fwd_cpu_s']:.1f} "
+              f"({1000 * row['fwd_wall_s']:.1f}) | {1000 * row['step_cpu_s']:.0f} ({1000 * row['step_wall_s']:.0f}) | "
+              f"{row['step_cpu_s'] / row['batch'] / row['fwd_cpu_s']:.1f} |", flush=True)
+    return rows
 
-        def step():
-            out = m(x)
-            loss = torch.nn.functional.binary_cross_entropy_with_logits(out, tgt)
-            opt.zero_grad()
-            loss.backward()
-            opt.step()
 
-        st = best_of(step, 2)
-        print(f"{name:22s} {r.model.name:14s} {count_parameters(m):10,d} {fwd * 1000:11.1f} {st * 1000:14.1f}")
-        del m, opt
+def test_per_model_parameters_forward_and_train_step():
+    """Every recipe: ``pytest -m bench tests/bench/bench_models.py -k per_model -s`` (or, bounded, as a script:
+    ``python -m tests.bench.bench_models per-model OUT.jsonl [RECIPE...]``)."""
+    print("\n| recipe | model | parameters | input | forward ms / image, CPU (wall) | train step ms, batch 8, "
+          "CPU (wall) | step per image / forward |")
+    per_model_table(sorted(p.stem for p in (REPO / "recipes").glob("*.toml")))
 
 
 def test_smoke_recipes_beat_the_trivial_predictors(tmp_path):
@@ -128,3 +170,11 @@ def test_smoke_recipes_beat_the_trivial_predictors(tmp_path):
         print(f"{name:22s} trained in {dt:5.1f} s; test {key} {m[key]:.3f}{extra}, trivial {m['trivial'][key]:.3f}")
     (tmp_path / "smoke.json").write_text(json.dumps(out))
     assert all(v[0] > v[1] for v in out.values()), out
+
+
+if __name__ == "__main__":  # python -m tests.bench.bench_models per-model OUT.jsonl [RECIPE ...]
+    import sys
+
+    if len(sys.argv) < 3 or sys.argv[1] != "per-model":
+        raise SystemExit("usage: python -m tests.bench.bench_models per-model OUT.jsonl [RECIPE ...]")
+    per_model_table(sys.argv[3:] or sorted(p.stem for p in (REPO / "recipes").glob("*.toml")), Path(sys.argv[2]))
