@@ -77,3 +77,38 @@ def test_every_recipe_in_the_repository_loads():
         assert r.name == n
         if not n.startswith("smoke-"):
             assert (r.input.height, r.input.width) in ((288, 384), (128, 128)), n  # paper size (crops: 128x128)
+
+
+def test_recognition_cnn_keeps_the_signal_through_its_8_fc_layers():
+    """At init the 8 ReLU FC layers neither vanish nor explode (torch's default Linear init shrank the
+    activations ~3x a layer: the network output a constant and trained to the majority class)."""
+    torch.manual_seed(0)
+    m = build_model("pointing-cnn", {"widths": [8, 16, 16, 32], "pool": 2, "fc": [64, 64, 32, 32, 16, 16, 8], "dropout": 0.0})
+    h = m.features(torch.randn(32, 3, 48, 64))
+    stds = []
+    for layer in list(m.classifier)[:-1]:
+        h = layer(h)
+        if isinstance(layer, torch.nn.ReLU):
+            stds.append(float(h.std()))
+    assert len(stds) == 7 and min(stds) > 0.2 and max(stds) < 5, stds
+    with pytest.raises(ValueError, match="pool_mode"):
+        build_model("pointing-cnn", {"pool_mode": "median"})
+
+
+def test_segmentation_heads_start_at_the_arm_prior_and_dice_scores_overlap():
+    from pointdata.models.segmentation import ARM_PRIOR
+    from pointdata.tasks.segmentation import soft_dice_loss
+
+    m = build_model("unet", {"width": 4, "depth": 2}).eval()
+    with torch.no_grad():
+        p = torch.sigmoid(m(torch.randn(2, 3, 32, 32)))
+    assert abs(float(p.mean()) - ARM_PRIOR) < 0.01  # not 0.5 everywhere
+    t = torch.zeros(2, 1, 8, 8)
+    t[0, 0, 2:5, 2:5] = 1  # image 0 has an arm, image 1 none
+    big = 20.0
+    perfect = (2 * t - 1) * big
+    assert float(soft_dice_loss(perfect, t)) < 1e-6
+    assert float(soft_dice_loss(-perfect, t)) > 0.9  # everything wrong
+    empty_fp = perfect.clone()
+    empty_fp[1, 0, 0, 0] = big  # one false pixel on the image without an arm costs as much as missing half an arm
+    assert float(soft_dice_loss(empty_fp, t)) == pytest.approx(0.25, abs=1e-3)

@@ -156,7 +156,9 @@ def test_smoke_recipes_beat_the_trivial_predictors(tmp_path):
     from pointdata.synth.sets import small_camera, synth_dataset
     from pointdata.train.engine import train
 
-    sets = synth_dataset(tmp_path / "smoke", participants=8, seconds=40.0, fps=1.5, camera=small_camera(256, 192),
+    # 32 participants x 30 frames: with 8 x 60 (the previous set) the models learnt the 4 training participants'
+    # backgrounds and clothes and nothing that carried over to the test participants
+    sets = synth_dataset(tmp_path / "smoke", participants=32, seconds=20.0, fps=1.5, camera=small_camera(256, 192),
                          size_hw=(96, 128))
     out = {}
     for name in ("smoke-s-pointingnet", "smoke-s-unet", "smoke-h-cnn-seg", "smoke-h-cnn-noseg"):
