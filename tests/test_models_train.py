@@ -257,6 +257,15 @@ def test_dataset_changed_since_the_run_is_refused(runs, ds, tmp_path):
     assert res.exit_code == 1 and "[test]: side 'test' changed since the run" in res.output
     assert not (tmp_path / "ev").exists()
 
+    # resuming a run whose training samples changed is refused before anything in RUN is touched
+    train_ids = pd.read_parquet(copy / "splits" / "main.parquet").query("side == 'train'")["sample_id"]
+    row = samples[samples["sample_id"].isin(train_ids) & samples["mask"].notna()].iloc[0]
+    cv2.imwrite(str(copy / row["mask"]), 255 - cv2.imread(str(copy / row["mask"]), cv2.IMREAD_GRAYSCALE))
+    before = {f: f.read_bytes() for f in run.rglob("*") if f.is_file()}
+    res = runner.invoke(app, ["train", "--resume", str(run), "-q"])
+    assert res.exit_code == 1 and "[data.train]: the train samples changed since the run started" in res.output
+    assert {f: f.read_bytes() for f in run.rglob("*") if f.is_file()} == before
+
 
 def test_evaluate_external_predictions_counts_missing(ds, tmp_path):
     split = pd.read_parquet(ds / "splits" / "main.parquet")
