@@ -185,6 +185,16 @@ def test_bad_inputs_are_one_line_errors_and_leave_no_run(runs, ds, tmp_path):
     msg = train_err(bad)
     assert "[data.train]: side 'train' of split 'main' holds no S samples: no masks (pointdata masks import)" in msg
 
+    # the same for H: a side with no pointing labels names the labels import
+    hrec = shrunk_recipe("smoke-h-cnn-seg", tmp_path / "h.toml")
+    bad.write_text(hrec.read_text().replace('task = "recognition"', 'task = "recognition"\nwhere = "participant == \'nobody\'"'))
+    assert "holds no H samples: no pointing labels (pointdata labels import)" in train_err(bad)
+    # loss parameters are checked against the loss: bce has no dice weight, bce_dice's must be >= 0
+    bad.write_text(rec.read_text().replace("[loss.params]", "[loss.params]\ndice_weight = 1.0"))
+    assert "[loss.params.dice_weight]: unknown key" in train_err(bad)
+    bad.write_text(rec.read_text().replace('name = "bce"', 'name = "bce_dice"').replace("[loss.params]", "[loss.params]\ndice_weight = -1.0"))
+    assert "[loss.params.dice_weight]: must be >= 0" in train_err(bad)
+
     # a split without the side the recipe names: a split with no validation participants
     from pointdata.splits import make_split
 
@@ -246,6 +256,15 @@ def test_dataset_changed_since_the_run_is_refused(runs, ds, tmp_path):
     res = runner.invoke(app, ["evaluate", str(run), "--dataset", str(copy), "--split", "main", "--out", str(tmp_path / "ev"), "-q"])
     assert res.exit_code == 1 and "[test]: side 'test' changed since the run" in res.output
     assert not (tmp_path / "ev").exists()
+
+    # resuming a run whose training samples changed is refused before anything in RUN is touched
+    train_ids = pd.read_parquet(copy / "splits" / "main.parquet").query("side == 'train'")["sample_id"]
+    row = samples[samples["sample_id"].isin(train_ids) & samples["mask"].notna()].iloc[0]
+    cv2.imwrite(str(copy / row["mask"]), 255 - cv2.imread(str(copy / row["mask"]), cv2.IMREAD_GRAYSCALE))
+    before = {f: f.read_bytes() for f in run.rglob("*") if f.is_file()}
+    res = runner.invoke(app, ["train", "--resume", str(run), "-q"])
+    assert res.exit_code == 1 and "[data.train]: the train samples changed since the run started" in res.output
+    assert {f: f.read_bytes() for f in run.rglob("*") if f.is_file()} == before
 
 
 def test_evaluate_external_predictions_counts_missing(ds, tmp_path):
