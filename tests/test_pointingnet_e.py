@@ -53,6 +53,39 @@ def test_heads_four_fc_layers_and_angle_ranges():
     assert torch.allclose(m(torch.randn(1, 4, 48, 64))[0, :3], torch.tensor([7.0 + 2.75, -3.0, 2.0]))  # + the offset
 
 
+def test_position_standardised_from_the_train_side_and_kept_in_the_checkpoint():
+    import numpy as np
+
+    m = PointingNetE(3, "micro", head_widths=(8, 8, 8), stochastic_depth_prob=0.0)
+    xyz = np.array([[1.0, 0.5, 0.1], [3.0, 1.5, 0.1], [2.0, 1.0, 0.1]])
+    m.heads.fit_position(xyz, hflip=0.5)
+    # x: mean 2, std sqrt(2/3); y under a 50 % mirror: mean 0, std sqrt(mean y^2); z constant: unit scale
+    assert torch.allclose(m.heads.position_offset, torch.tensor([2.0, 0.0, 0.1]))
+    assert torch.allclose(m.heads.position_scale, torch.tensor([math.sqrt(2 / 3), math.sqrt((0.25 + 2.25 + 1) / 3), 1.0]))
+    with torch.no_grad():  # the head's output is in standard units: 1 on every axis = offset + one std, in metres
+        m.heads.position.net[-1].weight.zero_()
+        m.heads.position.net[-1].bias.fill_(1.0)
+    assert torch.allclose(m(torch.randn(1, 3, 48, 64))[0, :3], m.heads.position_offset + m.heads.position_scale)
+    again = PointingNetE(3, "micro", head_widths=(8, 8, 8), stochastic_depth_prob=0.0)
+    again.load_state_dict(m.state_dict())  # the statistics are buffers: they travel in the checkpoint
+    assert torch.equal(again.heads.position_scale, m.heads.position_scale)
+    old = {k: v for k, v in m.state_dict().items() if not k.endswith("position_scale")}  # a checkpoint from before
+    again.load_state_dict(old)
+    assert torch.equal(again.heads.position_scale, torch.ones(3))
+
+
+def test_pool_grid_keeps_where_the_features_are():
+    m = PointingNetE(3, "micro", head_widths=(8, 8, 8), stochastic_depth_prob=0.0, pool_grid=(2, 3))
+    assert m.encoder.out_features == 128 * 6 and m.heads.yaw.net[0].in_features == 128 * 6
+    m.eval()
+    x = torch.zeros(1, 3, 72, 96)
+    x[..., 20:40, 5:20] = 1.0
+    f, mirrored = m.encoder(x), m.encoder(x.flip(-1))
+    # the grid cells follow the image: a mirrored input gives other features (the blob is in another cell)
+    assert not torch.allclose(f, mirrored, atol=1e-3)
+    assert PointingNetE(3, "micro", head_widths=(8, 8, 8)).encoder.out_features == 128  # the default: global pooling
+
+
 def test_loss_is_rmse_position_plus_lambda_mae_angles_with_yaw_wrapped():
     t = torch.tensor([[1.0, 0.0, 0.0, 179.0, 10.0], [2.0, 0.0, 0.0, 0.0, 0.0]])
     p = torch.tensor([[1.3, 0.4, 0.0, -179.0, 12.0], [2.0, 0.0, 0.0, 0.0, -4.0]])  # yaw error 2 deg (wrapped), not 358

@@ -16,7 +16,8 @@ CONVNEXT_ARCH = {"tiny": "convnext_tiny", "small": "convnext_small", "base": "co
 @register("pointingnet-e", task="estimation", family="estimation")
 def pointingnet_e(*, in_channels: int = 7, out_dim: int = 5, variant: str = "tiny", head_widths: tuple = (512, 256, 128),
                   yaw_range_deg: tuple = (-125.0, 125.0), pitch_range_deg: tuple = (-90.0, 90.0),
-                  stochastic_depth: float = 0.1, skips: bool = True, pretrained: str = ""):
+                  stochastic_depth: float = 0.1, skips: bool = True, pretrained: str = "", pool_grid: tuple = (1, 1),
+                  layer_scale: float = 1e-6):
     """PointingNet-E: ConvNeXt (tiny | small | base | micro) with i -> i+2 skips, three 4-FC heads."""
     from .pointingnet_e import PointingNetE, _block_settings
 
@@ -31,10 +32,11 @@ def pointingnet_e(*, in_channels: int = 7, out_dim: int = 5, variant: str = "tin
         if variant not in CONVNEXT_ARCH:
             raise ModelError(f"no torchvision weights for ConvNeXt variant {variant!r} (pretrained: "
                              f"{', '.join(CONVNEXT_ARCH)})", item="model.pretrained")
-        net = ConvNeXt(_block_settings(variant), stochastic_depth_prob=stochastic_depth)
+        net = ConvNeXt(_block_settings(variant), stochastic_depth_prob=stochastic_depth, layer_scale=layer_scale)
         load_pretrained(net, CONVNEXT_ARCH[variant], pretrained, skip_prefixes=("classifier.",))
     return PointingNetE(in_channels, variant, head_widths=head_widths, yaw_range_deg=yaw_range_deg,
-                        pitch_range_deg=pitch_range_deg, stochastic_depth_prob=stochastic_depth, skips=skips, net=net)
+                        pitch_range_deg=pitch_range_deg, stochastic_depth_prob=stochastic_depth, skips=skips, net=net,
+                        pool_grid=pool_grid, layer_scale=layer_scale)
 
 
 @register("cnn-e", task="estimation", family="estimation")

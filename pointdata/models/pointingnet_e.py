@@ -88,28 +88,57 @@ class EstimationHeads(nn.Module):
         self.position = Head(in_features, widths, 3)
         self.register_buffer("yaw_range", torch.tensor([float(v) for v in yaw_range_deg]))
         self.register_buffer("pitch_range", torch.tensor([float(v) for v in pitch_range_deg]))
-        # the linear position head predicts the offset from the middle of the paper's range (x forward 0.5-5 m):
-        # still linear (affine), and a freshly initialised model starts 2.75 m in front of the camera, not at it
+        # the linear position head predicts standardised coordinates: position = offset + scale * head (still affine).
+        # Until fit_position sets them from the training side (the estimation task does, before training), the
+        # offset is the middle of the paper's range (x forward 0.5-5 m) and the scale 1 m, so a fresh model
+        # starts 2.75 m in front of the camera, not at it. Both are buffers: they travel in the checkpoint.
         self.register_buffer("position_offset", torch.tensor([float(v) for v in position_offset_m]))
+        self.register_buffer("position_scale", torch.ones(3))
+
+    def fit_position(self, xyz, hflip: float = 0.0) -> None:
+        """Per-axis standardisation from the training targets (N, 3) metres; ``hflip``: the probability that an item
+        is mirrored (y changes sign), so y's mean is that of the augmented targets."""
+        import numpy as np
+
+        xyz = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
+        if not len(xyz):
+            return
+        mean, sq = xyz.mean(0), (xyz ** 2).mean(0)
+        mean[1] *= 1.0 - 2.0 * float(hflip)
+        std = np.sqrt(np.maximum(sq - mean ** 2, 0.0))
+        std = np.where(std > 1e-3, std, 1.0)  # a constant axis: unit scale (metres)
+        with torch.no_grad():
+            self.position_offset.copy_(torch.as_tensor(mean, dtype=torch.float32))
+            self.position_scale.copy_(torch.as_tensor(std, dtype=torch.float32))
+
+    def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
+        # checkpoints written before the scale existed: the head's output was metres
+        state_dict.setdefault(prefix + "position_scale", torch.ones(3))
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
 
     def forward(self, feat):
         lo, hi = self.yaw_range
         yaw = lo + (hi - lo) * torch.sigmoid(self.yaw(feat))
         lo, hi = self.pitch_range
         pitch = lo + (hi - lo) * torch.sigmoid(self.pitch(feat))
-        return torch.cat([self.position(feat) + self.position_offset, yaw, pitch], dim=1)
+        return torch.cat([self.position_offset + self.position_scale * self.position(feat), yaw, pitch], dim=1)
 
 
 class SkipConvNeXt(nn.Module):
     """torchvision ConvNeXt ``features`` (8 layers) with the paper's i -> i+2 skip pathways."""
 
     def __init__(self, in_channels: int = 7, variant: str | Sequence[Sequence[int]] = "tiny",
-                 stochastic_depth_prob: float = 0.1, skips: bool = True, net: nn.Module | None = None):
+                 stochastic_depth_prob: float = 0.1, skips: bool = True, net: nn.Module | None = None,
+                 pool_grid: Sequence[int] = (1, 1), layer_scale: float = 1e-6):
         super().__init__()
         from torchvision.models.convnext import ConvNeXt
 
+        self.pool_grid = (int(pool_grid[0]), int(pool_grid[1]))
+        if len(pool_grid) != 2 or min(self.pool_grid) < 1:
+            raise ValueError(f"pool_grid is (rows, columns) >= 1, got {tuple(pool_grid)}")
+
         if net is None:  # ``net``: a torchvision ConvNeXt already holding pretrained weights
-            net = ConvNeXt(_block_settings(variant), stochastic_depth_prob=stochastic_depth_prob)
+            net = ConvNeXt(_block_settings(variant), stochastic_depth_prob=stochastic_depth_prob, layer_scale=layer_scale)
         stem = net.features[0][0]
         if in_channels != stem.in_channels:  # extra input channels start as the mean of the RGB filters
             new = nn.Conv2d(in_channels, stem.out_channels, stem.kernel_size, stem.stride, stem.padding,
@@ -138,7 +167,7 @@ class SkipConvNeXt(nn.Module):
         from torchvision.models.convnext import LayerNorm2d
 
         self.norm = LayerNorm2d(widths[-1], eps=1e-6)
-        self.out_features = widths[-1]
+        self.out_features = widths[-1] * self.pool_grid[0] * self.pool_grid[1]
 
     def forward(self, x):
         outs: list[torch.Tensor] = []
@@ -151,7 +180,8 @@ class SkipConvNeXt(nn.Module):
                     s = F.adaptive_avg_pool2d(s, x.shape[-2:])
                 x = self.fuse[k - 2](torch.cat([x, s], dim=1))
             outs.append(x)
-        return self.norm(F.adaptive_avg_pool2d(x, 1)).flatten(1)
+        # (1, 1): global average pooling (torchvision's head); a grid keeps where in the image the features are
+        return self.norm(F.adaptive_avg_pool2d(x, self.pool_grid)).flatten(1)
 
 
 class PointingNetE(nn.Module):
@@ -160,9 +190,9 @@ class PointingNetE(nn.Module):
     def __init__(self, in_channels: int = 7, variant: str | Sequence[Sequence[int]] = "tiny", *,
                  head_widths: Sequence[int] = (512, 256, 128), yaw_range_deg=(-125.0, 125.0),
                  pitch_range_deg=(-90.0, 90.0), stochastic_depth_prob: float = 0.1, skips: bool = True,
-                 net: nn.Module | None = None):
+                 net: nn.Module | None = None, pool_grid: Sequence[int] = (1, 1), layer_scale: float = 1e-6):
         super().__init__()
-        self.encoder = SkipConvNeXt(in_channels, variant, stochastic_depth_prob, skips, net)
+        self.encoder = SkipConvNeXt(in_channels, variant, stochastic_depth_prob, skips, net, pool_grid, layer_scale)
         self.heads = EstimationHeads(self.encoder.out_features, head_widths, yaw_range_deg, pitch_range_deg)
 
     def forward(self, x):

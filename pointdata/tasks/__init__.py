@@ -111,6 +111,11 @@ class Task:
         """
         return pd.Series([None] * len(frame), index=frame.index, dtype=object)
 
+    def prepare_model(self, model: Any, train: pd.DataFrame, recipe: Recipe) -> None:
+        """Called once on a freshly built model with the training side's samples, before training (and before a
+        resumed run loads its checkpoint over it): fit what the model takes from the data's statistics, e.g. target
+        normalisation held in its buffers (so it travels in the checkpoint). Default: nothing."""
+
     # ---------------------------------------------------------------- items (torch)
     def load(self, root: Path, row: pd.Series, recipe: Recipe, options: Any) -> dict[str, Any]:
         """*required*: arrays of one sample (``row``: a dict of its samples.parquet columns), at the stored size:

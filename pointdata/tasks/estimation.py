@@ -92,6 +92,13 @@ class Estimation(Task):
             self._enc = cache
         return cache[root]
 
+    def prepare_model(self, model, train, recipe):
+        """Position targets standardised per axis from the training side (the heads' offset and scale buffers:
+        the model still outputs metres, so prediction needs nothing undone by hand)."""
+        heads = getattr(model, "heads", None)
+        if heads is not None and hasattr(heads, "fit_position") and len(train):
+            heads.fit_position(train[["x_m", "y_m", "z_m"]].to_numpy(dtype=float), hflip=recipe.augment.hflip)
+
     def load(self, root, row, recipe, options):
         return load_arrays(root, row, options.inputs, options.mask, self._encoding(Path(root)))
 
