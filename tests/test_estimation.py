@@ -128,6 +128,8 @@ def test_missing_depth_or_mask_names_samples_and_command(pset, tmp_path):
     r = runner.invoke(app, ["train", str(rec), "--dataset", str(ds), "--split", "main", "--out", str(tmp_path / "r")])
     assert r.exit_code == 1
     assert "pointdata depth" in r.output and "no depth map" in r.output and not (tmp_path / "r").exists()
+    out = " ".join(r.output.split())  # the error names how many lack it and the first of them
+    assert any(f"(first: {sid})" in out for sid in s.loc[s["frame_index"] < 2, "sample_id"]), r.output
     rec = _recipe(tmp_path, "smoke-e-pointingnet-IB", task={"mask": "predicted"})
     r = runner.invoke(app, ["train", str(rec), "--dataset", str(ds), "--split", "main", "--out", str(tmp_path / "r")])
     assert r.exit_code == 1 and "pointdata predict-masks RUN_S" in r.output and "no predicted mask" in r.output
@@ -236,3 +238,43 @@ def test_study_grid_writes_cells_and_heatmaps(pset, tmp_path):
     run = json.loads((Path(t["run_e"][0]) / "run.json").read_text())
     assert run["counts"]["train"] == 4
     assert DatasetInfo.load(ds).predicted_masks["run"].endswith(f"s-ns{n_train_s}")
+
+
+def test_hflip_keeps_d_and_b_on_the_image_and_mirrors_y_and_yaw():
+    from pointdata.estimation.channels import build_arrays
+    from pointdata.tasks import get_task
+    from pointdata.train.data import augment
+    from pointdata.train.recipe import AugmentConfig
+
+    h, w = 24, 32
+    bgr = np.zeros((h, w, 3), np.uint8)
+    bgr[4:12, 2:9] = 255  # the "arm": bright in I, near in the depth, 1 in the mask, on the image's left
+    depth = np.full((h, w), 4000, np.uint16)
+    depth[4:12, 2:9] = 1000
+    mask = np.zeros((h, w), np.uint8)
+    mask[4:12, 2:9] = 255
+    a = build_arrays(bgr, depth, mask, "C", "metric_mm")
+    near_d = a["channels"][6, 4, :3].copy()  # D of a near pixel
+    flipped = augment(a, AugmentConfig(hflip=1.0, color_jitter=0.3), np.random.default_rng(0))
+    assert flipped
+    arm = a["image"][..., 0] > 127  # colour jitter changes the values, not where they are
+    assert arm[4:12, w - 9:w - 2].all() and not arm[:, : w - 9].any()
+    assert np.array_equal(a["channels"][..., 3] > 0.5, arm)  # B
+    assert np.allclose(a["channels"][6, w - 3, :3], near_d) and not np.allclose(a["channels"][6, 2, :3], near_d)  # D
+    row = {"x_m": 2.0, "y_m": 0.4, "z_m": 0.1, "yaw_deg": 30.0, "pitch_deg": 12.0}
+    t = get_task("estimation").targets(row, a, flipped=True, options=None)["target"].tolist()
+    assert t == pytest.approx([2.0, -0.4, 0.1, -30.0, 12.0])
+
+
+def test_a_trained_smoke_e_learns_past_the_constant_predictor(pset, tmp_path):
+    """The failure this guards against: a model that ends at the mean (targets, flips or scaling broken) scores
+    like the constant predictor. Scored on the samples it trained on: the fixture is too small to generalise."""
+    run = _train(pset, tmp_path, "smoke-e-pointingnet-C", epochs=12, data={"val": ""})  # no validation: cheaper
+    r = runner.invoke(app, ["evaluate", str(run), "--dataset", str(pset), "--split", "main", "--side", "train",
+                            "--out", str(tmp_path / "ev")])
+    assert r.exit_code == 0, r.output
+    m = json.loads((tmp_path / "ev" / "metrics.json").read_text())
+    t = m["trivial"]
+    assert m["yaw_mae_deg"] < 0.5 * t["yaw_mae_deg"], (m["yaw_mae_deg"], t)
+    assert m["position_rmse_mm"] < 0.5 * t["position_rmse_mm"], (m["position_rmse_mm"], t)
+    assert m["pitch_mae_deg"] < 0.5 * t["pitch_mae_deg"], (m["pitch_mae_deg"], t)
