@@ -402,7 +402,8 @@ def _train(recipe: Recipe, recipe_path, task: Task, dist: Dist, dev, dataset: Pa
     start_epoch, history, best, best_epoch = 0, [], None, 0
     torch.manual_seed(recipe.seed)
     model = build_for(recipe, task, path=recipe_path)
-    task.prepare_model(model, sides.frames["train"], recipe)  # e.g. target statistics of the train side
+    if "train" in sides.frames:
+        task.prepare_model(model, sides.frames["train"], recipe)  # e.g. target statistics of the train side
     model = model.to(dev)
     if dev.type == "cuda":
         model = model.to(memory_format=torch.channels_last)
