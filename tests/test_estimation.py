@@ -128,6 +128,8 @@ def test_missing_depth_or_mask_names_samples_and_command(pset, tmp_path):
     r = runner.invoke(app, ["train", str(rec), "--dataset", str(ds), "--split", "main", "--out", str(tmp_path / "r")])
     assert r.exit_code == 1
     assert "pointdata depth" in r.output and "no depth map" in r.output and not (tmp_path / "r").exists()
+    out = " ".join(r.output.split())  # the error names how many lack it and the first of them
+    assert any(f"(first: {sid})" in out for sid in s.loc[s["frame_index"] < 2, "sample_id"]), r.output
     rec = _recipe(tmp_path, "smoke-e-pointingnet-IB", task={"mask": "predicted"})
     r = runner.invoke(app, ["train", str(rec), "--dataset", str(ds), "--split", "main", "--out", str(tmp_path / "r")])
     assert r.exit_code == 1 and "pointdata predict-masks RUN_S" in r.output and "no predicted mask" in r.output
@@ -317,3 +319,17 @@ def test_segmentation_loader_flips_the_mask_target_with_the_image(pset):
     b, e = TaskDataset(pset, frame, r, task, train=True).batch(idx), TaskDataset(pset, frame, r, task, train=False).batch(idx)
     assert torch.equal(b["image"], e["image"].flip(2)) and torch.equal(b["target"], e["target"].flip(3))
     assert b["target"].dtype == torch.uint8 and int(b["target"].max()) == 1
+
+
+def test_a_trained_smoke_e_learns_past_the_constant_predictor(pset, tmp_path):
+    """The failure this guards against: a model that ends at the mean (targets, flips or scaling broken) scores
+    like the constant predictor. Scored on the samples it trained on: the fixture is too small to generalise."""
+    run = _train(pset, tmp_path, "smoke-e-pointingnet-C", epochs=12, data={"val": ""})  # no validation: cheaper
+    r = runner.invoke(app, ["evaluate", str(run), "--dataset", str(pset), "--split", "main", "--side", "train",
+                            "--out", str(tmp_path / "ev")])
+    assert r.exit_code == 0, r.output
+    m = json.loads((tmp_path / "ev" / "metrics.json").read_text())
+    t = m["trivial"]
+    assert m["yaw_mae_deg"] < 0.5 * t["yaw_mae_deg"], (m["yaw_mae_deg"], t)
+    assert m["position_rmse_mm"] < 0.5 * t["position_rmse_mm"], (m["position_rmse_mm"], t)
+    assert m["pitch_mae_deg"] < 0.5 * t["pitch_mae_deg"], (m["pitch_mae_deg"], t)
