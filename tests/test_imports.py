@@ -20,10 +20,7 @@ PKG = Path(__file__).resolve().parents[1] / "pointdata"
 # Private names still imported across modules, each in a file another helper of this round is moving or
 # editing (issue 14): (importing module, imported-from module, name). An entry may go stale (the import
 # removed); a private import not listed here fails the test.
-ALLOWED_PRIVATE = {
-    # the loader and PointingNet-E (wld, w16)
-    ("pointdata.estimation.pipeline", "pointdata.train.data", "_resize"),
-    ("pointdata.models.estimation", "pointdata.models.pointingnet_e", "_block_settings"),
+ALLOWED_PRIVATE: set[tuple[str, str, str]] = {  # (module, imported from, name): none left
 }
 # Cycles through deferred imports are allowed only outside these packages (elsewhere they are being
 # moved this round: ingest/, sync/, dataset/); inside them, none at all.

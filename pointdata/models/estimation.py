@@ -19,7 +19,7 @@ def pointingnet_e(*, in_channels: int = 7, out_dim: int = 5, variant: str = "tin
                   stochastic_depth: float = 0.1, skips: bool = True, pretrained: str = "", pool_grid: tuple = (1, 1),
                   layer_scale: float = 1e-6):
     """PointingNet-E: ConvNeXt (tiny | small | base | micro) with i -> i+2 skips, three 4-FC heads."""
-    from .pointingnet_e import PointingNetE, _block_settings
+    from .pointingnet_e import PointingNetE, block_settings
 
     _out(out_dim)
     net = None
@@ -32,7 +32,7 @@ def pointingnet_e(*, in_channels: int = 7, out_dim: int = 5, variant: str = "tin
         if variant not in CONVNEXT_ARCH:
             raise ModelError(f"no torchvision weights for ConvNeXt variant {variant!r} (pretrained: "
                              f"{', '.join(CONVNEXT_ARCH)})", item="model.pretrained")
-        net = ConvNeXt(_block_settings(variant), stochastic_depth_prob=stochastic_depth, layer_scale=layer_scale)
+        net = ConvNeXt(block_settings(variant), stochastic_depth_prob=stochastic_depth, layer_scale=layer_scale)
         load_pretrained(net, CONVNEXT_ARCH[variant], pretrained, skip_prefixes=("classifier.",))
     return PointingNetE(in_channels, variant, head_widths=head_widths, yaw_range_deg=yaw_range_deg,
                         pitch_range_deg=pitch_range_deg, stochastic_depth_prob=stochastic_depth, skips=skips, net=net,

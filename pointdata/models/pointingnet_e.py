@@ -31,7 +31,7 @@ from torch import nn
 OUTPUTS = ("x_m", "y_m", "z_m", "yaw_deg", "pitch_deg")
 
 
-def _block_settings(variant: str | Sequence[Sequence[int]]):
+def block_settings(variant: str | Sequence[Sequence[int]]):
     from torchvision.models.convnext import CNBlockConfig
 
     presets = {
@@ -138,7 +138,7 @@ class SkipConvNeXt(nn.Module):
             raise ValueError(f"pool_grid is (rows, columns) >= 1, got {tuple(pool_grid)}")
 
         if net is None:  # ``net``: a torchvision ConvNeXt already holding pretrained weights
-            net = ConvNeXt(_block_settings(variant), stochastic_depth_prob=stochastic_depth_prob, layer_scale=layer_scale)
+            net = ConvNeXt(block_settings(variant), stochastic_depth_prob=stochastic_depth_prob, layer_scale=layer_scale)
         stem = net.features[0][0]
         if in_channels != stem.in_channels:  # extra input channels start as the mean of the RGB filters
             new = nn.Conv2d(in_channels, stem.out_channels, stem.kernel_size, stem.stride, stem.padding,
