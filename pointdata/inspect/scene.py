@@ -227,19 +227,34 @@ class Scene:
         n = len(b)
         if n == 0:
             return
-        rec, k = self.rec, self.intrinsics
         idx = time_columns(b.frame_index, b.t_ns)
+        self._log_images(b, idx)
+        ok = np.asarray(b.label_ok, dtype=bool)
+        in_range = np.asarray(b.in_range, dtype=bool)
+        colors = _colors(ok, in_range)
+        to_world = self._log_camera_pose(b)
+        self._log_status_2d(b, idx, ok, in_range, colors)
+        p = np.asarray(b.p_camera, dtype=float)
+        d = _direction(b.yaw_deg, b.pitch_deg)
+        g, length = self._ray_extent(b, p, ok)
+        self._log_ray_2d(idx, p, d, length, ok, colors)
+        self._log_pointing_3d(idx, p, d, g, length, ok, colors, to_world)
+        self.log_masks(b.masks, b.frame_index, b.t_ns)
+        self.frames += n
+
+    def _log_images(self, b: FrameBatch, idx: list[rr.TimeColumn]) -> None:
+        """Log the frames' images (video frame references, else the encoded images) on IMAGE."""
+        rec = self.rec
         if b.video_pts_ns is not None:
             rec.send_columns(IMAGE, indexes=idx, columns=rr.VideoFrameReference.columns_nanos(b.video_pts_ns))
         else:
             rec.send_columns(IMAGE, indexes=idx,
                              columns=rr.EncodedImage.columns(blob=b.images, media_type=b.media_types))
             self.image_bytes += sum(len(x) for x in b.images)
-        ok = np.asarray(b.label_ok, dtype=bool)
-        in_range = np.asarray(b.in_range, dtype=bool)
-        colors = _colors(ok, in_range)
 
-        # camera pose in the world (raw recordings)
+    def _log_camera_pose(self, b: FrameBatch):
+        """Log the camera pose in the world (raw recordings) and return the camera -> world map."""
+        rec = self.rec
         if b.camera_in_world is not None:
             T = b.camera_in_world
             known = np.isfinite(T).all(axis=(1, 2))
@@ -254,8 +269,12 @@ class Scene:
             to_world = lambda p: np.where(known[:, None], _apply(np.nan_to_num(T), p), np.nan)  # noqa: E731
         else:
             to_world = lambda p: p  # noqa: E731
+        return to_world
 
-        # 2D: fingertip (as stored, else projected), border by label_ok
+    def _log_status_2d(self, b: FrameBatch, idx: list[rr.TimeColumn], ok: np.ndarray, in_range: np.ndarray,
+                       colors: np.ndarray) -> None:
+        """Log the 2D fingertip (as stored, else projected), the label_ok border and the status text."""
+        rec, k = self.rec, self.intrinsics
         uv = np.array(b.uv, dtype=float)
         miss = ~np.isfinite(uv).all(axis=1) & ok
         if miss.any():
@@ -271,17 +290,22 @@ class Scene:
         rec.send_columns(STATUS_2D, indexes=idx, columns=rr.LineStrips2D.columns(colors=colors))
         rec.send_columns(STATUS_TEXT_2D, indexes=idx, columns=rr.Points2D.columns(colors=colors, labels=texts))
 
-        # pointing ray: p + s d, s in [0, L]; L reaches the floor target when there is one
-        p = np.asarray(b.p_camera, dtype=float)
-        d = _direction(b.yaw_deg, b.pitch_deg)
-        length = np.full(n, DEFAULT_RAY_M)
+    def _ray_extent(self, b: FrameBatch, p: np.ndarray, ok: np.ndarray) -> tuple[np.ndarray | None, np.ndarray]:
+        """The floor targets g (None without a floor height) and the ray lengths L (to g when there is one)."""
+        length = np.full(len(b), DEFAULT_RAY_M)
         g = None
         if self.floor_height_m is not None:
-            g = np.full((n, 3), np.nan)
+            g = np.full((len(b), 3), np.nan)
             if ok.any():
                 g[ok] = floor_target(p[ok], b.yaw_deg[ok], b.pitch_deg[ok], self.floor_height_m)
             reach = np.linalg.norm(g - p, axis=1)
             length = np.where(np.isfinite(reach), reach, DEFAULT_RAY_M)
+        return g, length
+
+    def _log_ray_2d(self, idx: list[rr.TimeColumn], p: np.ndarray, d: np.ndarray, length: np.ndarray,
+                    ok: np.ndarray, colors: np.ndarray) -> None:
+        """Log the pointing ray p + s d, s in [0, L], projected to 2D (only the part in front of the camera)."""
+        rec, k = self.rec, self.intrinsics
         # In 2D, only the part in front of the camera (optical z = camera x > NEAR_M) is drawn.
         with np.errstate(divide="ignore", invalid="ignore"):
             to_near = np.where(d[:, 0] < 0, (p[:, 0] - NEAR_M) / -d[:, 0], np.inf)
@@ -297,7 +321,10 @@ class Scene:
             strips=uv_ray[good], colors=colors[ray], radii=np.full(int(ray.sum()), 1.5, np.float32),
         ).partition(ray.astype(np.int32)))
 
-        # 3D: fingertip, arrow, floor target (in world)
+    def _log_pointing_3d(self, idx: list[rr.TimeColumn], p: np.ndarray, d: np.ndarray, g: np.ndarray | None,
+                         length: np.ndarray, ok: np.ndarray, colors: np.ndarray, to_world) -> None:
+        """Log the 3D fingertip, arrow and floor target (in world, the target also in 2D); keep trajectory and reach."""
+        rec, k = self.rec, self.intrinsics
         pw = to_world(p)
         dw = to_world(p + d) - pw
         has3 = ok & np.isfinite(pw).all(axis=1)
@@ -323,9 +350,6 @@ class Scene:
         flat = np.concatenate(reach)
         flat = flat[np.isfinite(flat).all(axis=1)]
         self.reach_m.append(np.abs(flat[:, :2]).max(axis=1).astype(np.float32))
-
-        self.log_masks(b.masks, b.frame_index, b.t_ns)
-        self.frames += n
 
     def log_masks(self, masks: list[np.ndarray | None] | None, frame_index: np.ndarray,
                   t_ns: np.ndarray | None) -> None:
