@@ -113,57 +113,66 @@ def _marker_offsets(role: str, pose: dict[str, np.ndarray], facing: np.ndarray) 
     return [p]
 
 
-def synthesize_markers(out_dir: str | Path, cfg: MarkerSynthConfig = MarkerSynthConfig()) -> Path:
-    """Write session.toml, the recording (take.csv or take.c3d), truth.parquet and truth.json."""
-    out = Path(out_dir)
+_ROLES = ("finger_tip", "knuckle", "wrist", "elbow", "nose_root")
+
+
+def _check_marker_args(out: Path, cfg: MarkerSynthConfig) -> None:
+    """Refuse a non-empty output folder and unknown marker formats or pointing selections."""
     if out.exists() and any(out.iterdir()):
         raise DatasetError("output folder exists and is not empty", path=out)
     if cfg.format not in MARKER_FORMATS:
         raise DatasetError(f"marker format must be 'motive' or 'c3d', not {cfg.format!r}")
     if cfg.selection not in POINTING_SELECTIONS:
         raise DatasetError(f"pointing selection must be 'ranges' or 'detector', not {cfg.selection!r}")
-    rng = np.random.default_rng(cfg.seed)
-    n_events = max(1, int(cfg.seconds // cfg.event_s))
-    n = int(round(n_events * cfg.event_s * cfg.rate_hz)) + int(REST_S * cfg.rate_hz)
-    t = np.arange(n) / cfg.rate_hz
+
+
+def _fill(pos: dict[str, np.ndarray], facing_t: np.ndarray, i0: int, i1: int, a: dict, b: dict,
+          fa: np.ndarray, fb: np.ndarray) -> None:
+    """Interpolate the joint positions and facing linearly from (a, fa) to (b, fb) over frames i0..i1."""
+    s = (np.arange(i0, i1) - i0) / max(i1 - i0, 1)
+    for r in _ROLES:
+        pos[r][i0:i1] = a[r] + s[:, None] * (b[r] - a[r])
+    facing_t[i0:i1] = fa + s[:, None] * (fb - fa)
+
+
+def _draw_event(k: int, cfg: MarkerSynthConfig, rng: np.random.Generator) -> tuple:
+    """Draw event k's place and errors: (stance, distance to the target, errors in m, held pose, rest pose, facing)."""
     g = TARGET_CENTRE
-    roles = ("finger_tip", "knuckle", "wrist", "elbow", "nose_root")
-    pos = {r: np.full((n, 3), np.nan) for r in roles}
+    stance_names = list(STANCES)
+    dist = cfg.distances_m[k % len(cfg.distances_m)]
+    stance = stance_names[(k // len(cfg.distances_m)) % len(STANCES)]
+    az = rng.uniform(-np.pi / 3, np.pi / 3)
+    horiz = dist * np.array([np.sin(az), 0.0, np.cos(az)])
+    nose = np.array([horiz[0], STANCES[stance], horiz[2]])
+    facing = _unit(np.array([-horiz[0], 0.0, -horiz[2]]))
+    dn = np.linalg.norm(g - nose)
+    err = {m: float(min(MEAN_ERR_M[m] * (dn / 3.0) * rng.uniform(0.5, 1.5), 0.5 * dn)) for m in MEAN_ERR_M}
+    held = held_pose(nose, g, err, rng)
+    rest = rest_pose(nose, facing)
+    return stance, dn, err, held, rest, facing
+
+
+def _simulate_joints(cfg: MarkerSynthConfig, rng: np.random.Generator, n: int, n_events: int, t: np.ndarray):
+    """Move the arm through the events: (joint tracks, facing, truth columns, event per frame, ranges, events)."""
+    pos = {r: np.full((n, 3), np.nan) for r in _ROLES}
     facing_t = np.zeros((n, 3))
     truth = {k: np.full(n, np.nan) for k in ("err_fa_mm", "err_if_mm", "err_ef_mm", "distance_m")}
     event = np.full(n, -1, dtype=np.int64)
     ranges: list[tuple[float, float]] = []
     events = []
     prev_rest = None
-    stance_names = list(STANCES)
-
-    def fill(i0: int, i1: int, a: dict, b: dict, fa: np.ndarray, fb: np.ndarray) -> None:
-        s = (np.arange(i0, i1) - i0) / max(i1 - i0, 1)
-        for r in roles:
-            pos[r][i0:i1] = a[r] + s[:, None] * (b[r] - a[r])
-        facing_t[i0:i1] = fa + s[:, None] * (fb - fa)
-
     i = 0
     for k in range(n_events):
-        dist = cfg.distances_m[k % len(cfg.distances_m)]
-        stance = stance_names[(k // len(cfg.distances_m)) % len(STANCES)]
-        az = rng.uniform(-np.pi / 3, np.pi / 3)
-        horiz = dist * np.array([np.sin(az), 0.0, np.cos(az)])
-        nose = np.array([horiz[0], STANCES[stance], horiz[2]])
-        facing = _unit(np.array([-horiz[0], 0.0, -horiz[2]]))
-        dn = np.linalg.norm(g - nose)
-        err = {m: float(min(MEAN_ERR_M[m] * (dn / 3.0) * rng.uniform(0.5, 1.5), 0.5 * dn)) for m in MEAN_ERR_M}
-        held = held_pose(nose, g, err, rng)
-        rest = rest_pose(nose, facing)
+        stance, dn, err, held, rest, facing = _draw_event(k, cfg, rng)
         r_end = i + int(round(REST_S * cfg.rate_hz))
         up_end = r_end + int(round(MOVE_S * cfg.rate_hz))
         h_end = up_end + int(round(cfg.hold_s * cfg.rate_hz))
         down_end = h_end + int(round(MOVE_S * cfg.rate_hz))
         prev = prev_rest or (rest, facing)
-        fill(i, r_end, prev[0], rest, prev[1], facing)  # walk to the new place with the arm down
-        fill(r_end, up_end, rest, held, facing, facing)
-        fill(up_end, h_end, held, held, facing, facing)
-        fill(h_end, down_end, held, rest, facing, facing)
+        _fill(pos, facing_t, i, r_end, prev[0], rest, prev[1], facing)  # walk to the new place with the arm down
+        _fill(pos, facing_t, r_end, up_end, rest, held, facing, facing)
+        _fill(pos, facing_t, up_end, h_end, held, held, facing, facing)
+        _fill(pos, facing_t, h_end, down_end, held, rest, facing, facing)
         event[up_end:h_end] = k
         for m in MEAN_ERR_M:
             truth[f"err_{m.lower()}_mm"][up_end:h_end] = err[m] * 1000.0
@@ -173,17 +182,27 @@ def synthesize_markers(out_dir: str | Path, cfg: MarkerSynthConfig = MarkerSynth
                        **{f"err_{m.lower()}_mm": err[m] * 1000.0 for m in MEAN_ERR_M}})
         prev_rest = (rest, facing)
         i = down_end
-    fill(i, n, prev_rest[0], prev_rest[0], prev_rest[1], prev_rest[1])  # type: ignore[index]
+    _fill(pos, facing_t, i, n, prev_rest[0], prev_rest[0], prev_rest[1], prev_rest[1])  # type: ignore[index]
+    return pos, facing_t, truth, event, ranges, events
 
+
+def _marker_tracks(pos: dict[str, np.ndarray], facing_t: np.ndarray, n: int) -> dict[str, np.ndarray]:
+    """Place the target plate's and every body marker's position in each frame."""
     markers: dict[str, np.ndarray] = {}
     plate = [np.array(v) for v in ((0.05, 0.05, 0.0), (-0.05, 0.05, 0.0), (-0.05, -0.05, 0.0), (0.05, -0.05, 0.0))]
     for name, off in zip(MARKERS["target"], plate):
-        markers[name] = np.tile(g + off, (n, 1))
+        markers[name] = np.tile(TARGET_CENTRE + off, (n, 1))
     for f in range(n):
-        pose_f = {r: pos[r][f] for r in roles}
-        for r in roles:
+        pose_f = {r: pos[r][f] for r in _ROLES}
+        for r in _ROLES:
             for name, p in zip(MARKERS[r], _marker_offsets(r, pose_f, facing_t[f])):
                 markers.setdefault(name, np.full((n, 3), np.nan))[f] = p
+    return markers
+
+
+def _degrade_markers(markers: dict[str, np.ndarray], cfg: MarkerSynthConfig, rng: np.random.Generator,
+                     event: np.ndarray, n: int, n_events: int) -> np.ndarray:
+    """Drop the knuckle marker briefly in the first event and add noise; return the all-markers-seen flags."""
     seen_all = np.ones(n, bool)
     if cfg.dropout and n_events:
         a = int(np.flatnonzero(event == 0)[0]) + int(0.3 * cfg.rate_hz)
@@ -193,14 +212,20 @@ def synthesize_markers(out_dir: str | Path, cfg: MarkerSynthConfig = MarkerSynth
     if cfg.noise_mm > 0:
         for name in markers:
             markers[name] = markers[name] + rng.normal(scale=cfg.noise_mm / 1000.0, size=(n, 3))
+    return seen_all
 
-    out.mkdir(parents=True, exist_ok=True)
+
+def _write_recording(out: Path, markers: dict[str, np.ndarray], cfg: MarkerSynthConfig) -> str:
+    """Write take.csv (Motive) or take.c3d; return the session.toml [source] table for it."""
     if cfg.format == "motive":
         (out / "take.csv").write_text(motive_markers_csv(markers, cfg.rate_hz), encoding="utf-8")
-        source = '[source]\nkind = "motive"\ncsv = "take.csv"\n'
-    else:
-        write_markers_c3d(out / "take.c3d", markers, cfg.rate_hz)
-        source = '[source]\nkind = "c3d"\nc3d = "take.c3d"\n'
+        return '[source]\nkind = "motive"\ncsv = "take.csv"\n'
+    write_markers_c3d(out / "take.c3d", markers, cfg.rate_hz)
+    return '[source]\nkind = "c3d"\nc3d = "take.c3d"\n'
+
+
+def _write_session_toml(out: Path, cfg: MarkerSynthConfig, source: str, ranges: list[tuple[float, float]]) -> None:
+    """Write session.toml: names, the [source] table, the marker roles and the pointing selection."""
     role_lines = "\n".join(
         f"{r} = " + (f'"{v[0]}"' if len(v) == 1 else "[" + ", ".join(f'"{x}"' for x in v) + "]")
         for r, v in MARKERS.items())
@@ -213,6 +238,23 @@ def synthesize_markers(out_dir: str | Path, cfg: MarkerSynthConfig = MarkerSynth
         f"# A synthetic marker recording (pointdata synth --mode markers --seed {cfg.seed}).\n"
         f'session = "{name}"\nparticipant = "{cfg.participant}"\nenvironment = "{cfg.environment}"\n\n'
         f"{source}\n[roles]\n{role_lines}\n\n[pointing]\n{pointing}", encoding="utf-8")
+
+
+def synthesize_markers(out_dir: str | Path, cfg: MarkerSynthConfig = MarkerSynthConfig()) -> Path:
+    """Write session.toml, the recording (take.csv or take.c3d), truth.parquet and truth.json."""
+    out = Path(out_dir)
+    _check_marker_args(out, cfg)
+    rng = np.random.default_rng(cfg.seed)
+    n_events = max(1, int(cfg.seconds // cfg.event_s))
+    n = int(round(n_events * cfg.event_s * cfg.rate_hz)) + int(REST_S * cfg.rate_hz)
+    t = np.arange(n) / cfg.rate_hz
+    pos, facing_t, truth, event, ranges, events = _simulate_joints(cfg, rng, n, n_events, t)
+    markers = _marker_tracks(pos, facing_t, n)
+    seen_all = _degrade_markers(markers, cfg, rng, event, n, n_events)
+
+    out.mkdir(parents=True, exist_ok=True)
+    source = _write_recording(out, markers, cfg)
+    _write_session_toml(out, cfg, source, ranges)
     pd.DataFrame({"frame": np.arange(n), "t_s": t, "pointing": event >= 0, "event": event, "all_seen": seen_all,
                   **truth}).to_parquet(out / "truth.parquet", index=False)
     (out / "truth.json").write_text(json.dumps({"events": events, "ranges_s": ranges, "rate_hz": cfg.rate_hz,

@@ -177,6 +177,109 @@ def issue_kind(err: BaseException) -> str:
 _kinds = kinds_text
 
 
+def _label_shape_counts(anns: list[ImageAnnotation]) -> tuple[dict[str, int], dict[str, dict[str, int]]]:
+    """Count the file's area shapes by label, and its other shapes by label and kind."""
+    area_by_label: dict[str, int] = {}
+    other_by_label: dict[str, dict[str, int]] = {}
+    for a in anns:
+        for sh in a.shapes:
+            for lab in sh.labels:
+                if sh.area:
+                    area_by_label[lab] = area_by_label.get(lab, 0) + 1
+                else:
+                    d = other_by_label.setdefault(lab, {})
+                    d[sh.kind] = d.get(sh.kind, 0) + 1
+    return area_by_label, other_by_label
+
+
+def _choose_labels(labels: frozenset[str] | None, area_by_label: dict[str, int],
+                   other_by_label: dict[str, dict[str, int]], warnings: list[str], *, file: str) -> frozenset[str]:
+    """The arm labels: the named ones (refused if only non-area, warned if absent), else every area label."""
+    if labels is None:
+        return frozenset(area_by_label)
+    chosen = frozenset(labels)
+    for lab in sorted(chosen):
+        if not area_by_label.get(lab) and other_by_label.get(lab):
+            raise MaskError(f"label {lab!r} has only {_kinds(other_by_label[lab])} (shapes that are not areas) "
+                            f"and no {AREA_WORDS}: it cannot give masks", path=file)
+    absent = sorted(lab for lab in chosen if lab not in area_by_label and lab not in other_by_label)
+    if absent:
+        warnings.append(f"label(s) {', '.join(map(repr, absent))} do not occur in the file")
+    return chosen
+
+
+def _shape_chooser(labels: frozenset[str] | None, chosen: frozenset[str], label_free: bool) -> Callable[[Shape], bool]:
+    """A test of whether a shape belongs to the arm labels."""
+    def is_chosen(sh: Shape) -> bool:  # an unlabelled shape (a png mask, a Label Studio brush with no label)
+        if not sh.labels:                # is an arm unless labels were named
+            return labels is None or label_free
+        return any(lab in chosen for lab in sh.labels)
+    return is_chosen
+
+
+def _require_area_shapes(anns: list[ImageAnnotation], labels: frozenset[str] | None, chosen: frozenset[str],
+                         other_by_label: dict[str, dict[str, int]], is_chosen: Callable[[Shape], bool], *,
+                         file: str, label_free: bool, empty_ok: bool) -> None:
+    """Raise MaskError when no image of the file has an area shape of the arm labels."""
+    n_area = sum(1 for a in anns for sh in a.shapes if sh.area and is_chosen(sh))
+    if not label_free and anns and not n_area and not empty_ok:
+        found = {}
+        for d in other_by_label.values():
+            for k, v in d.items():
+                found[k] = found.get(k, 0) + v
+        what = f"found only {_kinds(found)}" if found else "found no shapes at all"
+        which = f"of the label(s) {', '.join(map(repr, sorted(chosen)))} " if labels is not None else ""
+        raise MaskError(f"no image has an area shape ({AREA_WORDS}) {which}({len(anns)} images listed, {what}): "
+                        "not a segmentation export, or the wrong --label", path=file)
+
+
+def _decode_image_shapes(a: ImageAnnotation, issues: list[Issue], chosen: frozenset[str],
+                         is_chosen: Callable[[Shape], bool], non_area: dict[str, int]) -> None:
+    """Decode one image's arm area shapes into ``a.instances``, counting non-area shapes; flag failures."""
+    arm_other: list[Shape] = []
+    got_area = False
+    for sh in a.shapes:
+        if not sh.area:
+            a.non_area[sh.kind] = a.non_area.get(sh.kind, 0) + 1
+            non_area[sh.kind] = non_area.get(sh.kind, 0) + 1
+            if sh.labels and is_chosen(sh) and sh.kind not in ("tag", "choices"):
+                arm_other.append(sh)
+            continue
+        if not is_chosen(sh):
+            a.ignored += 1
+            continue
+        got_area = True
+        if a.failed:
+            continue
+        try:
+            a.instances.append(sh.decode())  # type: ignore[misc]
+        except (ValueError, TypeError, IndexError, KeyError) as err:
+            issues.append(Issue(issue_kind(err), a.file, sh.item, f"{err}; image not imported"))
+            a.failed = True
+    if arm_other and not got_area and not a.failed:
+        labs = sorted({lab for sh in arm_other for lab in sh.labels if lab in chosen})
+        issues.append(Issue("no-area", a.file, a.item,
+                            f"the arm label(s) {', '.join(map(repr, labs))} are drawn here only as "
+                            f"{_kinds({sh.kind: sum(1 for x in arm_other if x.kind == sh.kind) for sh in arm_other})}, "
+                            f"which do not say which pixels are arm (draw a polygon or mask); image not imported"))
+        a.failed = True
+    if a.class_mask and len(a.instances) > 1:
+        merged = a.instances[0].copy()
+        for m in a.instances[1:]:
+            merged |= m
+        a.instances = [merged]
+    a.shapes = []  # decoded: free the closures (they hold the file's data)
+
+
+def _warn_mostly_empty(anns: list[ImageAnnotation], warnings: list[str]) -> None:
+    """Warn when more than MOSTLY_EMPTY of the imported images have no arm shape."""
+    listed = [a for a in anns if not a.failed]
+    empty = sum(1 for a in listed if not a.instances)
+    if listed and empty > MOSTLY_EMPTY * len(listed):
+        warnings.append(f"{empty} of {len(listed)} listed images have no arm shape and are imported as 'no arm' "
+                        "(all-zero masks): check the labels (--label) and that this is the segmentation export")
+
+
 def resolve_shapes(anns: list[ImageAnnotation], issues: list[Issue], labels: frozenset[str] | None, *,
                    file: str, label_free: bool = False, empty_ok: bool = False) -> tuple[list[str], dict[str, int]]:
     """Choose the arm labels, decode their area shapes into ``instances``; return (warnings, non-area counts).
@@ -198,84 +301,16 @@ def resolve_shapes(anns: list[ImageAnnotation], issues: list[Issue], labels: fro
     ``label_free``: a folder of PNG masks (no labels, every mask is arm; no file-level checks but the
     warning).
     """
-    area_by_label: dict[str, int] = {}
-    other_by_label: dict[str, dict[str, int]] = {}
-    for a in anns:
-        for sh in a.shapes:
-            for lab in sh.labels:
-                if sh.area:
-                    area_by_label[lab] = area_by_label.get(lab, 0) + 1
-                else:
-                    d = other_by_label.setdefault(lab, {})
-                    d[sh.kind] = d.get(sh.kind, 0) + 1
+    area_by_label, other_by_label = _label_shape_counts(anns)
     warnings: list[str] = []
-    if labels is not None:
-        chosen = frozenset(labels)
-        for lab in sorted(chosen):
-            if not area_by_label.get(lab) and other_by_label.get(lab):
-                raise MaskError(f"label {lab!r} has only {_kinds(other_by_label[lab])} (shapes that are not areas) "
-                                f"and no {AREA_WORDS}: it cannot give masks", path=file)
-        absent = sorted(lab for lab in chosen if lab not in area_by_label and lab not in other_by_label)
-        if absent:
-            warnings.append(f"label(s) {', '.join(map(repr, absent))} do not occur in the file")
-    else:
-        chosen = frozenset(area_by_label)
-
-    def is_chosen(sh: Shape) -> bool:  # an unlabelled shape (a png mask, a Label Studio brush with no label)
-        if not sh.labels:                # is an arm unless labels were named
-            return labels is None or label_free
-        return any(lab in chosen for lab in sh.labels)
-
-    n_area = sum(1 for a in anns for sh in a.shapes if sh.area and is_chosen(sh))
-    if not label_free and anns and not n_area and not empty_ok:
-        found = {}
-        for d in other_by_label.values():
-            for k, v in d.items():
-                found[k] = found.get(k, 0) + v
-        what = f"found only {_kinds(found)}" if found else "found no shapes at all"
-        which = f"of the label(s) {', '.join(map(repr, sorted(chosen)))} " if labels is not None else ""
-        raise MaskError(f"no image has an area shape ({AREA_WORDS}) {which}({len(anns)} images listed, {what}): "
-                        "not a segmentation export, or the wrong --label", path=file)
+    chosen = _choose_labels(labels, area_by_label, other_by_label, warnings, file=file)
+    is_chosen = _shape_chooser(labels, chosen, label_free)
+    _require_area_shapes(anns, labels, chosen, other_by_label, is_chosen,
+                         file=file, label_free=label_free, empty_ok=empty_ok)
     non_area: dict[str, int] = {}
     for a in anns:
-        arm_other: list[Shape] = []
-        got_area = False
-        for sh in a.shapes:
-            if not sh.area:
-                a.non_area[sh.kind] = a.non_area.get(sh.kind, 0) + 1
-                non_area[sh.kind] = non_area.get(sh.kind, 0) + 1
-                if sh.labels and is_chosen(sh) and sh.kind not in ("tag", "choices"):
-                    arm_other.append(sh)
-                continue
-            if not is_chosen(sh):
-                a.ignored += 1
-                continue
-            got_area = True
-            if a.failed:
-                continue
-            try:
-                a.instances.append(sh.decode())  # type: ignore[misc]
-            except (ValueError, TypeError, IndexError, KeyError) as err:
-                issues.append(Issue(issue_kind(err), a.file, sh.item, f"{err}; image not imported"))
-                a.failed = True
-        if arm_other and not got_area and not a.failed:
-            labs = sorted({lab for sh in arm_other for lab in sh.labels if lab in chosen})
-            issues.append(Issue("no-area", a.file, a.item,
-                                f"the arm label(s) {', '.join(map(repr, labs))} are drawn here only as "
-                                f"{_kinds({sh.kind: sum(1 for x in arm_other if x.kind == sh.kind) for sh in arm_other})}, "
-                                f"which do not say which pixels are arm (draw a polygon or mask); image not imported"))
-            a.failed = True
-        if a.class_mask and len(a.instances) > 1:
-            merged = a.instances[0].copy()
-            for m in a.instances[1:]:
-                merged |= m
-            a.instances = [merged]
-        a.shapes = []  # decoded: free the closures (they hold the file's data)
-    listed = [a for a in anns if not a.failed]
-    empty = sum(1 for a in listed if not a.instances)
-    if listed and empty > MOSTLY_EMPTY * len(listed):
-        warnings.append(f"{empty} of {len(listed)} listed images have no arm shape and are imported as 'no arm' "
-                        "(all-zero masks): check the labels (--label) and that this is the segmentation export")
+        _decode_image_shapes(a, issues, chosen, is_chosen, non_area)
+    _warn_mostly_empty(anns, warnings)
     return warnings, non_area
 
 
@@ -368,6 +403,75 @@ class _StrictMaskError(MaskError, StrictImportError):
     """masks import --strict found problems: nothing written (exit 3)."""
 
 
+def _by_name(annotations: list[ImageAnnotation]) -> dict[str, list[ImageAnnotation]]:
+    """Group the annotations by image name (backslashes read as slashes)."""
+    by_name: dict[str, list[ImageAnnotation]] = {}
+    for a in annotations:
+        by_name.setdefault(a.name.replace("\\", "/"), []).append(a)
+    return by_name
+
+
+def _fits_sample(a: ImageAnnotation, row: pd.Series, report: MaskImportReport) -> bool:
+    """Give size-less brush masks the sample's shape; False (with an Issue) when the sizes do not fit."""
+    ow, oh = original_size(row)
+    sw, sh = int(row["width"]), int(row["height"])
+    if any(m.ndim == 1 for m in a.instances):  # the file gave no size (old Label Studio brush): the sample's
+        n = {m.size for m in a.instances if m.ndim == 1}
+        fit = next(((w, h) for w, h in ((ow, oh), (sw, sh)) if n == {w * h}), None)
+        if fit is None:
+            report.issues.append(Issue("size-mismatch", a.file, a.item,
+                                       f"brush RLE of {', '.join(map(str, sorted(n)))} pixels (the export gives no "
+                                       f"image size) is neither the original {ow}x{oh} nor the stored {sw}x{sh} "
+                                       f"of sample {row['sample_id']}"))
+            return False
+        a.instances = [m.reshape(fit[1], fit[0]) if m.ndim == 1 else m for m in a.instances]
+        a.size = a.size or fit
+    sizes = {a.size} | {(m.shape[1], m.shape[0]) for m in a.instances}
+    sizes.discard(None)
+    bad = [s for s in sizes if s not in ((ow, oh), (sw, sh))]
+    if bad or len(sizes) > 1:
+        got = ", ".join(f"{w}x{h}" for w, h in sorted(sizes))
+        hint = ("; width and height swapped: was the image shown without its EXIF orientation? "
+                "pointdata applies it" if (oh, ow) in sizes else "")
+        report.issues.append(Issue("size-mismatch", a.file, a.item,
+                                   f"annotation is {got} but sample {row['sample_id']} is {ow}x{oh} "
+                                   f"(stored {sw}x{sh}){hint}"))
+        return False
+    return True
+
+
+def _match_annotations(annotations: list[ImageAnnotation], samples: pd.DataFrame,
+                       report: MaskImportReport) -> dict[int, ImageAnnotation]:
+    """Match each annotation to one sample (sample index -> annotation); the rest become Issues."""
+    matcher = SampleMatcher(samples)
+    chosen: dict[int, ImageAnnotation] = {}
+    for name, group in _by_name(annotations).items():
+        if len(group) > 1:
+            items = ", ".join(a.item for a in group)
+            report.issues.append(Issue("duplicate", group[0].file, name, f"{len(group)} entries for one image ({items}); none imported"))
+            continue
+        a = group[0]
+        if a.failed:
+            continue  # its Issue is already listed
+        m = matcher.match(name, subset=a.subset, alt_names=a.alt_names)
+        idx = m.index
+        if idx is None:
+            kind = "ambiguous-match" if m.ambiguous else "no-match"
+            report.issues.append(Issue(kind, a.file, a.item, f"{name!r} {m.reason}"))
+            continue
+        if idx in chosen:
+            other = chosen.pop(idx)
+            report.issues.append(Issue("duplicate", a.file, a.item,
+                                       f"{name!r} and {other.name!r} ({other.item}) are the same sample "
+                                       f"{samples.at[idx, 'sample_id']}; neither imported"))
+            chosen[idx] = None  # type: ignore[assignment]  # keep the slot blocked
+            continue
+        if not _fits_sample(a, samples.loc[idx], report):
+            continue
+        chosen[idx] = a
+    return {k: v for k, v in chosen.items() if v is not None}
+
+
 @locks_dataset("masks import")
 def import_annotations(
     dataset: str | Path,
@@ -393,59 +497,7 @@ def import_annotations(
     report = MaskImportReport(str(root), source, fmt, issues=list(issues), warnings=list(warnings or []),
                               non_area=dict(non_area or {}))
 
-    by_name: dict[str, list[ImageAnnotation]] = {}
-    for a in annotations:
-        by_name.setdefault(a.name.replace("\\", "/"), []).append(a)
-    matcher = SampleMatcher(samples)
-    chosen: dict[int, ImageAnnotation] = {}
-    for name, group in by_name.items():
-        if len(group) > 1:
-            items = ", ".join(a.item for a in group)
-            report.issues.append(Issue("duplicate", group[0].file, name, f"{len(group)} entries for one image ({items}); none imported"))
-            continue
-        a = group[0]
-        if a.failed:
-            continue  # its Issue is already listed
-        m = matcher.match(name, subset=a.subset, alt_names=a.alt_names)
-        idx = m.index
-        if idx is None:
-            kind = "ambiguous-match" if m.ambiguous else "no-match"
-            report.issues.append(Issue(kind, a.file, a.item, f"{name!r} {m.reason}"))
-            continue
-        if idx in chosen:
-            other = chosen.pop(idx)
-            report.issues.append(Issue("duplicate", a.file, a.item,
-                                       f"{name!r} and {other.name!r} ({other.item}) are the same sample "
-                                       f"{samples.at[idx, 'sample_id']}; neither imported"))
-            chosen[idx] = None  # type: ignore[assignment]  # keep the slot blocked
-            continue
-        row = samples.loc[idx]
-        ow, oh = original_size(row)
-        sw, sh = int(row["width"]), int(row["height"])
-        if any(m.ndim == 1 for m in a.instances):  # the file gave no size (old Label Studio brush): the sample's
-            n = {m.size for m in a.instances if m.ndim == 1}
-            fit = next(((w, h) for w, h in ((ow, oh), (sw, sh)) if n == {w * h}), None)
-            if fit is None:
-                report.issues.append(Issue("size-mismatch", a.file, a.item,
-                                           f"brush RLE of {', '.join(map(str, sorted(n)))} pixels (the export gives no "
-                                           f"image size) is neither the original {ow}x{oh} nor the stored {sw}x{sh} "
-                                           f"of sample {row['sample_id']}"))
-                continue
-            a.instances = [m.reshape(fit[1], fit[0]) if m.ndim == 1 else m for m in a.instances]
-            a.size = a.size or fit
-        sizes = {a.size} | {(m.shape[1], m.shape[0]) for m in a.instances}
-        sizes.discard(None)
-        bad = [s for s in sizes if s not in ((ow, oh), (sw, sh))]
-        if bad or len(sizes) > 1:
-            got = ", ".join(f"{w}x{h}" for w, h in sorted(sizes))
-            hint = ("; width and height swapped: was the image shown without its EXIF orientation? "
-                    "pointdata applies it" if (oh, ow) in sizes else "")
-            report.issues.append(Issue("size-mismatch", a.file, a.item,
-                                       f"annotation is {got} but sample {row['sample_id']} is {ow}x{oh} "
-                                       f"(stored {sw}x{sh}){hint}"))
-            continue
-        chosen[idx] = a
-    chosen = {k: v for k, v in chosen.items() if v is not None}
+    chosen = _match_annotations(annotations, samples, report)
     report.ignored_labels = sum(a.ignored for a in chosen.values())
 
     if report.issues and strict:
