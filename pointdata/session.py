@@ -427,8 +427,8 @@ def _load_camera(cam: Table, path: Path) -> CameraIntrinsics:
     return camera
 
 
-def load_session(session_dir: str | Path) -> Session:
-    """Load ``SESSION_DIR/session.toml`` (or a path to the toml itself) into a :class:`Session`."""
+def _session_toml_path(session_dir: str | Path) -> Path:
+    """The session.toml of a session folder (or the toml path itself); SessionError, with a hint, if missing."""
     p = Path(session_dir)
     path = p if p.suffix == ".toml" else p / SESSION_FILE
     if not path.is_file():
@@ -442,12 +442,19 @@ def load_session(session_dir: str | Path) -> Session:
                     what += (f"; it holds {len(inner)} session folders ({', '.join(inner[:3])}"
                              f"{', ...' if len(inner) > 3 else ''}): give them all with {str(p).rstrip('/')}/*")
         raise SessionError(what, path=p)
+    return path
+
+
+def _read_session_toml(path: Path) -> dict[str, Any]:
+    """Parse session.toml; SessionError when it is not valid TOML (or not UTF-8)."""
     try:
-        raw = tomllib.loads(path.read_text(encoding="utf-8"))
+        return tomllib.loads(path.read_text(encoding="utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
         raise SessionError(f"not valid TOML: {err}", path=path) from err
 
-    top = Table(raw, "", path)
+
+def _load_identity(top: Table, path: Path) -> tuple[str, str, str, list[str]]:
+    """The checked session name, participant, environment and tags."""
     name = top.get("session", str, required=False, default=path.parent.resolve().name)
     if not SESSION_NAME_RE.match(name):
         raise SessionError(
@@ -463,15 +470,20 @@ def load_session(session_dir: str | Path) -> Session:
     tags = top.get("tags", list, required=False, default=[])
     if not all(isinstance(t, str) for t in tags):
         raise SessionError(f"expected a list of strings, got {tags!r}", path=path, item="tags")
+    return name, participant, environment, tags
 
+
+def _refuse_marker_recording(raw: dict[str, Any], path: Path) -> None:
+    """SessionError pointing to pointing-measures when the toml is a marker recording (no camera)."""
     if "camera" not in raw and ("roles" in raw or "pointing" in raw):
         raise SessionError(
             "missing required key: this is a marker recording ([roles] / [pointing], no camera); "
             f"measure it with `pointdata pointing-measures {path.parent} --out OUT`, not ingest",
             path=path, item="camera")
-    camera = _load_camera(top.table("camera"), path)
 
-    cal = top.table("calibration")
+
+def _load_calibration(cal: Table, path: Path) -> Calibration:
+    """The [calibration] table: fingertip offset, unit finger axis, optical frame in the camera body."""
     axis = cal.floats("finger_axis", 3)
     norm = float(np.linalg.norm(axis))
     if norm < 1e-9:
@@ -490,6 +502,18 @@ def load_session(session_dir: str | Path) -> Session:
         optical_in_camera_body=optical,
     )
     cal.finish()
+    return calibration
+
+
+def load_session(session_dir: str | Path) -> Session:
+    """Load ``SESSION_DIR/session.toml`` (or a path to the toml itself) into a :class:`Session`."""
+    path = _session_toml_path(session_dir)
+    raw = _read_session_toml(path)
+    top = Table(raw, "", path)
+    name, participant, environment, tags = _load_identity(top, path)
+    _refuse_marker_recording(raw, path)
+    camera = _load_camera(top.table("camera"), path)
+    calibration = _load_calibration(top.table("calibration"), path)
 
     sync = _load_sync(top.table("sync"), path)
     quality = _load_quality(top, path)

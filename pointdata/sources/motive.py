@@ -280,14 +280,8 @@ def _read_values(path: Path, skip: int, width: int, usecols: list[int]) -> np.nd
     return df[usecols].to_numpy(dtype=float)
 
 
-def read_motive_csv(path: str | Path, *, assets: Iterable[str] | None = None) -> MotiveTake:
-    """Parse a Motive CSV export (any of format 1.21 .. 1.25, with or without header labels).
-
-    ``assets``: keep only the columns of these rigid bodies / markers (by Name), to keep memory
-    small on long takes; None keeps every column. A last row that was cut off (a truncated file)
-    is dropped with a warning that says where the data stops.
-    """
-    p = Path(path)
+def _read_header(p: Path) -> tuple[dict[str, str], dict[str, list[str]], list[str], int]:
+    """Read the lines up to the 'Frame,Time,...' row: (metadata, header label rows, axis row, its line number)."""
     if not p.is_file():
         raise SourceError("Motive CSV not found", path=p)
     with open(p, "r", encoding="utf-8-sig", newline="") as f:
@@ -307,8 +301,11 @@ def read_motive_csv(path: str | Path, *, assets: Iterable[str] | None = None) ->
     if frame_line is None:
         raise SourceError("no 'Frame,Time,...' header row in the first 12 lines", path=p)
     hdr = _header_rows([r for r in head[1:-1] if r and any(c.strip() for c in r)], p)
-    axis_row = head[-1]
+    return meta, hdr, head[-1], frame_line
 
+
+def _take_settings(meta: dict[str, str], p: Path) -> tuple[float, float, str]:
+    """The checked frame rate, length scale (to metres) and rotation type from the metadata."""
     try:
         rate = float(meta.get("Export Frame Rate") or meta["Capture Frame Rate"])
     except (KeyError, ValueError):
@@ -325,7 +322,12 @@ def read_motive_csv(path: str | Path, *, assets: Iterable[str] | None = None) ->
         raise SourceError(f"unsupported Rotation Type {rot_type!r} (supported: Quaternion, {', '.join(EULER_ORDERS)})",
                           path=p, item="Rotation Type")
     rot_type = rot_type if rot_type == "Quaternion" else rot_type.upper()
+    return rate, scale, rot_type
 
+
+def _select_columns(hdr: dict[str, list[str]], axis_row: list[str], assets: Iterable[str] | None
+                    ) -> tuple[list[int], list[MotiveColumn], list[MotiveColumn]]:
+    """The file columns to read, every typed header column, and the kept ones indexed into the read array."""
     width = len(axis_row)
     cell = lambda row, c: row[c].strip() if row is not None and c < len(row) else ""  # noqa: E731
     wanted = None if assets is None else set(assets)
@@ -339,11 +341,21 @@ def read_motive_csv(path: str | Path, *, assets: Iterable[str] | None = None) ->
     ]
     pos = {c: i for i, c in enumerate(usecols)}
     columns = [replace(col, index=pos[col.index]) for col in header_columns if col.index in pos]
+    return usecols, header_columns, columns
+
+
+def _read_data(p: Path, frame_line: int, width: int, usecols: list[int]) -> np.ndarray:
+    """Read the value rows, dropping (with a warning) a last row that was cut off."""
     data = _read_values(p, frame_line, width, usecols)
     if len(data) and _last_row_cut(p, width):
         warnings.warn(f"{p}: truncated: the last row (line {frame_line + len(data)}) is incomplete and was dropped; "
-                      f"read {len(data) - 1} frames", stacklevel=2)
+                      f"read {len(data) - 1} frames", stacklevel=3)
         data = data[:-1]
+    return data
+
+
+def _frame_numbers(data: np.ndarray, p: Path, frame_line: int) -> np.ndarray:
+    """The Frame column as int64; SourceError when one is not a number or they do not increase."""
     frame_col = data[:, 0]
     if np.isnan(frame_col).any():
         bad = int(np.flatnonzero(np.isnan(frame_col))[0])
@@ -352,14 +364,36 @@ def read_motive_csv(path: str | Path, *, assets: Iterable[str] | None = None) ->
     if frame.size and np.any(np.diff(frame) <= 0):
         bad = int(np.flatnonzero(np.diff(frame) <= 0)[0]) + 1
         raise SourceError("frame numbers must increase", path=p, item=f"line {frame_line + 1 + bad}")
-    rel = frame - (frame[0] if frame.size else 0)
-    t_ns = np.round(rel * (1e9 / rate)).astype(np.int64)
-    time_s = data[:, 1] if width > 1 else np.full(len(frame), np.nan)
-    if frame.size:
+    return frame
+
+
+def _warn_time_deviation(p: Path, time_s: np.ndarray, rel: np.ndarray, rate: float) -> None:
+    """Warn when the Time column differs from Frame / rate by more than TIME_WARN_S."""
+    if rel.size:
         dev = np.nanmax(np.abs(time_s - rel / rate)) if np.isfinite(time_s).any() else 0.0
         if dev > TIME_WARN_S:
             warnings.warn(f"{p}: the Time column differs from Frame / Export Frame Rate by up to {dev * 1e3:.1f} ms; "
-                          "using Frame / Export Frame Rate", stacklevel=2)
+                          "using Frame / Export Frame Rate", stacklevel=3)
+
+
+def read_motive_csv(path: str | Path, *, assets: Iterable[str] | None = None) -> MotiveTake:
+    """Parse a Motive CSV export (any of format 1.21 .. 1.25, with or without header labels).
+
+    ``assets``: keep only the columns of these rigid bodies / markers (by Name), to keep memory
+    small on long takes; None keeps every column. A last row that was cut off (a truncated file)
+    is dropped with a warning that says where the data stops.
+    """
+    p = Path(path)
+    meta, hdr, axis_row, frame_line = _read_header(p)
+    rate, scale, rot_type = _take_settings(meta, p)
+    width = len(axis_row)
+    usecols, header_columns, columns = _select_columns(hdr, axis_row, assets)
+    data = _read_data(p, frame_line, width, usecols)
+    frame = _frame_numbers(data, p, frame_line)
+    rel = frame - (frame[0] if frame.size else 0)
+    t_ns = np.round(rel * (1e9 / rate)).astype(np.int64)
+    time_s = data[:, 1] if width > 1 else np.full(len(frame), np.nan)
+    _warn_time_deviation(p, time_s, rel, rate)
     return MotiveTake(p, meta, rate, scale, rot_type, frame, t_ns, time_s, columns, data, header_columns)
 
 
