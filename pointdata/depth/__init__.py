@@ -121,6 +121,108 @@ def _list(ids, n=LISTED) -> str:
     return ", ".join(map(str, ids[:n])) + (", ..." if len(ids) > n else "")
 
 
+def _check_same_provider(prev: dict, prov: DepthProvider, settings: dict, force: bool, root: Path) -> None:
+    """Refuse (without ``force``) to mix depth of another provider or other settings into the dataset."""
+    if prev and not force and (prev.get("provider") != prov.name or prev.get("settings") != settings):
+        raise DepthError(f"the dataset holds depth from {prev.get('provider')!r} with other settings "
+                         f"({prev.get('settings')}); give --force to replace it with {prov.name!r}", path=root / "pointdata.json",
+                         item="depth")
+
+
+def _plan_todo(root: Path, samples: pd.DataFrame, col: pd.Series, where: str | None, force: bool):
+    """Select the samples, and return (depth column, selected mask, already-done mask, samples to compute)."""
+    chosen = select(samples, where) if where else samples
+    sel = samples.index.isin(chosen.index)
+    if force:
+        col = pd.Series([None] * len(samples), index=samples.index, dtype=object)
+    done = sel & col.notna().to_numpy() & np.array([isinstance(p, str) and (root / p).is_file() for p in col])
+    todo = samples[sel & ~done]
+    return col, sel, done, todo
+
+
+def _check_provider_inputs(prov: DepthProvider, todo: pd.DataFrame) -> None:
+    """Fail early when a file-reading provider lacks depth files for some of the samples to compute."""
+    if hasattr(prov, "missing") and len(todo):
+        missing = prov.missing(todo)
+        if missing:
+            raise DepthError(f"{len(missing)} depth file(s) of the {prov.name!r} provider are missing: "
+                             f"{_list(missing, 3)}", path=missing[0])
+
+
+def _read_chunk(root: Path, chunk: list) -> tuple[list, list]:
+    """Read the colour images of one batch of sample rows; return (images, rows)."""
+    imgs, recs = [], []
+    for _, r in chunk:
+        ip = root / str(r["image"])
+        img = cv2.imread(str(ip), cv2.IMREAD_COLOR)
+        if img is None:
+            raise DepthError("image missing or unreadable", path=ip, item=str(r["sample_id"]))
+        imgs.append(img)
+        recs.append(r)
+    return imgs, recs
+
+
+def _predict_chunk(prov: DepthProvider, chunk: list, imgs: list, recs: list, stage: Path, new_paths: dict) -> None:
+    """Predict the depth of one batch, write the maps under ``stage`` and record their paths in ``new_paths``."""
+    # images of one batch must share a size for batched models
+    sizes = {im.shape[:2] for im in imgs}
+    groups = [list(range(len(imgs)))] if len(sizes) == 1 else [[k] for k in range(len(imgs))]
+    for g in groups:
+        out = prov.predict([imgs[k] for k in g], [recs[k] for k in g])
+        for k, d in zip(g, out):
+            r, img = recs[k], imgs[k]
+            if d.shape != img.shape[:2]:
+                raise DepthError(f"provider {prov.name!r} returned a {d.shape[1]}x{d.shape[0]} depth map for a "
+                                 f"{img.shape[1]}x{img.shape[0]} image", item=str(r["sample_id"]))
+            rel = depth_path(r["session"], r["frame_index"])
+            dst = stage / rel
+            dst.parent.mkdir(parents=True, exist_ok=True)
+            if not cv2.imwrite(str(dst), encode_depth(d, prov.kind), [cv2.IMWRITE_PNG_COMPRESSION, 1]):
+                raise DepthError("cannot write depth map", path=dst)
+            new_paths[chunk[k][0]] = rel
+
+
+def _compute_maps(root: Path, prov: DepthProvider, todo: pd.DataFrame, stage: Path,
+                  progress: bool | Callable[[int], None]) -> dict[Any, str]:
+    """Compute and stage the depth maps of ``todo`` batch by batch, reporting progress; return {index: path}."""
+    bar = None
+    if progress is True:
+        from tqdm import tqdm
+        import sys
+
+        bar = tqdm(total=len(todo), desc=f"depth ({prov.name})", unit="img", disable=not sys.stderr.isatty())
+    rows = list(todo.iterrows())
+    bs = max(1, int(getattr(prov, "batch_size", 8)))
+    new_paths: dict[Any, str] = {}
+    for i in range(0, len(rows), bs):
+        chunk = rows[i:i + bs]
+        imgs, recs = _read_chunk(root, chunk)
+        _predict_chunk(prov, chunk, imgs, recs, stage, new_paths)
+        if bar is not None:
+            bar.update(len(chunk))
+        elif callable(progress):
+            progress(len(chunk))
+    if bar is not None:
+        bar.close()
+    return new_paths
+
+
+def _publish_depth(staged: StagedWrite, samples: pd.DataFrame, info: DatasetInfo, col: pd.Series,
+                   new_paths: dict[Any, str], prov: DepthProvider, settings: dict, force: bool) -> None:
+    """Record the new paths and the provider in the table and pointdata.json, and publish the staged write."""
+    col = col.copy()
+    for idx, rel in new_paths.items():
+        col.loc[idx] = rel
+    samples = samples.assign(depth=col.astype(object))
+    info.depth = {"provider": prov.name, "kind": prov.kind, "encoding": ENCODINGS[prov.kind], "settings": settings,
+                  "computed_at": now_iso(), "samples": int(samples["depth"].notna().sum())}
+    # publish (journalled, see dataset/writer.py): the new maps, then the table, then pointdata.json;
+    # --force swaps the whole folder, so no old and new maps mix
+    if force:
+        (staged.stage / DEPTH_DIR).mkdir(exist_ok=True)
+    staged.commit(samples, info, replace=[DEPTH_DIR] if force else list(new_paths.values()))
+
+
 @locks_dataset("depth")
 def compute_depth(dataset: str | Path, provider: str | DepthProvider, *, force: bool = False, where: str | None = None,
                   progress: bool | Callable[[int], None] = False, **options: Any) -> DepthReport:
@@ -138,77 +240,14 @@ def compute_depth(dataset: str | Path, provider: str | DepthProvider, *, force: 
     settings = prov.settings()
     prev = dict(info.depth) if info.depth else {}
     col = samples["depth"] if "depth" in samples else pd.Series([None] * len(samples), index=samples.index, dtype=object)
-    if prev and not force and (prev.get("provider") != prov.name or prev.get("settings") != settings):
-        raise DepthError(f"the dataset holds depth from {prev.get('provider')!r} with other settings "
-                         f"({prev.get('settings')}); give --force to replace it with {prov.name!r}", path=root / "pointdata.json",
-                         item="depth")
-    chosen = select(samples, where) if where else samples
-    sel = samples.index.isin(chosen.index)
-    if force:
-        col = pd.Series([None] * len(samples), index=samples.index, dtype=object)
-    done = sel & col.notna().to_numpy() & np.array([isinstance(p, str) and (root / p).is_file() for p in col])
-    todo = samples[sel & ~done]
-    if hasattr(prov, "missing") and len(todo):
-        missing = prov.missing(todo)
-        if missing:
-            raise DepthError(f"{len(missing)} depth file(s) of the {prov.name!r} provider are missing: "
-                             f"{_list(missing, 3)}", path=missing[0])
+    _check_same_provider(prev, prov, settings, force, root)
+    col, sel, done, todo = _plan_todo(root, samples, col, where, force)
+    _check_provider_inputs(prov, todo)
     report = DepthReport(root, prov.name, computed=len(todo), skipped=int(done.sum()), selected=int(sel.sum()),
                          settings=settings)
     if len(todo) == 0 and not force:
         return report
     with StagedWrite(root, command="depth") as staged:
-        stage = staged.stage
-        bar = None
-        if progress is True:
-            from tqdm import tqdm
-            import sys
-
-            bar = tqdm(total=len(todo), desc=f"depth ({prov.name})", unit="img", disable=not sys.stderr.isatty())
-        rows = list(todo.iterrows())
-        bs = max(1, int(getattr(prov, "batch_size", 8)))
-        new_paths: dict[Any, str] = {}
-        for i in range(0, len(rows), bs):
-            chunk = rows[i:i + bs]
-            imgs, recs = [], []
-            for _, r in chunk:
-                ip = root / str(r["image"])
-                img = cv2.imread(str(ip), cv2.IMREAD_COLOR)
-                if img is None:
-                    raise DepthError("image missing or unreadable", path=ip, item=str(r["sample_id"]))
-                imgs.append(img)
-                recs.append(r)
-            # images of one batch must share a size for batched models
-            sizes = {im.shape[:2] for im in imgs}
-            groups = [list(range(len(imgs)))] if len(sizes) == 1 else [[k] for k in range(len(imgs))]
-            for g in groups:
-                out = prov.predict([imgs[k] for k in g], [recs[k] for k in g])
-                for k, d in zip(g, out):
-                    r, img = recs[k], imgs[k]
-                    if d.shape != img.shape[:2]:
-                        raise DepthError(f"provider {prov.name!r} returned a {d.shape[1]}x{d.shape[0]} depth map for a "
-                                         f"{img.shape[1]}x{img.shape[0]} image", item=str(r["sample_id"]))
-                    rel = depth_path(r["session"], r["frame_index"])
-                    dst = stage / rel
-                    dst.parent.mkdir(parents=True, exist_ok=True)
-                    if not cv2.imwrite(str(dst), encode_depth(d, prov.kind), [cv2.IMWRITE_PNG_COMPRESSION, 1]):
-                        raise DepthError("cannot write depth map", path=dst)
-                    new_paths[chunk[k][0]] = rel
-            if bar is not None:
-                bar.update(len(chunk))
-            elif callable(progress):
-                progress(len(chunk))
-        if bar is not None:
-            bar.close()
-        col = col.copy()
-        for idx, rel in new_paths.items():
-            col.loc[idx] = rel
-        samples = samples.assign(depth=col.astype(object))
-        info.depth = {"provider": prov.name, "kind": prov.kind, "encoding": ENCODINGS[prov.kind], "settings": settings,
-                      "computed_at": now_iso(), "samples": int(samples["depth"].notna().sum())}
-        # publish (journalled, see dataset/writer.py): the new maps, then the table, then pointdata.json;
-        # --force swaps the whole folder, so no old and new maps mix
-        if force:
-            (stage / DEPTH_DIR).mkdir(exist_ok=True)
-        staged.commit(samples, info, replace=[DEPTH_DIR] if force else list(new_paths.values()))
+        new_paths = _compute_maps(root, prov, todo, staged.stage, progress)
+        _publish_depth(staged, samples, info, col, new_paths, prov, settings, force)
     return report

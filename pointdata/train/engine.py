@@ -386,14 +386,8 @@ def train(recipe: Recipe | str | Path | None, dataset: str | Path | None, split:
         torch.set_num_threads(threads_before)
 
 
-def _train(recipe: Recipe, recipe_path, task: Task, dist: Dist, dev, dataset: Path, split: str, out: Path, *,
-           resume: bool, progress: bool, command: str, stop_after_epochs: int | None) -> TrainResult:
-    import torch
-    from tqdm import tqdm
-
-    from .data import TaskDataset, epoch_order, model_input
-
-    set_determinism(recipe, dev)
+def _load_checked_sides(recipe: Recipe, recipe_path, task: Task, dataset: Path, split: str):
+    """Load the split's sides, check the train/val ones are usable; return (sides, fingerprints, split doc)."""
     sides = load_sides(recipe, task, dataset, split, recipe_path=recipe_path)
     for role in ("train", "val"):
         if role in sides.frames:
@@ -402,8 +396,13 @@ def _train(recipe: Recipe, recipe_path, task: Task, dist: Dist, dev, dataset: Pa
     from ..splits import read_split
 
     split_doc = read_split(dataset, split)[1]
+    return sides, prints, split_doc
 
-    start_epoch, history, best, best_epoch = 0, [], None, 0
+
+def _build_training(recipe: Recipe, recipe_path, task: Task, sides: Sides, dev):
+    """Build the seeded model on ``dev`` with its optimiser and plateau scheduler; return (model, opt, sched)."""
+    import torch
+
     torch.manual_seed(recipe.seed)
     model = build_for(recipe, task, path=recipe_path)
     if "train" in sides.frames:
@@ -414,36 +413,157 @@ def _train(recipe: Recipe, recipe_path, task: Task, dist: Dist, dev, dataset: Pa
     opt = torch.optim.Adam(model.parameters(), lr=recipe.optim.lr, weight_decay=recipe.optim.weight_decay)
     sched = torch.optim.lr_scheduler.ReduceLROnPlateau(opt, mode="min", factor=recipe.optim.plateau_factor,
                                                        patience=recipe.optim.plateau_patience, min_lr=recipe.optim.min_lr)
-    if resume:
-        ck = load_checkpoint(out / "checkpoints" / "last.pt", recipe=recipe)
-        for role in ("train", "val"):
-            then = ck.get("fingerprints", {}).get(role)
-            if then is not None and role in prints and then != prints[role]:
-                raise DatasetError(f"the {role} samples changed since the run started (fingerprint {then[:12]} then, "
-                                   f"{prints[role][:12]} now); start a new run", path=dataset, item=f"data.{role}")
-        model.load_state_dict(ck["model"])
-        opt.load_state_dict(ck["optimizer"])
-        sched.load_state_dict(ck["scheduler"])
-        start_epoch, history = int(ck["epoch"]), list(ck["history"])
-        best, best_epoch = ck.get("best"), int(ck.get("best_epoch", 0))
-    elif dist.main:
-        run_doc = {
-            "format": RUN_FORMAT, "version": 1, "recipe": recipe.name, "recipe_sha256": recipe.sha256(),
-            "task": task.name, "set": task.set, "dataset": str(dataset.resolve()), "split": split,
-            "split_assignment_sha256": split_doc.get("assignment_sha256"), "sides": sides.names,
-            "fingerprints": prints, "counts": {r: len(f) for r, f in sides.frames.items()},
-            "command": command, "status": "running", "epochs_done": 0, "world_size": dist.world,
-            "device": str(dev), "torch": torch.__version__, "python": platform.python_version(),
-            "started_at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-        }
-        _stage_run(out, recipe, run_doc)
+    return model, opt, sched
+
+
+def _resume_from(out: Path, recipe: Recipe, dataset: Path, prints: dict[str, str], model, opt, sched):
+    """Restore model, optimiser, scheduler from last.pt (same samples only); return (epoch, history, best, best_epoch)."""
+    ck = load_checkpoint(out / "checkpoints" / "last.pt", recipe=recipe)
+    for role in ("train", "val"):
+        then = ck.get("fingerprints", {}).get(role)
+        if then is not None and role in prints and then != prints[role]:
+            raise DatasetError(f"the {role} samples changed since the run started (fingerprint {then[:12]} then, "
+                               f"{prints[role][:12]} now); start a new run", path=dataset, item=f"data.{role}")
+    model.load_state_dict(ck["model"])
+    opt.load_state_dict(ck["optimizer"])
+    sched.load_state_dict(ck["scheduler"])
+    return int(ck["epoch"]), list(ck["history"]), ck.get("best"), int(ck.get("best_epoch", 0))
+
+
+def _start_run(out: Path, recipe: Recipe, task: Task, dist: Dist, dev, dataset: Path, split: str, split_doc: dict,
+               sides: Sides, prints: dict[str, str], command: str) -> None:
+    """Stage a new run folder with its run.json (status "running")."""
+    import torch
+
+    run_doc = {
+        "format": RUN_FORMAT, "version": 1, "recipe": recipe.name, "recipe_sha256": recipe.sha256(),
+        "task": task.name, "set": task.set, "dataset": str(dataset.resolve()), "split": split,
+        "split_assignment_sha256": split_doc.get("assignment_sha256"), "sides": sides.names,
+        "fingerprints": prints, "counts": {r: len(f) for r, f in sides.frames.items()},
+        "command": command, "status": "running", "epochs_done": 0, "world_size": dist.world,
+        "device": str(dev), "torch": torch.__version__, "python": platform.python_version(),
+        "started_at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+    }
+    _stage_run(out, recipe, run_doc)
+
+
+def _barrier(dist: Dist) -> None:
+    """Wait for all processes when training on several."""
     if dist.world > 1:
         import torch.distributed as tdist
 
         tdist.barrier()
-        ddp = torch.nn.parallel.DistributedDataParallel(model, device_ids=[dev.index] if dev.type == "cuda" else None)
-    else:
-        ddp = model
+
+
+def _wrap_model(model, dist: Dist, dev):
+    """Synchronise the processes and wrap the model in DistributedDataParallel when there are several."""
+    if dist.world > 1:
+        import torch
+
+        _barrier(dist)
+        return torch.nn.parallel.DistributedDataParallel(model, device_ids=[dev.index] if dev.type == "cuda" else None)
+    return model
+
+
+def _train_epoch(ddp, model, opt, train_ds, recipe: Recipe, task: Task, dist: Dist, dev, epoch: int, amp: bool,
+                 progress: bool, t0: float) -> float:
+    """Run one seeded training epoch (progress bar included); return the train loss over all processes."""
+    import torch
+    from tqdm import tqdm
+
+    from .data import epoch_order, model_input
+
+    torch.manual_seed(recipe.seed * 100_003 + epoch)  # dropout etc.: a function of (seed, epoch)
+    train_ds.set_epoch(epoch)
+    order = epoch_order(len(train_ds), recipe.seed, epoch, dist.rank, dist.world)
+    loader = make_loader(train_ds, recipe, order)
+    ddp.train()
+    tot, n = 0.0, 0
+    bar = tqdm(loader, desc=f"epoch {epoch + 1}/{recipe.epochs}", disable=not (progress and dist.main), unit="batch",
+               leave=False)
+    for batch in bar:
+        x = model_input(batch, recipe, dev)
+        batch = {k: (v.to(dev) if isinstance(v, torch.Tensor) else v) for k, v in batch.items()}
+        with torch.autocast(device_type=dev.type, dtype=torch.bfloat16, enabled=amp):
+            outp = ddp(x)
+        loss = task.loss(outp.float(), batch, recipe)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        if recipe.optim.grad_clip > 0:
+            torch.nn.utils.clip_grad_norm_(model.parameters(), recipe.optim.grad_clip)
+        opt.step()
+        bs = x.shape[0]
+        tot += float(loss.detach()) * bs
+        n += bs
+        rate = n / max(time.perf_counter() - t0, 1e-9)
+        bar.set_postfix(loss=f"{tot / n:.4f}", rate=f"{rate:.1f} img/s")
+    train_loss = tot / max(n, 1)
+    if dist.world > 1:
+        import torch.distributed as tdist
+
+        t = torch.tensor([tot, float(n)], dtype=torch.float64)
+        tdist.all_reduce(t)
+        train_loss = float(t[0] / t[1])
+    return train_loss
+
+
+def _validate_epoch(model, task: Task, val_ds, recipe: Recipe, dev, dist: Dist, sides: Sides, dataset: Path):
+    """Score the val side on the main process and share its loss; return (val loss, val metric or None)."""
+    import torch
+
+    val_loss, val_metric = float("nan"), None
+    if val_ds is not None and dist.main:
+        rows, val_loss = predict_frame(model, task, val_ds, recipe, dev, progress=False)
+        val_metric = score_rows(task, rows, sides.frames["val"], dataset).get(task.metric)
+    if dist.world > 1:
+        import torch.distributed as tdist
+
+        t = torch.tensor([val_loss], dtype=torch.float64)
+        tdist.broadcast(t, 0)
+        val_loss = float(t[0])
+    return val_loss, val_metric
+
+
+def _history_row(task: Task, epoch: int, train_loss: float, val_loss: float, val_metric, opt, t0: float) -> dict:
+    """The metrics row of one finished epoch."""
+    return {"epoch": epoch + 1, "train_loss": round(train_loss, 6),
+            "val_loss": None if not np.isfinite(val_loss) else round(val_loss, 6),
+            f"val_{task.metric}": None if val_metric is None else round(float(val_metric), 6),
+            "lr": opt.param_groups[0]["lr"], "seconds": round(time.perf_counter() - t0, 3)}
+
+
+def _save_epoch(out: Path, recipe: Recipe, task: Task, dataset: Path, split: str, prints: dict[str, str], model, opt,
+                sched, epoch: int, history: list, best, best_epoch: int, improved: bool) -> None:
+    """Write last.pt (and best.pt when improved), metrics.csv and the updated run.json after an epoch."""
+    payload = {"model": {k: v.detach().cpu() for k, v in model.state_dict().items()},
+               "optimizer": opt.state_dict(), "scheduler": sched.state_dict(), "epoch": epoch + 1,
+               "history": history, "best": best, "best_epoch": best_epoch, "recipe": recipe.to_dict(),
+               "recipe_sha256": recipe.sha256(), "fingerprints": prints, "split": split,
+               "dataset": str(Path(dataset).resolve()), "task": task.name}
+    save_checkpoint(out / "checkpoints" / "last.pt", payload)
+    if improved:
+        save_checkpoint(out / "checkpoints" / "best.pt", payload)
+    _write_metrics_csv(out / "metrics.csv", history)
+    doc = json.loads((out / "run.json").read_text(encoding="utf-8"))
+    doc.update(epochs_done=epoch + 1, best_epoch=best_epoch, best=best, metric=task.metric,
+               status="done" if epoch + 1 == recipe.epochs else "running")
+    atomic_write_text(out / "run.json", json.dumps(doc, indent=2) + "\n")
+
+
+def _train(recipe: Recipe, recipe_path, task: Task, dist: Dist, dev, dataset: Path, split: str, out: Path, *,
+           resume: bool, progress: bool, command: str, stop_after_epochs: int | None) -> TrainResult:
+    """Train one run: load and check the data, build (or resume) the model, then train, validate and save each epoch."""
+    from .data import TaskDataset
+
+    set_determinism(recipe, dev)
+    sides, prints, split_doc = _load_checked_sides(recipe, recipe_path, task, dataset, split)
+    start_epoch, history, best, best_epoch = 0, [], None, 0
+    model, opt, sched = _build_training(recipe, recipe_path, task, sides, dev)
+    if resume:
+        start_epoch, history, best, best_epoch = _resume_from(out, recipe, dataset, prints, model, opt, sched)
+    elif dist.main:
+        _start_run(out, recipe, task, dist, dev, dataset, split, split_doc, sides, prints, command)
+    ddp = _wrap_model(model, dist, dev)
 
     train_ds = TaskDataset(dataset, sides.frames["train"], recipe, task, train=True)
     val_ds = TaskDataset(dataset, sides.frames["val"], recipe, task, train=False) if "val" in sides.frames else None
@@ -452,75 +572,18 @@ def _train(recipe: Recipe, recipe_path, task: Task, dist: Dist, dev, dataset: Pa
     done_here = 0
     for epoch in range(start_epoch, recipe.epochs):
         t0 = time.perf_counter()
-        torch.manual_seed(recipe.seed * 100_003 + epoch)  # dropout etc.: a function of (seed, epoch)
-        train_ds.set_epoch(epoch)
-        order = epoch_order(len(train_ds), recipe.seed, epoch, dist.rank, dist.world)
-        loader = make_loader(train_ds, recipe, order)
-        ddp.train()
-        tot, n = 0.0, 0
-        bar = tqdm(loader, desc=f"epoch {epoch + 1}/{recipe.epochs}", disable=not (progress and dist.main), unit="batch",
-                   leave=False)
-        for batch in bar:
-            x = model_input(batch, recipe, dev)
-            batch = {k: (v.to(dev) if isinstance(v, torch.Tensor) else v) for k, v in batch.items()}
-            with torch.autocast(device_type=dev.type, dtype=torch.bfloat16, enabled=amp):
-                outp = ddp(x)
-            loss = task.loss(outp.float(), batch, recipe)
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            if recipe.optim.grad_clip > 0:
-                torch.nn.utils.clip_grad_norm_(model.parameters(), recipe.optim.grad_clip)
-            opt.step()
-            bs = x.shape[0]
-            tot += float(loss.detach()) * bs
-            n += bs
-            rate = n / max(time.perf_counter() - t0, 1e-9)
-            bar.set_postfix(loss=f"{tot / n:.4f}", rate=f"{rate:.1f} img/s")
-        train_loss = tot / max(n, 1)
-        if dist.world > 1:
-            import torch.distributed as tdist
-
-            t = torch.tensor([tot, float(n)], dtype=torch.float64)
-            tdist.all_reduce(t)
-            train_loss = float(t[0] / t[1])
-        val_loss, val_metric = float("nan"), None
-        if val_ds is not None and dist.main:
-            rows, val_loss = predict_frame(model, task, val_ds, recipe, dev, progress=False)
-            val_metric = score_rows(task, rows, sides.frames["val"], dataset).get(task.metric)
-        if dist.world > 1:
-            import torch.distributed as tdist
-
-            t = torch.tensor([val_loss], dtype=torch.float64)
-            tdist.broadcast(t, 0)
-            val_loss = float(t[0])
+        train_loss = _train_epoch(ddp, model, opt, train_ds, recipe, task, dist, dev, epoch, amp, progress, t0)
+        val_loss, val_metric = _validate_epoch(model, task, val_ds, recipe, dev, dist, sides, dataset)
         sched.step(val_loss if np.isfinite(val_loss) else train_loss)
-        row = {"epoch": epoch + 1, "train_loss": round(train_loss, 6),
-               "val_loss": None if not np.isfinite(val_loss) else round(val_loss, 6),
-               f"val_{task.metric}": None if val_metric is None else round(float(val_metric), 6),
-               "lr": opt.param_groups[0]["lr"], "seconds": round(time.perf_counter() - t0, 3)}
-        history.append(row)
+        history.append(_history_row(task, epoch, train_loss, val_loss, val_metric, opt, t0))
         score = val_metric if val_metric is not None else (-train_loss if task.metric_mode == "max" else train_loss)
         improved = best is None or sign * float(score) > sign * float(best)
         if improved:
             best, best_epoch = float(score), epoch + 1
         if dist.main:
-            payload = {"model": {k: v.detach().cpu() for k, v in model.state_dict().items()},
-                       "optimizer": opt.state_dict(), "scheduler": sched.state_dict(), "epoch": epoch + 1,
-                       "history": history, "best": best, "best_epoch": best_epoch, "recipe": recipe.to_dict(),
-                       "recipe_sha256": recipe.sha256(), "fingerprints": prints, "split": split,
-                       "dataset": str(Path(dataset).resolve()), "task": task.name}
-            save_checkpoint(out / "checkpoints" / "last.pt", payload)
-            if improved:
-                save_checkpoint(out / "checkpoints" / "best.pt", payload)
-            _write_metrics_csv(out / "metrics.csv", history)
-            doc = json.loads((out / "run.json").read_text(encoding="utf-8"))
-            doc.update(epochs_done=epoch + 1, best_epoch=best_epoch, best=best, metric=task.metric,
-                       status="done" if epoch + 1 == recipe.epochs else "running")
-            atomic_write_text(out / "run.json", json.dumps(doc, indent=2) + "\n")
-        if dist.world > 1:
-            import torch.distributed as tdist
-
-            tdist.barrier()
+            _save_epoch(out, recipe, task, dataset, split, prints, model, opt, sched, epoch, history, best, best_epoch,
+                        improved)
+        _barrier(dist)
         done_here += 1
         if stop_after_epochs is not None and done_here >= stop_after_epochs and epoch + 1 < recipe.epochs:
             break
