@@ -123,3 +123,15 @@ def test_pretrained_convnext_weights_from_a_local_file(tmp_path):
     assert torch.equal(w[:, :3], ref.features[0][0].weight)  # RGB filters loaded
     assert torch.allclose(w[:, 3], ref.features[0][0].weight.mean(1))  # extra channels start as their mean
     assert torch.equal(m.encoder.layers[7][0].block[0].weight, ref.features[7][0].block[0].weight)
+
+
+def test_report_row_names_the_input_only_for_a_recipe_run():
+    """`pointdata report`: a trained run's row names its input channels; predictions made elsewhere (a
+    baseline, `evaluate --predictions`) have no recipe and show "-", not the recipe default "C"."""
+    from pointdata.tasks import get_task
+
+    task = get_task("estimation")
+    m = {"position_rmse_mm": None, "yaw_mae_deg": 10.0, "yaw_std_deg": 1.0, "pitch_mae_deg": 5.0, "pitch_std_deg": 0.5}
+    assert task.table_row({"metrics": m, "recipe": None, "label": "skeleton"})["input"] == "-"
+    assert task.table_row({"metrics": m, "recipe": {"task": {"inputs": "ID"}}})["input"] == "ID"
+    assert task.table_row({"metrics": m, "recipe": {"task": {}}})["input"] == "C"

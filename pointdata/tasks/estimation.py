@@ -200,7 +200,8 @@ class Estimation(Task):
 
     def table_row(self, doc):
         m = doc["metrics"]
-        inputs = (doc.get("recipe") or {}).get("task", {}).get("inputs", "C")
+        recipe = doc.get("recipe")  # None for predictions made elsewhere (evaluate --predictions, a baseline)
+        inputs = recipe.get("task", {}).get("inputs", "C") if recipe else "-"
 
         def pm(a, b, d):
             return "-" if m.get(a) is None else f"{m[a]:.{d}f} ± {m[b]:.{d}f}"
