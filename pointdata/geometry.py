@@ -63,6 +63,14 @@ def optical_in_world(camera_body_in_world, optical_in_camera_body):
     return Poses(t_ow, r_ow.as_quat(), r_ow)
 
 
+def body_points_in_optical(optical_in_world_: Poses, body_in_world: Poses, points_body: np.ndarray) -> np.ndarray:
+    """(K, 3) points fixed on a rigid body (its frame, e.g. the fingertip) -> (N, K, 3) in the optical frame,
+    for N poses of the optical frame (:func:`optical_in_world`) and of the body in the world."""
+    r_wo, t_ow = optical_in_world_.rotation.inv(), optical_in_world_.t
+    r_bw = body_in_world.rotation
+    return np.stack([r_wo.apply(body_in_world.t + r_bw.apply(q) - t_ow) for q in points_body], axis=1)
+
+
 def to_camera(v_optical: np.ndarray) -> np.ndarray:
     """(…, 3) optical-frame vectors -> camera-frame vectors: (x, y, z) -> (z, -x, -y)."""
     v = np.asarray(v_optical, dtype=float)

@@ -209,3 +209,30 @@ def test_convention_pitch_is_exact_near_the_pole():
     yaw, pitch = yaw_pitch_from_direction(d)
     assert pitch < -89.999999
     np.testing.assert_allclose(direction_from_yaw_pitch(yaw, pitch), d, atol=1e-12)
+
+
+def test_body_points_in_optical_is_the_inverse_of_the_frame_chain():
+    """A point fixed on a body lands in the optical frame at inv(T_optical_in_world) @ (T_body_in_world @ p)."""
+    from scipy.spatial.transform import Rotation
+
+    from pointdata.geometry import Poses, body_points_in_optical, optical_in_world
+
+    rng = np.random.default_rng(4)
+    cam = Poses(rng.normal(size=(5, 3)), Rotation.random(5, random_state=1).as_quat())
+    oic = Poses(np.array([[0.01, -0.02, 0.03]]), Rotation.random(random_state=2).as_quat()[None])
+    body = Poses(rng.normal(size=(5, 3)), Rotation.random(5, random_state=3).as_quat())
+    pts = np.array([[0.1, 0.0, 0.0], [0.0, 0.0, -0.3]])
+    got = body_points_in_optical(optical_in_world(cam, oic), body, pts)
+    T_ow = optical_in_world(np.array([_matrix(c) for c in zip(cam.t, cam.q)]), _matrix((oic.t[0], oic.q[0])))
+    T_bw = np.array([_matrix(b) for b in zip(body.t, body.q)])
+    want = np.einsum("nij,kj->nki", np.linalg.inv(T_ow) @ T_bw, np.c_[pts, np.ones(len(pts))])[..., :3]
+    assert got.shape == (5, 2, 3) and np.allclose(got, want, atol=1e-12)
+
+
+def _matrix(pose) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+
+    t, q = pose
+    m = np.eye(4)
+    m[:3, :3], m[:3, 3] = Rotation.from_quat(q).as_matrix(), t
+    return m

@@ -16,9 +16,8 @@ from typing import Callable, Iterable
 
 import cv2
 import numpy as np
-from scipy.spatial.transform import Rotation
 
-from ..geometry import Poses, optical_in_world
+from ..geometry import Poses, body_points_in_optical, optical_in_world
 from ..session import Session
 from ..sources.base import Frame, PoseTrack
 from .interpolation import interpolate
@@ -53,9 +52,7 @@ class ArmGeometry:
         if not ok.any():
             return uv, z
         ow = optical_in_world(Poses(cam.poses.t[ok], cam.poses.q[ok]), self.oic)  # the one frame chain
-        r_wo, t_ow = ow.rotation.inv(), ow.t
-        r_fw = Rotation.from_quat(fin.poses.q[ok])
-        p_opt = np.stack([r_wo.apply(fin.poses.t[ok] + r_fw.apply(p) - t_ow) for p in self.pts], axis=1)
+        p_opt = body_points_in_optical(ow, Poses(fin.poses.t[ok], fin.poses.q[ok]), self.pts)
         depth = p_opt[..., 2]
         front = depth > 0.1
         safe = p_opt.copy()

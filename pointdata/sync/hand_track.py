@@ -9,9 +9,8 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
-from scipy.spatial.transform import Rotation
 
-from ..geometry import Poses, optical_in_world
+from ..geometry import Poses, body_points_in_optical, optical_in_world
 from ..session import Session
 from ..sources.base import PoseTrack
 from .interpolation import interpolate
@@ -36,11 +35,10 @@ class HandTrack:
         ok = cam.ok & fin.ok
         uv = np.full((len(t), 2, 2), np.nan)
         z = np.full(len(t), np.nan)
+        self.r_ow = np.full((len(t), 3, 3), np.nan)  # optical -> world rotation per sample (ego-motion)
         if ok.any():
             ow = optical_in_world(Poses(cam.poses.t[ok], cam.poses.q[ok]), cal.optical_in_camera_body)  # the one frame chain
-            r_wo, t_ow = ow.rotation.inv(), ow.t
-            r_fw = Rotation.from_quat(fin.poses.q[ok])
-            p = np.stack([r_wo.apply(fin.poses.t[ok] + r_fw.apply(q) - t_ow) for q in pts], axis=1)  # (n, 2, 3)
+            p = body_points_in_optical(ow, Poses(fin.poses.t[ok], fin.poses.q[ok]), pts)  # (n, 2, 3)
             front = (p[..., 2] > 0.1).all(axis=1)
             safe = p.copy()
             safe[..., 2] = np.maximum(p[..., 2], 0.1)
@@ -52,10 +50,7 @@ class HandTrack:
             px[far.any(axis=2)] = np.nan
             uv[ok] = px
             z[ok] = np.where(front, p[:, 0, 2], np.nan)
-            self.r_ow = np.full((len(t), 3, 3), np.nan)  # optical -> world rotation per sample (ego-motion)
-            self.r_ow[ok] = r_wo.inv().as_matrix()
-        else:
-            self.r_ow = np.full((len(t), 3, 3), np.nan)
+            self.r_ow[ok] = ow.rotation.as_matrix()
         self.k = c.matrix
         self.t = t.astype(np.float64)
         self.uv = uv
