@@ -62,28 +62,25 @@ class Rrd:
                 for k, v in self.static(f"/__properties/{name}").items() if k != "rerun.controls.RowId"}
 
 
-def views(path: Path) -> dict[str, str]:
-    """The blueprint's views: space origin -> view class ("2D", "3D", "TimeSeries")."""
+def _view_chunks(path: Path):
+    """The blueprint's view chunks, each as python values (column name -> values)."""
     reader = RrdReader(path)
     (bp,) = reader.blueprints()
-    out = {}
     for chunk in reader.stream(store=bp):
         d = chunk.to_record_batch().to_pydict()
         if "ViewBlueprint:class_identifier" in d:
-            out[d["ViewBlueprint:space_origin"][0][0]] = d["ViewBlueprint:class_identifier"][0][0]
-    return out
+            yield d
+
+
+def views(path: Path) -> dict[str, str]:
+    """The blueprint's views: space origin -> view class ("2D", "3D", "TimeSeries")."""
+    return {d["ViewBlueprint:space_origin"][0][0]: d["ViewBlueprint:class_identifier"][0][0] for d in _view_chunks(path)}
 
 
 def view_names(path: Path) -> dict[str, str]:
     """The blueprint's views: space origin -> the view's title."""
-    reader = RrdReader(path)
-    (bp,) = reader.blueprints()
-    out = {}
-    for chunk in reader.stream(store=bp):
-        d = chunk.to_record_batch().to_pydict()
-        if "ViewBlueprint:class_identifier" in d:
-            out[d["ViewBlueprint:space_origin"][0][0]] = (d.get("ViewBlueprint:display_name") or [[None]])[0][0]
-    return out
+    return {d["ViewBlueprint:space_origin"][0][0]: (d.get("ViewBlueprint:display_name") or [[None]])[0][0]
+            for d in _view_chunks(path)}
 
 
 def blueprint_rows(path: Path) -> list[dict]:
