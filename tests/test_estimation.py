@@ -302,23 +302,43 @@ def test_loader_flips_every_plane_with_the_image_and_jitters_i_only(pset, tmp_pa
     assert str(bad) in str(err.value)
 
 
-def test_segmentation_loader_flips_the_mask_target_with_the_image(pset):
+def test_segmentation_loader_flips_the_mask_target_with_the_image(pset, tmp_path):
+    """The S loader: the mask decoded straight into the batch (stored size) or resized into it, flipped there with
+    the image, thresholded in place into the target (no copy); every array equal to the item-by-item path's
+    (decode, resize, flip, threshold, default_collate). A mask file of another size than the batch's row is not
+    decoded into it."""
     import torch
+    from torch.utils.data import default_collate
 
     from pointdata.splits import load_split
-    from pointdata.tasks import get_task
+    from pointdata.tasks import Stored, get_task
     from pointdata.train.data import TaskDataset
     from pointdata.train.recipe import AugmentConfig, load_recipe
 
     frame = load_split(pset, "main", set="S").train
-    r = load_recipe(RECIPES / "smoke-s-unet.toml")
-    r = r.replace(input=r.input.__class__(height=int(frame["height"].iloc[0]), width=int(frame["width"].iloc[0])),
-                  augment=AugmentConfig(hflip=1.0))
+    h0, w0 = int(frame["height"].iloc[0]), int(frame["width"].iloc[0])
     task = get_task("segmentation")
     idx = list(range(min(4, len(frame))))
-    b, e = TaskDataset(pset, frame, r, task, train=True).batch(idx), TaskDataset(pset, frame, r, task, train=False).batch(idx)
-    assert torch.equal(b["image"], e["image"].flip(2)) and torch.equal(b["target"], e["target"].flip(3))
-    assert b["target"].dtype == torch.uint8 and int(b["target"].max()) == 1
+    for hw in ((h0, w0), (h0 // 2, w0 // 2 + 3)):
+        r = load_recipe(RECIPES / "smoke-s-unet.toml")
+        r = r.replace(input=r.input.__class__(height=hw[0], width=hw[1]), augment=AugmentConfig(hflip=0.5, color_jitter=0.3))
+        tr = TaskDataset(pset, frame, r, task, train=True)
+        flips = [bool(tr.uniforms(i)[0] < 0.5) for i in idx]
+        assert any(flips) and not all(flips)  # both paths of the batch: flipped and not
+        b, items = tr.batch(idx), default_collate([tr[i] for i in idx])
+        assert b.keys() == items.keys()
+        for k in b:
+            assert b[k].dtype == items[k].dtype and torch.equal(b[k], items[k]), (hw, k)
+        assert b["target"].shape == (len(idx), 1, *hw) and b["target"].dtype == torch.uint8 and int(b["target"].max()) == 1
+        r1 = r.replace(augment=AugmentConfig(hflip=1.0))
+        f, e = TaskDataset(pset, frame, r1, task, train=True).batch(idx), TaskDataset(pset, frame, r1, task, train=False).batch(idx)
+        assert torch.equal(f["image"], e["image"].flip(2)) and torch.equal(f["target"], e["target"].flip(3))
+        m = cv2.imread(str(pset / frame["mask"].iloc[0]), cv2.IMREAD_GRAYSCALE)
+        m = cv2.resize(m, hw[::-1], interpolation=cv2.INTER_NEAREST) if m.shape != hw else m
+        assert np.array_equal(e["target"][0, 0].numpy(), (m > 127).astype(np.uint8))
+    small = tmp_path / "small.png"
+    cv2.imwrite(str(small), np.zeros((h0 // 2, w0 // 2), np.uint8))
+    assert not Stored(small, cv2.IMREAD_GRAYSCALE, "mask", "x", ndim=2).read_into(np.empty((h0, w0), np.uint8))
 
 
 def test_a_trained_smoke_e_learns_past_the_constant_predictor(pset, tmp_path):

@@ -197,7 +197,6 @@ def stored_arrays(root: str | Path, row: pd.Series | dict, inputs: str, mask: st
     the batch when they have the recipe's size; the loader checks each plane's size against the image's)."""
     from ..tasks import Stored, stored_image
 
-    root = Path(root)
     use_d, use_b = parse_inputs(inputs)
     sid = str(row["sample_id"])
     img = stored_image(root, row)

@@ -87,8 +87,9 @@ class Stored:
             out = cv2.imread(str(self.path), dst, self.flag)
         except cv2.error:
             return False
-        return (out is not None and out.ctypes.data == dst.ctypes.data and out.shape == dst.shape
-                and head.tobytes() != _SENTINEL_BYTES)
+        if out is not dst and (out is None or out.ctypes.data != dst.ctypes.data or out.shape != dst.shape):
+            return False  # (``out is dst``: cv2 wrote into it; checked first, the ctypes look-ups cost microseconds)
+        return head.tobytes() != _SENTINEL_BYTES
 
 
 _SENTINEL = np.array([17, 231, 5, 199, 88, 3, 250, 64, 141, 9, 222, 37, 170, 101, 58, 244], np.uint8)

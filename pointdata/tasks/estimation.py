@@ -83,7 +83,15 @@ class Estimation(Task):
                               item="input.channels")
         return missing_reasons(frame, opts.inputs, opts.mask, dataset=root)
 
-    def _encoding(self, root: Path) -> str:
+    def _encoding(self, root: Path | str) -> str:
+        last = getattr(self, "_enc_last", None)
+        if last is not None and last[0] is root:  # per item: the same root object (no Path built, hashed or compared)
+            return last[1]
+        enc = self._encoding_of(Path(root))
+        self._enc_last = (root, enc)
+        return enc
+
+    def _encoding_of(self, root: Path) -> str:
         cache = getattr(self, "_enc", {})
         if root not in cache:
             from ..dataset.schema import DatasetInfo
@@ -100,7 +108,7 @@ class Estimation(Task):
             heads.fit_position(train[["x_m", "y_m", "z_m"]].to_numpy(dtype=float), hflip=recipe.augment.hflip)
 
     def load(self, root, row, recipe, options):
-        return stored_arrays(root, row, options.inputs, options.mask, self._encoding(Path(root)))
+        return stored_arrays(root, row, options.inputs, options.mask, self._encoding(root))
 
     nearest_planes = ("depth",)  # stored depth values are not interpolated (0 = no depth)
 
@@ -116,7 +124,7 @@ class Estimation(Task):
         v = [float(row[c]) for c in ("x_m", "y_m", "z_m", "yaw_deg", "pitch_deg")]
         if flipped:  # a mirrored image is the scene mirrored about the camera's x-z plane: y and yaw change sign
             v[1], v[3] = -v[1], -v[3]
-        return {"target": torch.tensor(v, dtype=torch.float32)}
+        return {"target": torch.from_numpy(np.array(v, np.float32))}
 
     def loss(self, outputs, batch, recipe):
         from ..models.pointingnet_e import estimation_loss

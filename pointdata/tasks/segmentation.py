@@ -119,6 +119,8 @@ class Segmentation(Task):
         m = arrays.get("mask")
         if m is None:
             m = np.zeros(arrays["image"].shape[:2], np.uint8)
+        if m.flags.writeable and m.flags.c_contiguous:  # in place: the loader's batch row becomes the target, uncopied
+            return {"target": torch.from_numpy(cv2.threshold(m, 127, 1, cv2.THRESH_BINARY, dst=m)[1])[None]}
         return {"target": torch.from_numpy(cv2.threshold(m, 127, 1, cv2.THRESH_BINARY)[1])[None]}  # 0/1 uint8; the loss casts it
 
     def loss(self, outputs, batch, recipe):

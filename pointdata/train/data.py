@@ -42,16 +42,28 @@ BLUR_RADIUS = 5  # taps each side of the Gaussian blur kernel (cv2 takes 11 taps
 PHOTO_LEN = 8  # alpha, beta, saturation, sigma, cutout y, x, h, w
 
 
+def _interpolation(a: np.ndarray, w: int, h: int, nearest: bool) -> int:
+    """nearest for masks and the task's nearest planes, else area when shrinking both sides, else linear."""
+    if nearest:
+        return cv2.INTER_NEAREST
+    return cv2.INTER_AREA if a.shape[1] > w and a.shape[0] > h else cv2.INTER_LINEAR
+
+
 def _resize(a: np.ndarray, w: int, h: int, nearest: bool) -> np.ndarray:
     if a.shape[1] == w and a.shape[0] == h:
         return a
     a = np.ascontiguousarray(a)
-    if nearest:
-        out = cv2.resize(a, (w, h), interpolation=cv2.INTER_NEAREST)
-    else:
-        shrink = a.shape[1] > w and a.shape[0] > h
-        out = cv2.resize(a, (w, h), interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)
+    out = cv2.resize(a, (w, h), interpolation=_interpolation(a, w, h, nearest))
     return out if out.ndim == a.ndim else out[..., None]
+
+
+def _resize_into(a: np.ndarray, dst: np.ndarray, nearest: bool) -> None:
+    """:func:`_resize` of ``a`` to ``dst``'s size, written into ``dst`` (the same pixels: one pass, no new array)."""
+    h, w = dst.shape[:2]
+    a = np.ascontiguousarray(a)
+    out = cv2.resize(a, (w, h), dst=dst, interpolation=_interpolation(a, w, h, nearest))
+    if out.ctypes.data != dst.ctypes.data:  # pragma: no cover - cv2 allocated (a shape it would not write into dst)
+        np.copyto(dst, out.reshape(dst.shape))
 
 
 def _flip(a: np.ndarray) -> np.ndarray:
@@ -92,19 +104,17 @@ def photo_params(aug: AugmentConfig, u: np.ndarray, h: int, w: int) -> np.ndarra
     return np.array(p, np.float32)
 
 
-def augment(arrays: dict[str, Any], aug: AugmentConfig, u: np.ndarray, *, flip_image: bool = True
-            ) -> tuple[bool, np.ndarray | None]:
+def augment(arrays: dict[str, Any], aug: AugmentConfig, u: np.ndarray) -> tuple[bool, np.ndarray | None]:
     """In place: the geometric augmentation on every spatial array (image, planes, mask together), from the
     item's uniforms ``u`` (:func:`draws`); returns (flipped, the photometric parameters for :func:`photometric`,
-    None when there are none). ``flip_image=False``: the caller flips image and planes itself (into the batch)."""
+    None when there are none). (:meth:`TaskDataset.batch` flips into the batch instead, with the same draws.)"""
     flipped = bool(aug.hflip and u[0] < aug.hflip)
     if flipped:
-        if "mask" in arrays:
-            arrays["mask"] = _flip(arrays["mask"])
-        if flip_image:
-            arrays["image"] = _flip(arrays["image"])
-            if "planes" in arrays:
-                arrays["planes"] = {k: _flip(v) for k, v in arrays["planes"].items()}
+        for k in ("image", "mask"):
+            if k in arrays:
+                arrays[k] = _flip(arrays[k])
+        if "planes" in arrays:
+            arrays["planes"] = {k: _flip(v) for k, v in arrays["planes"].items()}
     h, w = arrays["image"].shape[:2]
     return flipped, photo_params(aug, u, h, w)
 
@@ -174,12 +184,13 @@ class TaskDataset(Dataset):
 
     def arrays(self, i: int) -> dict[str, Any]:
         """Decoded, cropped and resized arrays of item i (before augmentation)."""
-        return self._prepare(self.task.load(self.root, self.rows[i], self.recipe, self.options), {})
+        a = self._decode(self.task.load(self.root, self.rows[i], self.recipe, self.options), {})
+        return resize_arrays(a, self.recipe, self.task.nearest_planes)
 
-    def _prepare(self, a: dict[str, Any], done: dict[str, np.ndarray]) -> dict[str, Any]:
+    def _decode(self, a: dict[str, Any], done: dict[str, np.ndarray]) -> dict[str, Any]:
         """Decode what the task left as :class:`~pointdata.tasks.Stored` files (the keys in ``done`` were decoded
-        into the batch already: those arrays), check the planes' sizes against the image's, crop to ``box`` and
-        resize."""
+        into the batch already: those arrays), check the planes' sizes against the image's and crop to ``box``
+        (not resized)."""
         a["image"] = img = done["image"] if "image" in done else read_stored(a["image"])
         if "planes" in a:
             planes = {}
@@ -193,7 +204,7 @@ class TaskDataset(Dataset):
                 planes[k] = p
             a["planes"] = planes
         if "mask" in a:
-            a["mask"] = read_stored(a["mask"])
+            a["mask"] = done["mask"] if "mask" in done else read_stored(a["mask"])
         box = a.pop("box", None)
         if box is not None:
             x0, y0, x1, y1 = box
@@ -202,7 +213,7 @@ class TaskDataset(Dataset):
                     a[k] = a[k][y0:y1, x0:x1]
             if "planes" in a:
                 a["planes"] = {k: v[y0:y1, x0:x1] for k, v in a["planes"].items()}
-        return resize_arrays(a, self.recipe, self.task.nearest_planes)
+        return a
 
     def __getitem__(self, i: int) -> dict[str, Any]:
         """One item (what :meth:`batch` gives for a batch of one, unbatched)."""
@@ -221,15 +232,21 @@ class TaskDataset(Dataset):
         return item
 
     def batch(self, indices: list[int]) -> dict[str, Any]:
-        """The batch of ``indices``, as ``default_collate([self[i] for i in indices])`` gives it, built in place: a
-        stored file of the recipe's size is decoded straight into the batch tensor (``cv2.imread`` into it; flipped
-        there in place when its item is), any other image or plane is written into it once (flipped on the way);
-        in shared memory inside a DataLoader worker, as torch's collate does. So a pixel is copied at most once."""
+        """The batch of ``indices``, as ``default_collate([self[i] for i in indices])`` gives it, built in place.
+
+        Every spatial array (image, planes, mask) goes into a batch array once: a stored file of the recipe's
+        size is decoded straight into it (``cv2.imread`` into the batch row; flipped there in place when its item
+        is), any other is resized into its row (``cv2.resize`` into it) or copied there (flipped on the way). The
+        targets see those rows; a target tensor that *is* its item's mask row (the S task thresholds the mask in
+        place) becomes the batch's target without a copy. In shared memory inside a DataLoader worker, as
+        torch's collate does; in this process, arrays recycled from a pool. So a pixel is written at most once
+        after decoding, resizing included."""
         from torch.utils.data import default_collate
 
         n = len(indices)
         w, h = self.recipe.input.width, self.recipe.input.height
         aug = self.recipe.augment
+        nearest = set(self.task.nearest_planes)
         bufs: dict[str, np.ndarray] = {}
         rest, photos, info = [], [], []
         for j, i in enumerate(indices):
@@ -238,59 +255,83 @@ class TaskDataset(Dataset):
             flipped = bool(u is not None and aug.hflip and u[0] < aug.hflip)
             done: dict[str, np.ndarray] = {}
             if a.get("box") is None:
-                spatial = {"image": a["image"], **{f"planes.{k}": v for k, v in a.get("planes", {}).items()}}
-                for k, v in spatial.items():
-                    if isinstance(v, Stored) and v.size == (w, h):
-                        if k not in bufs:
-                            bufs[k] = _batch_buffer((n, h, w, 3)[:v.ndim + 1], np.dtype(v.dtype))
-                        if bufs[k][j].shape == ((h, w, 3)[:v.ndim]) and v.read_into(bufs[k][j]):
-                            done[k] = bufs[k][j]
-                            if flipped:
-                                cv2.flip(done[k], 1, dst=done[k])
-            a = self._prepare(a, done)
-            photo = None
-            if u is not None:
-                flipped, photo = augment(a, aug, u, flip_image=False)
-            spatial = {"image": a["image"], **{f"planes.{k}": v for k, v in a.get("planes", {}).items()}}
-            for k, v in spatial.items():
+                img = a["image"]
+                for k, v in _spatial(a).items():
+                    if not isinstance(v, Stored):
+                        continue
+                    size = v.size
+                    if size is None and k == "mask" and isinstance(img, Stored):
+                        size = img.size  # a mask is stored at its image's size (a file that is not: read_into says no)
+                    if size != (w, h):
+                        continue
+                    if k not in bufs:
+                        bufs[k] = _batch_buffer((n, h, w, 3)[:v.ndim + 1], np.dtype(v.dtype))
+                    if bufs[k][j].shape == ((h, w, 3)[:v.ndim]) and v.read_into(bufs[k][j]):
+                        done[k] = bufs[k][j]
+                        if flipped:
+                            cv2.flip(done[k], 1, dst=done[k])
+            a = self._decode(a, done)
+            photo = photo_params(aug, u, h, w) if u is not None else None  # (flipped: above; the flips are below)
+            for k, v in _spatial(a).items():
                 if k in done:
                     continue
                 if k not in bufs:
-                    bufs[k] = _batch_buffer((n, *v.shape), v.dtype)
+                    bufs[k] = _batch_buffer((n, h, w, *v.shape[2:]), v.dtype)
                 dst = bufs[k][j]
-                if dst.shape != v.shape or dst.dtype != v.dtype:
+                if dst.shape[2:] != v.shape[2:] or dst.dtype != v.dtype:
                     raise TaskError(f"item {k} is {v.dtype} {v.shape}, the batch's {dst.dtype} {dst.shape}",
                                     item=str(self.rows[i]["sample_id"]))
-                if flipped:
+                if v.shape[:2] != (h, w):
+                    _resize_into(v, dst, k == "mask" or (k.startswith("planes.") and k[len("planes."):] in nearest))
+                    if flipped:
+                        cv2.flip(dst, 1, dst=dst)
+                elif flipped:
                     cv2.flip(v, 1, dst=dst)
                 else:
                     np.copyto(dst, v)
             a["image"] = bufs["image"][j]  # as the targets see it: final size, flipped
             if "planes" in a:
                 a["planes"] = {k: bufs[f"planes.{k}"][j] for k in a["planes"]}
+            if "mask" in a:
+                a["mask"] = bufs["mask"][j]
             if photo is not None:
                 photos.append(photo)
             if "planes" in a:
                 info.append(a.get("info", {}))
             rest.append(self.task.targets(self.rows[i], a, flipped=flipped, options=self.options))
+        masks = bufs.pop("mask", None)
         out: dict[str, Any] = {"image": torch.from_numpy(bufs.pop("image")), "index": torch.tensor(indices, dtype=torch.int64)}
         if bufs:
             out["planes"] = {k.split(".", 1)[1]: torch.from_numpy(v) for k, v in bufs.items()}
             out["info"] = default_collate(info)
         if photos:
             out["photo"] = torch.from_numpy(np.stack(photos))
-        out.update(_collate_targets(rest))
+        out.update(_collate_targets(rest, masks))
         return out
 
 
-def _collate_targets(rest: list[dict[str, Any]]) -> dict[str, Any]:
-    """default_collate of the items' targets; tensors of one shape stacked into a batch array (:func:`_batch_buffer`)."""
+def _spatial(a: dict[str, Any]) -> dict[str, Any]:
+    """An item's spatial arrays (or :class:`~pointdata.tasks.Stored` files) by batch key: ``image``,
+    ``planes.<name>``, ``mask``."""
+    out = {"image": a["image"], **{f"planes.{k}": v for k, v in a.get("planes", {}).items()}}
+    if "mask" in a:
+        out["mask"] = a["mask"]
+    return out
+
+
+def _collate_targets(rest: list[dict[str, Any]], rows: np.ndarray | None = None) -> dict[str, Any]:
+    """default_collate of the items' targets; tensors of one shape stacked into a batch array (:func:`_batch_buffer`).
+    ``rows``: a batch array (the masks); a target whose every item's tensor is that item's row of it, whole, is
+    that array (what stacking would copy there)."""
     from torch.utils.data import default_collate
 
     out = {}
     for k in rest[0]:
         vals = [r[k] for r in rest]
         v0 = vals[0]
+        if rows is not None and _is_rows(vals, rows):
+            out[k] = torch.from_numpy(rows).view(len(vals), *v0.shape)
+            continue
         if isinstance(v0, torch.Tensor) and all(isinstance(v, torch.Tensor) and v.shape == v0.shape and v.dtype == v0.dtype
                                                 for v in vals):
             buf = torch.from_numpy(_batch_buffer((len(vals), *v0.shape), torch.empty(0, dtype=v0.dtype).numpy().dtype))
@@ -298,6 +339,19 @@ def _collate_targets(rest: list[dict[str, Any]]) -> dict[str, Any]:
         else:
             out[k] = default_collate(vals)
     return out
+
+
+def _is_rows(vals: list[Any], rows: np.ndarray) -> bool:
+    """Whether tensor ``vals[j]`` is exactly row j of the batch array ``rows`` (same memory, same bytes) for every j."""
+    if len(vals) != len(rows):
+        return False
+    step = rows[0].nbytes
+    base = rows.ctypes.data
+    for j, v in enumerate(vals):
+        if not (isinstance(v, torch.Tensor) and v.dtype == torch.from_numpy(rows[:0]).dtype and v.is_contiguous()
+                and v.data_ptr() == base + j * step and v.numel() * v.element_size() == step):
+            return False
+    return True
 
 
 _POOL: list[np.ndarray] = []  # batch arrays of the main process, reused once nothing else refers to them
