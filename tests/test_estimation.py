@@ -89,6 +89,7 @@ def test_train_evaluate_and_recompute_every_metric(pset, run_c, tmp_path):
     assert m["position_std_mm"] == pytest.approx(e.std())
     assert m["yaw_mae_deg"] == pytest.approx(dyaw.mean()) and m["yaw_std_deg"] == pytest.approx(dyaw.std())
     assert m["pitch_mae_deg"] == pytest.approx(dpitch.mean()) and m["pitch_std_deg"] == pytest.approx(dpitch.std())
+    assert m["combined_error"] == pytest.approx(np.sqrt((e ** 2).mean()) / 1000 + np.radians(dyaw.mean() + dpitch.mean()))
     assert sum(b["n"] for b in m["by_distance"]) == len(done)
     assert sum(b["n"] for b in m["by_yaw"]) == len(done)
     # predictions scored from the file alone give the same numbers (evaluate --predictions)
@@ -96,7 +97,7 @@ def test_train_evaluate_and_recompute_every_metric(pset, run_c, tmp_path):
                             "--split", "main", "--side", "test", "--out", str(tmp_path / "again")])
     assert r.exit_code == 0, r.output
     again = json.loads((tmp_path / "again" / "metrics.json").read_text())
-    for k in ("position_rmse_mm", "yaw_mae_deg", "pitch_std_deg", "by_distance", "by_tag"):
+    for k in ("position_rmse_mm", "yaw_mae_deg", "pitch_std_deg", "combined_error", "by_distance", "by_tag"):
         assert again[k] == m[k]
     report = (ev / "report.md").read_text()
     for png in ("estimation_distance.png", "estimation_yaw_polar.png", "estimation_pitch_polar.png"):

@@ -74,6 +74,27 @@ def test_position_standardised_from_the_train_side_and_kept_in_the_checkpoint():
     assert torch.equal(again.heads.position_scale, torch.ones(3))
 
 
+def test_angle_heads_start_at_the_training_mean():
+    import numpy as np
+
+    m = PointingNetE(3, "micro", head_widths=(8, 8, 8), stochastic_depth_prob=0.0)
+    yaw, pitch = np.array([170.0, -170.0, 160.0]), np.array([10.0, 20.0, 36.0])
+    m.heads.fit_angles(yaw, pitch, hflip=0.0)  # yaw's circular mean is near 180 (not the arithmetic 53.3): clipped in range
+    for h in (m.heads.yaw, m.heads.pitch):
+        with torch.no_grad():
+            h.net[-1].weight.zero_()  # the output is the bias alone
+    y = m(torch.randn(2, 3, 48, 64))
+    assert torch.allclose(y[:, 4], torch.full((2,), 22.0), atol=1e-3)
+    assert float(y[0, 3]) > 124.0  # the top of [-125, 125], where the mean 173 deg lies beyond
+    for hflip, want in ((0.0, 40.0), (0.5, 0.0)):  # mirrored half the time, yaw's mean is 0 (pitch unchanged)
+        m.heads.fit_angles(np.array([30.0, 40.0, 50.0]), pitch, hflip=hflip)
+        with torch.no_grad():
+            for h in (m.heads.yaw, m.heads.pitch):
+                h.net[-1].weight.zero_()
+        y = m(torch.randn(2, 3, 48, 64))
+        assert torch.allclose(y[:, 3], torch.full((2,), want), atol=1e-3) and torch.allclose(y[:, 4], torch.full((2,), 22.0), atol=1e-3)
+
+
 def test_pool_grid_keeps_where_the_features_are():
     m = PointingNetE(3, "micro", head_widths=(8, 8, 8), stochastic_depth_prob=0.0, pool_grid=(2, 3))
     assert m.encoder.out_features == 128 * 6 and m.heads.yaw.net[0].in_features == 128 * 6

@@ -111,6 +111,23 @@ class EstimationHeads(nn.Module):
             self.position_offset.copy_(torch.as_tensor(mean, dtype=torch.float32))
             self.position_scale.copy_(torch.as_tensor(std, dtype=torch.float32))
 
+    def fit_angles(self, yaw_deg, pitch_deg, hflip: float = 0.0) -> None:
+        """Start the angle heads at the training targets' mean: the last layer's bias of each set to the logit of
+        the mean's place in its range (the angles' counterpart of :meth:`fit_position`; the sigmoid and its range
+        stay as they are). Yaw: the circular mean of the ``hflip``-augmented targets (mirroring negates yaw)."""
+        import numpy as np
+
+        yaw, pitch = (np.asarray(v, dtype=np.float64).ravel() for v in (yaw_deg, pitch_deg))
+        if not len(yaw):
+            return
+        r = np.radians(yaw)
+        y_mean = float(np.degrees(np.arctan2((1.0 - 2.0 * float(hflip)) * np.sin(r).mean(), np.cos(r).mean())))
+        for head, rng, mean in ((self.yaw, self.yaw_range, y_mean), (self.pitch, self.pitch_range, float(pitch.mean()))):
+            lo, hi = (float(v) for v in rng)
+            q = min(max((mean - lo) / (hi - lo), 1e-3), 1.0 - 1e-3)
+            with torch.no_grad():
+                head.net[-1].bias.fill_(float(np.log(q / (1.0 - q))))
+
     def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
         # checkpoints written before the scale existed: the head's output was metres
         state_dict.setdefault(prefix + "position_scale", torch.ones(3))

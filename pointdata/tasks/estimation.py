@@ -10,6 +10,7 @@ MAE(yaw + pitch, rad), yaw wrapped (pointdata.models.pointingnet_e.estimation_lo
 
 Prediction columns: ``x_m_pred``, ``y_m_pred``, ``z_m_pred`` (camera frame O_c, m), ``yaw_deg_pred``,
 ``pitch_deg_pred`` (CONVENTIONS.md). Metrics: pointdata.estimation.metrics (module docstring), overall,
+``combined_error`` (:func:`combined_error`: best.pt's validation metric),
 ``by_distance`` (0.5 m bins of the true distance, Figure 12), ``by_yaw`` / ``by_pitch`` (15 deg bins of the
 true angle, Figures 13-14), ``by_tag`` (Table 6), and ``trivial``: a constant prediction at the evaluated
 samples' mean (position) and mean angles, the number a model must beat.
@@ -49,13 +50,20 @@ def _angle_bins(values: np.ndarray, e_abs: np.ndarray) -> list[dict[str, Any]]:
     return rows
 
 
+def combined_error(m: dict[str, Any]) -> float:
+    """``position_rmse_mm`` / 1000 + radians(``yaw_mae_deg`` + ``pitch_mae_deg``): the paper's loss at lambda = 1
+    over a whole side (metres + radians), the validation metric that picks ``best.pt``: all three of Table 5's
+    numbers, where the position alone would keep an epoch whatever its angles."""
+    return float(m["position_rmse_mm"] / 1000.0 + np.radians(m["yaw_mae_deg"] + m["pitch_mae_deg"]))
+
+
 @register_task
 class Estimation(Task):
     name = "estimation"
     set = "P"
     out_dim = 5
     prediction_columns = PRED_COLUMNS
-    metric = "position_rmse_mm"
+    metric = "combined_error"  # best.pt on position and both angles (:func:`combined_error`), not position alone
     metric_mode = "min"
     default_loss = "rmse+mae"
     losses = ("rmse+mae",)
@@ -106,6 +114,9 @@ class Estimation(Task):
         heads = getattr(model, "heads", None)
         if heads is not None and hasattr(heads, "fit_position") and len(train):
             heads.fit_position(train[["x_m", "y_m", "z_m"]].to_numpy(dtype=float), hflip=recipe.augment.hflip)
+        if heads is not None and hasattr(heads, "fit_angles") and len(train):
+            heads.fit_angles(train["yaw_deg"].to_numpy(dtype=float), train["pitch_deg"].to_numpy(dtype=float),
+                             hflip=recipe.augment.hflip)
 
     def load(self, root, row, recipe, options):
         return stored_arrays(root, row, options.inputs, options.mask, self._encoding(root))
@@ -154,6 +165,8 @@ class Estimation(Task):
         e = errors(truth, pred)
         res: dict[str, Any] = {"task": self.name, "set": self.set, **head, **{k: v for k, v in summarize(e).items()
                                                                              if k != "n"}}
+        if res.get("position_rmse_mm") is not None:
+            res["combined_error"] = combined_error(res)
         if len(truth):
             const = np.tile(np.r_[truth[:, :3].mean(0), np.degrees(np.arctan2(np.sin(np.radians(truth[:, 3])).mean(),
                                                                                   np.cos(np.radians(truth[:, 3])).mean())),
