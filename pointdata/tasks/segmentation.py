@@ -110,7 +110,7 @@ class Segmentation(Task):
     def load(self, root, row, recipe, options):
         out = {"image": stored_image(root, row)}  # decoded by the loader (into the batch when it can)
         if isinstance(row.get("mask"), str):
-            out["mask"] = Stored(root / row["mask"], cv2.IMREAD_GRAYSCALE, "mask", str(row["sample_id"]), ndim=2)
+            out["mask"] = Stored(f"{root}/{row['mask']}", cv2.IMREAD_GRAYSCALE, "mask", str(row["sample_id"]), ndim=2)
         return out
 
     def targets(self, row, arrays, *, flipped, options):

@@ -347,9 +347,10 @@ def _is_rows(vals: list[Any], rows: np.ndarray) -> bool:
         return False
     step = rows[0].nbytes
     base = rows.ctypes.data
+    dtype = torch.from_numpy(rows[:0]).dtype
     for j, v in enumerate(vals):
-        if not (isinstance(v, torch.Tensor) and v.dtype == torch.from_numpy(rows[:0]).dtype and v.is_contiguous()
-                and v.data_ptr() == base + j * step and v.numel() * v.element_size() == step):
+        if not (isinstance(v, torch.Tensor) and v.dtype == dtype and v.data_ptr() == base + j * step
+                and v.numel() * v.element_size() == step and v.is_contiguous()):
             return False
     return True
 
