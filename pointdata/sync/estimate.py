@@ -96,6 +96,7 @@ class SyncEstimate:
     second_peak_ratio: float = float("nan")  # best other peak / best peak (wide ROI)
     method: str = METHOD
     drift_se_ppm: float = float("nan")  # standard error of the drift fit
+    band_m: float = float("nan")  # hand method: radius of the band around the hand segments whose fit was kept
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -407,6 +408,30 @@ def estimate_shift(
     raise first
 
 
+def _fine_pass(take: Take, meth, s1: float) -> tuple:
+    """Pass 2 around ``s1``: each of the method's fine fits, its peak and its block bootstrap (over the blocks with
+    informative motion); the fit kept is the most precise (smallest 95 % half-width) of those whose draws agree
+    (``MIN_STABLE``) and whose peak is inside its grid, else the most precise of all. Returns (fit, score, curve,
+    shift, index, blocks, stable, ci, rng)."""
+    out = []
+    for fit in meth.fines(take, s1):
+        score = fit.prepare(fit.grid)
+        r = score()
+        shift, j = peak(fit.grid, r)
+        if j < 0:
+            continue
+        rng = np.random.default_rng(0)
+        present = np.intersect1d(np.unique(fit.blocks), take.motion_blocks())
+        if len(present) == 0:
+            present = np.unique(fit.blocks)
+        stable, ci = _confidence(fit, score, fit.grid, shift, present, rng)
+        out.append((fit, score, r, shift, j, present, stable, ci, rng))
+    if not out:
+        raise take.refuse("the hand is never in view with a valid pose")
+    return min(out, key=lambda c: (not c[6] >= MIN_STABLE, not 0 < c[4] < len(c[0].grid) - 1,
+                                   c[7] if np.isfinite(c[7]) else np.inf))
+
+
 def _estimate_with(take: Take, name: str, window_s: float) -> tuple[SyncEstimate, Evidence]:
     """One method of :func:`estimate_shift`: wide search, fine fit, bootstrap, windows and drift, gates.
     Raises SyncError when one of its gates refuses."""
@@ -422,23 +447,14 @@ def _estimate_with(take: Take, name: str, window_s: float) -> tuple[SyncEstimate
     elsewhere = _ambiguity(take, wide, s1)
     if elsewhere is not None:
         second = max(second, elsewhere)
-    # pass 2: around the first estimate
-    fit = meth.fine(take, s1)
-    score = fit.prepare(fit.grid)
-    r = score()
-    shift, j = peak(fit.grid, r)
-    if j < 0:
-        raise take.refuse("the hand is never in view with a valid pose")
+    # pass 2: around the first estimate (hand method: one fit per band radius, the most precise one is kept)
+    c = _fine_pass(take, meth, s1)
+    fit, score, r, shift, j, present, stable, ci, rng = c
     contrast = float(r[j] - np.nanmedian(r))
     side = np.interp([shift - take.period, shift + take.period], fit.grid, r)
     sharp = float((r[j] - np.nanmax(side)) / abs(r[j])) if r[j] != 0 else float("nan")
     _check_peak(take, method, shift, j, fit.grid, r_wide, second)
-    # bootstrap over the blocks with informative motion, windows and drift
-    rng = np.random.default_rng(0)
-    present = np.intersect1d(np.unique(fit.blocks), take.motion_blocks())
-    if len(present) == 0:
-        present = np.unique(fit.blocks)
-    stable, ci = _confidence(fit, score, fit.grid, shift, present, rng)
+    # windows and drift, from the blocks with informative motion
     wins = _Windows(take, fit, present, rng, window_s)
     fine = np.arange(shift - 3 * take.period, shift + 3 * take.period + GRID_STEP_S / 2, GRID_STEP_S)
     windows = wins.estimates(fit.prepare(fine), fine)
@@ -467,6 +483,7 @@ def _estimate_with(take: Take, name: str, window_s: float) -> tuple[SyncEstimate
         second_peak_ratio=second,
         method={"centroid": "hand"}.get(method, method),
         drift_se_ppm=f.drift_se_ppm,
+        band_m=fit.band_m,
     )
     return est, ev
 

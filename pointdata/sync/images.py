@@ -102,9 +102,10 @@ def roi_pass(frames: Iterable[Frame], hand: HandTrack, centre_of: Callable[[int,
 
 
 def centroid_pass(frames: Iterable[Frame], hand: HandTrack, keep: Callable[[int], bool], shifts: np.ndarray,
-                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+                   radius_m: float = HAND_RADIUS_M) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """One streaming pass: per frame pair, the centroid (full-resolution px) of the image change inside a band
-    along the hand segments predicted at ``shifts``, and the change's total weight.
+    of ``radius_m`` (in the image at the hand's depth) along the hand segments predicted at ``shifts``, and the
+    change's total weight.
 
     The change between two frames lies between the arm's two positions, whatever its width or colour; its
     centroid, across the hand's line, is where the hand was half-way between the two exposures."""
@@ -122,7 +123,7 @@ def centroid_pass(frames: Iterable[Frame], hand: HandTrack, keep: Callable[[int]
         if good.sum() >= 2:
             h, w = norm.shape
             seg = (uv[good] + 0.5) * scale - 0.5  # (m, 2 points, 2) working px
-            rad = HAND_RADIUS_M * hand.fx * scale / z[good]
+            rad = radius_m * hand.fx * scale / z[good]
             x0 = int(max(0, np.floor((seg[..., 0].min() - rad.max()))))
             x1 = int(min(w, np.ceil(seg[..., 0].max() + rad.max()) + 1))
             y0 = int(max(0, np.floor(seg[..., 1].min() - rad.max())))

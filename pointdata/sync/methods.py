@@ -22,7 +22,8 @@ import numpy as np
 from .arm import ArmGeometry, arm_pass
 from .centroid import CentroidFit, centroid_score, coarse_score
 from .correlation import Curve, MotionModel, combined_r, curves
-from .gates import ARM_STEP_S, BLOCK_S, CENTROID_HALF_RANGE_S, CLIP_FRACTION, FINE_HALF_RANGE_S, GRID_STEP_S
+from .gates import (ARM_STEP_S, BLOCK_S, CENTROID_HALF_RANGE_S, CLIP_FRACTION, FINE_BAND_RADII_M, FINE_HALF_RANGE_S,
+                    GRID_STEP_S, WIDE_BAND_RADIUS_M)
 from .images import centroid_pass, hand_roi, roi_pass
 
 if TYPE_CHECKING:
@@ -51,6 +52,9 @@ class FineFit:
     frames_used: int
     prepare: Callable[..., Score]  # prepare(grid, slope=0.0) -> score
     half_width: Callable[[float, np.ndarray, float, np.ndarray], float]  # (at, blocks, slope, |draws - at|)
+    cfit: CentroidFit | None = None  # the hand method's fit (diagnostics)
+    band_m: float = float("nan")  # the hand method: the band's radius around the hand segments
+
 
 
 def _blocks(t_cur: np.ndarray, t0: int) -> tuple[np.ndarray, int]:
@@ -66,18 +70,25 @@ def _draw_spread(dev: np.ndarray) -> float:
 class CentroidMethod:
     name = "centroid"
 
+    def __init__(self, fine_radii_m: tuple[float, ...] = FINE_BAND_RADII_M) -> None:
+        self.fine_radii_m = fine_radii_m  # the fine passes' bands around the hand segments
+
     def wide(self, take: Take) -> WideCurve:
         grid = np.arange(take.lo, take.hi + GRID_STEP_S / 2, GRID_STEP_S)
         clip_px = CLIP_FRACTION * take.hand.width
         probe = np.linspace(take.lo, take.hi, int(np.ceil((take.hi - take.lo) / 0.02)) + 1)
-        tp, tc, cen, wts = centroid_pass(take.frames(), take.hand, take.keep, probe)
+        tp, tc, cen, wts = centroid_pass(take.frames(), take.hand, take.keep, probe, WIDE_BAND_RADIUS_M)
         blk, nb = _blocks(tc, take.t0)
         coarse = CentroidFit(take.hand, tp, tc, cen, wts, take.t0, None, nb).coarse_sums(grid, clip_px)
         return WideCurve(grid, coarse_score(coarse, clip_px), blk, lambda bl: coarse_score(coarse, clip_px, bl))
 
-    def fine(self, take: Take, s1: float) -> FineFit:
+    def fines(self, take: Take, s1: float) -> list[FineFit]:
+        """One fine fit per band radius of ``fine_radii_m`` (the estimator keeps the most precise)."""
+        return [self.fine(take, s1, r) for r in self.fine_radii_m]
+
+    def fine(self, take: Take, s1: float, radius_m: float = WIDE_BAND_RADIUS_M) -> FineFit:
         near = s1 + np.linspace(-CENTROID_HALF_RANGE_S, CENTROID_HALF_RANGE_S, 7)
-        tp, tc, cen, wts = centroid_pass(take.frames(), take.hand, take.keep, near)
+        tp, tc, cen, wts = centroid_pass(take.frames(), take.hand, take.keep, near, radius_m)
         blk, nb = _blocks(tc, take.t0)
         cfit = CentroidFit(take.hand, tp, tc, cen, wts, take.t0, s1, nb)
 
@@ -87,11 +98,14 @@ class CentroidMethod:
 
         grid = np.arange(s1 - CENTROID_HALF_RANGE_S, s1 + CENTROID_HALF_RANGE_S + GRID_STEP_S / 2, GRID_STEP_S)
         return FineFit(grid, blk, nb, int(cfit.use.sum()), prepare,
-                       lambda at, blocks, slope, dev: 1.96 * cfit.standard_error(at, blocks, slope))
+                       lambda at, blocks, slope, dev: 1.96 * cfit.standard_error(at, blocks, slope), cfit, radius_m)
 
 
 class ArmMethod:
     name = "arm"
+
+    def fines(self, take: Take, s1: float) -> list[FineFit]:
+        return [self.fine(take, s1)]
 
     def __init__(self) -> None:
         self.geo: ArmGeometry | None = None
@@ -116,6 +130,9 @@ class ArmMethod:
 
 
 class CorrelationMethod:
+    def fines(self, take: Take, s1: float) -> list[FineFit]:
+        return [self.fine(take, s1)]
+
     def __init__(self, name: str):
         self.name = name  # "diff", "flow" or "flow+diff"
         self.grid: np.ndarray | None = None

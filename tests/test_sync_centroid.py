@@ -1,0 +1,45 @@
+"""The hand method's evidence (pointdata.sync.images.centroid_pass): the centroid of the image change in a band
+along the hand's predicted line, on hand-made frames."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pointdata.sources.base import Frame
+from pointdata.sync.images import centroid_pass
+
+W, H, FX, Z = 320, 240, 300.0, 2.0  # image, focal length (px), hand depth (m): 1 cm = 1.5 px
+
+
+class _StillHand:
+    """A hand line that the MoCap puts at x = 100 px (vertical, y 60..180), at depth Z, the camera still."""
+
+    width, height, fx = W, H, FX
+
+    def homography(self, *_):
+        return None
+
+    def at(self, t_ns):
+        t = np.asarray(t_ns, float)
+        uv = np.empty(t.shape + (2, 2))
+        uv[..., 0, :] = (100.0, 60.0)
+        uv[..., 1, :] = (100.0, 180.0)
+        return uv, np.full(t.shape, Z)
+
+
+def _frame(i: int, bar_x: float, blob_x: float) -> Frame:
+    img = np.full((H, W), 90, np.uint8)
+    img[60:181, int(bar_x) - 3:int(bar_x) + 4] = 200  # the arm: a 7 px bar across the hand's line
+    img[80:161, int(blob_x) - 4:int(blob_x) + 5] = 20  # something else that moves (another person's hand)
+    return Frame(i, i * 33_000_000, "mono8", img.tobytes(), W, H, W)
+
+
+def test_the_fine_band_keeps_out_motion_beside_the_hand():
+    # the arm moves 98 -> 104 px (centroid of the change: 101 px); a blob 13 cm (19 px) to the side moves too
+    frames = [_frame(0, 98, 116), _frame(1, 104, 122)]
+    shifts = np.array([0.0])
+    keep = lambda t: True  # noqa: E731
+    _, _, wide, _ = centroid_pass(frames, _StillHand(), keep, shifts, radius_m=0.14)
+    _, _, narrow, _ = centroid_pass(frames, _StillHand(), keep, shifts, radius_m=0.06)
+    assert abs(narrow[0, 0] - 101.0) < 0.6  # only the arm's change: half-way between its two positions
+    assert wide[0, 0] - 101.0 > 2.0  # the wider band takes the blob's change in too
