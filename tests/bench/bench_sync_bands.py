@@ -1,0 +1,122 @@
+"""How the hand method's fine band was chosen (docs/sync.md "How the gates were set"): per zoo session, the fine
+fit's error, 95 % half-width and bootstrap agreement for several band radii, and what each rule would accept.
+
+    nice -n 10 .venv/bin/python tests/bench/bench_sync_bands.py --root /tmp/zoo12 --count 64 --out bands0.jsonl
+
+Only the hand method is run (the arm method, tried after it, is not), with the wide pass as in the estimator and
+the fine pass once per radius; the rules are applied afterwards to the rows (``--rules-only`` reads them back).
+A rule *accepts* a session when the hand method's gates pass (fit, ambiguity, edge of the search range as in
+pointdata.sync.estimate; agreement MIN_STABLE and the precision gate MAX_CI_S on the kept fit).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from pointdata.errors import SyncError
+from pointdata.session import load_session
+from pointdata.sources import open_recording
+from pointdata.sync import estimate as E
+from pointdata.sync.correlation import peak
+from pointdata.sync.gates import MAX_CI_S, MIN_PEAK_R, MIN_STABLE, SECOND_PEAK_RATIO
+from pointdata.sync.methods import CentroidMethod
+from tests import zoo
+
+RADII = (0.05, 0.07, 0.1, 0.14, 0.2)
+INFO = ("seed", "seconds", "fps", "width", "arm_style", "arm_scale", "motion", "sweep_s", "sleeve_matches_background",
+        "second_person", "jpeg_quality", "latency_s")
+
+
+def measure(d: Path, radii=RADII) -> dict:
+    tr = zoo.truth(d)
+    truth = tr["latency_s"]
+    row = {k: tr[k] for k in INFO}
+    t0 = time.perf_counter()
+    s = load_session(d)
+    rec = open_recording(s)
+    try:
+        take = E._open_take(s, rec.pose_track("camera"), rec.pose_track("finger"), rec.frames, None, None)
+    except SyncError as e:
+        row["open"] = str(e).split("shift: ", 1)[-1][:100]
+        return row
+    m = CentroidMethod()
+    wide = m.wide(take)
+    s1, i1 = peak(wide.grid, wide.r)
+    amb = E._ambiguity(take, wide, s1)
+    row.update(s1_err=(s1 - truth) * 1e3, r_wide=float(wide.r[i1]),
+               second=max(E._second_peak(wide, i1, take.period), amb or 0.0), period=take.period, lo=take.lo, hi=take.hi)
+    for rad in radii:
+        fit = m.fine(take, s1, rad)
+        score = fit.prepare(fit.grid)
+        shift, j = peak(fit.grid, score())
+        present = np.intersect1d(np.unique(fit.blocks), take.motion_blocks())
+        if len(present) == 0:
+            present = np.unique(fit.blocks)
+        st, ci = E._confidence(fit, score, fit.grid, shift, present, np.random.default_rng(0))
+        row[str(rad)] = dict(err=(shift - truth) * 1e3, ci=ci * 1e3, stable=st, j=int(j), last=len(fit.grid) - 1,
+                             shift=shift, **fit.cfit.diagnostics(shift, present))
+    row["cpu_s"] = time.perf_counter() - t0
+    return row
+
+
+def _passes_peak(r: dict, f: dict) -> bool:
+    edge = f["shift"] <= r["lo"] + r["period"] / 2 or f["shift"] >= r["hi"] - r["period"] / 2 or not 0 < f["j"] < f.get("last", 80)
+    return r["r_wide"] >= MIN_PEAK_R and r["second"] < SECOND_PEAK_RATIO and not edge
+
+
+def kept(r: dict, radii: tuple[str, ...]) -> dict | None:
+    """The fit the estimator keeps among ``radii``: the most precise of those whose draws agree (else of all)."""
+    if "open" in r:
+        return None
+    cands = [r[k] for k in radii if k in r]
+    if not cands:
+        return None
+    return min(cands, key=lambda f: (not f["stable"] >= MIN_STABLE, not 0 < f["j"] < f.get("last", 80), f["ci"]))
+
+
+def outcome(r: dict, radii: tuple[str, ...], gate_ms: float = MAX_CI_S * 1e3) -> str:
+    f = kept(r, radii)
+    if f is None or not _passes_peak(r, f) or not (f["stable"] >= MIN_STABLE and f["ci"] <= gate_ms):
+        return "refused"
+    return "right" if abs(f["err"]) <= 5.0 else "wrong"
+
+
+def rules(rows: list[dict]) -> str:
+    out = ["| bands (m) | precision gate | hand: accepted | wrong | refused by the hand method among >= 3 s sweeping |",
+           "| --- | --- | --- | --- | --- |"]
+    swept = [r for r in rows if r["sweep_s"] >= 3.0]
+    sets = [(str(v),) for v in RADII] + [("0.07", "0.14"), ("0.07", "0.1", "0.14"), tuple(str(v) for v in RADII)]
+    for radii in sets:
+        for g in (4.0, 5.0, 6.0):
+            oc = {r["seed"]: outcome(r, radii, g) for r in rows}
+            wrong = sorted(s for s, o in oc.items() if o == "wrong")
+            ref = sorted(r["seed"] for r in swept if oc[r["seed"]] == "refused")
+            acc = sum(o != "refused" for o in oc.values())
+            out.append(f"| {', '.join(radii)} | {g:g} ms | {acc} of {len(rows)} | {len(wrong)} {wrong if wrong else ''} | "
+                       f"{len(ref)} of {len(swept)} {ref} |")
+    return "\n".join(out)
+
+
+if __name__ == "__main__":
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--root", type=Path, default=Path("/tmp/zoo12"))
+    ap.add_argument("--count", type=int, default=64)
+    ap.add_argument("--seed-offset", type=int, default=0)
+    ap.add_argument("--only", default="")
+    ap.add_argument("--out", type=Path, required=True, help="JSON lines, one per session (appended; done ones skipped)")
+    ap.add_argument("--rules-only", action="store_true", help="only apply the rules to the rows in --out")
+    a = ap.parse_args()
+    if not a.rules_only:
+        only = {int(x) for x in a.only.split(",")} if a.only else None
+        cfgs = [c for c in zoo.zoo_configs(a.count, a.seed_offset) if only is None or c.seed in only]
+        done = {json.loads(x)["seed"] for x in a.out.read_text().splitlines()} if a.out.exists() else set()
+        for d in zoo.build(a.root, [c for c in cfgs if c.seed not in done]):
+            row = measure(d)
+            with a.out.open("a") as f:
+                f.write(json.dumps(row) + "\n")
+    print(rules([json.loads(x) for x in a.out.read_text().splitlines()]))
