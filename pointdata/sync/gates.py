@@ -15,8 +15,9 @@ GRID_STEP_S = 0.001  # candidate spacing
 FINE_HALF_RANGE_S = 0.12  # correlation methods: the tight ROI covers the first estimate +- this
 CENTROID_HALF_RANGE_S = 0.04  # hand method: the tight centroid band covers the first estimate +- this
 WIDE_BAND_RADIUS_M = 0.14  # hand method, wide pass: the band around the hand segments (in the image at the hand's depth)
-FINE_BAND_RADII_M = (0.07, 0.14)  # hand method, fine pass: one fit per band radius, the most precise one is used (a
-# narrow band keeps out what else moves near a thin arm, a wide one takes in both edges of a wide arm; set on zoo 0)
+FINE_BAND_RADII_M = (0.14,)  # hand method, fine pass: one fit per band radius, the most precise one whose draws agree is
+# kept. (0.07, 0.14) met the refusal goal on zoo 0 without a wrong estimate but was 5.3 ms off on held-out z1010 (a
+# holds take, +-4.1 ms): not the default (docs/sync.md "How the gates were set")
 CLIP_FRACTION = 0.03  # wide search: a centroid farther than this (x image width) from the line counts as this far
 ARM_STEP_S = 0.002  # arm method: candidate spacing of its fine pass
 DEFAULT_LATENCY_RANGE_S = (-0.05, 0.5)  # search range of latency_s = "auto", added to the known offset

@@ -59,6 +59,7 @@ def measure(d: Path, radii=RADII) -> dict:
             present = np.unique(fit.blocks)
         st, ci = E._confidence(fit, score, fit.grid, shift, present, np.random.default_rng(0))
         row[str(rad)] = dict(err=(shift - truth) * 1e3, ci=ci * 1e3, stable=st, j=int(j), last=len(fit.grid) - 1,
+                             n_blocks=int(len(present)),
                              shift=shift, **fit.cfit.diagnostics(shift, present))
     row["cpu_s"] = time.perf_counter() - t0
     return row
@@ -110,13 +111,14 @@ if __name__ == "__main__":
     ap.add_argument("--only", default="")
     ap.add_argument("--out", type=Path, required=True, help="JSON lines, one per session (appended; done ones skipped)")
     ap.add_argument("--rules-only", action="store_true", help="only apply the rules to the rows in --out")
+    ap.add_argument("--radii", default=",".join(str(v) for v in RADII), help="band radii measured (m)")
     a = ap.parse_args()
     if not a.rules_only:
         only = {int(x) for x in a.only.split(",")} if a.only else None
         cfgs = [c for c in zoo.zoo_configs(a.count, a.seed_offset) if only is None or c.seed in only]
         done = {json.loads(x)["seed"] for x in a.out.read_text().splitlines()} if a.out.exists() else set()
         for d in zoo.build(a.root, [c for c in cfgs if c.seed not in done]):
-            row = measure(d)
+            row = measure(d, tuple(float(x) for x in a.radii.split(",")))
             with a.out.open("a") as f:
                 f.write(json.dumps(row) + "\n")
     print(rules([json.loads(x) for x in a.out.read_text().splitlines()]))
