@@ -92,7 +92,10 @@ def rules(rows: list[dict]) -> str:
            "| --- | --- | --- | --- | --- |"]
     swept = [r for r in rows if r["sweep_s"] >= 3.0]
     sets = [(str(v),) for v in RADII] + [("0.07", "0.14"), ("0.07", "0.1", "0.14"), tuple(str(v) for v in RADII)]
+    measured = {k for r in rows for k in r if k.replace(".", "", 1).isdigit()}
     for radii in sets:
+        if not set(radii) <= measured:
+            continue
         for g in (4.0, 5.0, 6.0):
             oc = {r["seed"]: outcome(r, radii, g) for r in rows}
             wrong = sorted(s for s, o in oc.items() if o == "wrong")
