@@ -75,7 +75,9 @@ def test_train_writes_the_run_and_evaluate_scores_it(runs, ds, tmp_path):
     s = runs["smoke-s-pointingnet"]
     assert load_recipe(s / "recipe.toml").model.name == "pointingnet-s"
     m = pd.read_csv(s / "metrics.csv")
-    assert list(m["epoch"]) == [1, 2] and {"train_loss", "val_loss", "val_iou_mean", "lr"} <= set(m.columns)
+    assert list(m["epoch"]) == [1, 2] and {"train_loss", "val_loss", "val_iou_mean", "val_iou_pooled", "lr"} <= set(m.columns)
+    doc = json.loads((s / "run.json").read_text())  # best.pt by val iou_pooled (all background scores 0 on it)
+    assert doc["metric"] == "iou_pooled" and doc["best_epoch"] == int(m["epoch"][m["val_iou_pooled"].idxmax()])
     ck = torch.load(s / "checkpoints" / "best.pt", weights_only=True)
     assert ck["recipe"]["model"]["name"] == "pointingnet-s" and set(ck["fingerprints"]) == {"train", "val", "test"}
     assert (s / "checkpoints" / "last.pt").is_file() and json.loads((s / "run.json").read_text())["status"] == "done"

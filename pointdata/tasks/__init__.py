@@ -123,7 +123,8 @@ class Task:
         out_dim: what the model must output per sample (passed to the model builder as ``out_dim``).
         prediction_columns: the columns its prediction rows add to ``sample_id``/``reason``; ``evaluate
             --predictions`` infers the task from them.
-        metric / metric_mode: the validation metric that picks ``best.pt`` (``"max"`` or ``"min"``).
+        metric / metric_mode: the task's headline metric (``"max"`` or ``"min"`` is better), logged per epoch as
+            ``val_<metric>``; it picks ``best.pt`` unless ``select_metric`` names another of its metrics (same mode).
         default_loss / losses: loss names accepted in ``[loss] name``.
         options: dataclass of the recipe's ``[task]`` table.
         table: title of its table in ``pointdata report``.
@@ -135,6 +136,7 @@ class Task:
     prediction_columns: ClassVar[tuple[str, ...]] = ()
     metric: ClassVar[str] = ""
     metric_mode: ClassVar[str] = "max"
+    select_metric: ClassVar[str] = ""  # "" = metric
     default_loss: ClassVar[str] = ""
     losses: ClassVar[tuple[str, ...]] = ()
     options: ClassVar[type] = NoOptions

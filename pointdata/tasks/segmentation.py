@@ -80,6 +80,10 @@ class Segmentation(Task):
     prediction_columns = ("mask_pred",)
     metric = "iou_mean"
     metric_mode = "max"
+    # best.pt by pooled IoU: the all-background predictor scores 0 on it (but ~0.2 on iou_mean, from the
+    # images without an arm, so an epoch that predicts nothing beat every epoch that had started to find
+    # arms), and a false-positive blob on an image without an arm still costs (it grows the union)
+    select_metric = "iou_pooled"
     default_loss = "bce"
     losses = ("bce", "bce_dice")
     options = SegmentationOptions

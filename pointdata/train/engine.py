@@ -6,7 +6,7 @@ RUN layout (every file written whole: staged then renamed)::
     RUN/run.json               dataset, split, per-side fingerprints, command, device, status, epochs done
     RUN/metrics.csv            per epoch: train_loss, val_loss, val_<metric>, lr, seconds
     RUN/checkpoints/last.pt    model + optimizer + scheduler state, epoch, history, recipe, fingerprints
-    RUN/checkpoints/best.pt    the same at the epoch with the best validation metric
+    RUN/checkpoints/best.pt    the same at the epoch with the best validation selection metric (Task.select_metric)
 
 Checkpoints hold only tensors and plain containers (``torch.load(weights_only=True)``) and the
 sha256 of their own weights, checked on load (a modified file is refused). ``resume=True`` continues
@@ -508,13 +508,15 @@ def _train_epoch(ddp, model, opt, train_ds, recipe: Recipe, task: Task, dist: Di
 
 
 def _validate_epoch(model, task: Task, val_ds, recipe: Recipe, dev, dist: Dist, sides: Sides, dataset: Path):
-    """Score the val side on the main process and share its loss; return (val loss, val metric or None)."""
+    """Score the val side on the main process and share its loss; return (val loss, {metric: value} for the task's
+    metric and its selection metric, or None without a val side)."""
     import torch
 
     val_loss, val_metric = float("nan"), None
     if val_ds is not None and dist.main:
         rows, val_loss = predict_frame(model, task, val_ds, recipe, dev, progress=False)
-        val_metric = score_rows(task, rows, sides.frames["val"], dataset).get(task.metric)
+        m = score_rows(task, rows, sides.frames["val"], dataset)
+        val_metric = {k: m.get(k) for k in dict.fromkeys((task.metric, select_metric(task)))}
     if dist.world > 1:
         import torch.distributed as tdist
 
@@ -524,11 +526,17 @@ def _validate_epoch(model, task: Task, val_ds, recipe: Recipe, dev, dist: Dist, 
     return val_loss, val_metric
 
 
+def select_metric(task: Task) -> str:
+    """The validation metric that picks best.pt: the task's ``select_metric``, else its ``metric``."""
+    return task.select_metric or task.metric
+
+
 def _history_row(task: Task, epoch: int, train_loss: float, val_loss: float, val_metric, opt, t0: float) -> dict:
-    """The metrics row of one finished epoch."""
+    """The metrics row of one finished epoch: ``val_<metric>`` (and ``val_<select_metric>`` when it differs)."""
+    vals = {f"val_{k}": None if val_metric is None or val_metric.get(k) is None else round(float(val_metric[k]), 6)
+            for k in dict.fromkeys((task.metric, select_metric(task)))}
     return {"epoch": epoch + 1, "train_loss": round(train_loss, 6),
-            "val_loss": None if not np.isfinite(val_loss) else round(val_loss, 6),
-            f"val_{task.metric}": None if val_metric is None else round(float(val_metric), 6),
+            "val_loss": None if not np.isfinite(val_loss) else round(val_loss, 6), **vals,
             "lr": opt.param_groups[0]["lr"], "seconds": round(time.perf_counter() - t0, 3)}
 
 
@@ -545,7 +553,7 @@ def _save_epoch(out: Path, recipe: Recipe, task: Task, dataset: Path, split: str
         save_checkpoint(out / "checkpoints" / "best.pt", payload)
     _write_metrics_csv(out / "metrics.csv", history)
     doc = json.loads((out / "run.json").read_text(encoding="utf-8"))
-    doc.update(epochs_done=epoch + 1, best_epoch=best_epoch, best=best, metric=task.metric,
+    doc.update(epochs_done=epoch + 1, best_epoch=best_epoch, best=best, metric=select_metric(task),
                status="done" if epoch + 1 == recipe.epochs else "running")
     atomic_write_text(out / "run.json", json.dumps(doc, indent=2) + "\n")
 
@@ -576,7 +584,8 @@ def _train(recipe: Recipe, recipe_path, task: Task, dist: Dist, dev, dataset: Pa
         val_loss, val_metric = _validate_epoch(model, task, val_ds, recipe, dev, dist, sides, dataset)
         sched.step(val_loss if np.isfinite(val_loss) else train_loss)
         history.append(_history_row(task, epoch, train_loss, val_loss, val_metric, opt, t0))
-        score = val_metric if val_metric is not None else (-train_loss if task.metric_mode == "max" else train_loss)
+        sel = None if val_metric is None else val_metric.get(select_metric(task))
+        score = sel if sel is not None else (-train_loss if task.metric_mode == "max" else train_loss)
         improved = best is None or sign * float(score) > sign * float(best)
         if improved:
             best, best_epoch = float(score), epoch + 1
@@ -587,7 +596,8 @@ def _train(recipe: Recipe, recipe_path, task: Task, dist: Dist, dev, dataset: Pa
         done_here += 1
         if stop_after_epochs is not None and done_here >= stop_after_epochs and epoch + 1 < recipe.epochs:
             break
-    return TrainResult(out, len(history), best_epoch, best, task.metric, history, resumed_from=start_epoch if resume else 0)
+    return TrainResult(out, len(history), best_epoch, best, select_metric(task), history,
+                       resumed_from=start_epoch if resume else 0)
 
 
 __all__ = ["RunError", "TrainResult", "fingerprint", "load_checkpoint", "load_sides", "read_run", "recipe_from_dict",

@@ -18,6 +18,7 @@ from pointdata.train.data import TaskDataset, model_input
 from pointdata.train.engine import build_for
 raw = tomllib.loads(Path(sys.argv[1]).read_text()); ds = sys.argv[2]; E = int(sys.argv[3])
 ov = json.loads(sys.argv[4]) if len(sys.argv) > 4 else {}
+shuffle = float(ov.pop("diag.channel_shuffle", 0.0))  # probability of a random RGB permutation per item (this loop only)
 for k, v in ov.items():
     d = raw; parts = k.split(".")
     for p in parts[:-1]: d = d.setdefault(p, {})
@@ -29,7 +30,7 @@ def tensors(frame):
     d = TaskDataset(ds, frame, r, t, train=False)
     items = [d[i] for i in range(len(d))]
     b = {"image": torch.stack([x["image"] for x in items])}
-    return model_input(b, r, torch.device("cpu")), torch.stack([x["target"] for x in items])
+    return model_input(b, r, torch.device("cpu")), torch.stack([x["target"] for x in items]).float()
 X, Y = tensors(sp.train); Xv, Yv = tensors(sp.val); Xt, Yt = tensors(sp.test)
 m = build_for(r, t); opt = torch.optim.Adam(m.parameters(), lr=r.optim.lr)
 pw = float(r.loss.params.get("pos_weight", 1.0)); dice = r.loss.name == "bce_dice"
@@ -49,6 +50,9 @@ for e in range(E):
         idx = perm[s:s + r.batch]; x, y = X[idx], Y[idx]
         flip = torch.rand(len(idx), generator=g) < 0.5
         x = torch.where(flip[:, None, None, None], x.flip(-1), x); y = torch.where(flip[:, None, None, None], y.flip(-1), y)
+        if shuffle:
+            perms = torch.stack([torch.randperm(3, generator=g) if torch.rand(1, generator=g) < shuffle else torch.arange(3) for _ in idx])
+            x = torch.gather(x, 1, perms[:, :, None, None].expand_as(x))
         o = m(x); l = F.binary_cross_entropy_with_logits(o, y, pos_weight=torch.tensor(pw))
         if dice: l = l + soft_dice_loss(o, y)
         opt.zero_grad(); l.backward(); opt.step(); tot += l.item()

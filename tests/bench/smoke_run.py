@@ -1,0 +1,56 @@
+"""One smoke recipe trained and evaluated on a benchmark set, with overrides (how the "Measured" rows were made).
+
+    python tests/bench/smoke_run.py RECIPE DATASET OUT ['{"dotted.key": value, ...}']
+
+Trains ``RECIPE`` (a recipes/*.toml path) with the overrides on split ``main`` of ``DATASET`` into ``OUT/run``
+(``pointdata.train.engine.train``, as ``pointdata train``), evaluates best.pt and last.pt on the test side
+(``pointdata.evaluate.evaluate_run``, as ``pointdata evaluate --side test [--checkpoint last]``), and prints
+the test metric against the trivial predictor, the best epoch, the validation curve, and the training's
+CPU seconds (this process) and wall seconds. The result is appended as a JSON line to ``OUT/results.jsonl``.
+"""
+import json
+import sys
+import time
+import tomllib
+from pathlib import Path
+
+import pandas as pd
+
+from pointdata.evaluate import evaluate_run
+from pointdata.train.engine import train
+from pointdata.train.recipe import recipe_from_dict
+
+
+def main(recipe: str, dataset: str, out: str, overrides: dict) -> dict:
+    raw = tomllib.loads(Path(recipe).read_text())
+    for k, v in overrides.items():
+        d = raw
+        parts = k.split(".")
+        for p in parts[:-1]:
+            d = d.setdefault(p, {})
+        d[parts[-1]] = v
+    r = recipe_from_dict(raw, path=recipe)
+    out = Path(out)
+    run = out / f"run-{r.name}"
+    c0, w0 = time.process_time(), time.perf_counter()
+    res = train(r, dataset, "main", run, progress=False)
+    cpu, wall = time.process_time() - c0, time.perf_counter() - w0
+    row = {"recipe": r.name, "overrides": overrides, "best_epoch": res.best_epoch, "train_cpu_s": round(cpu, 1),
+           "train_wall_s": round(wall, 1)}
+    for ck in ("best", "last"):
+        m = evaluate_run(run, dataset, "main", side="test", out=out / f"ev-{r.name}-{ck}", checkpoint=ck, progress=False).metrics
+        keys = ("iou_mean", "iou_pooled") if m["task"] == "segmentation" else ("accuracy", "f1", "confusion")
+        row[ck] = {k: m[k] for k in keys} | {"trivial": m["trivial"]}
+    hist = pd.read_csv(run / "metrics.csv")
+    for c in hist.columns:
+        if c.startswith("val_") and c != "val_loss":
+            row[c] = [round(float(v), 3) for v in hist[c]]
+    row["train_loss"] = [round(float(v), 3) for v in hist["train_loss"]]
+    print(json.dumps(row), flush=True)
+    with (out / "results.jsonl").open("a") as f:
+        f.write(json.dumps(row) + "\n")
+    return row
+
+
+if __name__ == "__main__":
+    main(sys.argv[1], sys.argv[2], sys.argv[3], json.loads(sys.argv[4]) if len(sys.argv) > 4 else {})
