@@ -303,3 +303,20 @@ def test_evaluate_external_predictions_counts_missing(ds, tmp_path):
     res = runner.invoke(app, ["evaluate", "--predictions", str(f), "--dataset", str(ds), "--split", "main", "--out",
                               str(tmp_path / "ev3")])
     assert res.exit_code == 1 and "matches no task" in res.output
+
+
+def test_channel_shuffle_permutes_rgb_per_item_and_leaves_the_other_draws_as_they_were():
+    from pointdata.train.data import CHANNEL_PERMS, draws, photo_params, photometric
+    from pointdata.train.recipe import AugmentConfig
+
+    u = draws(3, 1, 64)
+    assert u.shape == (64, 11) and np.array_equal(u[:, :9], np.random.default_rng([3, 1, 11]).random((64, 9)))
+    assert photo_params(AugmentConfig(color_jitter=0.2), u[0], 8, 8)[8] == 0  # off: no permutation
+    photo = np.stack([photo_params(AugmentConfig(channel_shuffle=1.0), r, 8, 8) for r in u])
+    assert set(photo[:, 8].astype(int)) == {1, 2, 3, 4, 5} and (photo[:, :8] == [1, 0, 1, 0, 0, 0, 0, 0]).all()
+    x = torch.rand(64, 3, 8, 8)
+    y = photometric(x.clone(), torch.from_numpy(photo))
+    for i in range(64):
+        assert torch.equal(y[i], x[i, list(CHANNEL_PERMS[int(photo[i, 8])])])
+    half = np.stack([photo_params(AugmentConfig(channel_shuffle=0.5), r, 8, 8) for r in draws(0, 0, 400)])
+    assert 0.4 < (half[:, 8] > 0).mean() < 0.6

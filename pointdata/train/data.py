@@ -7,13 +7,14 @@ and the task's :attr:`~pointdata.tasks.Task.nearest_planes`: nearest), applies t
 augmentation (``hflip``: image, planes and mask together, ``cv2.flip``), draws the photometric one,
 and asks the task for the targets. :meth:`TaskDataset.batch` builds a whole batch in place (what the
 engine's loader uses: each pixel is copied once, into the batch). Augmentation randomness is row
-``index`` of ``numpy.random.default_rng([seed, epoch, 11]).random((n, 9))`` (:func:`draws`), so an
+``index`` of ``numpy.random.default_rng([seed, epoch, 11]).random((n, 9))`` (and 2 more from ``[seed, epoch,
+12]``: :func:`draws`), so an
 item is the same whatever the worker, the process (DDP), the batch or a resume.
 
 Item (everything a worker hands over is stored pixels plus a few numbers; no per-pixel float work in
 workers): ``image`` uint8 (H, W, 3) BGR as decoded, optional ``planes`` ``{name: (H, W) tensor}`` as the task
 stored them (PointingNet-E's 16-bit depth map and mask) and ``info`` (their per-sample notes), optional
-``photo`` float32 (8,) (the item's photometric augmentation parameters, training only, see
+``photo`` float32 (9,) (the item's photometric augmentation parameters, training only, see
 :func:`photometric`), ``index`` int64 (row of the side's frame), and the task's targets.
 
 :func:`model_input` turns a batch into the model's input on its device: RGB in [0, 1], the photometric
@@ -60,26 +61,30 @@ def _flip(a: np.ndarray) -> np.ndarray:
     return out if out.ndim == a.ndim else out[..., None]
 
 
-N_DRAWS = 9  # uniforms per item and epoch: flip, brightness, contrast, saturation, blur?, sigma, cutout?, y, x
+N_DRAWS = 11  # uniforms per item and epoch: flip, brightness, contrast, saturation, blur?, sigma, cutout?, y, x,
+# channel shuffle?, which permutation (the last two from their own generator: the first 9 are as before they came)
+CHANNEL_PERMS = ((0, 1, 2), (0, 2, 1), (1, 0, 2), (1, 2, 0), (2, 0, 1), (2, 1, 0))
 
 
 def draws(seed: int, epoch: int, n: int) -> np.ndarray:
     """(n, N_DRAWS) uniforms in [0, 1): row i drives item i's augmentation in this epoch. One generator per
     (seed, epoch), so an item's augmentation depends on (seed, epoch, index) only: not on the worker, the
     process (DDP), the batch or a resume."""
-    return np.random.default_rng([seed, epoch, 11]).random((n, N_DRAWS))
+    return np.hstack([np.random.default_rng([seed, epoch, 11]).random((n, 9)),
+                      np.random.default_rng([seed, epoch, 12]).random((n, N_DRAWS - 9))])
 
 
 def photo_params(aug: AugmentConfig, u: np.ndarray, h: int, w: int) -> np.ndarray | None:
     """The photometric augmentation of one item as numbers (None when the recipe has none), from its uniforms ``u``.
 
-    ``[alpha, beta, s, sigma, y, x, ch, cw]``: brightness b and contrast c as ``x' = alpha x + beta mean(x)``
-    (alpha = b c, beta = b (1 - c)), saturation s, blur sigma (px, 0 = none), cutout rectangle (ch = 0: none).
+    ``[alpha, beta, s, sigma, y, x, ch, cw, perm]``: brightness b and contrast c as ``x' = alpha x + beta mean(x)``
+    (alpha = b c, beta = b (1 - c)), saturation s, blur sigma (px, 0 = none), cutout rectangle (ch = 0: none),
+    the RGB permutation (index into ``CHANNEL_PERMS``, 0 = none).
     """
-    if not (aug.color_jitter or aug.blur or aug.cutout):
+    if not (aug.color_jitter or aug.blur or aug.cutout or aug.channel_shuffle):
         return None
     u = u.tolist()
-    p = [1.0, 0.0, 1.0, 0.0, 0, 0, 0, 0]
+    p = [1.0, 0.0, 1.0, 0.0, 0, 0, 0, 0, 0]
     if aug.color_jitter:
         j = aug.color_jitter
         b, c, s = ((1 - j) + 2 * j * v for v in u[1:4])
@@ -88,7 +93,9 @@ def photo_params(aug: AugmentConfig, u: np.ndarray, h: int, w: int) -> np.ndarra
         p[3] = 0.5 + u[5]
     if aug.cutout and u[6] < aug.cutout:
         ch, cw = max(1, int(h * aug.cutout_size)), max(1, int(w * aug.cutout_size))
-        p[4:] = min(int(u[7] * (h - ch + 1)), h - ch), min(int(u[8] * (w - cw + 1)), w - cw), ch, cw
+        p[4:8] = min(int(u[7] * (h - ch + 1)), h - ch), min(int(u[8] * (w - cw + 1)), w - cw), ch, cw
+    if aug.channel_shuffle and u[9] < aug.channel_shuffle:
+        p[8] = 1 + min(int(u[10] * 5), 4)  # one of the 5 permutations other than the identity
     return np.array(p, np.float32)
 
 
@@ -111,9 +118,9 @@ def augment(arrays: dict[str, Any], aug: AugmentConfig, u: np.ndarray, *, flip_i
 
 def photometric(x: torch.Tensor, photo: torch.Tensor) -> torch.Tensor:
     """The photometric augmentation of a batch ``x`` (B, 3, H, W) RGB in [0, 1] (the image only, never the
-    extra channels), with per-item parameters ``photo`` (B, 8) from :func:`photo_params`: brightness and
+    extra channels), with per-item parameters ``photo`` (B, 9) from :func:`photo_params`: brightness and
     contrast about the image's mean, saturation towards its luma (each clamped to [0, 1]), Gaussian blur
-    (separable, reflected border), cutout to black. Deterministic (elementwise ops and convolutions)."""
+    (separable, reflected border), cutout to black, a permutation of R, G, B. Deterministic (elementwise ops and convolutions)."""
     import torch.nn.functional as F
 
     p = photo.detach().to("cpu", torch.float32)  # decisions and rectangles on the host; values on the device
@@ -139,8 +146,11 @@ def photometric(x: torch.Tensor, photo: torch.Tensor) -> torch.Tensor:
         y = F.conv2d(F.pad(y, (0, 0, r, r), mode=mode), k.view(m * 3, 1, -1, 1), groups=m * 3)
         x[sel.to(x.device)] = y.view(m, 3, hh, ww)
     for i in torch.nonzero(p[:, 6] > 0).flatten().tolist():
-        y0, x0, ch, cw = (int(v) for v in p[i, 4:])
+        y0, x0, ch, cw = (int(v) for v in p[i, 4:8])
         x[i, :, y0:y0 + ch, x0:x0 + cw] = 0
+    if p.shape[1] > 8 and bool((p[:, 8] > 0).any()):  # RGB permutation per item (a gather: deterministic)
+        idx = torch.tensor(CHANNEL_PERMS, device=x.device)[p[:, 8].long().to(x.device)]
+        x = torch.gather(x, 1, idx.view(n, 3, 1, 1).expand_as(x))
     return x
 
 

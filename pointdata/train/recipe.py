@@ -89,6 +89,7 @@ class AugmentConfig:
     cutout: float = 0.0  # probability of one random black rectangle (the paper's "random Cutout")
     cutout_size: float = 0.25  # its side as a fraction of the image side
     blur: float = 0.0  # probability of a Gaussian blur (sigma 0.5..1.5 px)
+    channel_shuffle: float = 0.0  # probability of a random permutation of R, G, B (colours of clothes can't be learnt)
 
 
 @dataclass(frozen=True)
@@ -225,7 +226,7 @@ def _check_ranges(r: Recipe, path: str | Path | None) -> None:
         ("optim.plateau_factor", 0 < r.optim.plateau_factor < 1, "must be in (0, 1)"),
         ("model.name", bool(r.model.name), "is required (a registered model; `pointdata models` lists them)"),
     ]
-    for k in ("hflip", "cutout", "blur"):
+    for k in ("hflip", "cutout", "blur", "channel_shuffle"):
         checks.append((f"augment.{k}", 0 <= getattr(r.augment, k) <= 1, "is a probability in [0, 1]"))
     checks.append(("augment.color_jitter", 0 <= r.augment.color_jitter <= 1, "must be in [0, 1]"))
     checks.append(("augment.cutout_size", 0 < r.augment.cutout_size <= 1, "must be in (0, 1]"))
