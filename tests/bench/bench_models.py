@@ -141,25 +141,26 @@ def test_per_model_parameters_forward_and_train_step():
     per_model_table(sorted(p.stem for p in (REPO / "recipes").glob("*.toml")))
 
 
-def test_smoke_recipes_beat_the_trivial_predictors(tmp_path):
-    from pointdata.evaluate import evaluate_run
-    from pointdata.synth.sets import small_camera, synth_dataset
-    from pointdata.train.engine import train
+BENCH_SET = dict(participants=192, seconds=6.67, fps=1.5, size_hw=(96, 128))  # + camera=small_camera(256, 192)
+# 192 participants x 10 frames (96 / 48 / 48 participants = 960 / 480 / 480 images): every participant its own
+# room and clothes, as the paper's S and H come from many environments; with 8 x 60 and 32 x 30 (16 training
+# participants) the models learnt the training participants' backgrounds and clothes
+SMOKE_EPOCHS = {"smoke-s-pointingnet": 48, "smoke-s-unet": 24, "smoke-h-cnn-seg": 20, "smoke-h-cnn-noseg": 20}
 
-    # 32 participants x 30 frames: with 8 x 60 (the previous set) the models learnt the 4 training participants'
-    # backgrounds and clothes and nothing that carried over to the test participants
-    sets = synth_dataset(tmp_path / "smoke", participants=32, seconds=20.0, fps=1.5, camera=small_camera(256, 192),
-                         size_hw=(96, 128))
+
+def test_smoke_recipes_beat_the_trivial_predictors(tmp_path):
+    """The smoke recipes on BENCH_SET with the epochs of SMOKE_EPOCHS (plateau patience 4), test participants,
+    against the trivial predictors (docs/models.md "Measured"; one recipe: tests/bench/smoke_run.py)."""
+    from pointdata.synth.sets import small_camera, synth_dataset
+    from tests.bench.smoke_run import main as smoke_run
+
+    sets = synth_dataset(tmp_path / "smoke", camera=small_camera(256, 192), **BENCH_SET)
     out = {}
-    for name in ("smoke-s-pointingnet", "smoke-s-unet", "smoke-h-cnn-seg", "smoke-h-cnn-noseg"):
-        t0 = time.perf_counter()
-        train(REPO / "recipes" / f"{name}.toml", sets.dataset, "main", tmp_path / name, progress=False)
-        dt = time.perf_counter() - t0
-        m = evaluate_run(tmp_path / name, sets.dataset, "main", side="test", out=tmp_path / f"ev-{name}", progress=False).metrics
-        key = "iou_mean" if m["task"] == "segmentation" else "accuracy"
-        out[name] = (m[key], m["trivial"][key], dt)
-        extra = f" (pooled {m['iou_pooled']:.3f})" if key == "iou_mean" else f" (f1 {m['f1']})"
-        print(f"{name:22s} trained in {dt:5.1f} s; test {key} {m[key]:.3f}{extra}, trivial {m['trivial'][key]:.3f}")
+    for name, epochs in SMOKE_EPOCHS.items():
+        row = smoke_run(str(REPO / "recipes" / f"{name}.toml"), str(sets.dataset), str(tmp_path),
+                        {"epochs": epochs, "optim.plateau_patience": 4})
+        key = "iou_mean" if "iou_mean" in row["best"] else "accuracy"
+        out[name] = (row["best"][key], row["best"]["trivial"][key], row["train_cpu_s"])
     (tmp_path / "smoke.json").write_text(json.dumps(out))
     assert all(v[0] > v[1] for v in out.values()), out
 

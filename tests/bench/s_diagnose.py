@@ -59,6 +59,16 @@ for e in range(E):
     if e % 2 == 1 or e == E - 1:
         (vm, vp), (tm, tp), (trm, trp) = score(Xv, Yv), score(Xt, Yt), score(X[:96], Y[:96])
         print(f"ep {e+1} loss {tot/(len(X)//r.batch):.3f} train {trm:.3f}/{trp:.3f} val {vm:.3f}/{vp:.3f} test {tm:.3f}/{tp:.3f} cpu {time.process_time()-c0:.0f}s", flush=True)
+def parts(Xs, Ys):  # iou_mean = share_empty * (empty images predicted empty) + (1 - share_empty) * mean IoU on arm images
+    m.eval()
+    with torch.no_grad():
+        P = torch.cat([torch.sigmoid(m(Xs[i:i+32])) for i in range(0, len(Xs), 32)])
+    min_px = int(round(opts.min_area * Ys.shape[-1] * Ys.shape[-2])); e = []; a = []
+    for p, y in zip(P[:, 0].numpy(), Ys[:, 0].numpy() > 0.5):
+        q = drop_small(((p >= 0.5) * 255).astype(np.uint8), min_px) > 0
+        (a if y.any() else e).append((q & y).sum() / (q | y).sum() if y.any() else float(not q.any()))
+    return f"empty share {len(e)/(len(e)+len(a)):.2f}, empty right {np.mean(e):.2f}, IoU on arm images {np.mean(a):.3f}"
+print("val:", parts(Xv, Yv), "| test:", parts(Xt, Yt), flush=True)
 for thr in (0.5, 0.7, 0.85, 0.95, 0.98):
     print(f"thr {thr}: val {score(Xv, Yv, thr)} test {score(Xt, Yt, thr)}", flush=True)
 print("DONE", ov)

@@ -1,5 +1,6 @@
 """One smoke recipe trained and evaluated on a benchmark set, with overrides (how the "Measured" rows were made).
 
+    python tests/bench/smoke_run.py --make-set DIR          # the benchmark set (BENCH_SET of bench_models.py)
     python tests/bench/smoke_run.py RECIPE DATASET OUT ['{"dotted.key": value, ...}']
 
 Trains ``RECIPE`` (a recipes/*.toml path) with the overrides on split ``main`` of ``DATASET`` into ``OUT/run``
@@ -52,5 +53,14 @@ def main(recipe: str, dataset: str, out: str, overrides: dict) -> dict:
     return row
 
 
+def make_set(out: str) -> Path:
+    from pointdata.synth.sets import small_camera, synth_dataset
+    from tests.bench.bench_models import BENCH_SET
+
+    return synth_dataset(out, camera=small_camera(256, 192), **BENCH_SET).dataset
+
+
 if __name__ == "__main__":
+    if sys.argv[1] == "--make-set":
+        sys.exit(print(make_set(sys.argv[2])))
     main(sys.argv[1], sys.argv[2], sys.argv[3], json.loads(sys.argv[4]) if len(sys.argv) > 4 else {})
