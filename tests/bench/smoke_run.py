@@ -22,6 +22,23 @@ from pointdata.train.engine import train
 from pointdata.train.recipe import recipe_from_dict
 
 
+def s_parts(dataset: Path, ev: Path) -> dict:
+    """iou_mean = share_empty * empty_right + (1 - share_empty) * iou_arm: the share of test images without an arm,
+    the share of those predicted empty, and the mean IoU over the images with an arm (from the evaluation's files)."""
+    import cv2
+    import numpy as np
+
+    samples = pd.read_parquet(dataset / "samples.parquet").set_index("sample_id")
+    preds = pd.read_parquet(ev / "predictions.parquet")
+    empty, arm = [], []
+    for sid, mp in zip(preds["sample_id"], preds["mask_pred"]):
+        t = cv2.imread(str(dataset / samples.at[sid, "mask"]), cv2.IMREAD_GRAYSCALE) > 127
+        p = cv2.imread(str(ev / mp), cv2.IMREAD_GRAYSCALE) > 127
+        (arm if t.any() else empty).append((t & p).sum() / (t | p).sum() if t.any() else float(not p.any()))
+    return {"share_empty": round(len(empty) / len(preds), 3), "empty_right": round(float(np.mean(empty)), 3),
+            "iou_arm": round(float(np.mean(arm)), 3)}
+
+
 def main(recipe: str, dataset: str, out: str, overrides: dict) -> dict:
     raw = tomllib.loads(Path(recipe).read_text())
     for k, v in overrides.items():
@@ -42,6 +59,11 @@ def main(recipe: str, dataset: str, out: str, overrides: dict) -> dict:
         m = evaluate_run(run, dataset, "main", side="test", out=out / f"ev-{r.name}-{ck}", checkpoint=ck, progress=False).metrics
         keys = ("iou_mean", "iou_pooled") if m["task"] == "segmentation" else ("accuracy", "f1", "confusion")
         row[ck] = {k: m[k] for k in keys} | {"trivial": m["trivial"]}
+        if m["task"] == "segmentation":
+            try:
+                row[ck] |= s_parts(Path(dataset), out / f"ev-{r.name}-{ck}")
+            except Exception as e:  # a diagnosis: keep the trained run's figures
+                row[ck]["parts_error"] = repr(e)
     hist = pd.read_csv(run / "metrics.csv")
     for c in hist.columns:
         if c.startswith("val_") and c != "val_loss":
