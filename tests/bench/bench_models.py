@@ -145,7 +145,7 @@ BENCH_SET = dict(participants=192, seconds=6.67, fps=1.5, size_hw=(96, 128))  # 
 # 192 participants x 10 frames (96 / 48 / 48 participants = 960 / 480 / 480 images): every participant its own
 # room and clothes, as the paper's S and H come from many environments; with 8 x 60 and 32 x 30 (16 training
 # participants) the models learnt the training participants' backgrounds and clothes
-SMOKE_EPOCHS = {"smoke-s-pointingnet": 48, "smoke-s-unet": 16, "smoke-h-cnn-seg": 20, "smoke-h-cnn-noseg": 20}
+SMOKE_EPOCHS = {"smoke-s-pointingnet": 48, "smoke-s-unet": 24, "smoke-h-cnn-seg": 20, "smoke-h-cnn-noseg": 20}
 
 
 def test_smoke_recipes_beat_the_trivial_predictors(tmp_path):
