@@ -192,7 +192,7 @@ def test_bad_inputs_are_one_line_errors_and_leave_no_run(runs, ds, tmp_path):
     bad.write_text(hrec.read_text().replace('task = "recognition"', 'task = "recognition"\nwhere = "participant == \'nobody\'"'))
     assert "holds no H samples: no pointing labels (pointdata labels import)" in train_err(bad)
     # loss parameters are checked against the loss: bce has no dice weight, bce_dice's must be >= 0
-    bad.write_text(rec.read_text().replace("[loss.params]", "[loss.params]\ndice_weight = 1.0"))
+    bad.write_text(rec.read_text().replace('name = "bce_dice"', 'name = "bce"').replace("[loss.params]", "[loss.params]\ndice_weight = 1.0"))
     assert "[loss.params.dice_weight]: unknown key" in train_err(bad)
     bad.write_text(rec.read_text().replace('name = "bce"', 'name = "bce_dice"').replace("[loss.params]", "[loss.params]\ndice_weight = -1.0"))
     assert "[loss.params.dice_weight]: must be >= 0" in train_err(bad)
