@@ -75,7 +75,9 @@ def test_train_writes_the_run_and_evaluate_scores_it(runs, ds, tmp_path):
     s = runs["smoke-s-pointingnet"]
     assert load_recipe(s / "recipe.toml").model.name == "pointingnet-s"
     m = pd.read_csv(s / "metrics.csv")
-    assert list(m["epoch"]) == [1, 2] and {"train_loss", "val_loss", "val_iou_mean", "lr"} <= set(m.columns)
+    assert list(m["epoch"]) == [1, 2] and {"train_loss", "val_loss", "val_iou_mean", "val_iou_pooled", "lr"} <= set(m.columns)
+    doc = json.loads((s / "run.json").read_text())  # best.pt by val iou_pooled (all background scores 0 on it)
+    assert doc["metric"] == "iou_pooled" and doc["best_epoch"] == int(m["epoch"][m["val_iou_pooled"].idxmax()])
     ck = torch.load(s / "checkpoints" / "best.pt", weights_only=True)
     assert ck["recipe"]["model"]["name"] == "pointingnet-s" and set(ck["fingerprints"]) == {"train", "val", "test"}
     assert (s / "checkpoints" / "last.pt").is_file() and json.loads((s / "run.json").read_text())["status"] == "done"
@@ -190,7 +192,7 @@ def test_bad_inputs_are_one_line_errors_and_leave_no_run(runs, ds, tmp_path):
     bad.write_text(hrec.read_text().replace('task = "recognition"', 'task = "recognition"\nwhere = "participant == \'nobody\'"'))
     assert "holds no H samples: no pointing labels (pointdata labels import)" in train_err(bad)
     # loss parameters are checked against the loss: bce has no dice weight, bce_dice's must be >= 0
-    bad.write_text(rec.read_text().replace("[loss.params]", "[loss.params]\ndice_weight = 1.0"))
+    bad.write_text(rec.read_text().replace('name = "bce_dice"', 'name = "bce"').replace("[loss.params]", "[loss.params]\ndice_weight = 1.0"))
     assert "[loss.params.dice_weight]: unknown key" in train_err(bad)
     bad.write_text(rec.read_text().replace('name = "bce"', 'name = "bce_dice"').replace("[loss.params]", "[loss.params]\ndice_weight = -1.0"))
     assert "[loss.params.dice_weight]: must be >= 0" in train_err(bad)
@@ -301,3 +303,20 @@ def test_evaluate_external_predictions_counts_missing(ds, tmp_path):
     res = runner.invoke(app, ["evaluate", "--predictions", str(f), "--dataset", str(ds), "--split", "main", "--out",
                               str(tmp_path / "ev3")])
     assert res.exit_code == 1 and "matches no task" in res.output
+
+
+def test_channel_shuffle_permutes_rgb_per_item_and_leaves_the_other_draws_as_they_were():
+    from pointdata.train.data import CHANNEL_PERMS, draws, photo_params, photometric
+    from pointdata.train.recipe import AugmentConfig
+
+    u = draws(3, 1, 64)
+    assert u.shape == (64, 11) and np.array_equal(u[:, :9], np.random.default_rng([3, 1, 11]).random((64, 9)))
+    assert photo_params(AugmentConfig(color_jitter=0.2), u[0], 8, 8)[8] == 0  # off: no permutation
+    photo = np.stack([photo_params(AugmentConfig(channel_shuffle=1.0), r, 8, 8) for r in u])
+    assert set(photo[:, 8].astype(int)) == {1, 2, 3, 4, 5} and (photo[:, :8] == [1, 0, 1, 0, 0, 0, 0, 0]).all()
+    x = torch.rand(64, 3, 8, 8)
+    y = photometric(x.clone(), torch.from_numpy(photo))
+    for i in range(64):
+        assert torch.equal(y[i], x[i, list(CHANNEL_PERMS[int(photo[i, 8])])])
+    half = np.stack([photo_params(AugmentConfig(channel_shuffle=0.5), r, 8, 8) for r in draws(0, 0, 400)])
+    assert 0.4 < (half[:, 8] > 0).mean() < 0.6

@@ -18,6 +18,7 @@ from pointdata.train.data import TaskDataset, model_input
 from pointdata.train.engine import build_for
 raw = tomllib.loads(Path(sys.argv[1]).read_text()); ds = sys.argv[2]; E = int(sys.argv[3])
 ov = json.loads(sys.argv[4]) if len(sys.argv) > 4 else {}
+shuffle = float(ov.pop("diag.channel_shuffle", 0.0))  # probability of a random RGB permutation per item (this loop only)
 for k, v in ov.items():
     d = raw; parts = k.split(".")
     for p in parts[:-1]: d = d.setdefault(p, {})
@@ -29,7 +30,7 @@ def tensors(frame):
     d = TaskDataset(ds, frame, r, t, train=False)
     items = [d[i] for i in range(len(d))]
     b = {"image": torch.stack([x["image"] for x in items])}
-    return model_input(b, r, torch.device("cpu")), torch.stack([x["target"] for x in items])
+    return model_input(b, r, torch.device("cpu")), torch.stack([x["target"] for x in items]).float()
 X, Y = tensors(sp.train); Xv, Yv = tensors(sp.val); Xt, Yt = tensors(sp.test)
 m = build_for(r, t); opt = torch.optim.Adam(m.parameters(), lr=r.optim.lr)
 pw = float(r.loss.params.get("pos_weight", 1.0)); dice = r.loss.name == "bce_dice"
@@ -49,12 +50,25 @@ for e in range(E):
         idx = perm[s:s + r.batch]; x, y = X[idx], Y[idx]
         flip = torch.rand(len(idx), generator=g) < 0.5
         x = torch.where(flip[:, None, None, None], x.flip(-1), x); y = torch.where(flip[:, None, None, None], y.flip(-1), y)
+        if shuffle:
+            perms = torch.stack([torch.randperm(3, generator=g) if torch.rand(1, generator=g) < shuffle else torch.arange(3) for _ in idx])
+            x = torch.gather(x, 1, perms[:, :, None, None].expand_as(x))
         o = m(x); l = F.binary_cross_entropy_with_logits(o, y, pos_weight=torch.tensor(pw))
         if dice: l = l + soft_dice_loss(o, y)
         opt.zero_grad(); l.backward(); opt.step(); tot += l.item()
     if e % 2 == 1 or e == E - 1:
         (vm, vp), (tm, tp), (trm, trp) = score(Xv, Yv), score(Xt, Yt), score(X[:96], Y[:96])
         print(f"ep {e+1} loss {tot/(len(X)//r.batch):.3f} train {trm:.3f}/{trp:.3f} val {vm:.3f}/{vp:.3f} test {tm:.3f}/{tp:.3f} cpu {time.process_time()-c0:.0f}s", flush=True)
+def parts(Xs, Ys):  # iou_mean = share_empty * (empty images predicted empty) + (1 - share_empty) * mean IoU on arm images
+    m.eval()
+    with torch.no_grad():
+        P = torch.cat([torch.sigmoid(m(Xs[i:i+32])) for i in range(0, len(Xs), 32)])
+    min_px = int(round(opts.min_area * Ys.shape[-1] * Ys.shape[-2])); e = []; a = []
+    for p, y in zip(P[:, 0].numpy(), Ys[:, 0].numpy() > 0.5):
+        q = drop_small(((p >= 0.5) * 255).astype(np.uint8), min_px) > 0
+        (a if y.any() else e).append((q & y).sum() / (q | y).sum() if y.any() else float(not q.any()))
+    return f"empty share {len(e)/(len(e)+len(a)):.2f}, empty right {np.mean(e):.2f}, IoU on arm images {np.mean(a):.3f}"
+print("val:", parts(Xv, Yv), "| test:", parts(Xt, Yt), flush=True)
 for thr in (0.5, 0.7, 0.85, 0.95, 0.98):
     print(f"thr {thr}: val {score(Xv, Yv, thr)} test {score(Xt, Yt, thr)}", flush=True)
 print("DONE", ov)
