@@ -320,3 +320,28 @@ def test_channel_shuffle_permutes_rgb_per_item_and_leaves_the_other_draws_as_the
         assert torch.equal(y[i], x[i, list(CHANNEL_PERMS[int(photo[i, 8])])])
     half = np.stack([photo_params(AugmentConfig(channel_shuffle=0.5), r, 8, 8) for r in draws(0, 0, 400)])
     assert 0.4 < (half[:, 8] > 0).mean() < 0.6
+
+
+def test_resume_of_a_run_that_picked_best_on_another_metric(ds, tmp_path):
+    """An older run picked best.pt on another validation metric: resume takes its best on today's metric from the
+    logged history, or refuses (naming best_metric) when the history did not log it; best.pt is never compared
+    across metrics."""
+    from pointdata.train.engine import RunError, load_checkpoint, save_checkpoint, train
+
+    rec = shrunk_recipe("smoke-h-cnn-seg", tmp_path / "r.toml", epochs=2)
+    run = tmp_path / "run"
+    first = train(rec, ds, "main", run, progress=False, stop_after_epochs=1)
+    ck = load_checkpoint(run / "checkpoints" / "last.pt")
+    assert ck["best_metric"] == "accuracy" and first.best_epoch == 1
+    old = dict(ck, best_metric="position_rmse_mm", best=-1e9)  # as an older version wrote it, on another scale
+    save_checkpoint(run / "checkpoints" / "last.pt", old)
+    done = train(None, None, None, run, resume=True, progress=False)
+    assert done.best_epoch in (1, 2) and done.best_metric == max(r["val_accuracy"] for r in done.history)
+
+    run2 = tmp_path / "run2"
+    train(rec, ds, "main", run2, progress=False, stop_after_epochs=1)
+    ck = load_checkpoint(run2 / "checkpoints" / "last.pt")
+    hist = [{k: v for k, v in r.items() if k != "val_accuracy"} for r in ck["history"]]
+    save_checkpoint(run2 / "checkpoints" / "last.pt", dict(ck, best_metric="position_rmse_mm", history=hist))
+    with pytest.raises(RunError, match=r"\[best_metric\].*picked best.pt on val position_rmse_mm.*start a new run"):
+        train(None, None, None, run2, resume=True, progress=False)

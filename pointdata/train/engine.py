@@ -416,7 +416,7 @@ def _build_training(recipe: Recipe, recipe_path, task: Task, sides: Sides, dev):
     return model, opt, sched
 
 
-def _resume_from(out: Path, recipe: Recipe, dataset: Path, prints: dict[str, str], model, opt, sched):
+def _resume_from(out: Path, recipe: Recipe, task: Task, dataset: Path, prints: dict[str, str], model, opt, sched):
     """Restore model, optimiser, scheduler from last.pt (same samples only); return (epoch, history, best, best_epoch)."""
     ck = load_checkpoint(out / "checkpoints" / "last.pt", recipe=recipe)
     for role in ("train", "val"):
@@ -427,7 +427,25 @@ def _resume_from(out: Path, recipe: Recipe, dataset: Path, prints: dict[str, str
     model.load_state_dict(ck["model"])
     opt.load_state_dict(ck["optimizer"])
     sched.load_state_dict(ck["scheduler"])
-    return int(ck["epoch"]), list(ck["history"]), ck.get("best"), int(ck.get("best_epoch", 0))
+    history = list(ck["history"])
+    best, best_epoch = ck.get("best"), int(ck.get("best_epoch", 0))
+    if ck.get("best_metric", select_metric(task)) != select_metric(task):
+        best, best_epoch = _best_from_history(out, task, history, ck["best_metric"])
+    return int(ck["epoch"]), history, best, best_epoch
+
+
+def _best_from_history(out: Path, task: Task, history: list[dict], then: str) -> tuple[float | None, int]:
+    """A run whose best.pt was picked on another metric (an older pointdata): its best on today's metric, from
+    the logged ``val_<metric>`` column; a clear error when that column was not logged."""
+    sel = select_metric(task)
+    sign = 1.0 if task.metric_mode == "max" else -1.0
+    vals = [(row.get(f"val_{sel}"), int(row["epoch"])) for row in history]
+    if not vals or any(v is None for v, _ in vals):
+        raise RunError(f"this run picked best.pt on val {then}, this version of pointdata on val {sel}, which the run "
+                       "did not log for every epoch; start a new run", path=out / "checkpoints" / "last.pt",
+                       item="best_metric")
+    v, e = max(vals, key=lambda t: sign * float(t[0]))
+    return float(v), e
 
 
 def _start_run(out: Path, recipe: Recipe, task: Task, dist: Dist, dev, dataset: Path, split: str, split_doc: dict,
@@ -545,7 +563,8 @@ def _save_epoch(out: Path, recipe: Recipe, task: Task, dataset: Path, split: str
     """Write last.pt (and best.pt when improved), metrics.csv and the updated run.json after an epoch."""
     payload = {"model": {k: v.detach().cpu() for k, v in model.state_dict().items()},
                "optimizer": opt.state_dict(), "scheduler": sched.state_dict(), "epoch": epoch + 1,
-               "history": history, "best": best, "best_epoch": best_epoch, "recipe": recipe.to_dict(),
+               "history": history, "best": best, "best_epoch": best_epoch, "best_metric": select_metric(task),
+               "recipe": recipe.to_dict(),
                "recipe_sha256": recipe.sha256(), "fingerprints": prints, "split": split,
                "dataset": str(Path(dataset).resolve()), "task": task.name}
     save_checkpoint(out / "checkpoints" / "last.pt", payload)
@@ -568,7 +587,7 @@ def _train(recipe: Recipe, recipe_path, task: Task, dist: Dist, dev, dataset: Pa
     start_epoch, history, best, best_epoch = 0, [], None, 0
     model, opt, sched = _build_training(recipe, recipe_path, task, sides, dev)
     if resume:
-        start_epoch, history, best, best_epoch = _resume_from(out, recipe, dataset, prints, model, opt, sched)
+        start_epoch, history, best, best_epoch = _resume_from(out, recipe, task, dataset, prints, model, opt, sched)
     elif dist.main:
         _start_run(out, recipe, task, dist, dev, dataset, split, split_doc, sides, prints, command)
     ddp = _wrap_model(model, dist, dev)
