@@ -43,22 +43,6 @@ def test_pointingnet_s_has_the_papers_structure():
     assert sum(p.numel() for p in wrn.encoder.parameters()) > 120e6
 
 
-def test_pointingnet_s_full_res_stage_takes_the_input_as_its_skip():
-    base = dict(encoder="tiny:8", branch_channels=8, decoder_channels=[8, 8, 8, 8], decoder_convs=2)
-    assert build_model("pointingnet-s", base).full_res is None  # the paper's decoder ends at stride 2
-    m = build_model("pointingnet-s", dict(base, full_res=6)).eval()
-    assert m.full_res["skip"][0].in_channels == 3 and m.head.in_channels == 6
-    x = torch.rand(2, 3, 48, 64)
-    with torch.no_grad():
-        y = m(x)
-        assert y.shape == (2, 1, 48, 64)
-        # the last stage runs at the input's size: the head's input is 48x64, not upsampled from 24x32
-        seen = {}
-        m.full_res["stage"].register_forward_hook(lambda mod, i, o: seen.update(hw=tuple(o.shape[-2:])))
-        m(x)
-    assert seen["hw"] == (48, 64)
-
-
 def test_pretrained_weights_load_from_a_local_file_only(tmp_path, monkeypatch):
     import torchvision
 

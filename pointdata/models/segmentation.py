@@ -57,7 +57,7 @@ class PointingNetS(nn.Module):
     between them -> concatenation -> decoder with skips from the encoder stages -> 1x1 logits."""
 
     def __init__(self, in_channels=3, out_dim=1, encoder="wide_resnet101_2", branch_channels=256,
-                 decoder_channels=(256, 128, 64, 32), decoder_convs=12, pretrained="", full_res=0):
+                 decoder_channels=(256, 128, 64, 32), decoder_convs=12, pretrained=""):
         super().__init__()
         self.encoder = make_encoder(encoder, in_channels, pretrained)
         ch = self.encoder.channels  # strides 2, 4, 8, 16, 32
@@ -79,11 +79,6 @@ class PointingNetS(nn.Module):
             stages.append(nn.Sequential(*layers))
             cin = cout
         self.decoder = nn.ModuleList(stages)
-        # full_res > 0: one more stage at the input's resolution, its skip a conv of the input itself (the
-        # encoder's first skip is at stride 2: an arm 2-4 px wide is 1-2 px there)
-        self.full_res = (nn.ModuleDict({"skip": conv_bn(in_channels, full_res, 3),
-                                        "stage": conv_bn(cin + full_res, full_res, 3)}) if full_res else None)
-        cin = full_res or cin
         self.head = head_prior(nn.Conv2d(cin, out_dim, 1))
 
     def forward(self, x):
@@ -97,20 +92,16 @@ class PointingNetS(nn.Module):
         y = self.fuse(torch.cat([*outs, z], 1))
         for stage, skip in zip(self.decoder, [f[3], f[2], f[1], f[0]]):
             y = stage(torch.cat([_up(y, skip), skip], 1))
-        if self.full_res is not None:
-            y = self.full_res["stage"](torch.cat([_up(y, x), self.full_res["skip"](x)], 1))
         return F.interpolate(self.head(y), size=size, mode="bilinear", align_corners=False)
 
 
 @register("pointingnet-s", task="segmentation", family="segmentation")
 def pointingnet_s(*, in_channels: int = 3, out_dim: int = 1, encoder: str = "wide_resnet101_2",
                   branch_channels: int = 256, decoder_channels: tuple = (256, 128, 64, 32), decoder_convs: int = 12,
-                  pretrained: str = "", full_res: int = 0):
-    """PointingNet-S: WideResNet-101 encoder, 4 parallel convolutions, skip decoder (4 x 12 = 48 conv layers by default).
-    ``full_res``: channels of an extra decoder stage at the input resolution with a skip from the input (0: none,
-    the paper's decoder ends at stride 2)."""
+                  pretrained: str = ""):
+    """PointingNet-S: WideResNet-101 encoder, 4 parallel convolutions, skip decoder (4 x 12 = 48 conv layers by default)."""
     return PointingNetS(in_channels, out_dim, encoder, branch_channels, tuple(decoder_channels), decoder_convs,
-                        pretrained, full_res)
+                        pretrained)
 
 
 class AutoEncoder(nn.Module):
