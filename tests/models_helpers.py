@@ -22,11 +22,17 @@ def shrunk_recipe(name: str, out: Path, **overrides) -> Path:
     raw = tomllib.loads((RECIPES / f"{name}.toml").read_text())
     raw["epochs"] = 2
     raw.setdefault("input", {}).update(height=32 if "h-cnn-seg" in name else 48, width=32 if "h-cnn-seg" in name else 64)
-    for k, v in overrides.items():
-        d = raw
-        parts = k.split(".")
-        for p in parts[:-1]:
-            d = d.setdefault(p, {})
-        d[parts[-1]] = v
+    set_dotted(raw, overrides)
     out.write_text(dump_toml(raw))
     return out
+
+
+def set_dotted(raw: dict, overrides: dict) -> dict:
+    """``raw`` (a recipe's TOML tables) with each ``{"a.b.c": value}`` of ``overrides`` set in place."""
+    for k, v in overrides.items():
+        d = raw
+        *tables, key = k.split(".")
+        for t in tables:
+            d = d.setdefault(t, {})
+        d[key] = v
+    return raw

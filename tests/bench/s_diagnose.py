@@ -10,6 +10,8 @@ images, val and test, with this process's CPU seconds; at the end a threshold sw
 """
 import sys, json, time, tomllib, numpy as np, torch, torch.nn.functional as F
 from pathlib import Path
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # the repository root: tests.* below
+from tests.models_helpers import set_dotted
 from pointdata.splits import load_split
 from pointdata.tasks import get_task
 from pointdata.tasks.segmentation import drop_small, soft_dice_loss
@@ -19,10 +21,7 @@ from pointdata.train.engine import build_for
 raw = tomllib.loads(Path(sys.argv[1]).read_text()); ds = sys.argv[2]; E = int(sys.argv[3])
 ov = json.loads(sys.argv[4]) if len(sys.argv) > 4 else {}
 shuffle = float(ov.pop("diag.channel_shuffle", 0.0))  # probability of a random RGB permutation per item (this loop only)
-for k, v in ov.items():
-    d = raw; parts = k.split(".")
-    for p in parts[:-1]: d = d.setdefault(p, {})
-    d[parts[-1]] = v
+set_dotted(raw, ov)
 r = recipe_from_dict(raw); t = get_task("segmentation"); opts = t.parse_options(r.task)
 torch.set_num_threads(1); torch.manual_seed(0)
 sp = load_split(ds, "main", set="S")

@@ -17,9 +17,12 @@ from pathlib import Path
 
 import pandas as pd
 
-from pointdata.evaluate import evaluate_run
-from pointdata.train.engine import train
-from pointdata.train.recipe import recipe_from_dict
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # the repository root: tests.* below
+
+from pointdata.evaluate import evaluate_run  # noqa: E402
+from pointdata.train.engine import train  # noqa: E402
+from pointdata.train.recipe import recipe_from_dict  # noqa: E402
+from tests.models_helpers import set_dotted  # noqa: E402
 
 
 def s_parts(dataset: Path, ev: Path) -> dict:
@@ -40,13 +43,7 @@ def s_parts(dataset: Path, ev: Path) -> dict:
 
 
 def main(recipe: str, dataset: str, out: str, overrides: dict) -> dict:
-    raw = tomllib.loads(Path(recipe).read_text())
-    for k, v in overrides.items():
-        d = raw
-        parts = k.split(".")
-        for p in parts[:-1]:
-            d = d.setdefault(p, {})
-        d[parts[-1]] = v
+    raw = set_dotted(tomllib.loads(Path(recipe).read_text()), overrides)
     r = recipe_from_dict(raw, path=recipe)
     out = Path(out)
     run = out / f"run-{r.name}"
