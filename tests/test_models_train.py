@@ -306,14 +306,14 @@ def test_evaluate_external_predictions_counts_missing(ds, tmp_path):
 
 
 def test_channel_shuffle_permutes_rgb_per_item_and_leaves_the_other_draws_as_they_were():
-    from pointdata.train.data import CHANNEL_PERMS, draws, photo_params, photometric
+    from pointdata.train.data import CHANNEL_PERMS, PHOTO_LEN, draws, photo_params, photometric
     from pointdata.train.recipe import AugmentConfig
 
     u = draws(3, 1, 64)
     assert u.shape == (64, 11) and np.array_equal(u[:, :9], np.random.default_rng([3, 1, 11]).random((64, 9)))
     assert photo_params(AugmentConfig(color_jitter=0.2), u[0], 8, 8)[8] == 0  # off: no permutation
     photo = np.stack([photo_params(AugmentConfig(channel_shuffle=1.0), r, 8, 8) for r in u])
-    assert set(photo[:, 8].astype(int)) == {1, 2, 3, 4, 5} and (photo[:, :8] == [1, 0, 1, 0, 0, 0, 0, 0]).all()
+    assert photo.shape[1] == PHOTO_LEN and set(photo[:, 8].astype(int)) == {1, 2, 3, 4, 5} and (photo[:, :8] == [1, 0, 1, 0, 0, 0, 0, 0]).all()
     x = torch.rand(64, 3, 8, 8)
     y = photometric(x.clone(), torch.from_numpy(photo))
     for i in range(64):

@@ -40,7 +40,7 @@ MEAN = np.array([0.485, 0.456, 0.406], np.float32)
 STD = np.array([0.229, 0.224, 0.225], np.float32)
 GREY_RGB = (0.299, 0.587, 0.114)  # luma weights (as cv2's BGR2GRAY) for the saturation jitter
 BLUR_RADIUS = 5  # taps each side of the Gaussian blur kernel (cv2 takes 11 taps for its largest sigma, 1.5)
-PHOTO_LEN = 8  # alpha, beta, saturation, sigma, cutout y, x, h, w
+PHOTO_LEN = 9  # alpha, beta, saturation, sigma, cutout y, x, h, w, RGB permutation
 
 
 def _interpolation(a: np.ndarray, w: int, h: int, nearest: bool) -> int:
@@ -96,7 +96,7 @@ def photo_params(aug: AugmentConfig, u: np.ndarray, h: int, w: int) -> np.ndarra
     if not (aug.color_jitter or aug.blur or aug.cutout or aug.channel_shuffle):
         return None
     u = u.tolist()
-    p = [1.0, 0.0, 1.0, 0.0, 0, 0, 0, 0, 0]
+    p = [1.0, 0.0, 1.0, 0.0, 0, 0, 0, 0, 0]  # PHOTO_LEN numbers: no change
     if aug.color_jitter:
         j = aug.color_jitter
         b, c, s = ((1 - j) + 2 * j * v for v in u[1:4])
@@ -158,7 +158,7 @@ def photometric(x: torch.Tensor, photo: torch.Tensor) -> torch.Tensor:
     for i in torch.nonzero(p[:, 6] > 0).flatten().tolist():
         y0, x0, ch, cw = (int(v) for v in p[i, 4:8])
         x[i, :, y0:y0 + ch, x0:x0 + cw] = 0
-    if p.shape[1] > 8 and bool((p[:, 8] > 0).any()):  # RGB permutation per item (a gather: deterministic)
+    if bool((p[:, 8] > 0).any()):  # RGB permutation per item (a gather: deterministic)
         idx = torch.tensor(CHANNEL_PERMS, device=x.device)[p[:, 8].long().to(x.device)]
         x = torch.gather(x, 1, idx.view(n, 3, 1, 1).expand_as(x))
     return x
