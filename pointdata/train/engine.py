@@ -534,7 +534,7 @@ def _validate_epoch(model, task: Task, val_ds, recipe: Recipe, dev, dist: Dist, 
     if val_ds is not None and dist.main:
         rows, val_loss = predict_frame(model, task, val_ds, recipe, dev, progress=False)
         m = score_rows(task, rows, sides.frames["val"], dataset)
-        val_metric = {k: m.get(k) for k in dict.fromkeys((task.metric, select_metric(task)))}
+        val_metric = {k: m.get(k) for k in logged_metrics(task)}
     if dist.world > 1:
         import torch.distributed as tdist
 
@@ -549,10 +549,16 @@ def select_metric(task: Task) -> str:
     return task.select_metric or task.metric
 
 
+def logged_metrics(task: Task) -> tuple[str, ...]:
+    """The validation metrics of every epoch (``val_<name>`` in metrics.csv): the task's metric and the one that
+    picks best.pt, once each."""
+    return tuple(dict.fromkeys((task.metric, select_metric(task))))
+
+
 def _history_row(task: Task, epoch: int, train_loss: float, val_loss: float, val_metric, opt, t0: float) -> dict:
     """The metrics row of one finished epoch: ``val_<metric>`` (and ``val_<select_metric>`` when it differs)."""
     vals = {f"val_{k}": None if val_metric is None or val_metric.get(k) is None else round(float(val_metric[k]), 6)
-            for k in dict.fromkeys((task.metric, select_metric(task)))}
+            for k in logged_metrics(task)}
     return {"epoch": epoch + 1, "train_loss": round(train_loss, 6),
             "val_loss": None if not np.isfinite(val_loss) else round(val_loss, 6), **vals,
             "lr": opt.param_groups[0]["lr"], "seconds": round(time.perf_counter() - t0, 3)}
