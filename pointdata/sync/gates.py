@@ -14,8 +14,9 @@ from ..session import Session, SyncConfig
 GRID_STEP_S = 0.001  # candidate spacing
 FINE_HALF_RANGE_S = 0.12  # correlation methods: the tight ROI covers the first estimate +- this
 CENTROID_HALF_RANGE_S = 0.04  # hand method: the tight centroid band covers the first estimate +- this
-WIDE_BAND_RADIUS_M = 0.14  # hand method, wide pass: the band around the hand segments (in the image at the hand's depth)
-FINE_BAND_RADII_M = (0.14,)  # hand method, fine pass: one fit per band radius, the most precise one whose draws agree is
+HAND_RADIUS_M = 0.14  # the band / ROI around the hand points (in the image, at the hand's depth): the hand method's
+# wide pass and the correlation methods' ROI
+FINE_BAND_RADII_M = (HAND_RADIUS_M,)  # hand method, fine pass: one fit per band radius, the most precise one whose draws agree is
 # kept. (0.07, 0.14) met the refusal goal on zoo 0 without a wrong estimate but was 5.3 ms off on held-out z1010 (a
 # holds take, +-4.1 ms): not the default (docs/sync.md "How the gates were set")
 CLIP_FRACTION = 0.03  # wide search: a centroid farther than this (x image width) from the line counts as this far

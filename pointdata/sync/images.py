@@ -15,9 +15,9 @@ import cv2
 import numpy as np
 
 from ..sources.base import Frame
+from .gates import HAND_RADIUS_M
 from .hand_track import HandTrack
 
-HAND_RADIUS_M = 0.14  # the ROI extends this far (in the image, at the hand's depth) around the hand points
 WORK_WIDTH = 320  # frames are analysed at about this width (JPEG decodes directly at 1/2, 1/4, 1/8)
 
 

@@ -23,7 +23,7 @@ from .arm import ArmGeometry, arm_pass
 from .centroid import CentroidFit, centroid_score, coarse_score
 from .correlation import Curve, MotionModel, combined_r, curves
 from .gates import (ARM_STEP_S, BLOCK_S, CENTROID_HALF_RANGE_S, CLIP_FRACTION, FINE_BAND_RADII_M, FINE_HALF_RANGE_S,
-                    GRID_STEP_S, WIDE_BAND_RADIUS_M)
+                    GRID_STEP_S, HAND_RADIUS_M)
 from .images import centroid_pass, hand_roi, roi_pass
 
 if TYPE_CHECKING:
@@ -56,7 +56,6 @@ class FineFit:
     band_m: float = float("nan")  # the hand method: the band's radius around the hand segments
 
 
-
 def _blocks(t_cur: np.ndarray, t0: int) -> tuple[np.ndarray, int]:
     blk = ((t_cur - t0) / 1e9 // BLOCK_S).astype(int)
     return blk, int(blk.max()) + 1 if len(blk) else 1
@@ -77,7 +76,7 @@ class CentroidMethod:
         grid = np.arange(take.lo, take.hi + GRID_STEP_S / 2, GRID_STEP_S)
         clip_px = CLIP_FRACTION * take.hand.width
         probe = np.linspace(take.lo, take.hi, int(np.ceil((take.hi - take.lo) / 0.02)) + 1)
-        tp, tc, cen, wts = centroid_pass(take.frames(), take.hand, take.keep, probe, WIDE_BAND_RADIUS_M)
+        tp, tc, cen, wts = centroid_pass(take.frames(), take.hand, take.keep, probe, HAND_RADIUS_M)
         blk, nb = _blocks(tc, take.t0)
         coarse = CentroidFit(take.hand, tp, tc, cen, wts, take.t0, None, nb).coarse_sums(grid, clip_px)
         return WideCurve(grid, coarse_score(coarse, clip_px), blk, lambda bl: coarse_score(coarse, clip_px, bl))
@@ -86,7 +85,7 @@ class CentroidMethod:
         """One fine fit per band radius of ``fine_radii_m`` (the estimator keeps the most precise)."""
         return [self.fine(take, s1, r) for r in self.fine_radii_m]
 
-    def fine(self, take: Take, s1: float, radius_m: float = WIDE_BAND_RADIUS_M) -> FineFit:
+    def fine(self, take: Take, s1: float, radius_m: float = HAND_RADIUS_M) -> FineFit:
         near = s1 + np.linspace(-CENTROID_HALF_RANGE_S, CENTROID_HALF_RANGE_S, 7)
         tp, tc, cen, wts = centroid_pass(take.frames(), take.hand, take.keep, near, radius_m)
         blk, nb = _blocks(tc, take.t0)
@@ -101,11 +100,15 @@ class CentroidMethod:
                        lambda at, blocks, slope, dev: 1.96 * cfit.standard_error(at, blocks, slope), cfit, radius_m)
 
 
-class ArmMethod:
-    name = "arm"
+class _OneFineFit:
+    """A method with one fine fit (the arm and correlation methods; the hand method has one per band radius)."""
 
     def fines(self, take: Take, s1: float) -> list[FineFit]:
         return [self.fine(take, s1)]
+
+
+class ArmMethod(_OneFineFit):
+    name = "arm"
 
     def __init__(self) -> None:
         self.geo: ArmGeometry | None = None
@@ -129,10 +132,7 @@ class ArmMethod:
                        lambda at, blocks, slope, dev: _draw_spread(dev))
 
 
-class CorrelationMethod:
-    def fines(self, take: Take, s1: float) -> list[FineFit]:
-        return [self.fine(take, s1)]
-
+class CorrelationMethod(_OneFineFit):
     def __init__(self, name: str):
         self.name = name  # "diff", "flow" or "flow+diff"
         self.grid: np.ndarray | None = None
