@@ -408,24 +408,29 @@ def estimate_shift(
     raise first
 
 
+def fine_candidate(take: Take, fit) -> tuple | None:
+    """One fine fit scored: its curve, peak and block bootstrap over the blocks with informative motion (all its
+    blocks when none has). Returns (fit, score, curve, shift, index, blocks, stable, ci, rng), None when the curve
+    has no peak. (The band bench, tests/bench/bench_sync_bands.py, scores its radii with it too.)"""
+    score = fit.prepare(fit.grid)
+    r = score()
+    shift, j = peak(fit.grid, r)
+    if j < 0:
+        return None
+    rng = np.random.default_rng(0)
+    present = np.intersect1d(np.unique(fit.blocks), take.motion_blocks())
+    if len(present) == 0:
+        present = np.unique(fit.blocks)
+    stable, ci = _confidence(fit, score, fit.grid, shift, present, rng)
+    return fit, score, r, shift, j, present, stable, ci, rng
+
+
 def _fine_pass(take: Take, meth, s1: float) -> tuple:
     """Pass 2 around ``s1``: each of the method's fine fits, its peak and its block bootstrap (over the blocks with
     informative motion); the fit kept is the most precise (smallest 95 % half-width) of those whose draws agree
     (``MIN_STABLE``) and whose peak is inside its grid, else the most precise of all. Returns (fit, score, curve,
     shift, index, blocks, stable, ci, rng)."""
-    out = []
-    for fit in meth.fines(take, s1):
-        score = fit.prepare(fit.grid)
-        r = score()
-        shift, j = peak(fit.grid, r)
-        if j < 0:
-            continue
-        rng = np.random.default_rng(0)
-        present = np.intersect1d(np.unique(fit.blocks), take.motion_blocks())
-        if len(present) == 0:
-            present = np.unique(fit.blocks)
-        stable, ci = _confidence(fit, score, fit.grid, shift, present, rng)
-        out.append((fit, score, r, shift, j, present, stable, ci, rng))
+    out = [c for c in (fine_candidate(take, fit) for fit in meth.fines(take, s1)) if c is not None]
     if not out:
         raise take.refuse("the hand is never in view with a valid pose")
     return min(out, key=lambda c: (not c[6] >= MIN_STABLE, not 0 < c[4] < len(c[0].grid) - 1,

@@ -13,10 +13,11 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 from pathlib import Path
 
-import numpy as np
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # the repository root: tests.zoo below
 
 from pointdata.errors import SyncError
 from pointdata.session import load_session
@@ -51,13 +52,10 @@ def measure(d: Path, radii=RADII) -> dict:
     row.update(s1_err=(s1 - truth) * 1e3, r_wide=float(wide.r[i1]),
                second=max(E._second_peak(wide, i1, take.period), amb or 0.0), period=take.period, lo=take.lo, hi=take.hi)
     for rad in radii:
-        fit = m.fine(take, s1, rad)
-        score = fit.prepare(fit.grid)
-        shift, j = peak(fit.grid, score())
-        present = np.intersect1d(np.unique(fit.blocks), take.motion_blocks())
-        if len(present) == 0:
-            present = np.unique(fit.blocks)
-        st, ci = E._confidence(fit, score, fit.grid, shift, present, np.random.default_rng(0))
+        c = E.fine_candidate(take, m.fine(take, s1, rad))
+        if c is None:  # no peak on the fine grid: the estimator skips such a fit, and so does every rule here
+            continue
+        fit, _, _, shift, j, present, st, ci, _ = c
         row[str(rad)] = dict(err=(shift - truth) * 1e3, ci=ci * 1e3, stable=st, j=int(j), last=len(fit.grid) - 1,
                              n_blocks=int(len(present)),
                              shift=shift, **fit.cfit.diagnostics(shift, present))
