@@ -22,8 +22,10 @@ class CentroidFit:
     sum(d^2) - sum(d)^2 / n of any set of blocks is a sum of sums (bootstrap, windows)."""
 
     def __init__(self, hand: HandTrack, tp: np.ndarray, tc: np.ndarray, cen: np.ndarray, wts: np.ndarray,
-                 t0: int, s_ref: float | None, n_blocks: int):
+                 t0: int, s_ref: float | None, n_blocks: int, point: float | None = None):
         self.hand, self.tp, self.tc, self.cen, self.t0, self.nb = hand, tp, tc, cen, t0, n_blocks
+        self.point = point  # None: the line at mid-exposure; else the mean of the two exposures' hand point at this
+        # fraction of the way from the tip to the back point, across the mid line
         self.block = ((tc - t0) / 1e9 // BLOCK_S).astype(int)
         self.active = np.isfinite(cen).all(axis=1) & (wts > 0)
         self.use = self.active.copy()
@@ -53,6 +55,12 @@ class CentroidFit:
         length = np.linalg.norm(axis, axis=-1)
         nrm = np.stack([-axis[..., 1], axis[..., 0]], axis=-1) / np.where(length > 3.0, length, np.nan)[..., None]
         d = ((self.cen[rows][:, None, :] - mid[..., 0, :]) * nrm).sum(-1)
+        if self.point is not None:
+            lam = self.point
+            pa = a[..., 0, :] + lam * (a[..., 1, :] - a[..., 0, :])
+            pb = b[..., 0, :] + lam * (b[..., 1, :] - b[..., 0, :])
+            pm = mid[..., 0, :] + lam * (mid[..., 1, :] - mid[..., 0, :])
+            d = d - ((0.5 * (pa + pb) - pm) * nrm).sum(-1)
         perp = ((b[..., 0, :] - a[..., 0, :]) * nrm).sum(-1)
         return d, perp
 

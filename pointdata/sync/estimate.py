@@ -47,6 +47,8 @@ from .gates import (
     ADVICE,
     ARM_STEP_S,
     BLOCK_S,
+    BAND_AGREE_SIGMAS,
+    COMBINED_MAX_CI_S,
     BOOTSTRAP,
     DRIFT_MIN_CHANGE_S,
     DRIFT_MIN_SIGMAS,
@@ -97,6 +99,7 @@ class SyncEstimate:
     method: str = METHOD
     drift_se_ppm: float = float("nan")  # standard error of the drift fit
     band_m: float = float("nan")  # hand method: radius of the band around the hand segments whose fit was kept
+    combined_band_m: float = float("nan")  # hand method: the other band whose fit was combined with it (NaN: none)
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -425,16 +428,67 @@ def fine_candidate(take: Take, fit) -> tuple | None:
     return fit, score, r, shift, j, present, stable, ci, rng
 
 
+def _passes(c: tuple, need: float) -> bool:
+    """A fine candidate whose draws agree, whose peak is inside its grid and whose half-width is under ``need``."""
+    return c[6] >= MIN_STABLE and 0 < c[4] < len(c[0].grid) - 1 and c[7] <= need
+
+
+def combine_bands(a: tuple, b: tuple) -> tuple | None:
+    """Two fine candidates of one take (the hand method's fits in two bands) combined: the inverse-variance weights
+    of their half-widths with the correlation of their shifts over common block-bootstrap draws, clipped to [0, 1]
+    (two fits of nearly the same pixels are not two measurements). None unless both fits' draws agree, the two
+    shifts agree within ``BAND_AGREE_SIGMAS`` standard errors of their difference, and both lie inside the combined
+    95 % interval (a band that lets clutter in, or one that cuts a wide arm, moves its shift: they then disagree, and
+    the half-widths do not see that bias). Returns the candidate of the fit with the larger
+    weight with the combined shift and half-width (and the lower of the two agreements)."""
+    if not all(c[6] >= MIN_STABLE and 0 < c[4] < len(c[0].grid) - 1 and np.isfinite(c[7]) for c in (a, b)):
+        return None
+    present = np.intersect1d(a[5], b[5])
+    if len(present) < 2:
+        return None
+    rng = np.random.default_rng(2)
+    draws = np.array([[peak(c[0].grid, c[1](bl))[0] for c in (a, b)]
+                      for bl in (rng.choice(present, len(present)) for _ in range(BOOTSTRAP))])
+    near = np.isfinite(draws).all(axis=1) & (np.abs(draws - [a[3], b[3]]) <= JUMP_S).all(axis=1)
+    if near.sum() < 10:
+        return None
+    rho = float(np.clip(np.nan_to_num(np.corrcoef(draws[near].T)[0, 1], nan=1.0), -1.0, 1.0))
+    se = np.array([a[7], b[7]]) / 1.96
+    cov = se[0] * se[1] * rho
+    var_diff = se[0] ** 2 + se[1] ** 2 - 2 * cov
+    if abs(a[3] - b[3]) > BAND_AGREE_SIGMAS * np.sqrt(max(var_diff, 0.0)):
+        return None
+    den = se[0] ** 2 + se[1] ** 2 - 2 * cov
+    w = float(np.clip((se[1] ** 2 - cov) / den, 0.0, 1.0)) if den > 0 else float(se[0] <= se[1])
+    shift = w * a[3] + (1 - w) * b[3]
+    var = w * w * se[0] ** 2 + (1 - w) ** 2 * se[1] ** 2 + 2 * w * (1 - w) * cov
+    half = 1.96 * float(np.sqrt(max(var, 0.0)))
+    if max(w, 1 - w) * abs(a[3] - b[3]) > half:  # both bands' shifts inside the combined interval
+        return None
+    main, other = (a, b) if w >= 0.5 else (b, a)
+    j = int(np.argmin(np.abs(main[0].grid - shift)))
+    fit = replace(main[0], combined_band_m=other[0].band_m)
+    return fit, main[1], main[2], float(shift), j, main[5], min(a[6], b[6]), half, main[8]
+
+
 def _fine_pass(take: Take, meth, s1: float) -> tuple:
     """Pass 2 around ``s1``: each of the method's fine fits, its peak and its block bootstrap (over the blocks with
     informative motion); the fit kept is the most precise (smallest 95 % half-width) of those whose draws agree
-    (``MIN_STABLE``) and whose peak is inside its grid, else the most precise of all. Returns (fit, score, curve,
-    shift, index, blocks, stable, ci, rng)."""
+    (``MIN_STABLE``) and whose peak is inside its grid, else the most precise of all. The hand method, when that fit
+    fails the precision gate: a second fit in the narrower band ``CHECK_BAND_RADIUS_M``, combined with it when the two
+    agree (:func:`combine_bands`) and the combination's half-width is under ``COMBINED_MAX_CI_S``. Returns (fit, score,
+    curve, shift, index, blocks, stable, ci, rng)."""
     out = [c for c in (fine_candidate(take, fit) for fit in meth.fines(take, s1)) if c is not None]
     if not out:
         raise take.refuse("the hand is never in view with a valid pose")
-    return min(out, key=lambda c: (not c[6] >= MIN_STABLE, not 0 < c[4] < len(c[0].grid) - 1,
+    best = min(out, key=lambda c: (not c[6] >= MIN_STABLE, not 0 < c[4] < len(c[0].grid) - 1,
                                    c[7] if np.isfinite(c[7]) else np.inf))
+    check = getattr(meth, "check_band", None)
+    if check is None or _passes(best, max_ci_s(meth.name)):
+        return best
+    other = fine_candidate(take, check(take, s1))
+    both = combine_bands(other, best) if other is not None else None
+    return both if both is not None and both[7] <= COMBINED_MAX_CI_S else best
 
 
 def _estimate_with(take: Take, name: str, window_s: float) -> tuple[SyncEstimate, Evidence]:
@@ -489,6 +543,7 @@ def _estimate_with(take: Take, name: str, window_s: float) -> tuple[SyncEstimate
         method={"centroid": "hand"}.get(method, method),
         drift_se_ppm=f.drift_se_ppm,
         band_m=fit.band_m,
+        combined_band_m=fit.combined_band_m,
     )
     return est, ev
 

@@ -19,6 +19,11 @@ HAND_RADIUS_M = 0.14  # the band / ROI around the hand points (in the image, at 
 FINE_BAND_RADII_M = (HAND_RADIUS_M,)  # hand method, fine pass: one fit per band radius, the most precise one whose draws agree is
 # kept. (0.07, 0.14) met the refusal goal on zoo 0 without a wrong estimate but was 5.3 ms off on held-out z1010 (a
 # holds take, +-4.1 ms): not the default (docs/sync.md "How the gates were set")
+CHECK_BAND_RADIUS_M = 0.07  # hand method: when the fit in the 0.14 m band fails the precision gate, a second fit in this
+# narrower band (less clutter beside a thin arm, but biased on wide ones); the two are combined only when they agree
+# (BAND_AGREE_SIGMAS) and the combination is precise (COMBINED_MAX_CI_S) (docs/sync.md "How the gates were set")
+BAND_AGREE_SIGMAS = 1.96  # the two bands' shifts may differ by this many standard errors of their difference
+COMBINED_MAX_CI_S = 0.004  # required 95 % half-width of the two bands' combination
 CLIP_FRACTION = 0.03  # wide search: a centroid farther than this (x image width) from the line counts as this far
 ARM_STEP_S = 0.002  # arm method: candidate spacing of its fine pass
 DEFAULT_LATENCY_RANGE_S = (-0.05, 0.5)  # search range of latency_s = "auto", added to the known offset

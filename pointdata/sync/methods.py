@@ -22,7 +22,7 @@ import numpy as np
 from .arm import ArmGeometry, arm_pass
 from .centroid import CentroidFit, centroid_score, coarse_score
 from .correlation import Curve, MotionModel, combined_r, curves
-from .gates import (ARM_STEP_S, BLOCK_S, CENTROID_HALF_RANGE_S, CLIP_FRACTION, FINE_BAND_RADII_M, FINE_HALF_RANGE_S,
+from .gates import (ARM_STEP_S, BLOCK_S, CENTROID_HALF_RANGE_S, CHECK_BAND_RADIUS_M, CLIP_FRACTION, FINE_BAND_RADII_M, FINE_HALF_RANGE_S,
                     GRID_STEP_S, HAND_RADIUS_M)
 from .images import centroid_pass, hand_roi, roi_pass
 
@@ -54,6 +54,7 @@ class FineFit:
     half_width: Callable[[float, np.ndarray, float, np.ndarray], float]  # (at, blocks, slope, |draws - at|)
     cfit: CentroidFit | None = None  # the hand method's fit (diagnostics)
     band_m: float = float("nan")  # the hand method: the band's radius around the hand segments
+    combined_band_m: float = float("nan")  # the hand method: the other band whose fit was combined with this one
 
 
 def _blocks(t_cur: np.ndarray, t0: int) -> tuple[np.ndarray, int]:
@@ -85,11 +86,20 @@ class CentroidMethod:
         """One fine fit per band radius of ``fine_radii_m`` (the estimator keeps the most precise)."""
         return [self.fine(take, s1, r) for r in self.fine_radii_m]
 
-    def fine(self, take: Take, s1: float, radius_m: float = HAND_RADIUS_M) -> FineFit:
+    def check_band(self, take: Take, s1: float) -> FineFit:
+        """The fine fit in the narrower band that the estimator combines with the kept one when they agree."""
+        return self.fine(take, s1, CHECK_BAND_RADIUS_M)
+
+    def fine(self, take: Take, s1: float, radius_m: float = HAND_RADIUS_M, point: float | None = None) -> FineFit:
         near = s1 + np.linspace(-CENTROID_HALF_RANGE_S, CENTROID_HALF_RANGE_S, 7)
-        tp, tc, cen, wts = centroid_pass(take.frames(), take.hand, take.keep, near, radius_m)
+        return self.fine_from(take, s1, centroid_pass(take.frames(), take.hand, take.keep, near, radius_m), radius_m,
+                              point)
+
+    def fine_from(self, take: Take, s1: float, centroids: tuple, radius_m: float, point: float | None) -> FineFit:
+        """The fine fit from one centroid pass (the bench fits several models to one pass)."""
+        tp, tc, cen, wts = centroids
         blk, nb = _blocks(tc, take.t0)
-        cfit = CentroidFit(take.hand, tp, tc, cen, wts, take.t0, s1, nb)
+        cfit = CentroidFit(take.hand, tp, tc, cen, wts, take.t0, s1, nb, point)
 
         def prepare(g: np.ndarray, slope: float = 0.0) -> Score:
             sums = cfit.sums(g, slope)

@@ -4,7 +4,8 @@
     nice -n 15 .venv/bin/python tests/bench/bench_sync_zoo.py --count 64 --root /tmp/zoo12 --estimator legacy
 
 or ``pytest -m bench tests/bench/bench_sync_zoo.py -s`` (the whole zoo, new estimator: no wrong estimate).
-Sessions are generated once under ``--root`` and reused. An estimate is *right* when it is within
+Sessions are generated once under ``--root`` and reused. With ZOO_NO_BAND_CHECK=1 in the environment the
+hand method's two-band combination is switched off (the estimator of the rounds before). An estimate is *right* when it is within
 5 ms of the true latency, *wrong* otherwise; a refusal (SyncError) is counted apart. ``--jobs``
 sessions run in parallel processes.
 """
@@ -49,14 +50,19 @@ def run_one(session_dir: str | Path, estimator: str = "new", window: tuple[float
 
             est, _ = legacy(s, cam, fin, rec.frames)
         else:
+            from pointdata.sync import estimate as E
             from pointdata.sync import estimate_shift
+
+            if os.environ.get("ZOO_NO_BAND_CHECK"):  # the estimator before issue 12's fourth round: no band combination
+                E.COMBINED_MAX_CI_S = -1.0
 
             est, _ = estimate_shift(s, cam, fin, rec.frames, time_range_s=window, method=method)
         err = est.shift_s - truth["latency_s"]
         row.update(outcome="right" if abs(err) <= TOLERANCE_S else "wrong", estimate_s=est.shift_s, error_ms=err * 1000,
                    drift_claimed=bool(est.drift_detected or est.drift_applied), drift_ppm=est.drift_ppm)
         if hasattr(est, "ci_s"):
-            row.update(ci_ms=est.ci_s * 1000, stable=est.stable, method=est.method, motion_s=est.motion_s)
+            row.update(ci_ms=est.ci_s * 1000, stable=est.stable, method=est.method, motion_s=est.motion_s,
+                       band_m=getattr(est, "band_m", None), combined_band_m=getattr(est, "combined_band_m", None))
     except SyncError as e:
         row.update(outcome="refused", reason=str(e).split("shift: ", 1)[-1][:140])
     row["cpu_s"] = time.perf_counter() - t0

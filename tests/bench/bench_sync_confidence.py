@@ -1,0 +1,186 @@
+"""How the hand method's confidence was chosen (docs/sync.md "How the gates were set"): per zoo session, the hand
+method's fine fit kept (its per-block sums over the fine grid and its per-frame residuals), so that confidence
+rules can be compared on the error they promise without running the image passes again.
+
+    nice -n 10 .venv/bin/python tests/bench/bench_sync_confidence.py --root /tmp/zoo12 --count 64 --out conf0
+
+writes ``conf0/zNNN.npz`` per session (skips existing ones) and prints, per confidence rule, what it accepts
+(``--rules-only`` reads the files back). Only the hand method is run (the arm method, tried after it, is not),
+with the wide pass as in the estimator. A rule *accepts* a session when the hand method's fit, ambiguity and
+edge gates pass (as in pointdata.sync.estimate) and the rule's agreement and precision pass.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # the repository root: tests.zoo below
+
+from pointdata.errors import SyncError
+from pointdata.session import load_session
+from pointdata.sources import open_recording
+from pointdata.sync import estimate as E
+from pointdata.sync.correlation import peak
+from pointdata.sync.centroid import centroid_score
+from pointdata.sync.gates import BOOTSTRAP, CENTROID_HALF_RANGE_S, MAX_CI_S, MIN_PEAK_R, MIN_STABLE, SECOND_PEAK_RATIO
+from pointdata.sync.images import centroid_pass
+from pointdata.sync.methods import CentroidMethod, FineFit
+from tests import zoo
+
+VARIANTS = ((0.07, None), (0.14, None))  # (band radius m, model point: None = the hand's line at mid-exposure (the
+# estimator), else the mean of the two exposures' hand point this far from the tip to the back point)
+MODEL_POINTS = ((0.14, 0.0), (0.14, 0.5), (0.14, 1.0), (0.07, 0.5))  # --model-points: the mean-of-exposures model
+INFO = ("seed", "seconds", "fps", "width", "arm_style", "arm_scale", "motion", "sweep_s", "sleeve_matches_background",
+        "second_person", "jpeg_quality", "latency_s")
+
+
+def measure(d: Path, variants=VARIANTS) -> dict:
+    """The hand method's wide pass and one fine fit per radius; arrays for the rules."""
+    tr = zoo.truth(d)
+    row = {k: tr[k] for k in INFO}
+    t0 = time.perf_counter()
+    s = load_session(d)
+    rec = open_recording(s)
+    try:
+        take = E._open_take(s, rec.pose_track("camera"), rec.pose_track("finger"), rec.frames, None, None)
+    except SyncError as e:
+        row["open"] = str(e).split("shift: ", 1)[-1][:100]
+        return {"row": row}
+    m = CentroidMethod()
+    wide = m.wide(take)
+    s1, i1 = peak(wide.grid, wide.r)
+    amb = E._ambiguity(take, wide, s1)
+    row.update(s1=s1, r_wide=float(wide.r[i1]), second=max(E._second_peak(wide, i1, take.period), amb or 0.0),
+               period=take.period, lo=take.lo, hi=take.hi, motion_s=take.motion_s)
+    arrays = {"motion_blocks": take.motion_blocks()}
+    passes = {}
+    for rad, point in variants:
+        if rad not in passes:
+            near = s1 + np.linspace(-CENTROID_HALF_RANGE_S, CENTROID_HALF_RANGE_S, 7)
+            passes[rad] = centroid_pass(take.frames(), take.hand, take.keep, near, rad)
+        fit = m.fine_from(take, s1, passes[rad], rad, point)
+        c = E.fine_candidate(take, fit)
+        key = f"r{int(round(rad * 100)):02d}" + ("" if point is None else f"p{int(round(point * 10)):02d}")
+        if c is None:
+            continue
+        _, _, _, shift, j, present, st, ci, _ = c
+        cf = fit.cfit
+        row[key] = dict(shift=shift, j=int(j), stable=st, ci=ci, n_blocks=int(len(present)))
+        d_all, perp_all = cf.residuals(fit.grid)
+        arrays.update({f"{key}_grid": fit.grid, f"{key}_sums": cf.sums(fit.grid), f"{key}_present": present,
+                       f"{key}_d": d_all[cf.use], f"{key}_perp": perp_all[cf.use], f"{key}_block": cf.block[cf.use],
+                       f"{key}_dt": ((cf.tc - cf.tp) / 1e9)[cf.use], f"{key}_tc": ((cf.tc - take.t0) / 1e9)[cf.use]})
+    row["cpu_s"] = time.perf_counter() - t0
+    return {"row": row, **arrays}
+
+
+def _candidate(r: dict, key: str) -> tuple:
+    """The estimator's fine candidate (pointdata.sync.estimate.fine_candidate) rebuilt from the cached sums."""
+    A, f = r["arrays"], r[key]
+    sums = A[f"{key}_sums"]
+    fit = FineFit(A[f"{key}_grid"], None, len(sums), 0, None, None, band_m=float(key[1:3]) / 100)
+    score = lambda bl=None: centroid_score(sums, bl)  # noqa: E731
+    return fit, score, score(), f["shift"], f["j"], A[f"{key}_present"], f["stable"], f["ci"], None
+
+
+def _passes_peak(r: dict, c: tuple) -> bool:
+    """The fit, ambiguity and edge gates of pointdata.sync.estimate._check_peak."""
+    edge = c[3] <= r["lo"] + r["period"] / 2 or c[3] >= r["hi"] - r["period"] / 2 or not 0 < c[4] < len(c[0].grid) - 1
+    return r["r_wide"] >= MIN_PEAK_R and r["second"] < SECOND_PEAK_RATIO and not edge
+
+
+def outcomes(r: dict) -> dict:
+    """Per rule: (accepted?, shift) of the hand method on one cached session."""
+    if "open" in r or "r14" not in r:
+        return {}
+    c14 = _candidate(r, "r14")
+    out = {}
+    base = _passes_peak(r, c14) and c14[6] >= MIN_STABLE and c14[7] <= MAX_CI_S
+    out["0.14 m band, analytic half-width <= 5 ms (default before this round)"] = (base, c14[3])
+    comb = E.combine_bands(_candidate(r, "r07"), c14) if "r07" in r else None
+    for t in (0.003, 0.004, 0.005):
+        ok = comb is not None and _passes_peak(r, comb) and comb[7] <= t
+        name = f"and else the 0.07 m and 0.14 m bands combined when they agree, half-width <= {t * 1e3:g} ms"
+        out[name] = (True, c14[3]) if base else (ok, comb[3] if comb is not None else np.nan)
+    A = r["arrays"]
+    sums, present, grid = A["r14_sums"], A["r14_present"], A["r14_grid"]
+    rng = np.random.default_rng(0)
+    dev = []
+    for _ in range(BOOTSTRAP):
+        w = np.bincount(rng.choice(present, len(present)), minlength=len(sums)).astype(float)
+        t = np.tensordot(w, sums, axes=(0, 0))
+        with np.errstate(invalid="ignore", divide="ignore"):
+            sc = -np.sqrt(np.maximum(t[..., 2] - t[..., 1] ** 2 / t[..., 0], 0) / t[..., 0])
+        dev.append(peak(grid, sc)[0] - c14[3])
+    dev = np.abs(np.array(dev))
+    mad = 1.96 * 1.4826 * float(np.nanmedian(dev))
+    pct = float(np.nanpercentile(dev, 95))
+    for t in (0.004, 0.005, 0.006):
+        out[f"0.14 m band, whole-fit bootstrap (constant refitted per draw), 1.96 x 1.4826 MAD <= {t * 1e3:g} ms"] = (
+            _passes_peak(r, c14) and c14[6] >= MIN_STABLE and mad <= t, c14[3])
+        out[f"0.14 m band, whole-fit bootstrap (constant refitted per draw), 95th percentile of |draw - shift| <= {t * 1e3:g} ms"] = (
+            _passes_peak(r, c14) and c14[6] >= MIN_STABLE and pct <= t, c14[3])
+    return out
+
+
+def rules(rows: list[dict], arm_ok: set[int] = frozenset()) -> str:
+    """What each rule accepts over the cached sessions; ``arm_ok``: sessions the arm method (tried after a refusal of
+    the hand method) is known to estimate right, counted as accepted when the rule refuses."""
+    per = {r["seed"]: outcomes(r) for r in rows}
+    names = next((list(v) for v in per.values() if v), [])
+    swept = {r["seed"] for r in rows if r["sweep_s"] >= 3.0}
+    truth = {r["seed"]: r["latency_s"] for r in rows}
+    out = ["| rule (hand method) | accepted | wrong | worst accepted error ms | refused among >= 3 s sweeping |",
+           "| --- | --- | --- | --- | --- |"]
+    for name in names:
+        acc = {s for s, v in per.items() if v and v[name][0]}
+        errs = {s: (per[s][name][1] - truth[s]) * 1e3 for s in acc}
+        wrong = sorted(s for s, e in errs.items() if abs(e) > 5.0)
+        ref = sorted(s for s in swept if s not in acc and s not in arm_ok)
+        worst = max(errs.items(), key=lambda kv: abs(kv[1])) if errs else (None, float("nan"))
+        out.append(f"| {name} | {len(acc | (set(arm_ok) & set(truth)))} of {len(rows)} | {len(wrong)} {wrong if wrong else ''} | "
+                   f"{worst[1]:+.1f} ({worst[0]}) | {len(ref)} of {len(swept)} {ref} |")
+    return "\n".join(out)
+
+
+def load(out: Path) -> list[dict]:
+    res = []
+    for p in sorted(out.glob("z*.npz")):
+        z = np.load(p, allow_pickle=False)
+        r = json.loads(str(z["row"]))
+        r["arrays"] = {k: z[k] for k in z.files if k != "row"}
+        res.append(r)
+    return res
+
+
+if __name__ == "__main__":
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--root", type=Path, default=Path("/tmp/zoo12"))
+    ap.add_argument("--count", type=int, default=64)
+    ap.add_argument("--seed-offset", type=int, default=0)
+    ap.add_argument("--only", default="")
+    ap.add_argument("--model-points", action="store_true", help="also fit the mean-of-exposures model (MODEL_POINTS)")
+    ap.add_argument("--out", type=Path, required=True, help="a folder: one zNNN.npz per session (done ones skipped)")
+    ap.add_argument("--rules-only", action="store_true", help="only apply the rules to the sessions in --out")
+    ap.add_argument("--arm-ok", default="", help="seeds the arm method estimates right (counted as accepted on refusal)")
+    a = ap.parse_args()
+    a.out.mkdir(parents=True, exist_ok=True)
+    arm_ok = {int(x) for x in a.arm_ok.split(",")} if a.arm_ok else set()
+    if a.rules_only:
+        print(rules(load(a.out), arm_ok))
+        raise SystemExit
+    only = {int(x) for x in a.only.split(",")} if a.only else None
+    cfgs = [c for c in zoo.zoo_configs(a.count, a.seed_offset) if only is None or c.seed in only]
+    todo = [c for c in cfgs if not (a.out / f"z{c.seed:03d}.npz").exists()]
+    for d in zoo.build(a.root, todo):
+        res = measure(d, VARIANTS + (MODEL_POINTS if a.model_points else ()))
+        row = res.pop("row")
+        np.savez_compressed(a.out / f"z{row['seed']:03d}.npz", row=json.dumps(row), **res)
+        print(row["seed"], f"{row.get('cpu_s', 0):.1f} s", flush=True)
+    print(rules(load(a.out), arm_ok))
