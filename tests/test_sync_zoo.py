@@ -17,7 +17,7 @@ from typer.testing import CliRunner
 
 from pointdata.cli import app
 from pointdata.dataset.schema import DatasetInfo
-from pointdata.sync.gates import FINE_BAND_RADII_M
+from pointdata.sync.gates import CHECK_BAND_RADIUS_M, FINE_BAND_RADII_M
 from tests import zoo
 from tests.factories import make_session
 
@@ -48,7 +48,10 @@ def test_zoo_subset_is_right_or_refused_never_wrong(zoo_dirs, tmp_path):
             est = DatasetInfo.load(tmp_path / f"ds{seed}").sessions[d.name]["sync_estimate"]
             assert abs(est["shift_s"] - truth) <= 0.005, (seed, est["shift_s"], truth)
             assert est["ci_s"] <= 0.005 and "(95 %)" in res.output and "none detected" in res.output
-            assert est["method"] != "hand" or est["band_m"] in FINE_BAND_RADII_M  # the fine fit kept is reported
+            if est["method"] == "hand":  # the fine fit kept is reported, and the band combined with it if any
+                bands = {est["band_m"], est["combined_band_m"]} - {None}
+                bands = {b for b in bands if b == b}  # NaN: no combination
+                assert est["band_m"] in bands and bands <= set(FINE_BAND_RADII_M) | {CHECK_BAND_RADIUS_M}
             right += 1
         else:
             msg = res.output + str(res.exception or "")

@@ -484,7 +484,7 @@ def _fine_pass(take: Take, meth, s1: float) -> tuple:
     best = min(out, key=lambda c: (not c[6] >= MIN_STABLE, not 0 < c[4] < len(c[0].grid) - 1,
                                    c[7] if np.isfinite(c[7]) else np.inf))
     check = getattr(meth, "check_band", None)
-    if check is None or _passes(best, max_ci_s(meth.name)):
+    if check is None or COMBINED_MAX_CI_S <= 0 or _passes(best, max_ci_s(meth.name)):
         return best
     other = fine_candidate(take, check(take, s1))
     both = combine_bands(other, best) if other is not None else None

@@ -124,7 +124,7 @@ def outcomes(r: dict) -> dict:
     for t in (0.004, 0.005, 0.006):
         out[f"0.14 m band, whole-fit bootstrap (constant refitted per draw), 1.96 x 1.4826 MAD <= {t * 1e3:g} ms"] = (
             _passes_peak(r, c14) and c14[6] >= MIN_STABLE and mad <= t, c14[3])
-        out[f"0.14 m band, whole-fit bootstrap (constant refitted per draw), 95th percentile of |draw - shift| <= {t * 1e3:g} ms"] = (
+        out[f"0.14 m band, whole-fit bootstrap (constant refitted per draw), 95th percentile of the draws' distance from the shift <= {t * 1e3:g} ms"] = (
             _passes_peak(r, c14) and c14[6] >= MIN_STABLE and pct <= t, c14[3])
     return out
 
