@@ -2,6 +2,7 @@
 truth depth and a split ``main`` (docs/models-estimation.md, "Table 5 on synthetic data").
 
     python tests/bench/e_pitch_probe.py oracle DS [--scale 0.25]
+    python tests/bench/e_pitch_probe.py grads DS RUN
     python tests/bench/e_pitch_probe.py probe DS --channels B --arch cnn|micro --epochs 6 [--lr 2e-3] [--grid 2,3]
         [--layer-scale 1.0] [--no-skips] [--widths 16,32,64,128] [--size 72,96] [--reinit] [--loss l1|l2]
 
@@ -10,6 +11,10 @@ truth depth and a split ``main`` (docs/models-estimation.md, "Table 5 on synthet
 is the pointing direction; its pitch against the label, on every sample (``--scale``: mask and depth resized with
 nearest, as the loader does, 0.25 = the smoke recipes' 72x96). Pixels more than 0.4 m from the median arm depth
 (mask edges over the background) are dropped.
+
+``grads``: is one loss term starved? The norm of the gradient of each of the paper's terms (position RMSE in m,
+yaw MAE and pitch MAE in rad) with respect to the shared encoder's parameters, averaged over 8 training batches of
+RUN's recipe, for the model as built and prepared for training ("fresh") and for RUN's best.pt ("trained").
 
 ``probe``: can the smoke encoder learn pitch when pitch is the only loss? The smoke C recipe's inputs (the engine's
 own loader and ``model_input``, 72x96 unless ``--size``) for the train and val sides are held in memory, a channel
@@ -70,6 +75,47 @@ def oracle(ds: str, scale: float) -> None:
     print(f"scale {scale}: n {ok.sum()}/{len(o)}, arm pixels median {np.median(o[:, 2]):.0f}, pitch MAE {e.mean():.2f} deg, "
           f"median {np.median(e):.2f}, corr {np.corrcoef(o[ok, 0], o[ok, 1])[0, 1]:.3f}, "
           f"constant (the set's mean) MAE {np.abs(o[:, 0] - o[:, 0].mean()).mean():.2f}")
+
+
+def grads(ds: str, run: str) -> None:
+    import torch
+
+    from pointdata.splits import load_split
+    from pointdata.tasks import get_task
+    from pointdata.train.data import TaskDataset, model_input
+    from pointdata.train.engine import build_for, load_checkpoint, make_loader, read_run
+
+    torch.set_num_threads(1)
+    recipe, _ = read_run(run)
+    task = get_task("estimation")
+    train = load_split(ds, "main", set="P").train
+    data = TaskDataset(ds, train, recipe, task, train=True)
+    for label in ("fresh", "trained"):
+        torch.manual_seed(0)
+        model = build_for(recipe, task)
+        task.prepare_model(model, train, recipe)
+        if label == "trained":
+            model.load_state_dict(load_checkpoint(f"{run}/checkpoints/best.pt")["model"])
+        model.train()
+        acc: dict[str, list[float]] = {}
+        params = list(model.encoder.parameters())
+        for bi, batch in enumerate(make_loader(data, recipe, list(range(len(data))))):
+            if bi == 8:
+                break
+            x = model_input(batch, recipe, torch.device("cpu"))
+            t = batch["target"].float()
+            out = model(x)
+            dp = out[:, :3] - t[:, :3]
+            terms = {"position": torch.sqrt((dp * dp).sum(1).mean()),
+                     "yaw": (torch.remainder(out[:, 3] - t[:, 3] + 180, 360) - 180).abs().mean() * math.pi / 180,
+                     "pitch": (out[:, 4] - t[:, 4]).abs().mean() * math.pi / 180}
+            for k, v in terms.items():
+                g = torch.autograd.grad(v, params, retain_graph=True, allow_unused=True)
+                norm = math.sqrt(sum(float((e * e).sum()) for e in g if e is not None))
+                a = acc.setdefault(k, [0.0, 0.0])
+                a[0] += float(v.detach()) / 8
+                a[1] += norm / 8
+        print(label, ", ".join(f"{k}: loss {a[0]:.3f}, |grad encoder| {a[1]:.3f}" for k, a in acc.items()))
 
 
 def probe(a) -> None:
@@ -148,6 +194,9 @@ def main(argv=None) -> int:
     o = sub.add_parser("oracle")
     o.add_argument("dataset")
     o.add_argument("--scale", type=float, default=1.0)
+    g = sub.add_parser("grads")
+    g.add_argument("dataset")
+    g.add_argument("run")
     p = sub.add_parser("probe")
     p.add_argument("dataset")
     p.add_argument("--channels", choices=("I", "D", "B", "C"), default="B")
@@ -164,6 +213,8 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     if a.cmd == "oracle":
         oracle(a.dataset, a.scale)
+    elif a.cmd == "grads":
+        grads(a.dataset, a.run)
     else:
         probe(a)
     return 0
