@@ -4,7 +4,7 @@ truth depth and a split ``main`` (docs/models-estimation.md, "Table 5 on synthet
     python tests/bench/e_pitch_probe.py oracle DS [--scale 0.25]
     python tests/bench/e_pitch_probe.py grads DS RUN
     python tests/bench/e_pitch_probe.py probe DS --channels B --arch cnn|micro --epochs 6 [--lr 2e-3] [--grid 2,3]
-        [--layer-scale 1.0] [--no-skips] [--widths 16,32,64,128] [--size 72,96] [--reinit] [--loss l1|l2]
+        [--layer-scale 1.0] [--no-skips] [--widths 16,32,64,128|tiny] [--size 72,96] [--reinit] [--loss l1|l2]
 
 ``oracle``: is pitch in the inputs at all? The annotated arm mask's pixels, back-projected with the truth depth
 (metric mm), give a 3D point cloud of the arm; its principal axis, oriented towards the labelled fingertip pixel,
@@ -153,7 +153,8 @@ def probe(a) -> None:
     if a.arch == "cnn":
         m = SimpleCNN(xtr.shape[1], (16, 32, 64, 128), head_widths=(64, 32, 16))
     else:
-        variant = "micro" if not a.widths else [(int(v), 1) for v in a.widths.split(",")]
+        variant = a.widths if a.widths in ("tiny", "small", "base") else "micro" if not a.widths else [
+            (int(v), 1) for v in a.widths.split(",")]  # w1,w2,w3,w4: one block a stage; or a torchvision size
         m = PointingNetE(xtr.shape[1], variant, head_widths=(64, 32, 16), stochastic_depth_prob=0.0,
                          pool_grid=tuple(int(v) for v in a.grid.split(",")), layer_scale=a.layer_scale, skips=not a.no_skips)
         if a.reinit:  # PyTorch's default init instead of torchvision ConvNeXt's trunc-normal(0.02)
