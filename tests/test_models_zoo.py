@@ -43,6 +43,27 @@ def test_pointingnet_s_has_the_papers_structure():
     assert sum(p.numel() for p in wrn.encoder.parameters()) > 120e6
 
 
+def test_pointingnet_s_output_stride_dilates_the_last_encoder_stages():
+    x = torch.randn(1, 3, 64, 96)
+    base = dict(SMALL["pointingnet-s"])
+    m = build_model("pointingnet-s", base | {"output_stride": 8}).eval()
+    with torch.no_grad():
+        sizes = [tuple(f.shape[-2:]) for f in m.encoder(x)]
+        assert sizes == [(32, 48), (16, 24), (8, 12), (8, 12), (8, 12)]  # strides 2, 4, 8, 8, 8
+        assert tuple(m(x).shape) == (1, 1, 64, 96)
+    assert [s.c1.dilation for s in m.encoder.stages] == [(1, 1), (1, 1), (1, 1), (2, 2), (4, 4)]
+    m16 = build_model("pointingnet-s", base | {"output_stride": 16})
+    assert [s.c1.stride for s in m16.encoder.stages][-2:] == [(2, 2), (1, 1)]
+    wrn = build_model("pointingnet-s", {"decoder_channels": [8, 8, 8, 8], "branch_channels": 8, "decoder_convs": 2,
+                                        "encoder": "resnet50", "output_stride": 8})
+    with torch.no_grad():
+        assert tuple(wrn.encoder(torch.randn(1, 3, 64, 64))[-1].shape[-2:]) == (8, 8)  # torchvision's dilation
+    with pytest.raises(ModelError, match=r"\[model\.params\.output_stride\]: output_stride is 8, 16 or 32, not 4"):
+        build_model("pointingnet-s", base | {"output_stride": 4})
+    with pytest.raises(ModelError, match=r"output_stride 32 only"):
+        build_model("pointingnet-s", base | {"encoder": "densenet121", "output_stride": 16})
+
+
 def test_pretrained_weights_load_from_a_local_file_only(tmp_path, monkeypatch):
     import torchvision
 

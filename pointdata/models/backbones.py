@@ -103,11 +103,11 @@ def adapt_first_conv(conv: nn.Conv2d, in_channels: int) -> nn.Conv2d:
 
 
 class _Block(nn.Module):
-    def __init__(self, cin: int, cout: int, stride: int):
+    def __init__(self, cin: int, cout: int, stride: int, dilation: int = 1):
         super().__init__()
-        self.c1 = nn.Conv2d(cin, cout, 3, stride, 1, bias=False)
+        self.c1 = nn.Conv2d(cin, cout, 3, stride, dilation, dilation, bias=False)
         self.b1 = nn.BatchNorm2d(cout)
-        self.c2 = nn.Conv2d(cout, cout, 3, 1, 1, bias=False)
+        self.c2 = nn.Conv2d(cout, cout, 3, 1, dilation, dilation, bias=False)
         self.b2 = nn.BatchNorm2d(cout)
         self.skip = (nn.Sequential(nn.Conv2d(cin, cout, 1, stride, bias=False), nn.BatchNorm2d(cout))
                      if stride != 1 or cin != cout else nn.Identity())
@@ -117,13 +117,19 @@ class _Block(nn.Module):
 
 
 class TinyEncoder(nn.Module):
-    """Five residual stages, each halving the resolution: widths w, 2w, 4w, 8w, 8w."""
+    """Five residual stages, each halving the resolution: widths w, 2w, 4w, 8w, 8w.
 
-    def __init__(self, in_channels: int = 3, width: int = 16):
+    ``output_stride`` 16 or 8: the last one or two stages keep the resolution and dilate their convolutions
+    instead (rate 2, then 4), as torchvision's ``replace_stride_with_dilation`` does for the ResNets."""
+
+    def __init__(self, in_channels: int = 3, width: int = 16, output_stride: int = 32):
         super().__init__()
         self.channels = [width, 2 * width, 4 * width, 8 * width, 8 * width]
         cins = [in_channels] + self.channels[:-1]
-        self.stages = nn.ModuleList(_Block(a, b, 2) for a, b in zip(cins, self.channels))
+        n_dil = dilated_stages(output_stride)
+        strides = [2] * (5 - n_dil) + [1] * n_dil
+        dils = [1] * (5 - n_dil) + [2 ** (k + 1) for k in range(n_dil)]
+        self.stages = nn.ModuleList(_Block(a, b, st, d) for a, b, st, d in zip(cins, self.channels, strides, dils))
 
     def forward(self, x):
         out = []
@@ -133,12 +139,23 @@ class TinyEncoder(nn.Module):
         return out
 
 
+def dilated_stages(output_stride: int) -> int:
+    """How many of the last stages dilate instead of striding for ``output_stride`` (32: none, 16: one, 8: two)."""
+    if output_stride not in (8, 16, 32):
+        raise ModelError(f"output_stride is 8, 16 or 32, not {output_stride!r}", item="model.params.output_stride")
+    return {32: 0, 16: 1, 8: 2}[output_stride]
+
+
 class ResNetEncoder(nn.Module):
-    def __init__(self, arch: str, in_channels: int, pretrained: str):
+    def __init__(self, arch: str, in_channels: int, pretrained: str, output_stride: int = 32):
         super().__init__()
         import torchvision
 
-        net = getattr(torchvision.models, arch)(weights=None)
+        n_dil = dilated_stages(output_stride)
+        if n_dil and arch in ("resnet18", "resnet34"):
+            raise ModelError(f"{arch} (basic blocks) cannot dilate; output_stride 32 only", item="model.params.output_stride")
+        dil = [False, False, False][: 3 - n_dil] + [True] * n_dil
+        net = getattr(torchvision.models, arch)(weights=None, replace_stride_with_dilation=dil)
         load_pretrained(net, arch, pretrained, skip_prefixes=("fc.",))
         net.conv1 = adapt_first_conv(net.conv1, in_channels)
         self.stem = nn.Sequential(net.conv1, net.bn1, net.relu)
@@ -195,14 +212,17 @@ class DenseNetEncoder(nn.Module):
         return out
 
 
-def encoder(name: str, in_channels: int = 3, pretrained: str = "") -> nn.Module:
+def encoder(name: str, in_channels: int = 3, pretrained: str = "", output_stride: int = 32) -> nn.Module:
+    """``output_stride`` < 32 dilates the last stages (tiny and the bottleneck ResNets; DeepLab's reading)."""
     if name == "tiny" or name.startswith("tiny:"):
         if pretrained:
             raise ModelError("the tiny encoder has no pretrained weights", item="model.pretrained")
         width = int(name.split(":", 1)[1]) if ":" in name else 16
-        return TinyEncoder(in_channels, width)
+        return TinyEncoder(in_channels, width, output_stride)
     if name.startswith(("resnet", "wide_resnet")):
-        return ResNetEncoder(name, in_channels, pretrained)
+        return ResNetEncoder(name, in_channels, pretrained, output_stride)
+    if output_stride != 32:
+        raise ModelError(f"encoder {name!r} has output_stride 32 only", item="model.params.output_stride")
     if name.startswith("densenet"):
         return DenseNetEncoder(name, in_channels, pretrained)
     raise ModelError(f"unknown encoder {name!r} (tiny, resnet18..152, wide_resnet50_2, wide_resnet101_2, "

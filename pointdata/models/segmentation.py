@@ -57,9 +57,9 @@ class PointingNetS(nn.Module):
     between them -> concatenation -> decoder with skips from the encoder stages -> 1x1 logits."""
 
     def __init__(self, in_channels=3, out_dim=1, encoder="wide_resnet101_2", branch_channels=256,
-                 decoder_channels=(256, 128, 64, 32), decoder_convs=12, pretrained=""):
+                 decoder_channels=(256, 128, 64, 32), decoder_convs=12, pretrained="", output_stride=32):
         super().__init__()
-        self.encoder = make_encoder(encoder, in_channels, pretrained)
+        self.encoder = make_encoder(encoder, in_channels, pretrained, output_stride)
         ch = self.encoder.channels  # strides 2, 4, 8, 16, 32
         c_lat, b = ch[4], branch_channels
         self.reduce = conv_bn(c_lat, b, 1)
@@ -98,10 +98,13 @@ class PointingNetS(nn.Module):
 @register("pointingnet-s", task="segmentation", family="segmentation")
 def pointingnet_s(*, in_channels: int = 3, out_dim: int = 1, encoder: str = "wide_resnet101_2",
                   branch_channels: int = 256, decoder_channels: tuple = (256, 128, 64, 32), decoder_convs: int = 12,
-                  pretrained: str = ""):
-    """PointingNet-S: WideResNet-101 encoder, 4 parallel convolutions, skip decoder (4 x 12 = 48 conv layers by default)."""
+                  pretrained: str = "", output_stride: int = 32):
+    """PointingNet-S: WideResNet-101 encoder, 4 parallel convolutions, skip decoder (4 x 12 = 48 conv layers by default).
+
+    ``output_stride`` 16 / 8 dilates the encoder's last stages (the branches then see a larger latent; the
+    decoder stages whose skip has the latent's size do not upsample)."""
     return PointingNetS(in_channels, out_dim, encoder, branch_channels, tuple(decoder_channels), decoder_convs,
-                        pretrained)
+                        pretrained, output_stride)
 
 
 class AutoEncoder(nn.Module):

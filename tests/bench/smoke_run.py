@@ -8,6 +8,11 @@ Trains ``RECIPE`` (a recipes/*.toml path) with the overrides on split ``main`` o
 (``pointdata.evaluate.evaluate_run``, as ``pointdata evaluate --side test [--checkpoint last]``), and prints
 the test metric against the trivial predictor, the best epoch, the validation curve, and the training's
 CPU seconds (this process) and wall seconds. The result is appended as a JSON line to ``OUT/results.jsonl``.
+
+For S it also picks the prediction rule on the validation side (``choose_on_val``: the ``[task] threshold``
+and ``min_area`` of S_GRID with the highest val ``iou_mean`` for best.pt) and evaluates best.pt on the test side
+with it (``best_val_rule``: the run copied to ``OUT/run-NAME-val-rule`` with those two keys in its recipe.toml,
+then ``evaluate_run`` as above). The same grid and criterion for every S recipe; nothing of it sees the test side.
 """
 import json
 import sys
@@ -42,6 +47,65 @@ def s_parts(dataset: Path, ev: Path) -> dict:
             "iou_arm": round(float(np.mean(arm)), 3)}
 
 
+# the prediction rule chosen on the validation side: sigmoid threshold x smallest kept blob (share of the image).
+# A larger min_area empties more images without an arm (they count 1 in iou_mean) and loses small, far arms
+S_GRID = {"threshold": (0.3, 0.4, 0.5, 0.6, 0.7), "min_area": (0.0, 0.002, 0.004, 0.008, 0.016, 0.032)}
+
+
+def choose_on_val(run: Path, dataset: Path, grid: dict = S_GRID) -> dict:
+    """The (threshold, min_area) of ``grid`` with the highest val iou_mean for best.pt (ties: the smaller
+    min_area, then the threshold nearer 0.5), with that val iou_mean / iou_pooled."""
+    import dataclasses
+
+    import cv2
+    import numpy as np
+    import torch
+
+    from pointdata.evaluate import side_samples
+    from pointdata.tasks import get_task
+    from pointdata.tasks.segmentation import drop_small, iou_summary
+    from pointdata.train.data import TaskDataset
+    from pointdata.train.engine import build_for, load_checkpoint, predict_frame, read_run
+
+    recipe, _ = read_run(run)
+    task = get_task(recipe.data.task)
+    model = build_for(recipe, task)
+    model.load_state_dict(load_checkpoint(run / "checkpoints" / "best.pt", recipe=recipe)["model"])
+    samples = side_samples(task, dataset, "main", "val", recipe.data.where)
+    ds = TaskDataset(dataset, samples, recipe, task, train=False)
+    base = ds.options
+    tmask = {sid: cv2.imread(str(dataset / m), cv2.IMREAD_GRAYSCALE) > 127 for sid, m in zip(samples["sample_id"], samples["mask"])}
+    scores = []
+    for t in grid["threshold"]:
+        ds.options = dataclasses.replace(base, threshold=t, min_area=0.0)
+        rows, _ = predict_frame(model, task, ds, recipe, torch.device("cpu"))
+        for a in grid["min_area"]:
+            inter, union = [], []
+            for r in rows:
+                m = drop_small(r["_mask"], int(round(a * r["_mask"].size))) > 127
+                tr = tmask[r["sample_id"]]
+                inter.append(int((m & tr).sum()))
+                union.append(int((m | tr).sum()))
+            s = iou_summary(np.array(inter), np.array(union))
+            scores.append((round(s["iou_mean"], 6), -a, -abs(t - 0.5), t, a, s["iou_pooled"]))
+    best = max(scores)
+    return {"threshold": best[3], "min_area": best[4], "val_iou_mean": round(best[0], 3), "val_iou_pooled": round(best[5], 3)}
+
+
+def with_rule(run: Path, out: Path, rule: dict) -> Path:
+    """A copy of ``run`` (recipe.toml with the rule's threshold and min_area; the same run.json and checkpoints)."""
+    import shutil
+
+    from pointdata.train.engine import read_run
+
+    recipe, _ = read_run(run)
+    shutil.rmtree(out, ignore_errors=True)
+    shutil.copytree(run, out)
+    task = {**recipe.task, "threshold": rule["threshold"], "min_area": rule["min_area"]}
+    (out / "recipe.toml").write_text(recipe.replace(task=task).to_toml(), encoding="utf-8")
+    return out
+
+
 def main(recipe: str, dataset: str, out: str, overrides: dict) -> dict:
     raw = set_dotted(tomllib.loads(Path(recipe).read_text()), overrides)
     r = recipe_from_dict(raw, path=recipe)
@@ -61,6 +125,13 @@ def main(recipe: str, dataset: str, out: str, overrides: dict) -> dict:
                 row[ck] |= s_parts(Path(dataset), out / f"ev-{r.name}-{ck}")
             except Exception as e:  # a diagnosis: keep the trained run's figures
                 row[ck]["parts_error"] = repr(e)
+    if r.data.task == "segmentation":
+        rule = choose_on_val(run, Path(dataset))
+        ev = out / f"ev-{r.name}-best-val-rule"
+        m = evaluate_run(with_rule(run, out / f"run-{r.name}-val-rule", rule), dataset, "main", side="test", out=ev,
+                         checkpoint="best", progress=False).metrics
+        row["val_rule"] = rule
+        row["best_val_rule"] = {k: m[k] for k in ("iou_mean", "iou_pooled")} | s_parts(Path(dataset), ev)
     hist = pd.read_csv(run / "metrics.csv")
     for c in hist.columns:
         if c.startswith("val_") and c != "val_loss":
