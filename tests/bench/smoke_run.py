@@ -2,6 +2,7 @@
 
     python tests/bench/smoke_run.py --make-set DIR          # the benchmark set (BENCH_SET of bench_models.py)
     python tests/bench/smoke_run.py RECIPE DATASET OUT ['{"dotted.key": value, ...}']
+    python tests/bench/smoke_run.py --val-rule RUN DATASET OUT     # an S run trained before: the rule only
 
 Trains ``RECIPE`` (a recipes/*.toml path) with the overrides on split ``main`` of ``DATASET`` into ``OUT/run``
 (``pointdata.train.engine.train``, as ``pointdata train``), evaluates best.pt and last.pt on the test side
@@ -106,6 +107,15 @@ def with_rule(run: Path, out: Path, rule: dict) -> Path:
     return out
 
 
+def val_rule(run: Path, dataset: Path, out: Path, name: str) -> dict:
+    """The rule chosen on val (choose_on_val) and best.pt's test metrics with it (OUT/ev-NAME-best-val-rule)."""
+    rule = choose_on_val(run, dataset)
+    ev = out / f"ev-{name}-best-val-rule"
+    m = evaluate_run(with_rule(run, out / f"run-{name}-val-rule", rule), dataset, "main", side="test", out=ev,
+                     checkpoint="best", progress=False).metrics
+    return {"val_rule": rule, "best_val_rule": {k: m[k] for k in ("iou_mean", "iou_pooled")} | s_parts(dataset, ev)}
+
+
 def main(recipe: str, dataset: str, out: str, overrides: dict) -> dict:
     raw = set_dotted(tomllib.loads(Path(recipe).read_text()), overrides)
     r = recipe_from_dict(raw, path=recipe)
@@ -126,12 +136,7 @@ def main(recipe: str, dataset: str, out: str, overrides: dict) -> dict:
             except Exception as e:  # a diagnosis: keep the trained run's figures
                 row[ck]["parts_error"] = repr(e)
     if r.data.task == "segmentation":
-        rule = choose_on_val(run, Path(dataset))
-        ev = out / f"ev-{r.name}-best-val-rule"
-        m = evaluate_run(with_rule(run, out / f"run-{r.name}-val-rule", rule), dataset, "main", side="test", out=ev,
-                         checkpoint="best", progress=False).metrics
-        row["val_rule"] = rule
-        row["best_val_rule"] = {k: m[k] for k in ("iou_mean", "iou_pooled")} | s_parts(Path(dataset), ev)
+        row |= val_rule(run, Path(dataset), out, r.name)
     hist = pd.read_csv(run / "metrics.csv")
     for c in hist.columns:
         if c.startswith("val_") and c != "val_loss":
@@ -153,4 +158,12 @@ def make_set(out: str) -> Path:
 if __name__ == "__main__":
     if sys.argv[1] == "--make-set":
         sys.exit(print(make_set(sys.argv[2])))
+    if sys.argv[1] == "--val-rule":
+        run_, out_ = Path(sys.argv[2]), Path(sys.argv[4])
+        out_.mkdir(parents=True, exist_ok=True)
+        row_ = {"run": str(run_)} | val_rule(run_, Path(sys.argv[3]), out_, run_.name.removeprefix("run-"))
+        print(json.dumps(row_))
+        with (out_ / "results.jsonl").open("a") as f:
+            f.write(json.dumps(row_) + "\n")
+        sys.exit()
     main(sys.argv[1], sys.argv[2], sys.argv[3], json.loads(sys.argv[4]) if len(sys.argv) > 4 else {})
