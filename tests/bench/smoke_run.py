@@ -3,6 +3,7 @@
     python tests/bench/smoke_run.py --make-set DIR          # the benchmark set (BENCH_SET of bench_models.py)
     python tests/bench/smoke_run.py RECIPE DATASET OUT ['{"dotted.key": value, ...}']
     python tests/bench/smoke_run.py --val-rule RUN DATASET OUT     # an S run trained before: the rule only
+    python tests/bench/smoke_run.py --val-blobs RUN DATASET        # S best.pt on val: blob size / confidence
 
 Trains ``RECIPE`` (a recipes/*.toml path) with the overrides on split ``main`` of ``DATASET`` into ``OUT/run``
 (``pointdata.train.engine.train``, as ``pointdata train``), evaluates best.pt and last.pt on the test side
@@ -116,6 +117,35 @@ def val_rule(run: Path, dataset: Path, out: Path, name: str) -> dict:
     return {"val_rule": rule, "best_val_rule": {k: m[k] for k in ("iou_mean", "iou_pooled")} | s_parts(dataset, ev)}
 
 
+def val_blobs(run: Path, dataset: Path) -> dict:
+    """best.pt on the validation side, images without / with an arm: percentiles (10, 25, 50, 75, 90) of the
+    predicted area (px at p >= 0.5) and of the highest pixel probability (can a size or confidence cut tell
+    a false blob from an arm?)."""
+    import cv2
+    import numpy as np
+    import torch
+
+    from pointdata.evaluate import side_samples
+    from pointdata.tasks import get_task
+    from pointdata.train.data import TaskDataset, model_input
+    from pointdata.train.engine import build_for, load_checkpoint, make_loader, read_run
+
+    recipe, _ = read_run(run)
+    task = get_task(recipe.data.task)
+    model = build_for(recipe, task).eval()
+    model.load_state_dict(load_checkpoint(run / "checkpoints" / "best.pt", recipe=recipe)["model"])
+    samples = side_samples(task, dataset, "main", "val", recipe.data.where)
+    ds = TaskDataset(dataset, samples, recipe, task, train=False)
+    with torch.no_grad():
+        prob = np.concatenate([torch.sigmoid(model(model_input(b, recipe, torch.device("cpu")))).numpy()[:, 0]
+                               for b in make_loader(ds, recipe, None)]).reshape(len(samples), -1)
+    empty = np.array([not (cv2.imread(str(dataset / m), cv2.IMREAD_GRAYSCALE) > 127).any() for m in samples["mask"]])
+    q = [10, 25, 50, 75, 90]
+    return {k: {"n": int(sel.sum()), "area_px": np.percentile((prob[sel] >= 0.5).sum(1), q).round(1).tolist(),
+                "max_p": np.percentile(prob[sel].max(1), q).round(2).tolist()}
+            for k, sel in (("no_arm", empty), ("arm", ~empty))}
+
+
 def main(recipe: str, dataset: str, out: str, overrides: dict) -> dict:
     raw = set_dotted(tomllib.loads(Path(recipe).read_text()), overrides)
     r = recipe_from_dict(raw, path=recipe)
@@ -158,6 +188,8 @@ def make_set(out: str) -> Path:
 if __name__ == "__main__":
     if sys.argv[1] == "--make-set":
         sys.exit(print(make_set(sys.argv[2])))
+    if sys.argv[1] == "--val-blobs":
+        sys.exit(print(json.dumps(val_blobs(Path(sys.argv[2]), Path(sys.argv[3])))))
     if sys.argv[1] == "--val-rule":
         run_, out_ = Path(sys.argv[2]), Path(sys.argv[4])
         out_.mkdir(parents=True, exist_ok=True)
