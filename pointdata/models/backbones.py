@@ -221,9 +221,9 @@ def encoder(name: str, in_channels: int = 3, pretrained: str = "", output_stride
         return TinyEncoder(in_channels, width, output_stride)
     if name.startswith(("resnet", "wide_resnet")):
         return ResNetEncoder(name, in_channels, pretrained, output_stride)
-    if output_stride != 32:
-        raise ModelError(f"encoder {name!r} has output_stride 32 only", item="model.params.output_stride")
     if name.startswith("densenet"):
+        if output_stride != 32:
+            raise ModelError(f"encoder {name!r} has output_stride 32 only", item="model.params.output_stride")
         return DenseNetEncoder(name, in_channels, pretrained)
     raise ModelError(f"unknown encoder {name!r} (tiny, resnet18..152, wide_resnet50_2, wide_resnet101_2, "
                      "densenet121..201)", item="model.params.encoder")

@@ -60,7 +60,7 @@ class PointingNetS(nn.Module):
                  decoder_channels=(256, 128, 64, 32), decoder_convs=12, pretrained="", output_stride=32):
         super().__init__()
         self.encoder = make_encoder(encoder, in_channels, pretrained, output_stride)
-        ch = self.encoder.channels  # strides 2, 4, 8, 16, 32
+        ch = self.encoder.channels  # strides 2, 4, 8, 16, 32 (2, 4, 8, 8, 8 at output_stride 8)
         c_lat, b = ch[4], branch_channels
         self.reduce = conv_bn(c_lat, b, 1)
         # branch i sees the latent plus the output of branch i-1 ("skip connections between the convolutions")
