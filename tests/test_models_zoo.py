@@ -133,3 +133,20 @@ def test_segmentation_heads_start_at_the_arm_prior_and_dice_scores_overlap():
     empty_fp = perfect.clone()
     empty_fp[1, 0, 0, 0] = big  # one false pixel on the image without an arm costs as much as missing half an arm
     assert float(soft_dice_loss(empty_fp, t)) == pytest.approx(0.25, abs=1e-3)
+
+
+def test_pointingnet_e_norm_batch_replaces_every_layernorm_of_the_encoder(tmp_path):
+    import torch
+    from torchvision.models.convnext import LayerNorm2d
+
+    base = {"variant": "micro", "head_widths": [8, 8, 8]}
+    ln = build_model("pointingnet-e", base, in_channels=7, out_dim=5)
+    bn = build_model("pointingnet-e", base | {"norm": "batch"}, in_channels=7, out_dim=5)
+    kinds = lambda m: [type(x) for x in m.encoder.modules() if isinstance(x, (LayerNorm2d, torch.nn.BatchNorm2d))]
+    # stem, three downsampling layers, the pooled features: 5 norms, LayerNorm2d by default, BatchNorm2d with "batch"
+    assert kinds(ln) == [LayerNorm2d] * 5 and kinds(bn) == [torch.nn.BatchNorm2d] * 5
+    assert bn.eval()(torch.rand(2, 7, 72, 96)).shape == (2, 5)
+    with pytest.raises(ModelError, match=r"\[model\.params\.norm\]: norm is one of layer, batch, not 'group'"):
+        build_model("pointingnet-e", base | {"norm": "group"}, in_channels=7, out_dim=5)
+    with pytest.raises(ModelError, match=r"\[model\.params\.norm\]: .*pretrained ConvNeXt weights hold LayerNorms"):
+        build_model("pointingnet-e", {"variant": "tiny", "norm": "batch"}, out_dim=5, pretrained=str(tmp_path / "w.pth"))

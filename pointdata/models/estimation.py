@@ -17,11 +17,18 @@ CONVNEXT_ARCH = {"tiny": "convnext_tiny", "small": "convnext_small", "base": "co
 def pointingnet_e(*, in_channels: int = 7, out_dim: int = 5, variant: str = "tiny", head_widths: tuple = (512, 256, 128),
                   yaw_range_deg: tuple = (-125.0, 125.0), pitch_range_deg: tuple = (-90.0, 90.0),
                   stochastic_depth: float = 0.1, skips: bool = True, pretrained: str = "", pool_grid: tuple = (1, 1),
-                  layer_scale: float = 1e-6):
-    """PointingNet-E: ConvNeXt (tiny | small | base | micro) with i -> i+2 skips, three 4-FC heads."""
+                  layer_scale: float = 1e-6, norm: str = "layer"):
+    """PointingNet-E: ConvNeXt (tiny | small | base | micro) with i -> i+2 skips, three 4-FC heads; ``norm``
+    "layer" (torchvision's) or "batch" (from scratch only)."""
     from .pointingnet_e import PointingNetE, block_settings
 
     _out(out_dim)
+    from .pointingnet_e import NORMS
+
+    if norm not in NORMS:
+        from . import ModelError
+
+        raise ModelError(f"norm is one of {', '.join(NORMS)}, not {norm!r}", item="model.params.norm")
     net = None
     if pretrained:
         from torchvision.models.convnext import ConvNeXt
@@ -29,6 +36,9 @@ def pointingnet_e(*, in_channels: int = 7, out_dim: int = 5, variant: str = "tin
         from . import ModelError
         from .backbones import load_pretrained
 
+        if norm != "layer":
+            raise ModelError(f"norm = {norm!r} needs random init: the pretrained ConvNeXt weights hold LayerNorms",
+                             item="model.params.norm")
         if variant not in CONVNEXT_ARCH:
             raise ModelError(f"no torchvision weights for ConvNeXt variant {variant!r} (pretrained: "
                              f"{', '.join(CONVNEXT_ARCH)})", item="model.pretrained")
@@ -36,7 +46,7 @@ def pointingnet_e(*, in_channels: int = 7, out_dim: int = 5, variant: str = "tin
         load_pretrained(net, CONVNEXT_ARCH[variant], pretrained, skip_prefixes=("classifier.",))
     return PointingNetE(in_channels, variant, head_widths=head_widths, yaw_range_deg=yaw_range_deg,
                         pitch_range_deg=pitch_range_deg, stochastic_depth_prob=stochastic_depth, skips=skips, net=net,
-                        pool_grid=pool_grid, layer_scale=layer_scale)
+                        pool_grid=pool_grid, layer_scale=layer_scale, norm=norm)
 
 
 @register("cnn-e", task="estimation", family="estimation")

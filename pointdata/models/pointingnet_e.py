@@ -29,6 +29,10 @@ import torch.nn.functional as F
 from torch import nn
 
 OUTPUTS = ("x_m", "y_m", "z_m", "yaw_deg", "pitch_deg")
+# the norm of the stem, the downsampling layers and the pooled features (torchvision ConvNeXt's ``norm_layer``):
+# "layer" is torchvision's LayerNorm2d (and what pretrained weights hold); "batch" is BatchNorm2d, which a
+# from-scratch micro ConvNeXt needs to learn pitch at smoke scale (docs/models-estimation.md, Table 5)
+NORMS = ("layer", "batch")
 
 
 def block_settings(variant: str | Sequence[Sequence[int]]):
@@ -146,16 +150,22 @@ class SkipConvNeXt(nn.Module):
 
     def __init__(self, in_channels: int = 7, variant: str | Sequence[Sequence[int]] = "tiny",
                  stochastic_depth_prob: float = 0.1, skips: bool = True, net: nn.Module | None = None,
-                 pool_grid: Sequence[int] = (1, 1), layer_scale: float = 1e-6):
+                 pool_grid: Sequence[int] = (1, 1), layer_scale: float = 1e-6, norm: str = "layer"):
         super().__init__()
-        from torchvision.models.convnext import ConvNeXt
+        from torchvision.models.convnext import ConvNeXt, LayerNorm2d
+
+        if norm not in NORMS:
+            raise ValueError(f"norm is one of {', '.join(NORMS)}, not {norm!r}")
+        if norm != "layer" and net is not None:
+            raise ValueError("pretrained ConvNeXt weights hold LayerNorms: norm = \"batch\" trains from scratch only")
 
         self.pool_grid = (int(pool_grid[0]), int(pool_grid[1]))
         if len(pool_grid) != 2 or min(self.pool_grid) < 1:
             raise ValueError(f"pool_grid is (rows, columns) >= 1, got {tuple(pool_grid)}")
 
         if net is None:  # ``net``: a torchvision ConvNeXt already holding pretrained weights
-            net = ConvNeXt(block_settings(variant), stochastic_depth_prob=stochastic_depth_prob, layer_scale=layer_scale)
+            net = ConvNeXt(block_settings(variant), stochastic_depth_prob=stochastic_depth_prob, layer_scale=layer_scale,
+                           norm_layer=None if norm == "layer" else nn.BatchNorm2d)
         stem = net.features[0][0]
         if in_channels != stem.in_channels:  # extra input channels start as the mean of the RGB filters
             new = nn.Conv2d(in_channels, stem.out_channels, stem.kernel_size, stem.stride, stem.padding,
@@ -181,9 +191,8 @@ class SkipConvNeXt(nn.Module):
                     conv.bias.zero_()
                     conv.weight[:, : widths[k], 0, 0] = torch.eye(widths[k])
                 self.fuse.append(conv)
-        from torchvision.models.convnext import LayerNorm2d
-
-        self.norm = LayerNorm2d(widths[-1], eps=1e-6)
+        # the pooled features' norm (torchvision's classifier starts with the same norm layer as the stem's)
+        self.norm = LayerNorm2d(widths[-1], eps=1e-6) if norm == "layer" else nn.BatchNorm2d(widths[-1])
         self.out_features = widths[-1] * self.pool_grid[0] * self.pool_grid[1]
 
     def forward(self, x):
@@ -207,9 +216,11 @@ class PointingNetE(nn.Module):
     def __init__(self, in_channels: int = 7, variant: str | Sequence[Sequence[int]] = "tiny", *,
                  head_widths: Sequence[int] = (512, 256, 128), yaw_range_deg=(-125.0, 125.0),
                  pitch_range_deg=(-90.0, 90.0), stochastic_depth_prob: float = 0.1, skips: bool = True,
-                 net: nn.Module | None = None, pool_grid: Sequence[int] = (1, 1), layer_scale: float = 1e-6):
+                 net: nn.Module | None = None, pool_grid: Sequence[int] = (1, 1), layer_scale: float = 1e-6,
+                 norm: str = "layer"):
         super().__init__()
-        self.encoder = SkipConvNeXt(in_channels, variant, stochastic_depth_prob, skips, net, pool_grid, layer_scale)
+        self.encoder = SkipConvNeXt(in_channels, variant, stochastic_depth_prob, skips, net, pool_grid, layer_scale,
+                                    norm)
         self.heads = EstimationHeads(self.encoder.out_features, head_widths, yaw_range_deg, pitch_range_deg)
 
     def forward(self, x):
