@@ -156,7 +156,8 @@ def probe(a) -> None:
         variant = a.widths if a.widths in ("tiny", "small", "base") else "micro" if not a.widths else [
             (int(v), 1) for v in a.widths.split(",")]  # w1,w2,w3,w4: one block a stage; or a torchvision size
         m = PointingNetE(xtr.shape[1], variant, head_widths=(64, 32, 16), stochastic_depth_prob=0.0,
-                         pool_grid=tuple(int(v) for v in a.grid.split(",")), layer_scale=a.layer_scale, skips=not a.no_skips)
+                         pool_grid=tuple(int(v) for v in a.grid.split(",")), layer_scale=a.layer_scale, skips=not a.no_skips,
+                         norm=a.norm)
         if a.reinit:  # PyTorch's default init instead of torchvision ConvNeXt's trunc-normal(0.02)
             fuse = set(m.encoder.fuse.modules())
             for mod in m.encoder.modules():
@@ -211,6 +212,7 @@ def main(argv=None) -> int:
     p.add_argument("--size", default="")
     p.add_argument("--reinit", action="store_true")
     p.add_argument("--loss", choices=("l1", "l2"), default="l1")
+    p.add_argument("--norm", choices=("layer", "batch"), default="layer")  # micro: PointingNet-E's norm parameter
     a = ap.parse_args(argv)
     if a.cmd == "oracle":
         oracle(a.dataset, a.scale)
