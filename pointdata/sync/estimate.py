@@ -428,9 +428,14 @@ def fine_candidate(take: Take, fit) -> tuple | None:
     return fit, score, r, shift, j, present, stable, ci, rng
 
 
+def _agrees_inside(c: tuple) -> bool:
+    """A fine candidate whose bootstrap draws agree (``MIN_STABLE``) and whose peak is inside its grid."""
+    return c[6] >= MIN_STABLE and 0 < c[4] < len(c[0].grid) - 1
+
+
 def _passes(c: tuple, need: float) -> bool:
     """A fine candidate whose draws agree, whose peak is inside its grid and whose half-width is under ``need``."""
-    return c[6] >= MIN_STABLE and 0 < c[4] < len(c[0].grid) - 1 and c[7] <= need
+    return _agrees_inside(c) and c[7] <= need
 
 
 def combine_bands(a: tuple, b: tuple) -> tuple | None:
@@ -441,7 +446,7 @@ def combine_bands(a: tuple, b: tuple) -> tuple | None:
     95 % interval (a band that lets clutter in, or one that cuts a wide arm, moves its shift: they then disagree, and
     the half-widths do not see that bias). Returns the candidate of the fit with the larger
     weight with the combined shift and half-width (and the lower of the two agreements)."""
-    if not all(c[6] >= MIN_STABLE and 0 < c[4] < len(c[0].grid) - 1 and np.isfinite(c[7]) for c in (a, b)):
+    if not all(_agrees_inside(c) and np.isfinite(c[7]) for c in (a, b)):
         return None
     present = np.intersect1d(a[5], b[5])
     if len(present) < 2:
@@ -455,11 +460,10 @@ def combine_bands(a: tuple, b: tuple) -> tuple | None:
     rho = float(np.clip(np.nan_to_num(np.corrcoef(draws[near].T)[0, 1], nan=1.0), -1.0, 1.0))
     se = np.array([a[7], b[7]]) / 1.96
     cov = se[0] * se[1] * rho
-    var_diff = se[0] ** 2 + se[1] ** 2 - 2 * cov
+    var_diff = se[0] ** 2 + se[1] ** 2 - 2 * cov  # also the denominator of the inverse-variance weight
     if abs(a[3] - b[3]) > BAND_AGREE_SIGMAS * np.sqrt(max(var_diff, 0.0)):
         return None
-    den = se[0] ** 2 + se[1] ** 2 - 2 * cov
-    w = float(np.clip((se[1] ** 2 - cov) / den, 0.0, 1.0)) if den > 0 else float(se[0] <= se[1])
+    w = float(np.clip((se[1] ** 2 - cov) / var_diff, 0.0, 1.0)) if var_diff > 0 else float(se[0] <= se[1])
     shift = w * a[3] + (1 - w) * b[3]
     var = w * w * se[0] ** 2 + (1 - w) ** 2 * se[1] ** 2 + 2 * w * (1 - w) * cov
     half = 1.96 * float(np.sqrt(max(var, 0.0)))
