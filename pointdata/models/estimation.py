@@ -20,15 +20,10 @@ def pointingnet_e(*, in_channels: int = 7, out_dim: int = 5, variant: str = "tin
                   layer_scale: float = 1e-6, norm: str = "layer"):
     """PointingNet-E: ConvNeXt (tiny | small | base | micro) with i -> i+2 skips, three 4-FC heads; ``norm``
     "layer" (torchvision's) or "batch" (from scratch only)."""
-    from .pointingnet_e import PointingNetE, block_settings
+    from .pointingnet_e import PointingNetE, block_settings, check_norm
 
     _out(out_dim)
-    from .pointingnet_e import NORMS
-
-    if norm not in NORMS:
-        from . import ModelError
-
-        raise ModelError(f"norm is one of {', '.join(NORMS)}, not {norm!r}", item="model.params.norm")
+    check_norm(norm, pretrained=bool(pretrained))  # before a weights file is read
     net = None
     if pretrained:
         from torchvision.models.convnext import ConvNeXt
@@ -36,9 +31,6 @@ def pointingnet_e(*, in_channels: int = 7, out_dim: int = 5, variant: str = "tin
         from . import ModelError
         from .backbones import load_pretrained
 
-        if norm != "layer":
-            raise ModelError(f"norm = {norm!r} needs random init: the pretrained ConvNeXt weights hold LayerNorms",
-                             item="model.params.norm")
         if variant not in CONVNEXT_ARCH:
             raise ModelError(f"no torchvision weights for ConvNeXt variant {variant!r} (pretrained: "
                              f"{', '.join(CONVNEXT_ARCH)})", item="model.pretrained")

@@ -35,6 +35,17 @@ OUTPUTS = ("x_m", "y_m", "z_m", "yaw_deg", "pitch_deg")
 NORMS = ("layer", "batch")
 
 
+def check_norm(norm: str, *, pretrained: bool) -> None:
+    """``norm`` is one of :data:`NORMS`, and "layer" when the ConvNeXt starts from pretrained weights."""
+    from . import ModelError
+
+    if norm not in NORMS:
+        raise ModelError(f"norm is one of {', '.join(NORMS)}, not {norm!r}", item="model.params.norm")
+    if norm != "layer" and pretrained:
+        raise ModelError(f"norm = {norm!r} needs random init: the pretrained ConvNeXt weights hold LayerNorms",
+                         item="model.params.norm")
+
+
 def block_settings(variant: str | Sequence[Sequence[int]]):
     from torchvision.models.convnext import CNBlockConfig
 
@@ -154,10 +165,7 @@ class SkipConvNeXt(nn.Module):
         super().__init__()
         from torchvision.models.convnext import ConvNeXt, LayerNorm2d
 
-        if norm not in NORMS:
-            raise ValueError(f"norm is one of {', '.join(NORMS)}, not {norm!r}")
-        if norm != "layer" and net is not None:
-            raise ValueError("pretrained ConvNeXt weights hold LayerNorms: norm = \"batch\" trains from scratch only")
+        check_norm(norm, pretrained=net is not None)
 
         self.pool_grid = (int(pool_grid[0]), int(pool_grid[1]))
         if len(pool_grid) != 2 or min(self.pool_grid) < 1:
