@@ -33,24 +33,36 @@ INFO = ("seed", "seconds", "fps", "width", "arm_style", "arm_scale", "motion", "
         "second_person", "jpeg_quality", "latency_s")
 
 
-def measure(d: Path, radii=RADII) -> dict:
+def wide_pass(d: Path) -> tuple[dict, tuple | None]:
+    """One zoo session: its truth (``INFO``) and the hand method's wide pass as in the estimator (best shift, the fit
+    and ambiguity gates' inputs, the search range) in a row, and (take, method, best shift); the row says why, and
+    None, when the take does not open. (bench_sync_confidence.py measures from it too.)"""
     tr = zoo.truth(d)
-    truth = tr["latency_s"]
     row = {k: tr[k] for k in INFO}
-    t0 = time.perf_counter()
     s = load_session(d)
     rec = open_recording(s)
     try:
         take = E._open_take(s, rec.pose_track("camera"), rec.pose_track("finger"), rec.frames, None, None)
     except SyncError as e:
         row["open"] = str(e).split("shift: ", 1)[-1][:100]
-        return row
+        return row, None
     m = CentroidMethod()
     wide = m.wide(take)
     s1, i1 = peak(wide.grid, wide.r)
     amb = E._ambiguity(take, wide, s1)
-    row.update(s1_err=(s1 - truth) * 1e3, r_wide=float(wide.r[i1]),
-               second=max(E._second_peak(wide, i1, take.period), amb or 0.0), period=take.period, lo=take.lo, hi=take.hi)
+    row.update(r_wide=float(wide.r[i1]), second=max(E._second_peak(wide, i1, take.period), amb or 0.0),
+               period=take.period, lo=take.lo, hi=take.hi)
+    return row, (take, m, s1)
+
+
+def measure(d: Path, radii=RADII) -> dict:
+    t0 = time.perf_counter()
+    row, opened = wide_pass(d)
+    if opened is None:
+        return row
+    take, m, s1 = opened
+    truth = row["latency_s"]
+    row["s1_err"] = (s1 - truth) * 1e3
     for rad in radii:
         c = E.fine_candidate(take, m.fine(take, s1, rad))
         if c is None:  # no peak on the fine grid: the estimator skips such a fit, and so does every rule here

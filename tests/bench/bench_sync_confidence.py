@@ -22,42 +22,28 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # the repository root: tests.zoo below
 
-from pointdata.errors import SyncError
-from pointdata.session import load_session
-from pointdata.sources import open_recording
 from pointdata.sync import estimate as E
 from pointdata.sync.correlation import peak
 from pointdata.sync.centroid import centroid_score
 from pointdata.sync.gates import BOOTSTRAP, CENTROID_HALF_RANGE_S, MAX_CI_S, MIN_PEAK_R, MIN_STABLE, SECOND_PEAK_RATIO
 from pointdata.sync.images import centroid_pass
-from pointdata.sync.methods import CentroidMethod, FineFit
+from pointdata.sync.methods import FineFit
 from tests import zoo
+from tests.bench.bench_sync_bands import wide_pass
 
 VARIANTS = ((0.07, None), (0.14, None))  # (band radius m, model point: None = the hand's line at mid-exposure (the
 # estimator), else the mean of the two exposures' hand point this far from the tip to the back point)
 MODEL_POINTS = ((0.14, 0.0), (0.14, 0.5), (0.14, 1.0), (0.07, 0.5))  # --model-points: the mean-of-exposures model
-INFO = ("seed", "seconds", "fps", "width", "arm_style", "arm_scale", "motion", "sweep_s", "sleeve_matches_background",
-        "second_person", "jpeg_quality", "latency_s")
 
 
 def measure(d: Path, variants=VARIANTS) -> dict:
     """The hand method's wide pass and one fine fit per radius; arrays for the rules."""
-    tr = zoo.truth(d)
-    row = {k: tr[k] for k in INFO}
     t0 = time.perf_counter()
-    s = load_session(d)
-    rec = open_recording(s)
-    try:
-        take = E._open_take(s, rec.pose_track("camera"), rec.pose_track("finger"), rec.frames, None, None)
-    except SyncError as e:
-        row["open"] = str(e).split("shift: ", 1)[-1][:100]
+    row, opened = wide_pass(d)
+    if opened is None:
         return {"row": row}
-    m = CentroidMethod()
-    wide = m.wide(take)
-    s1, i1 = peak(wide.grid, wide.r)
-    amb = E._ambiguity(take, wide, s1)
-    row.update(s1=s1, r_wide=float(wide.r[i1]), second=max(E._second_peak(wide, i1, take.period), amb or 0.0),
-               period=take.period, lo=take.lo, hi=take.hi, motion_s=take.motion_s)
+    take, m, s1 = opened
+    row.update(s1=s1, motion_s=take.motion_s)
     arrays = {"motion_blocks": take.motion_blocks()}
     passes = {}
     for rad, point in variants:
