@@ -32,18 +32,39 @@ from pointdata.train.recipe import recipe_from_dict  # noqa: E402
 from tests.models_helpers import set_dotted  # noqa: E402
 
 
+def _mask(path: Path):
+    """A stored 0/255 mask PNG as booleans."""
+    import cv2
+
+    return cv2.imread(str(path), cv2.IMREAD_GRAYSCALE) > 127
+
+
+def _best_on_val(run: Path, dataset: Path) -> tuple:
+    """(recipe, task, model, samples, dataset) of a run's best.pt and split main's validation side."""
+    from pointdata.evaluate import side_samples
+    from pointdata.tasks import get_task
+    from pointdata.train.data import TaskDataset
+    from pointdata.train.engine import build_for, load_checkpoint, read_run
+
+    recipe, _ = read_run(run)
+    task = get_task(recipe.data.task)
+    model = build_for(recipe, task)
+    model.load_state_dict(load_checkpoint(run / "checkpoints" / "best.pt", recipe=recipe)["model"])
+    samples = side_samples(task, dataset, "main", "val", recipe.data.where)
+    return recipe, task, model, samples, TaskDataset(dataset, samples, recipe, task, train=False)
+
+
 def s_parts(dataset: Path, ev: Path) -> dict:
     """iou_mean = share_empty * empty_right + (1 - share_empty) * iou_arm: the share of test images without an arm,
     the share of those predicted empty, and the mean IoU over the images with an arm (from the evaluation's files)."""
-    import cv2
     import numpy as np
 
     samples = pd.read_parquet(dataset / "samples.parquet").set_index("sample_id")
     preds = pd.read_parquet(ev / "predictions.parquet")
     empty, arm = [], []
     for sid, mp in zip(preds["sample_id"], preds["mask_pred"]):
-        t = cv2.imread(str(dataset / samples.at[sid, "mask"]), cv2.IMREAD_GRAYSCALE) > 127
-        p = cv2.imread(str(ev / mp), cv2.IMREAD_GRAYSCALE) > 127
+        t = _mask(dataset / samples.at[sid, "mask"])
+        p = _mask(ev / mp)
         (arm if t.any() else empty).append((t & p).sum() / (t | p).sum() if t.any() else float(not p.any()))
     return {"share_empty": round(len(empty) / len(preds), 3), "empty_right": round(float(np.mean(empty)), 3),
             "iou_arm": round(float(np.mean(arm)), 3)}
@@ -59,24 +80,15 @@ def choose_on_val(run: Path, dataset: Path, grid: dict = S_GRID) -> dict:
     min_area, then the threshold nearer 0.5), with that val iou_mean / iou_pooled."""
     import dataclasses
 
-    import cv2
     import numpy as np
     import torch
 
-    from pointdata.evaluate import side_samples
-    from pointdata.tasks import get_task
     from pointdata.tasks.segmentation import drop_small, iou_summary
-    from pointdata.train.data import TaskDataset
-    from pointdata.train.engine import build_for, load_checkpoint, predict_frame, read_run
+    from pointdata.train.engine import predict_frame
 
-    recipe, _ = read_run(run)
-    task = get_task(recipe.data.task)
-    model = build_for(recipe, task)
-    model.load_state_dict(load_checkpoint(run / "checkpoints" / "best.pt", recipe=recipe)["model"])
-    samples = side_samples(task, dataset, "main", "val", recipe.data.where)
-    ds = TaskDataset(dataset, samples, recipe, task, train=False)
+    recipe, task, model, samples, ds = _best_on_val(run, dataset)
     base = ds.options
-    tmask = {sid: cv2.imread(str(dataset / m), cv2.IMREAD_GRAYSCALE) > 127 for sid, m in zip(samples["sample_id"], samples["mask"])}
+    tmask = {sid: _mask(dataset / m) for sid, m in zip(samples["sample_id"], samples["mask"])}
     scores = []
     for t in grid["threshold"]:
         ds.options = dataclasses.replace(base, threshold=t, min_area=0.0)
@@ -121,25 +133,18 @@ def val_blobs(run: Path, dataset: Path) -> dict:
     """best.pt on the validation side, images without / with an arm: percentiles (10, 25, 50, 75, 90) of the
     predicted area (px at p >= 0.5) and of the highest pixel probability (can a size or confidence cut tell
     a false blob from an arm?)."""
-    import cv2
     import numpy as np
     import torch
 
-    from pointdata.evaluate import side_samples
-    from pointdata.tasks import get_task
-    from pointdata.train.data import TaskDataset, model_input
-    from pointdata.train.engine import build_for, load_checkpoint, make_loader, read_run
+    from pointdata.train.data import model_input
+    from pointdata.train.engine import make_loader
 
-    recipe, _ = read_run(run)
-    task = get_task(recipe.data.task)
-    model = build_for(recipe, task).eval()
-    model.load_state_dict(load_checkpoint(run / "checkpoints" / "best.pt", recipe=recipe)["model"])
-    samples = side_samples(task, dataset, "main", "val", recipe.data.where)
-    ds = TaskDataset(dataset, samples, recipe, task, train=False)
+    recipe, _, model, samples, ds = _best_on_val(run, dataset)
+    model.eval()
     with torch.no_grad():
         prob = np.concatenate([torch.sigmoid(model(model_input(b, recipe, torch.device("cpu")))).numpy()[:, 0]
                                for b in make_loader(ds, recipe, None)]).reshape(len(samples), -1)
-    empty = np.array([not (cv2.imread(str(dataset / m), cv2.IMREAD_GRAYSCALE) > 127).any() for m in samples["mask"]])
+    empty = np.array([not _mask(dataset / m).any() for m in samples["mask"]])
     q = [10, 25, 50, 75, 90]
     return {k: {"n": int(sel.sum()), "area_px": np.percentile((prob[sel] >= 0.5).sum(1), q).round(1).tolist(),
                 "max_p": np.percentile(prob[sel].max(1), q).round(2).tolist()}
