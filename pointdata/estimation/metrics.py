@@ -50,6 +50,13 @@ def errors(truth: np.ndarray, pred: np.ndarray) -> dict[str, np.ndarray]:
     }
 
 
+def constant_prediction(truth: np.ndarray) -> np.ndarray:
+    """The trivial predictor of (N, 5) truth: every row its mean position, circular-mean yaw and mean pitch."""
+    truth = np.asarray(truth, float)
+    yaw = np.degrees(np.arctan2(np.sin(np.radians(truth[:, 3])).mean(), np.cos(np.radians(truth[:, 3])).mean()))
+    return np.tile(np.r_[truth[:, :3].mean(0), yaw, truth[:, 4].mean()], (len(truth), 1))
+
+
 def summarize(e: dict[str, np.ndarray]) -> dict[str, Any]:
     n = len(e["pos_mm"])
     if n == 0:

@@ -26,7 +26,7 @@ import numpy as np
 import pandas as pd
 
 from ..estimation.channels import channel_count, input_channels, missing_reasons, stored_arrays
-from ..estimation.metrics import PRED_COLUMNS, errors, join_truth, summarize
+from ..estimation.metrics import PRED_COLUMNS, constant_prediction, errors, join_truth, summarize
 from . import Task, TaskError, bin_order, coverage, distance_bin, predictions_frame, register_task, tag_groups
 
 ANGLE_BIN_DEG = 15.0
@@ -168,10 +168,7 @@ class Estimation(Task):
         if res.get("position_rmse_mm") is not None:
             res["combined_error"] = combined_error(res)
         if len(truth):
-            const = np.tile(np.r_[truth[:, :3].mean(0), np.degrees(np.arctan2(np.sin(np.radians(truth[:, 3])).mean(),
-                                                                                  np.cos(np.radians(truth[:, 3])).mean())),
-                                  truth[:, 4].mean()], (len(truth), 1))
-            t = summarize(errors(truth, const))
+            t = summarize(errors(truth, constant_prediction(truth)))
             res["trivial"] = {"predictor": "constant: the evaluated samples' mean position, circular-mean yaw, mean pitch",
                               **{k: t[k] for k in ("position_rmse_mm", "yaw_mae_deg", "pitch_mae_deg")}}
         dist = np.linalg.norm(truth[:, :3], axis=1) if len(truth) else np.zeros(0)

@@ -23,7 +23,7 @@ import pandas as pd
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 from pointdata.dataset import read_samples  # noqa: E402
-from pointdata.estimation.metrics import errors, join_truth  # noqa: E402
+from pointdata.estimation.metrics import constant_prediction, errors, join_truth  # noqa: E402
 
 NUMBERS = ("position_rmse_mm", "yaw_mae_deg", "pitch_mae_deg")
 
@@ -50,11 +50,6 @@ def load_row(ev: Path, samples: pd.DataFrame) -> tuple[np.ndarray, np.ndarray, n
     return truth, p, rows["participant"].to_numpy()
 
 
-def constant(truth: np.ndarray) -> np.ndarray:
-    yaw = np.degrees(np.arctan2(np.sin(np.radians(truth[:, 3])).mean(), np.cos(np.radians(truth[:, 3])).mean()))
-    return np.tile(np.r_[truth[:, :3].mean(0), yaw, truth[:, 4].mean()], (len(truth), 1))
-
-
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("evals", nargs="+", type=Path)
@@ -67,7 +62,7 @@ def main(argv=None) -> int:
         truth, pred, who = load_row(ev, samples)
         tables[ev.name] = per_participant(truth, pred, who)
         truth0, who0 = (truth, who) if truth0 is None else (truth0, who0)
-    tables["constant (side mean)"] = per_participant(truth0, constant(truth0), who0)
+    tables["constant (side mean)"] = per_participant(truth0, constant_prediction(truth0), who0)
     n_p = len(tables[a.evals[0].name]) - 1
     print(f"{n_p} participants, {int(tables[a.evals[0].name].loc['all', 'n'])} frames; ± = standard error over participants")
     print("| row | position RMSE (mm) | yaw MAE (°) | pitch MAE (°) |")
