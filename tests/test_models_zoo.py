@@ -116,6 +116,26 @@ def test_recognition_cnn_keeps_the_signal_through_its_8_fc_layers():
         build_model("pointing-cnn", {"pool_mode": "median"})
 
 
+def test_recognition_cnn_fc_norm_batch_keeps_the_outputs_apart_when_the_features_nearly_agree():
+    """fc_norm = "batch": still 8 linear layers, a BatchNorm1d after each of the 7 hidden ones; features that
+    differ little between images (the whole-image CNN's collapse to a constant) still give distinct logits."""
+    params = {"widths": [8, 16, 16, 32], "pool": 2, "fc": [64, 64, 32, 32, 16, 16, 8], "dropout": 0.0}
+    torch.manual_seed(0)
+    plain = build_model("pointing-cnn", params)
+    torch.manual_seed(0)
+    normed = build_model("pointing-cnn", {**params, "fc_norm": "batch"})
+    kinds = [type(x).__name__ for x in normed.classifier]
+    assert kinds.count("Linear") == 8 and kinds.count("BatchNorm1d") == 7
+    assert sum(p.numel() for p in normed.parameters()) > sum(p.numel() for p in plain.parameters())
+    f = 1.0 + 1e-3 * torch.randn(16, 128)  # nearly the same features for 16 images
+    spread = {k: float(m.classifier(f).std() / m.classifier(torch.ones(16, 128)).abs().mean().clamp_min(1e-6))
+              for k, m in (("plain", plain), ("batch", normed))}
+    assert spread["batch"] > 100 * spread["plain"], spread
+    assert normed(torch.randn(4, 3, 48, 64)).shape == (4, 1)
+    with pytest.raises(ValueError, match="fc_norm"):
+        build_model("pointing-cnn", {"fc_norm": "layer"})
+
+
 def test_segmentation_heads_start_at_the_arm_prior_and_dice_scores_overlap():
     from pointdata.models.segmentation import ARM_PRIOR
     from pointdata.tasks.segmentation import soft_dice_loss

@@ -16,7 +16,7 @@ class PointingCNN(nn.Module):
     """4 x (3x3 conv, BN, ReLU, 2x2 max-pool) -> adaptive (avg or max) pool to pool x pool -> flatten -> 8 FC layers."""
 
     def __init__(self, in_channels=3, out_dim=1, widths=(32, 64, 128, 256), pool=4, fc=(512, 256, 128, 64, 32, 16, 8),
-                 dropout=0.2, pool_mode="avg"):
+                 dropout=0.2, pool_mode="avg", fc_norm="none"):
         super().__init__()
         if len(widths) != 4 or len(fc) != 7:
             raise ValueError("the paper's CNN has 4 conv layers (widths) and 8 FC layers (7 hidden widths + output)")
@@ -29,9 +29,15 @@ class PointingCNN(nn.Module):
         # "max": the strongest response per cell, whatever its size (a small arm in a whole image is not averaged away)
         head = nn.AdaptiveAvgPool2d(pool) if pool_mode == "avg" else nn.AdaptiveMaxPool2d(pool)
         self.features = nn.Sequential(*layers, head, nn.Flatten())
+        if fc_norm not in ("none", "batch"):
+            raise ValueError("fc_norm is 'none' or 'batch'")
+        # "batch": BatchNorm1d after each hidden FC layer (before its ReLU). It keeps every unit's spread over the
+        # batch at 1, so the stack cannot settle on a constant output while the gesture's signal is still weak
         fcs, n = [], c * pool * pool
         for i, w in enumerate(fc):
-            fcs += [nn.Linear(n, w), nn.ReLU(inplace=True)] + ([nn.Dropout(dropout)] if i < 2 and dropout else [])
+            norm = [nn.BatchNorm1d(w)] if fc_norm == "batch" else []
+            fcs += [nn.Linear(n, w, bias=not norm), *norm, nn.ReLU(inplace=True)]
+            fcs += [nn.Dropout(dropout)] if i < 2 and dropout else []
             n = w
         fcs.append(nn.Linear(n, out_dim))
         self.classifier = nn.Sequential(*fcs)
@@ -49,7 +55,8 @@ class PointingCNN(nn.Module):
                 nn.init.kaiming_normal_(mod.weight, mode="fan_out", nonlinearity="relu")
             elif isinstance(mod, nn.Linear):
                 nn.init.kaiming_normal_(mod.weight, mode="fan_in", nonlinearity="relu")
-                nn.init.zeros_(mod.bias)
+                if mod.bias is not None:
+                    nn.init.zeros_(mod.bias)
         last = self.classifier[-1]
         nn.init.normal_(last.weight, std=0.01)  # the logit starts near 0 (p = 0.5) for every input
         nn.init.zeros_(last.bias)
@@ -60,9 +67,10 @@ class PointingCNN(nn.Module):
 
 @register("pointing-cnn", task="recognition", family="recognition")
 def pointing_cnn(*, in_channels: int = 3, out_dim: int = 1, widths: tuple = (32, 64, 128, 256), pool: int = 4,
-                 fc: tuple = (512, 256, 128, 64, 32, 16, 8), dropout: float = 0.2, pool_mode: str = "avg"):
+                 fc: tuple = (512, 256, 128, 64, 32, 16, 8), dropout: float = 0.2, pool_mode: str = "avg",
+                 fc_norm: str = "none"):
     """The paper's recognition CNN: 4 convolutional layers, 8 fully connected layers, sigmoid output."""
-    return PointingCNN(in_channels, out_dim, tuple(widths), pool, tuple(fc), dropout, pool_mode)
+    return PointingCNN(in_channels, out_dim, tuple(widths), pool, tuple(fc), dropout, pool_mode, fc_norm)
 
 
 @register("resnet18", task="recognition", family="recognition")
