@@ -16,7 +16,8 @@ training images and on the validation side. ``diag.head``:
 ``"fc8"`` (default: the recipe's model) or ``"linear"`` (the recipe's conv features and pool, then ONE linear
 layer: where the FC stack is the trouble, this one learns and the full model does not). ``diag.warmup``: steps of
 linear learning-rate warm-up (default 0). ``diag.target``: ``"pointing"`` (default) or ``"arm"`` (is there a
-lifted arm, i.e. a non-empty S mask: can the conv trunk see an arm in the whole image at all). The diagnosis never sees the test side.
+lifted arm, i.e. a non-empty S mask: can the conv trunk see an arm in the whole image at all). The diagnosis never
+sees the test side.
 """
 import json
 import sys
@@ -133,8 +134,8 @@ def main():
                 run, gr, alive = [], {}, {}
         tr, _, tauc = acc(X[:480], Y[:480])
         va, vs, vauc = acc(Xv, Yv)
-        print(f"epoch {e + 1} train-acc {tr:.3f} (AUC {tauc:.3f}) val-acc {va:.3f} (AUC {vauc:.3f}, logit std {vs:.3f}; majority "
-              f"{max(float(Yv.mean()), 1 - float(Yv.mean())):.3f}) cpu {time.process_time() - c0:.0f}s", flush=True)
+        print(f"epoch {e + 1} train-acc {tr:.3f} (AUC {tauc:.3f}) val-acc {va:.3f} (AUC {vauc:.3f}, "
+              f"logit std {vs:.3f}; majority {max(float(Yv.mean()), 1 - float(Yv.mean())):.3f}) cpu {time.process_time() - c0:.0f}s", flush=True)
 
 
 if __name__ == "__main__":
