@@ -135,7 +135,8 @@ def main():
         tr, _, tauc = acc(X[:480], Y[:480])
         va, vs, vauc = acc(Xv, Yv)
         print(f"epoch {e + 1} train-acc {tr:.3f} (AUC {tauc:.3f}) val-acc {va:.3f} (AUC {vauc:.3f}, "
-              f"logit std {vs:.3f}; majority {max(float(Yv.mean()), 1 - float(Yv.mean())):.3f}) cpu {time.process_time() - c0:.0f}s", flush=True)
+              f"logit std {vs:.3f}; majority {max(float(Yv.mean()), 1 - float(Yv.mean())):.3f}) "
+              f"cpu {time.process_time() - c0:.0f}s", flush=True)
 
 
 if __name__ == "__main__":
