@@ -269,6 +269,53 @@ def test_dataset_changed_since_the_run_is_refused(runs, ds, tmp_path):
     assert {f: f.read_bytes() for f in run.rglob("*") if f.is_file()} == before
 
 
+def test_s_evaluated_at_another_input_size_is_scored_at_the_stored_size(runs, ds, tmp_path):
+    """An S run whose [input] differs from the stored size (larger and smaller): its predicted masks are written at
+    the stored size and scored against the stored truth (as docs/models.md's smoke rows at 96x128 on a set stored
+    at 192x256)."""
+    import dataclasses
+    import shutil
+
+    import cv2
+
+    from pointdata.evaluate import evaluate_run
+    from pointdata.train.engine import read_run
+
+    samples = pd.read_parquet(ds / "samples.parquet").set_index("sample_id")
+    for h, w in ((96, 128), (32, 32)):
+        run = tmp_path / f"run-{h}x{w}"
+        shutil.copytree(runs["smoke-s-pointingnet"], run)
+        recipe, _ = read_run(run)
+        (run / "recipe.toml").write_text(recipe.replace(input=dataclasses.replace(recipe.input, height=h, width=w)).to_toml())
+        ev = tmp_path / f"eval-{h}x{w}"
+        metrics = evaluate_run(run, ds, "main", side="test", out=ev, progress=False).metrics
+        preds = pd.read_parquet(ev / "predictions.parquet")
+        assert len(preds) and preds["mask_pred"].notna().all()
+        for sid, mp in zip(preds["sample_id"], preds["mask_pred"]):
+            shape = cv2.imread(str(ev / mp), cv2.IMREAD_GRAYSCALE).shape
+            assert shape == (samples.at[sid, "height"], samples.at[sid, "width"]) != (h, w)
+        again = _recompute_s(preds, ds, ev)
+        assert metrics["iou_mean"] == pytest.approx(again["iou_mean"]) and metrics["iou_pooled"] == pytest.approx(again["iou_pooled"])
+
+
+def test_s_prediction_min_area_counts_stored_pixels():
+    """min_area is a share of the stored image, applied after the prediction is resized to the stored size: a 2x2
+    blob at half size is 16 stored pixels, kept by a 10-pixel floor and dropped by a 17-pixel one."""
+    from pointdata.tasks import get_task
+    from pointdata.tasks.segmentation import SegmentationOptions
+
+    task = get_task("segmentation")
+    out = torch.full((1, 1, 24, 32), -10.0)
+    out[0, 0, 5:7, 9:11] = 10.0
+    frame = pd.DataFrame([{"sample_id": "s0", "width": 64, "height": 48, "image": "images/a.jpg"}])
+    batch = {"index": torch.tensor([0])}
+    for px, kept in ((10, 16), (17, 0)):
+        (row,) = task.predict(out, batch, frame, SegmentationOptions(threshold=0.5, min_area=px / (64 * 48)))
+        assert row["_mask"].shape == (48, 64) and int((row["_mask"] > 0).sum()) == kept
+        if kept:
+            assert (row["_mask"][10:14, 18:22] == 255).all()
+
+
 def test_evaluate_external_predictions_counts_missing(ds, tmp_path):
     split = pd.read_parquet(ds / "splits" / "main.parquet")
     samples = pd.read_parquet(ds / "samples.parquet").merge(split, on="sample_id")
