@@ -392,3 +392,34 @@ def test_resume_of_a_run_that_picked_best_on_another_metric(ds, tmp_path):
     save_checkpoint(run2 / "checkpoints" / "last.pt", dict(ck, best_metric="position_rmse_mm", history=hist))
     with pytest.raises(RunError, match=r"\[best_metric\].*picked best.pt on val position_rmse_mm.*start a new run"):
         train(None, None, None, run2, resume=True, progress=False)
+
+
+def test_smoke_margin_is_per_participant_against_the_trivial_predictor(tmp_path):
+    """tests/bench/smoke_run.py's margin: per-image score minus the trivial predictor's, averaged per participant,
+    then its mean and standard error over participants (S: all background; H: the majority class)."""
+    import cv2
+
+    from tests.bench.smoke_run import margin
+
+    ds, ev = tmp_path / "ds", tmp_path / "ev"
+    (ds / "masks").mkdir(parents=True)
+    (ev / "masks").mkdir(parents=True)
+    boxes = {"a1": ((0, 0), None), "a2": ((4, 0), (4, 0)), "b1": ((0, 0), (2, 1)), "b2": ((4, 0), (2, 0))}
+    for sid, (t, p) in boxes.items():  # (truth, prediction): (n pixels of row 0, start) or None (empty)
+        for root, spec in ((ds, t), (ev, p)):
+            m = np.zeros((4, 8), np.uint8)
+            if spec and spec[0]:
+                m[0, spec[1]:spec[1] + spec[0]] = 255
+            cv2.imwrite(str(root / "masks" / f"{sid}.png"), m)
+    pd.DataFrame({"sample_id": list(boxes), "participant": ["A", "A", "B", "B"], "mask": [f"masks/{s}.png" for s in boxes],
+                  "pointing": [True, True, True, False]}).to_parquet(ds / "samples.parquet")
+    pd.DataFrame({"sample_id": list(boxes), "reason": None, "mask_pred": [f"masks/{s}.png" for s in boxes]}).to_parquet(
+        ev / "predictions.parquet")
+    # A: empty/empty (1 vs 1), exact arm (1 vs 0) -> +0.5; B: false blob (0 vs 1), half the arm (0.5 vs 0) -> -0.25
+    m = margin(ds, ev)
+    assert m["diff"] == pytest.approx(0.125) and m["se"] == pytest.approx(np.std([0.5, -0.25], ddof=1) / np.sqrt(2), abs=1e-4)
+    assert m["n_participants"] == 2 and m["metric"] == pytest.approx(0.625) and m["trivial"] == pytest.approx(0.5)
+    pd.DataFrame({"sample_id": list(boxes), "reason": None, "pred_pointing": [True, False, True, False]}).to_parquet(
+        ev / "predictions.parquet")  # H: majority class True (3 of 4); A: (1, 0) vs (1, 1), B: (1, 1) vs (1, 0)
+    m = margin(ds, ev)
+    assert m["diff"] == 0 and m["se"] == pytest.approx(0.5) and m["metric"] == 0.75 and m["trivial"] == 0.75

@@ -4,6 +4,7 @@
     python tests/bench/smoke_run.py RECIPE DATASET OUT ['{"dotted.key": value, ...}']
     python tests/bench/smoke_run.py --val-rule RUN DATASET OUT     # an S run trained before: the rule only
     python tests/bench/smoke_run.py --val-blobs RUN DATASET        # S best.pt on val: blob size / confidence
+    python tests/bench/smoke_run.py --margin DATASET EVAL...      # each evaluation's margin over its trivial predictor
 
 Trains ``RECIPE`` (a recipes/*.toml path) with the overrides on split ``main`` of ``DATASET`` into ``OUT/run``
 (``pointdata.train.engine.train``, as ``pointdata train``), evaluates best.pt and last.pt on the test side
@@ -68,6 +69,39 @@ def s_parts(dataset: Path, ev: Path) -> dict:
         (arm if t.any() else empty).append((t & p).sum() / (t | p).sum() if t.any() else float(not p.any()))
     return {"share_empty": round(len(empty) / len(preds), 3), "empty_right": round(float(np.mean(empty)), 3),
             "iou_arm": round(float(np.mean(arm)), 3)}
+
+
+def margin(dataset: Path, ev: Path) -> dict:
+    """How far an evaluation is above its trivial predictor, against the spread of the test participants.
+
+    Per image, the task's score (S: IoU, 1 when truth and prediction are both empty; H: 1 when right) minus the
+    trivial predictor's (all background: 1 on an image without an arm, else 0; the majority class of the
+    evaluated samples, as metrics.json's ``trivial``: 1 when the label is that class); averaged per participant,
+    then over participants: ``diff`` (= the metric's difference when every participant has as many images),
+    its standard error ``se`` over the ``n_participants``, and ``z`` = diff / se. docs/models.md calls a row
+    "well above" its trivial predictor at z >= 3."""
+    import numpy as np
+
+    samples = pd.read_parquet(dataset / "samples.parquet").set_index("sample_id")
+    preds = pd.read_parquet(ev / "predictions.parquet")
+    preds = preds[preds["reason"].isna()] if "reason" in preds else preds
+    who = samples.loc[preds["sample_id"], "participant"].to_numpy()
+    if "mask_pred" in preds:
+        score, trivial = [], []
+        for sid, mp in zip(preds["sample_id"], preds["mask_pred"]):
+            t, p = _mask(dataset / samples.at[sid, "mask"]), _mask(ev / mp)
+            u = (t | p).sum()
+            score.append((t & p).sum() / u if u else 1.0)
+            trivial.append(float(not t.any()))
+        score, trivial = np.array(score), np.array(trivial)
+    else:
+        y = samples.loc[preds["sample_id"], "pointing"].astype(bool).to_numpy()
+        score = (preds["pred_pointing"].astype(bool).to_numpy() == y).astype(float)
+        trivial = (y == (y.mean() >= 0.5)).astype(float)
+    d = pd.Series(score - trivial).groupby(who).mean()
+    se = float(d.std(ddof=1) / np.sqrt(len(d)))
+    return {"diff": round(float(d.mean()), 4), "se": round(se, 4), "z": round(float(d.mean()) / se, 1) if se else None,
+            "n_participants": len(d), "metric": round(float(score.mean()), 4), "trivial": round(float(trivial.mean()), 4)}
 
 
 # the prediction rule chosen on the validation side: sigmoid threshold x smallest kept blob (share of the image).
@@ -165,6 +199,10 @@ def main(recipe: str, dataset: str, out: str, overrides: dict) -> dict:
         m = evaluate_run(run, dataset, "main", side="test", out=out / f"ev-{r.name}-{ck}", checkpoint=ck, progress=False).metrics
         keys = ("iou_mean", "iou_pooled") if m["task"] == "segmentation" else ("accuracy", "f1", "confusion")
         row[ck] = {k: m[k] for k in keys} | {"trivial": m["trivial"]}
+        try:
+            row[ck]["margin"] = margin(Path(dataset), out / f"ev-{r.name}-{ck}")
+        except Exception as e:  # a diagnosis: keep the trained run's figures
+            row[ck]["margin_error"] = repr(e)
         if m["task"] == "segmentation":
             try:
                 row[ck] |= s_parts(Path(dataset), out / f"ev-{r.name}-{ck}")
@@ -195,6 +233,8 @@ if __name__ == "__main__":
         sys.exit(print(make_set(sys.argv[2])))
     if sys.argv[1] == "--val-blobs":
         sys.exit(print(json.dumps(val_blobs(Path(sys.argv[2]), Path(sys.argv[3])))))
+    if sys.argv[1] == "--margin":  # --margin DATASET EVAL...: each evaluation against its trivial predictor
+        sys.exit(print("\n".join(json.dumps({"eval": e} | margin(Path(sys.argv[2]), Path(e))) for e in sys.argv[3:])))
     if sys.argv[1] == "--val-rule":
         run_, out_ = Path(sys.argv[2]), Path(sys.argv[4])
         out_.mkdir(parents=True, exist_ok=True)
