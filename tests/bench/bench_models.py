@@ -141,16 +141,20 @@ def test_per_model_parameters_forward_and_train_step():
     per_model_table(sorted(p.stem for p in (REPO / "recipes").glob("*.toml")))
 
 
-BENCH_SET = dict(participants=192, seconds=6.67, fps=1.5, size_hw=(96, 128))  # + camera=small_camera(256, 192)
+BENCH_SET = dict(participants=192, seconds=6.67, fps=1.5, size_hw=(192, 256))  # + camera=small_camera(256, 192)
 # 192 participants x 10 frames (96 / 48 / 48 participants = 960 / 480 / 480 images): every participant its own
 # room and clothes, as the paper's S and H come from many environments; with 8 x 60 and 32 x 30 (16 training
-# participants) the models learnt the training participants' backgrounds and clothes
-SMOKE_EPOCHS = {"smoke-s-pointingnet": 48, "smoke-s-unet": 24, "smoke-h-cnn-seg": 20, "smoke-h-cnn-noseg": 20}
+# participants) the models learnt the training participants' backgrounds and clothes. Stored at 192x256, the
+# renderer's own size (no downscaling), the nearest of the smoke sizes to the paper's 288x384, for every model
+# alike: at 96x128 an arm at 3-5 m is 2-4 px wide and PointingNet-S's stride-32 latent 3x4 (docs/models.md).
+# The S recipes train at 192x256 (~4x the CPU per epoch of 96x128), so PointingNet-S has 24 epochs, not 48
+SMOKE_EPOCHS = {"smoke-s-pointingnet": 24, "smoke-s-unet": 24, "smoke-h-cnn-seg": 20, "smoke-h-cnn-noseg": 20}
 
 
 def test_smoke_recipes_beat_the_trivial_predictors(tmp_path):
     """The smoke recipes on BENCH_SET with the epochs of SMOKE_EPOCHS (plateau patience 4), test participants,
-    against the trivial predictors (docs/models.md "Measured"; one recipe: tests/bench/smoke_run.py)."""
+    well above the trivial predictors: best.pt's difference over them at least 3 standard errors of its mean over
+    the test participants (smoke_run.margin; docs/models.md "Measured"; one recipe: tests/bench/smoke_run.py)."""
     from pointdata.synth.sets import small_camera, synth_dataset
     from tests.bench.smoke_run import main as smoke_run
 
@@ -160,9 +164,9 @@ def test_smoke_recipes_beat_the_trivial_predictors(tmp_path):
         row = smoke_run(str(REPO / "recipes" / f"{name}.toml"), str(sets.dataset), str(tmp_path),
                         {"epochs": epochs, "optim.plateau_patience": 4})
         key = "iou_mean" if "iou_mean" in row["best"] else "accuracy"
-        out[name] = (row["best"][key], row["best"]["trivial"][key], row["train_cpu_s"])
+        out[name] = (row["best"][key], row["best"]["trivial"][key], row["best"]["margin"]["z"], row["train_cpu_s"])
     (tmp_path / "smoke.json").write_text(json.dumps(out))
-    assert all(v[0] > v[1] for v in out.values()), out
+    assert all(v[2] >= 3 for v in out.values()), out
 
 
 if __name__ == "__main__":  # python -m tests.bench.bench_models per-model OUT.jsonl [RECIPE ...]
