@@ -1,13 +1,17 @@
-"""The hand method's two-band combination (pointdata.sync.estimate.combine_bands), on hand-made fits: per-block sums
+"""The hand method's combinations of two fits (pointdata.sync.estimate.combine_bands: two bands; the split centroid
+with the ordinary one in pointdata.sync.estimate._fine_pass), on hand-made fits: per-block sums
 of the distances across the hand's line, d = b + v * (s - s0) + noise, as pointdata.sync.centroid keeps them."""
 
 from __future__ import annotations
+
+from dataclasses import replace
 
 import numpy as np
 
 from pointdata.sync.centroid import centroid_score
 from pointdata.sync.correlation import peak
-from pointdata.sync.estimate import combine_bands
+from pointdata.sync.estimate import _fine_pass, combine_bands
+from pointdata.sync.gates import COMBINED_MAX_CI_S, MAX_CI_S
 from pointdata.sync.methods import FineFit
 
 GRID = np.arange(0.040, 0.1205, 0.001)
@@ -56,3 +60,56 @@ def test_bands_that_disagree_are_not_combined():
 def test_a_band_whose_draws_jump_is_not_combined():
     a, b = _pair(0.0800, 0.0805, stable=0.5)
     assert combine_bands(a, b) is None
+
+
+class _Take:
+    """What pointdata.sync.estimate._fine_pass reads of a take: the blocks with motion, and the refusal."""
+
+    def motion_blocks(self):
+        return np.arange(N_BLOCKS)
+
+    def refuse(self, why):
+        raise AssertionError(why)
+
+
+def _fit(s0: float, noise: np.ndarray, v: np.ndarray, ci: float, band_m: float) -> FineFit:
+    """A hand-made fine fit as CentroidMethod.fine gives it: its sums per block, and a fixed 95 % half-width."""
+    c = _candidate(s0, noise, v, ci, band_m)
+    return FineFit(GRID, c[0].blocks, N_BLOCKS, len(c[0].blocks), lambda g, slope=0.0: c[1],
+                   lambda at, blocks, slope, dev: ci, band_m=band_m)
+
+
+class _Hand:
+    """A hand method whose ordinary fits in both bands are imprecise (6 ms) and whose split-centroid fit in the 0.14 m
+    band is precise (2.5 ms), at ``split_s``."""
+
+    name = "centroid"
+
+    def __init__(self, split_s: float):
+        rng = np.random.default_rng(7)
+        n = N_BLOCKS * PER_BLOCK
+        v = 300.0 * np.sin(np.linspace(0, 12 * np.pi, n))
+        common = np.repeat(rng.normal(0, 0.8, N_BLOCKS), PER_BLOCK)
+        self.f14 = _fit(0.0800, common + rng.normal(0, 1.5, n), v, 0.006, 0.14)
+        self.f07 = _fit(0.0802, common + rng.normal(0, 1.5, n), v, 0.006, 0.07)
+        self.s14 = replace(_fit(split_s, common + rng.normal(0, 0.3, n), v, 0.0025, 0.14), split=True)
+
+    def fines(self, take, s1):
+        return [self.f14]
+
+    def check_band(self, take, s1):
+        return self.f07
+
+    def split_check(self, take, s1, radius_m):
+        return self.s14 if radius_m == 0.14 else self.f07
+
+
+def test_a_split_centroid_that_agrees_makes_an_imprecise_fit_precise():
+    c = _fine_pass(_Take(), _Hand(0.0803), 0.08)
+    assert c[0].combined_split and c[7] <= COMBINED_MAX_CI_S
+    assert abs(c[3] - 0.0803) < 0.001
+
+
+def test_a_split_centroid_that_disagrees_is_not_used():
+    c = _fine_pass(_Take(), _Hand(0.0880), 0.08)  # 8 ms from the ordinary fits: a bias, not a gain in precision
+    assert not c[0].combined_split and c[7] > MAX_CI_S  # the 0.14 m fit, which the precision gate then refuses

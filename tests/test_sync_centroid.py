@@ -43,3 +43,22 @@ def test_the_fine_band_keeps_out_motion_beside_the_hand():
     _, _, narrow, _ = centroid_pass(frames, _StillHand(), keep, shifts, radius_m=0.06)
     assert abs(narrow[0, 0] - 101.0) < 0.6  # only the arm's change: half-way between its two positions
     assert wide[0, 0] - 101.0 > 2.0  # the wider band takes the blob's change in too
+
+
+def _wide_bar_frame(i: int, bar_x: int) -> Frame:
+    img = np.full((H, W), 200, np.uint8)
+    img[:, 101:] = 120  # the background is brighter left of x = 101 than right of it
+    img[60:181, bar_x - 10:bar_x + 11] = 20  # a dark arm 21 px wide (14 cm) across the hand's line
+    return Frame(i, i * 33_000_000, "mono8", img.tobytes(), W, H, W)
+
+
+def test_the_split_centroid_weighs_both_edges_of_a_wide_arm_alike():
+    # the arm moves 98 -> 104 px: its trailing edge uncovers the bright background (change 180), its leading edge
+    # covers the darker one (change 100). The change's centroid leans to the trailing edge; the mean of the
+    # brightening and the darkening change's centroids lies half-way between the two positions.
+    frames = [_wide_bar_frame(0, 98), _wide_bar_frame(1, 104)]
+    keep = lambda t: True  # noqa: E731
+    _, _, plain, _ = centroid_pass(frames, _StillHand(), keep, np.array([0.0]), radius_m=0.14)
+    _, _, split, _ = centroid_pass(frames, _StillHand(), keep, np.array([0.0]), radius_m=0.14, split=True)
+    assert abs(split[0, 0] - 101.0) < 0.6
+    assert 101.0 - plain[0, 0] > 2.0

@@ -49,6 +49,7 @@ from .gates import (
     BLOCK_S,
     BAND_AGREE_SIGMAS,
     COMBINED_MAX_CI_S,
+    SPLIT_CHECK,
     BOOTSTRAP,
     DRIFT_MIN_CHANGE_S,
     DRIFT_MIN_SIGMAS,
@@ -100,6 +101,7 @@ class SyncEstimate:
     drift_se_ppm: float = float("nan")  # standard error of the drift fit
     band_m: float = float("nan")  # hand method: radius of the band around the hand segments whose fit was kept
     combined_band_m: float = float("nan")  # hand method: the other band whose fit was combined with it (NaN: none)
+    combined_split: bool = False  # hand method: the fit combined with the split-centroid fit of the same band
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -480,8 +482,10 @@ def _fine_pass(take: Take, meth, s1: float) -> tuple:
     informative motion); the fit kept is the most precise (smallest 95 % half-width) of those whose draws agree
     (``MIN_STABLE``) and whose peak is inside its grid, else the most precise of all. The hand method, when that fit
     fails the precision gate: a second fit in the narrower band ``CHECK_BAND_RADIUS_M``, combined with it when the two
-    agree (:func:`combine_bands`) and the combination's half-width is under ``COMBINED_MAX_CI_S``. Returns (fit, score,
-    curve, shift, index, blocks, stable, ci, rng)."""
+    agree (:func:`combine_bands`) and the combination's half-width is under ``COMBINED_MAX_CI_S``; when that fails too
+    (``SPLIT_CHECK``), the fit of the split centroid (the mean of the brightening and darkening change's centroids) in
+    the 0.14 m band, then in the 0.07 m band, combined in the same way with the ordinary fit of that band. Returns
+    (fit, score, curve, shift, index, blocks, stable, ci, rng)."""
     out = [c for c in (fine_candidate(take, fit) for fit in meth.fines(take, s1)) if c is not None]
     if not out:
         raise take.refuse("the hand is never in view with a valid pose")
@@ -492,7 +496,19 @@ def _fine_pass(take: Take, meth, s1: float) -> tuple:
         return best
     other = fine_candidate(take, check(take, s1))
     both = combine_bands(other, best) if other is not None else None
-    return both if both is not None and both[7] <= COMBINED_MAX_CI_S else best
+    if both is not None and both[7] <= COMBINED_MAX_CI_S:
+        return both
+    split = getattr(meth, "split_check", None)
+    if split is None or not SPLIT_CHECK:
+        return best
+    for c in (best, other):  # the split centroid checked against the ordinary one: the 0.14 m band, then 0.07 m
+        if c is None:
+            continue
+        sp = fine_candidate(take, split(take, s1, c[0].band_m))
+        comb = combine_bands(sp, c) if sp is not None else None
+        if comb is not None and comb[7] <= COMBINED_MAX_CI_S:
+            return (replace(comb[0], combined_band_m=float("nan"), combined_split=True),) + comb[1:]
+    return best
 
 
 def _estimate_with(take: Take, name: str, window_s: float) -> tuple[SyncEstimate, Evidence]:
@@ -548,6 +564,7 @@ def _estimate_with(take: Take, name: str, window_s: float) -> tuple[SyncEstimate
         drift_se_ppm=f.drift_se_ppm,
         band_m=fit.band_m,
         combined_band_m=fit.combined_band_m,
+        combined_split=fit.combined_split,
     )
     return est, ev
 

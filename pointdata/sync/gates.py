@@ -24,6 +24,10 @@ CHECK_BAND_RADIUS_M = 0.07  # hand method: when the fit in the 0.14 m band fails
 # (BAND_AGREE_SIGMAS) and the combination is precise (COMBINED_MAX_CI_S) (docs/sync.md "How the gates were set")
 BAND_AGREE_SIGMAS = 1.96  # the two bands' shifts may differ by this many standard errors of their difference
 COMBINED_MAX_CI_S = 0.004  # required 95 % half-width of the two bands' combination
+SPLIT_CHECK = True  # hand method: when the bands' combination fails too, the split centroid (the mean of the brightening
+# and the darkening change's centroids: an arm's two edges weigh alike however unequal their contrast) is fitted in the
+# 0.14 m band, then the 0.07 m one, and combined with the ordinary centroid's fit of that band when they agree, under
+# the same BAND_AGREE_SIGMAS and COMBINED_MAX_CI_S (issue 12's fifth round, docs/sync.md "How the gates were set")
 CLIP_FRACTION = 0.03  # wide search: a centroid farther than this (x image width) from the line counts as this far
 ARM_STEP_S = 0.002  # arm method: candidate spacing of its fine pass
 DEFAULT_LATENCY_RANGE_S = (-0.05, 0.5)  # search range of latency_s = "auto", added to the known offset

@@ -19,6 +19,7 @@ from .gates import HAND_RADIUS_M
 from .hand_track import HandTrack
 
 WORK_WIDTH = 320  # frames are analysed at about this width (JPEG decodes directly at 1/2, 1/4, 1/8)
+SPLIT_MIN_SHARE = 0.1  # centroid_pass(split=True): each sign of the change needs this share of its weight
 
 
 def decode_gray(frame: Frame, width: int) -> tuple[np.ndarray, float]:
@@ -102,13 +103,22 @@ def roi_pass(frames: Iterable[Frame], hand: HandTrack, centre_of: Callable[[int,
 
 
 def centroid_pass(frames: Iterable[Frame], hand: HandTrack, keep: Callable[[int], bool], shifts: np.ndarray,
-                   radius_m: float = HAND_RADIUS_M) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+                   radius_m: float = HAND_RADIUS_M, saturate: float | None = None, split: bool = False
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """One streaming pass: per frame pair, the centroid (full-resolution px) of the image change inside a band
     of ``radius_m`` (in the image at the hand's depth) along the hand segments predicted at ``shifts``, and the
     change's total weight.
 
     The change between two frames lies between the arm's two positions, whatever its width or colour; its
-    centroid, across the hand's line, is where the hand was half-way between the two exposures."""
+    centroid, across the hand's line, is where the hand was half-way between the two exposures.
+
+    ``split``: the centroid is the mean of two centroids, that of the change where the image got brighter and that of
+    the change where it got darker (each at least ``SPLIT_MIN_SHARE`` of the change; else the one centroid). An arm
+    darker (or brighter) than the background makes one sign at its leading edge and the other at its trailing edge,
+    so the mean lies half-way between the edges however unequal their contrast against a textured background: the
+    weight of the change no longer pulls the centroid towards one edge by up to half the arm's width.
+    ``saturate``: each pixel's weight capped at this (the change's extent rather than its contrast; the bench only,
+    docs/sync.md "Approaches compared")."""
     tp, tc, cen, wts = [], [], [], []
     for prev_t, t, prev, norm, scale in frame_pairs(frames, hand.width, keep, blur=True):
         c_val, w_val = (np.nan, np.nan), 0.0
@@ -136,10 +146,19 @@ def centroid_pass(frames: Iterable[Frame], hand: HandTrack, keep: Callable[[int]
                 ad = np.abs(norm - prev)
                 thr = 3.0 * float(np.median(ad[::2, ::2])) + 0.02
                 wgt = np.maximum(ad[y0:y1, x0:x1] - thr, 0.0) * (mask > 0)
+                if saturate is not None:
+                    wgt = np.minimum(wgt, saturate)
                 tot = float(wgt.sum())
                 if tot > 0:
                     yy, xx = np.mgrid[y0:y1, x0:x1]
                     cx, cy = float((wgt * xx).sum() / tot), float((wgt * yy).sum() / tot)
+                    if split:
+                        pos = (norm - prev)[y0:y1, x0:x1] > 0
+                        wp, wn = wgt * pos, wgt * ~pos
+                        tp_, tn_ = float(wp.sum()), float(wn.sum())
+                        if tp_ > SPLIT_MIN_SHARE * tot and tn_ > SPLIT_MIN_SHARE * tot:
+                            cx = 0.5 * (float((wp * xx).sum()) / tp_ + float((wn * xx).sum()) / tn_)
+                            cy = 0.5 * (float((wp * yy).sum()) / tp_ + float((wn * yy).sum()) / tn_)
                     c_val, w_val = ((cx + 0.5) / scale - 0.5, (cy + 0.5) / scale - 0.5), tot / (scale * scale)
         tp.append(prev_t)
         tc.append(t)

@@ -14,7 +14,7 @@ estimate and a 95 % half-width of the shift.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Callable
 
 import numpy as np
@@ -55,6 +55,8 @@ class FineFit:
     cfit: CentroidFit | None = None  # the hand method's fit (diagnostics)
     band_m: float = float("nan")  # the hand method: the band's radius around the hand segments
     combined_band_m: float = float("nan")  # the hand method: the other band whose fit was combined with this one
+    split: bool = False  # the hand method: the split centroid (mean of the brightening and darkening change's centroids)
+    combined_split: bool = False  # the hand method: combined with the split-centroid fit of the same band
 
 
 def _blocks(t_cur: np.ndarray, t0: int) -> tuple[np.ndarray, int]:
@@ -90,10 +92,18 @@ class CentroidMethod:
         """The fine fit in the narrower band that the estimator combines with the kept one when they agree."""
         return self.fine(take, s1, CHECK_BAND_RADIUS_M)
 
-    def fine(self, take: Take, s1: float, radius_m: float = HAND_RADIUS_M, point: float | None = None) -> FineFit:
+    def split_check(self, take: Take, s1: float, radius_m: float) -> FineFit:
+        """The fine fit in the band ``radius_m`` with the split centroid (the mean of the brightening and the darkening
+        change's centroids, :func:`pointdata.sync.images.centroid_pass`), which the estimator combines with the fit of
+        the ordinary centroid in the same band when the two agree."""
+        return self.fine(take, s1, radius_m, split=True)
+
+    def fine(self, take: Take, s1: float, radius_m: float = HAND_RADIUS_M, point: float | None = None,
+             split: bool = False) -> FineFit:
         near = s1 + np.linspace(-CENTROID_HALF_RANGE_S, CENTROID_HALF_RANGE_S, 7)
-        return self.fine_from(take, s1, centroid_pass(take.frames(), take.hand, take.keep, near, radius_m), radius_m,
-                              point)
+        fit = self.fine_from(take, s1, centroid_pass(take.frames(), take.hand, take.keep, near, radius_m, split=split),
+                             radius_m, point)
+        return replace(fit, split=split)
 
     def fine_from(self, take: Take, s1: float, centroids: tuple, radius_m: float, point: float | None) -> FineFit:
         """The fine fit from one centroid pass (the bench fits several models to one pass)."""

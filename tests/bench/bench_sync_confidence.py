@@ -36,8 +36,10 @@ VARIANTS = ((0.07, None), (0.14, None))  # (band radius m, model point: None = t
 MODEL_POINTS = ((0.14, 0.0), (0.14, 0.5), (0.14, 1.0), (0.07, 0.5))  # --model-points: the mean-of-exposures model
 
 
-def measure(d: Path, variants=VARIANTS) -> dict:
-    """The hand method's wide pass and one fine fit per radius; arrays for the rules."""
+def measure(d: Path, variants=VARIANTS, saturate: float | None = None, split: bool = False) -> dict:
+    """The hand method's wide pass and one fine fit per radius; arrays for the rules. ``saturate``: the fine passes'
+    change weights capped at this (pointdata.sync.images.centroid_pass; None: as they are); ``split``: the centroid
+    as the mean of the brightening and the darkening change's centroids."""
     t0 = time.perf_counter()
     row, opened = wide_pass(d)
     if opened is None:
@@ -49,7 +51,7 @@ def measure(d: Path, variants=VARIANTS) -> dict:
     for rad, point in variants:
         if rad not in passes:
             near = s1 + np.linspace(-CENTROID_HALF_RANGE_S, CENTROID_HALF_RANGE_S, 7)
-            passes[rad] = centroid_pass(take.frames(), take.hand, take.keep, near, rad)
+            passes[rad] = centroid_pass(take.frames(), take.hand, take.keep, near, rad, saturate, split)
         fit = m.fine_from(take, s1, passes[rad], rad, point)
         c = E.fine_candidate(take, fit)
         key = f"r{int(round(rad * 100)):02d}" + ("" if point is None else f"p{int(round(point * 10)):02d}")
@@ -81,19 +83,34 @@ def _passes_peak(r: dict, c: tuple) -> bool:
     return r["r_wide"] >= MIN_PEAK_R and r["second"] < SECOND_PEAK_RATIO and not edge
 
 
-def outcomes(r: dict) -> dict:
-    """Per rule: (accepted?, shift) of the hand method on one cached session."""
+def outcomes(r: dict, rs: dict | None = None) -> dict:
+    """Per rule: (accepted?, shift) of the hand method on one cached session; ``rs``: the same session's cache with the
+    split centroid (``--split``), for the split rules."""
     if "open" in r or "r14" not in r:
         return {}
     c14 = _candidate(r, "r14")
     out = {}
     base = _passes_peak(r, c14) and c14[6] >= MIN_STABLE and c14[7] <= MAX_CI_S
-    out["0.14 m band, analytic half-width <= 5 ms (default before this round)"] = (base, c14[3])
+    out["0.14 m band, analytic half-width <= 5 ms"] = (base, c14[3])
     comb = E.combine_bands(_candidate(r, "r07"), c14) if "r07" in r else None
     for t in (0.003, 0.004, 0.005):
         ok = comb is not None and _passes_peak(r, comb) and comb[7] <= t
         name = f"and else the 0.07 m and 0.14 m bands combined when they agree, half-width <= {t * 1e3:g} ms"
         out[name] = (True, c14[3]) if base else (ok, comb[3] if comb is not None else np.nan)
+    if rs is not None and "r14" in rs:
+        default = out["and else the 0.07 m and 0.14 m bands combined when they agree, half-width <= 4 ms"]
+        cs = _candidate(rs, "r14")
+        out["split centroid alone: 0.14 m band <= 5 ms, else the bands combined <= 4 ms"] = (
+            (True, cs[3]) if _passes_peak(rs, cs) and cs[6] >= MIN_STABLE and cs[7] <= MAX_CI_S else
+            _combined(rs, E.combine_bands(_candidate(rs, "r07"), cs) if "r07" in rs else None, 0.004))
+        for t in (0.004, 0.005):
+            got = default
+            for key in ("r14", "r07"):  # as pointdata.sync.estimate._fine_pass: the 0.14 m band, then 0.07 m
+                if got[0] or key not in rs or key not in r:
+                    continue
+                got = _combined(r, E.combine_bands(_candidate(rs, key), _candidate(r, key)), t)
+            out[f"default (bands <= 4 ms), and else the split centroid combined with the ordinary one of the same band "
+                f"when they agree, half-width <= {t * 1e3:g} ms"] = got
     A = r["arrays"]
     sums, present, grid = A["r14_sums"], A["r14_present"], A["r14_grid"]
     rng = np.random.default_rng(0)
@@ -115,17 +132,24 @@ def outcomes(r: dict) -> dict:
     return out
 
 
-def rules(rows: list[dict], arm_ok: set[int] = frozenset()) -> str:
+def _combined(r: dict, c: tuple | None, need: float) -> tuple[bool, float]:
+    """(accepted?, shift) of a combination (None: not combined) under the half-width ``need``."""
+    return (c is not None and _passes_peak(r, c) and c[7] <= need, c[3] if c is not None else np.nan)
+
+
+def rules(rows: list[dict], arm_ok: set[int] = frozenset(), split_rows: list[dict] | None = None) -> str:
     """What each rule accepts over the cached sessions; ``arm_ok``: sessions the arm method (tried after a refusal of
-    the hand method) is known to estimate right, counted as accepted when the rule refuses."""
-    per = {r["seed"]: outcomes(r) for r in rows}
-    names = next((list(v) for v in per.values() if v), [])
+    the hand method) is known to estimate right, counted as accepted when the rule refuses; ``split_rows``: the
+    sessions' caches with the split centroid (``--split``)."""
+    split = {r["seed"]: r for r in split_rows or []}
+    per = {r["seed"]: outcomes(r, split.get(r["seed"]) if split_rows is not None else None) for r in rows}
+    names = max((list(v) for v in per.values()), key=len, default=[])
     swept = {r["seed"] for r in rows if r["sweep_s"] >= 3.0}
     truth = {r["seed"]: r["latency_s"] for r in rows}
     out = ["| rule (hand method) | accepted | wrong | worst accepted error ms | refused among >= 3 s sweeping |",
            "| --- | --- | --- | --- | --- |"]
     for name in names:
-        acc = {s for s, v in per.items() if v and v[name][0]}
+        acc = {s for s, v in per.items() if v and name in v and v[name][0]}
         errs = {s: (per[s][name][1] - truth[s]) * 1e3 for s in acc}
         wrong = sorted(s for s, e in errs.items() if abs(e) > 5.0)
         ref = sorted(s for s in swept if s not in acc and s not in arm_ok)
@@ -153,19 +177,22 @@ if __name__ == "__main__":
     ap.add_argument("--only", default="")
     ap.add_argument("--model-points", action="store_true", help="also fit the mean-of-exposures model (MODEL_POINTS)")
     ap.add_argument("--out", type=Path, required=True, help="a folder: one zNNN.npz per session (done ones skipped)")
+    ap.add_argument("--saturate", type=float, default=None, help="cap the fine passes' change weights at this")
+    ap.add_argument("--split", action="store_true", help="fine passes: mean of the brightening and darkening centroids")
     ap.add_argument("--rules-only", action="store_true", help="only apply the rules to the sessions in --out")
+    ap.add_argument("--split-out", type=Path, default=None, help="with --rules-only: the split centroid's cache (--split)")
     ap.add_argument("--arm-ok", default="", help="seeds the arm method estimates right (counted as accepted on refusal)")
     a = ap.parse_args()
     a.out.mkdir(parents=True, exist_ok=True)
     arm_ok = {int(x) for x in a.arm_ok.split(",")} if a.arm_ok else set()
     if a.rules_only:
-        print(rules(load(a.out), arm_ok))
+        print(rules(load(a.out), arm_ok, load(a.split_out) if a.split_out else None))
         raise SystemExit
     only = {int(x) for x in a.only.split(",")} if a.only else None
     cfgs = [c for c in zoo.zoo_configs(a.count, a.seed_offset) if only is None or c.seed in only]
     todo = [c for c in cfgs if not (a.out / f"z{c.seed:03d}.npz").exists()]
     for d in zoo.build(a.root, todo):
-        res = measure(d, VARIANTS + (MODEL_POINTS if a.model_points else ()))
+        res = measure(d, VARIANTS + (MODEL_POINTS if a.model_points else ()), a.saturate, a.split)
         row = res.pop("row")
         np.savez_compressed(a.out / f"z{row['seed']:03d}.npz", row=json.dumps(row), **res)
         print(row["seed"], f"{row.get('cpu_s', 0):.1f} s", flush=True)

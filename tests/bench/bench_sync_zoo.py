@@ -5,7 +5,8 @@
 
 or ``pytest -m bench tests/bench/bench_sync_zoo.py -s`` (the whole zoo, new estimator: no wrong estimate).
 Sessions are generated once under ``--root`` and reused. With ZOO_NO_BAND_CHECK=1 in the environment the
-hand method's two-band combination is switched off (the estimator of the rounds before). An estimate is *right* when it is within
+hand method's two-band combination is switched off (the estimator of the rounds before); with ZOO_NO_SPLIT_CHECK=1 the
+split-centroid check (issue 12's fifth round). An estimate is *right* when it is within
 5 ms of the true latency, *wrong* otherwise; a refusal (SyncError) is counted apart. ``--jobs``
 sessions run in parallel processes.
 """
@@ -55,6 +56,8 @@ def run_one(session_dir: str | Path, estimator: str = "new", window: tuple[float
 
             if os.environ.get("ZOO_NO_BAND_CHECK"):  # the estimator before issue 12's fourth round: no band combination
                 E.COMBINED_MAX_CI_S = -1.0
+            if os.environ.get("ZOO_NO_SPLIT_CHECK"):  # the estimator before issue 12's fifth round: no split centroid
+                E.SPLIT_CHECK = False
 
             est, _ = estimate_shift(s, cam, fin, rec.frames, time_range_s=window, method=method)
         err = est.shift_s - truth["latency_s"]
@@ -62,7 +65,8 @@ def run_one(session_dir: str | Path, estimator: str = "new", window: tuple[float
                    drift_claimed=bool(est.drift_detected or est.drift_applied), drift_ppm=est.drift_ppm)
         if hasattr(est, "ci_s"):
             row.update(ci_ms=est.ci_s * 1000, stable=est.stable, method=est.method, motion_s=est.motion_s,
-                       band_m=getattr(est, "band_m", None), combined_band_m=getattr(est, "combined_band_m", None))
+                       band_m=getattr(est, "band_m", None), combined_band_m=getattr(est, "combined_band_m", None),
+                       combined_split=getattr(est, "combined_split", None))
     except SyncError as e:
         row.update(outcome="refused", reason=str(e).split("shift: ", 1)[-1][:140])
     row["cpu_s"] = time.perf_counter() - t0
