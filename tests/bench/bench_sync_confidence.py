@@ -159,6 +159,26 @@ def rules(rows: list[dict], arm_ok: set[int] = frozenset(), split_rows: list[dic
     return "\n".join(out)
 
 
+def scatter(rows: list[dict], split_rows: list[dict]) -> str:
+    """The residual scatter across the line at the true shift (1.4826 MAD, 0.14 m band) by arm width: the ordinary
+    centroid against the split one (median over the sessions cached in both)."""
+    def sig(r: dict) -> float:
+        A = r["arrays"]
+        d = A["r14_d"][:, int(np.argmin(np.abs(A["r14_grid"] - r["latency_s"])))]
+        d = d[np.isfinite(d)]
+        return float(1.4826 * np.median(np.abs(d - np.median(d))))
+
+    split = {r["seed"]: r for r in split_rows if "r14" in r}
+    pairs = [(r["arm_scale"], sig(r), sig(split[r["seed"]])) for r in rows if "r14" in r and r["seed"] in split]
+    out = ["| arm width | sessions | ordinary centroid | split centroid |", "| --- | --- | --- | --- |"]
+    for lo, hi in ((0.0, 1.0), (1.0, 2.0), (2.0, 3.1)):
+        sel = [(a, b) for w, a, b in pairs if lo <= w < hi]
+        if sel:
+            a, b = np.median(np.array(sel), axis=0)
+            out.append(f"| {lo:g}-{min(hi, 3):g}x | {len(sel)} | {a:.2f} px | {b:.2f} px |")
+    return "\n".join(out)
+
+
 def load(out: Path) -> list[dict]:
     res = []
     for p in sorted(out.glob("z*.npz")):
@@ -186,7 +206,10 @@ if __name__ == "__main__":
     a.out.mkdir(parents=True, exist_ok=True)
     arm_ok = {int(x) for x in a.arm_ok.split(",")} if a.arm_ok else set()
     if a.rules_only:
-        print(rules(load(a.out), arm_ok, load(a.split_out) if a.split_out else None))
+        rows = load(a.out)
+        print(rules(rows, arm_ok, load(a.split_out) if a.split_out else None))
+        if a.split_out:
+            print(scatter(rows, load(a.split_out)))
         raise SystemExit
     only = {int(x) for x in a.only.split(",")} if a.only else None
     cfgs = [c for c in zoo.zoo_configs(a.count, a.seed_offset) if only is None or c.seed in only]
