@@ -45,6 +45,7 @@ from .correlation import peak
 from .evidence import Evidence, measure_evidence
 from .gates import (
     ADVICE,
+    ARM_CROSS_CHECK,
     ARM_STEP_S,
     BLOCK_S,
     BAND_AGREE_SIGMAS,
@@ -102,6 +103,9 @@ class SyncEstimate:
     band_m: float = float("nan")  # hand method: radius of the band around the hand segments whose fit was kept
     combined_band_m: float = float("nan")  # hand method: the other band whose fit was combined with it (NaN: none)
     combined_split: bool = False  # hand method: the fit combined with the split-centroid fit of the same band
+    hand_shift_s: float = float("nan")  # arm method: the refused hand fit it was checked against (ARM_CROSS_CHECK) ...
+    hand_ci_s: float = float("nan")  # ... its 95 % half-width ...
+    hand_stable: float = float("nan")  # ... and its share of agreeing bootstrap draws
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -135,6 +139,9 @@ class Take:
     b_ns: int
     moving: np.ndarray  # (len(stamps) - 1,) frame intervals with informative motion
     motion_s: float  # seconds of informative motion
+    hand_fit: "_Fit | None" = None  # the hand method's last fit of this take (shift, agreement, half-width), refused or
+    # not; the arm method is checked against it (ARM_CROSS_CHECK)
+    hand_inside: bool = False  # that fit's peak inside its grid
 
     @property
     def t0(self) -> int:
@@ -375,6 +382,25 @@ def _check_constant(take: Take, method: str, f: _Fit, n_windows: int) -> None:
                       "clock_drift_ppm = 0")
 
 
+def _check_shape_free(take: Take, f: _Fit) -> None:
+    """The arm method's cross-check (``ARM_CROSS_CHECK``): its capsule model assumes an arm's shape, and its bootstrap
+    half-width cannot see the bias of a wrong shape (a bent arm, a sleeve that matches the background), so its estimate
+    is accepted only inside the 95 % interval of the shape-free hand fit of the same take (refused by the hand method's
+    own gates, typically for precision), and only when that fit's draws agree and its peak is inside its grid. Without
+    a hand fit (method "arm" alone) the arm method stands alone; a hand method tried without a fit refuses it."""
+    h = take.hand_fit
+    if not ARM_CROSS_CHECK or h is None:
+        return
+    if not (h.stable >= MIN_STABLE and take.hand_inside and np.isfinite(h.ci)):
+        raise take.refuse(f"the arm method's estimate {f.shift * 1000:.1f} ms has no shape-free check: the hand "
+                          f"method's fit does not agree over the take ({h.stable:.0%} of its bootstrap draws stay "
+                          f"within {JUMP_S * 1000:.0f} ms, need {MIN_STABLE:.0%})")
+    if not abs(f.shift - h.shift) <= h.ci:
+        raise take.refuse(f"the arm method's estimate {f.shift * 1000:.1f} ms lies outside the shape-free hand "
+                          f"method's 95 % interval {h.shift * 1000:.1f} +- {h.ci * 1000:.1f} ms (the arm's assumed "
+                          f"shape biases it)")
+
+
 def estimate_shift(
     session: Session,
     camera: PoseTrack,
@@ -516,6 +542,8 @@ def _estimate_with(take: Take, name: str, window_s: float) -> tuple[SyncEstimate
     Raises SyncError when one of its gates refuses."""
     meth = method_named(name)
     method = meth.name
+    if method == "centroid":  # tried: the arm method is then checked against its fit, none (NaN) refusing it
+        take.hand_fit, take.hand_inside = _Fit(float("nan"), float("nan"), float("nan"), [], float("nan")), False
     # pass 1: the whole search range
     wide = meth.wide(take)
     if not np.isfinite(wide.r).any():
@@ -529,6 +557,8 @@ def _estimate_with(take: Take, name: str, window_s: float) -> tuple[SyncEstimate
     # pass 2: around the first estimate (hand method: one fit per band radius, the most precise one is kept)
     c = _fine_pass(take, meth, s1)
     fit, score, r, shift, j, present, stable, ci, rng = c
+    if method == "centroid":  # kept for the arm method's cross-check, whichever gate refuses below
+        take.hand_fit, take.hand_inside = _Fit(shift, stable, ci, [], float("nan")), 0 < j < len(fit.grid) - 1
     contrast = float(r[j] - np.nanmedian(r))
     side = np.interp([shift - take.period, shift + take.period], fit.grid, r)
     sharp = float((r[j] - np.nanmax(side)) / abs(r[j])) if r[j] != 0 else float("nan")
@@ -539,7 +569,11 @@ def _estimate_with(take: Take, name: str, window_s: float) -> tuple[SyncEstimate
     windows = wins.estimates(fit.prepare(fine), fine)
     f = _Fit(shift, stable, ci, windows, _spread(np.array([w["shift_s"] for w in windows])))
     f = _drift(take, method, fit, wins, present, rng, f)
+    if method == "centroid":
+        take.hand_fit = f
     _check_constant(take, method, f, wins.n)
+    if method == "arm":
+        _check_shape_free(take, f)
     # the evidence: image change in the ROI at the hand, and the MoCap hand motion, at the estimate
     ev = measure_evidence(take.frames(), take.hand, take.keep, take.t0, f.shift, f.drift_ppm * 1e-6 if f.applied else 0.0)
     est = SyncEstimate(
@@ -565,6 +599,8 @@ def _estimate_with(take: Take, name: str, window_s: float) -> tuple[SyncEstimate
         band_m=fit.band_m,
         combined_band_m=fit.combined_band_m,
         combined_split=fit.combined_split,
+        **({"hand_shift_s": take.hand_fit.shift, "hand_ci_s": take.hand_fit.ci, "hand_stable": take.hand_fit.stable}
+           if method == "arm" and take.hand_fit is not None else {}),
     )
     return est, ev
 

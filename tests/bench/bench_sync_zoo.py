@@ -6,7 +6,8 @@
 or ``pytest -m bench tests/bench/bench_sync_zoo.py -s`` (the whole zoo, new estimator: no wrong estimate).
 Sessions are generated once under ``--root`` and reused. With ZOO_NO_BAND_CHECK=1 in the environment the
 hand method's two-band combination is switched off (the estimator of the rounds before); with ZOO_NO_SPLIT_CHECK=1 the
-split-centroid check (issue 12's fifth round). An estimate is *right* when it is within
+split-centroid check (issue 12's fifth round); with ZOO_NO_ARM_CHECK=1 the arm method's cross-check against the hand
+fit (issue 12's sixth round). An estimate is *right* when it is within
 5 ms of the true latency, *wrong* otherwise; a refusal (SyncError) is counted apart. ``--jobs``
 sessions run in parallel processes.
 """
@@ -58,6 +59,8 @@ def run_one(session_dir: str | Path, estimator: str = "new", window: tuple[float
                 E.COMBINED_MAX_CI_S = -1.0
             if os.environ.get("ZOO_NO_SPLIT_CHECK"):  # the estimator before issue 12's fifth round: no split centroid
                 E.SPLIT_CHECK = False
+            if os.environ.get("ZOO_NO_ARM_CHECK"):  # the estimator before issue 12's sixth round: no arm cross-check
+                E.ARM_CROSS_CHECK = False
 
             est, _ = estimate_shift(s, cam, fin, rec.frames, time_range_s=window, method=method)
         err = est.shift_s - truth["latency_s"]
@@ -66,7 +69,9 @@ def run_one(session_dir: str | Path, estimator: str = "new", window: tuple[float
         if hasattr(est, "ci_s"):
             row.update(ci_ms=est.ci_s * 1000, stable=est.stable, method=est.method, motion_s=est.motion_s,
                        band_m=getattr(est, "band_m", None), combined_band_m=getattr(est, "combined_band_m", None),
-                       combined_split=getattr(est, "combined_split", None))
+                       combined_split=getattr(est, "combined_split", None),
+                       hand_shift_s=getattr(est, "hand_shift_s", None), hand_ci_ms=getattr(est, "hand_ci_s", np.nan) * 1000,
+                       hand_stable=getattr(est, "hand_stable", None))
     except SyncError as e:
         row.update(outcome="refused", reason=str(e).split("shift: ", 1)[-1][:140])
     row["cpu_s"] = time.perf_counter() - t0
