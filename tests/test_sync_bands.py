@@ -1,5 +1,6 @@
 """The hand method's combinations of two fits (pointdata.sync.estimate.combine_bands: two bands; the split centroid
-with the ordinary one in pointdata.sync.estimate._fine_pass), on hand-made fits: per-block sums
+with the ordinary one in pointdata.sync.estimate._fine_pass), and the arm method's cross-check against the hand fit
+(_check_shape_free), on hand-made fits: per-block sums
 of the distances across the hand's line, d = b + v * (s - s0) + noise, as pointdata.sync.centroid keeps them."""
 
 from __future__ import annotations
@@ -7,10 +8,12 @@ from __future__ import annotations
 from dataclasses import replace
 
 import numpy as np
+import pytest
 
+from pointdata.errors import SyncError
 from pointdata.sync.centroid import centroid_score
 from pointdata.sync.correlation import peak
-from pointdata.sync.estimate import _fine_pass, combine_bands
+from pointdata.sync.estimate import _check_shape_free, _Fit, _fine_pass, combine_bands
 from pointdata.sync.gates import COMBINED_MAX_CI_S, MAX_CI_S
 from pointdata.sync.methods import FineFit
 
@@ -113,3 +116,28 @@ def test_a_split_centroid_that_agrees_makes_an_imprecise_fit_precise():
 def test_a_split_centroid_that_disagrees_is_not_used():
     c = _fine_pass(_Take(), _Hand(0.0880), 0.08)  # 8 ms from the ordinary fits: a bias, not a gain in precision
     assert not c[0].combined_split and c[7] > MAX_CI_S  # the 0.14 m fit, which the precision gate then refuses
+
+
+class _ArmTake:
+    """What pointdata.sync.estimate._check_shape_free reads of a take: the hand method's refused fit, and the refusal."""
+
+    def __init__(self, hand_fit, inside: bool = True):
+        self.hand_fit, self.hand_inside = hand_fit, inside
+
+    def refuse(self, why):
+        return SyncError(why)
+
+
+def _hand(shift: float, ci: float, stable: float = 0.95):
+    return _Fit(shift, stable, ci, [], float("nan"))
+
+
+def test_an_arm_estimate_outside_the_hand_fits_interval_is_refused():
+    arm = _hand(0.0930, 0.0027)  # the arm method: 15 ms off, +-2.7 ms (z3060: a sleeve that matches the background)
+    with pytest.raises(SyncError, match="outside the 95 % interval"):
+        _check_shape_free(_ArmTake(_hand(0.0790, 0.0070)), arm)  # the hand fit, refused for precision: +-7 ms
+    _check_shape_free(_ArmTake(_hand(0.0890, 0.0070)), arm)  # inside its interval: the arm's precision stands
+    # no shape-free evidence either way: the hand fit's draws disagree, its peak is on its grid's edge, or no hand fit
+    _check_shape_free(_ArmTake(_hand(0.0790, 0.0070, stable=0.5)), arm)
+    _check_shape_free(_ArmTake(_hand(0.0790, 0.0070), inside=False), arm)
+    _check_shape_free(_ArmTake(None), arm)

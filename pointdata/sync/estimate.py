@@ -384,21 +384,20 @@ def _check_constant(take: Take, method: str, f: _Fit, n_windows: int) -> None:
 
 def _check_shape_free(take: Take, f: _Fit) -> None:
     """The arm method's cross-check (``ARM_CROSS_CHECK``): its capsule model assumes an arm's shape, and its bootstrap
-    half-width cannot see the bias of a wrong shape (a bent arm, a sleeve that matches the background), so its estimate
-    is accepted only inside the 95 % interval of the shape-free hand fit of the same take (refused by the hand method's
-    own gates, typically for precision), and only when that fit's draws agree and its peak is inside its grid. Without
-    a hand fit (method "arm" alone) the arm method stands alone; a hand method tried without a fit refuses it."""
+    half-width cannot see the bias of a wrong shape (a bent arm, a sleeve that matches the background), so where the
+    shape-free hand fit of the same take (refused by the hand method's own gates, typically for precision) is
+    consistent over the take (its draws agree, ``MIN_STABLE``, and its peak is inside its grid), the arm's estimate is
+    refused outside that fit's 95 % interval: one of the two is biased, and which cannot be told. Where the hand fit's
+    draws do not agree, or its peak is on its grid's edge, or the hand method was not tried (method "arm" alone) or
+    made no fit, there is no shape-free evidence either way and the arm method stands alone, as before (on the zoos
+    looked at, every arm estimate in that case was right: docs/sync.md "How the gates were set")."""
     h = take.hand_fit
-    if not ARM_CROSS_CHECK or h is None:
+    if not ARM_CROSS_CHECK or h is None or not (h.stable >= MIN_STABLE and take.hand_inside and np.isfinite(h.ci)):
         return
-    if not (h.stable >= MIN_STABLE and take.hand_inside and np.isfinite(h.ci)):
-        raise take.refuse(f"the arm method's estimate {f.shift * 1000:.1f} ms has no shape-free check: the hand "
-                          f"method's fit does not agree over the take ({h.stable:.0%} of its bootstrap draws stay "
-                          f"within {JUMP_S * 1000:.0f} ms, need {MIN_STABLE:.0%})")
     if not abs(f.shift - h.shift) <= h.ci:
-        raise take.refuse(f"the arm method's estimate {f.shift * 1000:.1f} ms lies outside the shape-free hand "
-                          f"method's 95 % interval {h.shift * 1000:.1f} +- {h.ci * 1000:.1f} ms (the arm's assumed "
-                          f"shape biases it)")
+        raise take.refuse(f"the arm method's estimate {f.shift * 1000:.1f} ms lies outside the 95 % interval "
+                          f"{h.shift * 1000:.1f} +- {h.ci * 1000:.1f} ms of the shape-free hand fit, whose draws agree "
+                          f"({h.stable:.0%}): the arm's assumed shape, or the hand fit, is biased")
 
 
 def estimate_shift(
@@ -542,8 +541,8 @@ def _estimate_with(take: Take, name: str, window_s: float) -> tuple[SyncEstimate
     Raises SyncError when one of its gates refuses."""
     meth = method_named(name)
     method = meth.name
-    if method == "centroid":  # tried: the arm method is then checked against its fit, none (NaN) refusing it
-        take.hand_fit, take.hand_inside = _Fit(float("nan"), float("nan"), float("nan"), [], float("nan")), False
+    if method == "centroid":
+        take.hand_fit = None  # until its fine fit is made
     # pass 1: the whole search range
     wide = meth.wide(take)
     if not np.isfinite(wide.r).any():

@@ -51,10 +51,10 @@ MIN_STABLE = 0.75  # required share of bootstrap draws within JUMP_S of the esti
 # refused at 0.90 had 78-87 % of draws, wrong point estimates 58 %), reported on the held-out zoo (docs/sync.md)
 MAX_CI_S = 0.005  # hand method: required 95 % half-width of the shift
 ARM_MAX_CI_S = 0.004  # arm method: required bootstrap 95 % half-width
-ARM_CROSS_CHECK = True  # arm method (shape-dependent: a drawn capsule): accepted only when the shape-free hand method's
-# fine fit of the same take, refused by its own gates, agrees with it: the hand fit's draws agree (MIN_STABLE), its peak
-# is inside its grid, and the arm's shift lies inside the hand fit's 95 % interval (issue 12's sixth round,
-# docs/sync.md "How the estimate works"); the hand method not tried (method "arm" alone) leaves the arm unchecked
+ARM_CROSS_CHECK = True  # arm method (shape-dependent: a drawn capsule): where the shape-free hand method's fine fit of
+# the same take (refused by its own gates) is consistent (its draws agree, MIN_STABLE, and its peak is inside its grid),
+# the arm's shift must lie inside that fit's 95 % interval; without such a fit the arm stands alone (issue 12's sixth
+# round, docs/sync.md "How the estimate works")
 
 # windows and drift
 WINDOW_S = 5.0  # windows for the per-window estimates and the drift
