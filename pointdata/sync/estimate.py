@@ -19,7 +19,8 @@ Methods (docs/sync.md), tried in turn (:data:`METHOD`); the first whose estimate
   whole range with a truncated cost, then a tight band and least squares), any number of candidates.
 - **arm** (:mod:`pointdata.sync.arm`, the estimator before issue 12): a drawn 0.5 m capsule's
   predicted change correlated with the frame difference; it assumes an extended arm, so it is trusted
-  only behind the same bootstrap gates.
+  only behind the same bootstrap gates, and, where the hand method's refused fit of the take has agreeing
+  draws, only inside that fit's 95 % interval (:func:`_check_shape_free`, ``ARM_CROSS_CHECK``).
 - "diff", "flow", "flow+diff": correlation of the image motion in an ROI following the hand with the
   MoCap-predicted motion; kept for the comparison in docs/sync.md, not used by default.
 
