@@ -19,7 +19,8 @@ Methods (docs/sync.md), tried in turn (:data:`METHOD`); the first whose estimate
   whole range with a truncated cost, then a tight band and least squares), any number of candidates.
 - **arm** (:mod:`pointdata.sync.arm`, the estimator before issue 12): a drawn 0.5 m capsule's
   predicted change correlated with the frame difference; it assumes an extended arm, so it is trusted
-  only behind the same bootstrap gates.
+  only behind the same bootstrap gates, and, where the hand method's refused fit of the take has agreeing
+  draws, only inside that fit's 95 % interval (:func:`_check_shape_free`, ``ARM_CROSS_CHECK``).
 - "diff", "flow", "flow+diff": correlation of the image motion in an ROI following the hand with the
   MoCap-predicted motion; kept for the comparison in docs/sync.md, not used by default.
 
@@ -45,10 +46,12 @@ from .correlation import peak
 from .evidence import Evidence, measure_evidence
 from .gates import (
     ADVICE,
+    ARM_CROSS_CHECK,
     ARM_STEP_S,
     BLOCK_S,
     BAND_AGREE_SIGMAS,
     COMBINED_MAX_CI_S,
+    SPLIT_CHECK,
     BOOTSTRAP,
     DRIFT_MIN_CHANGE_S,
     DRIFT_MIN_SIGMAS,
@@ -100,6 +103,10 @@ class SyncEstimate:
     drift_se_ppm: float = float("nan")  # standard error of the drift fit
     band_m: float = float("nan")  # hand method: radius of the band around the hand segments whose fit was kept
     combined_band_m: float = float("nan")  # hand method: the other band whose fit was combined with it (NaN: none)
+    combined_split: bool = False  # hand method: the fit combined with the split-centroid fit of the same band
+    hand_shift_s: float = float("nan")  # arm method: the refused hand fit it was checked against (ARM_CROSS_CHECK) ...
+    hand_ci_s: float = float("nan")  # ... its 95 % half-width ...
+    hand_stable: float = float("nan")  # ... and its share of agreeing bootstrap draws
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -133,6 +140,8 @@ class Take:
     b_ns: int
     moving: np.ndarray  # (len(stamps) - 1,) frame intervals with informative motion
     motion_s: float  # seconds of informative motion
+    hand_fit: "_Fit | None" = None  # the hand method's last fit of this take (shift, agreement, half-width), refused or
+    # not; the arm method is checked against it (ARM_CROSS_CHECK)
 
     @property
     def t0(self) -> int:
@@ -373,6 +382,24 @@ def _check_constant(take: Take, method: str, f: _Fit, n_windows: int) -> None:
                       "clock_drift_ppm = 0")
 
 
+def _check_shape_free(take: Take, f: _Fit) -> None:
+    """The arm method's cross-check (``ARM_CROSS_CHECK``): its capsule model assumes an arm's shape, and its bootstrap
+    half-width cannot see the bias of a wrong shape (a bent arm, a sleeve that matches the background), so where the
+    shape-free hand fit of the same take (refused by the hand method's own gates, typically for precision) is
+    consistent over the take (its draws agree, ``MIN_STABLE``), the arm's estimate is refused outside that fit's 95 %
+    interval: one of the two is biased, and which cannot be told. Where the hand fit's draws do not agree, or the hand
+    method was not tried (method "arm" alone) or made no fit, there is no shape-free evidence either way and the arm
+    method stands alone, as before (on the zoos looked at, every arm estimate in that case was right: docs/sync.md
+    "How the gates were set")."""
+    h = take.hand_fit
+    if not ARM_CROSS_CHECK or h is None or not h.stable >= MIN_STABLE:
+        return
+    if not abs(f.shift - h.shift) <= h.ci:  # a NaN half-width refuses too
+        raise take.refuse(f"the arm method's estimate {f.shift * 1000:.1f} ms lies outside the 95 % interval "
+                          f"{h.shift * 1000:.1f} +- {h.ci * 1000:.1f} ms of the shape-free hand fit, whose draws agree "
+                          f"({h.stable:.0%}): the arm's assumed shape, or the hand fit, is biased")
+
+
 def estimate_shift(
     session: Session,
     camera: PoseTrack,
@@ -480,8 +507,10 @@ def _fine_pass(take: Take, meth, s1: float) -> tuple:
     informative motion); the fit kept is the most precise (smallest 95 % half-width) of those whose draws agree
     (``MIN_STABLE``) and whose peak is inside its grid, else the most precise of all. The hand method, when that fit
     fails the precision gate: a second fit in the narrower band ``CHECK_BAND_RADIUS_M``, combined with it when the two
-    agree (:func:`combine_bands`) and the combination's half-width is under ``COMBINED_MAX_CI_S``. Returns (fit, score,
-    curve, shift, index, blocks, stable, ci, rng)."""
+    agree (:func:`combine_bands`) and the combination's half-width is under ``COMBINED_MAX_CI_S``; when that fails too
+    (``SPLIT_CHECK``), the fit of the split centroid (the mean of the brightening and darkening change's centroids) in
+    the 0.14 m band, then in the 0.07 m band, combined in the same way with the ordinary fit of that band. Returns
+    (fit, score, curve, shift, index, blocks, stable, ci, rng)."""
     out = [c for c in (fine_candidate(take, fit) for fit in meth.fines(take, s1)) if c is not None]
     if not out:
         raise take.refuse("the hand is never in view with a valid pose")
@@ -492,7 +521,19 @@ def _fine_pass(take: Take, meth, s1: float) -> tuple:
         return best
     other = fine_candidate(take, check(take, s1))
     both = combine_bands(other, best) if other is not None else None
-    return both if both is not None and both[7] <= COMBINED_MAX_CI_S else best
+    if both is not None and both[7] <= COMBINED_MAX_CI_S:
+        return both
+    split = getattr(meth, "split_check", None)
+    if split is None or not SPLIT_CHECK:
+        return best
+    for c in (best, other):  # the split centroid checked against the ordinary one: the 0.14 m band, then 0.07 m
+        if c is None:
+            continue
+        sp = fine_candidate(take, split(take, s1, c[0].band_m))
+        comb = combine_bands(sp, c) if sp is not None else None
+        if comb is not None and comb[7] <= COMBINED_MAX_CI_S:
+            return (replace(comb[0], combined_band_m=float("nan"), combined_split=True),) + comb[1:]
+    return best
 
 
 def _estimate_with(take: Take, name: str, window_s: float) -> tuple[SyncEstimate, Evidence]:
@@ -500,6 +541,8 @@ def _estimate_with(take: Take, name: str, window_s: float) -> tuple[SyncEstimate
     Raises SyncError when one of its gates refuses."""
     meth = method_named(name)
     method = meth.name
+    if method == "centroid":
+        take.hand_fit = None  # until its fine fit is made
     # pass 1: the whole search range
     wide = meth.wide(take)
     if not np.isfinite(wide.r).any():
@@ -513,6 +556,8 @@ def _estimate_with(take: Take, name: str, window_s: float) -> tuple[SyncEstimate
     # pass 2: around the first estimate (hand method: one fit per band radius, the most precise one is kept)
     c = _fine_pass(take, meth, s1)
     fit, score, r, shift, j, present, stable, ci, rng = c
+    if method == "centroid":  # kept for the arm method's cross-check, whichever gate refuses below
+        take.hand_fit = _Fit(shift, stable, ci, [], float("nan"))
     contrast = float(r[j] - np.nanmedian(r))
     side = np.interp([shift - take.period, shift + take.period], fit.grid, r)
     sharp = float((r[j] - np.nanmax(side)) / abs(r[j])) if r[j] != 0 else float("nan")
@@ -523,7 +568,11 @@ def _estimate_with(take: Take, name: str, window_s: float) -> tuple[SyncEstimate
     windows = wins.estimates(fit.prepare(fine), fine)
     f = _Fit(shift, stable, ci, windows, _spread(np.array([w["shift_s"] for w in windows])))
     f = _drift(take, method, fit, wins, present, rng, f)
+    if method == "centroid":
+        take.hand_fit = f
     _check_constant(take, method, f, wins.n)
+    if method == "arm":
+        _check_shape_free(take, f)
     # the evidence: image change in the ROI at the hand, and the MoCap hand motion, at the estimate
     ev = measure_evidence(take.frames(), take.hand, take.keep, take.t0, f.shift, f.drift_ppm * 1e-6 if f.applied else 0.0)
     est = SyncEstimate(
@@ -548,6 +597,9 @@ def _estimate_with(take: Take, name: str, window_s: float) -> tuple[SyncEstimate
         drift_se_ppm=f.drift_se_ppm,
         band_m=fit.band_m,
         combined_band_m=fit.combined_band_m,
+        combined_split=fit.combined_split,
+        **({"hand_shift_s": take.hand_fit.shift, "hand_ci_s": take.hand_fit.ci, "hand_stable": take.hand_fit.stable}
+           if method == "arm" and take.hand_fit is not None else {}),
     )
     return est, ev
 

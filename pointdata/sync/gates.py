@@ -24,6 +24,10 @@ CHECK_BAND_RADIUS_M = 0.07  # hand method: when the fit in the 0.14 m band fails
 # (BAND_AGREE_SIGMAS) and the combination is precise (COMBINED_MAX_CI_S) (docs/sync.md "How the gates were set")
 BAND_AGREE_SIGMAS = 1.96  # the two bands' shifts may differ by this many standard errors of their difference
 COMBINED_MAX_CI_S = 0.004  # required 95 % half-width of the two bands' combination
+SPLIT_CHECK = True  # hand method: when the bands' combination fails too, the split centroid (the mean of the brightening
+# and the darkening change's centroids: an arm's two edges weigh alike however unequal their contrast) is fitted in the
+# 0.14 m band, then the 0.07 m one, and combined with the ordinary centroid's fit of that band when they agree, under
+# the same BAND_AGREE_SIGMAS and COMBINED_MAX_CI_S (issue 12's fifth round, docs/sync.md "How the gates were set")
 CLIP_FRACTION = 0.03  # wide search: a centroid farther than this (x image width) from the line counts as this far
 ARM_STEP_S = 0.002  # arm method: candidate spacing of its fine pass
 DEFAULT_LATENCY_RANGE_S = (-0.05, 0.5)  # search range of latency_s = "auto", added to the known offset
@@ -47,6 +51,10 @@ MIN_STABLE = 0.75  # required share of bootstrap draws within JUMP_S of the esti
 # refused at 0.90 had 78-87 % of draws, wrong point estimates 58 %), reported on the held-out zoo (docs/sync.md)
 MAX_CI_S = 0.005  # hand method: required 95 % half-width of the shift
 ARM_MAX_CI_S = 0.004  # arm method: required bootstrap 95 % half-width
+ARM_CROSS_CHECK = True  # arm method (shape-dependent: a drawn capsule): where the shape-free hand method's fine fit of
+# the same take (refused by its own gates) is consistent (its draws agree, MIN_STABLE), the arm's shift must lie inside
+# that fit's 95 % interval; without such a fit the arm stands alone (issue 12's sixth round, docs/sync.md "How the
+# estimate works")
 
 # windows and drift
 WINDOW_S = 5.0  # windows for the per-window estimates and the drift
