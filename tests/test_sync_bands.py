@@ -121,8 +121,8 @@ def test_a_split_centroid_that_disagrees_is_not_used():
 class _ArmTake:
     """What pointdata.sync.estimate._check_shape_free reads of a take: the hand method's refused fit, and the refusal."""
 
-    def __init__(self, hand_fit):
-        self.hand_fit = hand_fit
+    def __init__(self, hand_fit, inside: bool = True):
+        self.hand_fit, self.hand_inside = hand_fit, inside
 
     def refuse(self, why):
         return SyncError(why)
@@ -137,8 +137,7 @@ def test_an_arm_estimate_outside_the_hand_fits_interval_is_refused():
     with pytest.raises(SyncError, match="outside the 95 % interval"):
         _check_shape_free(_ArmTake(_hand(0.0790, 0.0070)), arm)  # the hand fit, refused for precision: +-7 ms
     _check_shape_free(_ArmTake(_hand(0.0890, 0.0070)), arm)  # inside its interval: the arm's precision stands
-    with pytest.raises(SyncError, match="outside the 95 % interval"):  # z3058: the hand's peak on its grid's edge
-        _check_shape_free(_ArmTake(_hand(0.0020, 0.0690)), arm)
-    # no shape-free evidence either way: the hand fit's draws disagree, or there is no hand fit
+    # no shape-free evidence either way: the hand fit's draws disagree, its peak is on its grid's edge, or no hand fit
     _check_shape_free(_ArmTake(_hand(0.0790, 0.0070, stable=0.5)), arm)
+    _check_shape_free(_ArmTake(_hand(0.0790, 0.0070), inside=False), arm)
     _check_shape_free(_ArmTake(None), arm)

@@ -142,6 +142,7 @@ class Take:
     motion_s: float  # seconds of informative motion
     hand_fit: "_Fit | None" = None  # the hand method's last fit of this take (shift, agreement, half-width), refused or
     # not; the arm method is checked against it (ARM_CROSS_CHECK)
+    hand_inside: bool = False  # that fit's peak inside its grid
 
     @property
     def t0(self) -> int:
@@ -386,15 +387,15 @@ def _check_shape_free(take: Take, f: _Fit) -> None:
     """The arm method's cross-check (``ARM_CROSS_CHECK``): its capsule model assumes an arm's shape, and its bootstrap
     half-width cannot see the bias of a wrong shape (a bent arm, a sleeve that matches the background), so where the
     shape-free hand fit of the same take (refused by the hand method's own gates, typically for precision) is
-    consistent over the take (its draws agree, ``MIN_STABLE``), the arm's estimate is refused outside that fit's 95 %
-    interval: one of the two is biased, and which cannot be told. Where the hand fit's draws do not agree, or the hand
-    method was not tried (method "arm" alone) or made no fit, there is no shape-free evidence either way and the arm
-    method stands alone, as before (on the zoos looked at, every arm estimate in that case was right: docs/sync.md
-    "How the gates were set")."""
+    consistent over the take (its draws agree, ``MIN_STABLE``, and its peak is inside its grid), the arm's estimate is
+    refused outside that fit's 95 % interval: one of the two is biased, and which cannot be told. Where the hand fit's
+    draws do not agree, or its peak is on its grid's edge, or the hand method was not tried (method "arm" alone) or
+    made no fit, there is no shape-free evidence either way and the arm method stands alone, as before (on the zoos
+    looked at, every arm estimate in that case was right: docs/sync.md "How the gates were set")."""
     h = take.hand_fit
-    if not ARM_CROSS_CHECK or h is None or not h.stable >= MIN_STABLE:
+    if not ARM_CROSS_CHECK or h is None or not (h.stable >= MIN_STABLE and take.hand_inside and np.isfinite(h.ci)):
         return
-    if not abs(f.shift - h.shift) <= h.ci:  # a NaN half-width refuses too
+    if not abs(f.shift - h.shift) <= h.ci:
         raise take.refuse(f"the arm method's estimate {f.shift * 1000:.1f} ms lies outside the 95 % interval "
                           f"{h.shift * 1000:.1f} +- {h.ci * 1000:.1f} ms of the shape-free hand fit, whose draws agree "
                           f"({h.stable:.0%}): the arm's assumed shape, or the hand fit, is biased")
@@ -557,7 +558,7 @@ def _estimate_with(take: Take, name: str, window_s: float) -> tuple[SyncEstimate
     c = _fine_pass(take, meth, s1)
     fit, score, r, shift, j, present, stable, ci, rng = c
     if method == "centroid":  # kept for the arm method's cross-check, whichever gate refuses below
-        take.hand_fit = _Fit(shift, stable, ci, [], float("nan"))
+        take.hand_fit, take.hand_inside = _Fit(shift, stable, ci, [], float("nan")), 0 < j < len(fit.grid) - 1
     contrast = float(r[j] - np.nanmedian(r))
     side = np.interp([shift - take.period, shift + take.period], fit.grid, r)
     sharp = float((r[j] - np.nanmax(side)) / abs(r[j])) if r[j] != 0 else float("nan")

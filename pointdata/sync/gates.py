@@ -52,9 +52,9 @@ MIN_STABLE = 0.75  # required share of bootstrap draws within JUMP_S of the esti
 MAX_CI_S = 0.005  # hand method: required 95 % half-width of the shift
 ARM_MAX_CI_S = 0.004  # arm method: required bootstrap 95 % half-width
 ARM_CROSS_CHECK = True  # arm method (shape-dependent: a drawn capsule): where the shape-free hand method's fine fit of
-# the same take (refused by its own gates) is consistent (its draws agree, MIN_STABLE), the arm's shift must lie inside
-# that fit's 95 % interval; without such a fit the arm stands alone (issue 12's sixth round, docs/sync.md "How the
-# estimate works")
+# the same take (refused by its own gates) is consistent (its draws agree, MIN_STABLE, and its peak is inside its grid),
+# the arm's shift must lie inside that fit's 95 % interval; without such a fit the arm stands alone (issue 12's sixth
+# round, docs/sync.md "How the estimate works")
 
 # windows and drift
 WINDOW_S = 5.0  # windows for the per-window estimates and the drift
