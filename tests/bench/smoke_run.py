@@ -40,6 +40,14 @@ def _mask(path: Path):
     return cv2.imread(str(path), cv2.IMREAD_GRAYSCALE) > 127
 
 
+def _image_iou(truth, pred) -> float:
+    """One image's IoU as iou_mean counts it (the task's iou_counts; 1 when truth and prediction are both empty)."""
+    from pointdata.tasks.segmentation import iou_counts
+
+    inter, union = iou_counts(pred, truth)
+    return inter / union if union else 1.0
+
+
 def _best_on_val(run: Path, dataset: Path) -> tuple:
     """(recipe, task, model, samples, dataset) of a run's best.pt and split main's validation side."""
     from pointdata.evaluate import side_samples
@@ -65,8 +73,7 @@ def s_parts(dataset: Path, ev: Path) -> dict:
     empty, arm = [], []
     for sid, mp in zip(preds["sample_id"], preds["mask_pred"]):
         t = _mask(dataset / samples.at[sid, "mask"])
-        p = _mask(ev / mp)
-        (arm if t.any() else empty).append((t & p).sum() / (t | p).sum() if t.any() else float(not p.any()))
+        (arm if t.any() else empty).append(_image_iou(t, _mask(ev / mp)))
     return {"share_empty": round(len(empty) / len(preds), 3), "empty_right": round(float(np.mean(empty)), 3),
             "iou_arm": round(float(np.mean(arm)), 3)}
 
@@ -89,9 +96,8 @@ def margin(dataset: Path, ev: Path) -> dict:
     if "mask_pred" in preds:
         score, trivial = [], []
         for sid, mp in zip(preds["sample_id"], preds["mask_pred"]):
-            t, p = _mask(dataset / samples.at[sid, "mask"]), _mask(ev / mp)
-            u = (t | p).sum()
-            score.append((t & p).sum() / u if u else 1.0)
+            t = _mask(dataset / samples.at[sid, "mask"])
+            score.append(_image_iou(t, _mask(ev / mp)))
             trivial.append(float(not t.any()))
         score, trivial = np.array(score), np.array(trivial)
     else:
