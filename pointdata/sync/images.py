@@ -143,7 +143,8 @@ def centroid_pass(frames: Iterable[Frame], hand: HandTrack, keep: Callable[[int]
                 for (p, q), r in zip(np.round((seg - (x0, y0)) * 4).astype(np.int64), rad):
                     cv2.line(mask, (int(p[0]), int(p[1])), (int(q[0]), int(q[1])), 255, max(1, int(round(2 * r))),
                              cv2.LINE_8, 2)
-                ad = np.abs(norm - prev)
+                change = norm - prev
+                ad = np.abs(change)
                 thr = 3.0 * float(np.median(ad[::2, ::2])) + 0.02
                 wgt = np.maximum(ad[y0:y1, x0:x1] - thr, 0.0) * (mask > 0)
                 if saturate is not None:
@@ -153,7 +154,7 @@ def centroid_pass(frames: Iterable[Frame], hand: HandTrack, keep: Callable[[int]
                     yy, xx = np.mgrid[y0:y1, x0:x1]
                     cx, cy = float((wgt * xx).sum() / tot), float((wgt * yy).sum() / tot)
                     if split:
-                        pos = (norm - prev)[y0:y1, x0:x1] > 0
+                        pos = change[y0:y1, x0:x1] > 0
                         wp, wn = wgt * pos, wgt * ~pos
                         tp_, tn_ = float(wp.sum()), float(wn.sum())
                         if tp_ > SPLIT_MIN_SHARE * tot and tn_ > SPLIT_MIN_SHARE * tot:
