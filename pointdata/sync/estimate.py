@@ -62,6 +62,7 @@ from .gates import (
     MIN_SPEED_RAD_S,
     MIN_STABLE,
     MIN_WINDOW_BLOCKS,
+    PRECISE_MIN_STABLE,
     SECOND_PEAK_RATIO,
     WINDOW_BOOTSTRAP,
     WINDOW_MIN_SE_S,
@@ -376,6 +377,10 @@ def _check_constant(take: Take, method: str, f: _Fit, n_windows: int) -> None:
     if not f.ci <= need:
         raise take.refuse(f"the estimate {f.shift * 1000:.1f} ms is not precise enough (95 % "
                           f"+-{f.ci * 1000:.1f} ms, need +-{need * 1000:.0f} ms){hint}")
+    if not f.stable >= PRECISE_MIN_STABLE:
+        raise take.refuse(f"the estimate {f.shift * 1000:.1f} ms is +-{f.ci * 1000:.1f} ms only at the peak where "
+                          f"{f.stable:.0%} of the bootstrap draws stay, and a 95 % interval needs "
+                          f"{PRECISE_MIN_STABLE:.0%} of them there: pieces of the take point elsewhere{hint}")
     if take.session.sync.drift_auto and not f.applied:
         raise refusal(take.session, "clock_drift_ppm", f"{len(f.windows)} of {n_windows} time windows show a clear "
                       f"peak and they show no significant drift (drift {f.drift_ppm:+.0f} +- {f.drift_se_ppm:.0f} "
