@@ -1,11 +1,13 @@
 """The hand method's combinations of two fits (pointdata.sync.estimate.combine_bands: two bands; the split centroid
 with the ordinary one in pointdata.sync.estimate._fine_pass), and the arm method's cross-check against the hand fit
-(_check_shape_free), on hand-made fits: per-block sums
+(_check_shape_free), the precision gate's share of draws at the peak (_check_constant), and the method line of
+``--sync-report``, on hand-made fits: per-block sums
 of the distances across the hand's line, d = b + v * (s - s0) + noise, as pointdata.sync.centroid keeps them."""
 
 from __future__ import annotations
 
 from dataclasses import replace
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -13,7 +15,7 @@ import pytest
 from pointdata.errors import SyncError
 from pointdata.sync.centroid import centroid_score
 from pointdata.sync.correlation import peak
-from pointdata.sync.estimate import _check_shape_free, _Fit, _fine_pass, combine_bands
+from pointdata.sync.estimate import _check_constant, _check_shape_free, _Fit, _fine_pass, combine_bands
 from pointdata.sync.gates import COMBINED_MAX_CI_S, MAX_CI_S
 from pointdata.sync.methods import FineFit
 
@@ -141,3 +143,34 @@ def test_an_arm_estimate_outside_the_hand_fits_interval_is_refused():
     _check_shape_free(_ArmTake(_hand(0.0790, 0.0070, stable=0.5)), arm)
     _check_shape_free(_ArmTake(_hand(0.0790, 0.0070), inside=False), arm)
     _check_shape_free(_ArmTake(None), arm)
+
+
+class _GateTake(_ArmTake):
+    """What pointdata.sync.estimate._check_constant reads of a take: its refusal and whether the drift is estimated."""
+
+    def __init__(self):
+        super().__init__(None)
+        self.session = SimpleNamespace(sync=SimpleNamespace(drift_auto=False))
+
+
+@pytest.mark.parametrize("method", ["centroid", "arm"])
+def test_a_precise_estimate_needs_95_percent_of_its_draws_at_the_peak(method):
+    # issue 12's seventh round: z4009 was 8.0 ms off with +-4.66 ms and 88 % of the draws at its peak (the agreement
+    # gate asks 75 %); the half-width describes those 88 %, so it is not a 95 % interval of the take's shift
+    _check_constant(_GateTake(), method, _hand(0.080, 0.0030, stable=0.96), 3)
+    with pytest.raises(SyncError, match="only at the peak where 88% of the bootstrap draws stay.*needs 95%"):
+        _check_constant(_GateTake(), method, _hand(0.080, 0.0030, stable=0.88), 3)
+    with pytest.raises(SyncError, match="not stable over the take"):  # under 75 %: the agreement gate, as before
+        _check_constant(_GateTake(), method, _hand(0.080, 0.0030, stable=0.60), 3)
+
+
+def test_the_sync_report_names_the_method_and_its_check():
+    from pointdata.ingest.report import _method_line
+
+    nan = float("nan")
+    assert "hand (shape-free), 0.14 m band" in _method_line(dict(method="hand", band_m=0.14, combined_band_m=nan))
+    assert "combined with the 0.07 m band" in _method_line(dict(method="hand", band_m=0.14, combined_band_m=0.07))
+    assert "split centroid" in _method_line(dict(method="hand", band_m=0.14, combined_band_m=nan, combined_split=True))
+    line = _method_line(dict(method="arm", hand_shift_s=0.0790, hand_ci_s=0.0070, hand_stable=0.9))
+    assert "79.00 +- 7.00 ms, 90% of its draws agree" in line
+    assert "no shape-free hand fit" in _method_line(dict(method="arm", hand_shift_s=nan, hand_ci_s=nan))

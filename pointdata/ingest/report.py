@@ -71,12 +71,34 @@ def _estimate_lines(e: dict) -> list[str]:
              f"spread {e['spread_s'] * 1000:.2f} ms over {len(e['windows'])} windows",
              f"  window {e['window_ns'][0]} .. {e['window_ns'][1]} ns, {e['frames_used']} frames, "
              f"searched [{e['search_s'][0]:.3f}, {e['search_s'][1]:.3f}] s"]
+    lines.append(_method_line(e))
     if e["drift_applied"] or e["drift_detected"]:
         state = "applied" if e["drift_applied"] else "DETECTED, not applied (set clock_drift_ppm = \"auto\")"
         lines.append(f"  clock drift {e['drift_ppm']:+.1f} +- {e.get('drift_se_ppm', float('nan')):.1f} ppm: {state}")
     else:
         lines.append("  clock drift: none detected")
     return lines
+
+
+def _method_line(e: dict) -> str:
+    """Which method made the estimate and what it was checked against (docs/sync.md "How the estimate works")."""
+    nan = float("nan")
+    method = e.get("method", "")
+    if method == "hand":
+        band, other = e.get("band_m", nan), e.get("combined_band_m", nan)
+        line = f"  method hand (shape-free), {band:.2f} m band" if band == band else "  method hand (shape-free)"
+        if e.get("combined_split"):
+            line += ": combined with the split centroid's fit of the same band (the two agree)"
+        elif other == other:
+            line += f": combined with the {other:.2f} m band's fit (the two agree)"
+        return line
+    if method == "arm":
+        h, ci, st = e.get("hand_shift_s", nan), e.get("hand_ci_s", nan), e.get("hand_stable", nan)
+        if h == h and ci == ci:
+            return (f"  method arm (a drawn capsule); the shape-free hand fit of the take: {h * 1000:.2f} +- "
+                    f"{ci * 1000:.2f} ms, {st:.0%} of its draws agree (the arm's shift must lie inside it when they do)")
+        return "  method arm (a drawn capsule); no shape-free hand fit to check it against"
+    return f"  method {method}"
 
 
 def issue_kind(issue: str) -> str:
