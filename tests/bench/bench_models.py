@@ -147,8 +147,9 @@ BENCH_SET = dict(participants=192, seconds=6.67, fps=1.5, size_hw=(192, 256))  #
 # participants) the models learnt the training participants' backgrounds and clothes. Stored at 192x256, the
 # renderer's own size (no downscaling), the nearest of the smoke sizes to the paper's 288x384, for every model
 # alike: at 96x128 an arm at 3-5 m is 2-4 px wide and PointingNet-S's stride-32 latent 3x4 (docs/models.md).
-# The S recipes train at 192x256 (~4x the CPU per epoch of 96x128), so PointingNet-S has 24 epochs, not 48
-SMOKE_EPOCHS = {"smoke-s-pointingnet": 24, "smoke-s-unet": 24, "smoke-h-cnn-seg": 20, "smoke-h-cnn-noseg": 20}
+# PointingNet-S trains at 192x256 (~4x the CPU per epoch of 96x128): 48 epochs (~32 CPU minutes; with 24 it stopped
+# half-way, z 2.6-3.05; with 48, z 6.0 and 6.5 on seeds 0 and 1: docs/models.md round 24)
+SMOKE_EPOCHS = {"smoke-s-pointingnet": 48, "smoke-s-unet": 24, "smoke-h-cnn-seg": 20, "smoke-h-cnn-noseg": 20}
 
 
 def test_smoke_recipes_beat_the_trivial_predictors(tmp_path):
