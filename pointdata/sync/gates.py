@@ -53,7 +53,8 @@ MAX_CI_S = 0.005  # hand method: required 95 % half-width of the shift
 PRECISE_MIN_STABLE = 0.95  # precision gate: a 95 % half-width describes the draws at the peak, and stands for the take
 # only when at least this share of the draws is there (the interval's own level: with more of them at other peaks the
 # take's shift is not known to that half-width with 95 % confidence). Issue 12's seventh round: the three wrong hand
-# estimates of the default on the fresh zoos z2000-z4000 had 76-88 % (docs/sync.md "How the gates were set")
+# estimates of the default on the fresh zoos z2000-z4000 had 76-88 %; on the unseen z5000/z6000 it refused one wrong
+# and six right estimates (docs/sync.md "How the gates were set")
 ARM_MAX_CI_S = 0.004  # arm method: required bootstrap 95 % half-width
 ARM_CROSS_CHECK = True  # arm method (shape-dependent: a drawn capsule): where the shape-free hand method's fine fit of
 # the same take (refused by its own gates) is consistent (its draws agree, MIN_STABLE, and its peak is inside its grid),
