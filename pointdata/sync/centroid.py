@@ -43,6 +43,21 @@ class CentroidFit:
             ok &= np.abs(d - med) <= max(3.0, 4 * mad) + 2 * np.abs(perp)
         self.use = ok
 
+    def retrim(self, shift: float, mads: float) -> None:
+        """Drop from the fit the frames whose distance from the line at the fitted ``shift`` lies more than ``mads``
+        (1.4826) MADs from the median: at the fitted shift a frame of the arm is near the constant whatever its
+        motion, so what is far is change that is not the arm's (a second person in the band, a shadow)."""
+        d, _ = self.residuals(np.array([shift]))
+        d = d[:, 0]
+        ok = self.use & np.isfinite(d)
+        if ok.sum() < 5:
+            return
+        med = np.median(d[ok])
+        mad = 1.4826 * np.median(np.abs(d[ok] - med))
+        keep = ok & (np.abs(d - med) <= mads * mad)
+        if keep.sum() >= 5:
+            self.use = keep
+
     def residuals(self, shifts: np.ndarray, slope: float = 0.0, rows: slice = slice(None)):
         """(n, s) signed distance of the centroid from the predicted hand line at mid-exposure, and (n, s) the
         predicted motion across the line (px per frame)."""

@@ -21,9 +21,9 @@ import numpy as np
 
 from .arm import ArmGeometry, arm_pass
 from .centroid import CentroidFit, centroid_score, coarse_score
-from .correlation import Curve, MotionModel, combined_r, curves
+from .correlation import Curve, MotionModel, combined_r, curves, peak
 from .gates import (ARM_STEP_S, BLOCK_S, CENTROID_HALF_RANGE_S, CHECK_BAND_RADIUS_M, CLIP_FRACTION, FINE_BAND_RADII_M, FINE_HALF_RANGE_S,
-                    GRID_STEP_S, HAND_RADIUS_M)
+                    GRID_STEP_S, HAND_RADIUS_M, RETRIM_MADS)
 from .images import centroid_pass, hand_roi, roi_pass
 
 if TYPE_CHECKING:
@@ -116,6 +116,10 @@ class CentroidMethod:
             return lambda bl=None: centroid_score(sums, bl)
 
         grid = np.arange(s1 - CENTROID_HALF_RANGE_S, s1 + CENTROID_HALF_RANGE_S + GRID_STEP_S / 2, GRID_STEP_S)
+        if RETRIM_MADS > 0:  # the fit once, then without the frames far from its line (gates.RETRIM_MADS)
+            s_fit, j = peak(grid, centroid_score(cfit.sums(grid)))
+            if j >= 0:
+                cfit.retrim(s_fit, RETRIM_MADS)
         return FineFit(grid, blk, nb, int(cfit.use.sum()), prepare,
                        lambda at, blocks, slope, dev: 1.96 * cfit.standard_error(at, blocks, slope), cfit, radius_m)
 
