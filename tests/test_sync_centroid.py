@@ -62,3 +62,53 @@ def test_the_split_centroid_weighs_both_edges_of_a_wide_arm_alike():
     _, _, split, _ = centroid_pass(frames, _StillHand(), keep, np.array([0.0]), radius_m=0.14, split=True)
     assert abs(split[0, 0] - 101.0) < 0.6
     assert 101.0 - plain[0, 0] > 2.0
+
+
+class _SweepingHand:
+    """A vertical hand line (y 60..180) sweeping x = 160 + 60 sin(2 pi t / 1 s) at depth Z, the camera still."""
+
+    width, height, fx = W, H, FX
+
+    def homography(self, *_):
+        return None
+
+    def at(self, t_ns):
+        t = np.asarray(t_ns, float) / 1e9
+        x = 160.0 + 60.0 * np.sin(2 * np.pi * t)
+        uv = np.empty(t.shape + (2, 2))
+        uv[..., 0, 0], uv[..., 1, 0] = x, x
+        uv[..., 0, 1], uv[..., 1, 1] = 60.0, 180.0
+        return uv, np.full(t.shape, Z)
+
+
+def test_the_second_trim_drops_change_that_is_not_the_arms():
+    # issue 12's eighth round (z5001, z5029, z6060): 10 s at 30 fps, the change's centroid where the hand was at
+    # mid-exposure for the true shift of 80 ms (0.5 px noise), but in 1 of 6 frame pairs with fast motion another
+    # moving thing in the band pulls it 20 px ahead of the hand (a second person's change next to the arm's). The first trim (at a reference shift 15 ms off) must allow
+    # for the motion across the line and keeps them; the fit is pulled off. Trimmed again at the fitted shift (what
+    # gates.RETRIM_MADS does in the fine pass) the fit is back at the truth.
+    from pointdata.sync.centroid import CentroidFit, centroid_score
+    from pointdata.sync.correlation import peak
+    from pointdata.sync.gates import RETRIM_MADS
+
+    hand, truth, rng = _SweepingHand(), 0.080, np.random.default_rng(0)
+    tc = np.arange(1, 300) * 33_333_333
+    tp = tc - 33_333_333
+    tm = 0.5 * (tp + tc)
+    x = hand.at(tm - truth * 1e9)[0][:, 0, 0]
+    vel = np.cos(2 * np.pi * (tm / 1e9 - truth))
+    other = (np.abs(vel) > 0.7) & (np.arange(len(tc)) % 6 == 0)
+    cen = np.column_stack([x + rng.normal(0, 0.5, len(tc)) + 20.0 * np.sign(vel) * other, np.full(len(tc), 120.0)])
+    wts = np.ones(len(tc))
+    grid = np.arange(0.040, 0.1205, 0.001)
+
+    def fitted(fit):
+        return peak(grid, centroid_score(fit.sums(grid)))[0]
+
+    fit = CentroidFit(hand, tp, tc, cen, wts, 0, truth + 0.015, 20)  # 0.5 s blocks
+    assert fit.use[other].mean() > 0.8  # the first trim keeps most of them
+    first = fitted(fit)
+    assert abs(first - truth) > 0.003
+    fit.retrim(first, RETRIM_MADS)
+    assert not fit.use[other].any() and fit.use[~other].mean() > 0.9
+    assert abs(fitted(fit) - truth) <= 0.001
