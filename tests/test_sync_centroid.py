@@ -85,11 +85,10 @@ def test_the_second_trim_drops_change_that_is_not_the_arms():
     # issue 12's eighth round (z5001, z5029, z6060): 10 s at 30 fps, the change's centroid where the hand was at
     # mid-exposure for the true shift of 80 ms (0.5 px noise), but in 1 of 6 frame pairs with fast motion another
     # moving thing in the band pulls it 20 px ahead of the hand (a second person's change next to the arm's). The first trim (at a reference shift 15 ms off) must allow
-    # for the motion across the line and keeps them; the fit is pulled off. Trimmed again at the fitted shift (what
-    # gates.RETRIM_MADS does in the fine pass) the fit is back at the truth.
+    # for the motion across the line and keeps them; the fit is pulled off. Trimmed again at the fitted shift at 4 MADs
+    # (what gates.RETRIM_MADS = 4 does in the fine pass; not the default) the fit is back at the truth.
     from pointdata.sync.centroid import CentroidFit, centroid_score
     from pointdata.sync.correlation import peak
-    from pointdata.sync.gates import RETRIM_MADS
 
     hand, truth, rng = _SweepingHand(), 0.080, np.random.default_rng(0)
     tc = np.arange(1, 300) * 33_333_333
@@ -109,6 +108,6 @@ def test_the_second_trim_drops_change_that_is_not_the_arms():
     assert fit.use[other].mean() > 0.8  # the first trim keeps most of them
     first = fitted(fit)
     assert abs(first - truth) > 0.003
-    fit.retrim(first, RETRIM_MADS)
+    fit.retrim(first, 4.0)
     assert not fit.use[other].any() and fit.use[~other].mean() > 0.9
     assert abs(fitted(fit) - truth) <= 0.001

@@ -28,11 +28,12 @@ SPLIT_CHECK = True  # hand method: when the bands' combination fails too, the sp
 # and the darkening change's centroids: an arm's two edges weigh alike however unequal their contrast) is fitted in the
 # 0.14 m band, then the 0.07 m one, and combined with the ordinary centroid's fit of that band when they agree, under
 # the same BAND_AGREE_SIGMAS and COMBINED_MAX_CI_S (issue 12's fifth round, docs/sync.md "How the gates were set")
-RETRIM_MADS = 4.0  # hand method, fine pass: after the first fit, the frame pairs whose distance from the fitted line at
-# that shift lies more than this many (1.4826) MADs from the median are dropped and the fit is made again. The first
-# trim (at the wide pass's shift) must allow for the hand's motion across the line (a small error in that shift moves
-# a fast frame far), so it lets through the change of a second person in the band during fast motion; at the fitted
-# shift no such allowance is needed (issue 12's eighth round: the three wrong estimates of z5000/z6000, docs/sync.md)
+RETRIM_MADS = 0.0  # hand method, fine pass (0: off, the default): after the first fit, drop the frame pairs whose
+# distance from the fitted line at that shift lies more than this many (1.4826) MADs from the median, and fit again.
+# The first trim (at the wide pass's shift) allows for the hand's motion across the line, so it lets through the change
+# of a second person in the band during fast motion. Tried at 4 in issue 12's eighth round (docs/sync.md): it moved the
+# three wrong estimates of z5000/z6000 within 2.5 ms and zoo 0 to 52 / 12 / 0, but on the unseen z7000 it made one
+# refusal wrong (z7002, 6.6 ms off with +-4.7 ms): not the default
 CLIP_FRACTION = 0.03  # wide search: a centroid farther than this (x image width) from the line counts as this far
 ARM_STEP_S = 0.002  # arm method: candidate spacing of its fine pass
 DEFAULT_LATENCY_RANGE_S = (-0.05, 0.5)  # search range of latency_s = "auto", added to the known offset

@@ -8,7 +8,8 @@ Sessions are generated once under ``--root`` and reused. With ZOO_NO_BAND_CHECK=
 hand method's two-band combination is switched off (the estimator of the rounds before); with ZOO_NO_SPLIT_CHECK=1 the
 split-centroid check (issue 12's fifth round); with ZOO_NO_ARM_CHECK=1 the arm method's cross-check against the hand
 fit (issue 12's sixth round); with ZOO_NO_PRECISE_STABLE=1 the precision gate's 95 % of the draws at the peak
-(issue 12's seventh round); with ZOO_NO_RETRIM=1 the hand method's second trim at the fitted shift (eighth round). An
+(issue 12's seventh round); with ZOO_RETRIM_MADS=4 the hand method's second trim at the fitted shift (eighth round, not the
+default). An
 estimate is *right* when it is within
 5 ms of the true latency, *wrong* otherwise; a refusal (SyncError) is counted apart. ``--jobs``
 sessions run in parallel processes.
@@ -65,10 +66,10 @@ def run_one(session_dir: str | Path, estimator: str = "new", window: tuple[float
                 E.ARM_CROSS_CHECK = False
             if os.environ.get("ZOO_NO_PRECISE_STABLE"):  # before issue 12's seventh round: 75 % of the draws suffice
                 E.PRECISE_MIN_STABLE = 0.0
-            if os.environ.get("ZOO_NO_RETRIM"):  # before issue 12's eighth round: no second trim at the fitted shift
-                from pointdata.sync import methods as M
+            if os.environ.get("ZOO_RETRIM_MADS"):  # issue 12's eighth round (not the default): a second trim at the
+                from pointdata.sync import methods as M  # fitted shift, frames beyond this many MADs dropped
 
-                M.RETRIM_MADS = 0.0
+                M.RETRIM_MADS = float(os.environ["ZOO_RETRIM_MADS"])
 
             est, _ = estimate_shift(s, cam, fin, rec.frames, time_range_s=window, method=method)
         err = est.shift_s - truth["latency_s"]
