@@ -117,7 +117,7 @@ class CentroidMethod:
 
         grid = np.arange(s1 - CENTROID_HALF_RANGE_S, s1 + CENTROID_HALF_RANGE_S + GRID_STEP_S / 2, GRID_STEP_S)
         if RETRIM_MADS > 0:  # the fit once, then without the frames far from its line (gates.RETRIM_MADS)
-            s_fit, j = peak(grid, centroid_score(cfit.sums(grid)))
+            s_fit, j = peak(grid, prepare(grid)())
             if j >= 0:
                 cfit.retrim(s_fit, RETRIM_MADS)
         return FineFit(grid, blk, nb, int(cfit.use.sum()), prepare,
