@@ -174,3 +174,27 @@ def test_the_sync_report_names_the_method_and_its_check():
     line = _method_line(dict(method="arm", hand_shift_s=0.0790, hand_ci_s=0.0070, hand_stable=0.9))
     assert "79.00 +- 7.00 ms, 90% of its draws agree" in line
     assert "no shape-free hand fit" in _method_line(dict(method="arm", hand_shift_s=nan, hand_ci_s=nan))
+
+
+def test_an_estimate_that_the_biweight_fit_does_not_share_is_refused():
+    # issue 12's ninth round: the gate reads the fine fit's frames, weighs them robustly, and refuses beyond 3 ms
+    from pointdata.sync.estimate import _check_robust
+    from pointdata.sync.gates import ROBUST_AGREE_S
+
+    class _Robust:
+        def __init__(self, s):
+            self.s = s
+
+        def robust_shift(self, grid, at, slope=0.0):
+            return self.s, int(np.argmin(np.abs(grid - self.s)))
+
+    fit = FineFit(GRID, None, N_BLOCKS, 0, None, None, cfit=_Robust(0.0815), band_m=0.14)
+    assert _check_robust(_GateTake(), fit, _hand(0.080, 0.003)) == pytest.approx(0.0815)
+    far = replace(fit, cfit=_Robust(0.080 + ROBUST_AGREE_S + 0.0005))
+    with pytest.raises(SyncError, match="rests on a few frame pairs.*Tukey's biweight.*83.5 ms"):
+        _check_robust(_GateTake(), far, _hand(0.080, 0.003))
+    with pytest.raises(SyncError, match="the edge of its 80 ms grid"):  # the biweight's optimum beyond the fine grid
+        _check_robust(_GateTake(), replace(fit, cfit=_Robust(GRID[0])), _hand(0.080, 0.003))
+    line = __import__("pointdata.ingest.report", fromlist=["_method_line"])._method_line(
+        dict(method="hand", band_m=0.14, combined_band_m=float("nan"), robust_shift_s=0.0815))
+    assert "Tukey's biweight: 81.50 ms (must lie within 3 ms)" in line

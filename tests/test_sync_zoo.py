@@ -85,3 +85,20 @@ def test_no_drift_claim_on_a_drift_free_session(tmp_path):
     assert not est["drift_detected"] and not est["drift_applied"] and est["drift_ppm"] == 0.0
     assert "none detected" in res.output and "ppm (detected" not in res.output
     json.dumps(est)  # the record is plain JSON
+
+
+def test_a_second_person_in_the_band_gets_a_refusal_not_a_wrong_shift(tmp_path):
+    # z5029 (issue 12's ninth round): 10 s at 30 fps, the hand only, a second person waving near it and a turning
+    # camera. Least squares put the shift 9.0 ms off with +-4.1 ms; the same frames under Tukey's biweight put it
+    # 0.2 ms off, so the robustness gate (gates.ROBUST_AGREE_S) refuses it. Right within 5 ms would pass too.
+    cfg = next(c for c in zoo.zoo_configs(30, 5000) if c.seed == 5029)
+    assert cfg.second_person and cfg.seconds == 10.0
+    d = zoo.generate(tmp_path / cfg.name, cfg)
+    res = _ingest(d, tmp_path / "ds")
+    if res.exit_code == 0:
+        est = DatasetInfo.load(tmp_path / "ds").sessions[d.name]["sync_estimate"]
+        assert abs(est["shift_s"] - zoo.truth(d)["latency_s"]) <= 0.005, est["shift_s"]
+        return
+    msg = res.output + str(res.exception or "")
+    assert "cannot estimate the camera time shift" in msg and "latency_s in seconds" in msg, msg
+    assert not (tmp_path / "ds" / "pointdata.json").exists()

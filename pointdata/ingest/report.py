@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..sync import Evidence
+from ..sync.gates import ROBUST_AGREE_S
 
 
 @dataclass
@@ -91,6 +92,10 @@ def _method_line(e: dict) -> str:
             line += ": combined with the split centroid's fit of the same band (the two agree)"
         elif other == other:
             line += f": combined with the {other:.2f} m band's fit (the two agree)"
+        rob = e.get("robust_shift_s", nan)
+        if rob == rob:
+            line += (f"; the same frames under Tukey's biweight: {rob * 1000:.2f} ms (must lie within "
+                     f"{ROBUST_AGREE_S * 1000:.0f} ms)")
         return line
     if method == "arm":
         h, ci, st = e.get("hand_shift_s", nan), e.get("hand_ci_s", nan), e.get("hand_stable", nan)

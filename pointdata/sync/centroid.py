@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .correlation import CHUNK
-from .gates import BLOCK_S
+from .correlation import CHUNK, peak
+from .gates import BLOCK_S, TUKEY_C
 from .hand_track import HandTrack
 
 
@@ -78,6 +78,47 @@ class CentroidFit:
             d = d - ((0.5 * (pa + pb) - pm) * nrm).sum(-1)
         perp = ((b[..., 0, :] - a[..., 0, :]) * nrm).sum(-1)
         return d, perp
+
+    def robust_shift(self, grid: np.ndarray, at: float, slope: float = 0.0, c: float = TUKEY_C) -> tuple[float, int]:
+        """The shift of the same frames under Tukey's biweight instead of least squares, and its grid index (-1: none).
+
+        Per candidate the offset across the line is the biweight location (iteratively reweighted from the median)
+        and the cost the sum of rho(residual / scale), the scale fixed at 1.4826 MAD of the residuals at ``at`` (the
+        least-squares shift), c = 4.685 (95 % efficiency on Gaussian noise). A few frame pairs far from the line (a
+        second person's change in the band, a shadow) pull least squares by their squared distance; here they weigh
+        nothing beyond c scales, so the two shifts part when such frames carry the fit."""
+        grid = np.asarray(grid, float)
+        parts = []
+        n = len(self.tc)
+        for i in range(0, n, CHUNK):
+            sl = slice(i, min(n, i + CHUNK))
+            d, _ = self.residuals(grid, slope, sl)
+            parts.append(d[self.use[sl]])
+        d = np.concatenate(parts) if parts else np.zeros((0, len(grid)))
+        if len(d) < 5:
+            return float("nan"), -1
+        ok = np.isfinite(d)
+        j_at = int(np.argmin(np.abs(grid - at)))
+        ref = d[ok[:, j_at], j_at]
+        if len(ref) < 5:
+            return float("nan"), -1
+        scale = max(1.4826 * float(np.median(np.abs(ref - np.median(ref)))), 0.1)
+        x = np.where(ok, d, 0.0)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            loc = np.nanmedian(np.where(ok, d, np.nan), axis=0)
+            for _ in range(20):
+                u = (x - loc) / (c * scale)
+                w = np.where(ok & (np.abs(u) < 1), (1 - u * u) ** 2, 0.0)
+                new = (w * x).sum(axis=0) / w.sum(axis=0)
+                new = np.where(np.isfinite(new), new, loc)
+                if np.allclose(new, loc, atol=1e-4, equal_nan=True):
+                    loc = new
+                    break
+                loc = new
+            u = np.minimum(np.abs(x - loc) / (c * scale), 1.0)
+            rho = np.where(ok, 1 - (1 - u * u) ** 3, 0.0)
+            cost = rho.sum(axis=0) / ok.sum(axis=0)  # mean over the frames each candidate sees
+        return peak(grid, -cost)
 
     def standard_error(self, shift: float, blocks: np.ndarray, slope: float = 0.0) -> float:
         """Standard error of the shift (s) from the residual scatter and the motion across the line, inflated

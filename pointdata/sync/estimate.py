@@ -63,6 +63,7 @@ from .gates import (
     MIN_STABLE,
     MIN_WINDOW_BLOCKS,
     PRECISE_MIN_STABLE,
+    ROBUST_AGREE_S,
     SECOND_PEAK_RATIO,
     WINDOW_BOOTSTRAP,
     WINDOW_MIN_SE_S,
@@ -108,6 +109,7 @@ class SyncEstimate:
     hand_shift_s: float = float("nan")  # arm method: the refused hand fit it was checked against (ARM_CROSS_CHECK) ...
     hand_ci_s: float = float("nan")  # ... its 95 % half-width ...
     hand_stable: float = float("nan")  # ... and its share of agreeing bootstrap draws
+    robust_shift_s: float = float("nan")  # hand method: the same frames' shift under Tukey's biweight (ROBUST_AGREE_S)
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -388,6 +390,23 @@ def _check_constant(take: Take, method: str, f: _Fit, n_windows: int) -> None:
                       "clock_drift_ppm = 0")
 
 
+def _check_robust(take: Take, fit: FineFit, f: _Fit) -> float:
+    """The hand method's robustness gate (``ROBUST_AGREE_S``): the frames of the fit the estimate rests on, weighed by
+    Tukey's biweight instead of least squares, must put the shift within ``ROBUST_AGREE_S`` of it. Least squares lets
+    a few frame pairs far from the hand's line (a second person's change in the band) carry the fit, and its
+    half-width, from the scatter of the rest, does not see it. Returns the biweight's shift (NaN when off)."""
+    if ROBUST_AGREE_S <= 0 or fit.cfit is None:
+        return float("nan")
+    rob, j = fit.cfit.robust_shift(fit.grid, f.shift, f.drift_ppm * 1e-6 if f.applied else 0.0)
+    if not (0 < j < len(fit.grid) - 1 and abs(rob - f.shift) <= ROBUST_AGREE_S):
+        where = (f"{rob * 1000:.1f} ms" if 0 < j < len(fit.grid) - 1 else
+                 f"the edge of its {(fit.grid[-1] - fit.grid[0]) * 1000:.0f} ms grid ({rob * 1000:.1f} ms)" if j >= 0 else "nowhere")
+        raise take.refuse(f"the estimate {f.shift * 1000:.1f} ms rests on a few frame pairs: the same frames weighed "
+                          f"robustly (Tukey's biweight) put the shift at {where}, need within "
+                          f"{ROBUST_AGREE_S * 1000:.0f} ms (something other than the arm moves near the hand)")
+    return float(rob)
+
+
 def _check_shape_free(take: Take, f: _Fit) -> None:
     """The arm method's cross-check (``ARM_CROSS_CHECK``): its capsule model assumes an arm's shape, and its bootstrap
     half-width cannot see the bias of a wrong shape (a bent arm, a sleeve that matches the background), so where the
@@ -577,6 +596,7 @@ def _estimate_with(take: Take, name: str, window_s: float) -> tuple[SyncEstimate
     if method == "centroid":
         take.hand_fit = f
     _check_constant(take, method, f, wins.n)
+    robust = _check_robust(take, fit, f) if method == "centroid" else float("nan")
     if method == "arm":
         _check_shape_free(take, f)
     # the evidence: image change in the ROI at the hand, and the MoCap hand motion, at the estimate
@@ -604,6 +624,7 @@ def _estimate_with(take: Take, name: str, window_s: float) -> tuple[SyncEstimate
         band_m=fit.band_m,
         combined_band_m=fit.combined_band_m,
         combined_split=fit.combined_split,
+        robust_shift_s=robust,
         **({"hand_shift_s": take.hand_fit.shift, "hand_ci_s": take.hand_fit.ci, "hand_stable": take.hand_fit.stable}
            if method == "arm" and take.hand_fit is not None else {}),
     )

@@ -34,6 +34,13 @@ RETRIM_MADS = 0.0  # hand method, fine pass (0: off, the default): after the fir
 # of a second person in the band during fast motion. Tried at 4 in issue 12's eighth round (docs/sync.md): it moved the
 # three wrong estimates of z5000/z6000 within 2.5 ms and zoo 0 to 52 / 12 / 0, but on the unseen z7000 it made one
 # refusal wrong (z7002, 6.6 ms off with +-4.7 ms): not the default
+ROBUST_AGREE_S = 0.003  # hand method (0: off): the accepted shift and the shift of the main fit's frames under Tukey's
+# biweight (TUKEY_C) may differ by at most this. Least squares weighs a frame pair by its squared distance from the
+# line, so a few pairs with change that is not the arm's (a second person in the band) can carry the fit while its
+# half-width stays small; the biweight gives them no weight. Issue 12's ninth round: set on the cached fits of zoo 0,
+# z1000, z2000 and the three wrong of z5000/z6000 (3 ms: those three and 5 of 110 right accepted estimates refused),
+# reported on zoos it was not set on (docs/sync.md "How the gates were set")
+TUKEY_C = 4.685  # the biweight's cut-off in scales (1.4826 MAD): 95 % efficiency on Gaussian residuals
 CLIP_FRACTION = 0.03  # wide search: a centroid farther than this (x image width) from the line counts as this far
 ARM_STEP_S = 0.002  # arm method: candidate spacing of its fine pass
 DEFAULT_LATENCY_RANGE_S = (-0.05, 0.5)  # search range of latency_s = "auto", added to the known offset

@@ -8,7 +8,7 @@ Sessions are generated once under ``--root`` and reused. With ZOO_NO_BAND_CHECK=
 hand method's two-band combination is switched off (the estimator of the rounds before); with ZOO_NO_SPLIT_CHECK=1 the
 split-centroid check (issue 12's fifth round); with ZOO_NO_ARM_CHECK=1 the arm method's cross-check against the hand
 fit (issue 12's sixth round); with ZOO_NO_PRECISE_STABLE=1 the precision gate's 95 % of the draws at the peak
-(issue 12's seventh round); with ZOO_RETRIM_MADS=4 the hand method's second trim at the fitted shift (eighth round, not the
+(issue 12's seventh round); with ZOO_NO_ROBUST=1 the biweight agreement gate (ninth round); with ZOO_RETRIM_MADS=4 the hand method's second trim at the fitted shift (eighth round, not the
 default). An
 estimate is *right* when it is within
 5 ms of the true latency, *wrong* otherwise; a refusal (SyncError) is counted apart. ``--jobs``
@@ -66,6 +66,8 @@ def run_one(session_dir: str | Path, estimator: str = "new", window: tuple[float
                 E.ARM_CROSS_CHECK = False
             if os.environ.get("ZOO_NO_PRECISE_STABLE"):  # before issue 12's seventh round: 75 % of the draws suffice
                 E.PRECISE_MIN_STABLE = 0.0
+            if os.environ.get("ZOO_NO_ROBUST"):  # before issue 12's ninth round: no biweight agreement gate
+                E.ROBUST_AGREE_S = 0.0
             if os.environ.get("ZOO_RETRIM_MADS"):  # issue 12's eighth round (not the default): a second trim at the
                 from pointdata.sync import methods as M  # fitted shift, frames beyond this many MADs dropped
 
@@ -80,7 +82,8 @@ def run_one(session_dir: str | Path, estimator: str = "new", window: tuple[float
                        band_m=getattr(est, "band_m", None), combined_band_m=getattr(est, "combined_band_m", None),
                        combined_split=getattr(est, "combined_split", None),
                        hand_shift_s=getattr(est, "hand_shift_s", None), hand_ci_ms=getattr(est, "hand_ci_s", np.nan) * 1000,
-                       hand_stable=getattr(est, "hand_stable", None))
+                       hand_stable=getattr(est, "hand_stable", None),
+                       robust_ms=(getattr(est, "robust_shift_s", np.nan) - truth["latency_s"]) * 1000)
     except SyncError as e:
         row.update(outcome="refused", reason=str(e).split("shift: ", 1)[-1][:140])
     row["cpu_s"] = time.perf_counter() - t0
