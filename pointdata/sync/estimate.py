@@ -403,7 +403,8 @@ def _check_robust(take: Take, fit: FineFit, f: _Fit) -> float:
                  f"the edge of its {(fit.grid[-1] - fit.grid[0]) * 1000:.0f} ms grid ({rob * 1000:.1f} ms)" if j >= 0 else "nowhere")
         raise take.refuse(f"the estimate {f.shift * 1000:.1f} ms rests on a few frame pairs: the same frames weighed "
                           f"robustly (Tukey's biweight) put the shift at {where}, need within "
-                          f"{ROBUST_AGREE_S * 1000:.0f} ms (something other than the arm moves near the hand)")
+                          f"{ROBUST_AGREE_S * 1000:.0f} ms (something other than the arm moves near the hand: keep other people "
+                          f"and moving things away from it while recording the sweeps)")
     return float(rob)
 
 
