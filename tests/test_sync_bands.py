@@ -177,24 +177,41 @@ def test_the_sync_report_names_the_method_and_its_check():
 
 
 def test_an_estimate_that_the_biweight_fit_does_not_share_is_refused():
-    # issue 12's ninth round: the gate reads the fine fit's frames, weighs them robustly, and refuses beyond 3 ms
+    # issue 12's ninth round: the gate refits the kept fit's frames under Tukey's biweight and refuses beyond 3 ms
+    # from that fit's own least-squares peak (a combination's shift also rests on the other fit's frames)
     from pointdata.sync.estimate import _check_robust
     from pointdata.sync.gates import ROBUST_AGREE_S
 
     class _Robust:
-        def __init__(self, s):
-            self.s = s
+        def __init__(self, s, j=None):
+            self.s, self.j, self.calls = s, j, []
 
         def robust_shift(self, grid, at, slope=0.0):
-            return self.s, int(np.argmin(np.abs(grid - self.s)))
+            self.calls.append((grid, at, slope))
+            return self.s, int(np.argmin(np.abs(grid - self.s))) if self.j is None else self.j
 
-    fit = FineFit(GRID, None, N_BLOCKS, 0, None, None, cfit=_Robust(0.0815), band_m=0.14)
-    assert _check_robust(_GateTake(), fit, _hand(0.080, 0.003)) == pytest.approx(0.0815)
-    far = replace(fit, cfit=_Robust(0.080 + ROBUST_AGREE_S + 0.0005))
-    with pytest.raises(SyncError, match="rests on a few frame pairs.*Tukey's biweight.*83.5 ms"):
-        _check_robust(_GateTake(), far, _hand(0.080, 0.003))
+    curve = -np.abs(GRID - 0.0790)  # the kept fit's own least-squares curve: its peak at 79.0 ms
+    rob = _Robust(0.0815)
+    fit = FineFit(GRID, None, N_BLOCKS, 0, None, None, cfit=rob, band_m=0.14)
+    combined = _hand(0.0800, 0.003)  # the estimate: a combination with another fit, 1 ms from this fit's peak
+    assert _check_robust(_GateTake(), fit, curve, combined) == pytest.approx(0.0815)
+    grid, at, slope = rob.calls[-1]
+    assert at == pytest.approx(0.0790) and slope == 0.0 and grid is GRID  # this fit's frames, its own shift
+    far = replace(fit, cfit=_Robust(0.0790 + ROBUST_AGREE_S + 0.0005))  # 3.5 ms from 79.0 (2.5 ms from 80.0)
+    with pytest.raises(SyncError, match="rests on a few frame pairs.*least-squares shift is 79.0 ms.*Tukey's "
+                                        "biweight.* 82.5 ms"):
+        _check_robust(_GateTake(), far, curve, combined)
     with pytest.raises(SyncError, match="the edge of its 80 ms grid"):  # the biweight's optimum beyond the fine grid
-        _check_robust(_GateTake(), replace(fit, cfit=_Robust(GRID[0])), _hand(0.080, 0.003))
+        _check_robust(_GateTake(), replace(fit, cfit=_Robust(GRID[0])), curve, combined)
+    with pytest.raises(SyncError, match="biweight\\) no shift"):  # no frame pair seen at any candidate
+        _check_robust(_GateTake(), replace(fit, cfit=_Robust(float("nan"), -1)), curve, combined)
+    # a drift applied: the drifting model's shift at the take's start, the slope, and the grid moved around it
+    drifting = replace(_hand(0.1100, 0.003), drift_ppm=400.0, applied=True)
+    rob = _Robust(0.1110)
+    assert _check_robust(_GateTake(), replace(fit, cfit=rob), curve, drifting) == pytest.approx(0.1110)
+    grid, at, slope = rob.calls[-1]
+    assert at == pytest.approx(0.1100) and slope == pytest.approx(400e-6)
+    assert grid[0] == pytest.approx(0.0700) and grid[-1] == pytest.approx(0.1500)
     line = __import__("pointdata.ingest.report", fromlist=["_method_line"])._method_line(
         dict(method="hand", band_m=0.14, combined_band_m=float("nan"), robust_shift_s=0.0815))
     assert "Tukey's biweight: 81.50 ms (must lie within 3 ms)" in line

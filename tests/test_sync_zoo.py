@@ -101,4 +101,5 @@ def test_a_second_person_in_the_band_gets_a_refusal_not_a_wrong_shift(tmp_path):
         return
     msg = res.output + str(res.exception or "")
     assert "cannot estimate the camera time shift" in msg and "latency_s in seconds" in msg, msg
+    assert "Tukey's biweight" in msg and "keep other people" in msg, msg  # refused by the robustness gate
     assert not (tmp_path / "ds" / "pointdata.json").exists()

@@ -8,6 +8,8 @@ block, so any set of blocks (a bootstrap draw, a window) is scored without touch
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 
 from .correlation import CHUNK, peak
@@ -83,7 +85,7 @@ class CentroidFit:
         """The shift of the same frames under Tukey's biweight instead of least squares, and its grid index (-1: none).
 
         Per candidate the offset across the line is the biweight location (iteratively reweighted from the median)
-        and the cost the sum of rho(residual / scale), the scale fixed at 1.4826 MAD of the residuals at ``at`` (the
+        and the cost the mean of rho(residual / scale) over the frames that candidate sees (as the least-squares RMS), the scale fixed at 1.4826 MAD of the residuals at ``at`` (the
         least-squares shift), c = 4.685 (95 % efficiency on Gaussian noise). A few frame pairs far from the line (a
         second person's change in the band, a shadow) pull least squares by their squared distance; here they weigh
         nothing beyond c scales, so the two shifts part when such frames carry the fit."""
@@ -104,7 +106,8 @@ class CentroidFit:
             return float("nan"), -1
         scale = max(1.4826 * float(np.median(np.abs(ref - np.median(ref)))), 0.1)
         x = np.where(ok, d, 0.0)
-        with np.errstate(invalid="ignore", divide="ignore"):
+        with np.errstate(invalid="ignore", divide="ignore"), warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # a candidate that no frame sees: NaN, skipped by peak()
             loc = np.nanmedian(np.where(ok, d, np.nan), axis=0)
             for _ in range(20):
                 u = (x - loc) / (c * scale)

@@ -390,21 +390,31 @@ def _check_constant(take: Take, method: str, f: _Fit, n_windows: int) -> None:
                       "clock_drift_ppm = 0")
 
 
-def _check_robust(take: Take, fit: FineFit, f: _Fit) -> float:
+def _check_robust(take: Take, fit: FineFit, curve: np.ndarray, f: _Fit) -> float:
     """The hand method's robustness gate (``ROBUST_AGREE_S``): the frames of the fit the estimate rests on, weighed by
-    Tukey's biweight instead of least squares, must put the shift within ``ROBUST_AGREE_S`` of it. Least squares lets
-    a few frame pairs far from the hand's line (a second person's change in the band) carry the fit, and its
-    half-width, from the scatter of the rest, does not see it. Returns the biweight's shift (NaN when off)."""
+    Tukey's biweight instead of least squares, must put the shift within ``ROBUST_AGREE_S`` of their least-squares
+    shift. Least squares lets a few frame pairs far from the hand's line (a second person's change in the band) carry
+    the fit, and its half-width, from the scatter of the rest, does not see it. The least-squares shift is that fit's
+    own peak on ``curve`` (not a combination's shift, which also rests on another fit's frames), or with a drift
+    applied the drifting model's shift at the take's start, with the grid around it. Returns the biweight's shift (NaN
+    when the gate is off)."""
     if ROBUST_AGREE_S <= 0 or fit.cfit is None:
         return float("nan")
-    rob, j = fit.cfit.robust_shift(fit.grid, f.shift, f.drift_ppm * 1e-6 if f.applied else 0.0)
-    if not (0 < j < len(fit.grid) - 1 and abs(rob - f.shift) <= ROBUST_AGREE_S):
-        where = (f"{rob * 1000:.1f} ms" if 0 < j < len(fit.grid) - 1 else
-                 f"the edge of its {(fit.grid[-1] - fit.grid[0]) * 1000:.0f} ms grid ({rob * 1000:.1f} ms)" if j >= 0 else "nowhere")
-        raise take.refuse(f"the estimate {f.shift * 1000:.1f} ms rests on a few frame pairs: the same frames weighed "
-                          f"robustly (Tukey's biweight) put the shift at {where}, need within "
-                          f"{ROBUST_AGREE_S * 1000:.0f} ms (something other than the arm moves near the hand: keep other people "
-                          f"and moving things away from it while recording the sweeps)")
+    grid, slope = fit.grid, 0.0
+    ls = peak(grid, curve)[0]
+    if f.applied:
+        slope, ls = f.drift_ppm * 1e-6, f.shift
+        grid = ls + (fit.grid - 0.5 * (fit.grid[0] + fit.grid[-1]))
+    rob, j = fit.cfit.robust_shift(grid, ls, slope)
+    inside = 0 < j < len(grid) - 1
+    if not (inside and abs(rob - ls) <= ROBUST_AGREE_S):
+        where = (f"{rob * 1000:.1f} ms" if inside else
+                 f"the edge of its {(grid[-1] - grid[0]) * 1000:.0f} ms grid ({rob * 1000:.1f} ms)" if j >= 0 else
+                 "no shift")
+        raise take.refuse(f"the estimate {f.shift * 1000:.1f} ms rests on a few frame pairs: its frames' least-squares "
+                          f"shift is {ls * 1000:.1f} ms and weighed robustly (Tukey's biweight) {where}, need within "
+                          f"{ROBUST_AGREE_S * 1000:.0f} ms (something other than the arm moves near the hand: keep other "
+                          f"people and moving things away from it while recording the sweeps)")
     return float(rob)
 
 
@@ -597,7 +607,7 @@ def _estimate_with(take: Take, name: str, window_s: float) -> tuple[SyncEstimate
     if method == "centroid":
         take.hand_fit = f
     _check_constant(take, method, f, wins.n)
-    robust = _check_robust(take, fit, f) if method == "centroid" else float("nan")
+    robust = _check_robust(take, fit, r, f) if method == "centroid" else float("nan")
     if method == "arm":
         _check_shape_free(take, f)
     # the evidence: image change in the ROI at the hand, and the MoCap hand motion, at the estimate
