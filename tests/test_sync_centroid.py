@@ -81,41 +81,11 @@ class _SweepingHand:
         return uv, np.full(t.shape, Z)
 
 
-def test_the_second_trim_drops_change_that_is_not_the_arms():
-    # issue 12's eighth round (z5001, z5029, z6060): 10 s at 30 fps, the change's centroid where the hand was at
-    # mid-exposure for the true shift of 80 ms (0.5 px noise), but in 1 of 6 frame pairs with fast motion another
-    # moving thing in the band pulls it 20 px ahead of the hand (a second person's change next to the arm's). The first trim (at a reference shift 15 ms off) must allow
-    # for the motion across the line and keeps them; the fit is pulled off. Trimmed again at the fitted shift at 4 MADs
-    # (what gates.RETRIM_MADS = 4 does in the fine pass; not the default) the fit is back at the truth.
-    from pointdata.sync.centroid import CentroidFit, centroid_score
-    from pointdata.sync.correlation import peak
-
-    hand, truth, rng = _SweepingHand(), 0.080, np.random.default_rng(0)
-    tc = np.arange(1, 300) * 33_333_333
-    tp = tc - 33_333_333
-    tm = 0.5 * (tp + tc)
-    x = hand.at(tm - truth * 1e9)[0][:, 0, 0]
-    vel = np.cos(2 * np.pi * (tm / 1e9 - truth))
-    other = (np.abs(vel) > 0.7) & (np.arange(len(tc)) % 6 == 0)
-    cen = np.column_stack([x + rng.normal(0, 0.5, len(tc)) + 20.0 * np.sign(vel) * other, np.full(len(tc), 120.0)])
-    wts = np.ones(len(tc))
-    grid = np.arange(0.040, 0.1205, 0.001)
-
-    def fitted(fit):
-        return peak(grid, centroid_score(fit.sums(grid)))[0]
-
-    fit = CentroidFit(hand, tp, tc, cen, wts, 0, truth + 0.015, 20)  # 0.5 s blocks
-    assert fit.use[other].mean() > 0.8  # the first trim keeps most of them
-    first = fitted(fit)
-    assert abs(first - truth) > 0.003
-    fit.retrim(first, 4.0)
-    assert not fit.use[other].any() and fit.use[~other].mean() > 0.9
-    assert abs(fitted(fit) - truth) <= 0.001
-
-
 def _pulled_fit(with_other: bool):
-    """The second trim's scene: 10 s at 30 fps, the true shift 80 ms, 0.5 px noise; ``with_other``: in 1 of 6 frame
-    pairs with fast motion another moving thing pulls the centroid 20 px ahead of the hand."""
+    """10 s at 30 fps, the change's centroid where the hand was at mid-exposure for the true shift of 80 ms (0.5 px
+    noise); ``with_other``: in 1 of 6 frame pairs with fast motion another moving thing in the band pulls it 20 px
+    ahead of the hand (a second person's change next to the arm's). The fit's first trim at a reference shift 15 ms
+    off, 0.5 s blocks. Returns (fit, true shift, the pulled pairs)."""
     from pointdata.sync.centroid import CentroidFit
 
     hand, truth, rng = _SweepingHand(), 0.080, np.random.default_rng(0)
@@ -126,23 +96,43 @@ def _pulled_fit(with_other: bool):
     vel = np.cos(2 * np.pi * (tm / 1e9 - truth))
     other = (np.abs(vel) > 0.7) & (np.arange(len(tc)) % 6 == 0) & with_other
     cen = np.column_stack([x + rng.normal(0, 0.5, len(tc)) + 20.0 * np.sign(vel) * other, np.full(len(tc), 120.0)])
-    return CentroidFit(hand, tp, tc, cen, np.ones(len(tc)), 0, truth + 0.015, 20), truth
+    return CentroidFit(hand, tp, tc, cen, np.ones(len(tc)), 0, truth + 0.015, 20), truth, other
+
+
+PULLED_GRID = np.arange(0.040, 0.1205, 0.001)  # candidate shifts around the true 80 ms
+
+
+def _least_squares(fit) -> float:
+    """The fit's least-squares shift over PULLED_GRID (as the fine pass finds it)."""
+    from pointdata.sync.centroid import centroid_score
+    from pointdata.sync.correlation import peak
+
+    return peak(PULLED_GRID, centroid_score(fit.sums(PULLED_GRID)))[0]
+
+
+def test_the_second_trim_drops_change_that_is_not_the_arms():
+    # issue 12's eighth round (z5001, z5029, z6060): the first trim (at a reference shift 15 ms off) must allow for the
+    # motion across the line and keeps the pulled frame pairs; the fit is pulled off. Trimmed again at the fitted shift
+    # at 4 MADs (what gates.RETRIM_MADS = 4 does in the fine pass; not the default) the fit is back at the truth.
+    fit, truth, other = _pulled_fit(with_other=True)
+    assert fit.use[other].mean() > 0.8  # the first trim keeps most of them
+    first = _least_squares(fit)
+    assert abs(first - truth) > 0.003
+    fit.retrim(first, 4.0)
+    assert not fit.use[other].any() and fit.use[~other].mean() > 0.9
+    assert abs(_least_squares(fit) - truth) <= 0.001
 
 
 def test_the_biweight_fit_is_not_carried_by_a_few_frame_pairs():
     # issue 12's ninth round (z5001, z5029, z6060): least squares is pulled by the few frame pairs with change that is
     # not the arm's; the same frames under Tukey's biweight are not, so the two shifts part (the robustness gate)
-    from pointdata.sync.centroid import centroid_score
-    from pointdata.sync.correlation import peak
-
-    grid = np.arange(0.040, 0.1205, 0.001)
-    fit, truth = _pulled_fit(with_other=True)
-    ls = peak(grid, centroid_score(fit.sums(grid)))[0]
-    rob, j = fit.robust_shift(grid, ls)
-    assert abs(ls - truth) > 0.003 and 0 < j < len(grid) - 1
+    fit, truth, _ = _pulled_fit(with_other=True)
+    ls = _least_squares(fit)
+    rob, j = fit.robust_shift(PULLED_GRID, ls)
+    assert abs(ls - truth) > 0.003 and 0 < j < len(PULLED_GRID) - 1
     assert abs(rob - truth) <= 0.001
     assert abs(rob - ls) > 0.003  # what gates.ROBUST_AGREE_S refuses
-    clean, _ = _pulled_fit(with_other=False)  # nothing else moves: the two agree to a fraction of a millisecond
-    ls = peak(grid, centroid_score(clean.sums(grid)))[0]
-    rob, _ = clean.robust_shift(grid, ls)
+    clean, _, _ = _pulled_fit(with_other=False)  # nothing else moves: the two agree to a fraction of a millisecond
+    ls = _least_squares(clean)
+    rob, _ = clean.robust_shift(PULLED_GRID, ls)
     assert abs(ls - truth) <= 0.001 and abs(rob - ls) <= 0.0005

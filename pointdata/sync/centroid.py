@@ -114,10 +114,10 @@ class CentroidFit:
                 w = np.where(ok & (np.abs(u) < 1), (1 - u * u) ** 2, 0.0)
                 new = (w * x).sum(axis=0) / w.sum(axis=0)
                 new = np.where(np.isfinite(new), new, loc)
-                if np.allclose(new, loc, atol=1e-4, equal_nan=True):
-                    loc = new
-                    break
+                done = np.allclose(new, loc, atol=1e-4, equal_nan=True)
                 loc = new
+                if done:
+                    break
             u = np.minimum(np.abs(x - loc) / (c * scale), 1.0)
             rho = np.where(ok, 1 - (1 - u * u) ** 3, 0.0)
             cost = rho.sum(axis=0) / ok.sum(axis=0)  # mean over the frames each candidate sees
