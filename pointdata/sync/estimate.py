@@ -63,6 +63,7 @@ from .gates import (
     MIN_STABLE,
     MIN_WINDOW_BLOCKS,
     PRECISE_MIN_STABLE,
+    OFFSET_AGREE_S,
     ROBUST_AGREE_S,
     SECOND_PEAK_RATIO,
     WINDOW_BOOTSTRAP,
@@ -110,6 +111,9 @@ class SyncEstimate:
     hand_ci_s: float = float("nan")  # ... its 95 % half-width ...
     hand_stable: float = float("nan")  # ... and its share of agreeing bootstrap draws
     robust_shift_s: float = float("nan")  # hand method: the same frames' shift under Tukey's biweight (ROBUST_AGREE_S)
+    offset_free_shift_s: float = float("nan")  # hand method: the same frames' shift with the arm's offset from the
+    # finger axis taken as 0 (OFFSET_AGREE_S)
+    offset_px: float = float("nan")  # hand method: that offset as fitted with the shift
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -418,6 +422,35 @@ def _check_robust(take: Take, fit: FineFit, curve: np.ndarray, f: _Fit) -> float
     return float(rob)
 
 
+def _check_offset(take: Take, fit: FineFit, f: _Fit) -> tuple[float, float]:
+    """The hand method's offset gate (``OFFSET_AGREE_S``): the fit finds the shift together with one offset b of the
+    centroid from the hand's line (the arm is not centred on the finger axis). Where the hand crosses its line more one
+    way than the other, the two trade against each other: a b that is not one constant over the take (a bent arm, a
+    hand, whose centroid moves about the axis with the pose) then moves the shift, and the half-width, from the scatter
+    about the fit, does not see it. So the same frames with b taken as 0 must put the shift within ``OFFSET_AGREE_S``
+    of their least-squares shift: an error of b as large as b itself may not move the shift by more. The grid is the
+    kept fit's, or with a drift applied the one around the drifting model's shift. Returns (the shift with b = 0, the
+    fitted b in px); NaN when the gate is off."""
+    if OFFSET_AGREE_S <= 0 or fit.cfit is None:
+        return float("nan"), float("nan")
+    grid, slope = fit.grid, 0.0
+    if f.applied:
+        slope = f.drift_ppm * 1e-6
+        grid = f.shift + (fit.grid - 0.5 * (fit.grid[0] + fit.grid[-1]))
+    free, j0, ls, b = fit.cfit.offset_free_shift(grid, slope)
+    inside = 0 < j0 < len(grid) - 1
+    if not (inside and abs(free - ls) <= OFFSET_AGREE_S):
+        where = (f"{free * 1000:.1f} ms" if inside else
+                 f"the edge of its {(grid[-1] - grid[0]) * 1000:.0f} ms grid ({free * 1000:.1f} ms)" if j0 >= 0 else
+                 "no shift")
+        raise take.refuse(f"the estimate {f.shift * 1000:.1f} ms rests on the arm's offset from the finger axis "
+                          f"({b:+.1f} px, fitted with the shift): with the offset taken as 0 the same frames put the "
+                          f"shift at {where}, need within {OFFSET_AGREE_S * 1000:.0f} ms of {ls * 1000:.1f} ms (the hand "
+                          f"crosses its line more one way than the other: record sweeps that go both ways, left and "
+                          f"right, up and down)")
+    return float(free), b
+
+
 def _check_shape_free(take: Take, f: _Fit) -> None:
     """The arm method's cross-check (``ARM_CROSS_CHECK``): its capsule model assumes an arm's shape, and its bootstrap
     half-width cannot see the bias of a wrong shape (a bent arm, a sleeve that matches the background), so where the
@@ -608,6 +641,7 @@ def _estimate_with(take: Take, name: str, window_s: float) -> tuple[SyncEstimate
         take.hand_fit = f
     _check_constant(take, method, f, wins.n)
     robust = _check_robust(take, fit, r, f) if method == "centroid" else float("nan")
+    free, offset = _check_offset(take, fit, f) if method == "centroid" else (float("nan"), float("nan"))
     if method == "arm":
         _check_shape_free(take, f)
     # the evidence: image change in the ROI at the hand, and the MoCap hand motion, at the estimate
@@ -636,6 +670,8 @@ def _estimate_with(take: Take, name: str, window_s: float) -> tuple[SyncEstimate
         combined_band_m=fit.combined_band_m,
         combined_split=fit.combined_split,
         robust_shift_s=robust,
+        offset_free_shift_s=free,
+        offset_px=offset,
         **({"hand_shift_s": take.hand_fit.shift, "hand_ci_s": take.hand_fit.ci, "hand_stable": take.hand_fit.stable}
            if method == "arm" and take.hand_fit is not None else {}),
     )

@@ -40,6 +40,11 @@ ROBUST_AGREE_S = 0.003  # hand method (0: off): the accepted shift and the shift
 # half-width stays small; the biweight gives them no weight. Issue 12's ninth round: set on the cached fits of zoo 0,
 # z1000, z2000 and the three wrong of z5000/z6000 (3 ms: those three and 5 of 110 right accepted estimates refused),
 # reported on zoos it was not set on (docs/sync.md "How the gates were set")
+OFFSET_AGREE_S = 0.005  # hand method (0: off): the accepted shift, and the shift of the same frames with the arm taken
+# as centred on the finger axis (offset 0 instead of fitted), may differ by at most this. The offset is fitted with the
+# shift; where the hand crosses its line more one way than the other the two trade against each other, so an offset
+# that is not one constant (a bent arm or a hand, whose centroid moves about the axis with the pose) moves the shift by
+# up to this much per offset's worth of error. Issue 12's tenth round (docs/sync.md "How the gates were set")
 TUKEY_C = 4.685  # the biweight's cut-off in scales (1.4826 MAD): 95 % efficiency on Gaussian residuals
 CLIP_FRACTION = 0.03  # wide search: a centroid farther than this (x image width) from the line counts as this far
 ARM_STEP_S = 0.002  # arm method: candidate spacing of its fine pass
