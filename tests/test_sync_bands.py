@@ -215,3 +215,42 @@ def test_an_estimate_that_the_biweight_fit_does_not_share_is_refused():
     line = __import__("pointdata.ingest.report", fromlist=["_method_line"])._method_line(
         dict(method="hand", band_m=0.14, combined_band_m=float("nan"), robust_shift_s=0.0815))
     assert "Tukey's biweight: 81.50 ms (must lie within 3 ms)" in line
+
+
+def test_an_estimate_that_rests_on_the_arms_offset_is_refused():
+    # issue 12's tenth round (z7010): the gate refits the kept fit's frames with the offset from the line taken as 0
+    # and refuses beyond 5 ms from that fit's own least-squares shift (both from one set of sums)
+    from pointdata.sync.estimate import _check_offset
+    from pointdata.sync.gates import OFFSET_AGREE_S
+
+    class _Offset:
+        def __init__(self, free, ls=0.0790, b=2.2, j=None):
+            self.free, self.ls, self.b, self.j, self.calls = free, ls, b, j, []
+
+        def offset_free_shift(self, grid, slope=0.0):
+            self.calls.append((grid, slope))
+            j = int(np.argmin(np.abs(grid - self.free))) if self.j is None else self.j
+            return self.free, j, self.ls, self.b
+
+    off = _Offset(0.0830)
+    fit = FineFit(GRID, None, N_BLOCKS, 0, None, None, cfit=off, band_m=0.14)
+    combined = _hand(0.0800, 0.003)
+    assert _check_offset(_GateTake(), fit, combined) == (pytest.approx(0.0830), pytest.approx(2.2))
+    grid, slope = off.calls[-1]
+    assert slope == 0.0 and grid is GRID
+    far = replace(fit, cfit=_Offset(0.0790 + OFFSET_AGREE_S + 0.0005))  # 5.5 ms from this fit's 79.0 ms
+    with pytest.raises(SyncError, match=r"rests on the arm's offset from the finger axis \(\+2.2 px.*taken as 0 the "
+                                        r"same frames put the shift at 84.5 ms, need within 5 ms of 79.0 ms"):
+        _check_offset(_GateTake(), far, combined)
+    with pytest.raises(SyncError, match="on the edge of its 80 ms grid"):
+        _check_offset(_GateTake(), replace(fit, cfit=_Offset(GRID[-1])), combined)
+    with pytest.raises(SyncError, match="the same frames give no shift, need within 5 ms"):
+        _check_offset(_GateTake(), replace(fit, cfit=_Offset(float("nan"), j=-1)), combined)
+    drifting = replace(_hand(0.1100, 0.003), drift_ppm=400.0, applied=True)
+    off = _Offset(0.1110, ls=0.1100)
+    _check_offset(_GateTake(), replace(fit, cfit=off), drifting)
+    grid, slope = off.calls[-1]
+    assert slope == pytest.approx(400e-6) and grid[0] == pytest.approx(0.0700) and grid[-1] == pytest.approx(0.1500)
+    line = __import__("pointdata.ingest.report", fromlist=["_method_line"])._method_line(
+        dict(method="hand", band_m=0.14, combined_band_m=float("nan"), offset_free_shift_s=0.0830, offset_px=2.2))
+    assert "with the arm's offset from the finger axis (+2.2 px) taken as 0: 83.00 ms (must lie within 5 ms)" in line

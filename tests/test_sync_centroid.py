@@ -4,6 +4,7 @@ along the hand's predicted line, on hand-made frames."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from pointdata.sources.base import Frame
 from pointdata.sync.images import centroid_pass
@@ -136,3 +137,34 @@ def test_the_biweight_fit_is_not_carried_by_a_few_frame_pairs():
     ls = _least_squares(clean)
     rob, _ = clean.robust_shift(PULLED_GRID, ls)
     assert abs(ls - truth) <= 0.001 and abs(rob - ls) <= 0.0005
+
+
+def _offset_fit(both_ways: bool):
+    """10 s at 30 fps of the sweeping hand, the change's centroid 3 px beside the hand's line (an arm not centred on
+    the finger axis) at the true shift of 80 ms (0.5 px noise); ``both_ways``: every frame pair, else only those where
+    the hand moves to the right (the other half weigh nothing). Returns (fit, true shift)."""
+    from pointdata.sync.centroid import CentroidFit
+
+    hand, truth, rng = _SweepingHand(), 0.080, np.random.default_rng(1)
+    tc = np.arange(1, 300) * 33_333_333
+    tp = tc - 33_333_333
+    tm = 0.5 * (tp + tc)
+    x = hand.at(tm - truth * 1e9)[0][:, 0, 0]
+    # the line's normal (the tip - back point axis, here -y, turned left) is +x: 3 px to the left is d = -3
+    cen = np.column_stack([x - 3.0 + rng.normal(0, 0.5, len(tc)), np.full(len(tc), 120.0)])
+    right = np.cos(2 * np.pi * (tm / 1e9 - truth)) > 0
+    wts = np.ones(len(tc)) if both_ways else right.astype(float)
+    return CentroidFit(hand, tp, tc, cen, wts, 0, truth, 20), truth
+
+
+def test_the_offset_free_shift_parts_from_the_fit_when_the_hand_crosses_its_line_one_way():
+    # issue 12's tenth round (z7010): the offset b and the shift are fitted together. With the hand crossing its line
+    # both ways they are apart: b = 0 moves the shift by a fraction of a millisecond. With one way only they trade:
+    # b = 0 moves it by about b x mean(v) / mean(v^2) (3 px x 4 / (pi x 377 px/s) = 10 ms), which is how much an
+    # offset that is not one constant can move it (what gates.OFFSET_AGREE_S refuses)
+    for both_ways, apart in ((True, False), (False, True)):
+        fit, truth = _offset_fit(both_ways)
+        free, j0, ls, b = fit.offset_free_shift(PULLED_GRID)
+        assert abs(ls - truth) <= 0.001 and abs(ls - _least_squares(fit)) <= 1e-9  # the fit's own peak, right
+        assert b == pytest.approx(-3.0, abs=0.2) and 0 < j0 < len(PULLED_GRID) - 1
+        assert (abs(free - ls) > 0.007) if apart else (abs(free - ls) <= 0.0005), (both_ways, free, ls)

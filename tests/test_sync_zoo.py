@@ -103,3 +103,22 @@ def test_a_second_person_in_the_band_gets_a_refusal_not_a_wrong_shift(tmp_path):
     assert "cannot estimate the camera time shift" in msg and "latency_s in seconds" in msg, msg
     assert "Tukey's biweight" in msg and "keep other people" in msg, msg  # refused by the robustness gate
     assert not (tmp_path / "ds" / "pointdata.json").exists()
+
+
+def test_an_estimate_that_rests_on_the_arms_offset_gets_a_refusal_not_a_wrong_shift(tmp_path):
+    # z7010 (issue 12's tenth round): 12 s at 60 fps of holds with under a second of sweeps, a bent arm 1.8x wide whose
+    # change lies 2.2 px beside the hand's line. Least squares put the shift 10.3 ms off with +-3.4 ms; with the offset
+    # taken as 0 the same frames move it 14 ms, so the offset gate (gates.OFFSET_AGREE_S) refuses it. Right within
+    # 5 ms would pass too.
+    cfg = next(c for c in zoo.zoo_configs(11, 7000) if c.seed == 7010)
+    assert cfg.motion == "holds" and cfg.fps == 60.0 and cfg.arm_style == "bent"
+    d = zoo.generate(tmp_path / cfg.name, cfg)
+    res = _ingest(d, tmp_path / "ds")
+    if res.exit_code == 0:
+        est = DatasetInfo.load(tmp_path / "ds").sessions[d.name]["sync_estimate"]
+        assert abs(est["shift_s"] - zoo.truth(d)["latency_s"]) <= 0.005, est["shift_s"]
+        return
+    msg = res.output + str(res.exception or "")
+    assert "cannot estimate the camera time shift" in msg and "latency_s in seconds" in msg, msg
+    assert "rests on the arm's offset from the finger axis" in msg and "sweeps that go both ways" in msg, msg
+    assert not (tmp_path / "ds" / "pointdata.json").exists()

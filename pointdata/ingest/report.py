@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..sync import Evidence
-from ..sync.gates import ROBUST_AGREE_S
+from ..sync.gates import OFFSET_AGREE_S, ROBUST_AGREE_S
 
 
 @dataclass
@@ -96,6 +96,10 @@ def _method_line(e: dict) -> str:
         if rob == rob:
             line += (f"; the same frames under Tukey's biweight: {rob * 1000:.2f} ms (must lie within "
                      f"{ROBUST_AGREE_S * 1000:.0f} ms)")
+        free, b = e.get("offset_free_shift_s", nan), e.get("offset_px", nan)
+        if free == free:
+            line += (f"; with the arm's offset from the finger axis ({b:+.1f} px) taken as 0: {free * 1000:.2f} ms "
+                     f"(must lie within {OFFSET_AGREE_S * 1000:.0f} ms)")
         return line
     if method == "arm":
         h, ci, st = e.get("hand_shift_s", nan), e.get("hand_ci_s", nan), e.get("hand_stable", nan)

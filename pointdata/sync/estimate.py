@@ -440,12 +440,12 @@ def _check_offset(take: Take, fit: FineFit, f: _Fit) -> tuple[float, float]:
     free, j0, ls, b = fit.cfit.offset_free_shift(grid, slope)
     inside = 0 < j0 < len(grid) - 1
     if not (inside and abs(free - ls) <= OFFSET_AGREE_S):
-        where = (f"{free * 1000:.1f} ms" if inside else
-                 f"the edge of its {(grid[-1] - grid[0]) * 1000:.0f} ms grid ({free * 1000:.1f} ms)" if j0 >= 0 else
-                 "no shift")
+        where = (f"put the shift at {free * 1000:.1f} ms" if inside else
+                 f"put the shift on the edge of its {(grid[-1] - grid[0]) * 1000:.0f} ms grid ({free * 1000:.1f} ms)"
+                 if j0 >= 0 else "give no shift")
         raise take.refuse(f"the estimate {f.shift * 1000:.1f} ms rests on the arm's offset from the finger axis "
-                          f"({b:+.1f} px, fitted with the shift): with the offset taken as 0 the same frames put the "
-                          f"shift at {where}, need within {OFFSET_AGREE_S * 1000:.0f} ms of {ls * 1000:.1f} ms (the hand "
+                          f"({b:+.1f} px, fitted with the shift): with the offset taken as 0 the same frames {where}, "
+                          f"need within {OFFSET_AGREE_S * 1000:.0f} ms of {ls * 1000:.1f} ms (the hand "
                           f"crosses its line more one way than the other: record sweeps that go both ways, left and "
                           f"right, up and down)")
     return float(free), b
