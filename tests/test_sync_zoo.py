@@ -87,13 +87,9 @@ def test_no_drift_claim_on_a_drift_free_session(tmp_path):
     json.dumps(est)  # the record is plain JSON
 
 
-def test_a_second_person_in_the_band_gets_a_refusal_not_a_wrong_shift(tmp_path):
-    # z5029 (issue 12's ninth round): 10 s at 30 fps, the hand only, a second person waving near it and a turning
-    # camera. Least squares put the shift 9.0 ms off with +-4.1 ms; the same frames under Tukey's biweight put it
-    # 0.2 ms off, so the robustness gate (gates.ROBUST_AGREE_S) refuses it. Right within 5 ms would pass too.
-    cfg = next(c for c in zoo.zoo_configs(30, 5000) if c.seed == 5029)
-    assert cfg.second_person and cfg.seconds == 10.0
-    d = zoo.generate(tmp_path / cfg.name, cfg)
+def _right_or_refused_by(d: Path, tmp_path: Path, *gate_words: str) -> None:
+    """Ingest ``d`` through the CLI: an estimate within 5 ms of the truth, or a refusal whose message has
+    ``gate_words`` (the gate that refused) and no dataset written."""
     res = _ingest(d, tmp_path / "ds")
     if res.exit_code == 0:
         est = DatasetInfo.load(tmp_path / "ds").sessions[d.name]["sync_estimate"]
@@ -101,8 +97,17 @@ def test_a_second_person_in_the_band_gets_a_refusal_not_a_wrong_shift(tmp_path):
         return
     msg = res.output + str(res.exception or "")
     assert "cannot estimate the camera time shift" in msg and "latency_s in seconds" in msg, msg
-    assert "Tukey's biweight" in msg and "keep other people" in msg, msg  # refused by the robustness gate
+    assert all(w in msg for w in gate_words), msg
     assert not (tmp_path / "ds" / "pointdata.json").exists()
+
+
+def test_a_second_person_in_the_band_gets_a_refusal_not_a_wrong_shift(tmp_path):
+    # z5029 (issue 12's ninth round): 10 s at 30 fps, the hand only, a second person waving near it and a turning
+    # camera. Least squares put the shift 9.0 ms off with +-4.1 ms; the same frames under Tukey's biweight put it
+    # 0.2 ms off, so the robustness gate (gates.ROBUST_AGREE_S) refuses it. Right within 5 ms would pass too.
+    cfg = next(c for c in zoo.zoo_configs(30, 5000) if c.seed == 5029)
+    assert cfg.second_person and cfg.seconds == 10.0
+    _right_or_refused_by(zoo.generate(tmp_path / cfg.name, cfg), tmp_path, "Tukey's biweight", "keep other people")
 
 
 def test_an_estimate_that_rests_on_the_arms_offset_gets_a_refusal_not_a_wrong_shift(tmp_path):
@@ -112,13 +117,5 @@ def test_an_estimate_that_rests_on_the_arms_offset_gets_a_refusal_not_a_wrong_sh
     # 5 ms would pass too.
     cfg = next(c for c in zoo.zoo_configs(11, 7000) if c.seed == 7010)
     assert cfg.motion == "holds" and cfg.fps == 60.0 and cfg.arm_style == "bent"
-    d = zoo.generate(tmp_path / cfg.name, cfg)
-    res = _ingest(d, tmp_path / "ds")
-    if res.exit_code == 0:
-        est = DatasetInfo.load(tmp_path / "ds").sessions[d.name]["sync_estimate"]
-        assert abs(est["shift_s"] - zoo.truth(d)["latency_s"]) <= 0.005, est["shift_s"]
-        return
-    msg = res.output + str(res.exception or "")
-    assert "cannot estimate the camera time shift" in msg and "latency_s in seconds" in msg, msg
-    assert "rests on the arm's offset from the finger axis" in msg and "sweeps that go both ways" in msg, msg
-    assert not (tmp_path / "ds" / "pointdata.json").exists()
+    _right_or_refused_by(zoo.generate(tmp_path / cfg.name, cfg), tmp_path,
+                         "rests on the arm's offset from the finger axis", "sweeps that go both ways")
