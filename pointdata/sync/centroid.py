@@ -12,7 +12,7 @@ import warnings
 
 import numpy as np
 
-from .correlation import CHUNK, peak
+from .correlation import chunks, peak, robust_scale
 from .gates import BLOCK_S, TUKEY_C
 from .hand_track import HandTrack
 
@@ -41,8 +41,7 @@ class CentroidFit:
         ok = np.isfinite(d) & (wts > 0) & (np.abs(perp) >= 1.0)
         if ok.sum() >= 5:
             med = np.median(d[ok])
-            mad = 1.4826 * np.median(np.abs(d[ok] - med))
-            ok &= np.abs(d - med) <= max(3.0, 4 * mad) + 2 * np.abs(perp)
+            ok &= np.abs(d - med) <= max(3.0, 4 * robust_scale(d[ok])) + 2 * np.abs(perp)
         self.use = ok
 
     def retrim(self, shift: float, mads: float) -> None:
@@ -54,9 +53,7 @@ class CentroidFit:
         ok = self.use & np.isfinite(d)
         if ok.sum() < 5:
             return
-        med = np.median(d[ok])
-        mad = 1.4826 * np.median(np.abs(d[ok] - med))
-        keep = ok & (np.abs(d - med) <= mads * mad)
+        keep = ok & (np.abs(d - np.median(d[ok])) <= mads * robust_scale(d[ok]))
         if keep.sum() >= 5:
             self.use = keep
 
@@ -91,9 +88,7 @@ class CentroidFit:
         nothing beyond c scales, so the two shifts part when such frames carry the fit."""
         grid = np.asarray(grid, float)
         parts = []
-        n = len(self.tc)
-        for i in range(0, n, CHUNK):
-            sl = slice(i, min(n, i + CHUNK))
+        for sl in chunks(len(self.tc)):
             d, _ = self.residuals(grid, slope, sl)
             parts.append(d[self.use[sl]])
         d = np.concatenate(parts) if parts else np.zeros((0, len(grid)))
@@ -104,7 +99,7 @@ class CentroidFit:
         ref = d[ok[:, j_at], j_at]
         if len(ref) < 5:
             return float("nan"), -1
-        scale = max(1.4826 * float(np.median(np.abs(ref - np.median(ref)))), 0.1)
+        scale = max(robust_scale(ref), 0.1)
         x = np.where(ok, d, 0.0)
         with np.errstate(invalid="ignore", divide="ignore"), warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)  # a candidate that no frame sees: NaN, skipped by peak()
@@ -143,7 +138,7 @@ class CentroidFit:
         if ok.sum() < 5:
             return float("inf")
         res = d[ok] - np.median(d[ok])
-        sigma = max(1.4826 * float(np.median(np.abs(res))), 0.1)
+        sigma = max(robust_scale(res), 0.1)
         v = perp[ok] / ((self.tc - self.tp)[ok] / 1e9)  # px/s across the line
         info = float(np.sum(v * v))
         blk = self.block[ok]
@@ -158,8 +153,7 @@ class CentroidFit:
         d3, perp = self.residuals(np.array([shift - h, shift, shift + h]), slope)
         d, perp = d3[:, 1], perp[:, 1]
         ok = self.use & np.isfinite(d3).all(axis=1) & np.isin(self.block, blocks)
-        res = d[ok] - np.median(d[ok])
-        sigma = max(1.4826 * float(np.median(np.abs(res))), 0.1)
+        sigma = max(robust_scale(d[ok]), 0.1)
         v = perp[ok] / ((self.tc - self.tp)[ok] / 1e9)
         g = (d3[ok, 2] - d3[ok, 0]) / (2 * h)  # dd/ds, px/s
         gc = g - g.mean()
@@ -176,9 +170,7 @@ class CentroidFit:
 
     def sums(self, grid: np.ndarray, slope: float = 0.0) -> np.ndarray:
         a = np.zeros((self.nb, len(grid), 3))
-        n = len(self.tc)
-        for i in range(0, n, CHUNK):
-            sl = slice(i, min(n, i + CHUNK))
+        for sl in chunks(len(self.tc)):
             d, _ = self.residuals(grid, slope, sl)
             ok = np.isfinite(d) & self.use[sl][:, None]
             d = np.where(ok, d, 0.0)
@@ -188,9 +180,7 @@ class CentroidFit:
     def coarse_sums(self, grid: np.ndarray, clip_px: float) -> np.ndarray:
         """Per (block, candidate): frames, and sum of min(d^2, clip^2) (the hand's line through the centroid, b = 0)."""
         a = np.zeros((self.nb, len(grid), 2))
-        n = len(self.tc)
-        for i in range(0, n, CHUNK):
-            sl = slice(i, min(n, i + CHUNK))
+        for sl in chunks(len(self.tc)):
             d, perp = self.residuals(grid, 0.0, sl)
             ok = np.isfinite(d) & self.active[sl][:, None]
             c = np.where(ok, np.minimum(d * d, clip_px**2), 0.0)

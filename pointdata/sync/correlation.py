@@ -9,11 +9,23 @@ there (:class:`MotionModel`); they are kept for the comparison in docs/sync.md.
 from __future__ import annotations
 
 import numpy as np
+from scipy.stats import median_abs_deviation
 
 from .hand_track import HandTrack
 from .images import Signals
 
 CHUNK = 256  # frame pairs per chunk when building sums (bounded memory)
+
+
+def chunks(n: int):
+    """Slices of ``CHUNK`` rows covering ``range(n)`` (the sums are built a chunk at a time: bounded memory)."""
+    return (slice(i, min(n, i + CHUNK)) for i in range(0, n, CHUNK))
+
+
+def robust_scale(x: np.ndarray) -> float:
+    """The normal-consistent MAD of ``x`` (1.4826 x the median absolute deviation from the median): the standard
+    deviation of Gaussian noise, unmoved by a few outliers."""
+    return float(median_abs_deviation(x, scale="normal"))
 
 
 def ranks(x: np.ndarray, axis: int = 0) -> np.ndarray:
@@ -93,8 +105,7 @@ def curves(model: MotionModel, sig: Signals, grid: np.ndarray, block: np.ndarray
     n = len(sig.t_cur)
     out = {m: Curve(n_blocks, len(grid)) for m in ("diff", "flow") if m in method}
     disp = np.empty((n, len(grid))) if "diff" in out else None
-    for a in range(0, n, CHUNK):
-        sl = slice(a, min(n, a + CHUNK))
+    for sl in chunks(n):
         d, vec = model.motion(grid, slope, sl)
         if disp is not None:
             disp[sl] = d
@@ -102,8 +113,7 @@ def curves(model: MotionModel, sig: Signals, grid: np.ndarray, block: np.ndarray
             out["flow"].add(sig.flow[sl], vec, block[sl])
     if disp is not None:  # ranks: the image change grows with the motion, not in proportion
         obs, pred = ranks(sig.diff), ranks(disp, axis=0)
-        for a in range(0, n, CHUNK):
-            sl = slice(a, min(n, a + CHUNK))
+        for sl in chunks(n):
             out["diff"].add(obs[sl], pred[sl], block[sl])
     return out
 

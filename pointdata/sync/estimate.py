@@ -42,7 +42,7 @@ import numpy as np
 from ..errors import SyncError
 from ..session import Session, SyncConfig
 from ..sources.base import Frame, PoseTrack
-from .correlation import peak
+from .correlation import peak, robust_scale
 from .evidence import Evidence, measure_evidence
 from .gates import (
     ADVICE,
@@ -296,7 +296,7 @@ class _Windows:
 
 def _spread(values: np.ndarray) -> float:
     """Robust spread (1.4826 MAD); NaN under 2 values."""
-    return float(1.4826 * np.median(np.abs(values - np.median(values)))) if len(values) >= 2 else float("nan")
+    return robust_scale(values) if len(values) >= 2 else float("nan")
 
 
 def _fit_line(wins: list[dict], t0: int) -> tuple[float, float, float, float]:
@@ -365,7 +365,7 @@ def _drift(take: Take, method: str, fit: FineFit, wins: _Windows, present: np.nd
     res = np.array([w["shift_s"] for w in windows]) - icpt
     stable, ci = _confidence(fit, sc, g, float(icpt), present, rng, slope)  # the gates judge the drifting model
     return replace(out, shift=float(icpt), stable=stable, ci=ci, windows=windows,
-                   spread=float(1.4826 * np.median(np.abs(res - np.median(res)))), drift_ppm=slope * 1e6,
+                   spread=robust_scale(res), drift_ppm=slope * 1e6,
                    drift_se_ppm=se * 1e6, applied=True)
 
 
