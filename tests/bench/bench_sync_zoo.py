@@ -89,7 +89,7 @@ def run_one(session_dir: str | Path, estimator: str = "new", window: tuple[float
                        offset_free_ms=(getattr(est, "offset_free_shift_s", np.nan) - truth["latency_s"]) * 1000,
                        offset_px=getattr(est, "offset_px", np.nan))
     except SyncError as e:
-        row.update(outcome="refused", reason=str(e).split("shift: ", 1)[-1][:140])
+        row.update(outcome="refused", reason=str(e).split("shift: ", 1)[-1][:400])
     row["cpu_s"] = time.perf_counter() - t0
     log = os.environ.get("ZOO_ROWS")  # optional: append each row as it is done (JSON lines)
     if log:
