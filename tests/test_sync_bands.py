@@ -123,8 +123,8 @@ def test_a_split_centroid_that_disagrees_is_not_used():
 class _ArmTake:
     """What pointdata.sync.estimate._check_shape_free reads of a take: the hand method's refused fit, and the refusal."""
 
-    def __init__(self, hand_fit, inside: bool = True):
-        self.hand_fit, self.hand_inside = hand_fit, inside
+    def __init__(self, hand_fit, inside: bool = True, biased: str = ""):
+        self.hand_fit, self.hand_inside, self.hand_biased = hand_fit, inside, biased
 
     def refuse(self, why):
         return SyncError(why)
@@ -143,6 +143,10 @@ def test_an_arm_estimate_outside_the_hand_fits_interval_is_refused():
     _check_shape_free(_ArmTake(_hand(0.0790, 0.0070, stable=0.5)), arm)
     _check_shape_free(_ArmTake(_hand(0.0790, 0.0070), inside=False), arm)
     _check_shape_free(_ArmTake(None), arm)
+    # the hand fit refused as biased by the biweight or the offset gate: no reference either (tenth round; z7010's
+    # arm estimate is right, its hand fit 10.3 ms off)
+    _check_shape_free(_ArmTake(_hand(0.0790, 0.0070), biased="offset"), arm)
+    _check_shape_free(_ArmTake(_hand(0.0790, 0.0070), biased="biweight"), arm)
 
 
 class _GateTake(_ArmTake):
@@ -200,7 +204,8 @@ def test_an_estimate_that_the_biweight_fit_does_not_share_is_refused():
     far = replace(fit, cfit=_Robust(0.0790 + ROBUST_AGREE_S + 0.0005))  # 3.5 ms from 79.0 (2.5 ms from 80.0)
     with pytest.raises(SyncError, match="rests on a few frame pairs.*least-squares shift is 79.0 ms.*Tukey's "
                                         "biweight.* 82.5 ms"):
-        _check_robust(_GateTake(), far, curve, combined)
+        _check_robust(take := _GateTake(), far, curve, combined)
+    assert take.hand_biased == "biweight"  # then no reference for the arm method (tenth round)
     with pytest.raises(SyncError, match="the edge of its 80 ms grid"):  # the biweight's optimum beyond the fine grid
         _check_robust(_GateTake(), replace(fit, cfit=_Robust(GRID[0])), curve, combined)
     with pytest.raises(SyncError, match="biweight\\) no shift"):  # no frame pair seen at any candidate
@@ -219,38 +224,50 @@ def test_an_estimate_that_the_biweight_fit_does_not_share_is_refused():
 
 def test_an_estimate_that_rests_on_the_arms_offset_is_refused():
     # issue 12's tenth round (z7010): the gate refits the kept fit's frames with the offset from the line taken as 0
-    # and refuses beyond 5 ms from that fit's own least-squares shift (both from one set of sums)
+    # and refuses beyond 5 ms from that fit's own least-squares shift (both from one set of sums), marking the hand fit
+    # biased (then no reference for the arm method)
     from pointdata.sync.estimate import _check_offset
     from pointdata.sync.gates import OFFSET_AGREE_S
 
     class _Offset:
-        def __init__(self, free, ls=0.0790, b=2.2, j=None):
-            self.free, self.ls, self.b, self.j, self.calls = free, ls, b, j, []
+        def __init__(self, free, ls=0.0790, b=2.2, j0=None, j=None):
+            self.free, self.ls, self.b, self.j0, self.j, self.calls = free, ls, b, j0, j, []
 
         def offset_free_shift(self, grid, slope=0.0):
             self.calls.append((grid, slope))
-            j = int(np.argmin(np.abs(grid - self.free))) if self.j is None else self.j
-            return self.free, j, self.ls, self.b
+            at = lambda x, k: int(np.argmin(np.abs(grid - x))) if k is None else k  # noqa: E731
+            return self.free, at(self.free, self.j0), self.ls, self.b, at(self.ls, self.j)
 
     off = _Offset(0.0830)
     fit = FineFit(GRID, None, N_BLOCKS, 0, None, None, cfit=off, band_m=0.14)
     combined = _hand(0.0800, 0.003)
-    assert _check_offset(_GateTake(), fit, combined) == (pytest.approx(0.0830), pytest.approx(2.2))
+    take = _GateTake()
+    assert _check_offset(take, fit, combined) == (pytest.approx(0.0830), pytest.approx(2.2))
+    assert take.hand_biased == ""
     grid, slope = off.calls[-1]
     assert slope == 0.0 and grid is GRID
+    assert _check_offset(take, replace(fit, cfit=_Offset(0.0790, b=-0.01)), combined)[1] == 0.0  # not "-0.0 px"
     far = replace(fit, cfit=_Offset(0.0790 + OFFSET_AGREE_S + 0.0005))  # 5.5 ms from this fit's 79.0 ms
     with pytest.raises(SyncError, match=r"rests on the arm's offset from the finger axis \(\+2.2 px.*taken as 0 the "
                                         r"same frames put the shift at 84.5 ms, need within 5 ms of 79.0 ms"):
-        _check_offset(_GateTake(), far, combined)
+        _check_offset(take, far, combined)
+    assert take.hand_biased == "offset"
     with pytest.raises(SyncError, match="on the edge of its 80 ms grid"):
         _check_offset(_GateTake(), replace(fit, cfit=_Offset(GRID[-1])), combined)
-    with pytest.raises(SyncError, match="the same frames give no shift, need within 5 ms"):
-        _check_offset(_GateTake(), replace(fit, cfit=_Offset(float("nan"), j=-1)), combined)
+    with pytest.raises(SyncError, match="its frames give no shift over the 80 ms grid"):
+        _check_offset(_GateTake(), replace(fit, cfit=_Offset(float("nan"), float("nan"), float("nan"), -1, -1)),
+                      combined)
     drifting = replace(_hand(0.1100, 0.003), drift_ppm=400.0, applied=True)
     off = _Offset(0.1110, ls=0.1100)
     _check_offset(_GateTake(), replace(fit, cfit=off), drifting)
     grid, slope = off.calls[-1]
     assert slope == pytest.approx(400e-6) and grid[0] == pytest.approx(0.0700) and grid[-1] == pytest.approx(0.1500)
-    line = __import__("pointdata.ingest.report", fromlist=["_method_line"])._method_line(
-        dict(method="hand", band_m=0.14, combined_band_m=float("nan"), offset_free_shift_s=0.0830, offset_px=2.2))
+    with pytest.raises(SyncError, match="with its drift its frames' least-squares shift lies on the edge"):
+        _check_offset(_GateTake(), replace(fit, cfit=_Offset(0.1110, ls=0.0700, j=0)), drifting)
+    report = __import__("pointdata.ingest.report", fromlist=["_method_line"])
+    line = report._method_line(dict(method="hand", band_m=0.14, combined_band_m=float("nan"),
+                                    offset_free_shift_s=0.0830, offset_px=2.2))
     assert "with the arm's offset from the finger axis (+2.2 px) taken as 0: 83.00 ms (must lie within 5 ms)" in line
+    line = report._method_line(dict(method="arm", hand_shift_s=0.0807, hand_ci_s=0.0034, hand_stable=1.0,
+                                    hand_biased="offset"))
+    assert "hand fit of the take (80.70 ms) was refused as biased by the offset gate, so it was not checked" in line

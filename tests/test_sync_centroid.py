@@ -164,7 +164,7 @@ def test_the_offset_free_shift_parts_from_the_fit_when_the_hand_crosses_its_line
     # offset that is not one constant can move it (what gates.OFFSET_AGREE_S refuses)
     for both_ways, apart in ((True, False), (False, True)):
         fit, truth = _offset_fit(both_ways)
-        free, j0, ls, b = fit.offset_free_shift(PULLED_GRID)
+        free, j0, ls, b, j = fit.offset_free_shift(PULLED_GRID)
         assert abs(ls - truth) <= 0.001 and abs(ls - _least_squares(fit)) <= 1e-9  # the fit's own peak, right
-        assert b == pytest.approx(-3.0, abs=0.2) and 0 < j0 < len(PULLED_GRID) - 1
+        assert b == pytest.approx(-3.0, abs=0.2) and 0 < j0 < len(PULLED_GRID) - 1 and PULLED_GRID[j] == pytest.approx(ls, abs=0.001)
         assert (abs(free - ls) > 0.007) if apart else (abs(free - ls) <= 0.0005), (both_ways, free, ls)

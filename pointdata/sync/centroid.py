@@ -118,16 +118,16 @@ class CentroidFit:
             cost = rho.sum(axis=0) / ok.sum(axis=0)  # mean over the frames each candidate sees
         return peak(grid, -cost)
 
-    def offset_free_shift(self, grid: np.ndarray, slope: float = 0.0) -> tuple[float, int, float, float]:
+    def offset_free_shift(self, grid: np.ndarray, slope: float = 0.0) -> tuple[float, int, float, float, int]:
         """The shift of the same frames with the offset b taken as 0 (the centroid on the hand's line) instead of
-        fitted: (that shift, its grid index (-1: none), the least-squares shift with b fitted, and that fit's b in px),
-        both from one set of sums over all blocks."""
+        fitted: (that shift, its grid index (-1: none), the least-squares shift with b fitted, that fit's b in px, and
+        its grid index), both from one set of sums over all blocks."""
         tot = self.sums(np.asarray(grid, float), slope).sum(axis=0)
         n, s1, s2 = tot[..., 0], tot[..., 1], tot[..., 2]
         with np.errstate(invalid="ignore", divide="ignore"):
             free, j0 = peak(grid, -np.sqrt(s2 / n))
             ls, j = peak(grid, -np.sqrt(np.maximum(s2 - s1 * s1 / n, 0) / n))
-        return free, j0, ls, float(s1[j] / n[j]) if j >= 0 else float("nan")
+        return free, j0, ls, float(s1[j] / n[j]) if j >= 0 else float("nan"), j
 
     def standard_error(self, shift: float, blocks: np.ndarray, slope: float = 0.0) -> float:
         """Standard error of the shift (s) from the residual scatter and the motion across the line, inflated

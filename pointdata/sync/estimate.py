@@ -114,6 +114,8 @@ class SyncEstimate:
     offset_free_shift_s: float = float("nan")  # hand method: the same frames' shift with the arm's offset from the
     # finger axis taken as 0 (OFFSET_AGREE_S)
     offset_px: float = float("nan")  # hand method: that offset as fitted with the shift
+    hand_biased: str = ""  # arm method: the hand gate that refused the take's hand fit as biased ("biweight", "offset";
+    # then the arm was not checked against it), else ""
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -150,6 +152,7 @@ class Take:
     hand_fit: "_Fit | None" = None  # the hand method's last fit of this take (shift, agreement, half-width), refused or
     # not; the arm method is checked against it (ARM_CROSS_CHECK)
     hand_inside: bool = False  # that fit's peak inside its grid
+    hand_biased: str = ""  # the hand gate that found that fit biased ("biweight", "offset"): then it is no reference
 
     @property
     def t0(self) -> int:
@@ -415,6 +418,7 @@ def _check_robust(take: Take, fit: FineFit, curve: np.ndarray, f: _Fit) -> float
         where = (f"{rob * 1000:.1f} ms" if inside else
                  f"the edge of its {(grid[-1] - grid[0]) * 1000:.0f} ms grid ({rob * 1000:.1f} ms)" if j >= 0 else
                  "no shift")
+        take.hand_biased = "biweight"
         raise take.refuse(f"the estimate {f.shift * 1000:.1f} ms rests on a few frame pairs: its frames' least-squares "
                           f"shift is {ls * 1000:.1f} ms and weighed robustly (Tukey's biweight) {where}, need within "
                           f"{ROBUST_AGREE_S * 1000:.0f} ms (something other than the arm moves near the hand: keep other "
@@ -428,27 +432,34 @@ def _check_offset(take: Take, fit: FineFit, f: _Fit) -> tuple[float, float]:
     way than the other, the two trade against each other: a b that is not one constant over the take (a bent arm, a
     hand, whose centroid moves about the axis with the pose) then moves the shift, and the half-width, from the scatter
     about the fit, does not see it. So the same frames with b taken as 0 must put the shift within ``OFFSET_AGREE_S``
-    of their least-squares shift: an error of b as large as b itself may not move the shift by more. The grid is the
-    kept fit's, or with a drift applied the one around the drifting model's shift. Returns (the shift with b = 0, the
-    fitted b in px); NaN when the gate is off."""
+    of their least-squares shift: an error of b as large as b itself may not move the shift by more. Both shifts come
+    from one set of sums over the kept fit's grid, or with a drift applied over that grid moved to the drifting model's
+    shift (as for the biweight) with its drift, and both must lie inside it. Returns (the shift with b = 0, the fitted b
+    in px); NaN when the gate is off."""
     if OFFSET_AGREE_S <= 0 or fit.cfit is None:
         return float("nan"), float("nan")
     grid, slope = fit.grid, 0.0
     if f.applied:
         slope = f.drift_ppm * 1e-6
         grid = f.shift + (fit.grid - 0.5 * (fit.grid[0] + fit.grid[-1]))
-    free, j0, ls, b = fit.cfit.offset_free_shift(grid, slope)
-    inside = 0 < j0 < len(grid) - 1
-    if not (inside and abs(free - ls) <= OFFSET_AGREE_S):
-        where = (f"put the shift at {free * 1000:.1f} ms" if inside else
-                 f"put the shift on the edge of its {(grid[-1] - grid[0]) * 1000:.0f} ms grid ({free * 1000:.1f} ms)"
-                 if j0 >= 0 else "give no shift")
-        raise take.refuse(f"the estimate {f.shift * 1000:.1f} ms rests on the arm's offset from the finger axis "
-                          f"({b:+.1f} px, fitted with the shift): with the offset taken as 0 the same frames {where}, "
-                          f"need within {OFFSET_AGREE_S * 1000:.0f} ms of {ls * 1000:.1f} ms (the hand "
-                          f"crosses its line more one way than the other: record sweeps that go both ways, left and "
-                          f"right, up and down)")
-    return float(free), b
+    free, j0, ls, b, j = fit.cfit.offset_free_shift(grid, slope)
+    last = len(grid) - 1
+    if 0 < j0 < last and 0 < j < last and abs(free - ls) <= OFFSET_AGREE_S:
+        return float(free), (0.0 if abs(b) < 0.05 else b)  # no "-0.0 px" in the report
+    take.hand_biased = "offset"
+    span = f"{(grid[-1] - grid[0]) * 1000:.0f} ms grid"
+    if j < 0 or j0 < 0:
+        raise take.refuse(f"the estimate {f.shift * 1000:.1f} ms: its frames give no shift over the {span} with the "
+                          f"arm's offset from the finger axis fitted or taken as 0 (no frame pair at any candidate)")
+    if not 0 < j < last:
+        raise take.refuse(f"the estimate {f.shift * 1000:.1f} ms: with its drift its frames' least-squares shift lies "
+                          f"on the edge of the {span} ({ls * 1000:.1f} ms)")
+    where = f"put the shift at {free * 1000:.1f} ms" if 0 < j0 < last else \
+        f"put the shift on the edge of its {span} ({free * 1000:.1f} ms)"
+    raise take.refuse(f"the estimate {f.shift * 1000:.1f} ms rests on the arm's offset from the finger axis "
+                      f"({b:+.1f} px, fitted with the shift): with the offset taken as 0 the same frames {where}, "
+                      f"need within {OFFSET_AGREE_S * 1000:.0f} ms of {ls * 1000:.1f} ms (the hand crosses its line "
+                      f"more one way than the other: record sweeps that go both ways, left and right, up and down)")
 
 
 def _check_shape_free(take: Take, f: _Fit) -> None:
@@ -459,9 +470,12 @@ def _check_shape_free(take: Take, f: _Fit) -> None:
     refused outside that fit's 95 % interval: one of the two is biased, and which cannot be told. Where the hand fit's
     draws do not agree, or its peak is on its grid's edge, or the hand method was not tried (method "arm" alone) or
     made no fit, there is no shape-free evidence either way and the arm method stands alone, as before (on the zoos
-    looked at, every arm estimate in that case was right: docs/sync.md "How the gates were set")."""
+    looked at, every arm estimate in that case was right: docs/sync.md "How the gates were set"). So it does where
+    the hand fit was refused as biased (``take.hand_biased``: its frames under the biweight, or with the offset taken
+    as 0, put its shift elsewhere): its interval is then no reference for the shift (issue 12's tenth round)."""
     h = take.hand_fit
-    if not ARM_CROSS_CHECK or h is None or not (h.stable >= MIN_STABLE and take.hand_inside and np.isfinite(h.ci)):
+    if not ARM_CROSS_CHECK or h is None or take.hand_biased or \
+            not (h.stable >= MIN_STABLE and take.hand_inside and np.isfinite(h.ci)):
         return
     if not abs(f.shift - h.shift) <= h.ci:
         raise take.refuse(f"the arm method's estimate {f.shift * 1000:.1f} ms lies outside the 95 % interval "
@@ -611,7 +625,7 @@ def _estimate_with(take: Take, name: str, window_s: float) -> tuple[SyncEstimate
     meth = method_named(name)
     method = meth.name
     if method == "centroid":
-        take.hand_fit = None  # until its fine fit is made
+        take.hand_fit, take.hand_biased = None, ""  # until its fine fit is made
     # pass 1: the whole search range
     wide = meth.wide(take)
     if not np.isfinite(wide.r).any():
@@ -672,8 +686,8 @@ def _estimate_with(take: Take, name: str, window_s: float) -> tuple[SyncEstimate
         robust_shift_s=robust,
         offset_free_shift_s=free,
         offset_px=offset,
-        **({"hand_shift_s": take.hand_fit.shift, "hand_ci_s": take.hand_fit.ci, "hand_stable": take.hand_fit.stable}
-           if method == "arm" and take.hand_fit is not None else {}),
+        **({"hand_shift_s": take.hand_fit.shift, "hand_ci_s": take.hand_fit.ci, "hand_stable": take.hand_fit.stable,
+            "hand_biased": take.hand_biased} if method == "arm" and take.hand_fit is not None else {}),
     )
     return est, ev
 
