@@ -84,7 +84,7 @@ def run_one(session_dir: str | Path, estimator: str = "new", window: tuple[float
                        band_m=getattr(est, "band_m", None), combined_band_m=getattr(est, "combined_band_m", None),
                        combined_split=getattr(est, "combined_split", None),
                        hand_shift_s=getattr(est, "hand_shift_s", None), hand_ci_ms=getattr(est, "hand_ci_s", np.nan) * 1000,
-                       hand_stable=getattr(est, "hand_stable", None),
+                       hand_stable=getattr(est, "hand_stable", None), hand_biased=getattr(est, "hand_biased", ""),
                        robust_ms=(getattr(est, "robust_shift_s", np.nan) - truth["latency_s"]) * 1000,
                        offset_free_ms=(getattr(est, "offset_free_shift_s", np.nan) - truth["latency_s"]) * 1000,
                        offset_px=getattr(est, "offset_px", np.nan))
