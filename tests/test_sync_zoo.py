@@ -87,18 +87,19 @@ def test_no_drift_claim_on_a_drift_free_session(tmp_path):
     json.dumps(est)  # the record is plain JSON
 
 
-def _right_or_refused_by(d: Path, tmp_path: Path, *gate_words: str) -> None:
-    """Ingest ``d`` through the CLI: an estimate within 5 ms of the truth, or a refusal whose message has
-    ``gate_words`` (the gate that refused) and no dataset written."""
+def _right_or_refused_by(d: Path, tmp_path: Path, *gate_words: str) -> dict | None:
+    """Ingest ``d`` through the CLI: an estimate within 5 ms of the truth (returned), or a refusal whose message has
+    ``gate_words`` (the gate that refused) and no dataset written (None)."""
     res = _ingest(d, tmp_path / "ds")
     if res.exit_code == 0:
         est = DatasetInfo.load(tmp_path / "ds").sessions[d.name]["sync_estimate"]
         assert abs(est["shift_s"] - zoo.truth(d)["latency_s"]) <= 0.005, est["shift_s"]
-        return
+        return est
     msg = res.output + str(res.exception or "")
     assert "cannot estimate the camera time shift" in msg and "latency_s in seconds" in msg, msg
     assert all(w in msg for w in gate_words), msg
     assert not (tmp_path / "ds" / "pointdata.json").exists()
+    return None
 
 
 def test_a_second_person_in_the_band_gets_a_refusal_not_a_wrong_shift(tmp_path):
@@ -110,12 +111,14 @@ def test_a_second_person_in_the_band_gets_a_refusal_not_a_wrong_shift(tmp_path):
     _right_or_refused_by(zoo.generate(tmp_path / cfg.name, cfg), tmp_path, "Tukey's biweight", "keep other people")
 
 
-def test_an_estimate_that_rests_on_the_arms_offset_gets_a_refusal_not_a_wrong_shift(tmp_path):
+def test_a_hand_fit_that_rests_on_the_arms_offset_is_refused_not_a_wrong_shift(tmp_path):
     # z7010 (issue 12's tenth round): 12 s at 60 fps of holds with under a second of sweeps, a bent arm 1.8x wide whose
     # change lies 2.2 px beside the hand's line. Least squares put the shift 10.3 ms off with +-3.4 ms; with the offset
-    # taken as 0 the same frames move it 14 ms, so the offset gate (gates.OFFSET_AGREE_S) refuses it. Right within
-    # 5 ms would pass too.
+    # taken as 0 the same frames move it 14 ms, so the offset gate (gates.OFFSET_AGREE_S) refuses the hand fit, and
+    # the arm method, no longer checked against that biased fit, is right (0.02 ms off). A refusal would pass too.
     cfg = next(c for c in zoo.zoo_configs(11, 7000) if c.seed == 7010)
     assert cfg.motion == "holds" and cfg.fps == 60.0 and cfg.arm_style == "bent"
-    _right_or_refused_by(zoo.generate(tmp_path / cfg.name, cfg), tmp_path,
-                         "rests on the arm's offset from the finger axis", "sweeps that go both ways")
+    est = _right_or_refused_by(zoo.generate(tmp_path / cfg.name, cfg), tmp_path,
+                               "rests on the arm's offset from the finger axis", "sweeps that go both ways")
+    if est is not None and est["method"] == "arm":  # the hand fit was refused by the offset gate, as the arm knows
+        assert est["hand_biased"] == "offset", est
