@@ -209,13 +209,18 @@ def _open_take(session: Session, camera: PoseTrack, finger: PoseTrack, frames: C
 
 
 def _informative_motion(hand: HandTrack, stamps: np.ndarray, lo: float, hi: float) -> tuple[np.ndarray, float]:
-    """Frame intervals in which the fingertip is in the image and moves faster than MIN_SPEED_RAD_S, and their
-    seconds (taken at the middle of the search range; the speed barely depends on the shift)."""
-    mid_uv, _ = hand.at(stamps.astype(float) - 0.5 * (lo + hi) * 1e9)
-    tip = mid_uv[:, 0]
+    """Frame intervals in which the hand is in the image (its tip, its back point or the middle of the two: a fingertip
+    just out of the frame leaves the hand's motion in view) and the fingertip moves faster than MIN_SPEED_RAD_S, and
+    their seconds (taken at the middle of the search range; the speed barely depends on the shift)."""
+    uv, _ = hand.at(stamps.astype(float) - 0.5 * (lo + hi) * 1e9)
+    tip = uv[:, 0]
     dt = np.diff(stamps / 1e9)
     speed = np.linalg.norm(np.diff(tip, axis=0), axis=1) / dt / hand.fx  # rad/s in the image
-    inside = (tip[1:, 0] > 0) & (tip[1:, 0] < hand.width) & (tip[1:, 1] > 0) & (tip[1:, 1] < hand.height)
+
+    def seen(p: np.ndarray) -> np.ndarray:
+        return (p[1:, 0] > 0) & (p[1:, 0] < hand.width) & (p[1:, 1] > 0) & (p[1:, 1] < hand.height)
+
+    inside = seen(tip) | seen(uv[:, 1]) | seen(0.5 * (uv[:, 0] + uv[:, 1]))
     moving = np.isfinite(speed) & inside & (speed > MIN_SPEED_RAD_S)
     return moving, float(np.sum(dt[moving]))
 
