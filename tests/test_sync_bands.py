@@ -271,3 +271,31 @@ def test_an_estimate_that_rests_on_the_arms_offset_is_refused():
     line = report._method_line(dict(method="arm", hand_shift_s=0.0807, hand_ci_s=0.0034, hand_stable=1.0,
                                     hand_biased="offset"))
     assert "hand fit of the take (80.70 ms) was refused as biased by the offset gate, so it was not checked" in line
+
+
+def test_motion_counts_where_the_hand_is_in_view_though_the_fingertip_is_not():
+    # issue 12's tenth round ("seconds of arm motion"): a fingertip 20 px beyond the right edge of a 320 px image
+    # sweeping up and down while its back point is in view: the motion counts; with the whole hand out of view it
+    # does not (z9061: 0.0 s counted with the fingertip only, the arm in view)
+    from pointdata.sync.estimate import _informative_motion
+
+    class _Hand:
+        width, height, fx = 320, 240, 300.0
+
+        def __init__(self, tip_x, back_x):
+            self.tip_x, self.back_x = tip_x, back_x
+
+        def at(self, t_ns):
+            t = np.asarray(t_ns, float) / 1e9
+            uv = np.empty(t.shape + (2, 2))
+            y = 120.0 + 80.0 * np.sin(2 * np.pi * t)  # 0.5 m/s at 2 m: about 1.7 rad/s in the image
+            uv[..., 0, 0], uv[..., 0, 1] = self.tip_x, y
+            uv[..., 1, 0], uv[..., 1, 1] = self.back_x, y
+            return uv, np.full(t.shape, 2.0)
+
+    stamps = (np.arange(300) * 33_333_333).astype(np.int64)  # 10 s at 30 fps
+    _, seen = _informative_motion(_Hand(340.0, 250.0), stamps, 0.0, 0.2)
+    _, tip_only = _informative_motion(_Hand(340.0, 250.0 + 400.0), stamps, 0.0, 0.2)
+    _, in_view = _informative_motion(_Hand(200.0, 110.0), stamps, 0.0, 0.2)
+    assert seen == pytest.approx(in_view) and seen > 8.0  # as if the fingertip were in view
+    assert tip_only == 0.0  # the tip, the middle and the back point all out of the image
