@@ -103,10 +103,10 @@ def _method_line(e: dict) -> str:
         return line
     if method == "arm":
         h, ci, st = e.get("hand_shift_s", nan), e.get("hand_ci_s", nan), e.get("hand_stable", nan)
-        gate = {"biweight": "the biweight", "offset": "the offset"}.get(e.get("hand_biased", ""))
-        if gate and h == h:
+        biased = e.get("hand_biased", "")  # the hand gate that refused it as biased: "biweight" or "offset"
+        if biased and h == h:
             return (f"  method arm (a drawn capsule); the shape-free hand fit of the take ({h * 1000:.2f} ms) was "
-                    f"refused as biased by {gate} gate, so it was not checked against it")
+                    f"refused as biased by the {biased} gate, so it was not checked against it")
         if h == h and ci == ci:
             return (f"  method arm (a drawn capsule); the shape-free hand fit of the take: {h * 1000:.2f} +- "
                     f"{ci * 1000:.2f} ms, {st:.0%} of its draws agree (the arm's shift must lie inside it when they do)")

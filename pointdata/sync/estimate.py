@@ -402,6 +402,14 @@ def _check_constant(take: Take, method: str, f: _Fit, n_windows: int) -> None:
                       "clock_drift_ppm = 0")
 
 
+def _gate_grid(fit: FineFit, f: _Fit) -> tuple[np.ndarray, float]:
+    """The grid and drift slope on which the hand method's last two gates refit the kept fit's frames: the fit's own
+    grid, or with a drift applied that grid moved to the drifting model's shift at the take's start, with its slope."""
+    if not f.applied:
+        return fit.grid, 0.0
+    return f.shift + (fit.grid - 0.5 * (fit.grid[0] + fit.grid[-1])), f.drift_ppm * 1e-6
+
+
 def _check_robust(take: Take, fit: FineFit, curve: np.ndarray, f: _Fit) -> float:
     """The hand method's robustness gate (``ROBUST_AGREE_S``): the frames of the fit the estimate rests on, weighed by
     Tukey's biweight instead of least squares, must put the shift within ``ROBUST_AGREE_S`` of their least-squares
@@ -412,11 +420,8 @@ def _check_robust(take: Take, fit: FineFit, curve: np.ndarray, f: _Fit) -> float
     when the gate is off)."""
     if ROBUST_AGREE_S <= 0 or fit.cfit is None:
         return float("nan")
-    grid, slope = fit.grid, 0.0
-    ls = peak(grid, curve)[0]
-    if f.applied:
-        slope, ls = f.drift_ppm * 1e-6, f.shift
-        grid = ls + (fit.grid - 0.5 * (fit.grid[0] + fit.grid[-1]))
+    grid, slope = _gate_grid(fit, f)
+    ls = f.shift if f.applied else peak(grid, curve)[0]
     rob, j = fit.cfit.robust_shift(grid, ls, slope)
     inside = 0 < j < len(grid) - 1
     if not (inside and abs(rob - ls) <= ROBUST_AGREE_S):
@@ -443,10 +448,7 @@ def _check_offset(take: Take, fit: FineFit, f: _Fit) -> tuple[float, float]:
     in px); NaN when the gate is off."""
     if OFFSET_AGREE_S <= 0 or fit.cfit is None:
         return float("nan"), float("nan")
-    grid, slope = fit.grid, 0.0
-    if f.applied:
-        slope = f.drift_ppm * 1e-6
-        grid = f.shift + (fit.grid - 0.5 * (fit.grid[0] + fit.grid[-1]))
+    grid, slope = _gate_grid(fit, f)
     free, j0, ls, b, j = fit.cfit.offset_free_shift(grid, slope)
     last = len(grid) - 1
     if 0 < j0 < last and 0 < j < last and abs(free - ls) <= OFFSET_AGREE_S:
