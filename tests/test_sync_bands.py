@@ -246,7 +246,7 @@ def test_an_estimate_that_rests_on_the_arms_offset_is_refused():
     assert take.hand_biased == ""
     grid, slope = off.calls[-1]
     assert slope == 0.0 and grid is GRID
-    assert _check_offset(take, replace(fit, cfit=_Offset(0.0790, b=-0.01)), combined)[1] == 0.0  # not "-0.0 px"
+    assert _check_offset(take, replace(fit, cfit=_Offset(0.0790, b=-0.01)), combined)[1] == pytest.approx(-0.01)  # kept
     far = replace(fit, cfit=_Offset(0.0790 + OFFSET_AGREE_S + 0.0005))  # 5.5 ms from this fit's 79.0 ms
     with pytest.raises(SyncError, match=r"rests on the arm's offset from the finger axis \(\+2.2 px.*taken as 0 the "
                                         r"same frames put the shift at 84.5 ms, need within 5 ms of 79.0 ms"):
@@ -268,6 +268,8 @@ def test_an_estimate_that_rests_on_the_arms_offset_is_refused():
     line = report._method_line(dict(method="hand", band_m=0.14, combined_band_m=float("nan"),
                                     offset_free_shift_s=0.0830, offset_px=2.2))
     assert "with the arm's offset from the finger axis (+2.2 px) taken as 0: 83.00 ms (must lie within 5 ms)" in line
+    line = report._method_line(dict(method="hand", band_m=0.14, offset_free_shift_s=0.0790, offset_px=-0.01))
+    assert "offset from the finger axis (+0.0 px) taken as 0: 79.00 ms" in line  # rounded for the report only
     line = report._method_line(dict(method="arm", hand_shift_s=0.0807, hand_ci_s=0.0034, hand_stable=1.0,
                                     hand_biased="offset"))
     assert "hand fit of the take (80.70 ms) was refused as biased by the offset gate, so it was not checked" in line

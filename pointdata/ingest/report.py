@@ -98,6 +98,7 @@ def _method_line(e: dict) -> str:
                      f"{ROBUST_AGREE_S * 1000:.0f} ms)")
         free, b = e.get("offset_free_shift_s", nan), e.get("offset_px", nan)
         if free == free:
+            b = 0.0 if abs(b) < 0.05 else b  # no "-0.0 px"
             line += (f"; with the arm's offset from the finger axis ({b:+.1f} px) taken as 0: {free * 1000:.2f} ms "
                      f"(must lie within {OFFSET_AGREE_S * 1000:.0f} ms)")
         return line

@@ -452,7 +452,7 @@ def _check_offset(take: Take, fit: FineFit, f: _Fit) -> tuple[float, float]:
     free, j0, ls, b, j = fit.cfit.offset_free_shift(grid, slope)
     last = len(grid) - 1
     if 0 < j0 < last and 0 < j < last and abs(free - ls) <= OFFSET_AGREE_S:
-        return float(free), (0.0 if abs(b) < 0.05 else b)  # no "-0.0 px" in the report
+        return float(free), float(b)
     take.hand_biased = "offset"
     span = f"{(grid[-1] - grid[0]) * 1000:.0f} ms grid"
     if j < 0 or j0 < 0:
