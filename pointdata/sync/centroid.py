@@ -147,27 +147,6 @@ class CentroidFit:
         inflation = max(1.0, float(np.mean(counts * means**2) / sigma**2))
         return float(sigma / np.sqrt(info) * np.sqrt(inflation)) if info > 0 else float("inf")
 
-    def diagnostics(self, shift: float, blocks: np.ndarray, slope: float = 0.0) -> dict:
-        """The pieces of the standard error, and a block sandwich standard error (for the bench)."""
-        h = 0.001
-        d3, perp = self.residuals(np.array([shift - h, shift, shift + h]), slope)
-        d, perp = d3[:, 1], perp[:, 1]
-        ok = self.use & np.isfinite(d3).all(axis=1) & np.isin(self.block, blocks)
-        sigma = max(robust_scale(d[ok]), 0.1)
-        v = perp[ok] / ((self.tc - self.tp)[ok] / 1e9)
-        g = (d3[ok, 2] - d3[ok, 0]) / (2 * h)  # dd/ds, px/s
-        gc = g - g.mean()
-        r = d[ok] - d[ok].mean()
-        blk = self.block[ok]
-        sb = np.array([np.sum(gc[blk == b] * r[blk == b]) for b in np.unique(blk)])
-        sand = float(np.sqrt(np.sum(sb**2)) / np.sum(gc * gc))
-        rob = np.clip(r, -3 * sigma, 3 * sigma)
-        sbr = np.array([np.sum(gc[blk == b] * rob[blk == b]) for b in np.unique(blk)])
-        sand_r = float(np.sqrt(np.sum(sbr**2)) / np.sum(gc * gc))
-        return dict(n=int(ok.sum()), sigma_px=sigma, info=float(np.sum(v * v)), gg=float(np.sum(gc * gc)),
-                    se_ms=1e3 * self.standard_error(shift, blocks, slope), sand_ms=1e3 * sand, sand_r_ms=1e3 * sand_r,
-                    naive_ms=1e3 * sigma / np.sqrt(float(np.sum(gc * gc))))
-
     def sums(self, grid: np.ndarray, slope: float = 0.0) -> np.ndarray:
         a = np.zeros((self.nb, len(grid), 3))
         for sl in chunks(len(self.tc)):

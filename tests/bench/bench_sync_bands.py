@@ -17,13 +17,15 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # the repository root: tests.zoo below
 
 from pointdata.errors import SyncError
 from pointdata.session import load_session
 from pointdata.sources import open_recording
 from pointdata.sync import estimate as E
-from pointdata.sync.correlation import peak
+from pointdata.sync.correlation import peak, robust_scale
 from pointdata.sync.gates import MAX_CI_S, MIN_PEAK_R, MIN_STABLE, SECOND_PEAK_RATIO
 from pointdata.sync.methods import CentroidMethod
 from tests import zoo
@@ -31,6 +33,28 @@ from tests import zoo
 RADII = (0.05, 0.07, 0.1, 0.14, 0.2)
 INFO = ("seed", "seconds", "fps", "width", "arm_style", "arm_scale", "motion", "sweep_s", "sleeve_matches_background",
         "second_person", "jpeg_quality", "latency_s")
+
+
+def diagnostics(cf, shift: float, blocks: np.ndarray, slope: float = 0.0) -> dict:
+    """The pieces of a CentroidFit's standard error at ``shift``, and a block sandwich standard error."""
+    h = 0.001
+    d3, perp = cf.residuals(np.array([shift - h, shift, shift + h]), slope)
+    d, perp = d3[:, 1], perp[:, 1]
+    ok = cf.use & np.isfinite(d3).all(axis=1) & np.isin(cf.block, blocks)
+    sigma = max(robust_scale(d[ok]), 0.1)
+    v = perp[ok] / ((cf.tc - cf.tp)[ok] / 1e9)
+    g = (d3[ok, 2] - d3[ok, 0]) / (2 * h)  # dd/ds, px/s
+    gc = g - g.mean()
+    r = d[ok] - d[ok].mean()
+    blk = cf.block[ok]
+    sb = np.array([np.sum(gc[blk == b] * r[blk == b]) for b in np.unique(blk)])
+    sand = float(np.sqrt(np.sum(sb**2)) / np.sum(gc * gc))
+    rob = np.clip(r, -3 * sigma, 3 * sigma)
+    sbr = np.array([np.sum(gc[blk == b] * rob[blk == b]) for b in np.unique(blk)])
+    sand_r = float(np.sqrt(np.sum(sbr**2)) / np.sum(gc * gc))
+    return dict(n=int(ok.sum()), sigma_px=sigma, info=float(np.sum(v * v)), gg=float(np.sum(gc * gc)),
+                se_ms=1e3 * cf.standard_error(shift, blocks, slope), sand_ms=1e3 * sand, sand_r_ms=1e3 * sand_r,
+                naive_ms=1e3 * sigma / np.sqrt(float(np.sum(gc * gc))))
 
 
 def wide_pass(d: Path) -> tuple[dict, tuple | None]:
@@ -70,7 +94,7 @@ def measure(d: Path, radii=RADII) -> dict:
         fit, _, _, shift, j, present, st, ci, _ = c
         row[str(rad)] = dict(err=(shift - truth) * 1e3, ci=ci * 1e3, stable=st, j=int(j), last=len(fit.grid) - 1,
                              n_blocks=int(len(present)),
-                             shift=shift, **fit.cfit.diagnostics(shift, present))
+                             shift=shift, **diagnostics(fit.cfit, shift, present))
     row["cpu_s"] = time.perf_counter() - t0
     return row
 
