@@ -131,6 +131,53 @@ def table(rows: list[dict]) -> str:
     return "\n".join(out)
 
 
+GATES = (("two shifts", "ambiguity"), ("not stable", "agreement"), ("not precise", "precision"),
+         ("only at the peak", "precision: draws at the peak"), ("rests on a few", "biweight"),
+         ("offset from the finger axis", "offset"), ("too little", "motion"), ("on the edge", "edge"),
+         ("does not change", "fit"))
+
+
+def refusals(rows: list[dict]) -> str:
+    """Are the refusals needed? Per gate that refused the hand method (the first clause of the reason), how many
+    refused sweeping takes (>= 3 s) had a point estimate, how many of those lie over 5 ms from the truth (wrong had the
+    gate let them through) and how many inside their own 95 % interval (where the reason gives one). Read from the reason's wording ("the estimate
+    X ms", "+-Y ms"), as pointdata.sync.estimate words it."""
+    import re
+
+    tab: dict[str, list[int]] = {}
+    for r in rows:
+        if r["outcome"] != "refused" or r["sweep_s"] < 3.0:
+            continue
+        first = r.get("reason", "").split("; ")[0]
+        gate = next((name for key, name in GATES if key in first), "other")
+        t = tab.setdefault(gate, [0, 0, 0, 0, 0])
+        t[0] += 1
+        m = re.search(r"the estimate (-?[0-9.]+) ms", first)
+        if m:
+            err = float(m.group(1)) - r["latency_s"] * 1000
+            t[1] += 1
+            t[2] += abs(err) > TOLERANCE_S * 1000
+            ci = re.search(r"\+-([0-9.]+) ms", first)
+            if ci:
+                t[3] += 1
+                t[4] += abs(err) <= float(ci.group(1))
+    out = ["| hand gate that refused | sweeping takes refused | with a point estimate | of those over 5 ms off | "
+           "inside their own 95 % interval |", "| --- | --- | --- | --- | --- |"]
+    for gate, (n, est, off, with_ci, inside) in sorted(tab.items(), key=lambda kv: -kv[1][0]):
+        out.append(f"| {gate} | {n} | {est} | {off} | {f'{inside} of {with_ci}' if with_ci else '-'} |")
+    return "\n".join(out)
+
+
+def read_rows(paths: list[Path]) -> list[dict]:
+    """Rows written by ``--json`` (a list) or ``ZOO_ROWS`` (JSON lines); a later row of a seed replaces an earlier."""
+    by_seed: dict[int, dict] = {}
+    for p in paths:
+        text = p.read_text()
+        rows = json.loads(text) if text.lstrip().startswith("[") else [json.loads(x) for x in text.splitlines() if x]
+        by_seed.update({r["seed"]: r for r in rows})
+    return [by_seed[k] for k in sorted(by_seed)]
+
+
 @pytest.mark.bench
 def test_bench_sync_zoo():
     rows = run(Path("/tmp/zoo12"), 64, "new", jobs=2)
@@ -150,11 +197,20 @@ if __name__ == "__main__":
     ap.add_argument("--method", default=None, help="new estimator's methods, e.g. diff or flow+diff (default: hand,arm)")
     ap.add_argument("--seed-offset", type=int, default=0, help=f"{zoo.HELD_OUT}: the held-out zoo (other seeds)")
     ap.add_argument("--json", type=Path, default=None, help="also write the rows here")
+    ap.add_argument("--rows", type=Path, nargs="+", default=None,
+                    help="summarise rows written before (--json or ZOO_ROWS files; later files replace a seed's row) "
+                         "instead of running: the summary and the refusals table")
     a = ap.parse_args()
+    if a.rows:
+        rows = read_rows(a.rows)
+        print(json.dumps(summary(rows)))
+        print(refusals(rows))
+        sys.exit(0)
     only = {int(x) for x in a.only.split(",")} if a.only else None
     rows = run(a.root, a.count, a.estimator, a.jobs, only, a.seed_offset, a.method)
     rows.sort(key=lambda r: r["seed"])
     print(table(rows))
     print(json.dumps(summary(rows)))
+    print(refusals(rows))
     if a.json:
         a.json.write_text(json.dumps(rows, indent=1))
