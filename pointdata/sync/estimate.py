@@ -51,6 +51,7 @@ from .gates import (
     BLOCK_S,
     BAND_AGREE_SIGMAS,
     COMBINED_MAX_CI_S,
+    JOINT_MAX_CI_S,
     SPLIT_CHECK,
     BOOTSTRAP,
     DRIFT_MIN_CHANGE_S,
@@ -116,6 +117,8 @@ class SyncEstimate:
     offset_px: float = float("nan")  # hand method: that offset as fitted with the shift
     hand_biased: str = ""  # arm method: the hand gate that refused the take's hand fit as biased ("biweight", "offset";
     # then the arm was not checked against it), else ""
+    arm_shift_s: float = float("nan")  # method "hand+arm": the arm method's own shift and 95 % half-width, combined with
+    arm_ci_s: float = float("nan")  # the hand fit's (hand_shift_s, hand_ci_s) (JOINT_MAX_CI_S)
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -153,6 +156,8 @@ class Take:
     # not; the arm method is checked against it (ARM_CROSS_CHECK)
     hand_inside: bool = False  # that fit's peak inside its grid
     hand_biased: str = ""  # the hand gate that found that fit biased ("biweight", "offset"): then it is no reference
+    hand_candidate: tuple | None = None  # the hand method's fine candidate of that fit (JOINT_MAX_CI_S) ...
+    hand_peak_ok: bool = False  # ... and whether it passed the edge, fit and ambiguity gates
 
     @property
     def t0(self) -> int:
@@ -469,6 +474,31 @@ def _check_offset(take: Take, fit: FineFit, f: _Fit) -> tuple[float, float]:
                       f"more one way than the other: record sweeps that go both ways, left and right, up and down)")
 
 
+def _precise(f: _Fit, method: str) -> bool:
+    """The agreement and precision gates of :func:`_check_constant` pass (drift aside)."""
+    return f.stable >= MIN_STABLE and f.ci <= max_ci_s(method) and f.stable >= PRECISE_MIN_STABLE
+
+
+def _joint(take: Take, arm: tuple) -> tuple | None:
+    """The arm method's fine candidate ``arm`` combined with the hand method's of the same take (``JOINT_MAX_CI_S``):
+    None when off, when a drift was claimed, when the hand fit did not pass its edge, fit and ambiguity gates, or its
+    biweight or offset gate (run here: the hand method refused it before them), or when the two do not agree
+    (:func:`combine_bands`). The hand fit's bias gates do not mark it biased for the arm's cross-check here: that
+    stays as without the combination."""
+    h, hf = take.hand_candidate, take.hand_fit
+    if JOINT_MAX_CI_S <= 0 or h is None or hf is None or not take.hand_peak_ok or hf.applied or hf.detected:
+        return None
+    biased = take.hand_biased
+    try:
+        _check_robust(take, h[0], h[2], hf)
+        _check_offset(take, h[0], hf)
+    except SyncError:
+        return None
+    finally:
+        take.hand_biased = biased
+    return combine_bands(h, arm, different_evidence=True)
+
+
 def _check_shape_free(take: Take, f: _Fit) -> None:
     """The arm method's cross-check (``ARM_CROSS_CHECK``): its capsule model assumes an arm's shape, and its bootstrap
     half-width cannot see the bias of a wrong shape (a bent arm, a sleeve that matches the background), so where the
@@ -555,14 +585,17 @@ def _passes(c: tuple, need: float) -> bool:
     return _agrees_inside(c) and c[7] <= need
 
 
-def combine_bands(a: tuple, b: tuple) -> tuple | None:
+def combine_bands(a: tuple, b: tuple, different_evidence: bool = False) -> tuple | None:
     """Two fine candidates of one take (the hand method's fits in two bands) combined: the inverse-variance weights
     of their half-widths with the correlation of their shifts over common block-bootstrap draws, clipped to [0, 1]
     (two fits of nearly the same pixels are not two measurements). None unless both fits' draws agree, the two
     shifts agree within ``BAND_AGREE_SIGMAS`` standard errors of their difference, and both lie inside the combined
     95 % interval (a band that lets clutter in, or one that cuts a wide arm, moves its shift: they then disagree, and
-    the half-widths do not see that bias). Returns the candidate of the fit with the larger
-    weight with the combined shift and half-width (and the lower of the two agreements)."""
+    the half-widths do not see that bias). Returns the candidate of the fit with the larger weight with the combined
+    shift and half-width, and the lower of the two agreements. ``different_evidence``: two fits that read different
+    evidence from the take (the hand and the arm methods, :func:`_joint`): the agreement test alone (the weaker fit's
+    shift may lie outside the combined interval by chance), and as the agreement the share of the draws whose
+    combination (the same weights) stays within ``JUMP_S`` of the combined shift."""
     if not all(_agrees_inside(c) and np.isfinite(c[7]) for c in (a, b)):
         return None
     present = np.intersect1d(a[5], b[5])
@@ -584,12 +617,16 @@ def combine_bands(a: tuple, b: tuple) -> tuple | None:
     shift = w * a[3] + (1 - w) * b[3]
     var = w * w * se[0] ** 2 + (1 - w) ** 2 * se[1] ** 2 + 2 * w * (1 - w) * cov
     half = 1.96 * float(np.sqrt(max(var, 0.0)))
-    if max(w, 1 - w) * abs(a[3] - b[3]) > half:  # both bands' shifts inside the combined interval
+    if different_evidence:
+        stable = float(np.mean(np.isfinite(draws).all(axis=1) & (np.abs(draws @ [w, 1 - w] - shift) <= JUMP_S)))
+    elif max(w, 1 - w) * abs(a[3] - b[3]) > half:  # both bands' shifts inside the combined interval
         return None
+    else:
+        stable = min(a[6], b[6])
     main, other = (a, b) if w >= 0.5 else (b, a)
     j = int(np.argmin(np.abs(main[0].grid - shift)))
     fit = replace(main[0], combined_band_m=other[0].band_m)
-    return fit, main[1], main[2], float(shift), j, main[5], min(a[6], b[6]), half, main[8]
+    return fit, main[1], main[2], float(shift), j, main[5], stable, half, main[8]
 
 
 def _fine_pass(take: Take, meth, s1: float) -> tuple:
@@ -632,7 +669,7 @@ def _estimate_with(take: Take, name: str, window_s: float) -> tuple[SyncEstimate
     meth = method_named(name)
     method = meth.name
     if method == "centroid":
-        take.hand_fit, take.hand_biased = None, ""  # until its fine fit is made
+        take.hand_fit, take.hand_biased, take.hand_candidate, take.hand_peak_ok = None, "", None, False  # until made
     # pass 1: the whole search range
     wide = meth.wide(take)
     if not np.isfinite(wide.r).any():
@@ -648,10 +685,13 @@ def _estimate_with(take: Take, name: str, window_s: float) -> tuple[SyncEstimate
     fit, score, r, shift, j, present, stable, ci, rng = c
     if method == "centroid":  # kept for the arm method's cross-check, whichever gate refuses below
         take.hand_fit, take.hand_inside = _Fit(shift, stable, ci, [], float("nan")), 0 < j < len(fit.grid) - 1
+        take.hand_candidate = c
     contrast = float(r[j] - np.nanmedian(r))
     side = np.interp([shift - take.period, shift + take.period], fit.grid, r)
     sharp = float((r[j] - np.nanmax(side)) / abs(r[j])) if r[j] != 0 else float("nan")
     _check_peak(take, method, shift, j, fit.grid, r_wide, second)
+    if method == "centroid":
+        take.hand_peak_ok = True
     # windows and drift, from the blocks with informative motion
     wins = _Windows(take, fit, present, rng, window_s)
     fine = np.arange(shift - 3 * take.period, shift + 3 * take.period + GRID_STEP_S / 2, GRID_STEP_S)
@@ -660,10 +700,16 @@ def _estimate_with(take: Take, name: str, window_s: float) -> tuple[SyncEstimate
     f = _drift(take, method, fit, wins, present, rng, f)
     if method == "centroid":
         take.hand_fit = f
+    arm_alone = None
+    if method == "arm" and not (f.applied or f.detected) and not _precise(f, method):
+        joint = _joint(take, c)
+        both = replace(f, shift=joint[3], stable=joint[6], ci=joint[7]) if joint is not None else None
+        if both is not None and _precise(both, "hand+arm"):  # the arm's fit combined with the hand's, as one
+            arm_alone, method, f = f, "hand+arm", both
     _check_constant(take, method, f, wins.n)
     robust = _check_robust(take, fit, r, f) if method == "centroid" else float("nan")
     free, offset = _check_offset(take, fit, f) if method == "centroid" else (float("nan"), float("nan"))
-    if method == "arm":
+    if method in ("arm", "hand+arm"):
         _check_shape_free(take, f)
     # the evidence: image change in the ROI at the hand, and the MoCap hand motion, at the estimate
     ev = measure_evidence(take.frames(), take.hand, take.keep, take.t0, f.shift, f.drift_ppm * 1e-6 if f.applied else 0.0)
@@ -694,7 +740,8 @@ def _estimate_with(take: Take, name: str, window_s: float) -> tuple[SyncEstimate
         offset_free_shift_s=free,
         offset_px=offset,
         **({"hand_shift_s": take.hand_fit.shift, "hand_ci_s": take.hand_fit.ci, "hand_stable": take.hand_fit.stable,
-            "hand_biased": take.hand_biased} if method == "arm" and take.hand_fit is not None else {}),
+            "hand_biased": take.hand_biased} if method in ("arm", "hand+arm") and take.hand_fit is not None else {}),
+        **({"arm_shift_s": arm_alone.shift, "arm_ci_s": arm_alone.ci} if arm_alone is not None else {}),
     )
     return est, ev
 

@@ -8,7 +8,8 @@ Sessions are generated once under ``--root`` and reused. With ZOO_NO_BAND_CHECK=
 hand method's two-band combination is switched off (the estimator of the rounds before); with ZOO_NO_SPLIT_CHECK=1 the
 split-centroid check (issue 12's fifth round); with ZOO_NO_ARM_CHECK=1 the arm method's cross-check against the hand
 fit (issue 12's sixth round); with ZOO_NO_PRECISE_STABLE=1 the precision gate's 95 % of the draws at the peak
-(issue 12's seventh round); with ZOO_NO_ROBUST=1 the biweight agreement gate (ninth round); with ZOO_NO_OFFSET=1 the offset gate (tenth round); with ZOO_RETRIM_MADS=4 the hand method's second trim at the fitted shift (eighth round, not the
+(issue 12's seventh round); with ZOO_NO_ROBUST=1 the biweight agreement gate (ninth round); with ZOO_NO_OFFSET=1 the offset gate (tenth round); with ZOO_NO_JOINT=1 the hand+arm combination
+(eleventh round; ZOO_JOINT_MAX_CI=0.006 sets its half-width); with ZOO_RETRIM_MADS=4 the hand method's second trim at the fitted shift (eighth round, not the
 default). An
 estimate is *right* when it is within
 5 ms of the true latency, *wrong* otherwise; a refusal (SyncError) is counted apart. ``--jobs``
@@ -70,6 +71,12 @@ def run_one(session_dir: str | Path, estimator: str = "new", window: tuple[float
                 E.ROBUST_AGREE_S = 0.0
             if os.environ.get("ZOO_NO_OFFSET"):  # before issue 12's tenth round: no offset gate
                 E.OFFSET_AGREE_S = 0.0
+            if os.environ.get("ZOO_NO_JOINT"):  # before issue 12's eleventh round: no hand+arm combination
+                E.JOINT_MAX_CI_S = 0.0
+            if os.environ.get("ZOO_JOINT_MAX_CI"):  # the hand+arm combination's half-width (s), e.g. looser, to
+                from pointdata.sync import gates as G  # read off what a threshold accepts from one run
+
+                E.JOINT_MAX_CI_S = G.JOINT_MAX_CI_S = float(os.environ["ZOO_JOINT_MAX_CI"])
             if os.environ.get("ZOO_RETRIM_MADS"):  # issue 12's eighth round (not the default): a second trim at the
                 from pointdata.sync import methods as M  # fitted shift, frames beyond this many MADs dropped
 
@@ -87,7 +94,8 @@ def run_one(session_dir: str | Path, estimator: str = "new", window: tuple[float
                        hand_stable=getattr(est, "hand_stable", None), hand_biased=getattr(est, "hand_biased", ""),
                        robust_ms=(getattr(est, "robust_shift_s", np.nan) - truth["latency_s"]) * 1000,
                        offset_free_ms=(getattr(est, "offset_free_shift_s", np.nan) - truth["latency_s"]) * 1000,
-                       offset_px=getattr(est, "offset_px", np.nan))
+                       offset_px=getattr(est, "offset_px", np.nan),
+                       arm_shift_s=getattr(est, "arm_shift_s", np.nan), arm_ci_ms=getattr(est, "arm_ci_s", np.nan) * 1000)
     except SyncError as e:
         row.update(outcome="refused", reason=str(e).split("shift: ", 1)[-1][:400])
     row["cpu_s"] = time.perf_counter() - t0
