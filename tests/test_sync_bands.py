@@ -301,3 +301,58 @@ def test_motion_counts_where_the_hand_is_in_view_though_the_fingertip_is_not():
     _, in_view = _informative_motion(_Hand(200.0, 110.0), stamps, 0.0, 0.2)
     assert seen == pytest.approx(in_view) and seen > 8.0  # as if the fingertip were in view
     assert tip_only == 0.0  # the tip, the middle and the back point all out of the image
+
+
+def test_hand_and_arm_fits_of_different_evidence_are_combined_by_their_agreement():
+    # issue 12's eleventh round: the arm's fit (+-4.3 ms, the arm method asks 4) and the take's hand fit (+-11 ms) of
+    # z7012 agree; the weak hand fit's shift lies outside the combined interval, which the bands' rule refuses
+    rng = np.random.default_rng(11)
+    n = N_BLOCKS * PER_BLOCK
+    v = 300.0 * np.sin(np.linspace(0, 12 * np.pi, n))
+    # noise as the half-widths say (95 % +-4.3 and +-11.4 ms over sum v^2), independent: different evidence
+    arm = _candidate(0.0800, rng.normal(0, 8.0, n), v, 0.0043, float("nan"))
+    hand = _candidate(0.0860, rng.normal(0, 21.0, n), v, 0.0114, 0.14)
+    assert combine_bands(hand, arm) is None  # same-evidence rule: the hand's 86 ms outside the combined interval
+    c = combine_bands(hand, arm, different_evidence=True)
+    assert c is not None
+    assert arm[3] < c[3] < hand[3] and c[7] <= arm[7]  # between the two, no less precise than either
+    assert c[6] == pytest.approx(1.0)  # the lower of the two agreements
+    far = _candidate(0.1100, rng.normal(0, 21.0, n), v, 0.0114, 0.14)  # 30 ms apart: they disagree
+    assert combine_bands(far, arm, different_evidence=True) is None
+
+
+def test_joint_needs_a_hand_fit_past_its_gates_and_leaves_the_cross_check_as_it_was(monkeypatch):
+    from pointdata.sync import estimate as E
+
+    rng = np.random.default_rng(12)
+    n = N_BLOCKS * PER_BLOCK
+    v = 300.0 * np.sin(np.linspace(0, 12 * np.pi, n))
+    arm = _candidate(0.0800, rng.normal(0, 0.4, n), v, 0.0043, float("nan"))
+    hand = _candidate(0.0810, rng.normal(0, 1.2, n), v, 0.0114, 0.14)
+    take = _GateTake()
+    take.hand_candidate, take.hand_fit, take.hand_peak_ok, take.hand_biased = hand, _hand(0.0810, 0.0114), True, ""
+    assert E._joint(take, arm) is not None
+    h90 = hand[:6] + (0.90,) + hand[7:]  # 90 % of the hand's draws at its peak: the combination adds no agreement
+    take.hand_candidate = h90
+    assert E._joint(take, arm) is None
+    take.hand_candidate = hand
+    take.hand_peak_ok = False  # the hand fit failed its edge, fit or ambiguity gate
+    assert E._joint(take, arm) is None
+    take.hand_peak_ok = True
+    take.hand_fit = replace(_hand(0.0810, 0.0114), detected=True)  # a drift claimed: not combined
+    assert E._joint(take, arm) is None
+    take.hand_fit = _hand(0.0810, 0.0114)
+
+    class _Biased:  # the hand fit's frames under the biweight put the shift 6 ms away
+        def robust_shift(self, grid, at, slope=0.0):
+            return at + 0.006, int(np.argmin(np.abs(grid - at - 0.006)))
+
+    take.hand_candidate = (replace(hand[0], cfit=_Biased()),) + hand[1:]
+    assert E._joint(take, arm) is None
+    assert take.hand_biased == ""  # the arm's cross-check against the hand fit stays as without the combination
+    monkeypatch.setattr(E, "JOINT_MAX_CI_S", 0.0)  # off
+    take.hand_candidate = hand
+    assert E._joint(take, arm) is None
+    line = __import__("pointdata.ingest.report", fromlist=["_method_line"])._method_line(
+        dict(method="hand+arm", hand_shift_s=0.0810, hand_ci_s=0.0114, arm_shift_s=0.0800, arm_ci_s=0.0043))
+    assert "arm method's fit (80.00 +- 4.30 ms) and the shape-free hand fit of the take (81.00 +- 11.40 ms)" in line

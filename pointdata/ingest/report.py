@@ -102,6 +102,11 @@ def _method_line(e: dict) -> str:
             line += (f"; with the arm's offset from the finger axis ({b:+.1f} px) taken as 0: {free * 1000:.2f} ms "
                      f"(must lie within {OFFSET_AGREE_S * 1000:.0f} ms)")
         return line
+    if method == "hand+arm":
+        h, hci, a, aci = (e.get(k, nan) for k in ("hand_shift_s", "hand_ci_s", "arm_shift_s", "arm_ci_s"))
+        return (f"  method hand+arm: the arm method's fit ({a * 1000:.2f} +- {aci * 1000:.2f} ms) and the shape-free "
+                f"hand fit of the take ({h * 1000:.2f} +- {hci * 1000:.2f} ms), neither precise enough alone, agree "
+                f"and are combined")
     if method == "arm":
         h, ci, st = e.get("hand_shift_s", nan), e.get("hand_ci_s", nan), e.get("hand_stable", nan)
         biased = e.get("hand_biased", "")  # the hand gate that refused it as biased: "biweight" or "offset"
