@@ -310,13 +310,13 @@ def test_hand_and_arm_fits_of_different_evidence_are_combined_by_their_agreement
     n = N_BLOCKS * PER_BLOCK
     v = 300.0 * np.sin(np.linspace(0, 12 * np.pi, n))
     # noise as the half-widths say (95 % +-4.3 and +-11.4 ms over sum v^2), independent: different evidence
-    arm = _candidate(0.0800, rng.normal(0, 8.0, n), v, 0.0043, float("nan"))
+    arm = _candidate(0.0800, rng.normal(0, 8.0, n), v, 0.0043, float("nan"), stable=0.80)  # its own draws: 80 % at it
     hand = _candidate(0.0860, rng.normal(0, 21.0, n), v, 0.0114, 0.14)
     assert combine_bands(hand, arm) is None  # same-evidence rule: the hand's 86 ms outside the combined interval
     c = combine_bands(hand, arm, different_evidence=True)
     assert c is not None
     assert arm[3] < c[3] < hand[3] and c[7] <= arm[7]  # between the two, no less precise than either
-    assert c[6] == pytest.approx(1.0)  # the lower of the two agreements
+    assert c[6] >= 0.95  # the combined estimate's own draws at its shift, not the lower of the two parts' (80 %)
     far = _candidate(0.1100, rng.normal(0, 21.0, n), v, 0.0114, 0.14)  # 30 ms apart: they disagree
     assert combine_bands(far, arm, different_evidence=True) is None
 
@@ -332,8 +332,8 @@ def test_joint_needs_a_hand_fit_past_its_gates_and_leaves_the_cross_check_as_it_
     take = _GateTake()
     take.hand_candidate, take.hand_fit, take.hand_peak_ok, take.hand_biased = hand, _hand(0.0810, 0.0114), True, ""
     assert E._joint(take, arm) is not None
-    h90 = hand[:6] + (0.90,) + hand[7:]  # 90 % of the hand's draws at its peak: the combination adds no agreement
-    take.hand_candidate = h90
+    h60 = hand[:6] + (0.60,) + hand[7:]  # 60 % of the hand's draws at its peak: its pieces disagree (MIN_STABLE)
+    take.hand_candidate = h60
     assert E._joint(take, arm) is None
     take.hand_candidate = hand
     take.hand_peak_ok = False  # the hand fit failed its edge, fit or ambiguity gate

@@ -480,15 +480,14 @@ def _precise(f: _Fit, method: str) -> bool:
 
 
 def _joint(take: Take, arm: tuple) -> tuple | None:
-    """The arm method's fine candidate ``arm`` combined with the hand method's of the same take (``JOINT_MAX_CI_S``):
-    the combination adds precision, not agreement, so each fit must have 95 % of its own draws at its peak
-    (``PRECISE_MIN_STABLE``). None when off, when a drift was claimed, when either fit has fewer draws at its peak,
-    when the hand fit did not pass its edge, fit and ambiguity gates, or its biweight or offset gate (run here: the
-    hand method refused it before them), or when the two do not agree (:func:`combine_bands`). The hand fit's bias
-    gates do not mark it biased for the arm's cross-check here: that stays as without the combination."""
+    """The arm method's fine candidate ``arm`` combined with the hand method's of the same take (``JOINT_MAX_CI_S``),
+    judged afterwards as one fit (its combined draws at its peak, its half-width). None when off, when a drift was
+    claimed, when the hand fit did not pass its edge, fit and ambiguity gates, or its biweight or offset gate (run
+    here: the hand method refused it before them), or when the two do not agree (:func:`combine_bands`: both fits'
+    draws agree, ``MIN_STABLE``, and their shifts within ``BAND_AGREE_SIGMAS``). The hand fit's bias gates do not mark
+    it biased for the arm's cross-check here: that stays as without the combination."""
     h, hf = take.hand_candidate, take.hand_fit
-    if JOINT_MAX_CI_S <= 0 or h is None or hf is None or not take.hand_peak_ok or hf.applied or hf.detected or \
-            not (h[6] >= PRECISE_MIN_STABLE and arm[6] >= PRECISE_MIN_STABLE):
+    if JOINT_MAX_CI_S <= 0 or h is None or hf is None or not take.hand_peak_ok or hf.applied or hf.detected:
         return None
     biased = take.hand_biased
     try:
@@ -596,7 +595,9 @@ def combine_bands(a: tuple, b: tuple, different_evidence: bool = False) -> tuple
     the half-widths do not see that bias). Returns the candidate of the fit with the larger weight with the combined
     shift and half-width, and the lower of the two agreements. ``different_evidence``: two fits that read different
     evidence from the take (the hand and the arm methods, :func:`_joint`): the agreement test alone (the weaker fit's
-    shift may lie outside the combined interval by chance)."""
+    shift may lie outside the combined interval by chance), and as the agreement that of the combined estimate, as a
+    single fit's is measured: the share of the common draws whose combination (the same weights) lies within
+    ``JUMP_S`` of the combined shift."""
     if not all(_agrees_inside(c) and np.isfinite(c[7]) for c in (a, b)):
         return None
     present = np.intersect1d(a[5], b[5])
@@ -618,12 +619,16 @@ def combine_bands(a: tuple, b: tuple, different_evidence: bool = False) -> tuple
     shift = w * a[3] + (1 - w) * b[3]
     var = w * w * se[0] ** 2 + (1 - w) ** 2 * se[1] ** 2 + 2 * w * (1 - w) * cov
     half = 1.96 * float(np.sqrt(max(var, 0.0)))
-    if not different_evidence and max(w, 1 - w) * abs(a[3] - b[3]) > half:  # both shifts inside the combined interval
+    if different_evidence:  # the combined estimate's own draws: each draw's two shifts with the same weights
+        stable = float(np.mean(np.isfinite(draws).all(axis=1) & (np.abs(draws @ [w, 1 - w] - shift) <= JUMP_S)))
+    elif max(w, 1 - w) * abs(a[3] - b[3]) > half:  # both bands' shifts inside the combined interval
         return None
+    else:
+        stable = min(a[6], b[6])
     main, other = (a, b) if w >= 0.5 else (b, a)
     j = int(np.argmin(np.abs(main[0].grid - shift)))
     fit = replace(main[0], combined_band_m=other[0].band_m)
-    return fit, main[1], main[2], float(shift), j, main[5], min(a[6], b[6]), half, main[8]
+    return fit, main[1], main[2], float(shift), j, main[5], stable, half, main[8]
 
 
 def _fine_pass(take: Take, meth, s1: float) -> tuple:
