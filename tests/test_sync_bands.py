@@ -310,13 +310,19 @@ def test_hand_and_arm_fits_of_different_evidence_are_combined_by_their_agreement
     n = N_BLOCKS * PER_BLOCK
     v = 300.0 * np.sin(np.linspace(0, 12 * np.pi, n))
     # noise as the half-widths say (95 % +-4.3 and +-11.4 ms over sum v^2), independent: different evidence
-    arm = _candidate(0.0800, rng.normal(0, 8.0, n), v, 0.0043, float("nan"), stable=0.80)  # its own draws: 80 % at it
-    hand = _candidate(0.0860, rng.normal(0, 21.0, n), v, 0.0114, 0.14)
+    arm_noise, hand_noise = rng.normal(0, 8.0, n), rng.normal(0, 21.0, n)
+    arm = _candidate(0.0800, arm_noise, v, 0.0043, float("nan"))
+    hand = _candidate(0.0860, hand_noise, v, 0.0114, 0.14, stable=0.80)  # the lighter fit: 80 % of its draws at it
     assert combine_bands(hand, arm) is None  # same-evidence rule: the hand's 86 ms outside the combined interval
     c = combine_bands(hand, arm, different_evidence=True)
     assert c is not None
     assert arm[3] < c[3] < hand[3] and c[7] <= arm[7]  # between the two, no less precise than either
-    assert c[6] >= 0.95  # the combined estimate's own draws at its shift, not the lower of the two parts' (80 %)
+    assert c[6] >= 0.95  # the combined estimate's own draws at its shift: the lighter fit's jumps weigh little
+    heavy80 = arm[:6] + (0.80,) + arm[7:]  # the heavier fit with 80 % of its own draws at its peak: no more than that
+    assert combine_bands(hand, heavy80, different_evidence=True)[6] == pytest.approx(0.80)
+    # two fits that go together (the same noise: correlation 1): the weight clips to one fit, no combination
+    same = _candidate(0.0800, arm_noise, v, 0.0060, 0.14)
+    assert combine_bands(same, arm, different_evidence=True) is None
     far = _candidate(0.1100, rng.normal(0, 21.0, n), v, 0.0114, 0.14)  # 30 ms apart: they disagree
     assert combine_bands(far, arm, different_evidence=True) is None
 
@@ -341,13 +347,26 @@ def test_joint_needs_a_hand_fit_past_its_gates_and_leaves_the_cross_check_as_it_
     take.hand_peak_ok = True
     take.hand_fit = replace(_hand(0.0810, 0.0114), detected=True)  # a drift claimed: not combined
     assert E._joint(take, arm) is None
+    take.hand_fit = replace(_hand(0.0810, 0.0114), applied=True, drift_ppm=300.0)  # or applied
+    assert E._joint(take, arm) is None
     take.hand_fit = _hand(0.0810, 0.0114)
+
+    class _OffsetBiased:  # the biweight agrees, but with the offset taken as 0 the shift moves 8 ms
+        def robust_shift(self, grid, at, slope=0.0):
+            return at, int(np.argmin(np.abs(grid - at)))
+
+        def offset_free_shift(self, grid, slope=0.0):
+            ls = float(grid[len(grid) // 2])
+            return ls + 0.008, len(grid) // 2 + 8, ls, 2.0, len(grid) // 2
+
+    take.hand_candidate = (replace(hand[0], cfit=_OffsetBiased()),) + hand[1:]
+    assert E._joint(take, arm) is None and take.hand_biased == ""
 
     class _Biased:  # the hand fit's frames under the biweight put the shift 6 ms away
         def robust_shift(self, grid, at, slope=0.0):
             return at + 0.006, int(np.argmin(np.abs(grid - at - 0.006)))
 
-    take.hand_candidate = (replace(hand[0], cfit=_Biased()),) + hand[1:]
+    take.hand_candidate = (replace(hand[0], cfit=_Biased()),) + hand[1:]  # (its offset check would pass)
     assert E._joint(take, arm) is None
     assert take.hand_biased == ""  # the arm's cross-check against the hand fit stays as without the combination
     monkeypatch.setattr(E, "JOINT_MAX_CI_S", 0.0)  # off

@@ -135,4 +135,4 @@ def test_a_hand_fit_and_an_arm_fit_too_imprecise_alone_are_combined(tmp_path):
     assert est is not None and est["method"] == "hand+arm", est
     assert est["hand_ci_s"] > 0.005 and est["arm_ci_s"] > 0.004 and est["ci_s"] <= 0.005, est
     lo, hi = sorted((est["hand_shift_s"], est["arm_shift_s"]))
-    assert lo <= est["shift_s"] <= hi
+    assert lo < est["shift_s"] < hi  # a combination: both weights inside (0, 1)

@@ -20,13 +20,16 @@ Methods (docs/sync.md), tried in turn (:data:`METHOD`); the first whose estimate
 - **arm** (:mod:`pointdata.sync.arm`, the estimator before issue 12): a drawn 0.5 m capsule's
   predicted change correlated with the frame difference; it assumes an extended arm, so it is trusted
   only behind the same bootstrap gates, and, where the hand method's refused fit of the take has agreeing
-  draws, only inside that fit's 95 % interval (:func:`_check_shape_free`, ``ARM_CROSS_CHECK``).
+  draws, only inside that fit's 95 % interval (:func:`_check_shape_free`, ``ARM_CROSS_CHECK``). Where it
+  fails its precision gate, its fit and the hand method's are combined when they agree, and the
+  combination is judged as one fit (method "hand+arm", :func:`_joint`, ``JOINT_MAX_CI_S``).
 - "diff", "flow", "flow+diff": correlation of the image motion in an ROI following the hand with the
   MoCap-predicted motion; kept for the comparison in docs/sync.md, not used by default.
 
 Confidence (:mod:`pointdata.sync.gates`): every sum is kept per ``BLOCK_S`` block; a block bootstrap over the blocks with motion
 says whether the pieces of the take agree (``MIN_STABLE`` of the draws within ``JUMP_S``),
-and a 95 % half-width (``ci_s``) must be under ``MAX_CI_S`` (hand) / ``ARM_MAX_CI_S`` (arm);
+and a 95 % half-width (``ci_s``) must be under ``MAX_CI_S`` (hand) / ``ARM_MAX_CI_S`` (arm) /
+``JOINT_MAX_CI_S`` (hand+arm);
 these thresholds are set on the zoo of tests/zoo.py so that an estimate is within 5 ms or refused.
 The motion gate counts seconds of informative motion (the hand faster than ``MIN_SPEED_RAD_S``
 in the image) over the whole window. A drift is claimed only when significant (``DRIFT_MIN_SIGMAS``).
@@ -79,7 +82,8 @@ from .gates import (
 from .hand_track import HandTrack
 from .methods import FineFit, WideCurve, method_named
 
-METHOD = "hand,arm"  # methods tried in turn: "hand" (centroid across the hand's line), "arm" (drawn arm); for the
+METHOD = "hand,arm"  # methods tried in turn: "hand" (centroid across the hand's line), "arm" (drawn arm, or where it
+# is too imprecise, combined with the hand fit: the estimate's method then reads "hand+arm"); for the
 # comparison in docs/sync.md also "diff", "flow", "flow+diff" (correlation of ROI motion with MoCap motion)
 
 @dataclass(frozen=True)
@@ -108,7 +112,8 @@ class SyncEstimate:
     band_m: float = float("nan")  # hand method: radius of the band around the hand segments whose fit was kept
     combined_band_m: float = float("nan")  # hand method: the other band whose fit was combined with it (NaN: none)
     combined_split: bool = False  # hand method: the fit combined with the split-centroid fit of the same band
-    hand_shift_s: float = float("nan")  # arm method: the refused hand fit it was checked against (ARM_CROSS_CHECK) ...
+    hand_shift_s: float = float("nan")  # arm and hand+arm: the refused hand fit checked against (ARM_CROSS_CHECK) or
+    # combined with (JOINT_MAX_CI_S) ...
     hand_ci_s: float = float("nan")  # ... its 95 % half-width ...
     hand_stable: float = float("nan")  # ... and its share of agreeing bootstrap draws
     robust_shift_s: float = float("nan")  # hand method: the same frames' shift under Tukey's biweight (ROBUST_AGREE_S)
@@ -487,7 +492,8 @@ def _joint(take: Take, arm: tuple) -> tuple | None:
     draws agree, ``MIN_STABLE``, and their shifts within ``BAND_AGREE_SIGMAS``). The hand fit's bias gates do not mark
     it biased for the arm's cross-check here: that stays as without the combination."""
     h, hf = take.hand_candidate, take.hand_fit
-    if JOINT_MAX_CI_S <= 0 or h is None or hf is None or not take.hand_peak_ok or hf.applied or hf.detected:
+    if JOINT_MAX_CI_S <= 0 or h is None or hf is None or not take.hand_peak_ok or hf.applied or hf.detected or \
+            not (_agrees_inside(h) and _agrees_inside(arm)):
         return None
     biased = take.hand_biased
     try:
@@ -539,8 +545,8 @@ def estimate_shift(
     stamped in ``[first stamp + a, first stamp + b]`` seconds (``--sync-window``; e.g. where the
     sync gesture is). With ``[sync] clock_drift_ppm = "auto"`` the drift found over the windows is
     applied. The methods of ``method`` (default :data:`METHOD`: the shape-free hand method, then the
-    arm method) are tried in turn; the first whose evidence passes its confidence gates gives the
-    estimate. Raises :class:`SyncError`, saying why and what the user can do, when none does.
+    arm method, alone or combined with the hand fit) are tried in turn; the first whose evidence passes
+    its confidence gates gives the estimate. Raises :class:`SyncError`, saying why and what the user can do, when none does.
     """
     take = _open_take(session, camera, finger, frames, search_s, time_range_s)  # refusals common to all methods
     errors: list[SyncError] = []
@@ -595,9 +601,11 @@ def combine_bands(a: tuple, b: tuple, different_evidence: bool = False) -> tuple
     the half-widths do not see that bias). Returns the candidate of the fit with the larger weight with the combined
     shift and half-width, and the lower of the two agreements. ``different_evidence``: two fits that read different
     evidence from the take (the hand and the arm methods, :func:`_joint`): the agreement test alone (the weaker fit's
-    shift may lie outside the combined interval by chance), and as the agreement that of the combined estimate, as a
-    single fit's is measured: the share of the common draws whose combination (the same weights) lies within
-    ``JUMP_S`` of the combined shift."""
+    shift may lie outside the combined interval by chance), the correlation taken as at least 0, None unless both
+    weights are inside (0, 1) and the combined half-width is under both fits' (else it is one fit alone, which its own
+    gates judge), and as the agreement that of the combined estimate, as a single fit's is measured (the share of the
+    common draws whose combination, with the same weights, lies within ``JUMP_S`` of the combined shift), but no more
+    than the heavier fit's own."""
     if not all(_agrees_inside(c) and np.isfinite(c[7]) for c in (a, b)):
         return None
     present = np.intersect1d(a[5], b[5])
@@ -609,7 +617,8 @@ def combine_bands(a: tuple, b: tuple, different_evidence: bool = False) -> tuple
     near = np.isfinite(draws).all(axis=1) & (np.abs(draws - [a[3], b[3]]) <= JUMP_S).all(axis=1)
     if near.sum() < 10:
         return None
-    rho = float(np.clip(np.nan_to_num(np.corrcoef(draws[near].T)[0, 1], nan=1.0), -1.0, 1.0))
+    rho = float(np.clip(np.nan_to_num(np.corrcoef(draws[near].T)[0, 1], nan=1.0), 0.0 if different_evidence else -1.0,
+                        1.0))  # two fits of one take's frames: a negative correlation is not taken as extra precision
     se = np.array([a[7], b[7]]) / 1.96
     cov = se[0] * se[1] * rho
     var_diff = se[0] ** 2 + se[1] ** 2 - 2 * cov  # also the denominator of the inverse-variance weight
@@ -619,8 +628,13 @@ def combine_bands(a: tuple, b: tuple, different_evidence: bool = False) -> tuple
     shift = w * a[3] + (1 - w) * b[3]
     var = w * w * se[0] ** 2 + (1 - w) ** 2 * se[1] ** 2 + 2 * w * (1 - w) * cov
     half = 1.96 * float(np.sqrt(max(var, 0.0)))
-    if different_evidence:  # the combined estimate's own draws: each draw's two shifts with the same weights
-        stable = float(np.mean(np.isfinite(draws).all(axis=1) & (np.abs(draws @ [w, 1 - w] - shift) <= JUMP_S)))
+    if different_evidence:
+        if not (0 < w < 1 and half < min(a[7], b[7])):  # not a combination: one fit alone (its own gates judge it)
+            return None
+        # the combined estimate's own draws (each draw's two shifts with the same weights), and no more than the
+        # heavier fit's own share: a combination that one fit dominates does not re-measure that fit's agreement
+        share = float(np.mean(np.isfinite(draws).all(axis=1) & (np.abs(draws @ [w, 1 - w] - shift) <= JUMP_S)))
+        stable = min(share, (a if w >= 0.5 else b)[6])
     elif max(w, 1 - w) * abs(a[3] - b[3]) > half:  # both bands' shifts inside the combined interval
         return None
     else:
@@ -712,7 +726,7 @@ def _estimate_with(take: Take, name: str, window_s: float) -> tuple[SyncEstimate
     robust = _check_robust(take, fit, r, f) if method == "centroid" else float("nan")
     free, offset = _check_offset(take, fit, f) if method == "centroid" else (float("nan"), float("nan"))
     if method in ("arm", "hand+arm"):
-        _check_shape_free(take, f)
+        _check_shape_free(take, arm_alone or f)  # the arm's own shift, combined or not
     # the evidence: image change in the ROI at the hand, and the MoCap hand motion, at the estimate
     ev = measure_evidence(take.frames(), take.hand, take.keep, take.t0, f.shift, f.drift_ppm * 1e-6 if f.applied else 0.0)
     est = SyncEstimate(

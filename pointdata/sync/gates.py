@@ -76,12 +76,13 @@ PRECISE_MIN_STABLE = 0.95  # precision gate: a 95 % half-width describes the dra
 ARM_MAX_CI_S = 0.004  # arm method: required bootstrap 95 % half-width
 JOINT_MAX_CI_S = 0.005  # (0: off) where the arm method fails its precision gate, the hand method's fit of the same
 # take (refused, typically for precision, but past its fit, ambiguity, agreement, biweight and offset gates) and the
-# arm's fit are combined when they agree (``combine_bands``: inverse-variance weights with the correlation of their
-# block-bootstrap draws, both shifts inside the combined interval): the two read different evidence from the same
-# frames (the centroid of the change across the hand's line; a drawn arm's change), so together they pin the shift
-# where neither does alone. The combination ("hand+arm") is judged as one fit: 95 % of its combined bootstrap draws
-# within JUMP_S (PRECISE_MIN_STABLE), and this 95 % half-width (issue 12's eleventh round,
-# docs/sync.md "How the gates were set")
+# arm's fit are combined when they agree (``combine_bands(different_evidence=True)``: inverse-variance weights with the
+# correlation, at least 0, of their block-bootstrap draws; both weights inside (0, 1) and the combination more precise
+# than either): the two read different evidence from the same frames (the centroid of the change across the hand's
+# line; a drawn arm's change), so together they pin the shift where neither does alone. The combination ("hand+arm")
+# is judged as one fit: 95 % of its combined bootstrap draws within JUMP_S, and no fewer than the heavier fit's own
+# (PRECISE_MIN_STABLE), this 95 % half-width, and the arm's own shift inside the hand fit's interval (ARM_CROSS_CHECK)
+# (issue 12's eleventh round, docs/sync.md "How the gates were set")
 ARM_CROSS_CHECK = True  # arm method (shape-dependent: a drawn capsule): where the shape-free hand method's fine fit of
 # the same take (refused by its own gates) is consistent (its draws agree, MIN_STABLE, and its peak is inside its grid),
 # the arm's shift must lie inside that fit's 95 % interval; without such a fit the arm stands alone (issue 12's sixth
