@@ -127,7 +127,7 @@ def test_a_hand_fit_that_rests_on_the_arms_offset_is_refused_not_a_wrong_shift(t
 def test_a_hand_fit_and_an_arm_fit_too_imprecise_alone_are_combined(tmp_path):
     # z9012 (issue 12's eleventh round): 12 s of sweeps at 15 fps, a straight arm 0.6x wide in a sleeve that matches the
     # background, 100 Hz MoCap, JPEG 40. The hand fit alone is +-6.4 ms (the hand method asks 5) and the arm's +-5.4 ms
-    # (the arm method asks 4); the two agree, and combined they are +-3.5 ms and 2.1 ms off
+    # (the arm method asks 4); the two agree, and combined they are +-4.1 ms and 2.0 ms off
     cfg = next(c for c in zoo.zoo_configs(13, 9000) if c.seed == 9012)
     assert cfg.motion == "sweeps" and cfg.seconds == 12.0 and cfg.sleeve_matches_background
     d = zoo.generate(tmp_path / cfg.name, cfg)
