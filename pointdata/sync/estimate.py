@@ -159,10 +159,15 @@ class Take:
     motion_s: float  # seconds of informative motion
     hand_fit: "_Fit | None" = None  # the hand method's last fit of this take (shift, agreement, half-width), refused or
     # not; the arm method is checked against it (ARM_CROSS_CHECK)
-    hand_inside: bool = False  # that fit's peak inside its grid
     hand_biased: str = ""  # the hand gate that found that fit biased ("biweight", "offset"): then it is no reference
     hand_candidate: tuple | None = None  # the hand method's fine candidate of that fit (JOINT_MAX_CI_S) ...
     hand_peak_ok: bool = False  # ... and whether it passed the edge, fit and ambiguity gates
+
+    @property
+    def hand_inside(self) -> bool:
+        """The hand fit's peak inside its grid."""
+        c = self.hand_candidate
+        return c is not None and 0 < c[4] < len(c[0].grid) - 1
 
     @property
     def t0(self) -> int:
@@ -493,7 +498,7 @@ def _joint(take: Take, arm: tuple) -> tuple | None:
     it biased for the arm's cross-check here: that stays as without the combination."""
     h, hf = take.hand_candidate, take.hand_fit
     if JOINT_MAX_CI_S <= 0 or h is None or hf is None or not take.hand_peak_ok or hf.applied or hf.detected or \
-            not (_agrees_inside(h) and _agrees_inside(arm)):
+            not (_agrees_inside(h) and _agrees_inside(arm)):  # (combine_bands asks this too: here before the refits)
         return None
     biased = take.hand_biased
     try:
@@ -700,8 +705,7 @@ def _estimate_with(take: Take, name: str, window_s: float) -> tuple[SyncEstimate
     c = _fine_pass(take, meth, s1)
     fit, score, r, shift, j, present, stable, ci, rng = c
     if method == "centroid":  # kept for the arm method's cross-check, whichever gate refuses below
-        take.hand_fit, take.hand_inside = _Fit(shift, stable, ci, [], float("nan")), 0 < j < len(fit.grid) - 1
-        take.hand_candidate = c
+        take.hand_fit, take.hand_candidate = _Fit(shift, stable, ci, [], float("nan")), c
     contrast = float(r[j] - np.nanmedian(r))
     side = np.interp([shift - take.period, shift + take.period], fit.grid, r)
     sharp = float((r[j] - np.nanmax(side)) / abs(r[j])) if r[j] != 0 else float("nan")

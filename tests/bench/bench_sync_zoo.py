@@ -22,6 +22,7 @@ import argparse
 import json
 import sys
 import os
+import re
 import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -150,8 +151,6 @@ def refusals(rows: list[dict]) -> str:
     refused sweeping takes (>= 3 s) had a point estimate, how many of those lie over 5 ms from the truth (wrong had the
     gate let them through) and how many inside their own 95 % interval (where the reason gives one). Read from the reason's wording ("the estimate
     X ms", "+-Y ms"), as pointdata.sync.estimate words it."""
-    import re
-
     tab: dict[str, list[int]] = {}
     for r in rows:
         if r["outcome"] != "refused" or r["sweep_s"] < 3.0:
