@@ -17,6 +17,9 @@ from typer.testing import CliRunner
 
 from pointdata.cli import app
 from pointdata.dataset.schema import DatasetInfo
+from pointdata.errors import SyncError
+from pointdata.session import load_session
+from pointdata.sources import open_recording
 from pointdata.sync.gates import CHECK_BAND_RADIUS_M, FINE_BAND_RADII_M
 from tests import zoo
 from tests.factories import make_session
@@ -124,7 +127,7 @@ def test_a_hand_fit_that_rests_on_the_arms_offset_is_refused_not_a_wrong_shift(t
         assert est["hand_biased"] == "offset", est
 
 
-def test_a_hand_fit_and_an_arm_fit_too_imprecise_alone_are_combined(tmp_path):
+def test_a_hand_fit_and_an_arm_fit_too_imprecise_alone_are_combined(tmp_path, monkeypatch):
     # z9012 (issue 12's eleventh round): 12 s of sweeps at 15 fps, a straight arm 0.6x wide in a sleeve that matches the
     # background, 100 Hz MoCap, JPEG 40. The hand fit alone is +-6.4 ms (the hand method asks 5) and the arm's +-5.4 ms
     # (the arm method asks 4); the two agree, and combined they are +-4.1 ms and 2.0 ms off
@@ -136,3 +139,14 @@ def test_a_hand_fit_and_an_arm_fit_too_imprecise_alone_are_combined(tmp_path):
     assert est["hand_ci_s"] > 0.005 and est["arm_ci_s"] > 0.004 and est["ci_s"] <= 0.005, est
     lo, hi = sorted((est["hand_shift_s"], est["arm_shift_s"]))
     assert lo < est["shift_s"] < hi  # a combination: both weights inside (0, 1)
+    # a combination that does not pass is named in the refusal, with how near it came
+    from pointdata.sync import estimate as E
+    from pointdata.sync import gates as G
+
+    monkeypatch.setattr(G, "JOINT_MAX_CI_S", 0.004)  # the combination's precision gate (max_ci_s), 4 ms
+    s = load_session(d)
+    rec = open_recording(s)
+    with pytest.raises(SyncError) as err:
+        E.estimate_shift(s, rec.pose_track("camera"), rec.pose_track("finger"), rec.frames)
+    assert (f"combined with the take's hand fit it is {est['shift_s'] * 1000:.1f} ms +-{est['ci_s'] * 1000:.1f} ms"
+            in str(err.value)) and "(need +-4 ms and 95%)" in str(err.value), str(err.value)

@@ -66,54 +66,76 @@ class ArmGeometry:
         return uv, z
 
 
+def pair_sums(changed: np.ndarray, seg: np.ndarray, rad: float) -> np.ndarray:
+    """The Pearson sums (n, sp, so, spp, soo, spo) of one frame pair, shape (k, 6), for ``k`` candidates.
+
+    ``changed``: the pair's thresholded frame difference, uint8 0/255; ``seg``: (k, 4, 2) the arm's end points in
+    pixels at each candidate, the frame's two then the frame before's. Per candidate the two capsules (width
+    ``2 rad``) are drawn anti-aliased in a box around them; the prediction is their absolute difference / 255, the
+    observation the changed pixels, both over the pixels of the two capsules widened by 2 px each side (the ROI)."""
+    h, w = changed.shape
+    thick = max(1, int(round(2 * rad)))
+    out = np.zeros((len(seg), 6))
+    x0 = np.maximum(0, np.floor(seg[..., 0].min(axis=1) - rad - 4)).astype(np.int64)
+    x1 = np.minimum(w, np.ceil(seg[..., 0].max(axis=1) + rad + 4)).astype(np.int64)
+    y0 = np.maximum(0, np.floor(seg[..., 1].min(axis=1) - rad - 4)).astype(np.int64)
+    y1 = np.minimum(h, np.ceil(seg[..., 1].max(axis=1) + rad + 4)).astype(np.int64)
+    fixed = np.round((seg - np.stack([x0, y0], axis=1)[:, None, :]) * 16).astype(np.int64).tolist()  # 4 bits
+    for k, (X0, X1, Y0, Y1) in enumerate(zip(x0.tolist(), x1.tolist(), y0.tolist(), y1.tolist())):
+        if X1 <= X0 or Y1 <= Y0:
+            continue
+        p, shape = fixed[k], (Y1 - Y0, X1 - X0)
+        m1, m2, roi = np.zeros(shape, np.uint8), np.zeros(shape, np.uint8), np.zeros(shape, np.uint8)
+        cv2.line(m1, p[0], p[1], 255, thick, cv2.LINE_AA, 4)
+        cv2.line(m2, p[2], p[3], 255, thick, cv2.LINE_AA, 4)
+        cv2.line(roi, p[0], p[1], 255, thick + 4, cv2.LINE_AA, 4)
+        cv2.line(roi, p[2], p[3], 255, thick + 4, cv2.LINE_AA, 4)
+        d = cv2.absdiff(m1, m2)  # the prediction x 255; zero outside the ROI (the capsules lie inside it)
+        obs = cv2.bitwise_and(changed[Y0:Y1, X0:X1], cv2.threshold(roi, 0, 255, cv2.THRESH_BINARY)[1])
+        so = cv2.countNonZero(obs)
+        out[k] = (cv2.countNonZero(roi), cv2.sumElems(d)[0] / 255.0, so, cv2.norm(d, cv2.NORM_L2SQR) / 65025.0, so,
+                  cv2.sumElems(cv2.bitwise_and(d, obs))[0] / 255.0)
+    return out
+
+
+def changed_pixels(img: np.ndarray, prev: np.ndarray) -> np.ndarray:
+    """uint8 0/255: where the summed |B-G-R difference| of two uint8 images exceeds :data:`DIFF_THRESHOLD`."""
+    d = cv2.absdiff(img, prev)
+    total = d[..., 0].astype(np.uint16) + d[..., 1] + d[..., 2]
+    return (total > DIFF_THRESHOLD).view(np.uint8) * np.uint8(255)
+
+
 def arm_pass(frames: Iterable[Frame], geo: ArmGeometry, shifts: np.ndarray, block_of: Callable[[int], int],
-             n_blocks: int, keep: Callable[[int], bool], slope: float = 0.0, t_ref_ns: int = 0) -> np.ndarray:
+             n_blocks: int, keep: Callable[[int], bool], slope: float = 0.0, t_ref_ns: int = 0,
+             blocks: np.ndarray | None = None) -> np.ndarray:
     """One streaming pass: Pearson sums (n, sp, so, spp, soo, spo) per (block, candidate), shape (B, S, 6).
 
-    A candidate ``s`` means the shift ``s + slope * (t_stamp - t_ref_ns)``."""
+    A candidate ``s`` means the shift ``s + slope * (t_stamp - t_ref_ns)``. With ``blocks`` only the frame pairs of
+    those blocks are scored (the others' sums stay 0: a score of those blocks only)."""
     a = np.zeros((n_blocks, len(shifts), 6))
+    wanted = None if blocks is None else set(np.asarray(blocks).tolist())
     prev: np.ndarray | None = None
     prev_t: int | None = None
     sh = np.round(np.asarray(shifts) * 1e9).astype(np.int64)
+    m = len(sh)
     for frame in frames:
         t = int(frame.t_ns)
         if not keep(t):
             prev = None
             continue
         img = frame.decode()
-        img = (cv2.cvtColor(img, cv2.COLOR_GRAY2BGR) if img.ndim == 2 else img[..., :3]).astype(np.int16)
+        img = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR) if img.ndim == 2 else np.ascontiguousarray(img[..., :3])
         if prev is None or prev.shape != img.shape or prev_t is None:
             prev, prev_t = img, t
             continue
-        changed = (np.abs(img - prev).sum(axis=2) > DIFF_THRESHOLD).astype(np.float32)
-        h, w = changed.shape
-        d_now, d_prev = int(round(slope * (t - t_ref_ns))), int(round(slope * (prev_t - t_ref_ns)))
-        uv, z = geo.project(np.concatenate([t - sh - d_now, prev_t - sh - d_prev]))
-        m = len(sh)
-        a_uv, b_uv, a_z = uv[:m], uv[m:], z[:m]
         bi = block_of(t)
-        ok = np.isfinite(a_uv).all(axis=(1, 2)) & np.isfinite(b_uv).all(axis=(1, 2))
-        if ok.any():
-            rad = max(1.0, ARM_RADIUS_M * geo.k[0, 0] / float(np.nanmedian(a_z[ok])))
-            thick = max(1, int(round(2 * rad)))
-            for j in np.flatnonzero(ok):
-                seg = np.concatenate([a_uv[j], b_uv[j]])
-                x0 = int(max(0, np.floor(seg[:, 0].min() - rad - 4)))
-                x1 = int(min(w, np.ceil(seg[:, 0].max() + rad + 4)))
-                y0 = int(max(0, np.floor(seg[:, 1].min() - rad - 4)))
-                y1 = int(min(h, np.ceil(seg[:, 1].max() + rad + 4)))
-                if x1 <= x0 or y1 <= y0:
-                    continue
-                shape = (y1 - y0, x1 - x0)
-                fixed = np.round((seg - (x0, y0)) * 16).astype(np.int64)
-                m1, m2, roi = np.zeros(shape, np.uint8), np.zeros(shape, np.uint8), np.zeros(shape, np.uint8)
-                for mask, (p, q), t_ in ((m1, fixed[:2], thick), (m2, fixed[2:], thick), (roi, fixed[:2], thick + 4),
-                                         (roi, fixed[2:], thick + 4)):
-                    cv2.line(mask, (int(p[0]), int(p[1])), (int(q[0]), int(q[1])), 255, t_, cv2.LINE_AA, 4)
-                sel = roi > 0
-                pred = np.abs(m1.astype(np.float32) - m2)[sel] / 255.0
-                obs = changed[y0:y1, x0:x1][sel]
-                so = float(obs.sum())
-                a[bi, j] += (pred.size, pred.sum(), so, float((pred * pred).sum()), so, float((pred * obs).sum()))
+        if wanted is None or bi in wanted:
+            d_now, d_prev = int(round(slope * (t - t_ref_ns))), int(round(slope * (prev_t - t_ref_ns)))
+            uv, z = geo.project(np.concatenate([t - sh - d_now, prev_t - sh - d_prev]))
+            seg = np.concatenate([uv[:m], uv[m:]], axis=1)  # (m, 4, 2): this frame's two points, the frame before's
+            ok = np.isfinite(seg).all(axis=(1, 2))
+            if ok.any():
+                rad = max(1.0, ARM_RADIUS_M * geo.k[0, 0] / float(np.nanmedian(z[:m][ok])))
+                a[bi, ok] += pair_sums(changed_pixels(img, prev), seg[ok], rad)
         prev, prev_t = img, t
     return a

@@ -392,12 +392,14 @@ def _drift(take: Take, method: str, fit: FineFit, wins: _Windows, present: np.nd
                    drift_se_ppm=se * 1e6, applied=True)
 
 
-def _check_constant(take: Take, method: str, f: _Fit, n_windows: int) -> None:
-    """The agreement and precision gates; with clock_drift_ppm = "auto", a drift must have been claimed."""
+def _check_constant(take: Take, method: str, f: _Fit, n_windows: int, tried: str = "") -> None:
+    """The agreement and precision gates; with clock_drift_ppm = "auto", a drift must have been claimed. ``tried``
+    (what a combination that did not pass gave) follows the agreement and precision refusals."""
     hint = ""
     if f.detected and not f.applied:
         hint = (f"; the shift drifts ({f.drift_ppm:+.0f} +- {f.drift_se_ppm:.0f} ppm over the take): set "
                 f"clock_drift_ppm = \"auto\"")
+    hint += tried
     if not f.stable >= MIN_STABLE:
         raise take.refuse(f"the estimate {f.shift * 1000:.1f} ms is not stable over the take (only "
                           f"{f.stable:.0%} of bootstrap draws over its {BLOCK_S:g} s pieces stay within "
@@ -715,18 +717,22 @@ def _estimate_with(take: Take, name: str, window_s: float) -> tuple[SyncEstimate
     # windows and drift, from the blocks with informative motion
     wins = _Windows(take, fit, present, rng, window_s)
     fine = np.arange(shift - 3 * take.period, shift + 3 * take.period + GRID_STEP_S / 2, GRID_STEP_S)
-    windows = wins.estimates(fit.prepare(fine), fine)
+    windows = wins.estimates(fit.prepare(fine, blocks=present), fine)  # the windows score only these blocks
     f = _Fit(shift, stable, ci, windows, _spread(np.array([w["shift_s"] for w in windows])))
     f = _drift(take, method, fit, wins, present, rng, f)
     if method == "centroid":
         take.hand_fit = f
-    arm_alone = None
+    arm_alone, tried = None, ""
     if method == "arm" and not (f.applied or f.detected) and not _precise(f, method):
         joint = _joint(take, c)
         both = replace(f, shift=joint[3], stable=joint[6], ci=joint[7]) if joint is not None else None
         if both is not None and _precise(both, "hand+arm"):  # the arm's fit combined with the hand's, as one
             arm_alone, method, f = f, "hand+arm", both
-    _check_constant(take, method, f, wins.n)
+        elif both is not None:  # say how near the combination came
+            tried = (f"; combined with the take's hand fit it is {both.shift * 1000:.1f} ms +-{both.ci * 1000:.1f} ms "
+                     f"with {both.stable:.0%} of its draws at its peak (need +-{max_ci_s('hand+arm') * 1000:.0f} ms "
+                     f"and {PRECISE_MIN_STABLE:.0%})")
+    _check_constant(take, method, f, wins.n, tried)
     robust = _check_robust(take, fit, r, f) if method == "centroid" else float("nan")
     free, offset = _check_offset(take, fit, f) if method == "centroid" else (float("nan"), float("nan"))
     if method in ("arm", "hand+arm"):

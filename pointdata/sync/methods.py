@@ -8,7 +8,7 @@
   (:mod:`pointdata.sync.correlation`), kept for the comparison in docs/sync.md.
 
 A method's wide pass gives a curve over the whole search range (and, for the ambiguity test, a score
-of any set of blocks); its fine pass gives ``prepare(grid, slope) -> score(blocks)`` around the first
+of any set of blocks); its fine pass gives ``prepare(grid, slope, blocks) -> score(blocks)`` around the first
 estimate and a 95 % half-width of the shift.
 """
 
@@ -50,7 +50,8 @@ class FineFit:
     blocks: np.ndarray  # block of each frame pair
     n_blocks: int
     frames_used: int
-    prepare: Callable[..., Score]  # prepare(grid, slope=0.0) -> score
+    prepare: Callable[..., Score]  # prepare(grid, slope=0.0, blocks=None) -> score; with blocks, a score of those
+    # blocks only (the arm method then skips the other frames: its passes cost a capsule pair per frame and candidate)
     half_width: Callable[[float, np.ndarray, float, np.ndarray], float]  # (at, blocks, slope, |draws - at|)
     cfit: CentroidFit | None = None  # the hand method's fit (diagnostics)
     band_m: float = float("nan")  # the hand method: the band's radius around the hand segments
@@ -111,8 +112,8 @@ class CentroidMethod:
         blk, nb = _blocks(tc, take.t0)
         cfit = CentroidFit(take.hand, tp, tc, cen, wts, take.t0, s1, nb, point)
 
-        def prepare(g: np.ndarray, slope: float = 0.0) -> Score:
-            sums = cfit.sums(g, slope)
+        def prepare(g: np.ndarray, slope: float = 0.0, blocks: np.ndarray | None = None) -> Score:
+            sums = cfit.sums(g, slope)  # (all blocks: from the kept centroids, cheap)
             return lambda bl=None: centroid_score(sums, bl)
 
         grid = np.arange(s1 - CENTROID_HALF_RANGE_S, s1 + CENTROID_HALF_RANGE_S + GRID_STEP_S / 2, GRID_STEP_S)
@@ -147,8 +148,8 @@ class ArmMethod(_OneFineFit):
     def fine(self, take: Take, s1: float) -> FineFit:
         geo = self.geo or ArmGeometry(take.session, take.camera, take.finger)
 
-        def prepare(g: np.ndarray, slope: float = 0.0) -> Score:
-            sums = arm_pass(take.frames(), geo, g, take.block_of, take.n_blocks, take.keep, slope, take.t0)
+        def prepare(g: np.ndarray, slope: float = 0.0, blocks: np.ndarray | None = None) -> Score:
+            sums = arm_pass(take.frames(), geo, g, take.block_of, take.n_blocks, take.keep, slope, take.t0, blocks)
             return lambda bl=None: Curve.r_of((sums if bl is None else sums[bl]).sum(axis=0))
 
         grid = np.arange(s1 - 1.5 * take.period, s1 + 1.5 * take.period + ARM_STEP_S / 2, ARM_STEP_S)
@@ -176,7 +177,7 @@ class CorrelationMethod(_OneFineFit):
         blk, nb = _blocks(sig.t_cur, take.t0)
         model = MotionModel(take.hand, sig, take.t0)
 
-        def prepare(g: np.ndarray, slope: float = 0.0) -> Score:
+        def prepare(g: np.ndarray, slope: float = 0.0, blocks: np.ndarray | None = None) -> Score:
             cv = curves(model, sig, g, blk, nb, self.name, slope)
             return lambda bl=None: combined_r(cv, bl)
 

@@ -1,0 +1,84 @@
+"""The arm method's evidence (pointdata.sync.arm): its per-pair sums, checked against the sums written out pixel by
+pixel, and its block-restricted pass (the windows' pass scores only the blocks they use)."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from pointdata.session import load_session
+from pointdata.sources import open_recording
+from pointdata.sync import estimate as E
+from pointdata.sync.arm import DIFF_THRESHOLD, ArmGeometry, arm_pass, changed_pixels, pair_sums
+from tests.factories import make_session
+
+
+def _reference_sums(changed01: np.ndarray, seg: np.ndarray, rad: float) -> np.ndarray:
+    """The same sums, spelled out: the capsules drawn as the estimator draws them, then every pixel of the ROI (the
+    widened capsules) counted with its prediction |capsule now - capsule before| / 255 and its 0/1 observation."""
+    h, w = changed01.shape
+    thick = max(1, int(round(2 * rad)))
+    out = np.zeros((len(seg), 6))
+    for k, s in enumerate(seg):
+        x0 = int(max(0, np.floor(s[:, 0].min() - rad - 4)))
+        x1 = int(min(w, np.ceil(s[:, 0].max() + rad + 4)))
+        y0 = int(max(0, np.floor(s[:, 1].min() - rad - 4)))
+        y1 = int(min(h, np.ceil(s[:, 1].max() + rad + 4)))
+        if x1 <= x0 or y1 <= y0:
+            continue
+        fixed = np.round((s - (x0, y0)) * 16).astype(np.int64)
+        m1, m2, roi = (np.zeros((y1 - y0, x1 - x0), np.uint8) for _ in range(3))
+        for mask, (p, q), t in ((m1, fixed[:2], thick), (m2, fixed[2:], thick), (roi, fixed[:2], thick + 4),
+                                (roi, fixed[2:], thick + 4)):
+            cv2.line(mask, (int(p[0]), int(p[1])), (int(q[0]), int(q[1])), 255, t, cv2.LINE_AA, 4)
+        sel = roi > 0
+        pred = np.abs(m1.astype(float) - m2)[sel] / 255.0
+        obs = changed01[y0:y1, x0:x1][sel].astype(float)
+        out[k] = (pred.size, pred.sum(), obs.sum(), (pred * pred).sum(), (obs * obs).sum(), (pred * obs).sum())
+    return out
+
+
+def test_pair_sums_are_the_pixel_sums():
+    rng = np.random.default_rng(3)
+    h, w = 120, 160
+    changed01 = (rng.random((h, w)) < 0.3).astype(np.uint8)
+    tip = rng.uniform([-10, -10], [w + 10, h + 10], (40, 1, 2))  # some ends outside the image, clipped boxes
+    seg = np.concatenate([tip, tip + rng.normal(0, 25, (40, 1, 2)), tip + rng.normal(0, 3, (40, 1, 2)),
+                          tip + rng.normal(0, 25, (40, 1, 2))], axis=1)
+    seg[5] = (-80, -80)  # a candidate wholly outside the image: no pixels
+    seg[6, 2:] = seg[6, :2]  # no motion: the prediction is 0 everywhere
+    for rad in (1.0, 3.4, 7.0):
+        got = pair_sums(changed01 * np.uint8(255), seg, rad)
+        want = _reference_sums(changed01, seg, rad)
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-9)
+        assert got[5].sum() == 0 and got[6, 1] == 0 and got[:, 0].min() >= 0
+        assert (got[:, 5] > 0).sum() > 30  # the test has teeth: predicted change meets observed change
+
+
+def test_changed_pixels_thresholds_the_summed_colour_difference():
+    a = np.zeros((2, 3, 3), np.uint8)
+    b = a.copy()
+    b[0, 0] = (10, 10, DIFF_THRESHOLD - 20 + 1)  # sum threshold + 1: changed
+    b[0, 1] = (10, 10, DIFF_THRESHOLD - 20)  # sum at the threshold: not changed
+    b[1, 2] = (255, 255, 255)  # darker or brighter alike (|difference|), no uint8 overflow
+    got = changed_pixels(a, b)
+    assert got.dtype == np.uint8
+    assert got.tolist() == [[255, 0, 0], [0, 0, 255]]
+    assert (changed_pixels(b, a) == got).all()
+
+
+def test_a_pass_over_some_blocks_scores_them_as_the_whole_pass_does(tmp_path):
+    d = make_session(tmp_path, seed=2, seconds=3.0)
+    s = load_session(d)
+    rec = open_recording(s)
+    cam, fin = rec.pose_track("camera"), rec.pose_track("finger")
+    take = E._open_take(s, cam, fin, rec.frames, None, None)
+    geo = ArmGeometry(s, cam, fin)
+    grid = np.arange(0.0, 0.1, 0.01)
+    full = arm_pass(take.frames(), geo, grid, take.block_of, take.n_blocks, take.keep)
+    some = np.array([1, 3])
+    part = arm_pass(take.frames(), geo, grid, take.block_of, take.n_blocks, take.keep, blocks=some)
+    assert take.n_blocks >= 5 and full[some, :, 0].min() > 0  # pixels were scored in those blocks
+    np.testing.assert_array_equal(part[some], full[some])
+    rest = np.setdiff1d(np.arange(take.n_blocks), some)
+    assert not part[rest].any()
