@@ -75,9 +75,9 @@ def test_a_pass_over_some_blocks_scores_them_as_the_whole_pass_does(tmp_path):
     take = E._open_take(s, cam, fin, rec.frames, None, None)
     geo = ArmGeometry(s, cam, fin)
     grid = np.arange(0.0, 0.1, 0.01)
-    full = arm_pass(take.frames(), geo, grid, take.block_of, take.n_blocks, take.keep)
+    full = arm_pass(take.frames(), geo, grid, take.block_of, take.n_blocks, take.keep)[0]
     some = np.array([1, 3])
-    part = arm_pass(take.frames(), geo, grid, take.block_of, take.n_blocks, take.keep, blocks=some)
+    part = arm_pass(take.frames(), geo, grid, take.block_of, take.n_blocks, take.keep, blocks=some)[0]
     assert take.n_blocks >= 5 and full[some, :, 0].min() > 0  # pixels were scored in those blocks
     np.testing.assert_array_equal(part[some], full[some])
     rest = np.setdiff1d(np.arange(take.n_blocks), some)

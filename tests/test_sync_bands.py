@@ -373,5 +373,7 @@ def test_joint_needs_a_hand_fit_past_its_gates_and_leaves_the_cross_check_as_it_
     take.hand_candidate = hand
     assert E._joint(take, arm) is None
     line = __import__("pointdata.ingest.report", fromlist=["_method_line"])._method_line(
-        dict(method="hand+arm", hand_shift_s=0.0810, hand_ci_s=0.0114, arm_shift_s=0.0800, arm_ci_s=0.0043))
-    assert "arm method's fit (80.00 +- 4.30 ms) and the shape-free hand fit of the take (81.00 +- 11.40 ms)" in line
+        dict(method="hand+arm", hand_shift_s=0.0810, hand_ci_s=0.0114, arm_shift_s=0.0800, arm_ci_s=0.0043,
+             arm_radius_m=0.09))
+    assert ("arm method's fit (a drawn capsule of 9.0 cm radius; 80.00 +- 4.30 ms) and the shape-free hand fit of the "
+            "take (81.00 +- 11.40 ms)") in line

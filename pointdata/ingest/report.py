@@ -102,21 +102,23 @@ def _method_line(e: dict) -> str:
             line += (f"; with the arm's offset from the finger axis ({b:+.1f} px) taken as 0: {free * 1000:.2f} ms "
                      f"(must lie within {OFFSET_AGREE_S * 1000:.0f} ms)")
         return line
+    rad = e.get("arm_radius_m", nan)
+    capsule = f"a drawn capsule of {rad * 100:.1f} cm radius" if rad == rad else "a drawn capsule"
     if method == "hand+arm":
         h, hci, a, aci = (e.get(k, nan) for k in ("hand_shift_s", "hand_ci_s", "arm_shift_s", "arm_ci_s"))
-        return (f"  method hand+arm: the arm method's fit ({a * 1000:.2f} +- {aci * 1000:.2f} ms) and the shape-free "
-                f"hand fit of the take ({h * 1000:.2f} +- {hci * 1000:.2f} ms), neither precise enough alone, agree "
-                f"and are combined")
+        return (f"  method hand+arm: the arm method's fit ({capsule}; {a * 1000:.2f} +- {aci * 1000:.2f} ms) and the "
+                f"shape-free hand fit of the take ({h * 1000:.2f} +- {hci * 1000:.2f} ms), neither precise enough "
+                f"alone, agree and are combined")
     if method == "arm":
         h, ci, st = e.get("hand_shift_s", nan), e.get("hand_ci_s", nan), e.get("hand_stable", nan)
         biased = e.get("hand_biased", "")  # the hand gate that refused it as biased: "biweight" or "offset"
         if biased and h == h:
-            return (f"  method arm (a drawn capsule); the shape-free hand fit of the take ({h * 1000:.2f} ms) was "
+            return (f"  method arm ({capsule}); the shape-free hand fit of the take ({h * 1000:.2f} ms) was "
                     f"refused as biased by the {biased} gate, so it was not checked against it")
         if h == h and ci == ci:
-            return (f"  method arm (a drawn capsule); the shape-free hand fit of the take: {h * 1000:.2f} +- "
+            return (f"  method arm ({capsule}); the shape-free hand fit of the take: {h * 1000:.2f} +- "
                     f"{ci * 1000:.2f} ms, {st:.0%} of its draws agree (the arm's shift must lie inside it when they do)")
-        return "  method arm (a drawn capsule); no shape-free hand fit to check it against"
+        return f"  method arm ({capsule}); no shape-free hand fit to check it against"
     return f"  method {method}"
 
 

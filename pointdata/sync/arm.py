@@ -23,7 +23,7 @@ from ..sources.base import Frame, PoseTrack
 from .interpolation import interpolate
 
 ARM_LENGTH_M = 0.5
-ARM_RADIUS_M = 0.045
+ARM_RADIUS_M = 0.045  # the capsule's radius before issue 12's twelfth round (the first of gates.ARM_RADII_M)
 DIFF_THRESHOLD = 30  # a pixel changed when its summed |B-G-R difference| exceeds this (0..765)
 
 
@@ -107,12 +107,13 @@ def changed_pixels(img: np.ndarray, prev: np.ndarray) -> np.ndarray:
 
 def arm_pass(frames: Iterable[Frame], geo: ArmGeometry, shifts: np.ndarray, block_of: Callable[[int], int],
              n_blocks: int, keep: Callable[[int], bool], slope: float = 0.0, t_ref_ns: int = 0,
-             blocks: np.ndarray | None = None) -> np.ndarray:
-    """One streaming pass: Pearson sums (n, sp, so, spp, soo, spo) per (block, candidate), shape (B, S, 6).
+             blocks: np.ndarray | None = None, radii_m: tuple[float, ...] = (ARM_RADIUS_M,)) -> np.ndarray:
+    """One streaming pass: Pearson sums (n, sp, so, spp, soo, spo) per (capsule radius, block, candidate), shape
+    (R, B, S, 6), for the capsule radii ``radii_m`` (one projection of the arm serves them all).
 
     A candidate ``s`` means the shift ``s + slope * (t_stamp - t_ref_ns)``. With ``blocks`` only the frame pairs of
     those blocks are scored (the others' sums stay 0: a score of those blocks only)."""
-    a = np.zeros((n_blocks, len(shifts), 6))
+    a = np.zeros((len(radii_m), n_blocks, len(shifts), 6))
     wanted = None if blocks is None else set(np.asarray(blocks).tolist())
     prev: np.ndarray | None = None
     prev_t: int | None = None
@@ -135,7 +136,9 @@ def arm_pass(frames: Iterable[Frame], geo: ArmGeometry, shifts: np.ndarray, bloc
             seg = np.concatenate([uv[:m], uv[m:]], axis=1)  # (m, 4, 2): this frame's two points, the frame before's
             ok = np.isfinite(seg).all(axis=(1, 2))
             if ok.any():
-                rad = max(1.0, ARM_RADIUS_M * geo.k[0, 0] / float(np.nanmedian(z[:m][ok])))
-                a[bi, ok] += pair_sums(changed_pixels(img, prev), seg[ok], rad)
+                changed = changed_pixels(img, prev)
+                px_per_m = geo.k[0, 0] / float(np.nanmedian(z[:m][ok]))
+                for i, radius in enumerate(radii_m):
+                    a[i, bi, ok] += pair_sums(changed, seg[ok], max(1.0, radius * px_per_m))
         prev, prev_t = img, t
     return a

@@ -124,6 +124,7 @@ class SyncEstimate:
     # then the arm was not checked against it), else ""
     arm_shift_s: float = float("nan")  # method "hand+arm": the arm method's own shift and 95 % half-width, combined with
     arm_ci_s: float = float("nan")  # the hand fit's (hand_shift_s, hand_ci_s) (JOINT_MAX_CI_S)
+    arm_radius_m: float = float("nan")  # arm and hand+arm: the radius of the arm method's capsule (ARM_RADII_M)
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -768,6 +769,7 @@ def _estimate_with(take: Take, name: str, window_s: float) -> tuple[SyncEstimate
         **({"hand_shift_s": take.hand_fit.shift, "hand_ci_s": take.hand_fit.ci, "hand_stable": take.hand_fit.stable,
             "hand_biased": take.hand_biased} if method in ("arm", "hand+arm") and take.hand_fit is not None else {}),
         **({"arm_shift_s": arm_alone.shift, "arm_ci_s": arm_alone.ci} if arm_alone is not None else {}),
+        **({"arm_radius_m": meth.radius_m} if method in ("arm", "hand+arm") else {}),
     )
     return est, ev
 

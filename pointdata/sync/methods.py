@@ -22,7 +22,7 @@ import numpy as np
 from .arm import ArmGeometry, arm_pass
 from .centroid import CentroidFit, centroid_score, coarse_score
 from .correlation import Curve, MotionModel, combined_r, curves, peak
-from .gates import (ARM_STEP_S, BLOCK_S, CENTROID_HALF_RANGE_S, CHECK_BAND_RADIUS_M, CLIP_FRACTION, FINE_BAND_RADII_M, FINE_HALF_RANGE_S,
+from .gates import (ARM_RADII_M, ARM_STEP_S, BLOCK_S, CENTROID_HALF_RANGE_S, CHECK_BAND_RADIUS_M, CLIP_FRACTION, FINE_BAND_RADII_M, FINE_HALF_RANGE_S,
                     GRID_STEP_S, HAND_RADIUS_M, RETRIM_MADS)
 from .images import centroid_pass, hand_roi, roi_pass
 
@@ -133,23 +133,33 @@ class _OneFineFit:
 
 
 class ArmMethod(_OneFineFit):
+    """The drawn arm: a capsule per radius of ``ARM_RADII_M`` in the wide pass; the radius whose wide curve peaks
+    highest (the capsule that explains the image change best) is the one its fine fit and windows use."""
+
     name = "arm"
 
-    def __init__(self) -> None:
+    def __init__(self, radii_m: tuple[float, ...] | None = None) -> None:
         self.geo: ArmGeometry | None = None
+        self.radii_m = tuple(radii_m if radii_m is not None else ARM_RADII_M)
+        self.radius_m = self.radii_m[0]
 
     def wide(self, take: Take) -> WideCurve:
         self.geo = ArmGeometry(take.session, take.camera, take.finger)
         grid = np.arange(take.lo, take.hi + take.period / 4, take.period / 2)
-        coarse = arm_pass(take.frames(), self.geo, grid, take.block_of, take.n_blocks, take.keep)
+        sums = arm_pass(take.frames(), self.geo, grid, take.block_of, take.n_blocks, take.keep, radii_m=self.radii_m)
+        best = [np.nanmax(r) if np.isfinite(r).any() else -np.inf for r in (Curve.r_of(c.sum(axis=0)) for c in sums)]
+        k = int(np.argmax(best))  # the first radius on a tie
+        self.radius_m, coarse = self.radii_m[k], sums[k]
         return WideCurve(grid, Curve.r_of(coarse.sum(axis=0)), np.arange(take.n_blocks),
                          lambda bl: Curve.r_of(coarse[bl].sum(axis=0)))
 
     def fine(self, take: Take, s1: float) -> FineFit:
         geo = self.geo or ArmGeometry(take.session, take.camera, take.finger)
+        radius = (self.radius_m,)
 
         def prepare(g: np.ndarray, slope: float = 0.0, blocks: np.ndarray | None = None) -> Score:
-            sums = arm_pass(take.frames(), geo, g, take.block_of, take.n_blocks, take.keep, slope, take.t0, blocks)
+            sums = arm_pass(take.frames(), geo, g, take.block_of, take.n_blocks, take.keep, slope, take.t0, blocks,
+                            radius)[0]
             return lambda bl=None: Curve.r_of((sums if bl is None else sums[bl]).sum(axis=0))
 
         grid = np.arange(s1 - 1.5 * take.period, s1 + 1.5 * take.period + ARM_STEP_S / 2, ARM_STEP_S)

@@ -42,7 +42,7 @@ def _one(d: Path, frames: int) -> tuple[float, float, float]:
         try:
             t = time.perf_counter()
             out.append(arm.arm_pass(itertools.islice(take.frames(), frames), geo, grid, take.block_of, take.n_blocks,
-                                    take.keep))
+                                    take.keep)[0])
             secs.append(time.perf_counter() - t)
         finally:
             arm.pair_sums = fast

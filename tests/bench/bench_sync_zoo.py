@@ -9,7 +9,8 @@ hand method's two-band combination is switched off (the estimator of the rounds 
 split-centroid check (issue 12's fifth round); with ZOO_NO_ARM_CHECK=1 the arm method's cross-check against the hand
 fit (issue 12's sixth round); with ZOO_NO_PRECISE_STABLE=1 the precision gate's 95 % of the draws at the peak
 (issue 12's seventh round); with ZOO_NO_ROBUST=1 the biweight agreement gate (ninth round); with ZOO_NO_OFFSET=1 the offset gate (tenth round); with ZOO_NO_JOINT=1 the hand+arm combination
-(eleventh round; ZOO_JOINT_MAX_CI=0.006 sets its half-width); with ZOO_RETRIM_MADS=4 the hand method's second trim at the fitted shift (eighth round, not the
+(eleventh round; ZOO_JOINT_MAX_CI=0.006 sets its half-width); with ZOO_ARM_RADII=0.045 the arm method's one capsule
+of the rounds before the twelfth; with ZOO_RETRIM_MADS=4 the hand method's second trim at the fitted shift (eighth round, not the
 default). An
 estimate is *right* when it is within
 5 ms of the true latency, *wrong* otherwise; a refusal (SyncError) is counted apart. ``--jobs``
@@ -78,6 +79,10 @@ def run_one(session_dir: str | Path, estimator: str = "new", window: tuple[float
                 from pointdata.sync import gates as G  # read off what a threshold accepts from one run
 
                 E.JOINT_MAX_CI_S = G.JOINT_MAX_CI_S = float(os.environ["ZOO_JOINT_MAX_CI"])
+            if os.environ.get("ZOO_ARM_RADII"):  # the arm method's capsule radii (m), e.g. "0.045": the arm method
+                from pointdata.sync import methods as M  # before issue 12's twelfth round
+
+                M.ARM_RADII_M = tuple(float(x) for x in os.environ["ZOO_ARM_RADII"].split(","))
             if os.environ.get("ZOO_RETRIM_MADS"):  # issue 12's eighth round (not the default): a second trim at the
                 from pointdata.sync import methods as M  # fitted shift, frames beyond this many MADs dropped
 
@@ -96,7 +101,8 @@ def run_one(session_dir: str | Path, estimator: str = "new", window: tuple[float
                        robust_ms=(getattr(est, "robust_shift_s", np.nan) - truth["latency_s"]) * 1000,
                        offset_free_ms=(getattr(est, "offset_free_shift_s", np.nan) - truth["latency_s"]) * 1000,
                        offset_px=getattr(est, "offset_px", np.nan),
-                       arm_shift_s=getattr(est, "arm_shift_s", np.nan), arm_ci_ms=getattr(est, "arm_ci_s", np.nan) * 1000)
+                       arm_shift_s=getattr(est, "arm_shift_s", np.nan), arm_ci_ms=getattr(est, "arm_ci_s", np.nan) * 1000,
+                       arm_radius_m=getattr(est, "arm_radius_m", np.nan))
     except SyncError as e:
         row.update(outcome="refused", reason=str(e).split("shift: ", 1)[-1][:400])
     row["cpu_s"] = time.perf_counter() - t0
