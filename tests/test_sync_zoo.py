@@ -150,3 +150,23 @@ def test_a_hand_fit_and_an_arm_fit_too_imprecise_alone_are_combined(tmp_path, mo
         E.estimate_shift(s, rec.pose_track("camera"), rec.pose_track("finger"), rec.frames)
     assert (f"combined with the take's hand fit it is {est['shift_s'] * 1000:.1f} ms +-{est['ci_s'] * 1000:.1f} ms"
             in str(err.value)) and "(need +-4 ms and 95%)" in str(err.value), str(err.value)
+
+
+def test_a_wide_arm_is_read_with_the_wider_capsule(tmp_path, monkeypatch):
+    # zoo 0's z8 (issue 12's twelfth round): 10 s of sweeps at 15 fps, only the hand visible, 2.9x the 7 cm forearm
+    # wide. The hand fit is +-9.2 ms (the hand method asks 5); the arm method's 4.5 cm capsule finds no agreeing peak
+    # (50 % of its draws), its 9 cm capsule peaks higher (r 0.39 against 0.21) and is 0.6 ms off with +-2.0 ms
+    cfg = next(c for c in zoo.zoo_configs(9) if c.seed == 8)
+    assert cfg.motion == "sweeps" and cfg.arm_style == "hand" and cfg.arm_scale > 2.5
+    d = zoo.generate(tmp_path / cfg.name, cfg)
+    est = _right_or_refused_by(d, tmp_path / "two")
+    assert est is not None and est["method"] == "arm" and est["arm_radius_m"] == 0.09, est
+    from pointdata.sync import methods as M
+
+    monkeypatch.setattr(M, "ARM_RADII_M", (0.045,))  # the arm method before: one 4.5 cm capsule
+    s = load_session(d)
+    rec = open_recording(s)
+    from pointdata.sync import estimate_shift
+
+    with pytest.raises(SyncError, match="not stable over the take"):
+        estimate_shift(s, rec.pose_track("camera"), rec.pose_track("finger"), rec.frames)
