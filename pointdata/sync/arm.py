@@ -2,8 +2,8 @@
 
 For a candidate shift ``s`` the MoCap finger is taken at the exposure times ``t_stamp - s`` of a
 frame and of the frame before; the segment from the fingertip :data:`ARM_LENGTH_M` back along the
-finger axis (where an extended pointing arm lies) is projected and drawn as anti-aliased capsules of
-radius :data:`ARM_RADIUS_M`. Their difference predicts which pixels changed; the thresholded frame
+finger axis (where an extended pointing arm lies) is projected and drawn as anti-aliased capsules of one
+radius (each of ``radii_m``: the estimator tries ``gates.ARM_RADII_M``). Their difference predicts which pixels changed; the thresholded frame
 difference says which did; the Pearson sums of the two, pooled over the pixels near the arm, are kept
 per (time block, candidate), so that a block bootstrap can test the peak. This assumes an arm shape
 (a straight, extended arm of about that width): on its own it can be confidently wrong on other arms
