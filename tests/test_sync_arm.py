@@ -47,11 +47,12 @@ def test_pair_sums_are_the_pixel_sums():
                           tip + rng.normal(0, 25, (40, 1, 2))], axis=1)
     seg[5] = (-80, -80)  # a candidate wholly outside the image: no pixels
     seg[6, 2:] = seg[6, :2]  # no motion: the prediction is 0 everywhere
-    for rad in (1.0, 3.4, 7.0):
+    seg[7] = seg[7, 0]  # all four ends at one point: two dots
+    for rad in (1.0, 1.4, 3.4, 7.0, 20.0):
         got = pair_sums(changed01 * np.uint8(255), seg, rad)
         want = _reference_sums(changed01, seg, rad)
         np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-9)
-        assert got[5].sum() == 0 and got[6, 1] == 0 and got[:, 0].min() >= 0
+        assert got[5].sum() == 0 and got[6, 1] == 0 and got[7, 1] == 0 and got[:, 0].min() >= 0
         assert (got[:, 5] > 0).sum() > 30  # the test has teeth: predicted change meets observed change
 
 
@@ -82,3 +83,36 @@ def test_a_pass_over_some_blocks_scores_them_as_the_whole_pass_does(tmp_path):
     np.testing.assert_array_equal(part[some], full[some])
     rest = np.setdiff1d(np.arange(take.n_blocks), some)
     assert not part[rest].any()
+
+
+def test_the_arm_method_keeps_the_capsule_whose_wide_curve_peaks_highest(monkeypatch):
+    from types import SimpleNamespace
+
+    from pointdata.sync import methods as M
+
+    grid_n = 17
+    take = SimpleNamespace(session=None, camera=None, finger=None, lo=-0.05, hi=0.5, period=0.0667, n_blocks=4,
+                           frames=lambda: [], block_of=lambda t: 0, keep=lambda t: True, t0=0)
+
+    def sums_with_peak(at: int, r_scale: float) -> np.ndarray:
+        """(B, S, 6) sums whose Pearson r over the candidates peaks at index ``at``, as high as ``r_scale`` says."""
+        rng = np.random.default_rng(at)
+        a = np.zeros((take.n_blocks, grid_n, 6))
+        for j in range(grid_n):
+            obs = rng.random(400) < 0.3
+            pred = np.where(obs, r_scale * (1.0 - abs(j - at) / grid_n), 0.0) + rng.random(400) * 0.1
+            a[0, j] = (400, pred.sum(), obs.sum(), (pred * pred).sum(), obs.sum(), (pred * obs).sum())
+        return a
+
+    def fake_pass(frames, geo, shifts, block_of, n_blocks, keep, slope=0.0, t_ref_ns=0, blocks=None, radii_m=()):
+        assert len(shifts) == grid_n
+        by = {0.03: np.full((n_blocks, grid_n, 6), np.nan), 0.045: sums_with_peak(5, 0.5), 0.09: sums_with_peak(9, 2.0)}
+        return np.stack([by[r] for r in radii_m])
+
+    monkeypatch.setattr(M, "arm_pass", fake_pass)
+    monkeypatch.setattr(M, "ArmGeometry", lambda *a: None)
+    for radii, want, peak_at in (((0.045, 0.09), 0.09, 9), ((0.09, 0.045), 0.09, 9), ((0.045,), 0.045, 5),
+                                 ((0.03, 0.045), 0.045, 5)):  # a curve with no finite r never wins
+        m = M.ArmMethod(radii)
+        wide = m.wide(take)
+        assert m.radius_m == want and int(np.nanargmax(wide.r)) == peak_at, (radii, m.radius_m)

@@ -137,6 +137,7 @@ def test_a_hand_fit_and_an_arm_fit_too_imprecise_alone_are_combined(tmp_path, mo
     est = _right_or_refused_by(d, tmp_path)
     assert est is not None and est["method"] == "hand+arm", est
     assert est["hand_ci_s"] > 0.005 and est["arm_ci_s"] > 0.004 and est["ci_s"] <= 0.005, est
+    assert est["arm_radius_m"] == 0.045, est  # a 0.6x arm: the narrower capsule peaks higher
     lo, hi = sorted((est["hand_shift_s"], est["arm_shift_s"]))
     assert lo < est["shift_s"] < hi  # a combination: both weights inside (0, 1)
     # a combination that does not pass is named in the refusal, with how near it came
@@ -148,8 +149,9 @@ def test_a_hand_fit_and_an_arm_fit_too_imprecise_alone_are_combined(tmp_path, mo
     rec = open_recording(s)
     with pytest.raises(SyncError) as err:
         E.estimate_shift(s, rec.pose_track("camera"), rec.pose_track("finger"), rec.frames)
-    assert (f"combined with the take's hand fit it is {est['shift_s'] * 1000:.1f} ms +-{est['ci_s'] * 1000:.1f} ms"
-            in str(err.value)) and "(need +-4 ms and 95%)" in str(err.value), str(err.value)
+    assert (f"(the arm's fit combined with the take's hand fit: {est['shift_s'] * 1000:.1f} ms "
+            f"+-{est['ci_s'] * 1000:.1f} ms, 100% of its draws at its peak; need +-4 ms and 95%); record"
+            in str(err.value)), str(err.value)
 
 
 def test_a_wide_arm_is_read_with_the_wider_capsule(tmp_path, monkeypatch):

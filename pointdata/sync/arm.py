@@ -101,7 +101,7 @@ def pair_sums(changed: np.ndarray, seg: np.ndarray, rad: float) -> np.ndarray:
 def changed_pixels(img: np.ndarray, prev: np.ndarray) -> np.ndarray:
     """uint8 0/255: where the summed |B-G-R difference| of two uint8 images exceeds :data:`DIFF_THRESHOLD`."""
     d = cv2.absdiff(img, prev)
-    total = d[..., 0].astype(np.uint16) + d[..., 1] + d[..., 2]
+    total = d.reshape(d.shape[0], d.shape[1], -1).sum(axis=2, dtype=np.uint16)  # any number of channels
     return (total > DIFF_THRESHOLD).view(np.uint8) * np.uint8(255)
 
 

@@ -730,9 +730,9 @@ def _estimate_with(take: Take, name: str, window_s: float) -> tuple[SyncEstimate
         if both is not None and _precise(both, "hand+arm"):  # the arm's fit combined with the hand's, as one
             arm_alone, method, f = f, "hand+arm", both
         elif both is not None:  # say how near the combination came
-            tried = (f"; combined with the take's hand fit it is {both.shift * 1000:.1f} ms +-{both.ci * 1000:.1f} ms "
-                     f"with {both.stable:.0%} of its draws at its peak (need +-{max_ci_s('hand+arm') * 1000:.0f} ms "
-                     f"and {PRECISE_MIN_STABLE:.0%})")
+            tried = (f" (the arm's fit combined with the take's hand fit: {both.shift * 1000:.1f} ms "
+                     f"+-{both.ci * 1000:.1f} ms, {both.stable:.0%} of its draws at its peak; need "
+                     f"+-{max_ci_s('hand+arm') * 1000:.0f} ms and {PRECISE_MIN_STABLE:.0%})")
     _check_constant(take, method, f, wins.n, tried)
     robust = _check_robust(take, fit, r, f) if method == "centroid" else float("nan")
     free, offset = _check_offset(take, fit, f) if method == "centroid" else (float("nan"), float("nan"))
