@@ -20,10 +20,10 @@ import numpy as np
 from ..geometry import Poses, body_points_in_optical, optical_in_world
 from ..session import Session
 from ..sources.base import Frame, PoseTrack
+from .gates import ARM_RADII_M
 from .interpolation import interpolate
 
 ARM_LENGTH_M = 0.5
-ARM_RADIUS_M = 0.045  # the capsule's radius before issue 12's twelfth round (the first of gates.ARM_RADII_M)
 DIFF_THRESHOLD = 30  # a pixel changed when its summed |B-G-R difference| exceeds this (0..765)
 
 
@@ -107,9 +107,10 @@ def changed_pixels(img: np.ndarray, prev: np.ndarray) -> np.ndarray:
 
 def arm_pass(frames: Iterable[Frame], geo: ArmGeometry, shifts: np.ndarray, block_of: Callable[[int], int],
              n_blocks: int, keep: Callable[[int], bool], slope: float = 0.0, t_ref_ns: int = 0,
-             blocks: np.ndarray | None = None, radii_m: tuple[float, ...] = (ARM_RADIUS_M,)) -> np.ndarray:
+             blocks: np.ndarray | None = None, radii_m: tuple[float, ...] = ARM_RADII_M[:1]) -> np.ndarray:
     """One streaming pass: Pearson sums (n, sp, so, spp, soo, spo) per (capsule radius, block, candidate), shape
-    (R, B, S, 6), for the capsule radii ``radii_m`` (one projection of the arm serves them all).
+    (R, B, S, 6), for the capsule radii ``radii_m`` (one projection of the arm serves them all; by default the 4.5 cm
+    capsule, the arm method's before issue 12's twelfth round).
 
     A candidate ``s`` means the shift ``s + slope * (t_stamp - t_ref_ns)``. With ``blocks`` only the frame pairs of
     those blocks are scored (the others' sums stay 0: a score of those blocks only)."""

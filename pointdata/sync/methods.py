@@ -147,11 +147,10 @@ class ArmMethod(_OneFineFit):
         self.geo = ArmGeometry(take.session, take.camera, take.finger)
         grid = np.arange(take.lo, take.hi + take.period / 4, take.period / 2)
         sums = arm_pass(take.frames(), self.geo, grid, take.block_of, take.n_blocks, take.keep, radii_m=self.radii_m)
-        best = [np.nanmax(r) if np.isfinite(r).any() else -np.inf for r in (Curve.r_of(c.sum(axis=0)) for c in sums)]
-        k = int(np.argmax(best))  # the first radius on a tie
+        curves = [Curve.r_of(c.sum(axis=0)) for c in sums]
+        k = int(np.argmax([np.nanmax(r) if np.isfinite(r).any() else -np.inf for r in curves]))  # the first on a tie
         self.radius_m, coarse = self.radii_m[k], sums[k]
-        return WideCurve(grid, Curve.r_of(coarse.sum(axis=0)), np.arange(take.n_blocks),
-                         lambda bl: Curve.r_of(coarse[bl].sum(axis=0)))
+        return WideCurve(grid, curves[k], np.arange(take.n_blocks), lambda bl: Curve.r_of(coarse[bl].sum(axis=0)))
 
     def fine(self, take: Take, s1: float) -> FineFit:
         geo = self.geo or ArmGeometry(take.session, take.camera, take.finger)
