@@ -48,14 +48,11 @@ OFFSET_AGREE_S = 0.005  # hand method (0: off): the accepted shift, and the shif
 TUKEY_C = 4.685  # the biweight's cut-off in scales (1.4826 MAD): 95 % efficiency on Gaussian residuals
 CLIP_FRACTION = 0.03  # wide search: a centroid farther than this (x image width) from the line counts as this far
 ARM_STEP_S = 0.002  # arm method: candidate spacing of its fine pass
-ARM_RADII_M = (0.03, 0.045, 0.0675, 0.09)  # arm method: the capsule radii tried in its wide pass; the one whose curve
-# peaks highest is kept. Issue 12's twelfth round: a 4.5 cm capsule alone, the arm method before, reads arms over 2.5x the
-# zoo's 7 cm forearm as two peaks or no agreement, so 4.5 and 9 cm; the thirteenth round: four widths, 0.4-1.3x the zoo's
-# 7 cm forearm radius, with the narrowest one's half-width scaled (ARM_CI_SCALE) (docs/sync.md "How the gates were set")
-ARM_CI_SCALE = {0.03: 1.5}  # arm method: the bootstrap 95 % half-width of the capsule of this radius is scaled by this
-# before the gates see it (the others: 1). Issue 12's thirteenth round: on the zoos looked at, the 3 cm capsule's
-# accepted estimates held their truth outside their 95 % interval 9 times in 74 (12 %), the wider ones 5 in 95 (5 %); at
-# 1.5 the one wrong of the four widths (zoo 0's z46, 5.83 ms off with +-2.79 ms) is refused (docs/sync.md)
+ARM_RADII_M = (0.045, 0.0675, 0.09)  # arm method: the capsule radii tried in its wide pass; the one whose curve peaks
+# highest is kept. Issue 12's twelfth round: a 4.5 cm capsule alone, the arm method before, reads arms over 2.5x the
+# zoo's 7 cm forearm as two peaks or no agreement, so 4.5 and 9 cm; the thirteenth round adds 6.75 cm. A 3 cm capsule
+# (narrower than most arms) rescued more refusals but was biased where both it and the hand fit were (zoo 0's z46, 5.7 ms
+# off whether its half-width was taken as its draws give it or scaled by 1.5) (docs/sync.md "How the gates were set")
 DEFAULT_LATENCY_RANGE_S = (-0.05, 0.5)  # search range of latency_s = "auto", added to the known offset
 DEFAULT_OFFSET_RANGE_S = (-0.5, 0.5)  # search range of clock_offset_s = "auto", around the known latency
 

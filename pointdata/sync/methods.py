@@ -22,7 +22,7 @@ import numpy as np
 from .arm import ArmGeometry, arm_pass
 from .centroid import CentroidFit, centroid_score, coarse_score
 from .correlation import Curve, MotionModel, combined_r, curves, peak
-from .gates import (ARM_CI_SCALE, ARM_RADII_M, ARM_STEP_S, BLOCK_S, CENTROID_HALF_RANGE_S, CHECK_BAND_RADIUS_M, CLIP_FRACTION, FINE_BAND_RADII_M, FINE_HALF_RANGE_S,
+from .gates import (ARM_RADII_M, ARM_STEP_S, BLOCK_S, CENTROID_HALF_RANGE_S, CHECK_BAND_RADIUS_M, CLIP_FRACTION, FINE_BAND_RADII_M, FINE_HALF_RANGE_S,
                     GRID_STEP_S, HAND_RADIUS_M, RETRIM_MADS)
 from .images import centroid_pass, hand_roi, roi_pass
 
@@ -134,8 +134,7 @@ class _OneFineFit:
 
 class ArmMethod(_OneFineFit):
     """The drawn arm: a capsule per radius of ``ARM_RADII_M`` in the wide pass; the radius whose wide curve peaks
-    highest (the capsule that explains the image change best) is the one its fine fit and windows use. Its fine fit's
-    95 % half-width is the bootstrap draws' robust spread, times ``ARM_CI_SCALE`` for that radius (1 when not named)."""
+    highest (the capsule that explains the image change best) is the one its fine fit and windows use."""
 
     name = "arm"
 
@@ -163,9 +162,8 @@ class ArmMethod(_OneFineFit):
             return lambda bl=None: Curve.r_of((sums if bl is None else sums[bl]).sum(axis=0))
 
         grid = np.arange(s1 - 1.5 * take.period, s1 + 1.5 * take.period + ARM_STEP_S / 2, ARM_STEP_S)
-        scale = ARM_CI_SCALE.get(self.radius_m, 1.0)
         return FineFit(grid, np.arange(take.n_blocks), take.n_blocks, len(take.stamps), prepare,
-                       lambda at, blocks, slope, dev: scale * _draw_spread(dev))
+                       lambda at, blocks, slope, dev: _draw_spread(dev))
 
 
 class CorrelationMethod(_OneFineFit):

@@ -10,8 +10,8 @@ split-centroid check (issue 12's fifth round); with ZOO_NO_ARM_CHECK=1 the arm m
 fit (issue 12's sixth round); with ZOO_NO_PRECISE_STABLE=1 the precision gate's 95 % of the draws at the peak
 (issue 12's seventh round); with ZOO_NO_ROBUST=1 the biweight agreement gate (ninth round); with ZOO_NO_OFFSET=1 the offset gate (tenth round); with ZOO_NO_JOINT=1 the hand+arm combination
 (eleventh round; ZOO_JOINT_MAX_CI=0.006 sets its half-width); with ZOO_ARM_RADII=0.045 the arm method's one capsule
-of the rounds before the twelfth (0.045,0.09: the twelfth round's two); with ZOO_NO_ARM_CI_SCALE=1 no capsule's half-width scaled
-(before the thirteenth round); with ZOO_RETRIM_MADS=4 the hand method's second trim at the fitted shift (eighth round, not the
+of the rounds before the twelfth (0.045,0.09: the twelfth round's two; 0.03,0.045,0.0675,0.09: four, tried in the
+thirteenth); with ZOO_RETRIM_MADS=4 the hand method's second trim at the fitted shift (eighth round, not the
 default). An
 estimate is *right* when it is within
 5 ms of the true latency, *wrong* otherwise; a refusal (SyncError) is counted apart. ``--jobs``
@@ -84,9 +84,6 @@ def run_one(session_dir: str | Path, estimator: str = "new", window: tuple[float
                 from pointdata.sync import methods as M  # before issue 12's twelfth round
 
                 M.ARM_RADII_M = tuple(float(x) for x in os.environ["ZOO_ARM_RADII"].split(","))
-            if os.environ.get("ZOO_NO_ARM_CI_SCALE"):  # before issue 12's thirteenth round: every capsule's half-width
-                from pointdata.sync import methods as M  # as its draws give it
-                M.ARM_CI_SCALE = {}
             if os.environ.get("ZOO_RETRIM_MADS"):  # issue 12's eighth round (not the default): a second trim at the
                 from pointdata.sync import methods as M  # fitted shift, frames beyond this many MADs dropped
 
