@@ -129,21 +129,15 @@ def test_a_hand_fit_that_rests_on_the_arms_offset_is_refused_not_a_wrong_shift(t
 
 def test_a_hand_fit_and_an_arm_fit_too_imprecise_alone_are_combined(tmp_path, monkeypatch):
     # z9012 (issue 12's eleventh round): 12 s of sweeps at 15 fps, a straight arm 0.6x wide in a sleeve that matches the
-    # background, 100 Hz MoCap, JPEG 40. The hand fit alone is +-6.4 ms (the hand method asks 5). With the four capsule
-    # widths (thirteenth round) the 3 cm capsule peaks highest and is right alone; with the 4.5 cm capsule of the rounds
-    # before, the arm's fit is +-5.4 ms (the arm method asks 4); the two agree, and combined they are +-4.1 ms, 2.0 ms off
+    # background, 100 Hz MoCap, JPEG 40. The hand fit alone is +-6.4 ms (the hand method asks 5) and the arm's +-5.4 ms
+    # (the arm method asks 4); the two agree, and combined they are +-4.1 ms and 2.0 ms off
     cfg = next(c for c in zoo.zoo_configs(13, 9000) if c.seed == 9012)
     assert cfg.motion == "sweeps" and cfg.seconds == 12.0 and cfg.sleeve_matches_background
     d = zoo.generate(tmp_path / cfg.name, cfg)
-    est = _right_or_refused_by(d, tmp_path / "four")
-    assert est is not None and est["method"] == "arm" and est["arm_radius_m"] == 0.03, est  # a 0.6x arm
-    from pointdata.sync import methods as M
-
-    monkeypatch.setattr(M, "ARM_RADII_M", (0.045,))  # the arm method's one capsule before the twelfth round
     est = _right_or_refused_by(d, tmp_path)
     assert est is not None and est["method"] == "hand+arm", est
     assert est["hand_ci_s"] > 0.005 and est["arm_ci_s"] > 0.004 and est["ci_s"] <= 0.005, est
-    assert est["arm_radius_m"] == 0.045, est
+    assert est["arm_radius_m"] == 0.045, est  # a 0.6x arm: the narrower capsule peaks higher
     lo, hi = sorted((est["hand_shift_s"], est["arm_shift_s"]))
     assert lo < est["shift_s"] < hi  # a combination: both weights inside (0, 1)
     # a combination that does not pass is named in the refusal, with how near it came
@@ -163,12 +157,12 @@ def test_a_hand_fit_and_an_arm_fit_too_imprecise_alone_are_combined(tmp_path, mo
 def test_a_wide_arm_is_read_with_the_wider_capsule(tmp_path, monkeypatch):
     # zoo 0's z8 (issue 12's twelfth round): 10 s of sweeps at 15 fps, only the hand visible, 2.9x the 7 cm forearm
     # wide. The hand fit is +-9.2 ms (the hand method asks 5); the arm method's 4.5 cm capsule finds no agreeing peak
-    # (50 % of its draws); of the four widths the 9 cm capsule peaks highest (r 0.39; 3, 4.5, 6.75 cm: 0.20, 0.21,
+    # (50 % of its draws); of the three widths the 9 cm capsule peaks highest (r 0.39; 4.5 and 6.75 cm: 0.21 and
     # 0.35) and is 0.6 ms off with +-2.0 ms
     cfg = next(c for c in zoo.zoo_configs(9) if c.seed == 8)
     assert cfg.motion == "sweeps" and cfg.arm_style == "hand" and cfg.arm_scale > 2.5
     d = zoo.generate(tmp_path / cfg.name, cfg)
-    est = _right_or_refused_by(d, tmp_path / "four")
+    est = _right_or_refused_by(d, tmp_path / "three")
     assert est is not None and est["method"] == "arm" and est["arm_radius_m"] == 0.09, est
     from pointdata.sync import methods as M
 
@@ -181,11 +175,11 @@ def test_a_wide_arm_is_read_with_the_wider_capsule(tmp_path, monkeypatch):
         estimate_shift(s, rec.pose_track("camera"), rec.pose_track("finger"), rec.frames)
 
 
-def test_the_narrowest_capsules_half_width_is_scaled(tmp_path, monkeypatch):
+def test_a_capsule_narrower_than_the_arm_is_not_tried(tmp_path, monkeypatch):
     # zoo 0's z46 (issue 12's thirteenth round): 10 s of holds at 15 fps, a bent arm 1.16x wide, body sway 12 cm. The
-    # hand fit is +-6.1 ms; of the four capsules the 3 cm one peaks highest, 5.8 ms off with draws that put it +-2.8 ms,
-    # and the hand fit agrees with it. Its half-width scaled by 1.5 (gates.ARM_CI_SCALE: the 3 cm capsule's intervals
-    # under-covered on the zoo) is over the arm method's 4 ms: refused, not wrong
+    # hand fit is 5.5 ms off with +-6.1 ms. A 3 cm capsule peaks highest of four widths and is 5.8 ms off with +-2.8 ms
+    # (its half-width scaled by 1.5, it is combined with the hand fit instead: 5.7 ms off with +-3.4 ms). With the
+    # default widths (4.5, 6.75, 9 cm) the 4.5 cm one is kept, +-16.4 ms: refused, not wrong
     cfg = next(c for c in zoo.zoo_configs(47) if c.seed == 46)
     assert cfg.motion == "holds" and cfg.fps == 15.0 and cfg.arm_style == "bent"
     d = zoo.generate(tmp_path / cfg.name, cfg)
@@ -193,9 +187,9 @@ def test_the_narrowest_capsules_half_width_is_scaled(tmp_path, monkeypatch):
     from pointdata.sync import methods as M
     from pointdata.sync import estimate_shift
 
-    monkeypatch.setattr(M, "ARM_CI_SCALE", {})  # each capsule's half-width as its draws give it
+    monkeypatch.setattr(M, "ARM_RADII_M", (0.03, 0.045, 0.0675, 0.09))  # tried in the thirteenth round
     s = load_session(d)
     rec = open_recording(s)
     est, _ = estimate_shift(s, rec.pose_track("camera"), rec.pose_track("finger"), rec.frames)
     assert est.method == "arm" and est.arm_radius_m == 0.03 and est.ci_s < 0.004, est
-    assert abs(est.shift_s - zoo.truth(d)["latency_s"]) > 0.005  # confidently wrong without the scale
+    assert abs(est.shift_s - zoo.truth(d)["latency_s"]) > 0.005  # confidently wrong with the 3 cm capsule
