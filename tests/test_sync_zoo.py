@@ -137,7 +137,7 @@ def test_a_hand_fit_and_an_arm_fit_too_imprecise_alone_are_combined(tmp_path, mo
     est = _right_or_refused_by(d, tmp_path)
     assert est is not None and est["method"] == "hand+arm", est
     assert est["hand_ci_s"] > 0.005 and est["arm_ci_s"] > 0.004 and est["ci_s"] <= 0.005, est
-    assert est["arm_radius_m"] == 0.045, est  # a 0.6x arm: the narrower capsule peaks higher
+    assert est["arm_radius_m"] == 0.045, est  # a 0.6x arm: the narrowest of the three capsules peaks highest
     lo, hi = sorted((est["hand_shift_s"], est["arm_shift_s"]))
     assert lo < est["shift_s"] < hi  # a combination: both weights inside (0, 1)
     # a combination that does not pass is named in the refusal, with how near it came
@@ -183,13 +183,31 @@ def test_a_capsule_narrower_than_the_arm_is_not_tried(tmp_path, monkeypatch):
     cfg = next(c for c in zoo.zoo_configs(47) if c.seed == 46)
     assert cfg.motion == "holds" and cfg.fps == 15.0 and cfg.arm_style == "bent"
     d = zoo.generate(tmp_path / cfg.name, cfg)
-    assert _right_or_refused_by(d, tmp_path, "not precise enough") is None
+    assert _right_or_refused_by(d, tmp_path, "134.9 ms is not precise enough (95 % +-16.4 ms, need +-4 ms)") is None
     from pointdata.sync import methods as M
     from pointdata.sync import estimate_shift
 
+    # a record of the configuration tried and dropped (if a later gate makes a 3 cm capsule safe, this part goes)
     monkeypatch.setattr(M, "ARM_RADII_M", (0.03, 0.045, 0.0675, 0.09))  # tried in the thirteenth round
     s = load_session(d)
     rec = open_recording(s)
     est, _ = estimate_shift(s, rec.pose_track("camera"), rec.pose_track("finger"), rec.frames)
     assert est.method == "arm" and est.arm_radius_m == 0.03 and est.ci_s < 0.004, est
     assert abs(est.shift_s - zoo.truth(d)["latency_s"]) > 0.005  # confidently wrong with the 3 cm capsule
+
+
+def test_an_arm_twice_the_forearm_is_read_with_the_middle_capsule(tmp_path, monkeypatch):
+    # z7012 (issue 12's thirteenth round): 10 s of sweeps at 15 fps, a straight arm 2.23x the 7 cm forearm in a sleeve
+    # that matches the background, body sway 12 cm, motion blur, JPEG 40. The 6.75 cm capsule peaks highest of the
+    # three (r 0.45; 4.5 and 9 cm: 0.37 and 0.32) and is 0.5 ms off with +-1.2 ms; with the twelfth round's two widths
+    # the 4.5 cm fit was +-4.3 ms (the arm method asks 4) and its combination with the hand fit had 91 % of its draws at
+    # its peak: refused
+    cfg = next(c for c in zoo.zoo_configs(13, 7000) if c.seed == 7012)
+    assert cfg.motion == "sweeps" and cfg.seconds == 10.0 and 2.0 < cfg.arm_scale < 2.5
+    d = zoo.generate(tmp_path / cfg.name, cfg)
+    est = _right_or_refused_by(d, tmp_path / "three")
+    assert est is not None and est["method"] == "arm" and est["arm_radius_m"] == 0.0675, est
+    from pointdata.sync import methods as M
+
+    monkeypatch.setattr(M, "ARM_RADII_M", (0.045, 0.09))  # the twelfth round's two widths
+    assert _right_or_refused_by(d, tmp_path / "two", "need +-4 ms") is None

@@ -51,8 +51,8 @@ ARM_STEP_S = 0.002  # arm method: candidate spacing of its fine pass
 ARM_RADII_M = (0.045, 0.0675, 0.09)  # arm method: the capsule radii tried in its wide pass; the one whose curve peaks
 # highest is kept. Issue 12's twelfth round: a 4.5 cm capsule alone, the arm method before, reads arms over 2.5x the
 # zoo's 7 cm forearm as two peaks or no agreement, so 4.5 and 9 cm; the thirteenth round adds 6.75 cm. A 3 cm capsule
-# (narrower than most arms) rescued more refusals but was biased where both it and the hand fit were (zoo 0's z46, 5.7 ms
-# off whether its half-width was taken as its draws give it or scaled by 1.5) (docs/sync.md "How the gates were set")
+# (narrower than most arms) rescued more refusals but was biased where the hand fit was too (zoo 0's z46: 5.8 ms off
+# with +-2.8 ms alone; its half-width scaled by 1.5, 5.7 ms off as hand+arm) (docs/sync.md "How the gates were set")
 DEFAULT_LATENCY_RANGE_S = (-0.05, 0.5)  # search range of latency_s = "auto", added to the known offset
 DEFAULT_OFFSET_RANGE_S = (-0.5, 0.5)  # search range of clock_offset_s = "auto", around the known latency
 
