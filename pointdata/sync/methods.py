@@ -142,15 +142,25 @@ class ArmMethod(_OneFineFit):
         self.geo: ArmGeometry | None = None
         self.radii_m = tuple(radii_m if radii_m is not None else ARM_RADII_M)
         self.radius_m = self.radii_m[0]
+        self.grid: np.ndarray | None = None  # the wide pass's candidates, its sums (R, B, S, 6) and curves per radius
+        self.sums: np.ndarray | None = None
+        self.curves: list[np.ndarray] = []
 
     def wide(self, take: Take) -> WideCurve:
         self.geo = ArmGeometry(take.session, take.camera, take.finger)
-        grid = np.arange(take.lo, take.hi + take.period / 4, take.period / 2)
-        sums = arm_pass(take.frames(), self.geo, grid, take.block_of, take.n_blocks, take.keep, radii_m=self.radii_m)
-        curves = [Curve.r_of(c.sum(axis=0)) for c in sums]
-        k = int(np.argmax([np.nanmax(r) if np.isfinite(r).any() else -np.inf for r in curves]))  # the first on a tie
-        self.radius_m, coarse = self.radii_m[k], sums[k]
-        return WideCurve(grid, curves[k], np.arange(take.n_blocks), lambda bl: Curve.r_of(coarse[bl].sum(axis=0)))
+        self.grid = np.arange(take.lo, take.hi + take.period / 4, take.period / 2)
+        self.sums = arm_pass(take.frames(), self.geo, self.grid, take.block_of, take.n_blocks, take.keep,
+                             radii_m=self.radii_m)
+        self.curves = [Curve.r_of(c.sum(axis=0)) for c in self.sums]
+        k = int(np.argmax([np.nanmax(r) if np.isfinite(r).any() else -np.inf for r in self.curves]))  # first on a tie
+        self.radius_m = self.radii_m[k]
+        return self.width_curve(k)
+
+    def width_curve(self, k: int) -> WideCurve:
+        """The wide pass's curve of the capsule radius ``radii_m[k]``, with its score of any set of blocks (after
+        :meth:`wide`; tests/bench/arm_widths.py reads every width's)."""
+        c = self.sums[k]
+        return WideCurve(self.grid, self.curves[k], np.arange(c.shape[0]), lambda bl: Curve.r_of(c[bl].sum(axis=0)))
 
     def fine(self, take: Take, s1: float) -> FineFit:
         geo = self.geo or ArmGeometry(take.session, take.camera, take.finger)

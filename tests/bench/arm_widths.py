@@ -3,9 +3,10 @@ where each width's curve peaks, how high, its second peak and its ambiguity, for
 
     nice -n 5 .venv/bin/python tests/bench/arm_widths.py /tmp/w12/zoo0/z046 /tmp/w12/zoo0/z008 --jsonl widths.jsonl
 
-One arm-method wide pass per session with every radius of ``--radii`` (the same pass the estimator runs, all widths
-drawn from one projection per frame pair); sessions that the motion gate refuses are skipped with its reason. Prints
-per session and width the peak's shift (ms) and r; ``--jsonl`` appends a row per session (the curves too).
+One arm-method wide pass per session with every radius of ``--radii`` (``ArmMethod(radii).wide``, the pass the
+estimator runs, all widths drawn from one projection per frame pair); sessions that the motion gate refuses are
+skipped with its reason. Prints per session and width the peak's shift (ms) and r; ``--jsonl`` appends a row per
+session (the curves too).
 """
 
 from __future__ import annotations
@@ -24,9 +25,8 @@ from pointdata.errors import SyncError
 from pointdata.session import load_session
 from pointdata.sources import open_recording
 from pointdata.sync import estimate as E
-from pointdata.sync.arm import ArmGeometry, arm_pass
-from pointdata.sync.correlation import Curve, peak
-from pointdata.sync.methods import WideCurve
+from pointdata.sync.correlation import peak
+from pointdata.sync.methods import ArmMethod
 from tests import zoo
 
 
@@ -35,17 +35,16 @@ def widths(d: Path, radii: tuple[float, ...]) -> dict:
     s = load_session(d)
     rec = open_recording(s)
     take = E._open_take(s, rec.pose_track("camera"), rec.pose_track("finger"), rec.frames, None, None)
-    geo = ArmGeometry(take.session, take.camera, take.finger)
-    grid = np.arange(take.lo, take.hi + take.period / 4, take.period / 2)
-    sums = arm_pass(take.frames(), geo, grid, take.block_of, take.n_blocks, take.keep, radii_m=radii)
+    meth = ArmMethod(radii)
+    meth.wide(take)
     out = []
-    for rad, c in zip(radii, sums):
-        r = Curve.r_of(c.sum(axis=0))
+    for k, rad in enumerate(radii):
+        wc = meth.width_curve(k)
+        r = wc.r
         if not np.isfinite(r).any():
             out.append({"radius_m": rad, "shift_s": None})
             continue
-        s1, i1 = peak(grid, r)
-        wc = WideCurve(grid, r, np.arange(take.n_blocks), lambda bl, c=c: Curve.r_of(c[bl].sum(axis=0)))
+        s1, i1 = peak(wc.grid, r)
         amb = E._ambiguity(take, wc, s1)
         out.append({"radius_m": rad, "shift_s": float(s1), "r": float(r[i1]), "second": float(E._second_peak(wc, i1, take.period)),
                     "ambiguity": None if amb is None else float(amb),
