@@ -72,7 +72,11 @@ BOOTSTRAP = 200  # draws
 JUMP_S = 0.010  # a bootstrap draw farther than this from the estimate has jumped to another peak
 MIN_STABLE = 0.75  # required share of bootstrap draws within JUMP_S of the estimate: set on zoo 0 (right sessions
 # refused at 0.90 had 78-87 % of draws, wrong point estimates 58 %), reported on the held-out zoo (docs/sync.md)
-MAX_CI_S = 0.005  # hand method: required 95 % half-width of the shift
+MAX_CI_S = 0.004  # hand method: required 95 % half-width of the shift. 5 ms until issue 12's fourteenth round: a 95 %
+# half-width of 5 ms lets an estimate be over 5 ms off one time in twenty by its own account, and the three wrong hand
+# estimates of the zoos then were 5.1-6.1 ms off with +-2.1-4.7 ms; at 4 ms (as COMBINED_MAX_CI_S and ARM_MAX_CI_S) a
+# fit at the gate is over 5 ms off 1.4 % of the time, and the fits it refuses go on to the band and split checks and
+# the arm method (docs/sync.md "How the gates were set")
 PRECISE_MIN_STABLE = 0.95  # precision gate: a 95 % half-width describes the draws at the peak, and stands for the take
 # only when at least this share of the draws is there (the interval's own level: with more of them at other peaks the
 # take's shift is not known to that half-width with 95 % confidence). Issue 12's seventh round: the three wrong hand

@@ -11,7 +11,7 @@ fit (issue 12's sixth round); with ZOO_NO_PRECISE_STABLE=1 the precision gate's 
 (issue 12's seventh round); with ZOO_NO_ROBUST=1 the biweight agreement gate (ninth round); with ZOO_NO_OFFSET=1 the offset gate (tenth round); with ZOO_NO_JOINT=1 the hand+arm combination
 (eleventh round; ZOO_JOINT_MAX_CI=0.006 sets its half-width); with ZOO_ARM_RADII=0.045 the arm method's one capsule
 of the rounds before the twelfth (0.045,0.09: the twelfth round's two; 0.03,0.045,0.0675,0.09: four, tried in the
-thirteenth); with ZOO_RETRIM_MADS=4 the hand method's second trim at the fitted shift (eighth round, not the
+thirteenth); with ZOO_MAX_CI=0.005 the hand method's precision gate before the fourteenth round (4 ms since); with ZOO_RETRIM_MADS=4 the hand method's second trim at the fitted shift (eighth round, not the
 default). An
 estimate is *right* when it is within
 5 ms of the true latency, *wrong* otherwise; a refusal (SyncError) is counted apart. ``--jobs``
@@ -80,6 +80,10 @@ def run_one(session_dir: str | Path, estimator: str = "new", window: tuple[float
                 from pointdata.sync import gates as G  # read off what a threshold accepts from one run
 
                 E.JOINT_MAX_CI_S = G.JOINT_MAX_CI_S = float(os.environ["ZOO_JOINT_MAX_CI"])
+            if os.environ.get("ZOO_MAX_CI"):  # the hand method's required half-width (s): 0.005, the gate before
+                from pointdata.sync import gates as G  # issue 12's fourteenth round (0.004 since)
+
+                G.MAX_CI_S = float(os.environ["ZOO_MAX_CI"])
             if os.environ.get("ZOO_ARM_RADII"):  # the arm method's capsule radii (m), e.g. "0.045": the arm method
                 from pointdata.sync import methods as M  # before issue 12's twelfth round
 
