@@ -129,7 +129,7 @@ def test_a_hand_fit_that_rests_on_the_arms_offset_is_refused_not_a_wrong_shift(t
 
 def test_a_hand_fit_and_an_arm_fit_too_imprecise_alone_are_combined(tmp_path, monkeypatch):
     # z9012 (issue 12's eleventh round): 12 s of sweeps at 15 fps, a straight arm 0.6x wide in a sleeve that matches the
-    # background, 100 Hz MoCap, JPEG 40. The hand fit alone is +-6.4 ms (the hand method asks 5) and the arm's +-5.4 ms
+    # background, 100 Hz MoCap, JPEG 40. The hand fit alone is +-6.4 ms (the hand method asks 4) and the arm's +-5.4 ms
     # (the arm method asks 4); the two agree, and combined they are +-4.1 ms and 2.0 ms off
     cfg = next(c for c in zoo.zoo_configs(13, 9000) if c.seed == 9012)
     assert cfg.motion == "sweeps" and cfg.seconds == 12.0 and cfg.sleeve_matches_background
@@ -156,7 +156,7 @@ def test_a_hand_fit_and_an_arm_fit_too_imprecise_alone_are_combined(tmp_path, mo
 
 def test_a_wide_arm_is_read_with_the_wider_capsule(tmp_path, monkeypatch):
     # zoo 0's z8 (issue 12's twelfth round): 10 s of sweeps at 15 fps, only the hand visible, 2.9x the 7 cm forearm
-    # wide. The hand fit is +-9.2 ms (the hand method asks 5); the arm method's 4.5 cm capsule finds no agreeing peak
+    # wide. The hand fit is +-9.2 ms (the hand method asks 4); the arm method's 4.5 cm capsule finds no agreeing peak
     # (50 % of its draws); of the three widths the 9 cm capsule peaks highest (r 0.39; 4.5 and 6.75 cm: 0.21 and
     # 0.35) and is 0.6 ms off with +-2.0 ms
     cfg = next(c for c in zoo.zoo_configs(9) if c.seed == 8)
@@ -211,3 +211,24 @@ def test_an_arm_twice_the_forearm_is_read_with_the_middle_capsule(tmp_path, monk
 
     monkeypatch.setattr(M, "ARM_RADII_M", (0.045, 0.09))  # the twelfth round's two widths
     assert _right_or_refused_by(d, tmp_path / "two", "need +-4 ms") is None
+
+
+def test_a_hand_fit_over_4_ms_goes_on_to_the_other_checks(tmp_path, monkeypatch):
+    # z12008 (issue 12's fourteenth round): 20 s of sweeps at 30 fps, only the hand visible (1.4x the forearm), a second
+    # person, 12 cm sway, 100 Hz MoCap. Its hand fit in the 0.14 m band is 5.1 ms off with +-4.48 ms: under the hand
+    # method's precision gate before this round (5 ms) it was accepted, confidently wrong. At 4 ms it goes on to the
+    # band check, whose combination the biweight refuses, and the arm method, right within 0.1 ms with +-0.44 ms
+    cfg = next(c for c in zoo.zoo_configs(9, 12000) if c.seed == 12008)
+    assert cfg.motion == "sweeps" and cfg.arm_style == "hand" and cfg.second_person
+    d = zoo.generate(tmp_path / cfg.name, cfg)
+    est = _right_or_refused_by(d, tmp_path)
+    assert est is not None and est["method"] == "arm" and est["hand_biased"] == "biweight", est
+    from pointdata.sync import estimate_shift
+    from pointdata.sync import gates as G
+
+    monkeypatch.setattr(G, "MAX_CI_S", 0.005)  # the gate before (a record of why it went)
+    s = load_session(d)
+    rec = open_recording(s)
+    old, _ = estimate_shift(s, rec.pose_track("camera"), rec.pose_track("finger"), rec.frames)
+    assert old.method == "hand" and 0.004 < old.ci_s <= 0.005, old
+    assert abs(old.shift_s - zoo.truth(d)["latency_s"]) > 0.005  # confidently wrong with the 5 ms gate

@@ -129,9 +129,11 @@ class CentroidFit:
             ls, j = peak(grid, -np.sqrt(np.maximum(s2 - s1 * s1 / n, 0) / n))
         return free, j0, ls, float(s1[j] / n[j]) if j >= 0 else float("nan"), j
 
-    def standard_error(self, shift: float, blocks: np.ndarray, slope: float = 0.0) -> float:
+    def standard_error(self, shift: float, blocks: np.ndarray, slope: float = 0.0, merge: int = 1) -> float:
         """Standard error of the shift (s) from the residual scatter and the motion across the line, inflated
-        by how much the residuals of one 0.5 s block go together (robust to a few outliers)."""
+        by how much the residuals of one 0.5 s block go together (robust to a few outliers). ``merge``: the
+        inflation measured over pieces of that many blocks (tests/bench/hand_fits.py: residuals that go together
+        for longer than a block)."""
         d, perp = self.residuals(np.array([shift]), slope)
         d, perp = d[:, 0], perp[:, 0]
         ok = self.use & np.isfinite(d) & np.isin(self.block, blocks)
@@ -141,7 +143,7 @@ class CentroidFit:
         sigma = max(robust_scale(res), 0.1)
         v = perp[ok] / ((self.tc - self.tp)[ok] / 1e9)  # px/s across the line
         info = float(np.sum(v * v))
-        blk = self.block[ok]
+        blk = self.block[ok] // merge
         means = np.array([res[blk == b].mean() for b in np.unique(blk)])
         counts = np.array([(blk == b).sum() for b in np.unique(blk)])
         inflation = max(1.0, float(np.mean(counts * means**2) / sigma**2))

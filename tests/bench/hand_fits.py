@@ -1,0 +1,111 @@
+"""The hand method's first fine fit (the 0.14 m band) of zoo sessions, with its truth (issue 12's fourteenth round,
+docs/sync.md): which takes a change of the hand method's precision gate can touch, and how well its 95 % half-width
+covers the truth, by kind of take.
+
+    nice -n 5 .venv/bin/python tests/bench/hand_fits.py /tmp/w12/zoo0/z* --jsonl hand_fits.jsonl
+    nice -n 5 .venv/bin/python tests/bench/hand_fits.py --rows hand_fits.jsonl
+
+Per session: the wide pass and the first fine fit as the estimator makes them (``E._open_take``, the hand method's
+``wide`` and ``fines``, ``E.fine_candidate``), before any gate: its shift, the share of its bootstrap draws at its
+peak, whether the peak is inside its grid, its 95 % half-width, and the half-width with the block inflation measured
+over pieces of 1, 2 and 4 s (``CentroidFit.standard_error(merge=...)``). Sessions that the motion gate refuses are
+skipped with its reason. ``--rows`` summarises rows written before: per kind of take, the fits whose draws agree and
+whose truth lies outside their own 95 % interval at each piece length.
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import json
+import sys
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
+
+from pointdata.errors import SyncError
+from pointdata.session import load_session
+from pointdata.sources import open_recording
+from pointdata.sync import estimate as E
+from pointdata.sync.correlation import peak
+from pointdata.sync.methods import method_named
+from tests import zoo
+
+MERGE = (1, 2, 4, 8)  # pieces of 0.5, 1, 2 and 4 s
+
+
+def first_fit(d: Path) -> dict:
+    """The session's row: its first fine hand fit, or the refusal that came before it."""
+    d = Path(d)
+    truth = zoo.truth(d)
+    row = {"session": str(d), "seed": truth["seed"], "truth_s": truth["latency_s"], "motion": truth["motion"],
+           "sweep_s": truth["sweep_s"]}
+    s = load_session(d)
+    rec = open_recording(s)
+    try:
+        take = E._open_take(s, rec.pose_track("camera"), rec.pose_track("finger"), rec.frames, None, None)
+    except SyncError as err:
+        return {**row, "refused": str(err).split("shift: ", 1)[-1][:120]}
+    meth = method_named("hand")
+    wide = meth.wide(take)
+    if not np.isfinite(wide.r).any():
+        return {**row, "refused": "the hand is never in view with a valid pose"}
+    s1, _ = peak(wide.grid, wide.r)
+    c = E.fine_candidate(take, meth.fines(take, s1)[0])
+    if c is None:
+        return {**row, "refused": "no fine peak"}
+    fit, shift, j, present, stable, ci = c[0], c[3], c[4], c[5], c[6], c[7]
+    halves = {str(m): 1.96 * fit.cfit.standard_error(shift, present, 0.0, m) for m in MERGE}
+    return {**row, "shift_s": float(shift), "error_ms": (shift - truth["latency_s"]) * 1000, "stable": stable,
+            "inside": bool(0 < j < len(fit.grid) - 1), "ci_ms": ci * 1000, "blocks": int(len(present)),
+            "ci_merge_ms": {k: v * 1000 for k, v in halves.items()}}
+
+
+def coverage(rows: list[dict]) -> str:
+    """Per kind of take: fits whose draws agree and whose peak is inside, and how many hold their truth outside
+    their 95 % interval at each piece length (and how many the 4 ms gate would accept over 5 ms off)."""
+    out = ["| take | fits | " + " | ".join(f"outside, {m * 0.5:g} s pieces" for m in MERGE) + " | accepted at 4 ms, over 5 ms off |",
+           "| --- | --- | " + " | ".join("---" for _ in MERGE) + " | --- |"]
+    by = collections.defaultdict(list)
+    for r in rows:
+        if "ci_ms" in r and r["stable"] >= E.PRECISE_MIN_STABLE and r["inside"]:
+            by[r["motion"]].append(r)
+    for kind, v in sorted(by.items()):
+        cells = []
+        for m in MERGE:
+            n = sum(abs(r["error_ms"]) > r["ci_merge_ms"][str(m)] for r in v)
+            cells.append(f"{n} ({100 * n / len(v):.0f} %)")
+        acc = [r for r in v if r["ci_ms"] <= 4.0]
+        out.append(f"| {kind} | {len(v)} | " + " | ".join(cells) +
+                   f" | {sum(abs(r['error_ms']) > 5 for r in acc)} of {len(acc)} |")
+    return "\n".join(out)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("sessions", type=Path, nargs="*")
+    ap.add_argument("--jsonl", type=Path, default=None, help="append a row per session here")
+    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--rows", type=Path, nargs="+", default=None, help="summarise rows written before instead")
+    a = ap.parse_args()
+    if a.rows:
+        rows = [json.loads(line) for f in a.rows for line in f.read_text().splitlines() if line.strip()]
+        print(coverage(rows))
+        return
+    rows = []
+    with ProcessPoolExecutor(a.jobs) as ex:
+        for r in ex.map(first_fit, a.sessions, chunksize=4):
+            rows.append(r)
+            print(r["session"], r.get("refused") or f"{r['error_ms']:+.2f} ms off, +-{r['ci_ms']:.2f} ms, "
+                  f"{r['stable']:.0%} at the peak", flush=True)
+            if a.jsonl:
+                with a.jsonl.open("a") as f:
+                    f.write(json.dumps(r) + "\n")
+    print(coverage(rows))
+
+
+if __name__ == "__main__":
+    main()
