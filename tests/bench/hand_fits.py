@@ -30,7 +30,7 @@ from pointdata.errors import SyncError
 from pointdata.session import load_session
 from pointdata.sources import open_recording
 from pointdata.sync import estimate as E
-from pointdata.sync.correlation import peak
+from pointdata.sync.correlation import peak, robust_scale
 from pointdata.sync.methods import method_named
 from tests import zoo
 
@@ -59,16 +59,25 @@ def first_fit(d: Path) -> dict:
         return {**row, "refused": "no fine peak"}
     fit, shift, j, present, stable, ci = c[0], c[3], c[4], c[5], c[6], c[7]
     halves = {str(m): 1.96 * fit.cfit.standard_error(shift, present, 0.0, m) for m in MERGE}
+    rng = np.random.default_rng(0)  # the draws of fine_candidate's bootstrap again (its generator, its order)
+    score = c[1]
+    draws = np.array([peak(fit.grid, score(rng.choice(present, len(present))))[0] for _ in range(E.BOOTSTRAP)]) - shift
+    near = draws[np.isfinite(draws) & (np.abs(draws) <= E.JUMP_S)]
+    boot = 1.96 * robust_scale(near) if len(near) else float("nan")  # the arm method's half-width (_draw_spread)
     return {**row, "shift_s": float(shift), "error_ms": (shift - truth["latency_s"]) * 1000, "stable": stable,
             "inside": bool(0 < j < len(fit.grid) - 1), "ci_ms": ci * 1000, "blocks": int(len(present)),
-            "ci_merge_ms": {k: v * 1000 for k, v in halves.items()}}
+            "ci_merge_ms": {k: v * 1000 for k, v in halves.items()}, "ci_boot_ms": boot * 1000}
 
 
 def coverage(rows: list[dict]) -> str:
-    """Per kind of take: fits whose draws agree and whose peak is inside, and how many hold their truth outside
-    their 95 % interval at each piece length (and how many the 4 ms gate would accept over 5 ms off)."""
-    out = ["| take | fits | " + " | ".join(f"outside, {m * 0.5:g} s pieces" for m in MERGE) + " | accepted at 4 ms, over 5 ms off |",
-           "| --- | --- | " + " | ".join("---" for _ in MERGE) + " | --- |"]
+    """Per kind of take: fits with 95 % of their draws at their peak and the peak inside, and how many hold their
+    truth outside their 95 % interval: the hand method's half-width at each piece length for the block inflation,
+    the draws' spread (1.96 x 1.4826 MAD, as the arm method's), and the larger of that and the half-width; and of the
+    fits each of the last three would accept at 4 ms, how many are over 5 ms off (before the other gates)."""
+    out = ["| take | fits | " + " | ".join(f"outside, {m * 0.5:g} s pieces" for m in MERGE) +
+           " | outside, draws' spread | outside, the larger | accepted at 4 ms and over 5 ms off: half-width; draws' "
+           "spread; the larger |",
+           "| --- | --- | " + " | ".join("---" for _ in MERGE) + " | --- | --- | --- |"]
     by = collections.defaultdict(list)
     for r in rows:
         if "ci_ms" in r and r["stable"] >= E.PRECISE_MIN_STABLE and r["inside"]:
@@ -78,9 +87,14 @@ def coverage(rows: list[dict]) -> str:
         for m in MERGE:
             n = sum(abs(r["error_ms"]) > r["ci_merge_ms"][str(m)] for r in v)
             cells.append(f"{n} ({100 * n / len(v):.0f} %)")
-        acc = [r for r in v if r["ci_ms"] <= 4.0]
-        out.append(f"| {kind} | {len(v)} | " + " | ".join(cells) +
-                   f" | {sum(abs(r['error_ms']) > 5 for r in acc)} of {len(acc)} |")
+        for half in (lambda r: r["ci_boot_ms"], lambda r: max(r["ci_ms"], r["ci_boot_ms"])):
+            n = sum(not abs(r["error_ms"]) <= half(r) for r in v)
+            cells.append(f"{n} ({100 * n / len(v):.0f} %)")
+        acc = []
+        for h in (lambda r: r["ci_ms"], lambda r: r["ci_boot_ms"], lambda r: max(r["ci_ms"], r["ci_boot_ms"])):
+            kept = [r for r in v if h(r) <= 4.0]
+            acc.append(f"{sum(abs(r['error_ms']) > 5 for r in kept)} of {len(kept)}")
+        out.append(f"| {kind} | {len(v)} | " + " | ".join(cells) + " | " + "; ".join(acc) + " |")
     return "\n".join(out)
 
 
