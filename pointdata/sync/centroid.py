@@ -133,7 +133,9 @@ class CentroidFit:
         """Standard error of the shift (s) from the residual scatter and the motion across the line, inflated
         by how much the residuals of one 0.5 s block go together (robust to a few outliers). ``merge``: the
         inflation measured over pieces of that many blocks (tests/bench/hand_fits.py: residuals that go together
-        for longer than a block)."""
+        for longer than a block; pieces of consecutive block indices, of the motion blocks only)."""
+        if merge < 1:
+            raise ValueError(f"merge must be at least 1, got {merge}")
         d, perp = self.residuals(np.array([shift]), slope)
         d, perp = d[:, 0], perp[:, 0]
         ok = self.use & np.isfinite(d) & np.isin(self.block, blocks)

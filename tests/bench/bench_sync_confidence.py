@@ -25,7 +25,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # the repository r
 from pointdata.sync import estimate as E
 from pointdata.sync.correlation import peak
 from pointdata.sync.centroid import centroid_score
-from pointdata.sync.gates import BOOTSTRAP, CENTROID_HALF_RANGE_S, MAX_CI_S, MIN_PEAK_R, MIN_STABLE, SECOND_PEAK_RATIO
+from pointdata.sync.gates import BOOTSTRAP, CENTROID_HALF_RANGE_S, MIN_PEAK_R, MIN_STABLE, SECOND_PEAK_RATIO
+
+HAND_GATE_S = 0.005  # the hand method's precision gate when these rules were compared (gates.MAX_CI_S, 5 ms until
+# issue 12's fourteenth round, 4 ms since): the rows' labels say 5 ms, and docs/sync.md's tables were made with it
 from pointdata.sync.images import centroid_pass
 from pointdata.sync.methods import FineFit
 from tests import zoo
@@ -90,7 +93,7 @@ def outcomes(r: dict, rs: dict | None = None) -> dict:
         return {}
     c14 = _candidate(r, "r14")
     out = {}
-    base = _passes_peak(r, c14) and c14[6] >= MIN_STABLE and c14[7] <= MAX_CI_S
+    base = _passes_peak(r, c14) and c14[6] >= MIN_STABLE and c14[7] <= HAND_GATE_S
     out["0.14 m band, analytic half-width <= 5 ms"] = (base, c14[3])
     comb = E.combine_bands(_candidate(r, "r07"), c14) if "r07" in r else None
     for t in (0.003, 0.004, 0.005):
@@ -101,7 +104,7 @@ def outcomes(r: dict, rs: dict | None = None) -> dict:
         default = out["and else the 0.07 m and 0.14 m bands combined when they agree, half-width <= 4 ms"]
         cs = _candidate(rs, "r14")
         out["split centroid alone: 0.14 m band <= 5 ms, else the bands combined <= 4 ms"] = (
-            (True, cs[3]) if _passes_peak(rs, cs) and cs[6] >= MIN_STABLE and cs[7] <= MAX_CI_S else
+            (True, cs[3]) if _passes_peak(rs, cs) and cs[6] >= MIN_STABLE and cs[7] <= HAND_GATE_S else
             _combined(rs, E.combine_bands(_candidate(rs, "r07"), cs) if "r07" in rs else None, 0.004))
         for t in (0.004, 0.005):
             got = default

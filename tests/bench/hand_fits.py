@@ -8,7 +8,9 @@ covers the truth, by kind of take.
 Per session: the wide pass and the first fine fit as the estimator makes them (``E._open_take``, the hand method's
 ``wide`` and ``fines``, ``E.fine_candidate``), before any gate: its shift, the share of its bootstrap draws at its
 peak, whether the peak is inside its grid, its 95 % half-width, and the half-width with the block inflation measured
-over pieces of 1, 2 and 4 s (``CentroidFit.standard_error(merge=...)``). Sessions that the motion gate refuses are
+over pieces of 1, 2 and 4 s (``CentroidFit.standard_error(merge=...)``), and the spread of its bootstrap draws about
+their median (1.96 x 1.4826 MAD of the draws within ``JUMP_S``; the draws are made again with fine_candidate's
+generator, so they are its draws). Sessions that the motion gate refuses are
 skipped with its reason. ``--rows`` summarises rows written before: per kind of take, the fits whose draws agree and
 whose truth lies outside their own 95 % interval at each piece length.
 """
@@ -54,7 +56,7 @@ def first_fit(d: Path) -> dict:
     if not np.isfinite(wide.r).any():
         return {**row, "refused": "the hand is never in view with a valid pose"}
     s1, _ = peak(wide.grid, wide.r)
-    c = E.fine_candidate(take, meth.fines(take, s1)[0])
+    c = E.fine_candidate(take, meth.fines(take, s1)[0])  # the first band of gates.FINE_BAND_RADII_M (one: 0.14 m)
     if c is None:
         return {**row, "refused": "no fine peak"}
     fit, shift, j, present, stable, ci = c[0], c[3], c[4], c[5], c[6], c[7]
@@ -63,7 +65,8 @@ def first_fit(d: Path) -> dict:
     score = c[1]
     draws = np.array([peak(fit.grid, score(rng.choice(present, len(present))))[0] for _ in range(E.BOOTSTRAP)]) - shift
     near = draws[np.isfinite(draws) & (np.abs(draws) <= E.JUMP_S)]
-    boot = 1.96 * robust_scale(near) if len(near) else float("nan")  # the arm method's half-width (_draw_spread)
+    boot = 1.96 * robust_scale(near) if len(near) else float("nan")  # the draws' spread about their own median (the
+    # arm method's half-width, methods._draw_spread, is taken about the estimate instead)
     return {**row, "shift_s": float(shift), "error_ms": (shift - truth["latency_s"]) * 1000, "stable": stable,
             "inside": bool(0 < j < len(fit.grid) - 1), "ci_ms": ci * 1000, "blocks": int(len(present)),
             "ci_merge_ms": {k: v * 1000 for k, v in halves.items()}, "ci_boot_ms": boot * 1000}
@@ -72,7 +75,7 @@ def first_fit(d: Path) -> dict:
 def coverage(rows: list[dict]) -> str:
     """Per kind of take: fits with 95 % of their draws at their peak and the peak inside, and how many hold their
     truth outside their 95 % interval: the hand method's half-width at each piece length for the block inflation,
-    the draws' spread (1.96 x 1.4826 MAD, as the arm method's), and the larger of that and the half-width; and of the
+    the draws' spread about their median, and the larger of that and the half-width; and of the
     fits each of the last three would accept at 4 ms, how many are over 5 ms off (before the other gates)."""
     out = ["| take | fits | " + " | ".join(f"outside, {m * 0.5:g} s pieces" for m in MERGE) +
            " | outside, draws' spread | outside, the larger | accepted at 4 ms and over 5 ms off: half-width; draws' "
@@ -106,7 +109,13 @@ def main() -> None:
     ap.add_argument("--rows", type=Path, nargs="+", default=None, help="summarise rows written before instead")
     a = ap.parse_args()
     if a.rows:
-        rows = [json.loads(line) for f in a.rows for line in f.read_text().splitlines() if line.strip()]
+        by_session = {}  # a later row of a session replaces an earlier one (--jsonl appends)
+        for f in a.rows:
+            for line in f.read_text().splitlines():
+                if line.strip():
+                    r = json.loads(line)
+                    by_session[r["session"]] = r
+        rows = list(by_session.values())
         print(coverage(rows))
         return
     rows = []
