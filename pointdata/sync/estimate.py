@@ -260,15 +260,21 @@ def _ambiguity(take: Take, wide: WideCurve, s1: float) -> float | None:
     pres = np.intersect1d(np.unique(wide.blocks), take.motion_blocks())
     if not len(pres):
         return None
-    pk = np.array([peak(wide.grid, wide.score(rng.choice(pres, len(pres))))[0] for _ in range(BOOTSTRAP)])
+    pk = bootstrap_shifts(wide.score, wide.grid, pres, rng)
     return float(np.mean(~(np.abs(pk - s1) <= 2 * take.period))) * 10
+
+
+def bootstrap_shifts(score, grid: np.ndarray, present: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """The peaks of ``BOOTSTRAP`` block-bootstrap draws of ``score`` over ``grid``, each resampling the blocks
+    ``present`` with replacement (NaN where a draw has no peak): for the wide curve's ambiguity and a fine fit's
+    agreement and half-width (tests/bench/hand_fits.py draws a fit's again)."""
+    return np.asarray([peak(grid, score(rng.choice(present, len(present), replace=True)))[0] for _ in range(BOOTSTRAP)])
 
 
 def _confidence(fit: FineFit, score, grid: np.ndarray, at: float, present: np.ndarray, rng: np.random.Generator,
                 slope: float = 0.0) -> tuple[float, float]:
     """(share of bootstrap draws within JUMP_S of ``at``, 95 % half-width) of the shift."""
-    boots = np.asarray([peak(grid, score(rng.choice(present, len(present), replace=True)))[0]
-                        for _ in range(BOOTSTRAP)])
+    boots = bootstrap_shifts(score, grid, present, rng)
     dev = np.abs(boots - at)
     share = float(np.mean(np.isfinite(boots) & (dev <= JUMP_S)))  # draws that stay at this peak
     return share, float(fit.half_width(at, present, slope, dev))

@@ -26,14 +26,13 @@ from pointdata.sync import estimate as E
 from pointdata.sync.correlation import peak
 from pointdata.sync.centroid import centroid_score
 from pointdata.sync.gates import BOOTSTRAP, CENTROID_HALF_RANGE_S, MIN_PEAK_R, MIN_STABLE, SECOND_PEAK_RATIO
-
-HAND_GATE_S = 0.005  # the hand method's precision gate when these rules were compared (gates.MAX_CI_S, 5 ms until
-# issue 12's fourteenth round, 4 ms since): the rows' labels say 5 ms, and docs/sync.md's tables were made with it
 from pointdata.sync.images import centroid_pass
 from pointdata.sync.methods import FineFit
 from tests import zoo
 from tests.bench.bench_sync_bands import wide_pass
 
+HAND_GATE_S = 0.005  # the hand method's precision gate when these rules were compared (gates.MAX_CI_S, 5 ms until
+# issue 12's fourteenth round, 4 ms since): the rows' labels say 5 ms, and docs/sync.md's tables were made with it
 VARIANTS = ((0.07, None), (0.14, None))  # (band radius m, model point: None = the hand's line at mid-exposure (the
 # estimator), else the mean of the two exposures' hand point this far from the tip to the back point)
 MODEL_POINTS = ((0.14, 0.0), (0.14, 0.5), (0.14, 1.0), (0.07, 0.5))  # --model-points: the mean-of-exposures model

@@ -61,9 +61,8 @@ def first_fit(d: Path) -> dict:
         return {**row, "refused": "no fine peak"}
     fit, shift, j, present, stable, ci = c[0], c[3], c[4], c[5], c[6], c[7]
     halves = {str(m): 1.96 * fit.cfit.standard_error(shift, present, 0.0, m) for m in MERGE}
-    rng = np.random.default_rng(0)  # the draws of fine_candidate's bootstrap again (its generator, its order)
-    score = c[1]
-    draws = np.array([peak(fit.grid, score(rng.choice(present, len(present))))[0] for _ in range(E.BOOTSTRAP)]) - shift
+    # fine_candidate's bootstrap draws again: its generator (default_rng(0)), whose first use is these draws
+    draws = E.bootstrap_shifts(c[1], fit.grid, present, np.random.default_rng(0)) - shift
     near = draws[np.isfinite(draws) & (np.abs(draws) <= E.JUMP_S)]
     boot = 1.96 * robust_scale(near) if len(near) else float("nan")  # the draws' spread about their own median (the
     # arm method's half-width, methods._draw_spread, is taken about the estimate instead)
@@ -88,7 +87,7 @@ def coverage(rows: list[dict]) -> str:
     for kind, v in sorted(by.items()):
         cells = []
         for m in MERGE:
-            n = sum(abs(r["error_ms"]) > r["ci_merge_ms"][str(m)] for r in v)
+            n = sum(not abs(r["error_ms"]) <= r["ci_merge_ms"][str(m)] for r in v)
             cells.append(f"{n} ({100 * n / len(v):.0f} %)")
         for half in (lambda r: r["ci_boot_ms"], lambda r: max(r["ci_ms"], r["ci_boot_ms"])):
             n = sum(not abs(r["error_ms"]) <= half(r) for r in v)
