@@ -168,3 +168,23 @@ def test_the_offset_free_shift_parts_from_the_fit_when_the_hand_crosses_its_line
         assert abs(ls - truth) <= 0.001 and abs(ls - _least_squares(fit)) <= 1e-9  # the fit's own peak, right
         assert b == pytest.approx(-3.0, abs=0.2) and 0 < j0 < len(PULLED_GRID) - 1 and PULLED_GRID[j] == pytest.approx(ls, abs=0.001)
         assert (abs(free - ls) > 0.007) if apart else (abs(free - ls) <= 0.0005), (both_ways, free, ls)
+
+
+def test_the_jackknife_is_the_fit_made_again_without_each_block():
+    # issue 12's fifteenth round (gates.JACKKNIFE_MOTION_S): CentroidFit.loo_shifts leaves each 0.5 s block out of the fit,
+    # offset and shift fitted again, as a fit of the other blocks' frames alone finds them; jackknife() combines them
+    # as sqrt((K - 1) / K * sum((s_k - mean)^2))
+    from pointdata.sync.centroid import CentroidFit, jackknife
+
+    fit, truth = _offset_fit(True)
+    blocks = np.arange(20)
+    loo = fit.loo_shifts(PULLED_GRID, blocks)
+    for k in (0, 7, 19):
+        alone = CentroidFit(fit.hand, fit.tp, fit.tc, fit.cen, np.ones(len(fit.tc)), 0, None, 20)
+        alone.use = fit.use & (fit.block != k)  # the same frames, block k's left out
+        assert loo[k] == pytest.approx(_least_squares(alone), abs=1e-9)
+    assert fit.jackknife_se(PULLED_GRID, blocks) == pytest.approx(np.sqrt(19 / 20 * np.sum((loo - loo.mean()) ** 2)))
+    # 20 blocks of sweeps both ways, one offset over the take: the jackknife and the fit's own standard error agree
+    se = fit.standard_error(_least_squares(fit), blocks)
+    assert 0.5 < fit.jackknife_se(PULLED_GRID, blocks) / se < 2.0
+    assert jackknife(np.array([0.08])) == np.inf and jackknife(np.array([0.08, np.nan, 0.081])) == np.inf

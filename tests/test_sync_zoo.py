@@ -232,3 +232,26 @@ def test_a_hand_fit_over_4_ms_goes_on_to_the_other_checks(tmp_path, monkeypatch)
     old, _ = estimate_shift(s, rec.pose_track("camera"), rec.pose_track("finger"), rec.frames)
     assert old.method == "hand" and 0.004 < old.ci_s <= 0.005, old
     assert abs(old.shift_s - zoo.truth(d)["latency_s"]) > 0.005  # confidently wrong with the 5 ms gate
+
+
+def test_a_hand_fit_that_rests_on_a_few_moves_is_refused_and_the_arm_checked_against_the_wider_interval(
+        tmp_path, monkeypatch):
+    # z10038 (issue 12's fifteenth round): 12 s of holds at 60 fps, only the hand visible (1.33x the forearm) in a
+    # sleeve that matches the background, 100 Hz MoCap; its hand fit rests on 53 frame pairs in 4 half-second moves.
+    # It is 5.1 ms off with +-2.06 ms and every draw at its peak, and passes every other gate: confidently wrong until
+    # this round. With each piece left out in turn (the jackknife) it is +-7.1 ms: refused, and the arm method's
+    # estimate (0.3 ms off), which lies outside the hand fit's own +-2.06 ms, is checked against the +-7.1 ms instead
+    cfg = next(c for c in zoo.zoo_configs(39, 10000) if c.seed == 10038)
+    assert cfg.motion == "holds" and cfg.fps == 60.0 and cfg.arm_style == "hand"
+    d = zoo.generate(tmp_path / cfg.name, cfg)
+    est = _right_or_refused_by(d, tmp_path)
+    assert est is not None and est["method"] == "arm" and est["hand_ci_s"] > 0.006, est
+    from pointdata.sync import estimate as E
+    from pointdata.sync import estimate_shift
+
+    monkeypatch.setattr(E, "JACKKNIFE_MOTION_S", 0.0)  # the estimator before (a record of why the gate came)
+    s = load_session(d)
+    rec = open_recording(s)
+    old, _ = estimate_shift(s, rec.pose_track("camera"), rec.pose_track("finger"), rec.frames)
+    assert old.method == "hand" and old.ci_s <= 0.004 and old.stable >= 0.95, old
+    assert abs(old.shift_s - zoo.truth(d)["latency_s"]) > 0.005  # confidently wrong without the jackknife

@@ -101,6 +101,9 @@ def _method_line(e: dict) -> str:
             b = 0.0 if abs(b) < 0.05 else b  # no "-0.0 px"
             line += (f"; with the arm's offset from the finger axis ({b:+.1f} px) taken as 0: {free * 1000:.2f} ms "
                      f"(must lie within {OFFSET_AGREE_S * 1000:.0f} ms)")
+        jack = e.get("jackknife_ci_s", nan)
+        if jack == jack:
+            line += f"; with each 0.5 s piece left out in turn: +- {jack * 1000:.2f} ms (jackknife, 95 %)"
         return line
     rad = e.get("arm_radius_m", nan)
     capsule = f"a drawn capsule of {rad * 100:.1f} cm radius" if rad == rad else "a drawn capsule"

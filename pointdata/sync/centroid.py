@@ -151,6 +151,34 @@ class CentroidFit:
         inflation = max(1.0, float(np.mean(counts * means**2) / sigma**2))
         return float(sigma / np.sqrt(info) * np.sqrt(inflation)) if info > 0 else float("inf")
 
+    def loo_shifts(self, grid: np.ndarray, blocks: np.ndarray, slope: float = 0.0,
+                   sums: np.ndarray | None = None) -> np.ndarray:
+        """The least-squares shift (offset and shift fitted again) with each of ``blocks`` left out in turn, one per
+        block (NaN where that fit peaks on the grid's edge or has none): the jackknife's pieces (:meth:`jackknife_se`,
+        and for a combination of fits, ``pointdata.sync.estimate._jackknife_half``). ``sums``: :meth:`sums` of
+        ``grid``, when made already."""
+        grid = np.asarray(grid, float)
+        a = self.sums(grid, slope) if sums is None else sums
+        tot = a.sum(axis=0)
+        out = np.full(len(blocks), np.nan)
+        for i, k in enumerate(np.asarray(blocks, int)):
+            t = tot - a[k]
+            n, s1, s2 = t[..., 0], t[..., 1], t[..., 2]
+            with np.errstate(invalid="ignore", divide="ignore"):
+                x, j = peak(grid, -np.sqrt(np.maximum(s2 - s1 * s1 / n, 0) / n))
+            if 0 < j < len(grid) - 1:
+                out[i] = x
+        return out
+
+    def jackknife_se(self, grid: np.ndarray, blocks: np.ndarray, slope: float = 0.0,
+                     sums: np.ndarray | None = None) -> float:
+        """Leave-one-block-out (jackknife) standard error of the least-squares shift (s): the fit made again, offset and
+        shift, with each of ``blocks`` (0.5 s) left out in turn, and sqrt((K - 1) / K * sum((s_k - mean)^2))
+        (:func:`jackknife`). Unlike :meth:`standard_error` it sees a move whose offset across the line is not the
+        take's: where a block's motion goes one way the offset and the shift trade against each other, so the residuals
+        at the fitted shift hide it, but leaving that block out moves the shift."""
+        return jackknife(self.loo_shifts(grid, blocks, slope, sums))
+
     def sums(self, grid: np.ndarray, slope: float = 0.0) -> np.ndarray:
         a = np.zeros((self.nb, len(grid), 3))
         for sl in chunks(len(self.tc)):
@@ -169,6 +197,15 @@ class CentroidFit:
             c = np.where(ok, np.minimum(d * d, clip_px**2), 0.0)
             np.add.at(a, self.block[sl], np.stack([ok.astype(float), c], axis=-1))
         return a
+
+
+def jackknife(loo: np.ndarray) -> float:
+    """The jackknife standard error from the K leave-one-out estimates: sqrt((K - 1) / K * sum((x_k - mean)^2));
+    infinite with fewer than 2, or where one of them is NaN (a fit without that piece has no shift inside its grid)."""
+    loo = np.asarray(loo, float)
+    if len(loo) < 2 or not np.isfinite(loo).all():
+        return float("inf")
+    return float(np.sqrt((len(loo) - 1) / len(loo) * np.sum((loo - loo.mean()) ** 2)))
 
 
 def coarse_score(a: np.ndarray, clip_px: float, blocks: np.ndarray | None = None) -> np.ndarray:

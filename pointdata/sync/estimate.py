@@ -45,6 +45,7 @@ import numpy as np
 from ..errors import SyncError
 from ..session import Session, SyncConfig
 from ..sources.base import Frame, PoseTrack
+from .centroid import jackknife
 from .correlation import peak, robust_scale
 from .evidence import Evidence, measure_evidence
 from .gates import (
@@ -54,6 +55,7 @@ from .gates import (
     BLOCK_S,
     BAND_AGREE_SIGMAS,
     COMBINED_MAX_CI_S,
+    JACKKNIFE_MOTION_S,
     JOINT_MAX_CI_S,
     SPLIT_CHECK,
     BOOTSTRAP,
@@ -120,6 +122,8 @@ class SyncEstimate:
     offset_free_shift_s: float = float("nan")  # hand method: the same frames' shift with the arm's offset from the
     # finger axis taken as 0 (OFFSET_AGREE_S)
     offset_px: float = float("nan")  # hand method: that offset as fitted with the shift
+    jackknife_ci_s: float = float("nan")  # hand method: the 95 % half-width with each 0.5 s piece left out in turn
+    # (JACKKNIFE_MOTION_S: gated on takes with less motion than that)
     hand_biased: str = ""  # arm method: the hand gate that refused the take's hand fit as biased ("biweight", "offset";
     # then the arm was not checked against it), else ""
     arm_shift_s: float = float("nan")  # method "hand+arm": the arm method's own shift and 95 % half-width, combined with
@@ -493,6 +497,50 @@ def _check_offset(take: Take, fit: FineFit, f: _Fit) -> tuple[float, float]:
                       f"more one way than the other: record sweeps that go both ways, left and right, up and down)")
 
 
+def _jackknife_half(fit: FineFit, f: _Fit, present: np.ndarray) -> float:
+    """95 % half-width of the hand method's shift with each 0.5 s piece of ``present`` (the blocks with informative
+    motion) left out in turn: 1.96 jackknife standard errors (:func:`pointdata.sync.centroid.jackknife`). For a
+    combination of two fits (the bands', or the split centroid's with the ordinary one) each fit is made again
+    without the piece and the two shifts combined with the combination's weights. With a drift applied, the kept fit
+    alone on the drifting model's grid (as for the biweight)."""
+    if f.applied:
+        grid, slope = _gate_grid(fit, f)
+        return 1.96 * fit.cfit.jackknife_se(grid, present, slope)
+    loo = sum(w * part.cfit.loo_shifts(part.grid, present) for part, w in (fit.parts or ((fit, 1.0),)))
+    return 1.96 * jackknife(loo)
+
+
+def _check_jackknife(take: Take, fit: FineFit, f: _Fit, present: np.ndarray) -> float:
+    """The hand method's second precision gate (``JACKKNIFE_MOTION_S``): on a take with under that many seconds of
+    informative motion, the estimate's 95 % half-width with each 0.5 s piece of the take left out in turn (the fit,
+    offset and shift, made again without it: the jackknife) must be within the half-width its own gate asks
+    (``MAX_CI_S``, or ``COMBINED_MAX_CI_S`` for a combination). The fit's own half-width
+    comes from the residuals at the fitted shift; where a move of the hand goes one way only (a take of holds between a
+    few moves), an offset of that move's change from the hand's line trades against the shift, the residuals at the
+    fitted shift hide it, and the half-width is too narrow (docs/sync.md "How the gates were set", fifteenth round).
+    Leaving the move out moves the shift, and the jackknife sees that. On takes with more motion the fit rests on many
+    moves and the jackknife, wider than it needs to be there, is reported but not gated. A fit refused here is the reference of the arm
+    method's cross-check and of the hand+arm combination with the wider of its two half-widths. Returns the
+    half-width (NaN when off)."""
+    if JACKKNIFE_MOTION_S <= 0 or fit.cfit is None:
+        return float("nan")
+    half = _jackknife_half(fit, f, present)
+    need = COMBINED_MAX_CI_S if fit.parts else max_ci_s("centroid")
+    if take.motion_s < JACKKNIFE_MOTION_S and not half <= need:
+        # the fit's own half-width is too narrow: the arm method that follows checks against (and combines with) this
+        # fit with the wider one
+        take.hand_fit = replace(f, ci=max(f.ci, half))
+        hc = take.hand_candidate
+        if hc is not None:
+            take.hand_candidate = hc[:7] + (max(hc[7], half),) + hc[8:]
+        raise take.refuse(f"the estimate {f.shift * 1000:.1f} ms is not precise enough with each {BLOCK_S:g} s piece "
+                          f"of the take left out in turn (95 % +-{half * 1000:.1f} ms, jackknife over "
+                          f"{len(present)} pieces; need +-{need * 1000:.0f} ms with under "
+                          f"{JACKKNIFE_MOTION_S:g} s of motion, here {take.motion_s:.1f} s): it rests on a few moves "
+                          f"of the hand")
+    return float(half)
+
+
 def _precise(f: _Fit, method: str) -> bool:
     """The agreement and precision gates of :func:`_check_constant` pass (drift aside)."""
     return f.stable >= MIN_STABLE and f.ci <= max_ci_s(method) and f.stable >= PRECISE_MIN_STABLE
@@ -655,7 +703,7 @@ def combine_bands(a: tuple, b: tuple, different_evidence: bool = False) -> tuple
         stable = min(a[6], b[6])
     main, other = (a, b) if w >= 0.5 else (b, a)
     j = int(np.argmin(np.abs(main[0].grid - shift)))
-    fit = replace(main[0], combined_band_m=other[0].band_m)
+    fit = replace(main[0], combined_band_m=other[0].band_m, parts=((a[0], w), (b[0], 1 - w)))
     return fit, main[1], main[2], float(shift), j, main[5], stable, half, main[8]
 
 
@@ -742,6 +790,7 @@ def _estimate_with(take: Take, name: str, window_s: float) -> tuple[SyncEstimate
     _check_constant(take, method, f, wins.n, tried)
     robust = _check_robust(take, fit, r, f) if method == "centroid" else float("nan")
     free, offset = _check_offset(take, fit, f) if method == "centroid" else (float("nan"), float("nan"))
+    jack = _check_jackknife(take, fit, f, present) if method == "centroid" else float("nan")
     if method in ("arm", "hand+arm"):
         _check_shape_free(take, arm_alone or f)  # the arm's own shift, combined or not
     # the evidence: image change in the ROI at the hand, and the MoCap hand motion, at the estimate
@@ -772,6 +821,7 @@ def _estimate_with(take: Take, name: str, window_s: float) -> tuple[SyncEstimate
         robust_shift_s=robust,
         offset_free_shift_s=free,
         offset_px=offset,
+        jackknife_ci_s=jack,
         **({"hand_shift_s": take.hand_fit.shift, "hand_ci_s": take.hand_fit.ci, "hand_stable": take.hand_fit.stable,
             "hand_biased": take.hand_biased} if method in ("arm", "hand+arm") and take.hand_fit is not None else {}),
         **({"arm_shift_s": arm_alone.shift, "arm_ci_s": arm_alone.ci} if arm_alone is not None else {}),

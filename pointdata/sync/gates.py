@@ -45,6 +45,14 @@ OFFSET_AGREE_S = 0.005  # hand method (0: off): the accepted shift, and the shif
 # shift; where the hand crosses its line more one way than the other the two trade against each other, so an offset
 # that is not one constant (a bent arm or a hand, whose centroid moves about the axis with the pose) moves the shift by
 # up to this much per offset's worth of error. Issue 12's tenth round (docs/sync.md "How the gates were set")
+JACKKNIFE_MOTION_S = 4.0  # hand method (0: off): on a take with under this many seconds of informative motion, the
+# estimate's 95 % half-width with each 0.5 s piece of the take left out in turn (the jackknife: the fit made again
+# without it) must be within the precision gate's half-width too. The fit's own half-width comes from the residuals at
+# the fitted shift, and where the fit rests on a few moves, each going one way (holds between moves), an offset of one
+# move's change from the line trades against the shift and hides in them: 18 % of the accepted holds estimates held
+# their truth outside their own 95 % interval. On takes with more motion the jackknife is wider than it needs to be
+# (it refused right sweeping estimates on zoo 0): there the fit rests on many moves. Issue 12's fifteenth round
+# (docs/sync.md "How the gates were set")
 TUKEY_C = 4.685  # the biweight's cut-off in scales (1.4826 MAD): 95 % efficiency on Gaussian residuals
 CLIP_FRACTION = 0.03  # wide search: a centroid farther than this (x image width) from the line counts as this far
 ARM_STEP_S = 0.002  # arm method: candidate spacing of its fine pass

@@ -58,6 +58,7 @@ class FineFit:
     combined_band_m: float = float("nan")  # the hand method: the other band whose fit was combined with this one
     split: bool = False  # the hand method: the split centroid (mean of the brightening and darkening change's centroids)
     combined_split: bool = False  # the hand method: combined with the split-centroid fit of the same band
+    parts: tuple = ()  # the hand method, a combination of two fits: ((fit, weight), (fit, weight)), for its jackknife
 
 
 def _blocks(t_cur: np.ndarray, t0: int) -> tuple[np.ndarray, int]:

@@ -8,7 +8,7 @@ Sessions are generated once under ``--root`` and reused. With ZOO_NO_BAND_CHECK=
 hand method's two-band combination is switched off (the estimator of the rounds before); with ZOO_NO_SPLIT_CHECK=1 the
 split-centroid check (issue 12's fifth round); with ZOO_NO_ARM_CHECK=1 the arm method's cross-check against the hand
 fit (issue 12's sixth round); with ZOO_NO_PRECISE_STABLE=1 the precision gate's 95 % of the draws at the peak
-(issue 12's seventh round); with ZOO_NO_ROBUST=1 the biweight agreement gate (ninth round); with ZOO_NO_OFFSET=1 the offset gate (tenth round); with ZOO_NO_JOINT=1 the hand+arm combination
+(issue 12's seventh round); with ZOO_NO_ROBUST=1 the biweight agreement gate (ninth round); with ZOO_NO_OFFSET=1 the offset gate (tenth round); with ZOO_JACKKNIFE_MOTION=0 the jackknife gate (fifteenth round; 1e9: on every take, not only those with under 4 s of motion); with ZOO_NO_JOINT=1 the hand+arm combination
 (eleventh round; ZOO_JOINT_MAX_CI=0.006 sets its half-width); with ZOO_ARM_RADII=0.045 the arm method's one capsule
 of the rounds before the twelfth (0.045,0.09: the twelfth round's two; 0.03,0.045,0.0675,0.09: four, tried in the
 thirteenth); with ZOO_MAX_CI=0.005 the hand method's precision gate before the fourteenth round (4 ms since); with ZOO_RETRIM_MADS=4 the hand method's second trim at the fitted shift (eighth round, not the
@@ -74,6 +74,11 @@ def run_one(session_dir: str | Path, estimator: str = "new", window: tuple[float
                 E.ROBUST_AGREE_S = 0.0
             if os.environ.get("ZOO_NO_OFFSET"):  # before issue 12's tenth round: no offset gate
                 E.OFFSET_AGREE_S = 0.0
+            if os.environ.get("ZOO_JACKKNIFE_MOTION"):  # the leave-one-piece-out gate below this many seconds of
+                from pointdata.sync import gates as G  # motion (issue 12's fifteenth round: 4; 0: off, the rounds
+                # before; 1e9: every take)
+
+                E.JACKKNIFE_MOTION_S = G.JACKKNIFE_MOTION_S = float(os.environ["ZOO_JACKKNIFE_MOTION"])
             if os.environ.get("ZOO_NO_JOINT"):  # before issue 12's eleventh round: no hand+arm combination
                 E.JOINT_MAX_CI_S = 0.0
             if os.environ.get("ZOO_JOINT_MAX_CI"):  # the hand+arm combination's half-width (s), e.g. looser, to
@@ -106,6 +111,7 @@ def run_one(session_dir: str | Path, estimator: str = "new", window: tuple[float
                        robust_ms=(getattr(est, "robust_shift_s", np.nan) - truth["latency_s"]) * 1000,
                        offset_free_ms=(getattr(est, "offset_free_shift_s", np.nan) - truth["latency_s"]) * 1000,
                        offset_px=getattr(est, "offset_px", np.nan),
+                       jackknife_ci_ms=getattr(est, "jackknife_ci_s", np.nan) * 1000,
                        arm_shift_s=getattr(est, "arm_shift_s", np.nan), arm_ci_ms=getattr(est, "arm_ci_s", np.nan) * 1000,
                        arm_radius_m=getattr(est, "arm_radius_m", np.nan))
     except SyncError as e:
@@ -153,7 +159,7 @@ def table(rows: list[dict]) -> str:
 
 GATES = (("two shifts", "ambiguity"), ("not stable", "agreement"), ("not precise", "precision"),
          ("only at the peak", "precision: draws at the peak"), ("rests on a few", "biweight"),
-         ("offset from the finger axis", "offset"), ("too little", "motion"), ("on the edge", "edge"),
+         ("offset from the finger axis", "offset"), ("left out in turn", "jackknife"), ("too little", "motion"), ("on the edge", "edge"),
          ("does not change", "fit"))
 
 

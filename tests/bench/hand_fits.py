@@ -66,7 +66,8 @@ def first_fit(d: Path) -> dict:
     near = draws[np.isfinite(draws) & (np.abs(draws) <= E.JUMP_S)]
     boot = 1.96 * robust_scale(near) if len(near) else float("nan")  # the draws' spread about their own median (the
     # arm method's half-width, methods._draw_spread, is taken about the estimate instead)
-    return {**row, "shift_s": float(shift), "error_ms": (shift - truth["latency_s"]) * 1000, "stable": stable,
+    jack = 1.96 * fit.cfit.jackknife_se(fit.grid, present)  # leave-one-block-out (fifteenth round)
+    return {**row, "shift_s": float(shift), "ci_jack_ms": jack * 1000, "error_ms": (shift - truth["latency_s"]) * 1000, "stable": stable,
             "inside": bool(0 < j < len(fit.grid) - 1), "ci_ms": ci * 1000, "blocks": int(len(present)),
             "ci_merge_ms": {k: v * 1000 for k, v in halves.items()}, "ci_boot_ms": boot * 1000}
 
