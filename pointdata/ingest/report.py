@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..sync import Evidence
-from ..sync.gates import OFFSET_AGREE_S, ROBUST_AGREE_S
+from ..sync.gates import JACKKNIFE_MOTION_S, MAX_CI_S, OFFSET_AGREE_S, ROBUST_AGREE_S
 
 
 @dataclass
@@ -103,7 +103,8 @@ def _method_line(e: dict) -> str:
                      f"(must lie within {OFFSET_AGREE_S * 1000:.0f} ms)")
         jack = e.get("jackknife_ci_s", nan)
         if jack == jack:
-            line += f"; with each 0.5 s piece left out in turn: +- {jack * 1000:.2f} ms (jackknife, 95 %)"
+            line += (f"; with each 0.5 s piece left out in turn: +- {jack * 1000:.2f} ms (jackknife, 95 %; must be within "
+                     f"{MAX_CI_S * 1000:.0f} ms on takes with under {JACKKNIFE_MOTION_S:g} s of motion)")
         return line
     rad = e.get("arm_radius_m", nan)
     capsule = f"a drawn capsule of {rad * 100:.1f} cm radius" if rad == rad else "a drawn capsule"

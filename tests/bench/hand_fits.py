@@ -10,7 +10,8 @@ Per session: the wide pass and the first fine fit as the estimator makes them (`
 peak, whether the peak is inside its grid, its 95 % half-width, and the half-width with the block inflation measured
 over pieces of 1, 2 and 4 s (``CentroidFit.standard_error(merge=...)``), and the spread of its bootstrap draws about
 their median (1.96 x 1.4826 MAD of the draws within ``JUMP_S``; the draws are made again with fine_candidate's
-generator, so they are its draws). Sessions that the motion gate refuses are
+generator, so they are its draws), and the jackknife's half-width (each 0.5 s piece with motion left out in turn,
+``CentroidFit.jackknife_se``; fifteenth round). Sessions that the motion gate refuses are
 skipped with its reason. ``--rows`` summarises rows written before: per kind of take, the fits whose draws agree and
 whose truth lies outside their own 95 % interval at each piece length.
 """
@@ -67,20 +68,24 @@ def first_fit(d: Path) -> dict:
     boot = 1.96 * robust_scale(near) if len(near) else float("nan")  # the draws' spread about their own median (the
     # arm method's half-width, methods._draw_spread, is taken about the estimate instead)
     jack = 1.96 * fit.cfit.jackknife_se(fit.grid, present)  # leave-one-block-out (fifteenth round)
-    return {**row, "shift_s": float(shift), "ci_jack_ms": jack * 1000, "error_ms": (shift - truth["latency_s"]) * 1000, "stable": stable,
+    return {**row, "shift_s": float(shift), "error_ms": (shift - truth["latency_s"]) * 1000, "stable": stable,
             "inside": bool(0 < j < len(fit.grid) - 1), "ci_ms": ci * 1000, "blocks": int(len(present)),
-            "ci_merge_ms": {k: v * 1000 for k, v in halves.items()}, "ci_boot_ms": boot * 1000}
+            "ci_merge_ms": {k: v * 1000 for k, v in halves.items()}, "ci_boot_ms": boot * 1000, "ci_jack_ms": jack * 1000,
+            "motion_s": take.motion_s}
 
 
 def coverage(rows: list[dict]) -> str:
     """Per kind of take: fits with 95 % of their draws at their peak and the peak inside, and how many hold their
     truth outside their 95 % interval: the hand method's half-width at each piece length for the block inflation,
-    the draws' spread about their median, and the larger of that and the half-width; and of the
-    fits each of the last three would accept at 4 ms, how many are over 5 ms off (before the other gates)."""
+    the draws' spread about their median, the larger of that and the half-width, and the jackknife's; and of the
+    fits that the half-width, the spread, the larger of the two, the larger of the half-width and the jackknife, and
+    that only on takes with under 4 s of motion (``JACKKNIFE_MOTION_S``) would accept at 4 ms, how many are over 5 ms
+    off (before the other gates). Rows written before the fifteenth round have no jackknife (NaN: outside)."""
     out = ["| take | fits | " + " | ".join(f"outside, {m * 0.5:g} s pieces" for m in MERGE) +
-           " | outside, draws' spread | outside, the larger | accepted at 4 ms and over 5 ms off: half-width; draws' "
-           "spread; the larger |",
-           "| --- | --- | " + " | ".join("---" for _ in MERGE) + " | --- | --- | --- |"]
+           " | outside, draws' spread | outside, the larger | outside, the jackknife | accepted at 4 ms and over 5 ms "
+           "off: half-width; draws' spread; the larger; the half-width and the jackknife; the same, the jackknife "
+           "under 4 s of motion |",
+           "| --- | --- | " + " | ".join("---" for _ in MERGE) + " | --- | --- | --- | --- |"]
     by = collections.defaultdict(list)
     for r in rows:
         if "ci_ms" in r and r["stable"] >= E.PRECISE_MIN_STABLE and r["inside"]:
@@ -90,11 +95,14 @@ def coverage(rows: list[dict]) -> str:
         for m in MERGE:
             n = sum(not abs(r["error_ms"]) <= r["ci_merge_ms"][str(m)] for r in v)
             cells.append(f"{n} ({100 * n / len(v):.0f} %)")
-        for half in (lambda r: r["ci_boot_ms"], lambda r: max(r["ci_ms"], r["ci_boot_ms"])):
+        for half in (lambda r: r["ci_boot_ms"], lambda r: max(r["ci_ms"], r["ci_boot_ms"]),
+                     lambda r: r.get("ci_jack_ms", float("nan"))):
             n = sum(not abs(r["error_ms"]) <= half(r) for r in v)
             cells.append(f"{n} ({100 * n / len(v):.0f} %)")
         acc = []
-        for h in (lambda r: r["ci_ms"], lambda r: r["ci_boot_ms"], lambda r: max(r["ci_ms"], r["ci_boot_ms"])):
+        for h in (lambda r: r["ci_ms"], lambda r: r["ci_boot_ms"], lambda r: max(r["ci_ms"], r["ci_boot_ms"]),
+                  lambda r: max(r["ci_ms"], r.get("ci_jack_ms", float("nan"))),
+                  lambda r: r["ci_ms"] if r.get("motion_s", 0.0) >= 4.0 else max(r["ci_ms"], r.get("ci_jack_ms", float("nan")))):
             kept = [r for r in v if h(r) <= 4.0]
             acc.append(f"{sum(abs(r['error_ms']) > 5 for r in kept)} of {len(kept)}")
         out.append(f"| {kind} | {len(v)} | " + " | ".join(cells) + " | " + "; ".join(acc) + " |")
