@@ -510,6 +510,15 @@ def _jackknife_half(fit: FineFit, f: _Fit, present: np.ndarray) -> float:
     return 1.96 * jackknife(loo)
 
 
+def _jackknife_ok(take: Take, c: tuple) -> bool:
+    """A fine candidate of the hand method that the jackknife gate (``JACKKNIFE_MOTION_S``) would let through (no
+    drift: the fine pass comes before it)."""
+    if JACKKNIFE_MOTION_S <= 0 or take.motion_s >= JACKKNIFE_MOTION_S or c[0].cfit is None:
+        return True
+    need = COMBINED_MAX_CI_S if c[0].parts else max_ci_s("centroid")
+    return _jackknife_half(c[0], _Fit(c[3], c[6], c[7], [], float("nan")), c[5]) <= need
+
+
 def _check_jackknife(take: Take, fit: FineFit, f: _Fit, present: np.ndarray) -> float:
     """The hand method's second precision gate (``JACKKNIFE_MOTION_S``): on a take with under that many seconds of
     informative motion, the estimate's 95 % half-width with each 0.5 s piece of the take left out in turn (the fit,
@@ -714,19 +723,21 @@ def _fine_pass(take: Take, meth, s1: float) -> tuple:
     fails the precision gate: a second fit in the narrower band ``CHECK_BAND_RADIUS_M``, combined with it when the two
     agree (:func:`combine_bands`) and the combination's half-width is under ``COMBINED_MAX_CI_S``; when that fails too
     (``SPLIT_CHECK``), the fit of the split centroid (the mean of the brightening and darkening change's centroids) in
-    the 0.14 m band, then in the 0.07 m band, combined in the same way with the ordinary fit of that band. Returns
-    (fit, score, curve, shift, index, blocks, stable, ci, rng)."""
+    the 0.14 m band, then in the 0.07 m band, combined in the same way with the ordinary fit of that band. On a take
+    with under ``JACKKNIFE_MOTION_S`` of informative motion a fit or combination passes only with its jackknife too
+    (:func:`_jackknife_ok`), so a fit that rests on a few moves goes on to the other bands and the split centroid as a
+    fit refused for precision does. Returns (fit, score, curve, shift, index, blocks, stable, ci, rng)."""
     out = [c for c in (fine_candidate(take, fit) for fit in meth.fines(take, s1)) if c is not None]
     if not out:
         raise take.refuse("the hand is never in view with a valid pose")
     best = min(out, key=lambda c: (not c[6] >= MIN_STABLE, not 0 < c[4] < len(c[0].grid) - 1,
                                    c[7] if np.isfinite(c[7]) else np.inf))
     check = getattr(meth, "check_band", None)
-    if check is None or COMBINED_MAX_CI_S <= 0 or _passes(best, max_ci_s(meth.name)):
+    if check is None or COMBINED_MAX_CI_S <= 0 or (_passes(best, max_ci_s(meth.name)) and _jackknife_ok(take, best)):
         return best
     other = fine_candidate(take, check(take, s1))
     both = combine_bands(other, best) if other is not None else None
-    if both is not None and both[7] <= COMBINED_MAX_CI_S:
+    if both is not None and both[7] <= COMBINED_MAX_CI_S and _jackknife_ok(take, both):
         return both
     split = getattr(meth, "split_check", None)
     if split is None or not SPLIT_CHECK:
@@ -736,7 +747,7 @@ def _fine_pass(take: Take, meth, s1: float) -> tuple:
             continue
         sp = fine_candidate(take, split(take, s1, c[0].band_m))
         comb = combine_bands(sp, c) if sp is not None else None
-        if comb is not None and comb[7] <= COMBINED_MAX_CI_S:
+        if comb is not None and comb[7] <= COMBINED_MAX_CI_S and _jackknife_ok(take, comb):
             return (replace(comb[0], combined_band_m=float("nan"), combined_split=True),) + comb[1:]
     return best
 
