@@ -68,7 +68,10 @@ def test_a_band_whose_draws_jump_is_not_combined():
 
 
 class _Take:
-    """What pointdata.sync.estimate._fine_pass reads of a take: the blocks with motion, and the refusal."""
+    """What pointdata.sync.estimate._fine_pass reads of a take: the blocks with motion, its seconds of informative
+    motion (over gates.JACKKNIFE_MOTION_S: the jackknife gate is not what these tests look at), and the refusal."""
+
+    motion_s = 10.0
 
     def motion_blocks(self):
         return np.arange(N_BLOCKS)
