@@ -34,6 +34,7 @@ from pointdata.session import load_session
 from pointdata.sources import open_recording
 from pointdata.sync import estimate as E
 from pointdata.sync.correlation import peak, robust_scale
+from pointdata.sync.gates import JACKKNIFE_MOTION_S
 from pointdata.sync.methods import method_named
 from tests import zoo
 
@@ -74,13 +75,20 @@ def first_fit(d: Path) -> dict:
             "motion_s": take.motion_s}
 
 
+def _jack(r: dict) -> float:
+    """A row's jackknife half-width (ms); infinite where it has none (rows from before the fifteenth round) or it is
+    NaN, so such a fit counts as outside and is not accepted."""
+    x = r.get("ci_jack_ms", float("inf"))
+    return x if x == x else float("inf")
+
+
 def coverage(rows: list[dict]) -> str:
     """Per kind of take: fits with 95 % of their draws at their peak and the peak inside, and how many hold their
     truth outside their 95 % interval: the hand method's half-width at each piece length for the block inflation,
     the draws' spread about their median, the larger of that and the half-width, and the jackknife's; and of the
     fits that the half-width, the spread, the larger of the two, the larger of the half-width and the jackknife, and
     that only on takes with under 4 s of motion (``JACKKNIFE_MOTION_S``) would accept at 4 ms, how many are over 5 ms
-    off (before the other gates). Rows written before the fifteenth round have no jackknife (NaN: outside)."""
+    off (before the other gates). Rows written before the fifteenth round have no jackknife (outside, and not accepted)."""
     out = ["| take | fits | " + " | ".join(f"outside, {m * 0.5:g} s pieces" for m in MERGE) +
            " | outside, draws' spread | outside, the larger | outside, the jackknife | accepted at 4 ms and over 5 ms "
            "off: half-width; draws' spread; the larger; the half-width and the jackknife; the same, the jackknife "
@@ -96,13 +104,13 @@ def coverage(rows: list[dict]) -> str:
             n = sum(not abs(r["error_ms"]) <= r["ci_merge_ms"][str(m)] for r in v)
             cells.append(f"{n} ({100 * n / len(v):.0f} %)")
         for half in (lambda r: r["ci_boot_ms"], lambda r: max(r["ci_ms"], r["ci_boot_ms"]),
-                     lambda r: r.get("ci_jack_ms", float("nan"))):
+                     _jack):
             n = sum(not abs(r["error_ms"]) <= half(r) for r in v)
             cells.append(f"{n} ({100 * n / len(v):.0f} %)")
         acc = []
         for h in (lambda r: r["ci_ms"], lambda r: r["ci_boot_ms"], lambda r: max(r["ci_ms"], r["ci_boot_ms"]),
-                  lambda r: max(r["ci_ms"], r.get("ci_jack_ms", float("nan"))),
-                  lambda r: r["ci_ms"] if r.get("motion_s", 0.0) >= 4.0 else max(r["ci_ms"], r.get("ci_jack_ms", float("nan")))):
+                  lambda r: max(r["ci_ms"], _jack(r)),
+                  lambda r: r["ci_ms"] if r.get("motion_s", 0.0) >= JACKKNIFE_MOTION_S else max(r["ci_ms"], _jack(r))):
             kept = [r for r in v if h(r) <= 4.0]
             acc.append(f"{sum(abs(r['error_ms']) > 5 for r in kept)} of {len(kept)}")
         out.append(f"| {kind} | {len(v)} | " + " | ".join(cells) + " | " + "; ".join(acc) + " |")
