@@ -188,3 +188,26 @@ def test_the_jackknife_is_the_fit_made_again_without_each_block():
     se = fit.standard_error(_least_squares(fit), blocks)
     assert 0.5 < fit.jackknife_se(PULLED_GRID, blocks) / se < 2.0
     assert jackknife(np.array([0.08])) == np.inf and jackknife(np.array([0.08, np.nan, 0.081])) == np.inf
+
+
+def test_a_combinations_jackknife_leaves_each_block_out_of_both_fits():
+    # issue 12's fifteenth round: a combination of two fits (combine_bands' parts, with its weights) is left out block
+    # by block in both fits, the two shifts combined with the combination's weights (estimate._jackknife_half)
+    from dataclasses import replace
+
+    from pointdata.sync.centroid import CentroidFit, jackknife
+    from pointdata.sync.estimate import _Fit, _jackknife_half
+    from pointdata.sync.methods import FineFit
+
+    a, truth = _offset_fit(True)
+    cen = a.cen + np.column_stack([np.random.default_rng(5).normal(0, 0.5, len(a.tc)), np.zeros(len(a.tc))])
+    b = CentroidFit(a.hand, a.tp, a.tc, cen, np.ones(len(a.tc)), 0, truth, 20)  # other noise: another band's fit
+    fa, fb = (FineFit(PULLED_GRID, c.block, 20, int(c.use.sum()), None, None, cfit=c) for c in (a, b))
+    blocks = np.arange(20)
+    f = _Fit(truth, 1.0, 0.002, [], float("nan"))
+    combo = replace(fa, parts=((fa, 0.7), (fb, 0.3)))
+    loo = 0.7 * a.loo_shifts(PULLED_GRID, blocks) + 0.3 * b.loo_shifts(PULLED_GRID, blocks)
+    assert np.isfinite(loo).all()
+    assert _jackknife_half(combo, f, blocks) == pytest.approx(1.96 * jackknife(loo))
+    assert _jackknife_half(fa, f, blocks) == pytest.approx(1.96 * a.jackknife_se(PULLED_GRID, blocks))
+    assert _jackknife_half(combo, f, blocks) != pytest.approx(_jackknife_half(fa, f, blocks), rel=1e-3)
