@@ -126,7 +126,7 @@ class CentroidFit:
         n, s1, s2 = tot[..., 0], tot[..., 1], tot[..., 2]
         with np.errstate(invalid="ignore", divide="ignore"):
             free, j0 = peak(grid, -np.sqrt(s2 / n))
-            ls, j = peak(grid, -np.sqrt(np.maximum(s2 - s1 * s1 / n, 0) / n))
+        ls, j = peak(grid, _least_squares_score(tot))
         return free, j0, ls, float(s1[j] / n[j]) if j >= 0 else float("nan"), j
 
     def standard_error(self, shift: float, blocks: np.ndarray, slope: float = 0.0, merge: int = 1) -> float:
@@ -151,33 +151,27 @@ class CentroidFit:
         inflation = max(1.0, float(np.mean(counts * means**2) / sigma**2))
         return float(sigma / np.sqrt(info) * np.sqrt(inflation)) if info > 0 else float("inf")
 
-    def loo_shifts(self, grid: np.ndarray, blocks: np.ndarray, slope: float = 0.0,
-                   sums: np.ndarray | None = None) -> np.ndarray:
+    def loo_shifts(self, grid: np.ndarray, blocks: np.ndarray, slope: float = 0.0) -> np.ndarray:
         """The least-squares shift (offset and shift fitted again) with each of ``blocks`` left out in turn, one per
         block (NaN where that fit peaks on the grid's edge or has none): the jackknife's pieces (:meth:`jackknife_se`,
-        and for a combination of fits, ``pointdata.sync.estimate._jackknife_half``). ``sums``: :meth:`sums` of
-        ``grid``, when made already."""
+        and for a combination of fits, ``pointdata.sync.estimate._jackknife_half``)."""
         grid = np.asarray(grid, float)
-        a = self.sums(grid, slope) if sums is None else sums
+        a = self.sums(grid, slope)
         tot = a.sum(axis=0)
         out = np.full(len(blocks), np.nan)
         for i, k in enumerate(np.asarray(blocks, int)):
-            t = tot - a[k]
-            n, s1, s2 = t[..., 0], t[..., 1], t[..., 2]
-            with np.errstate(invalid="ignore", divide="ignore"):
-                x, j = peak(grid, -np.sqrt(np.maximum(s2 - s1 * s1 / n, 0) / n))
+            x, j = peak(grid, _least_squares_score(tot - a[k]))
             if 0 < j < len(grid) - 1:
                 out[i] = x
         return out
 
-    def jackknife_se(self, grid: np.ndarray, blocks: np.ndarray, slope: float = 0.0,
-                     sums: np.ndarray | None = None) -> float:
+    def jackknife_se(self, grid: np.ndarray, blocks: np.ndarray, slope: float = 0.0) -> float:
         """Leave-one-block-out (jackknife) standard error of the least-squares shift (s): the fit made again, offset and
         shift, with each of ``blocks`` (0.5 s) left out in turn, and sqrt((K - 1) / K * sum((s_k - mean)^2))
         (:func:`jackknife`). Unlike :meth:`standard_error` it sees a move whose offset across the line is not the
         take's: where a block's motion goes one way the offset and the shift trade against each other, so the residuals
         at the fitted shift hide it, but leaving that block out moves the shift."""
-        return jackknife(self.loo_shifts(grid, blocks, slope, sums))
+        return jackknife(self.loo_shifts(grid, blocks, slope))
 
     def sums(self, grid: np.ndarray, slope: float = 0.0) -> np.ndarray:
         a = np.zeros((self.nb, len(grid), 3))
@@ -197,6 +191,14 @@ class CentroidFit:
             c = np.where(ok, np.minimum(d * d, clip_px**2), 0.0)
             np.add.at(a, self.block[sl], np.stack([ok.astype(float), c], axis=-1))
         return a
+
+
+def _least_squares_score(t: np.ndarray) -> np.ndarray:
+    """-(RMS residual across the line) per candidate from summed (frames, sum d, sum d^2) ``t`` (..., 3), the offset
+    fitted on those same sums: the least-squares fit of one set of blocks."""
+    n, s1, s2 = t[..., 0], t[..., 1], t[..., 2]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return -np.sqrt(np.maximum(s2 - s1 * s1 / n, 0) / n)
 
 
 def jackknife(loo: np.ndarray) -> float:

@@ -510,31 +510,35 @@ def _jackknife_half(fit: FineFit, f: _Fit, present: np.ndarray) -> float:
     return 1.96 * jackknife(loo)
 
 
+def _jackknife_need(fit: FineFit) -> float:
+    """The jackknife's required 95 % half-width: the precision gate's, of a single fit or of a combination."""
+    return COMBINED_MAX_CI_S if fit.parts else max_ci_s("centroid")
+
+
 def _jackknife_ok(take: Take, c: tuple) -> bool:
     """A fine candidate of the hand method that the jackknife gate (``JACKKNIFE_MOTION_S``) would let through (no
     drift: the fine pass comes before it)."""
     if JACKKNIFE_MOTION_S <= 0 or take.motion_s >= JACKKNIFE_MOTION_S or c[0].cfit is None:
         return True
-    need = COMBINED_MAX_CI_S if c[0].parts else max_ci_s("centroid")
-    return _jackknife_half(c[0], _Fit(c[3], c[6], c[7], [], float("nan")), c[5]) <= need
+    return _jackknife_half(c[0], _Fit(c[3], c[6], c[7], [], float("nan")), c[5]) <= _jackknife_need(c[0])
 
 
 def _check_jackknife(take: Take, fit: FineFit, f: _Fit, present: np.ndarray) -> float:
     """The hand method's second precision gate (``JACKKNIFE_MOTION_S``): on a take with under that many seconds of
     informative motion, the estimate's 95 % half-width with each 0.5 s piece of the take left out in turn (the fit,
     offset and shift, made again without it: the jackknife) must be within the half-width its own gate asks
-    (``MAX_CI_S``, or ``COMBINED_MAX_CI_S`` for a combination). The fit's own half-width
-    comes from the residuals at the fitted shift; where a move of the hand goes one way only (a take of holds between a
-    few moves), an offset of that move's change from the hand's line trades against the shift, the residuals at the
-    fitted shift hide it, and the half-width is too narrow (docs/sync.md "How the gates were set", fifteenth round).
+    (``MAX_CI_S``, or ``COMBINED_MAX_CI_S`` for a combination). The fit's own half-width comes from the residuals at
+    the fitted shift; where a move of the hand goes one way only (a take of holds between a few moves), an offset of
+    that move's change from the hand's line trades against the shift, the residuals at the fitted shift hide it, and
+    the half-width is too narrow (docs/sync.md "How the gates were set", fifteenth round).
     Leaving the move out moves the shift, and the jackknife sees that. On takes with more motion the fit rests on many
-    moves and the jackknife, wider than it needs to be there, is reported but not gated. A fit refused here is the reference of the arm
-    method's cross-check and of the hand+arm combination with the wider of its two half-widths. Returns the
-    half-width (NaN when off)."""
+    moves and the jackknife, wider than it needs to be there, is reported but not gated. A fit refused here is the
+    reference of the arm method's cross-check and of the hand+arm combination with the wider of its two half-widths.
+    Returns the half-width (NaN when off)."""
     if JACKKNIFE_MOTION_S <= 0 or fit.cfit is None:
         return float("nan")
     half = _jackknife_half(fit, f, present)
-    need = COMBINED_MAX_CI_S if fit.parts else max_ci_s("centroid")
+    need = _jackknife_need(fit)
     if take.motion_s < JACKKNIFE_MOTION_S and not half <= need:
         # the fit's own half-width is too narrow: the arm method that follows checks against (and combines with) this
         # fit with the wider one

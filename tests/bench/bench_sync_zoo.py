@@ -159,8 +159,8 @@ def table(rows: list[dict]) -> str:
 
 GATES = (("two shifts", "ambiguity"), ("not stable", "agreement"), ("not precise", "precision"),
          ("only at the peak", "precision: draws at the peak"), ("rests on a few", "biweight"),
-         ("offset from the finger axis", "offset"), ("left out in turn", "jackknife"), ("too little", "motion"), ("on the edge", "edge"),
-         ("does not change", "fit"))
+         ("offset from the finger axis", "offset"), ("left out in turn", "jackknife"), ("too little", "motion"),
+         ("on the edge", "edge"), ("does not change", "fit"))
 
 
 def refusals(rows: list[dict]) -> str:
