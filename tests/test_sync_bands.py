@@ -123,6 +123,41 @@ def test_a_split_centroid_that_disagrees_is_not_used():
     assert not c[0].combined_split and c[7] > MAX_CI_S  # the 0.14 m fit, which the precision gate then refuses
 
 
+class _PreciseHand(_Hand):
+    """As :class:`_Hand`, but its 0.14 m fit passes the precision gate on its own (3 ms)."""
+
+    def __init__(self, split_s: float):
+        super().__init__(split_s)
+        self.f14 = replace(self.f14, half_width=lambda at, blocks, slope, dev: 0.003)
+
+
+def test_a_fit_that_fails_its_jackknife_goes_on_to_the_combinations(monkeypatch):
+    # issue 12's fifteenth round: on a take with under gates.JACKKNIFE_MOTION_S of motion a fit precise by its own
+    # half-width but not with each piece left out in turn is treated as a fit refused for precision
+    from pointdata.sync import estimate
+
+    hand, take = _PreciseHand(0.0803), _Take()
+    take.motion_s = 2.0
+    # CentroidMethod's 3 ms fit, as the precision gate sees it: passes, and without the jackknife it is kept
+    monkeypatch.setattr(estimate, "_jackknife_ok", lambda take, c: True)
+    kept = _fine_pass(take, hand, 0.08)
+    assert kept[0] is hand.f14 and not kept[0].parts
+    # the single fits fail their jackknife, the combinations pass theirs: the two bands' combination is kept
+    seen = []
+    monkeypatch.setattr(estimate, "_jackknife_ok", lambda take, c: seen.append(c[0]) or bool(c[0].parts))
+    c = _fine_pass(take, hand, 0.08)
+    assert c[0].parts and c[0].combined_band_m in (0.07, 0.14) and not c[0].combined_split
+    assert c[7] <= COMBINED_MAX_CI_S and seen[0] is hand.f14  # the kept fit was judged first
+    # the bands' combination fails its jackknife too: the split centroid's is kept
+    monkeypatch.setattr(estimate, "_jackknife_ok", lambda take, c: bool(c[0].parts) and any(
+        p.split for p, _ in c[0].parts))
+    c = _fine_pass(take, hand, 0.08)
+    assert c[0].combined_split and c[7] <= COMBINED_MAX_CI_S and abs(c[3] - 0.0803) < 0.001
+    # nothing passes its jackknife: the most precise single fit comes back, for the gates to refuse
+    monkeypatch.setattr(estimate, "_jackknife_ok", lambda take, c: False)
+    assert _fine_pass(take, hand, 0.08)[0] is hand.f14
+
+
 class _ArmTake:
     """What pointdata.sync.estimate._check_shape_free reads of a take: the hand method's refused fit, and the refusal."""
 
