@@ -98,7 +98,25 @@ def run_one(session_dir: str | Path, estimator: str = "new", window: tuple[float
 
                 M.RETRIM_MADS = float(os.environ["ZOO_RETRIM_MADS"])
 
-            est, _ = estimate_shift(s, cam, fin, rec.frames, time_range_s=window, method=method)
+            combos = row["combinations"] = []  # each combination that combine_bands made: its weights, its
+            plain = E.combine_bands  # half-width and its two fits' errors (what a rule on the weights would change)
+
+            def logged(a, b, different_evidence=False):
+                c = plain(a, b, different_evidence)
+                if c is not None:
+                    (fa, w), (fb, _) = c[0].parts
+                    combos.append(dict(w=w, ci_ms=c[7] * 1000, error_ms=(c[3] - truth["latency_s"]) * 1000,
+                                       joint=different_evidence, bands=[fa.band_m, fb.band_m],
+                                       split=[fa.split, fb.split], errors_ms=[(x[3] - truth["latency_s"]) * 1000
+                                                                              for x in (a, b)],
+                                       cis_ms=[a[7] * 1000, b[7] * 1000]))
+                return c
+
+            E.combine_bands = logged
+            try:
+                est, _ = estimate_shift(s, cam, fin, rec.frames, time_range_s=window, method=method)
+            finally:
+                E.combine_bands = plain
         err = est.shift_s - truth["latency_s"]
         row.update(outcome="right" if abs(err) <= TOLERANCE_S else "wrong", estimate_s=est.shift_s, error_ms=err * 1000,
                    drift_claimed=bool(est.drift_detected or est.drift_applied), drift_ppm=est.drift_ppm)
