@@ -58,6 +58,7 @@ from .gates import (
     JACKKNIFE_MOTION_S,
     JOINT_MAX_CI_S,
     SPLIT_CHECK,
+    SPLIT_FIRST,
     BOOTSTRAP,
     DRIFT_MIN_CHANGE_S,
     DRIFT_MIN_SIGMAS,
@@ -739,20 +740,30 @@ def _fine_pass(take: Take, meth, s1: float) -> tuple:
     check = getattr(meth, "check_band", None)
     if check is None or COMBINED_MAX_CI_S <= 0 or (_passes(best, max_ci_s(meth.name)) and _jackknife_ok(take, best)):
         return best
-    other = fine_candidate(take, check(take, s1))
-    both = combine_bands(other, best) if other is not None else None
-    if both is not None and both[7] <= COMBINED_MAX_CI_S and _jackknife_ok(take, both):
-        return both
     split = getattr(meth, "split_check", None)
-    if split is None or not SPLIT_CHECK:
-        return best
-    for c in (best, other):  # the split centroid checked against the ordinary one: the 0.14 m band, then 0.07 m
-        if c is None:
-            continue
+    split = split if SPLIT_CHECK else None
+
+    def ok(c: tuple | None) -> bool:
+        return c is not None and c[7] <= COMBINED_MAX_CI_S and _jackknife_ok(take, c)
+
+    def with_split(c: tuple | None) -> tuple | None:
+        """The split centroid's fit in ``c``'s band, combined with ``c`` (None unless that passes)."""
+        if c is None or split is None:
+            return None
         sp = fine_candidate(take, split(take, s1, c[0].band_m))
         comb = combine_bands(sp, c) if sp is not None else None
-        if comb is not None and comb[7] <= COMBINED_MAX_CI_S and _jackknife_ok(take, comb):
-            return (replace(comb[0], combined_band_m=float("nan"), combined_split=True),) + comb[1:]
+        return (replace(comb[0], combined_band_m=float("nan"), combined_split=True),) + comb[1:] if ok(comb) else None
+
+    if SPLIT_FIRST and (comb := with_split(best)) is not None:
+        return comb
+    other = fine_candidate(take, check(take, s1))
+    both = combine_bands(other, best) if other is not None else None
+    if ok(both):
+        return both
+    # the split centroid checked against the ordinary one: the 0.14 m band, then 0.07 m
+    for c in ((other,) if SPLIT_FIRST else (best, other)):
+        if (comb := with_split(c)) is not None:
+            return comb
     return best
 
 
