@@ -158,6 +158,32 @@ def test_a_fit_that_fails_its_jackknife_goes_on_to_the_combinations(monkeypatch)
     assert _fine_pass(take, hand, 0.08)[0] is hand.f14
 
 
+class _BandsHand(_Hand):
+    """As :class:`_Hand`, but its 0.07 m fit is precise (3 ms), so the two bands' combination passes; its split
+    centroid's fit in the 0.14 m band is precise too (2.5 ms) and reads other evidence than the bands do."""
+
+    def __init__(self, split_s: float):
+        super().__init__(split_s)
+        rng = np.random.default_rng(11)
+        n = N_BLOCKS * PER_BLOCK
+        v = 300.0 * np.sin(np.linspace(0, 12 * np.pi, n))
+        self.f07 = _fit(0.0806, rng.normal(0, 0.5, n), v, 0.003, 0.07)
+
+
+def test_the_split_centroids_combination_comes_before_the_bands_when_asked(monkeypatch):
+    from pointdata.sync import estimate
+
+    hand = _BandsHand(0.0803)
+    c = _fine_pass(_Take(), hand, 0.08)  # the rounds before: the two bands' combination first
+    assert c[0].parts and not c[0].combined_split and c[0].combined_band_m in (0.07, 0.14)
+    monkeypatch.setattr(estimate, "SPLIT_FIRST", True)
+    c = _fine_pass(_Take(), hand, 0.08)  # the split centroid's, which reads other evidence, first
+    assert c[0].combined_split and c[7] <= COMBINED_MAX_CI_S and abs(c[3] - 0.0803) < 0.001
+    # a split centroid that disagrees is not used: the bands' combination follows, as before
+    c = _fine_pass(_Take(), _BandsHand(0.0880), 0.08)
+    assert c[0].parts and not c[0].combined_split
+
+
 class _ArmTake:
     """What pointdata.sync.estimate._check_shape_free reads of a take: the hand method's refused fit, and the refusal."""
 
