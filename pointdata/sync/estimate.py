@@ -54,6 +54,7 @@ from .gates import (
     ARM_STEP_S,
     BLOCK_S,
     BAND_AGREE_SIGMAS,
+    BAND_CHECK,
     COMBINED_MAX_CI_S,
     JACKKNIFE_MOTION_S,
     JOINT_MAX_CI_S,
@@ -758,7 +759,7 @@ def _fine_pass(take: Take, meth, s1: float) -> tuple:
         return comb
     other = fine_candidate(take, check(take, s1))
     both = combine_bands(other, best) if other is not None else None
-    if ok(both):
+    if BAND_CHECK and ok(both):
         return both
     # the split centroid checked against the ordinary one: the 0.14 m band, then 0.07 m
     for c in ((other,) if SPLIT_FIRST else (best, other)):

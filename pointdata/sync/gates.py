@@ -22,6 +22,8 @@ FINE_BAND_RADII_M = (HAND_RADIUS_M,)  # hand method, fine pass: one fit per band
 CHECK_BAND_RADIUS_M = 0.07  # hand method: when the fit in the 0.14 m band fails the precision gate, a second fit in this
 # narrower band (less clutter beside a thin arm, but biased on wide ones); the two are combined only when they agree
 # (BAND_AGREE_SIGMAS) and the combination is precise (COMBINED_MAX_CI_S) (docs/sync.md "How the gates were set")
+BAND_CHECK = True  # hand method: the two bands' combination is tried (False: only the split centroid's combinations,
+# whose 0.07 m one still needs the 0.07 m fit; issue 12's sixteenth round)
 BAND_AGREE_SIGMAS = 1.96  # the two bands' shifts may differ by this many standard errors of their difference
 COMBINED_MAX_CI_S = 0.004  # required 95 % half-width of the two bands' combination
 SPLIT_CHECK = True  # hand method: when the bands' combination fails too, the split centroid (the mean of the brightening

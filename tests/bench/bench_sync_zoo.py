@@ -81,6 +81,8 @@ def run_one(session_dir: str | Path, estimator: str = "new", window: tuple[float
                 E.JACKKNIFE_MOTION_S = G.JACKKNIFE_MOTION_S = float(os.environ["ZOO_JACKKNIFE_MOTION"])
             if os.environ.get("ZOO_SPLIT_FIRST"):  # the split centroid's combination before the bands' (issue 12's
                 E.SPLIT_FIRST = os.environ["ZOO_SPLIT_FIRST"] == "1"  # sixteenth round; 0: the rounds before)
+            if os.environ.get("ZOO_NO_BANDS"):  # no bands' combination, the split centroid's only (sixteenth round)
+                E.BAND_CHECK = os.environ["ZOO_NO_BANDS"] != "1"
             if os.environ.get("ZOO_NO_JOINT"):  # before issue 12's eleventh round: no hand+arm combination
                 E.JOINT_MAX_CI_S = 0.0
             if os.environ.get("ZOO_JOINT_MAX_CI"):  # the hand+arm combination's half-width (s), e.g. looser, to
