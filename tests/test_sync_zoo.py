@@ -255,3 +255,25 @@ def test_a_hand_fit_that_rests_on_a_few_moves_is_refused_and_the_arm_checked_aga
     old, _ = estimate_shift(s, rec.pose_track("camera"), rec.pose_track("finger"), rec.frames)
     assert old.method == "hand" and old.ci_s <= 0.004 and old.stable >= 0.95, old
     assert abs(old.shift_s - zoo.truth(d)["latency_s"]) > 0.005  # confidently wrong without the jackknife
+
+
+def test_the_calibration_table_counts_what_the_intervals_predict():
+    # tests/bench/bench_sync_zoo.py --rows prints it (docs/sync.md, sixteenth round): recomputable from saved rows
+    from tests.bench.bench_sync_zoo import calibration, p_off
+
+    assert p_off(4.0) == pytest.approx(0.0143, abs=2e-4)  # 5 ms is 2.45 standard errors at +-4 ms
+    assert p_off(2.0) < 1e-6 and p_off(5.1) > 0.05
+    row = dict(sweep_s=4.0, method="hand", combined_split=False, combined_band_m=float("nan"))
+    rows = [dict(row, outcome="right", error_ms=1.0, ci_ms=2.0),
+            dict(row, outcome="right", error_ms=-3.6, ci_ms=3.5),  # outside its own interval
+            dict(row, outcome="wrong", error_ms=5.3, ci_ms=3.9, combined_band_m=0.07),
+            dict(row, outcome="right", error_ms=0.5, ci_ms=1.0, method="arm", sweep_s=1.0),
+            dict(row, outcome="refused", reason="...")]
+    text = calibration(rows, thresholds=(4.0, 3.0))
+    lines = {ln.split(" | ")[0].strip("| "): ln for ln in text.splitlines()}
+    assert lines["hand, one fit"].startswith("| hand, one fit | 2 | 1 (50.0 %) |")
+    assert lines["hand, two bands' combination"].endswith(f"| {p_off(3.9):.2f} | 1 |")
+    assert lines["all"].startswith("| all | 4 | 2 (50.0 %) |")
+    # at 3 ms two sweeping estimates are cut: with the refused one, 3 of the 4 sweeping takes at most
+    assert lines["3 ms"] == f"| 3 ms | 2 | {p_off(2.0) + p_off(1.0):.2f} | 0 | 3 of 4 (75.0 %) |"
+    assert lines["4 ms"].endswith("| 1 of 4 (25.0 %) |")

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import os
 import re
@@ -214,6 +215,51 @@ def refusals(rows: list[dict]) -> str:
     return "\n".join(out)
 
 
+def kind(r: dict) -> str:
+    """What an accepted estimate is: the hand method's single fit, its two bands' or its split centroid's
+    combination, the arm method, or the hand and arm fits combined."""
+    if r.get("method") != "hand":
+        return str(r.get("method"))
+    if r.get("combined_split"):
+        return "hand, split centroid's combination"
+    cb = r.get("combined_band_m")
+    return "hand, two bands' combination" if cb is not None and cb == cb else "hand, one fit"
+
+
+def p_off(ci_ms: float) -> float:
+    """The chance that an estimate is more than 5 ms off if its error is normal with the 95 % half-width ``ci_ms``."""
+    return math.erfc(TOLERANCE_S * 1000 / (ci_ms / 1.96) / math.sqrt(2)) if ci_ms > 0 else 0.0
+
+
+def calibration(rows: list[dict], thresholds=(4.0, 3.75, 3.5, 3.25, 3.0)) -> str:
+    """Are the accepted estimates' own 95 % intervals honest, and how many wrong estimates do they predict? Per kind
+    of estimate: how many lie outside their own interval (5 % should), the wrong estimates the intervals predict
+    (the sum of :func:`p_off`) and those there are. Then, per half-width a tighter gate would ask of every method,
+    the accepted estimates it keeps, the wrong ones they predict and hold, and the sweeping takes it would refuse
+    at most (the estimates it cuts all refused; some would fall to another method)."""
+    acc = [r for r in rows if r["outcome"] != "refused" and r.get("ci_ms") is not None]
+    out = ["| estimate | accepted | outside their own 95 % interval | wrong predicted by the intervals | wrong |",
+           "| --- | --- | --- | --- | --- |"]
+    by: dict[str, list[dict]] = {}
+    for r in acc:
+        by.setdefault(kind(r), []).append(r)
+    for k, v in sorted(by.items(), key=lambda kv: -len(kv[1])) + [("all", acc)]:
+        outside = sum(abs(r["error_ms"]) > r["ci_ms"] for r in v)
+        out.append(f"| {k} | {len(v)} | {outside} ({100 * outside / max(len(v), 1):.1f} %) | "
+                   f"{sum(p_off(r['ci_ms']) for r in v):.2f} | {sum(r['outcome'] == 'wrong' for r in v)} |")
+    swept = [r for r in rows if r["sweep_s"] >= 3.0]
+    refused = sum(r["outcome"] == "refused" for r in swept)
+    out += ["", "| every method's half-width at most | accepted | wrong predicted | wrong | sweeping takes refused, "
+            "at most |", "| --- | --- | --- | --- | --- |"]
+    for t in thresholds:
+        keep = [r for r in acc if r["ci_ms"] <= t]
+        cut = sum(r["ci_ms"] > t for r in swept if r["outcome"] != "refused")
+        out.append(f"| {t:g} ms | {len(keep)} | {sum(p_off(r['ci_ms']) for r in keep):.2f} | "
+                   f"{sum(r['outcome'] == 'wrong' for r in keep)} | {refused + cut} of {len(swept)} "
+                   f"({100 * (refused + cut) / max(len(swept), 1):.1f} %) |")
+    return "\n".join(out)
+
+
 def read_rows(paths: list[Path]) -> list[dict]:
     """Rows written by ``--json`` (a list) or ``ZOO_ROWS`` (JSON lines); a later row of a seed replaces an earlier."""
     by_seed: dict[int, dict] = {}
@@ -245,12 +291,13 @@ if __name__ == "__main__":
     ap.add_argument("--json", type=Path, default=None, help="also write the rows here")
     ap.add_argument("--rows", type=Path, nargs="+", default=None,
                     help="summarise rows written before (--json or ZOO_ROWS files; later files replace a seed's row) "
-                         "instead of running: the summary and the refusals table")
+                         "instead of running: the summary, the refusals table and the calibration table")
     a = ap.parse_args()
     if a.rows:
         rows = read_rows(a.rows)
         print(json.dumps(summary(rows)))
         print(refusals(rows))
+        print("\n" + calibration(rows))
         sys.exit(0)
     only = {int(x) for x in a.only.split(",")} if a.only else None
     rows = run(a.root, a.count, a.estimator, a.jobs, only, a.seed_offset, a.method)
@@ -258,5 +305,6 @@ if __name__ == "__main__":
     print(table(rows))
     print(json.dumps(summary(rows)))
     print(refusals(rows))
+    print("\n" + calibration(rows))
     if a.json:
         a.json.write_text(json.dumps(rows, indent=1))
