@@ -142,17 +142,18 @@ def test_a_fit_that_fails_its_jackknife_goes_on_to_the_combinations(monkeypatch)
     monkeypatch.setattr(estimate, "_jackknife_ok", lambda take, c: True)
     kept = _fine_pass(take, hand, 0.08)
     assert kept[0] is hand.f14 and not kept[0].parts
-    # the single fits fail their jackknife, the combinations pass theirs: the two bands' combination is kept
+    # the single fits fail their jackknife, the combinations pass theirs: the split centroid's combination is kept
     seen = []
     monkeypatch.setattr(estimate, "_jackknife_ok", lambda take, c: seen.append(c[0]) or bool(c[0].parts))
     c = _fine_pass(take, hand, 0.08)
-    assert c[0].parts and c[0].combined_band_m in (0.07, 0.14) and not c[0].combined_split
-    assert c[7] <= COMBINED_MAX_CI_S and seen[0] is hand.f14  # the kept fit was judged first
-    # the bands' combination fails its jackknife too: the split centroid's is kept
-    monkeypatch.setattr(estimate, "_jackknife_ok", lambda take, c: bool(c[0].parts) and any(
+    assert c[0].combined_split and c[7] <= COMBINED_MAX_CI_S and abs(c[3] - 0.0803) < 0.001
+    assert seen[0] is hand.f14  # the kept fit was judged first
+    # the split centroid's combinations fail their jackknife too: the two bands' is kept
+    monkeypatch.setattr(estimate, "_jackknife_ok", lambda take, c: bool(c[0].parts) and not any(
         p.split for p, _ in c[0].parts))
     c = _fine_pass(take, hand, 0.08)
-    assert c[0].combined_split and c[7] <= COMBINED_MAX_CI_S and abs(c[3] - 0.0803) < 0.001
+    assert c[0].parts and c[0].combined_band_m in (0.07, 0.14) and not c[0].combined_split
+    assert c[7] <= COMBINED_MAX_CI_S
     # nothing passes its jackknife: the most precise single fit comes back, for the gates to refuse
     monkeypatch.setattr(estimate, "_jackknife_ok", lambda take, c: False)
     assert _fine_pass(take, hand, 0.08)[0] is hand.f14
@@ -170,13 +171,14 @@ class _BandsHand(_Hand):
         self.f07 = _fit(0.0806, rng.normal(0, 0.5, n), v, 0.003, 0.07)
 
 
-def test_the_split_centroids_combination_comes_before_the_bands_when_asked(monkeypatch):
+def test_the_split_centroids_combination_comes_before_the_bands(monkeypatch):
     from pointdata.sync import estimate
 
     hand = _BandsHand(0.0803)
-    c = _fine_pass(_Take(), hand, 0.08)  # the rounds before: the two bands' combination first
+    monkeypatch.setattr(estimate, "SPLIT_FIRST", False)
+    c = _fine_pass(_Take(), hand, 0.08)  # the rounds before the sixteenth: the two bands' combination first
     assert c[0].parts and not c[0].combined_split and c[0].combined_band_m in (0.07, 0.14)
-    monkeypatch.setattr(estimate, "SPLIT_FIRST", True)
+    monkeypatch.setattr(estimate, "SPLIT_FIRST", True)  # the default
     c = _fine_pass(_Take(), hand, 0.08)  # the split centroid's, which reads other evidence, first
     assert c[0].combined_split and c[7] <= COMBINED_MAX_CI_S and abs(c[3] - 0.0803) < 0.001
     # a split centroid that disagrees is not used: the bands' combination follows, as before

@@ -257,6 +257,28 @@ def test_a_hand_fit_that_rests_on_a_few_moves_is_refused_and_the_arm_checked_aga
     assert abs(old.shift_s - zoo.truth(d)["latency_s"]) > 0.005  # confidently wrong without the jackknife
 
 
+def test_the_split_centroids_combination_comes_before_the_two_bands(tmp_path, monkeypatch):
+    # z7054 (issue 12's sixteenth round): 10 s of holds at 15 fps, JPEG 40, 5 exposure steps, a straight arm 1.43x
+    # the forearm. Its 0.14 m fit is +-4.25 ms; the two bands' combination (the 0.07 m fit with all the weight: the two
+    # read nearly the same pixels) is 5.28 ms off with +-3.16 ms, and its jackknife +-3.36 ms passes. The split
+    # centroid's combination with the 0.14 m fit, tried first since this round, is right
+    cfg = next(c for c in zoo.zoo_configs(55, 7000) if c.seed == 7054)
+    assert cfg.motion == "holds" and cfg.fps == 15.0 and cfg.jpeg_quality == 40
+    d = zoo.generate(tmp_path / cfg.name, cfg)
+    est = _right_or_refused_by(d, tmp_path)
+    assert est is not None and est["method"] == "hand" and est["combined_split"], est
+    from pointdata.sync import estimate as E
+    from pointdata.sync import estimate_shift
+
+    monkeypatch.setattr(E, "SPLIT_FIRST", False)  # the order before (a record of why it changed)
+    s = load_session(d)
+    rec = open_recording(s)
+    old, _ = estimate_shift(s, rec.pose_track("camera"), rec.pose_track("finger"), rec.frames)
+    assert old.method == "hand" and CHECK_BAND_RADIUS_M in (old.band_m, old.combined_band_m), old
+    assert not old.combined_split, old  # the two bands' combination
+    assert old.ci_s <= 0.004 and abs(old.shift_s - zoo.truth(d)["latency_s"]) > 0.005  # confidently wrong
+
+
 def test_the_calibration_table_counts_what_the_intervals_predict():
     # tests/bench/bench_sync_zoo.py --rows prints it (docs/sync.md, sixteenth round): recomputable from saved rows
     from tests.bench.bench_sync_zoo import calibration, p_off

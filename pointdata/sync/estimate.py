@@ -726,10 +726,12 @@ def _fine_pass(take: Take, meth, s1: float) -> tuple:
     """Pass 2 around ``s1``: each of the method's fine fits, its peak and its block bootstrap (over the blocks with
     informative motion); the fit kept is the most precise (smallest 95 % half-width) of those whose draws agree
     (``MIN_STABLE``) and whose peak is inside its grid, else the most precise of all. The hand method, when that fit
-    fails the precision gate: a second fit in the narrower band ``CHECK_BAND_RADIUS_M``, combined with it when the two
-    agree (:func:`combine_bands`) and the combination's half-width is under ``COMBINED_MAX_CI_S``; when that fails too
-    (``SPLIT_CHECK``), the fit of the split centroid (the mean of the brightening and darkening change's centroids) in
-    the 0.14 m band, then in the 0.07 m band, combined in the same way with the ordinary fit of that band. On a take
+    fails the precision gate: the fit of the split centroid (the mean of the brightening and darkening change's
+    centroids, ``SPLIT_CHECK``) in the 0.14 m band, combined with it when the two agree (:func:`combine_bands`) and the
+    combination's half-width is under ``COMBINED_MAX_CI_S``; when that fails, a second ordinary fit in the narrower
+    band ``CHECK_BAND_RADIUS_M`` combined with it in the same way (``BAND_CHECK``), then the split centroid's fit in
+    the narrower band combined with the ordinary one there. (``SPLIT_FIRST`` False: the two bands first, then the
+    split centroid in the 0.14 m band and in the 0.07 m one, the order until issue 12's sixteenth round.) On a take
     with under ``JACKKNIFE_MOTION_S`` of informative motion a fit or combination passes only with its jackknife too
     (:func:`_jackknife_ok`), so a fit that rests on a few moves goes on to the other bands and the split centroid as a
     fit refused for precision does. Returns (fit, score, curve, shift, index, blocks, stable, ci, rng)."""

@@ -30,8 +30,11 @@ SPLIT_CHECK = True  # hand method: when the bands' combination fails too, the sp
 # and the darkening change's centroids: an arm's two edges weigh alike however unequal their contrast) is fitted in the
 # 0.14 m band, then the 0.07 m one, and combined with the ordinary centroid's fit of that band when they agree, under
 # the same BAND_AGREE_SIGMAS and COMBINED_MAX_CI_S (issue 12's fifth round, docs/sync.md "How the gates were set")
-SPLIT_FIRST = False  # hand method: the split centroid's combination in the 0.14 m band is tried before the bands'
-# combination (issue 12's sixteenth round)
+SPLIT_FIRST = True  # hand method: the split centroid's combination in the 0.14 m band is tried before the two bands'
+# combination (issue 12's sixteenth round; False: the rounds before). The split and the ordinary centroid read other
+# errors of the same pixels (their shifts' correlation 0.3-0.4), the two bands nearly the same (0.9, the weight often
+# clipped: their "combination" is then the 0.07 m fit alone, not a default fit); the bands' combination is the kind
+# of accepted estimate whose intervals held the truth least often (docs/sync.md, sixteenth round)
 RETRIM_MADS = 0.0  # hand method, fine pass (0: off, the default): after the first fit, drop the frame pairs whose
 # distance from the fitted line at that shift lies more than this many (1.4826) MADs from the median, and fit again.
 # The first trim (at the wide pass's shift) allows for the hand's motion across the line, so it lets through the change
