@@ -131,29 +131,37 @@ class _PreciseHand(_Hand):
         self.f14 = replace(self.f14, half_width=lambda at, blocks, slope, dev: 0.003)
 
 
-def test_a_fit_that_fails_its_jackknife_goes_on_to_the_combinations(monkeypatch):
+@pytest.mark.parametrize("split_first", [True, False])
+def test_a_fit_that_fails_its_jackknife_goes_on_to_the_combinations(monkeypatch, split_first):
     # issue 12's fifteenth round: on a take with under gates.JACKKNIFE_MOTION_S of motion a fit precise by its own
-    # half-width but not with each piece left out in turn is treated as a fit refused for precision
+    # half-width but not with each piece left out in turn is treated as a fit refused for precision; the combinations
+    # follow in gates.SPLIT_FIRST's order (True, the default: the split centroid's first; False: the two bands' first)
     from pointdata.sync import estimate
 
+    monkeypatch.setattr(estimate, "SPLIT_FIRST", split_first)
     hand, take = _PreciseHand(0.0803), _Take()
     take.motion_s = 2.0
     # CentroidMethod's 3 ms fit, as the precision gate sees it: passes, and without the jackknife it is kept
     monkeypatch.setattr(estimate, "_jackknife_ok", lambda take, c: True)
     kept = _fine_pass(take, hand, 0.08)
     assert kept[0] is hand.f14 and not kept[0].parts
-    # the single fits fail their jackknife, the combinations pass theirs: the split centroid's combination is kept
+
+    def is_split(c):
+        return any(p.split for p, _ in c[0].parts)
+
+    # the single fits fail their jackknife, the combinations pass theirs: the first combination of the order is kept
     seen = []
     monkeypatch.setattr(estimate, "_jackknife_ok", lambda take, c: seen.append(c[0]) or bool(c[0].parts))
     c = _fine_pass(take, hand, 0.08)
-    assert c[0].combined_split and c[7] <= COMBINED_MAX_CI_S and abs(c[3] - 0.0803) < 0.001
     assert seen[0] is hand.f14  # the kept fit was judged first
-    # the split centroid's combinations fail their jackknife too: the two bands' is kept
-    monkeypatch.setattr(estimate, "_jackknife_ok", lambda take, c: bool(c[0].parts) and not any(
-        p.split for p, _ in c[0].parts))
+    assert c[0].parts and c[7] <= COMBINED_MAX_CI_S and is_split(c) == split_first
+    assert c[0].combined_split == split_first and (split_first or c[0].combined_band_m in (0.07, 0.14))
+    # the first kind fails its jackknife too: the other is kept
+    monkeypatch.setattr(estimate, "_jackknife_ok", lambda take, c: bool(c[0].parts) and is_split(c) != split_first)
     c = _fine_pass(take, hand, 0.08)
-    assert c[0].parts and c[0].combined_band_m in (0.07, 0.14) and not c[0].combined_split
-    assert c[7] <= COMBINED_MAX_CI_S
+    assert c[0].parts and c[7] <= COMBINED_MAX_CI_S and c[0].combined_split != split_first
+    if c[0].combined_split:
+        assert abs(c[3] - 0.0803) < 0.001
     # nothing passes its jackknife: the most precise single fit comes back, for the gates to refuse
     monkeypatch.setattr(estimate, "_jackknife_ok", lambda take, c: False)
     assert _fine_pass(take, hand, 0.08)[0] is hand.f14
@@ -184,6 +192,23 @@ def test_the_split_centroids_combination_comes_before_the_bands(monkeypatch):
     # a split centroid that disagrees is not used: the bands' combination follows, as before
     c = _fine_pass(_Take(), _BandsHand(0.0880), 0.08)
     assert c[0].parts and not c[0].combined_split
+
+
+def test_without_the_bands_combination_only_the_split_centroids_are_tried(monkeypatch):
+    # gates.BAND_CHECK = False (issue 12's sixteenth round, tried, not the default): the two bands are not combined,
+    # and the 0.07 m fit is still made for the split centroid's combination in that band
+    from pointdata.sync import estimate
+
+    made = []
+    plain = estimate.combine_bands
+    monkeypatch.setattr(estimate, "combine_bands", lambda a, b, **kw: made.append((a[0], b[0])) or plain(a, b, **kw))
+    monkeypatch.setattr(estimate, "BAND_CHECK", False)
+    hand = _BandsHand(0.0880)  # the split centroid disagrees (8 ms): with the bands, their combination would be kept
+    hand.split_check = lambda take, s1, radius_m: hand.s14  # ... in both bands
+    c = _fine_pass(_Take(), hand, 0.08)
+    assert not c[0].parts and c[0] is hand.f14  # nothing combined: the 0.14 m fit, for the gates to refuse
+    assert all(a.split for a, _ in made)  # only split centroid's combinations were made, in both bands
+    assert {b.band_m for _, b in made} == {0.14, 0.07}
 
 
 class _ArmTake:

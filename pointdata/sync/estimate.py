@@ -760,8 +760,8 @@ def _fine_pass(take: Take, meth, s1: float) -> tuple:
     if SPLIT_FIRST and (comb := with_split(best)) is not None:
         return comb
     other = fine_candidate(take, check(take, s1))
-    both = combine_bands(other, best) if other is not None else None
-    if BAND_CHECK and ok(both):
+    both = combine_bands(other, best) if BAND_CHECK and other is not None else None
+    if ok(both):
         return both
     # the split centroid checked against the ordinary one: the 0.14 m band, then 0.07 m
     for c in ((other,) if SPLIT_FIRST else (best, other)):

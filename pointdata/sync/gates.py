@@ -26,15 +26,16 @@ BAND_CHECK = True  # hand method: the two bands' combination is tried (False: on
 # whose 0.07 m one still needs the 0.07 m fit; issue 12's sixteenth round)
 BAND_AGREE_SIGMAS = 1.96  # the two bands' shifts may differ by this many standard errors of their difference
 COMBINED_MAX_CI_S = 0.004  # required 95 % half-width of the two bands' combination
-SPLIT_CHECK = True  # hand method: when the bands' combination fails too, the split centroid (the mean of the brightening
+SPLIT_CHECK = True  # hand method: when the 0.14 m fit fails (in the order of SPLIT_FIRST), the split centroid (the mean of the brightening
 # and the darkening change's centroids: an arm's two edges weigh alike however unequal their contrast) is fitted in the
 # 0.14 m band, then the 0.07 m one, and combined with the ordinary centroid's fit of that band when they agree, under
 # the same BAND_AGREE_SIGMAS and COMBINED_MAX_CI_S (issue 12's fifth round, docs/sync.md "How the gates were set")
 SPLIT_FIRST = True  # hand method: the split centroid's combination in the 0.14 m band is tried before the two bands'
 # combination (issue 12's sixteenth round; False: the rounds before). The split and the ordinary centroid read other
-# errors of the same pixels (their shifts' correlation 0.3-0.4), the two bands nearly the same (0.9, the weight often
-# clipped: their "combination" is then the 0.07 m fit alone, not a default fit); the bands' combination is the kind
-# of accepted estimate whose intervals held the truth least often (docs/sync.md, sixteenth round)
+# errors of the same pixels (on z7054 their shifts correlate at 0.28), the two bands nearly the same ones (0.91 there;
+# the weight is clipped on 178 of 322 bands' combinations, and the "combination" is then one fit alone, on 89 the
+# 0.07 m one, not a default fit); both wrong estimates of the fifteenth round's estimator on the eighteen zoos were
+# bands' combinations, whose intervals predicted 0.13 (docs/sync.md, sixteenth round)
 RETRIM_MADS = 0.0  # hand method, fine pass (0: off, the default): after the first fit, drop the frame pairs whose
 # distance from the fitted line at that shift lies more than this many (1.4826) MADs from the median, and fit again.
 # The first trim (at the wide pass's shift) allows for the hand's motion across the line, so it lets through the change
