@@ -21,6 +21,7 @@ from pointdata.sync.methods import FineFit
 
 GRID = np.arange(0.040, 0.1205, 0.001)
 N_BLOCKS, PER_BLOCK = 20, 15
+V = 300.0 * np.sin(np.linspace(0, 12 * np.pi, N_BLOCKS * PER_BLOCK))  # the hand's speed across its line, px/s, both ways
 
 
 def _candidate(s0: float, noise: np.ndarray, v: np.ndarray, ci: float, band_m: float, stable: float = 1.0) -> tuple:
@@ -39,7 +40,7 @@ def _candidate(s0: float, noise: np.ndarray, v: np.ndarray, ci: float, band_m: f
 def _pair(s_narrow: float, s_wide: float, ci_narrow=0.003, ci_wide=0.006, stable=1.0):
     rng = np.random.default_rng(5)
     n = N_BLOCKS * PER_BLOCK
-    v = 300.0 * np.sin(np.linspace(0, 12 * np.pi, n))  # px/s across the line, both ways
+    v = V
     common = np.repeat(rng.normal(0, 0.8, N_BLOCKS), PER_BLOCK)  # what both bands see, going together in a block
     a = _candidate(s_narrow, common + rng.normal(0, 0.3, n), v, ci_narrow, 0.07, stable)
     b = _candidate(s_wide, common + rng.normal(0, 0.6, n), v, ci_wide, 0.14)
@@ -96,7 +97,7 @@ class _Hand:
     def __init__(self, split_s: float):
         rng = np.random.default_rng(7)
         n = N_BLOCKS * PER_BLOCK
-        v = 300.0 * np.sin(np.linspace(0, 12 * np.pi, n))
+        v = V
         common = np.repeat(rng.normal(0, 0.8, N_BLOCKS), PER_BLOCK)
         self.f14 = _fit(0.0800, common + rng.normal(0, 1.5, n), v, 0.006, 0.14)
         self.f07 = _fit(0.0802, common + rng.normal(0, 1.5, n), v, 0.006, 0.07)
@@ -173,10 +174,7 @@ class _BandsHand(_Hand):
 
     def __init__(self, split_s: float):
         super().__init__(split_s)
-        rng = np.random.default_rng(11)
-        n = N_BLOCKS * PER_BLOCK
-        v = 300.0 * np.sin(np.linspace(0, 12 * np.pi, n))
-        self.f07 = _fit(0.0806, rng.normal(0, 0.5, n), v, 0.003, 0.07)
+        self.f07 = _fit(0.0806, np.random.default_rng(11).normal(0, 0.5, len(V)), V, 0.003, 0.07)
 
 
 def test_the_split_centroids_combination_comes_before_the_bands(monkeypatch):
