@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
+import pytest
 
 from pointdata.session import load_session
 from pointdata.sources import open_recording
@@ -116,3 +117,55 @@ def test_the_arm_method_keeps_the_capsule_whose_wide_curve_peaks_highest(monkeyp
         m = M.ArmMethod(radii)
         wide = m.wide(take)
         assert m.radius_m == want and int(np.nanargmax(wide.r)) == peak_at, (radii, m.radius_m)
+
+
+def _arm_candidate(peaks_s: list[float]) -> tuple:
+    """A fine candidate of the arm method as :func:`pointdata.sync.estimate._fine_pass` returns it, whose score of a set
+    of blocks is the sum of each block's parabola peaked at its ``peaks_s`` (the Pearson sums add over blocks)."""
+    from pointdata.sync.methods import FineFit
+
+    grid = np.arange(-0.03, 0.0301, 0.002)
+    per_block = np.array([-((grid - p) / 0.01) ** 2 for p in peaks_s])
+    present = np.arange(len(peaks_s))
+
+    def score(bl=None):
+        return per_block[present if bl is None else bl].sum(axis=0)
+
+    fit = FineFit(grid, present, len(present), 100, None, None)
+    r = score()
+    shift, j = E.peak(grid, r)
+    return fit, score, r, shift, j, present, 1.0, 0.001, None
+
+
+class _Take:
+    def __init__(self, motion_s: float):
+        self.motion_s = motion_s
+
+    def refuse(self, why: str):
+        return E.SyncError(why)
+
+
+def test_an_arm_fit_that_stands_alone_on_a_few_moves_is_refused_by_its_jackknife(monkeypatch):
+    # issue 12's seventeenth round (gates.ARM_JACKKNIFE): three pieces of motion, one of which puts the peak 12 ms
+    # from the others'. The jackknife (each piece's sums left out in turn) sees it; standing alone on 1.1 s of motion
+    # the arm is refused, checked against a hand fit or on a take with 4 s of motion it is reported, not gated
+    from pointdata.sync.centroid import jackknife
+
+    c = _arm_candidate([0.0, 0.001, 0.012])
+    f = E._Fit(c[3], 1.0, 0.001, [], float("nan"))
+    loo = [E.peak(c[0].grid, c[1](np.delete(c[5], i)))[0] for i in range(3)]
+    assert loo[2] == pytest.approx(0.0005, abs=1e-4) and loo[0] == pytest.approx(0.0065, abs=1e-4)
+    half = 1.96 * jackknife(loo)
+    assert half > E.ARM_MAX_CI_S
+    with pytest.raises(E.SyncError, match=r"no shape-free hand fit.*jackknife over 3 pieces.*here 1\.1 s"):
+        E._check_arm_jackknife(_Take(1.1), c, f, alone=True)
+    assert E._check_arm_jackknife(_Take(1.1), c, f, alone=False) == pytest.approx(half)
+    assert E._check_arm_jackknife(_Take(E.JACKKNIFE_MOTION_S), c, f, alone=True) == pytest.approx(half)
+    monkeypatch.setattr(E, "ARM_JACKKNIFE", False)  # the rounds before: reported only
+    assert E._check_arm_jackknife(_Take(1.1), c, f, alone=True) == pytest.approx(half)
+    monkeypatch.setattr(E, "ARM_JACKKNIFE", True)
+    # three pieces that agree: passes alone
+    near = _arm_candidate([0.0, 0.001, 0.0005])
+    assert E._check_arm_jackknife(_Take(1.1), near, f, alone=True) <= E.ARM_MAX_CI_S
+    # a drift applied: not computed (the grid is the drifting model's)
+    assert np.isnan(E._check_arm_jackknife(_Take(1.1), c, E._Fit(c[3], 1.0, 0.001, [], 0.0, applied=True), True))

@@ -279,6 +279,27 @@ def test_the_split_centroids_combination_comes_before_the_two_bands(tmp_path, mo
     assert old.ci_s <= 0.004 and abs(old.shift_s - zoo.truth(d)["latency_s"]) > 0.005  # confidently wrong
 
 
+def test_an_arm_estimate_that_stands_alone_on_a_few_moves_is_refused_by_its_jackknife(tmp_path, monkeypatch):
+    # z22031 (issue 12's seventeenth round): a 10 s gesture take at 15 fps, a thin bent arm (0.53x the forearm) in a
+    # sleeve of the background's colour, a second person; 1.1 s of motion in 3 half-second pieces. The hand fit's
+    # draws do not agree, so the arm stands alone: the 4.5 cm capsule is 5.35 ms off with +-1.46 ms (a bootstrap over
+    # 3 pieces). With each piece left out in turn it is +-4.7 ms: refused
+    cfg = next(c for c in zoo.zoo_configs(32, 22000) if c.seed == 22031)
+    assert cfg.motion == "gesture" and cfg.fps == 15.0 and cfg.arm_style == "bent"
+    d = zoo.generate(tmp_path / cfg.name, cfg)
+    assert _right_or_refused_by(d, tmp_path, "no shape-free hand fit", "left out in turn", "3 pieces") is None
+    from pointdata.sync import estimate as E
+    from pointdata.sync import estimate_shift
+
+    monkeypatch.setattr(E, "ARM_JACKKNIFE", False)  # the estimator before (a record of why the gate came)
+    s = load_session(d)
+    rec = open_recording(s)
+    old, _ = estimate_shift(s, rec.pose_track("camera"), rec.pose_track("finger"), rec.frames)
+    assert old.method == "arm" and old.arm_alone and old.ci_s <= 0.004 and old.stable >= 0.95, old
+    assert old.jackknife_ci_s > 0.004
+    assert abs(old.shift_s - zoo.truth(d)["latency_s"]) > 0.005  # confidently wrong without the gate
+
+
 def test_the_calibration_table_counts_what_the_intervals_predict():
     # tests/bench/bench_sync_zoo.py --rows prints it (docs/sync.md, sixteenth round): recomputable from saved rows
     from tests.bench.bench_sync_zoo import calibration, p_off

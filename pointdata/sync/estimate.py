@@ -51,6 +51,8 @@ from .evidence import Evidence, measure_evidence
 from .gates import (
     ADVICE,
     ARM_CROSS_CHECK,
+    ARM_JACKKNIFE,
+    ARM_MAX_CI_S,
     ARM_STEP_S,
     BLOCK_S,
     BAND_AGREE_SIGMAS,
@@ -124,8 +126,9 @@ class SyncEstimate:
     offset_free_shift_s: float = float("nan")  # hand method: the same frames' shift with the arm's offset from the
     # finger axis taken as 0 (OFFSET_AGREE_S)
     offset_px: float = float("nan")  # hand method: that offset as fitted with the shift
-    jackknife_ci_s: float = float("nan")  # hand method: the 95 % half-width with each 0.5 s piece left out in turn
-    # (JACKKNIFE_MOTION_S: gated on takes with less motion than that)
+    jackknife_ci_s: float = float("nan")  # hand and arm methods: the 95 % half-width with each 0.5 s piece left out in
+    # turn (JACKKNIFE_MOTION_S: gated on takes with less motion than that; the arm's where it stands alone, ARM_JACKKNIFE)
+    arm_alone: bool = False  # arm method: no shape-free hand fit to check it against (ARM_CROSS_CHECK): it stood alone
     hand_biased: str = ""  # arm method: the hand gate that refused the take's hand fit as biased ("biweight", "offset";
     # then the arm was not checked against it), else ""
     arm_shift_s: float = float("nan")  # method "hand+arm": the arm method's own shift and 95 % half-width, combined with
@@ -583,7 +586,7 @@ def _joint(take: Take, arm: tuple) -> tuple | None:
     return combine_bands(h, arm, different_evidence=True)
 
 
-def _check_shape_free(take: Take, f: _Fit) -> None:
+def _check_shape_free(take: Take, f: _Fit) -> bool:
     """The arm method's cross-check (``ARM_CROSS_CHECK``): its capsule model assumes an arm's shape, and its bootstrap
     half-width cannot see the bias of a wrong shape (a bent arm, a sleeve that matches the background), so where the
     shape-free hand fit of the same take (refused by the hand method's own gates, typically for precision) is
@@ -593,15 +596,37 @@ def _check_shape_free(take: Take, f: _Fit) -> None:
     made no fit, there is no shape-free evidence either way and the arm method stands alone, as before (on the zoos
     looked at, every arm estimate in that case was right: docs/sync.md "How the gates were set"). So it does where
     the hand fit was refused as biased (``take.hand_biased``: its frames under the biweight, or with the offset taken
-    as 0, put its shift elsewhere): its interval is then no reference for the shift (issue 12's tenth round)."""
+    as 0, put its shift elsewhere): its interval is then no reference for the shift (issue 12's tenth round).
+    Returns whether it was checked (False: it stands alone, and :func:`_check_arm_jackknife` judges it)."""
     h = take.hand_fit
     if not ARM_CROSS_CHECK or h is None or take.hand_biased or \
             not (h.stable >= MIN_STABLE and take.hand_inside and np.isfinite(h.ci)):
-        return
+        return False
     if not abs(f.shift - h.shift) <= h.ci:
         raise take.refuse(f"the arm method's estimate {f.shift * 1000:.1f} ms lies outside the 95 % interval "
                           f"{h.shift * 1000:.1f} +- {h.ci * 1000:.1f} ms of the shape-free hand fit, whose draws agree "
                           f"({h.stable:.0%}): the arm's assumed shape, or the hand fit, is biased")
+    return True
+
+
+def _check_arm_jackknife(take: Take, c: tuple, f: _Fit, alone: bool) -> float:
+    """The arm method's jackknife (``ARM_JACKKNIFE``): 1.96 jackknife standard errors of its shift with each 0.5 s
+    piece with informative motion left out in turn (the pieces' Pearson sums without it: no pass over the frames
+    again). Where the arm stands alone (:func:`_check_shape_free` had no hand fit to check it against) on a take with
+    under ``JACKKNIFE_MOTION_S`` of motion it must be within ``ARM_MAX_CI_S``: its bootstrap half-width, from a few
+    moves of the hand, is too narrow where one move's change lies to one side of the drawn arm (issue 12's
+    seventeenth round). Returns the half-width (NaN with a drift applied or the gate's motion off)."""
+    if JACKKNIFE_MOTION_S <= 0 or f.applied:
+        return float("nan")
+    fit, score, present = c[0], c[1], c[5]
+    half = 1.96 * jackknife([peak(fit.grid, score(np.delete(present, i)))[0] for i in range(len(present))])
+    if ARM_JACKKNIFE and alone and take.motion_s < JACKKNIFE_MOTION_S and not half <= ARM_MAX_CI_S:
+        raise take.refuse(f"the arm method's estimate {f.shift * 1000:.1f} ms, with no shape-free hand fit to check "
+                          f"it against, is not precise enough with each {BLOCK_S:g} s piece of the take left out in "
+                          f"turn (95 % +-{half * 1000:.1f} ms, jackknife over {len(present)} pieces; need "
+                          f"+-{ARM_MAX_CI_S * 1000:.0f} ms with under {JACKKNIFE_MOTION_S:g} s of motion, here "
+                          f"{take.motion_s:.1f} s): it rests on a few moves of the hand")
+    return float(half)
 
 
 def estimate_shift(
@@ -820,8 +845,11 @@ def _estimate_with(take: Take, name: str, window_s: float) -> tuple[SyncEstimate
     robust = _check_robust(take, fit, r, f) if method == "centroid" else float("nan")
     free, offset = _check_offset(take, fit, f) if method == "centroid" else (float("nan"), float("nan"))
     jack = _check_jackknife(take, fit, f, present) if method == "centroid" else float("nan")
+    alone = False
     if method in ("arm", "hand+arm"):
-        _check_shape_free(take, arm_alone or f)  # the arm's own shift, combined or not
+        alone = not _check_shape_free(take, arm_alone or f)  # the arm's own shift, combined or not
+    if method == "arm":
+        jack = _check_arm_jackknife(take, c, f, alone)
     # the evidence: image change in the ROI at the hand, and the MoCap hand motion, at the estimate
     ev = measure_evidence(take.frames(), take.hand, take.keep, take.t0, f.shift, f.drift_ppm * 1e-6 if f.applied else 0.0)
     est = SyncEstimate(
@@ -851,6 +879,7 @@ def _estimate_with(take: Take, name: str, window_s: float) -> tuple[SyncEstimate
         offset_free_shift_s=free,
         offset_px=offset,
         jackknife_ci_s=jack,
+        arm_alone=method == "arm" and alone,
         **({"hand_shift_s": take.hand_fit.shift, "hand_ci_s": take.hand_fit.ci, "hand_stable": take.hand_fit.stable,
             "hand_biased": take.hand_biased} if method in ("arm", "hand+arm") and take.hand_fit is not None else {}),
         **({"arm_shift_s": arm_alone.shift, "arm_ci_s": arm_alone.ci} if arm_alone is not None else {}),

@@ -61,6 +61,11 @@ JACKKNIFE_MOTION_S = 4.0  # hand method (0: off): on a take with under this many
 # their truth outside their own 95 % interval. On takes with more motion the jackknife is wider than it needs to be
 # (it refused right sweeping estimates on zoo 0): there the fit rests on many moves. Issue 12's fifteenth round
 # (docs/sync.md "How the gates were set")
+ARM_JACKKNIFE = True  # arm method standing alone (no shape-free hand fit to check it against, ARM_CROSS_CHECK): on
+# a take with under JACKKNIFE_MOTION_S of informative motion its jackknife 95 % half-width (each 0.5 s piece left out
+# in turn) must be within ARM_MAX_CI_S too, as the hand method's must within its gate: a drawn arm's fit on a few moves
+# of the hand has the same trade of a move's one-sided change against the shift (issue 12's seventeenth round,
+# docs/sync.md "How the gates were set"; False: the rounds before)
 TUKEY_C = 4.685  # the biweight's cut-off in scales (1.4826 MAD): 95 % efficiency on Gaussian residuals
 CLIP_FRACTION = 0.03  # wide search: a centroid farther than this (x image width) from the line counts as this far
 ARM_STEP_S = 0.002  # arm method: candidate spacing of its fine pass

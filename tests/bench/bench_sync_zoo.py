@@ -10,7 +10,7 @@ only the two bands' combination (sixteenth round, tried; the split centroid's co
 ZOO_SPLIT_FIRST=0 the order before the sixteenth round (the two bands' combination before the split centroid's); with ZOO_NO_SPLIT_CHECK=1 the
 split-centroid check (issue 12's fifth round); with ZOO_NO_ARM_CHECK=1 the arm method's cross-check against the hand
 fit (issue 12's sixth round); with ZOO_NO_PRECISE_STABLE=1 the precision gate's 95 % of the draws at the peak
-(issue 12's seventh round); with ZOO_NO_ROBUST=1 the biweight agreement gate (ninth round); with ZOO_NO_OFFSET=1 the offset gate (tenth round); with ZOO_JACKKNIFE_MOTION=0 the jackknife gate (fifteenth round; 1e9: on every take, not only those with under 4 s of motion); with ZOO_NO_JOINT=1 the hand+arm combination
+(issue 12's seventh round); with ZOO_NO_ROBUST=1 the biweight agreement gate (ninth round); with ZOO_NO_OFFSET=1 the offset gate (tenth round); with ZOO_JACKKNIFE_MOTION=0 the jackknife gate (fifteenth round; 1e9: on every take, not only those with under 4 s of motion); with ZOO_NO_ARM_JACKKNIFE=1 the arm's jackknife gate where it stands alone (seventeenth round); with ZOO_NO_JOINT=1 the hand+arm combination
 (eleventh round; ZOO_JOINT_MAX_CI=0.006 sets its half-width); with ZOO_ARM_RADII=0.045 the arm method's one capsule
 of the rounds before the twelfth (0.045,0.09: the twelfth round's two; 0.03,0.045,0.0675,0.09: four, tried in the
 thirteenth); with ZOO_MAX_CI=0.005 the hand method's precision gate before the fourteenth round (4 ms since); with ZOO_RETRIM_MADS=4 the hand method's second trim at the fitted shift (eighth round, not the
@@ -87,6 +87,8 @@ def run_one(session_dir: str | Path, estimator: str = "new", window: tuple[float
                 E.SPLIT_FIRST = os.environ["ZOO_SPLIT_FIRST"] == "1"  # sixteenth round; 0: the rounds before)
             if os.environ.get("ZOO_NO_BANDS"):  # no bands' combination, the split centroid's only (sixteenth round)
                 E.BAND_CHECK = os.environ["ZOO_NO_BANDS"] != "1"
+            if os.environ.get("ZOO_NO_ARM_JACKKNIFE"):  # before issue 12's seventeenth round: an arm estimate that
+                E.ARM_JACKKNIFE = False  # stands alone is not gated on its jackknife (it is still reported)
             if os.environ.get("ZOO_NO_JOINT"):  # before issue 12's eleventh round: no hand+arm combination
                 E.JOINT_MAX_CI_S = 0.0
             if os.environ.get("ZOO_JOINT_MAX_CI"):  # the hand+arm combination's half-width (s), e.g. looser, to
@@ -139,7 +141,7 @@ def run_one(session_dir: str | Path, estimator: str = "new", window: tuple[float
                        offset_px=getattr(est, "offset_px", np.nan),
                        jackknife_ci_ms=getattr(est, "jackknife_ci_s", np.nan) * 1000,
                        arm_shift_s=getattr(est, "arm_shift_s", np.nan), arm_ci_ms=getattr(est, "arm_ci_s", np.nan) * 1000,
-                       arm_radius_m=getattr(est, "arm_radius_m", np.nan))
+                       arm_radius_m=getattr(est, "arm_radius_m", np.nan), arm_alone=getattr(est, "arm_alone", None))
     except SyncError as e:
         row.update(outcome="refused", reason=str(e).split("shift: ", 1)[-1][:400])
     row["cpu_s"] = time.perf_counter() - t0
