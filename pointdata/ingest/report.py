@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..sync import Evidence
-from ..sync.gates import JACKKNIFE_MOTION_S, MAX_CI_S, OFFSET_AGREE_S, ROBUST_AGREE_S
+from ..sync.gates import ARM_MAX_CI_S, JACKKNIFE_MOTION_S, MAX_CI_S, OFFSET_AGREE_S, ROBUST_AGREE_S
 
 
 @dataclass
@@ -117,12 +117,20 @@ def _method_line(e: dict) -> str:
         h, ci, st = e.get("hand_shift_s", nan), e.get("hand_ci_s", nan), e.get("hand_stable", nan)
         biased = e.get("hand_biased", "")  # the hand gate that refused it as biased: "biweight" or "offset"
         if biased and h == h:
-            return (f"  method arm ({capsule}); the shape-free hand fit of the take ({h * 1000:.2f} ms) was "
+            line = (f"  method arm ({capsule}); the shape-free hand fit of the take ({h * 1000:.2f} ms) was "
                     f"refused as biased by the {biased} gate, so it was not checked against it")
-        if h == h and ci == ci:
-            return (f"  method arm ({capsule}); the shape-free hand fit of the take: {h * 1000:.2f} +- "
+        elif h == h and ci == ci:
+            line = (f"  method arm ({capsule}); the shape-free hand fit of the take: {h * 1000:.2f} +- "
                     f"{ci * 1000:.2f} ms, {st:.0%} of its draws agree (the arm's shift must lie inside it when they do)")
-        return f"  method arm ({capsule}); no shape-free hand fit to check it against"
+        else:
+            line = f"  method arm ({capsule}); no shape-free hand fit to check it against"
+        jack = e.get("jackknife_ci_s", nan)
+        if jack == jack:
+            here = " (here)" if e.get("arm_alone") else ""
+            line += (f"; with each 0.5 s piece left out in turn: +- {jack * 1000:.2f} ms (jackknife, 95 %; must be "
+                     f"within {ARM_MAX_CI_S * 1000:.0f} ms where the arm stands alone{here} on takes with under "
+                     f"{JACKKNIFE_MOTION_S:g} s of motion)")
+        return line
     return f"  method {method}"
 
 
