@@ -11,6 +11,7 @@ from pointdata.session import load_session
 from pointdata.sources import open_recording
 from pointdata.sync import estimate as E
 from pointdata.sync.arm import DIFF_THRESHOLD, ArmGeometry, arm_pass, changed_pixels, pair_sums
+from pointdata.sync.gates import ARM_MAX_CI_S
 from tests.factories import make_session
 
 
@@ -156,7 +157,7 @@ def test_an_arm_fit_that_stands_alone_on_a_few_moves_is_refused_by_its_jackknife
     loo = [E.peak(c[0].grid, c[1](np.delete(c[5], i)))[0] for i in range(3)]
     assert loo[2] == pytest.approx(0.0005, abs=1e-4) and loo[0] == pytest.approx(0.0065, abs=1e-4)
     half = 1.96 * jackknife(loo)
-    assert half > E.ARM_MAX_CI_S
+    assert half > ARM_MAX_CI_S
     with pytest.raises(E.SyncError, match=r"no shape-free hand fit.*jackknife over 3 pieces.*here 1\.1 s"):
         E._check_arm_jackknife(_Take(1.1), c, f, alone=True)
     assert E._check_arm_jackknife(_Take(1.1), c, f, alone=False) == pytest.approx(half)
@@ -166,6 +167,11 @@ def test_an_arm_fit_that_stands_alone_on_a_few_moves_is_refused_by_its_jackknife
     monkeypatch.setattr(E, "ARM_JACKKNIFE", True)
     # three pieces that agree: passes alone
     near = _arm_candidate([0.0, 0.001, 0.0005])
-    assert E._check_arm_jackknife(_Take(1.1), near, f, alone=True) <= E.ARM_MAX_CI_S
+    assert E._check_arm_jackknife(_Take(1.1), near, f, alone=True) <= ARM_MAX_CI_S
+    # a piece without which the fit peaks on its grid's edge: infinite (no shift inside the grid), refused alone
+    edge = _arm_candidate([0.0, 0.001, 0.2])  # the third piece's parabola dominates: without piece 0 or 1 still there
+    assert E._check_arm_jackknife(_Take(1.1), edge, f, alone=False) == np.inf
+    with pytest.raises(E.SyncError, match=r"\+-inf ms"):
+        E._check_arm_jackknife(_Take(1.1), edge, f, alone=True)
     # a drift applied: not computed (the grid is the drifting model's)
     assert np.isnan(E._check_arm_jackknife(_Take(1.1), c, E._Fit(c[3], 1.0, 0.001, [], 0.0, applied=True), True))

@@ -267,8 +267,13 @@ def test_the_sync_report_names_the_method_and_its_check():
     line = _method_line(dict(method="arm", hand_shift_s=0.0790, hand_ci_s=0.0070, hand_stable=0.9))
     assert "79.00 +- 7.00 ms, 90% of its draws agree" in line
     assert "no shape-free hand fit" in _method_line(dict(method="arm", hand_shift_s=nan, hand_ci_s=nan))
-    line = _method_line(dict(method="arm", hand_shift_s=nan, hand_ci_s=nan, jackknife_ci_s=0.0031, arm_alone=True))
-    assert "no shape-free hand fit" in line and "left out in turn: +- 3.10 ms" in line and "stands alone (here)" in line
+    alone = dict(method="arm", hand_shift_s=nan, hand_ci_s=nan, jackknife_ci_s=0.0031, arm_alone=True, motion_s=1.1)
+    line = _method_line(alone)
+    assert "no shape-free hand fit" in line and "left out in turn: +- 3.10 ms" in line and ": required" in line
+    assert "reported;" in _method_line(dict(alone, motion_s=6.0))  # 4 s of motion or more: not gated
+    checked = _method_line(dict(alone, hand_shift_s=0.079, hand_ci_s=0.007, hand_stable=0.9, arm_alone=False))
+    assert "79.00 +- 7.00 ms" in checked and "reported;" in checked
+    assert "left out" not in _method_line(dict(alone, jackknife_ci_s=nan))  # a drift applied: none
 
 
 def test_an_estimate_that_the_biweight_fit_does_not_share_is_refused():

@@ -126,10 +126,12 @@ def _method_line(e: dict) -> str:
             line = f"  method arm ({capsule}); no shape-free hand fit to check it against"
         jack = e.get("jackknife_ci_s", nan)
         if jack == jack:
-            here = " (here)" if e.get("arm_alone") else ""
-            line += (f"; with each 0.5 s piece left out in turn: +- {jack * 1000:.2f} ms (jackknife, 95 %; must be "
-                     f"within {ARM_MAX_CI_S * 1000:.0f} ms where the arm stands alone{here} on takes with under "
-                     f"{JACKKNIFE_MOTION_S:g} s of motion)")
+            gated = e.get("arm_alone") and e.get("motion_s", nan) < JACKKNIFE_MOTION_S
+            rule = (f"within {ARM_MAX_CI_S * 1000:.0f} ms: required, the arm standing alone on under "
+                    f"{JACKKNIFE_MOTION_S:g} s of motion" if gated else
+                    f"reported; required within {ARM_MAX_CI_S * 1000:.0f} ms where the arm stands alone on under "
+                    f"{JACKKNIFE_MOTION_S:g} s of motion")
+            line += f"; with each 0.5 s piece left out in turn: +- {jack * 1000:.2f} ms (jackknife, 95 %; {rule})"
         return line
     return f"  method {method}"
 

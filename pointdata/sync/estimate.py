@@ -52,7 +52,6 @@ from .gates import (
     ADVICE,
     ARM_CROSS_CHECK,
     ARM_JACKKNIFE,
-    ARM_MAX_CI_S,
     ARM_STEP_S,
     BLOCK_S,
     BAND_AGREE_SIGMAS,
@@ -126,8 +125,9 @@ class SyncEstimate:
     offset_free_shift_s: float = float("nan")  # hand method: the same frames' shift with the arm's offset from the
     # finger axis taken as 0 (OFFSET_AGREE_S)
     offset_px: float = float("nan")  # hand method: that offset as fitted with the shift
-    jackknife_ci_s: float = float("nan")  # hand and arm methods: the 95 % half-width with each 0.5 s piece left out in
-    # turn (JACKKNIFE_MOTION_S: gated on takes with less motion than that; the arm's where it stands alone, ARM_JACKKNIFE)
+    jackknife_ci_s: float = float("nan")  # hand and arm methods: the 95 % half-width with each 0.5 s piece left out
+    # in turn (JACKKNIFE_MOTION_S: gated on takes with less motion than that; the arm's where it stands alone,
+    # ARM_JACKKNIFE; NaN for hand+arm and for the arm with a drift applied)
     arm_alone: bool = False  # arm method: no shape-free hand fit to check it against (ARM_CROSS_CHECK): it stood alone
     hand_biased: str = ""  # arm method: the hand gate that refused the take's hand fit as biased ("biweight", "offset";
     # then the arm was not checked against it), else ""
@@ -615,16 +615,24 @@ def _check_arm_jackknife(take: Take, c: tuple, f: _Fit, alone: bool) -> float:
     again). Where the arm stands alone (:func:`_check_shape_free` had no hand fit to check it against) on a take with
     under ``JACKKNIFE_MOTION_S`` of motion it must be within ``ARM_MAX_CI_S``: its bootstrap half-width, from a few
     moves of the hand, is too narrow where one move's change lies to one side of the drawn arm (issue 12's
-    seventeenth round). Returns the half-width (NaN with a drift applied or the gate's motion off)."""
+    seventeenth round). A piece without which the fit peaks on its grid's edge makes it infinite (refused where it
+    is gated), as in the hand method's. Returns the half-width (NaN with a drift applied, whose fit is on the drifting
+    model's grid, or with ``JACKKNIFE_MOTION_S`` 0)."""
     if JACKKNIFE_MOTION_S <= 0 or f.applied:
         return float("nan")
     fit, score, present = c[0], c[1], c[5]
-    half = 1.96 * jackknife([peak(fit.grid, score(np.delete(present, i)))[0] for i in range(len(present))])
-    if ARM_JACKKNIFE and alone and take.motion_s < JACKKNIFE_MOTION_S and not half <= ARM_MAX_CI_S:
+    loo = np.full(len(present), np.nan)  # NaN where the fit without the piece peaks on its grid's edge (as the hand's)
+    for i in range(len(present)):
+        x, j = peak(fit.grid, score(np.delete(present, i)))
+        if 0 < j < len(fit.grid) - 1:
+            loo[i] = x
+    half = 1.96 * jackknife(loo)  # infinite with such a piece, or with fewer than 2 pieces
+    need = max_ci_s("arm")
+    if ARM_JACKKNIFE and alone and take.motion_s < JACKKNIFE_MOTION_S and not half <= need:
         raise take.refuse(f"the arm method's estimate {f.shift * 1000:.1f} ms, with no shape-free hand fit to check "
                           f"it against, is not precise enough with each {BLOCK_S:g} s piece of the take left out in "
                           f"turn (95 % +-{half * 1000:.1f} ms, jackknife over {len(present)} pieces; need "
-                          f"+-{ARM_MAX_CI_S * 1000:.0f} ms with under {JACKKNIFE_MOTION_S:g} s of motion, here "
+                          f"+-{need * 1000:.0f} ms with under {JACKKNIFE_MOTION_S:g} s of motion, here "
                           f"{take.motion_s:.1f} s): it rests on a few moves of the hand")
     return float(half)
 
@@ -831,12 +839,12 @@ def _estimate_with(take: Take, name: str, window_s: float) -> tuple[SyncEstimate
     f = _drift(take, method, fit, wins, present, rng, f)
     if method == "centroid":
         take.hand_fit = f
-    arm_alone, tried = None, ""
+    arm_own, tried = None, ""
     if method == "arm" and not (f.applied or f.detected) and not _precise(f, method):
         joint = _joint(take, c)
         both = replace(f, shift=joint[3], stable=joint[6], ci=joint[7]) if joint is not None else None
         if both is not None and _precise(both, "hand+arm"):  # the arm's fit combined with the hand's, as one
-            arm_alone, method, f = f, "hand+arm", both
+            arm_own, method, f = f, "hand+arm", both
         elif both is not None:  # say how near the combination came
             tried = (f" (the arm's fit combined with the take's hand fit: {both.shift * 1000:.1f} ms "
                      f"+-{both.ci * 1000:.1f} ms, {both.stable:.0%} of its draws at its peak; need "
@@ -847,7 +855,7 @@ def _estimate_with(take: Take, name: str, window_s: float) -> tuple[SyncEstimate
     jack = _check_jackknife(take, fit, f, present) if method == "centroid" else float("nan")
     alone = False
     if method in ("arm", "hand+arm"):
-        alone = not _check_shape_free(take, arm_alone or f)  # the arm's own shift, combined or not
+        alone = not _check_shape_free(take, arm_own or f)  # the arm's own shift, combined or not
     if method == "arm":
         jack = _check_arm_jackknife(take, c, f, alone)
     # the evidence: image change in the ROI at the hand, and the MoCap hand motion, at the estimate
@@ -882,7 +890,7 @@ def _estimate_with(take: Take, name: str, window_s: float) -> tuple[SyncEstimate
         arm_alone=method == "arm" and alone,
         **({"hand_shift_s": take.hand_fit.shift, "hand_ci_s": take.hand_fit.ci, "hand_stable": take.hand_fit.stable,
             "hand_biased": take.hand_biased} if method in ("arm", "hand+arm") and take.hand_fit is not None else {}),
-        **({"arm_shift_s": arm_alone.shift, "arm_ci_s": arm_alone.ci} if arm_alone is not None else {}),
+        **({"arm_shift_s": arm_own.shift, "arm_ci_s": arm_own.ci} if arm_own is not None else {}),
         **({"arm_radius_m": meth.radius_m} if method in ("arm", "hand+arm") else {}),
     )
     return est, ev

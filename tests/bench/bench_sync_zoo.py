@@ -71,7 +71,8 @@ def run_one(session_dir: str | Path, estimator: str = "new", window: tuple[float
             if os.environ.get("ZOO_NO_SPLIT_CHECK"):  # the estimator before issue 12's fifth round: no split centroid
                 E.SPLIT_CHECK = False
             if os.environ.get("ZOO_NO_ARM_CHECK"):  # the estimator before issue 12's sixth round: no arm cross-check
-                E.ARM_CROSS_CHECK = False
+                E.ARM_CROSS_CHECK = False  # (and so no jackknife gate for an arm that stands alone, seventeenth round:
+                E.ARM_JACKKNIFE = False  # without the cross-check every arm estimate would stand alone)
             if os.environ.get("ZOO_NO_PRECISE_STABLE"):  # before issue 12's seventh round: 75 % of the draws suffice
                 E.PRECISE_MIN_STABLE = 0.0
             if os.environ.get("ZOO_NO_ROBUST"):  # before issue 12's ninth round: no biweight agreement gate
