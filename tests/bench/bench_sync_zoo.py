@@ -4,21 +4,29 @@
     nice -n 15 .venv/bin/python tests/bench/bench_sync_zoo.py --count 64 --root /tmp/zoo12 --estimator legacy
 
 or ``pytest -m bench tests/bench/bench_sync_zoo.py -s`` (the whole zoo, new estimator: no wrong estimate).
-Sessions are generated once under ``--root`` and reused. With ZOO_NO_BAND_CHECK=1 in the environment every
-combination of the hand method's fits is switched off (the estimator before the fourth round); with ZOO_NO_BANDS=1
-only the two bands' combination (sixteenth round, tried; the split centroid's combinations kept); with
-ZOO_SPLIT_FIRST=0 the order before the sixteenth round (the two bands' combination before the split centroid's); with ZOO_NO_SPLIT_CHECK=1 the
-split-centroid check (issue 12's fifth round); with ZOO_NO_ARM_CHECK=1 the arm method's cross-check against the hand
-fit (issue 12's sixth round); with ZOO_NO_PRECISE_STABLE=1 the precision gate's 95 % of the draws at the peak
-(issue 12's seventh round); with ZOO_NO_ROBUST=1 the biweight agreement gate (ninth round); with ZOO_NO_OFFSET=1 the offset gate (tenth round); with ZOO_JACKKNIFE_MOTION=0 the jackknife gate (fifteenth round; 1e9: on every take, not only those with under 4 s of motion); with ZOO_NO_ARM_JACKKNIFE=1 the arm's jackknife gate where it stands alone (seventeenth round); with ZOO_NO_JOINT=1 the hand+arm combination
-(eleventh round; ZOO_JOINT_MAX_CI=0.006 sets its half-width); with ZOO_ARM_RADII=0.045 the arm method's one capsule
-of the rounds before the twelfth (0.045,0.09: the twelfth round's two; 0.03,0.045,0.0675,0.09: four, tried in the
-thirteenth); with ZOO_MAX_CI=0.005 the hand method's precision gate before the fourteenth round (4 ms since); with ZOO_RETRIM_MADS=4 the hand method's second trim at the fitted shift (eighth round, not the
-default). Each row lists the ``combinations`` that ``combine_bands`` made (weights, half-width, the two fits'
-errors); ``--rows`` and every run print the calibration table (:func:`calibration`). An
-estimate is *right* when it is within
-5 ms of the true latency, *wrong* otherwise; a refusal (SyncError) is counted apart. ``--jobs``
-sessions run in parallel processes.
+Sessions are generated once under ``--root`` and reused. Environment knobs, each giving back one earlier round's
+estimator (or one tried and not kept):
+
+- ZOO_NO_BAND_CHECK=1: every combination of the hand method's fits off (the estimator before the fourth round);
+- ZOO_NO_BANDS=1: only the two bands' combination off (sixteenth round, tried; the split centroid's combinations kept);
+- ZOO_SPLIT_FIRST=0: the order before the sixteenth round (the two bands' combination before the split centroid's);
+- ZOO_NO_SPLIT_CHECK=1: the split-centroid check off (fifth round);
+- ZOO_NO_ARM_CHECK=1: the arm method's cross-check against the hand fit off (sixth round; with it the arm's jackknife
+  gate of the seventeenth, as every arm estimate would then stand alone);
+- ZOO_NO_PRECISE_STABLE=1: the precision gate's 95 % of the draws at the peak off (seventh round);
+- ZOO_NO_ROBUST=1: the biweight agreement gate off (ninth round); ZOO_NO_OFFSET=1: the offset gate off (tenth);
+- ZOO_JACKKNIFE_MOTION=0: the jackknife gate off (fifteenth round; 1e9: on every take, not only under 4 s of motion);
+- ZOO_NO_ARM_JACKKNIFE=1: the arm's jackknife gate where it stands alone off (seventeenth round);
+- ZOO_NO_JOINT=1: the hand+arm combination off (eleventh round; ZOO_JOINT_MAX_CI=0.006 sets its half-width);
+- ZOO_ARM_RADII=0.045: the arm method's one capsule of the rounds before the twelfth (0.045,0.09: the twelfth round's
+  two; 0.03,0.045,0.0675,0.09: four, tried in the thirteenth);
+- ZOO_MAX_CI=0.005: the hand method's precision gate before the fourteenth round (4 ms since);
+- ZOO_RETRIM_MADS=4: the hand method's second trim at the fitted shift (eighth round, not the default).
+
+Each row lists the ``combinations`` that ``combine_bands`` made (weights, half-width, the two fits' errors); ``--rows``
+and every run print the calibration table (:func:`calibration`). An estimate is *right* when it is within 5 ms of the
+true latency, *wrong* otherwise; a refusal (SyncError) is counted apart. ``--jobs`` sessions run in parallel
+processes.
 """
 
 from __future__ import annotations
