@@ -12,7 +12,7 @@ import warnings
 
 import numpy as np
 
-from .correlation import chunks, peak, robust_scale
+from .correlation import chunks, interior_peak, peak, robust_scale
 from .gates import BLOCK_S, TUKEY_C
 from .hand_track import HandTrack
 
@@ -158,12 +158,7 @@ class CentroidFit:
         grid = np.asarray(grid, float)
         a = self.sums(grid, slope)
         tot = a.sum(axis=0)
-        out = np.full(len(blocks), np.nan)
-        for i, k in enumerate(np.asarray(blocks, int)):
-            x, j = peak(grid, _least_squares_score(tot - a[k]))
-            if 0 < j < len(grid) - 1:
-                out[i] = x
-        return out
+        return np.array([interior_peak(grid, _least_squares_score(tot - a[k])) for k in np.asarray(blocks, int)])
 
     def jackknife_se(self, grid: np.ndarray, blocks: np.ndarray, slope: float = 0.0) -> float:
         """Leave-one-block-out (jackknife) standard error of the least-squares shift (s): the fit made again, offset and

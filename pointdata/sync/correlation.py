@@ -77,6 +77,13 @@ def peak(grid: np.ndarray, r: np.ndarray) -> tuple[float, int]:
     return x, i
 
 
+def interior_peak(grid: np.ndarray, r: np.ndarray) -> float:
+    """:func:`peak`'s candidate where it lies inside the grid; NaN on the grid's edge (the optimum may lie beyond it) or
+    with none: a jackknife's leave-one-out shift (``CentroidFit.loo_shifts``, the arm method's jackknife)."""
+    x, j = peak(grid, r)
+    return x if 0 < j < len(grid) - 1 else float("nan")
+
+
 
 
 class MotionModel:

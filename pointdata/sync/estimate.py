@@ -46,7 +46,7 @@ from ..errors import SyncError
 from ..session import Session, SyncConfig
 from ..sources.base import Frame, PoseTrack
 from .centroid import jackknife
-from .correlation import peak, robust_scale
+from .correlation import interior_peak, peak, robust_scale
 from .evidence import Evidence, measure_evidence
 from .gates import (
     ADVICE,
@@ -621,11 +621,7 @@ def _check_arm_jackknife(take: Take, c: tuple, f: _Fit, alone: bool) -> float:
     if JACKKNIFE_MOTION_S <= 0 or f.applied:
         return float("nan")
     fit, score, present = c[0], c[1], c[5]
-    loo = np.full(len(present), np.nan)  # NaN where the fit without the piece peaks on its grid's edge (as the hand's)
-    for i in range(len(present)):
-        x, j = peak(fit.grid, score(np.delete(present, i)))
-        if 0 < j < len(fit.grid) - 1:
-            loo[i] = x
+    loo = [interior_peak(fit.grid, score(np.delete(present, i))) for i in range(len(present))]  # NaN on the edge
     half = 1.96 * jackknife(loo)  # infinite with such a piece, or with fewer than 2 pieces
     need = max_ci_s("arm")
     if ARM_JACKKNIFE and alone and take.motion_s < JACKKNIFE_MOTION_S and not half <= need:
