@@ -50,6 +50,7 @@ from .correlation import interior_peak, peak, robust_scale
 from .evidence import Evidence, measure_evidence
 from .gates import (
     ADVICE,
+    ARM_CHECK_WIDEN,
     ARM_CROSS_CHECK,
     ARM_JACKKNIFE,
     ARM_STEP_S,
@@ -129,6 +130,8 @@ class SyncEstimate:
     # in turn (JACKKNIFE_MOTION_S: gated on takes with less motion than that; the arm's where it stands alone,
     # ARM_JACKKNIFE; NaN for hand+arm and for the arm with a drift applied)
     arm_alone: bool = False  # arm method: no shape-free hand fit to check it against (ARM_CROSS_CHECK): it stood alone
+    arm_outside_hand: bool = False  # arm method: its shift outside the hand fit's own 95 % interval but inside it
+    # widened ARM_CHECK_WIDEN times, so the hand fit was no evidence either way: it stood alone (arm_alone)
     hand_biased: str = ""  # arm method: the hand gate that refused the take's hand fit as biased ("biweight", "offset";
     # then the arm was not checked against it), else ""
     arm_shift_s: float = float("nan")  # method "hand+arm": the arm method's own shift and 95 % half-width, combined with
@@ -172,6 +175,8 @@ class Take:
     hand_biased: str = ""  # the hand gate that found that fit biased ("biweight", "offset"): then it is no reference
     hand_candidate: tuple | None = None  # the hand method's fine candidate of that fit (JOINT_MAX_CI_S) ...
     hand_peak_ok: bool = False  # ... and whether it passed the edge, fit and ambiguity gates
+    arm_outside_hand: bool = False  # the arm's shift outside the hand fit's own interval, inside it widened
+    # (ARM_CHECK_WIDEN): the arm stood alone
 
     @property
     def hand_inside(self) -> bool:
@@ -586,27 +591,39 @@ def _joint(take: Take, arm: tuple) -> tuple | None:
     return combine_bands(h, arm, different_evidence=True)
 
 
-def _check_shape_free(take: Take, f: _Fit) -> bool:
+def _check_shape_free(take: Take, f: _Fit, combined: bool = False) -> bool:
     """The arm method's cross-check (``ARM_CROSS_CHECK``): its capsule model assumes an arm's shape, and its bootstrap
     half-width cannot see the bias of a wrong shape (a bent arm, a sleeve that matches the background), so where the
     shape-free hand fit of the same take (refused by the hand method's own gates, typically for precision) is
     consistent over the take (its draws agree, ``MIN_STABLE``, and its peak is inside its grid), the arm's estimate is
-    refused outside that fit's 95 % interval: one of the two is biased, and which cannot be told. Where the hand fit's
-    draws do not agree, or its peak is on its grid's edge, or the hand method was not tried (method "arm" alone) or
-    made no fit, there is no shape-free evidence either way and the arm method stands alone, as before (on the zoos
-    looked at, every arm estimate in that case was right: docs/sync.md "How the gates were set"). So it does where
-    the hand fit was refused as biased (``take.hand_biased``: its frames under the biweight, or with the offset taken
-    as 0, put its shift elsewhere): its interval is then no reference for the shift (issue 12's tenth round).
-    Returns whether it was checked (False: it stands alone, and :func:`_check_arm_jackknife` judges it)."""
+    refused outside that fit's 95 % interval widened ``ARM_CHECK_WIDEN`` times (the refused hand fits' intervals are
+    too narrow: that much holds their truth 95 % of the time on the zoos): one of the two is biased, and which cannot
+    be told. Between the fit's own interval and the widened one the hand fit is no evidence either way, and the arm
+    stands alone (issue 12's eighteenth round); ``combined`` (hand+arm, the arm's own shift): refused there too, as the
+    combination weighs the hand fit by its own half-width. Where the hand fit's draws do not agree, or its peak is on
+    its grid's edge, or the hand method was not tried (method "arm" alone) or made no fit, there is no shape-free
+    evidence either way and the arm method stands alone, as before (on the zoos looked at, every arm estimate in that
+    case was right: docs/sync.md "How the gates were set"). So it does where the hand fit was refused as biased
+    (``take.hand_biased``: its frames under the biweight, or with the offset taken as 0, put its shift elsewhere): its
+    interval is then no reference for the shift (issue 12's tenth round). Returns whether it was checked (False: it
+    stands alone, and :func:`_check_arm_jackknife` judges it); ``take.arm_outside_hand`` says whether it lay between
+    the two intervals."""
     h = take.hand_fit
     if not ARM_CROSS_CHECK or h is None or take.hand_biased or \
             not (h.stable >= MIN_STABLE and take.hand_inside and np.isfinite(h.ci)):
         return False
-    if not abs(f.shift - h.shift) <= h.ci:
+    off = abs(f.shift - h.shift)
+    if off <= h.ci:
+        return True
+    wide = h.ci * (1.0 if combined else ARM_CHECK_WIDEN)
+    if not off <= wide:
+        within = "" if combined or ARM_CHECK_WIDEN == 1 else f", nor inside it widened {ARM_CHECK_WIDEN:g}x (+- " \
+                                                             f"{wide * 1000:.1f} ms)"
         raise take.refuse(f"the arm method's estimate {f.shift * 1000:.1f} ms lies outside the 95 % interval "
                           f"{h.shift * 1000:.1f} +- {h.ci * 1000:.1f} ms of the shape-free hand fit, whose draws agree "
-                          f"({h.stable:.0%}): the arm's assumed shape, or the hand fit, is biased")
-    return True
+                          f"({h.stable:.0%}){within}: the arm's assumed shape, or the hand fit, is biased")
+    take.arm_outside_hand = True
+    return False
 
 
 def _check_arm_jackknife(take: Take, c: tuple, f: _Fit, alone: bool) -> float:
@@ -851,7 +868,7 @@ def _estimate_with(take: Take, name: str, window_s: float) -> tuple[SyncEstimate
     jack = _check_jackknife(take, fit, f, present) if method == "centroid" else float("nan")
     alone = False
     if method in ("arm", "hand+arm"):
-        alone = not _check_shape_free(take, arm_own or f)  # the arm's own shift, combined or not
+        alone = not _check_shape_free(take, arm_own or f, combined=arm_own is not None)  # the arm's own shift
     if method == "arm":
         jack = _check_arm_jackknife(take, c, f, alone)
     # the evidence: image change in the ROI at the hand, and the MoCap hand motion, at the estimate
@@ -884,6 +901,7 @@ def _estimate_with(take: Take, name: str, window_s: float) -> tuple[SyncEstimate
         offset_px=offset,
         jackknife_ci_s=jack,
         arm_alone=method == "arm" and alone,
+        arm_outside_hand=method == "arm" and take.arm_outside_hand,
         **({"hand_shift_s": take.hand_fit.shift, "hand_ci_s": take.hand_fit.ci, "hand_stable": take.hand_fit.stable,
             "hand_biased": take.hand_biased} if method in ("arm", "hand+arm") and take.hand_fit is not None else {}),
         **({"arm_shift_s": arm_own.shift, "arm_ci_s": arm_own.ci} if arm_own is not None else {}),

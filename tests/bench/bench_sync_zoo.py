@@ -17,6 +17,8 @@ estimator (or one tried and not kept):
 - ZOO_NO_ROBUST=1: the biweight agreement gate off (ninth round); ZOO_NO_OFFSET=1: the offset gate off (tenth);
 - ZOO_JACKKNIFE_MOTION=0: the jackknife gate off (fifteenth round; 1e9: on every take, not only under 4 s of motion);
 - ZOO_NO_ARM_JACKKNIFE=1: the arm's jackknife gate where it stands alone off (seventeenth round);
+- ZOO_ARM_CHECK_WIDEN=1: the arm's cross-check against the hand fit's own 95 % interval, the rounds before the
+  eighteenth (1.55 since: that interval widened, the arm standing alone between the two);
 - ZOO_NO_JOINT=1: the hand+arm combination off (eleventh round; ZOO_JOINT_MAX_CI=0.006 sets its half-width);
 - ZOO_ARM_RADII=0.045: the arm method's one capsule of the rounds before the twelfth (0.045,0.09: the twelfth round's
   two; 0.03,0.045,0.0675,0.09: four, tried in the thirteenth);
@@ -98,6 +100,9 @@ def run_one(session_dir: str | Path, estimator: str = "new", window: tuple[float
                 E.BAND_CHECK = os.environ["ZOO_NO_BANDS"] != "1"
             if os.environ.get("ZOO_NO_ARM_JACKKNIFE"):  # before issue 12's seventeenth round: an arm estimate that
                 E.ARM_JACKKNIFE = False  # stands alone is not gated on its jackknife (it is still reported)
+            if os.environ.get("ZOO_ARM_CHECK_WIDEN"):  # the arm's cross-check against the hand fit's interval
+                E.ARM_CHECK_WIDEN = float(os.environ["ZOO_ARM_CHECK_WIDEN"])  # widened this much (1: before the
+                # eighteenth round)
             if os.environ.get("ZOO_NO_JOINT"):  # before issue 12's eleventh round: no hand+arm combination
                 E.JOINT_MAX_CI_S = 0.0
             if os.environ.get("ZOO_JOINT_MAX_CI"):  # the hand+arm combination's half-width (s), e.g. looser, to
@@ -150,7 +155,8 @@ def run_one(session_dir: str | Path, estimator: str = "new", window: tuple[float
                        offset_px=getattr(est, "offset_px", np.nan),
                        jackknife_ci_ms=getattr(est, "jackknife_ci_s", np.nan) * 1000,
                        arm_shift_s=getattr(est, "arm_shift_s", np.nan), arm_ci_ms=getattr(est, "arm_ci_s", np.nan) * 1000,
-                       arm_radius_m=getattr(est, "arm_radius_m", np.nan), arm_alone=getattr(est, "arm_alone", None))
+                       arm_radius_m=getattr(est, "arm_radius_m", np.nan), arm_alone=getattr(est, "arm_alone", None),
+                       arm_outside_hand=getattr(est, "arm_outside_hand", None))
     except SyncError as e:
         row.update(outcome="refused", reason=str(e).split("shift: ", 1)[-1][:400])
     row["cpu_s"] = time.perf_counter() - t0
