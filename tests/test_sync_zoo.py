@@ -300,6 +300,32 @@ def test_an_arm_estimate_that_stands_alone_on_a_few_moves_is_refused_by_its_jack
     assert abs(old.shift_s - zoo.truth(d)["latency_s"]) > 0.005  # confidently wrong without the gate
 
 
+def test_an_arm_estimate_just_outside_a_refused_hand_fits_interval_stands_alone(tmp_path, monkeypatch):
+    # z25057 (issue 12's eighteenth round): a 12 s sweeps take at 15 fps, a straight arm 2.18x the forearm, a second
+    # person. The hand fit (3.2 ms off, +-2.8 ms) is refused: only 94 % of its draws stay at its peak. The arm's
+    # estimate (0.1 ms off) lies 3.1 ms from it: outside the hand fit's own interval, so refused until this round, but
+    # inside it widened 1.37x (gates.ARM_CHECK_WIDEN: the refused hand fits' intervals are that much too narrow on the
+    # zoos), where the hand fit is no evidence either way and the arm stands alone
+    cfg = next(c for c in zoo.zoo_configs(58, 25000) if c.seed == 25057)
+    assert cfg.motion == "sweeps" and cfg.fps == 15.0 and cfg.second_person
+    d = zoo.generate(tmp_path / cfg.name, cfg)
+    res = _ingest(d, tmp_path / "ds")
+    assert res.exit_code == 0, res.output + str(res.exception or "")
+    est = DatasetInfo.load(tmp_path / "ds").sessions[d.name]["sync_estimate"]
+    assert abs(est["shift_s"] - zoo.truth(d)["latency_s"]) <= 0.005, est["shift_s"]
+    assert est["method"] == "arm" and est["arm_outside_hand"] and est["arm_alone"], est
+    assert est["hand_ci_s"] < abs(est["shift_s"] - est["hand_shift_s"]) <= 1.37 * est["hand_ci_s"], est
+    assert "inside it widened 1.37x" in res.output and "the arm stands alone" in res.output, res.output
+    from pointdata.sync import estimate as E
+    from pointdata.sync import estimate_shift
+
+    monkeypatch.setattr(E, "ARM_CHECK_WIDEN", 1.0)  # the estimator before: the hand fit's own interval
+    s = load_session(d)
+    rec = open_recording(s)
+    with pytest.raises(SyncError, match="lies outside the 95 % interval"):
+        estimate_shift(s, rec.pose_track("camera"), rec.pose_track("finger"), rec.frames)
+
+
 def test_the_calibration_table_counts_what_the_intervals_predict():
     # tests/bench/bench_sync_zoo.py --rows prints it (docs/sync.md, sixteenth round): recomputable from saved rows
     from tests.bench.bench_sync_zoo import calibration, p_off

@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..sync import Evidence
-from ..sync.gates import ARM_MAX_CI_S, JACKKNIFE_MOTION_S, MAX_CI_S, OFFSET_AGREE_S, ROBUST_AGREE_S
+from ..sync.gates import ARM_CHECK_WIDEN, ARM_MAX_CI_S, JACKKNIFE_MOTION_S, MAX_CI_S, OFFSET_AGREE_S, ROBUST_AGREE_S
 
 
 @dataclass
@@ -119,9 +119,16 @@ def _method_line(e: dict) -> str:
         if biased and h == h:
             line = (f"  method arm ({capsule}); the shape-free hand fit of the take ({h * 1000:.2f} ms) was "
                     f"refused as biased by the {biased} gate, so it was not checked against it")
+        elif h == h and ci == ci and e.get("arm_outside_hand"):
+            line = (f"  method arm ({capsule}); the shape-free hand fit of the take: {h * 1000:.2f} +- "
+                    f"{ci * 1000:.2f} ms, {st:.0%} of its draws agree; the arm's shift lies outside that interval but "
+                    f"inside it widened {ARM_CHECK_WIDEN:g}x (+- {ci * ARM_CHECK_WIDEN * 1000:.2f} ms, as much as such "
+                    f"hand fits' intervals are too narrow on the test zoo), so it is no evidence either way and the "
+                    f"arm stands alone")
         elif h == h and ci == ci:
             line = (f"  method arm ({capsule}); the shape-free hand fit of the take: {h * 1000:.2f} +- "
-                    f"{ci * 1000:.2f} ms, {st:.0%} of its draws agree (the arm's shift must lie inside it when they do)")
+                    f"{ci * 1000:.2f} ms, {st:.0%} of its draws agree (the arm's shift must lie inside it, widened "
+                    f"{ARM_CHECK_WIDEN:g}x, when they do)")
         else:
             line = f"  method arm ({capsule}); no shape-free hand fit to check it against"
         jack = e.get("jackknife_ci_s", nan)

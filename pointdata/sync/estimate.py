@@ -597,7 +597,7 @@ def _check_shape_free(take: Take, f: _Fit, combined: bool = False) -> bool:
     shape-free hand fit of the same take (refused by the hand method's own gates, typically for precision) is
     consistent over the take (its draws agree, ``MIN_STABLE``, and its peak is inside its grid), the arm's estimate is
     refused outside that fit's 95 % interval widened ``ARM_CHECK_WIDEN`` times (the refused hand fits' intervals are
-    too narrow: that much holds their truth 95 % of the time on the zoos): one of the two is biased, and which cannot
+    too narrow: widened that much they hold their truth 95 % of the time on the zoos): one of the two is biased, and which cannot
     be told. Between the fit's own interval and the widened one the hand fit is no evidence either way, and the arm
     stands alone (issue 12's eighteenth round); ``combined`` (hand+arm, the arm's own shift): refused there too, as the
     combination weighs the hand fit by its own half-width. Where the hand fit's draws do not agree, or its peak is on

@@ -117,13 +117,15 @@ ARM_CROSS_CHECK = True  # arm method (shape-dependent: a drawn capsule): where t
 # the same take (refused by its own gates) is consistent (its draws agree, MIN_STABLE, and its peak is inside its grid),
 # the arm's shift must lie inside that fit's 95 % interval; without such a fit the arm stands alone (issue 12's sixth
 # round, docs/sync.md "How the estimate works")
-ARM_CHECK_WIDEN = 1.55  # (1: the rounds before) the hand fits the arm is checked against are refused by the hand
-# method's own gates, and their 95 % intervals are too narrow: on the twenty-two zoos (211 such fits) they held their
-# truth 86 % of the time, and 95 % at 1.55x their half-width (the 95th percentile of |error| / half-width). An arm shift
-# outside the hand fit's own interval but inside it widened this much is no evidence of bias either way at 95 %: the arm
-# then stands alone (ARM_JACKKNIFE judges it) instead of being refused; beyond it, refused as before. For hand+arm the
-# own interval stays: the combination weighs the hand fit by its own half-width, which such an arm says is too narrow
-# (z16030: 5.5 ms off with +-4.6 ms were it combined). Issue 12's eighteenth round (docs/sync.md "How the gates were set")
+ARM_CHECK_WIDEN = 1.37  # (1: the rounds before) the hand fits the arm is checked against are refused by the hand
+# method's own gates, and their 95 % intervals are too narrow: over the twenty-two zoos, of the 198 hand fits an arm
+# estimate that passed its own gates was checked against (174 with the arm inside, 24 refused), 88 % held their truth
+# inside their own interval, and 95 % inside it widened 1.37x (the 95th percentile of |error| / half-width). An arm
+# shift outside the hand fit's own interval but inside it widened this much is no evidence of bias either way at 95 %:
+# the arm then stands alone (ARM_JACKKNIFE judges it) instead of being refused; beyond it, refused as before. For
+# hand+arm the own interval stays: the combination weighs the hand fit by its own half-width, which such an arm says
+# is too narrow (z16030: 5.5 ms off with +-4.6 ms were it combined). Issue 12's eighteenth round (docs/sync.md "How
+# the gates were set")
 
 # windows and drift
 WINDOW_S = 5.0  # windows for the per-window estimates and the drift

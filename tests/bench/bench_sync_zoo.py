@@ -18,7 +18,7 @@ estimator (or one tried and not kept):
 - ZOO_JACKKNIFE_MOTION=0: the jackknife gate off (fifteenth round; 1e9: on every take, not only under 4 s of motion);
 - ZOO_NO_ARM_JACKKNIFE=1: the arm's jackknife gate where it stands alone off (seventeenth round);
 - ZOO_ARM_CHECK_WIDEN=1: the arm's cross-check against the hand fit's own 95 % interval, the rounds before the
-  eighteenth (1.55 since: that interval widened, the arm standing alone between the two);
+  eighteenth (1.37 since: that interval widened, the arm standing alone between the two);
 - ZOO_NO_JOINT=1: the hand+arm combination off (eleventh round; ZOO_JOINT_MAX_CI=0.006 sets its half-width);
 - ZOO_ARM_RADII=0.045: the arm method's one capsule of the rounds before the twelfth (0.045,0.09: the twelfth round's
   two; 0.03,0.045,0.0675,0.09: four, tried in the thirteenth);
