@@ -346,3 +346,25 @@ def test_the_calibration_table_counts_what_the_intervals_predict():
     # at 3 ms two sweeping estimates are cut: with the refused one, 3 of the 4 sweeping takes at most
     assert lines["3 ms"] == f"| 3 ms | 2 | {p_off(2.0) + p_off(1.0):.2f} | 0 | 3 of 4 (75.0 %) |"
     assert lines["4 ms"].endswith("| 1 of 4 (25.0 %) |")
+
+
+def test_the_arms_cross_check_calibration_is_recomputed_from_the_rows():
+    # gates.ARM_CHECK_WIDEN is the 95th percentile of |error| / half-width of the hand fits the arm was checked
+    # against (tests/bench/bench_sync_zoo.py --rows prints it): the accepted arm estimates checked against a hand fit
+    # (not those that stood alone) and the refusals by the check, read from their wording
+    from tests.bench.bench_sync_zoo import check_calibration, checked_hand_fits
+
+    arm = dict(outcome="right", method="arm", latency_s=0.100, sweep_s=4.0, hand_stable=0.9, hand_biased="")
+    rows = [dict(arm, estimate_s=0.1005, hand_shift_s=0.102, hand_ci_ms=4.0, arm_alone=False),  # inside: 2 ms off
+            dict(arm, estimate_s=0.1005, hand_shift_s=0.106, hand_ci_ms=5.0, arm_alone=True, arm_outside_hand=True),
+            dict(arm, estimate_s=0.1005, hand_shift_s=0.130, hand_ci_ms=9.0, arm_alone=True),  # alone: not checked
+            dict(arm, estimate_s=0.1005, hand_shift_s=0.090, hand_ci_ms=5.0, hand_stable=0.5),  # draws disagree
+            dict(arm, estimate_s=0.1005, hand_shift_s=0.090, hand_ci_ms=5.0, hand_biased="offset"),
+            dict(outcome="refused", latency_s=0.050, sweep_s=5.0, reason=(
+                "the estimate 58.0 ms is not precise enough (95 % +-5.0 ms, need +-4 ms); the arm method's estimate "
+                "50.3 ms lies outside the 95 % interval 58.0 +- 5.0 ms of the shape-free hand fit, whose draws agree "
+                "(97%): the arm's assumed shape, or the hand fit, is biased; record ..."))]
+    fits = checked_hand_fits(rows)
+    assert [(round(e, 3), ci) for e, ci, _ in fits] == [(2.0, 4.0), (6.0, 5.0), (8.0, 5.0)]
+    text = check_calibration(rows, widen=(1.0, 1.5))
+    assert "checked against: 3;" in text and "| 1x | 33.3% | 2 |" in text and "| 1.5x | 66.7% | 1 |" in text

@@ -280,6 +280,52 @@ def calibration(rows: list[dict], thresholds=(4.0, 3.75, 3.5, 3.25, 3.0)) -> str
     return "\n".join(out)
 
 
+CHECK_REFUSED = re.compile(r"arm method's estimate (-?[0-9.]+) ms lies outside the 95 % interval (-?[0-9.]+) \+- "
+                           r"([0-9.]+) ms of the shape-free hand fit, whose draws agree \(([0-9]+)%\)")
+
+
+def checked_hand_fits(rows: list[dict]) -> list[tuple[float, float, float]]:
+    """The hand fits that an arm estimate past its own gates was checked against (``ARM_CROSS_CHECK``), as (hand
+    error, hand half-width, arm - hand), ms: the accepted arm estimates that did not stand alone (draws agreeing,
+    not refused as biased, the arm inside the hand fit's own interval or, since the eighteenth round, between it and
+    the widened one), and the refusals by the check (read from the reason's wording). Recomputes
+    ``gates.ARM_CHECK_WIDEN`` (:func:`check_calibration`)."""
+    out = []
+    for r in rows:
+        t = r["latency_s"] * 1000
+        if r["outcome"] != "refused" and r.get("method") == "arm":
+            st, ci, h = r.get("hand_stable"), r.get("hand_ci_ms"), r.get("hand_shift_s")
+            if st is None or h is None or not (st >= 0.75 and ci is not None and math.isfinite(ci)) or \
+                    r.get("hand_biased") or (r.get("arm_alone") and not r.get("arm_outside_hand")):
+                continue
+            a, h = r["estimate_s"] * 1000, h * 1000
+            if abs(a - h) > ci and not r.get("arm_outside_hand"):  # (rows without arm_alone: the hand fit's peak
+                continue  # on its grid's edge, so it stood alone)
+            out.append((h - t, ci, a - h))
+        elif r["outcome"] == "refused":
+            m = CHECK_REFUSED.search(r.get("reason", ""))
+            if m:
+                a, h, ci, _ = map(float, m.groups())
+                out.append((h - t, ci, a - h))
+    return out
+
+
+def check_calibration(rows: list[dict], widen=(1.0, 1.25, 1.37, 1.5, 1.75, 2.0)) -> str:
+    """How often the hand fits that the arm is checked against hold their truth, inside their own 95 % interval and
+    inside it widened: ``gates.ARM_CHECK_WIDEN`` is the 95th percentile of |error| / half-width (issue 12's eighteenth
+    round), and the arm estimates (nearly all right) that lie outside each."""
+    fits = checked_hand_fits(rows)
+    if not fits:
+        return "no hand fit that an arm estimate was checked against"
+    ratio = np.array([abs(e) / ci for e, ci, _ in fits])
+    out = [f"hand fits an arm estimate was checked against: {len(fits)}; the 95th percentile of |error| / half-width: "
+           f"{np.quantile(ratio, 0.95):.2f}", "", "| interval widened | hand fits holding their truth | arm estimates "
+           "outside |", "| --- | --- | --- |"]
+    for k in widen:
+        out.append(f"| {k:g}x | {np.mean(ratio <= k):.1%} | {sum(abs(d) > k * ci for _, ci, d in fits)} |")
+    return "\n".join(out)
+
+
 def read_rows(paths: list[Path]) -> list[dict]:
     """Rows written by ``--json`` (a list) or ``ZOO_ROWS`` (JSON lines); a later row of a seed replaces an earlier."""
     by_seed: dict[int, dict] = {}
@@ -311,13 +357,15 @@ if __name__ == "__main__":
     ap.add_argument("--json", type=Path, default=None, help="also write the rows here")
     ap.add_argument("--rows", type=Path, nargs="+", default=None,
                     help="summarise rows written before (--json or ZOO_ROWS files; later files replace a seed's row) "
-                         "instead of running: the summary, the refusals table and the calibration table")
+                         "instead of running: the summary, the refusals table, the calibration table and the arm's "
+                         "cross-check's (check_calibration)")
     a = ap.parse_args()
     if a.rows:
         rows = read_rows(a.rows)
         print(json.dumps(summary(rows)))
         print(refusals(rows))
         print("\n" + calibration(rows))
+        print("\n" + check_calibration(rows))
         sys.exit(0)
     only = {int(x) for x in a.only.split(",")} if a.only else None
     rows = run(a.root, a.count, a.estimator, a.jobs, only, a.seed_offset, a.method)
@@ -326,5 +374,6 @@ if __name__ == "__main__":
     print(json.dumps(summary(rows)))
     print(refusals(rows))
     print("\n" + calibration(rows))
+    print("\n" + check_calibration(rows))
     if a.json:
         a.json.write_text(json.dumps(rows, indent=1))
