@@ -88,6 +88,8 @@ from .gates import (
 from .hand_track import HandTrack
 from .methods import FineFit, WideCurve, method_named
 
+NO_CHANGE = ("no image change stands out from the noise where the MoCap puts the hand (the arm about as bright as "
+             "what is behind it, hidden, or still)")  # (the take has informative motion in view: _open_take)
 METHOD = "hand,arm"  # methods tried in turn: "hand" (centroid across the hand's line), "arm" (drawn arm, or where it
 # is too imprecise, combined with the hand fit: the estimate's method then reads "hand+arm"); for the
 # comparison in docs/sync.md also "diff", "flow", "flow+diff" (correlation of ROI motion with MoCap motion)
@@ -783,7 +785,7 @@ def _fine_pass(take: Take, meth, s1: float) -> tuple:
     fit refused for precision does. Returns (fit, score, curve, shift, index, blocks, stable, ci, rng)."""
     out = [c for c in (fine_candidate(take, fit) for fit in meth.fines(take, s1)) if c is not None]
     if not out:
-        raise take.refuse("the hand is never in view with a valid pose")
+        raise take.refuse(NO_CHANGE)
     best = min(out, key=lambda c: (not c[6] >= MIN_STABLE, not 0 < c[4] < len(c[0].grid) - 1,
                                    c[7] if np.isfinite(c[7]) else np.inf))
     check = getattr(meth, "check_band", None)
@@ -826,7 +828,7 @@ def _estimate_with(take: Take, name: str, window_s: float) -> tuple[SyncEstimate
     # pass 1: the whole search range
     wide = meth.wide(take)
     if not np.isfinite(wide.r).any():
-        raise take.refuse("the hand is never in view with a valid pose")
+        raise take.refuse(NO_CHANGE)
     s1, i1 = peak(wide.grid, wide.r)
     r_wide = float(wide.r[i1])
     second = _second_peak(wide, i1, take.period)

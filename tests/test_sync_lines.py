@@ -1,0 +1,59 @@
+"""``latency_s = "auto"`` on the bug report's own renderer (issue 12), re-created from CONVENTIONS.md and the report
+alone by tests/issue_renderer.py: a straight arm line of fixed pixel width over a flat background, 30 Hz JPEG, 120 Hz
+MoCap, 80 ms, 12 s, the finger sweeping yaw +-95 deg and pitch +-35 deg while the fingertip drifts. The report had the
+three fast-drift cases silently wrong. Here each reported case is right within 5 ms or refused with no dataset
+written; figures over more draws in docs/sync.md ("The bug report's renderer, re-created")."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import pytest
+from typer.testing import CliRunner
+
+from pointdata.cli import app
+from pointdata.dataset.schema import DatasetInfo
+from pointdata.errors import SyncError
+from pointdata.session import load_session
+from pointdata.sources import open_recording
+from tests import issue_renderer as lines
+
+
+@pytest.fixture(scope="module")
+def reported(tmp_path_factory):
+    root = tmp_path_factory.mktemp("lines")
+    return [lines.generate(root / c.name, c) for c in lines.line_configs(4)]
+
+
+def test_the_reported_cases_are_right_or_refused_never_wrong(reported, tmp_path):
+    outcomes = []
+    for d in reported:
+        out = tmp_path / d.name
+        res = CliRunner().invoke(app, ["ingest", str(d), "--out", str(out), "-q", "--jobs", "1", "--sync-report"])
+        truth = lines.truth(d)["latency_s"]
+        if res.exit_code == 0:
+            est = DatasetInfo.load(out).sessions[d.name]["sync_estimate"]
+            assert abs(est["shift_s"] - truth) <= 0.005, (d.name, est["shift_s"], truth)
+            assert est["ci_s"] <= 0.005 and "(95 %)" in res.output
+            outcomes.append("right")
+        else:
+            msg = res.output + str(res.exception or "")
+            assert "cannot estimate the camera time shift" in msg and "latency_s in seconds" in msg, msg
+            assert not (out / "pointdata.json").exists()
+            outcomes.append("refused")
+    # 14, 24 and 34 px with the faster drift: right (measured within 1.6 ms, the hand method); 14 px with the slow
+    # drift: the fingertip nearly still in the image while the finger turns about it, refused for too little motion
+    assert outcomes == ["right", "right", "right", "refused"]
+
+
+def test_an_arm_as_bright_as_the_background_is_refused_as_not_seen(tmp_path):
+    # a skin tone whose grey level (126) is the background's (128): the hand method finds no image change where the
+    # MoCap puts the hand, and says so (not "the hand is never in view", which it is)
+    cfg = replace(lines.line_config(0), arm_tone="isoluminant", seconds=6.0)
+    d = lines.generate(tmp_path / cfg.name, cfg)
+    s = load_session(d)
+    rec = open_recording(s)
+    from pointdata.sync import estimate_shift
+
+    with pytest.raises(SyncError, match="no image change stands out from the noise where the MoCap puts the hand"):
+        estimate_shift(s, rec.pose_track("camera"), rec.pose_track("finger"), rec.frames, method="hand")
