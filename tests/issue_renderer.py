@@ -6,7 +6,7 @@ sweeping +-95 deg and pitch +-35 deg while the fingertip drifts in distance and 
 an estimate with a confidence and the labels were silently wrong (14 px / 24 px / 34 px with faster
 drift, 14 px with slow drift).
 
-Written from /work/shared/CONVENTIONS.md and that report alone, without reading the estimator or any
+Written from the contract (docs/CONVENTIONS.md) and that report alone, without reading the estimator or any
 other renderer of the project, so that it shares no modelling assumptions with them (by a helper of issue
 12's eighteenth round). Added afterwards by the estimator's author: the arm's tone (``ARM_TONES``), after
 the first run showed that the one skin tone drawn was as bright in grey as the background (docs/sync.md). What it shares
@@ -67,7 +67,7 @@ from pointdata.synth.session import CAMERA_TOPIC, EPOCH_NS, FINGER_TOPIC, IMAGE_
 CAM_TO_OPT = np.array([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])
 MOCAP_MARGIN_S = 0.25  # MoCap starts this long before the camera and stops this long after it
 NEAR_M = 0.05  # the arm segment is clipped where it comes closer than this to the camera plane
-# the arm's colour (BGR) over the mid-grey (128) background: luma (0.114 B + 0.587 G + 0.299 R) 88, 183, 40 and 126
+# the arm's colour (BGR) over the mid-grey (128) background: luma (0.114 B + 0.587 G + 0.299 R) 90, 183, 40 and 126
 ARM_TONES = {"dark": (60.0, 80.0, 120.0), "light": (150.0, 170.0, 220.0), "sleeve": (40.0, 40.0, 40.0),
              "isoluminant": (70.0, 105.0, 190.0)}  # the last: a skin tone nearly as bright as the background
 

@@ -139,8 +139,8 @@ def _arm_candidate(peaks_s: list[float]) -> tuple:
 
 
 class _Take:
-    def __init__(self, motion_s: float):
-        self.motion_s = motion_s
+    def __init__(self, motion_s: float, outside_hand: bool = False):
+        self.motion_s, self.arm_outside_hand = motion_s, outside_hand
 
     def refuse(self, why: str):
         return E.SyncError(why)
@@ -160,6 +160,10 @@ def test_an_arm_fit_that_stands_alone_on_a_few_moves_is_refused_by_its_jackknife
     assert half > ARM_MAX_CI_S
     with pytest.raises(E.SyncError, match=r"no shape-free hand fit.*jackknife over 3 pieces.*here 1\.1 s"):
         E._check_arm_jackknife(_Take(1.1), c, f, alone=True)
+    # alone because its shift lay between the hand fit's interval and the widened one (eighteenth round): said so
+    with pytest.raises(E.SyncError, match=r"outside the shape-free hand fit's 95 % interval but inside it widened "
+                                          r"1\.38x, so standing alone, is not precise enough.*3 pieces"):
+        E._check_arm_jackknife(_Take(1.1, outside_hand=True), c, f, alone=True)
     assert E._check_arm_jackknife(_Take(1.1), c, f, alone=False) == pytest.approx(half)
     assert E._check_arm_jackknife(_Take(E.JACKKNIFE_MOTION_S), c, f, alone=True) == pytest.approx(half)
     monkeypatch.setattr(E, "ARM_JACKKNIFE", False)  # the rounds before: reported only

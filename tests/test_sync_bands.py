@@ -226,7 +226,7 @@ def _hand(shift: float, ci: float, stable: float = 0.95):
 
 def test_an_arm_estimate_outside_the_hand_fits_interval_is_refused():
     arm = _hand(0.0930, 0.0027)  # the arm method: 15 ms off, +-2.7 ms (z3060: a sleeve that matches the background)
-    with pytest.raises(SyncError, match=r"outside the 95 % interval.*nor inside it widened 1\.37x \(\+- 9\.6 ms\)"):
+    with pytest.raises(SyncError, match=r"outside the 95 % interval.*nor inside it widened 1\.38x \(\+- 9\.7 ms\)"):
         _check_shape_free(_ArmTake(_hand(0.0790, 0.0070)), arm)  # the hand fit, refused for precision: +-7 ms
     assert _check_shape_free(_ArmTake(_hand(0.0890, 0.0070)), arm)  # inside its interval: checked, its precision stands
     # no shape-free evidence either way (it stands alone): the hand fit's draws disagree, its peak is on its grid's
@@ -241,15 +241,20 @@ def test_an_arm_estimate_outside_the_hand_fits_interval_is_refused():
 
 
 def test_an_arm_estimate_between_the_hand_fits_interval_and_its_calibration_stands_alone():
-    # issue 12's eighteenth round: the refused hand fits' 95 % intervals held their truth 86 % of the time on the zoos
-    # (95 % at 1.37x); z25057's arm estimate, 0.1 ms off, lay 3.1 ms from its hand fit's +-2.8 ms and was refused
+    # issue 12's eighteenth round: the refused hand fits' 95 % intervals held their truth 88 % of the time on the zoos
+    # (95 % at 1.38x); z25057's arm estimate, 0.1 ms off, lay 3.1 ms from its hand fit's +-2.8 ms and was refused
     arm = _hand(0.0930, 0.0015)
-    take = _ArmTake(_hand(0.0850, 0.0070))  # 8 ms away: outside +-7 ms, inside +-9.59 ms
+    take = _ArmTake(_hand(0.0850, 0.0070))  # 8 ms away: outside +-7 ms, inside +-9.66 ms
     assert _check_shape_free(take, arm) is False and take.arm_outside_hand  # alone: the arm's jackknife judges it
     take = _ArmTake(_hand(0.0850, 0.0070))
-    with pytest.raises(SyncError, match=r"outside the 95 % interval 85\.0 \+- 7\.0 ms.*agree \(95%\): the arm"):
+    with pytest.raises(SyncError, match=r"combined with the hand fit's\) lies outside the 95 % interval 85\.0 \+- 7\.0 ms.*"
+                                        r"agree \(95%\): the arm"):
         _check_shape_free(take, arm, combined=True)  # hand+arm weighs the hand fit by its own half-width
     assert not take.arm_outside_hand
+    take = _ArmTake(_hand(0.0900, 0.0070))  # hand+arm inside the own interval: checked, and not between the two
+    assert _check_shape_free(take, arm, combined=True) and not take.arm_outside_hand
+    take.arm_outside_hand = True  # (a flag of an earlier attempt does not outlive the check)
+    assert _check_shape_free(take, arm) and not take.arm_outside_hand
     take = _ArmTake(_hand(0.0810, 0.0070))  # 12 ms away: beyond the widened interval too
     with pytest.raises(SyncError, match="nor inside it widened"):
         _check_shape_free(take, arm)
@@ -290,9 +295,9 @@ def test_the_sync_report_names_the_method_and_its_check():
     assert "no shape-free hand fit" in line and "left out in turn: +- 3.10 ms" in line and ": required" in line
     assert "reported;" in _method_line(dict(alone, motion_s=6.0))  # 4 s of motion or more: not gated
     checked = _method_line(dict(alone, hand_shift_s=0.079, hand_ci_s=0.007, hand_stable=0.9, arm_alone=False))
-    assert "79.00 +- 7.00 ms" in checked and "reported;" in checked and "widened 1.37x, when they do" in checked
+    assert "79.00 +- 7.00 ms" in checked and "reported;" in checked and "widened 1.38x, when they do" in checked
     between = _method_line(dict(alone, hand_shift_s=0.079, hand_ci_s=0.007, hand_stable=0.9, arm_outside_hand=True))
-    assert "outside that interval but inside it widened 1.37x (+- 9.59 ms" in between and "stands alone" in between
+    assert "outside that interval but inside it widened 1.38x (+- 9.66 ms" in between and "stands alone" in between
     assert ": required" in between  # alone on 1.1 s of motion: its jackknife is gated
     assert "left out" not in _method_line(dict(alone, jackknife_ci_s=nan))  # a drift applied: none
 

@@ -40,10 +40,10 @@ def test_the_reported_cases_are_right_or_refused_never_wrong(reported, tmp_path)
             msg = res.output + str(res.exception or "")
             assert "cannot estimate the camera time shift" in msg and "latency_s in seconds" in msg, msg
             assert not (out / "pointdata.json").exists()
-            outcomes.append("refused")
-    # 14, 24 and 34 px with the faster drift: right (measured within 1.6 ms, the hand method); 14 px with the slow
+            outcomes.append("too little motion" if "too little finger motion in view" in msg else "refused")
+    # 14, 24 and 34 px with the faster drift: right (measured within 1.61 ms, the hand method); 14 px with the slow
     # drift: the fingertip nearly still in the image while the finger turns about it, refused for too little motion
-    assert outcomes == ["right", "right", "right", "refused"]
+    assert outcomes == ["right", "right", "right", "too little motion"]
 
 
 def test_an_arm_as_bright_as_the_background_is_refused_as_not_seen(tmp_path):

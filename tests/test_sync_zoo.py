@@ -304,7 +304,7 @@ def test_an_arm_estimate_just_outside_a_refused_hand_fits_interval_stands_alone(
     # z25057 (issue 12's eighteenth round): a 12 s sweeps take at 15 fps, a straight arm 2.18x the forearm, a second
     # person. The hand fit (3.2 ms off, +-2.8 ms) is refused: only 94 % of its draws stay at its peak. The arm's
     # estimate (0.1 ms off) lies 3.1 ms from it: outside the hand fit's own interval, so refused until this round, but
-    # inside it widened 1.37x (gates.ARM_CHECK_WIDEN: the refused hand fits' intervals are that much too narrow on the
+    # inside it widened 1.38x (gates.ARM_CHECK_WIDEN: the refused hand fits' intervals are that much too narrow on the
     # zoos), where the hand fit is no evidence either way and the arm stands alone
     cfg = next(c for c in zoo.zoo_configs(58, 25000) if c.seed == 25057)
     assert cfg.motion == "sweeps" and cfg.fps == 15.0 and cfg.second_person
@@ -314,8 +314,8 @@ def test_an_arm_estimate_just_outside_a_refused_hand_fits_interval_stands_alone(
     est = DatasetInfo.load(tmp_path / "ds").sessions[d.name]["sync_estimate"]
     assert abs(est["shift_s"] - zoo.truth(d)["latency_s"]) <= 0.005, est["shift_s"]
     assert est["method"] == "arm" and est["arm_outside_hand"] and est["arm_alone"], est
-    assert est["hand_ci_s"] < abs(est["shift_s"] - est["hand_shift_s"]) <= 1.37 * est["hand_ci_s"], est
-    assert "inside it widened 1.37x" in res.output and "the arm stands alone" in res.output, res.output
+    assert est["hand_ci_s"] < abs(est["shift_s"] - est["hand_shift_s"]) <= 1.38 * est["hand_ci_s"], est
+    assert "inside it widened 1.38x" in res.output and "the arm stands alone" in res.output, res.output
     from pointdata.sync import estimate as E
     from pointdata.sync import estimate_shift
 

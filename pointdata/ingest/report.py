@@ -125,6 +125,10 @@ def _method_line(e: dict) -> str:
                     f"inside it widened {ARM_CHECK_WIDEN:g}x (+- {ci * ARM_CHECK_WIDEN * 1000:.2f} ms, as much as such "
                     f"hand fits' intervals are too narrow on the test zoo), so it is no evidence either way and the "
                     f"arm stands alone")
+        elif h == h and ci == ci and e.get("arm_alone"):
+            line = (f"  method arm ({capsule}); the shape-free hand fit of the take: {h * 1000:.2f} +- "
+                    f"{ci * 1000:.2f} ms, {st:.0%} of its draws agree; its draws disagree or its peak lies on its grid's "
+                    f"edge, so it is no evidence either way and the arm stands alone")
         elif h == h and ci == ci:
             line = (f"  method arm ({capsule}); the shape-free hand fit of the take: {h * 1000:.2f} +- "
                     f"{ci * 1000:.2f} ms, {st:.0%} of its draws agree (the arm's shift must lie inside it, widened "

@@ -131,7 +131,8 @@ class SyncEstimate:
     jackknife_ci_s: float = float("nan")  # hand and arm methods: the 95 % half-width with each 0.5 s piece left out
     # in turn (JACKKNIFE_MOTION_S: gated on takes with less motion than that; the arm's where it stands alone,
     # ARM_JACKKNIFE; NaN for hand+arm and for the arm with a drift applied)
-    arm_alone: bool = False  # arm method: no shape-free hand fit to check it against (ARM_CROSS_CHECK): it stood alone
+    arm_alone: bool = False  # arm method: no shape-free hand fit to check it against (ARM_CROSS_CHECK), or its shift
+    # between that fit's interval and the widened one (arm_outside_hand): it stood alone
     arm_outside_hand: bool = False  # arm method: its shift outside the hand fit's own 95 % interval but inside it
     # widened ARM_CHECK_WIDEN times, so the hand fit was no evidence either way: it stood alone (arm_alone)
     hand_biased: str = ""  # arm method: the hand gate that refused the take's hand fit as biased ("biweight", "offset";
@@ -611,6 +612,7 @@ def _check_shape_free(take: Take, f: _Fit, combined: bool = False) -> bool:
     stands alone, and :func:`_check_arm_jackknife` judges it); ``take.arm_outside_hand`` says whether it lay between
     the two intervals."""
     h = take.hand_fit
+    take.arm_outside_hand = False
     if not ARM_CROSS_CHECK or h is None or take.hand_biased or \
             not (h.stable >= MIN_STABLE and take.hand_inside and np.isfinite(h.ci)):
         return False
@@ -621,7 +623,8 @@ def _check_shape_free(take: Take, f: _Fit, combined: bool = False) -> bool:
     if not off <= wide:
         within = "" if combined or ARM_CHECK_WIDEN == 1 else f", nor inside it widened {ARM_CHECK_WIDEN:g}x (+- " \
                                                              f"{wide * 1000:.1f} ms)"
-        raise take.refuse(f"the arm method's estimate {f.shift * 1000:.1f} ms lies outside the 95 % interval "
+        what = " (its own fit, combined with the hand fit's)" if combined else ""
+        raise take.refuse(f"the arm method's estimate {f.shift * 1000:.1f} ms{what} lies outside the 95 % interval "
                           f"{h.shift * 1000:.1f} +- {h.ci * 1000:.1f} ms of the shape-free hand fit, whose draws agree "
                           f"({h.stable:.0%}){within}: the arm's assumed shape, or the hand fit, is biased")
     take.arm_outside_hand = True
@@ -631,7 +634,8 @@ def _check_shape_free(take: Take, f: _Fit, combined: bool = False) -> bool:
 def _check_arm_jackknife(take: Take, c: tuple, f: _Fit, alone: bool) -> float:
     """The arm method's jackknife (``ARM_JACKKNIFE``): 1.96 jackknife standard errors of its shift with each 0.5 s
     piece with informative motion left out in turn (the pieces' Pearson sums without it: no pass over the frames
-    again). Where the arm stands alone (:func:`_check_shape_free` had no hand fit to check it against) on a take with
+    again). Where the arm stands alone (:func:`_check_shape_free` had no hand fit to check it against, or the arm's
+    shift lay between that fit's interval and the widened one) on a take with
     under ``JACKKNIFE_MOTION_S`` of motion it must be within ``ARM_MAX_CI_S``: its bootstrap half-width, from a few
     moves of the hand, is too narrow where one move's change lies to one side of the drawn arm (issue 12's
     seventeenth round). A piece without which the fit peaks on its grid's edge makes it infinite (refused where it
@@ -644,8 +648,9 @@ def _check_arm_jackknife(take: Take, c: tuple, f: _Fit, alone: bool) -> float:
     half = 1.96 * jackknife(loo)  # infinite with such a piece, or with fewer than 2 pieces
     need = max_ci_s("arm")
     if ARM_JACKKNIFE and alone and take.motion_s < JACKKNIFE_MOTION_S and not half <= need:
-        raise take.refuse(f"the arm method's estimate {f.shift * 1000:.1f} ms, with no shape-free hand fit to check "
-                          f"it against, is not precise enough with each {BLOCK_S:g} s piece of the take left out in "
+        why = (f"outside the shape-free hand fit's 95 % interval but inside it widened {ARM_CHECK_WIDEN:g}x, so "
+               f"standing alone," if take.arm_outside_hand else "with no shape-free hand fit to check it against,")
+        raise take.refuse(f"the arm method's estimate {f.shift * 1000:.1f} ms, {why} is not precise enough with each {BLOCK_S:g} s piece of the take left out in "
                           f"turn (95 % +-{half * 1000:.1f} ms, jackknife over {len(present)} pieces; need "
                           f"+-{need * 1000:.0f} ms with under {JACKKNIFE_MOTION_S:g} s of motion, here "
                           f"{take.motion_s:.1f} s): it rests on a few moves of the hand")

@@ -115,17 +115,18 @@ JOINT_MAX_CI_S = 0.005  # (0: off) where the arm method fails its precision gate
 # (issue 12's eleventh round, docs/sync.md "How the gates were set")
 ARM_CROSS_CHECK = True  # arm method (shape-dependent: a drawn capsule): where the shape-free hand method's fine fit of
 # the same take (refused by its own gates) is consistent (its draws agree, MIN_STABLE, and its peak is inside its grid),
-# the arm's shift must lie inside that fit's 95 % interval; without such a fit the arm stands alone (issue 12's sixth
-# round, docs/sync.md "How the estimate works")
-ARM_CHECK_WIDEN = 1.37  # (1: the rounds before) the hand fits the arm is checked against are refused by the hand
-# method's own gates, and their 95 % intervals are too narrow: over the twenty-two zoos, of the 198 hand fits an arm
-# estimate that passed its own gates was checked against (174 with the arm inside, 24 refused), 88 % held their truth
-# inside their own interval, and 95 % inside it widened 1.37x (the 95th percentile of |error| / half-width). An arm
-# shift outside the hand fit's own interval but inside it widened this much is no evidence of bias either way at 95 %:
-# the arm then stands alone (ARM_JACKKNIFE judges it) instead of being refused; beyond it, refused as before. For
-# hand+arm the own interval stays: the combination weighs the hand fit by its own half-width, which such an arm says
-# is too narrow (z16030: 5.5 ms off with +-4.6 ms were it combined). Issue 12's eighteenth round (docs/sync.md "How
-# the gates were set")
+# the arm's shift must lie inside that fit's 95 % interval (widened ARM_CHECK_WIDEN times since the eighteenth round);
+# without such a fit the arm stands alone (issue 12's sixth round, docs/sync.md "How the estimate works")
+ARM_CHECK_WIDEN = 1.38  # (1: the rounds before) the hand fits the arm is checked against are refused by the hand
+# method's own gates, and their 95 % intervals are too narrow: over the twenty-two zoos, of the 197 hand fits that an
+# arm estimate past its own gates was checked against (174 with the arm inside, 23 refused), 88 % held their truth
+# inside their own interval, and 95 % inside it widened 1.38x (the 95th percentile of |error| / half-width,
+# tests/bench/bench_sync_zoo.py check_calibration; two right estimates it rescues lie at 1.35x). An arm shift outside
+# the hand fit's own interval but inside it widened this much is no evidence of bias either way at 95 %: the arm then
+# stands alone (on under 4 s of motion ARM_JACKKNIFE judges it) instead of being refused; beyond it, refused as
+# before. hand+arm keeps the own interval: the combination weighs the hand fit by its own half-width, which such an
+# arm says is too narrow (unmeasured: no hand+arm take of the zoos lies between the two). Issue 12's eighteenth round
+# (docs/sync.md "How the gates were set")
 
 # windows and drift
 WINDOW_S = 5.0  # windows for the per-window estimates and the drift

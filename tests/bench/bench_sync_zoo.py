@@ -18,7 +18,7 @@ estimator (or one tried and not kept):
 - ZOO_JACKKNIFE_MOTION=0: the jackknife gate off (fifteenth round; 1e9: on every take, not only under 4 s of motion);
 - ZOO_NO_ARM_JACKKNIFE=1: the arm's jackknife gate where it stands alone off (seventeenth round);
 - ZOO_ARM_CHECK_WIDEN=1: the arm's cross-check against the hand fit's own 95 % interval, the rounds before the
-  eighteenth (1.37 since: that interval widened, the arm standing alone between the two);
+  eighteenth (1.38 since: that interval widened, the arm standing alone between the two);
 - ZOO_NO_JOINT=1: the hand+arm combination off (eleventh round; ZOO_JOINT_MAX_CI=0.006 sets its half-width);
 - ZOO_ARM_RADII=0.045: the arm method's one capsule of the rounds before the twelfth (0.045,0.09: the twelfth round's
   two; 0.03,0.045,0.0675,0.09: four, tried in the thirteenth);
@@ -101,8 +101,9 @@ def run_one(session_dir: str | Path, estimator: str = "new", window: tuple[float
             if os.environ.get("ZOO_NO_ARM_JACKKNIFE"):  # before issue 12's seventeenth round: an arm estimate that
                 E.ARM_JACKKNIFE = False  # stands alone is not gated on its jackknife (it is still reported)
             if os.environ.get("ZOO_ARM_CHECK_WIDEN"):  # the arm's cross-check against the hand fit's interval
-                E.ARM_CHECK_WIDEN = float(os.environ["ZOO_ARM_CHECK_WIDEN"])  # widened this much (1: before the
-                # eighteenth round)
+                from pointdata.sync import gates as G  # widened this much (1: before the eighteenth round)
+
+                E.ARM_CHECK_WIDEN = G.ARM_CHECK_WIDEN = float(os.environ["ZOO_ARM_CHECK_WIDEN"])
             if os.environ.get("ZOO_NO_JOINT"):  # before issue 12's eleventh round: no hand+arm combination
                 E.JOINT_MAX_CI_S = 0.0
             if os.environ.get("ZOO_JOINT_MAX_CI"):  # the hand+arm combination's half-width (s), e.g. looser, to
@@ -281,21 +282,25 @@ def calibration(rows: list[dict], thresholds=(4.0, 3.75, 3.5, 3.25, 3.0)) -> str
 
 
 CHECK_REFUSED = re.compile(r"arm method's estimate (-?[0-9.]+) ms lies outside the 95 % interval (-?[0-9.]+) \+- "
-                           r"([0-9.]+) ms of the shape-free hand fit, whose draws agree \(([0-9]+)%\)")
+                           r"([0-9.]+) ms of the shape-free hand fit, whose draws agree \(([0-9]+)%\)")  # (the arm's
+# own estimate: the hand+arm combination's check says "ms (its own fit, combined with the hand fit's) lies outside")
 
 
 def checked_hand_fits(rows: list[dict]) -> list[tuple[float, float, float]]:
     """The hand fits that an arm estimate past its own gates was checked against (``ARM_CROSS_CHECK``), as (hand
     error, hand half-width, arm - hand), ms: the accepted arm estimates that did not stand alone (draws agreeing,
     not refused as biased, the arm inside the hand fit's own interval or, since the eighteenth round, between it and
-    the widened one), and the refusals by the check (read from the reason's wording). Recomputes
-    ``gates.ARM_CHECK_WIDEN`` (:func:`check_calibration`)."""
+    the widened one), and the refusals by the check of the arm's own estimate (read from the reason's wording). The
+    hand+arm combination, checked against the own interval only, is left out on both sides. Recomputes
+    ``gates.ARM_CHECK_WIDEN`` (:func:`check_calibration`; rows of other zoos, e.g. a partial z3000, change it)."""
+    from pointdata.sync.gates import MIN_STABLE
+
     out = []
     for r in rows:
         t = r["latency_s"] * 1000
         if r["outcome"] != "refused" and r.get("method") == "arm":
             st, ci, h = r.get("hand_stable"), r.get("hand_ci_ms"), r.get("hand_shift_s")
-            if st is None or h is None or not (st >= 0.75 and ci is not None and math.isfinite(ci)) or \
+            if st is None or h is None or not (st >= MIN_STABLE and ci is not None and math.isfinite(ci)) or \
                     r.get("hand_biased") or (r.get("arm_alone") and not r.get("arm_outside_hand")):
                 continue
             a, h = r["estimate_s"] * 1000, h * 1000
@@ -310,7 +315,7 @@ def checked_hand_fits(rows: list[dict]) -> list[tuple[float, float, float]]:
     return out
 
 
-def check_calibration(rows: list[dict], widen=(1.0, 1.25, 1.37, 1.5, 1.75, 2.0)) -> str:
+def check_calibration(rows: list[dict], widen=(1.0, 1.25, 1.37, 1.38, 1.5, 1.75, 2.0)) -> str:
     """How often the hand fits that the arm is checked against hold their truth, inside their own 95 % interval and
     inside it widened: ``gates.ARM_CHECK_WIDEN`` is the 95th percentile of |error| / half-width (issue 12's eighteenth
     round), and the arm estimates (nearly all right) that lie outside each."""

@@ -56,7 +56,7 @@ def first_fit(d: Path) -> dict:
     meth = method_named("hand")
     wide = meth.wide(take)
     if not np.isfinite(wide.r).any():
-        return {**row, "refused": "no image change where the MoCap puts the hand"}
+        return {**row, "refused": E.NO_CHANGE}
     s1, _ = peak(wide.grid, wide.r)
     c = E.fine_candidate(take, meth.fines(take, s1)[0])  # the first band of gates.FINE_BAND_RADII_M (one: 0.14 m)
     if c is None:
