@@ -303,8 +303,8 @@ def _session(cfg: LineConfig, scene: Scene, out: Path) -> Session:
 
 def generate(out: Path, cfg: LineConfig) -> Path:
     """Write the session folder ``out`` (replaced if it exists): session.toml, recording.mcap, truth.json,
-    truth_frames.csv (per frame: stamp and exposure ns, the true label, the pixels of the fingertip and of
-    the arm line's other end)."""
+    truth_frames.csv (per frame: stamp and exposure ns, the true label, and the pixels, in the source image's size,
+    of the fingertip and of the arm line's other end)."""
     out = Path(out)
     tmp = out.with_name(out.name + ".tmp")
     shutil.rmtree(tmp, ignore_errors=True)

@@ -57,3 +57,29 @@ def test_an_arm_as_bright_as_the_background_is_refused_as_not_seen(tmp_path):
 
     with pytest.raises(SyncError, match="no image change stands out from the noise where the MoCap puts the hand"):
         estimate_shift(s, rec.pose_track("camera"), rec.pose_track("finger"), rec.frames, method="hand")
+
+
+def test_the_renderers_truth_is_what_ingest_labels_with_the_true_latency(tmp_path):
+    # the renderer follows the contract: with the true latency given, the dataset's labels are its ground truth
+    # (measured over whole sessions: 0.02 mm, 0.003 px, 0.003 deg), so the zoo's "right / wrong" is about the time
+    import numpy as np
+    import pandas as pd
+
+    cfg = replace(lines.line_config(0), seconds=4.0)
+    d = lines.generate(tmp_path / cfg.name, cfg)
+    toml = d / "session.toml"
+    toml.write_text(toml.read_text().replace('latency_s = "auto"', f"latency_s = {cfg.latency_s}"))
+    out = tmp_path / "ds"
+    res = CliRunner().invoke(app, ["ingest", str(d), "--out", str(out), "-q", "--jobs", "1"])
+    assert res.exit_code == 0, res.output + str(res.exception or "")
+    got = pd.read_parquet(out / "samples.parquet").sort_values("frame_index").reset_index(drop=True)
+    want = pd.read_csv(d / "truth_frames.csv")
+    assert len(got) == len(want) and (got.frame_index.values == want.frame_index.values).all()
+    assert (got.exposure_t_ns.values - want.exposure_ns.values == 0).all()
+    tip_mm = np.linalg.norm(got[["x_m", "y_m", "z_m"]].values - want[["x_m", "y_m", "z_m"]].values, axis=1) * 1000
+    assert tip_mm.max() < 0.1
+    assert np.abs((got.yaw_deg - want.yaw_deg + 180) % 360 - 180).max() < 0.01
+    assert np.abs(got.pitch_deg - want.pitch_deg).max() < 0.01
+    sc = got.width.values / cfg.width  # the stored image's pixels (the dataset's size) from the source's
+    assert np.abs(got.u_px - ((want.u_px + 0.5) * sc - 0.5)).max() < 0.01
+    assert np.abs(got.v_px - ((want.v_px + 0.5) * sc - 0.5)).max() < 0.01
