@@ -139,8 +139,8 @@ def _arm_candidate(peaks_s: list[float]) -> tuple:
 
 
 class _Take:
-    def __init__(self, motion_s: float, outside_hand: bool = False):
-        self.motion_s, self.arm_outside_hand = motion_s, outside_hand
+    def __init__(self, motion_s: float):
+        self.motion_s = motion_s
 
     def refuse(self, why: str):
         return E.SyncError(why)
@@ -159,23 +159,23 @@ def test_an_arm_fit_that_stands_alone_on_a_few_moves_is_refused_by_its_jackknife
     half = 1.96 * jackknife(loo)
     assert half > ARM_MAX_CI_S
     with pytest.raises(E.SyncError, match=r"no shape-free hand fit.*jackknife over 3 pieces.*here 1\.1 s"):
-        E._check_arm_jackknife(_Take(1.1), c, f, alone=True)
+        E._check_arm_jackknife(_Take(1.1), c, f, "alone")
     # alone because its shift lay between the hand fit's interval and the widened one (eighteenth round): said so
     with pytest.raises(E.SyncError, match=r"outside the shape-free hand fit's 95 % interval but inside it widened "
                                           r"1\.38x, so standing alone, is not precise enough.*3 pieces"):
-        E._check_arm_jackknife(_Take(1.1, outside_hand=True), c, f, alone=True)
-    assert E._check_arm_jackknife(_Take(1.1), c, f, alone=False) == pytest.approx(half)
-    assert E._check_arm_jackknife(_Take(E.JACKKNIFE_MOTION_S), c, f, alone=True) == pytest.approx(half)
+        E._check_arm_jackknife(_Take(1.1), c, f, "between")
+    assert E._check_arm_jackknife(_Take(1.1), c, f, "checked") == pytest.approx(half)
+    assert E._check_arm_jackknife(_Take(E.JACKKNIFE_MOTION_S), c, f, "alone") == pytest.approx(half)
     monkeypatch.setattr(E, "ARM_JACKKNIFE", False)  # the rounds before: reported only
-    assert E._check_arm_jackknife(_Take(1.1), c, f, alone=True) == pytest.approx(half)
+    assert E._check_arm_jackknife(_Take(1.1), c, f, "alone") == pytest.approx(half)
     monkeypatch.setattr(E, "ARM_JACKKNIFE", True)
     # three pieces that agree: passes alone
     near = _arm_candidate([0.0, 0.001, 0.0005])
-    assert E._check_arm_jackknife(_Take(1.1), near, f, alone=True) <= ARM_MAX_CI_S
+    assert E._check_arm_jackknife(_Take(1.1), near, f, "alone") <= ARM_MAX_CI_S
     # a piece without which the fit peaks on its grid's edge: infinite (no shift inside the grid), refused alone
     edge = _arm_candidate([0.0, 0.001, 0.2])  # the third piece's parabola dominates: without piece 0 or 1 still there
-    assert E._check_arm_jackknife(_Take(1.1), edge, f, alone=False) == np.inf
+    assert E._check_arm_jackknife(_Take(1.1), edge, f, "checked") == np.inf
     with pytest.raises(E.SyncError, match=r"\+-inf ms"):
-        E._check_arm_jackknife(_Take(1.1), edge, f, alone=True)
+        E._check_arm_jackknife(_Take(1.1), edge, f, "alone")
     # a drift applied: not computed (the grid is the drifting model's)
-    assert np.isnan(E._check_arm_jackknife(_Take(1.1), c, E._Fit(c[3], 1.0, 0.001, [], 0.0, applied=True), True))
+    assert np.isnan(E._check_arm_jackknife(_Take(1.1), c, E._Fit(c[3], 1.0, 0.001, [], 0.0, applied=True), "alone"))

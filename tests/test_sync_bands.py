@@ -214,7 +214,6 @@ class _ArmTake:
 
     def __init__(self, hand_fit, inside: bool = True, biased: str = ""):
         self.hand_fit, self.hand_inside, self.hand_biased = hand_fit, inside, biased
-        self.arm_outside_hand = False
 
     def refuse(self, why):
         return SyncError(why)
@@ -228,16 +227,16 @@ def test_an_arm_estimate_outside_the_hand_fits_interval_is_refused():
     arm = _hand(0.0930, 0.0027)  # the arm method: 15 ms off, +-2.7 ms (z3060: a sleeve that matches the background)
     with pytest.raises(SyncError, match=r"outside the 95 % interval.*nor inside it widened 1\.38x \(\+- 9\.7 ms\)"):
         _check_shape_free(_ArmTake(_hand(0.0790, 0.0070)), arm)  # the hand fit, refused for precision: +-7 ms
-    assert _check_shape_free(_ArmTake(_hand(0.0890, 0.0070)), arm)  # inside its interval: checked, its precision stands
+    assert _check_shape_free(_ArmTake(_hand(0.0890, 0.0070)), arm) == "checked"  # inside its interval: its precision stands
     # no shape-free evidence either way (it stands alone): the hand fit's draws disagree, its peak is on its grid's
     # edge, or no hand fit
-    assert _check_shape_free(_ArmTake(_hand(0.0790, 0.0070, stable=0.5)), arm) is False
-    assert _check_shape_free(_ArmTake(_hand(0.0790, 0.0070), inside=False), arm) is False
-    assert _check_shape_free(_ArmTake(None), arm) is False
+    assert _check_shape_free(_ArmTake(_hand(0.0790, 0.0070, stable=0.5)), arm) == "alone"
+    assert _check_shape_free(_ArmTake(_hand(0.0790, 0.0070), inside=False), arm) == "alone"
+    assert _check_shape_free(_ArmTake(None), arm) == "alone"
     # the hand fit refused as biased by the biweight or the offset gate: no reference either (tenth round; z7010's
     # arm estimate is right, its hand fit 10.3 ms off)
-    assert _check_shape_free(_ArmTake(_hand(0.0790, 0.0070), biased="offset"), arm) is False
-    assert _check_shape_free(_ArmTake(_hand(0.0790, 0.0070), biased="biweight"), arm) is False
+    assert _check_shape_free(_ArmTake(_hand(0.0790, 0.0070), biased="offset"), arm) == "alone"
+    assert _check_shape_free(_ArmTake(_hand(0.0790, 0.0070), biased="biweight"), arm) == "alone"
 
 
 def test_an_arm_estimate_between_the_hand_fits_interval_and_its_calibration_stands_alone():
@@ -245,20 +244,15 @@ def test_an_arm_estimate_between_the_hand_fits_interval_and_its_calibration_stan
     # (95 % at 1.38x); z25057's arm estimate, 0.1 ms off, lay 3.1 ms from its hand fit's +-2.8 ms and was refused
     arm = _hand(0.0930, 0.0015)
     take = _ArmTake(_hand(0.0850, 0.0070))  # 8 ms away: outside +-7 ms, inside +-9.66 ms
-    assert _check_shape_free(take, arm) is False and take.arm_outside_hand  # alone: the arm's jackknife judges it
-    take = _ArmTake(_hand(0.0850, 0.0070))
+    assert _check_shape_free(take, arm) == "between"  # alone: the arm's jackknife judges it
     with pytest.raises(SyncError, match=r"combined with the hand fit's\) lies outside the 95 % interval 85\.0 \+- 7\.0 ms.*"
                                         r"agree \(95%\): the arm"):
         _check_shape_free(take, arm, combined=True)  # hand+arm weighs the hand fit by its own half-width
-    assert not take.arm_outside_hand
     take = _ArmTake(_hand(0.0900, 0.0070))  # hand+arm inside the own interval: checked, and not between the two
-    assert _check_shape_free(take, arm, combined=True) and not take.arm_outside_hand
-    take.arm_outside_hand = True  # (a flag of an earlier attempt does not outlive the check)
-    assert _check_shape_free(take, arm) and not take.arm_outside_hand
+    assert _check_shape_free(take, arm, combined=True) == "checked" and _check_shape_free(take, arm) == "checked"
     take = _ArmTake(_hand(0.0810, 0.0070))  # 12 ms away: beyond the widened interval too
     with pytest.raises(SyncError, match="nor inside it widened"):
         _check_shape_free(take, arm)
-    assert not take.arm_outside_hand
 
 
 class _GateTake(_ArmTake):

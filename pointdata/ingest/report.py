@@ -116,25 +116,22 @@ def _method_line(e: dict) -> str:
     if method == "arm":
         h, ci, st = e.get("hand_shift_s", nan), e.get("hand_ci_s", nan), e.get("hand_stable", nan)
         biased = e.get("hand_biased", "")  # the hand gate that refused it as biased: "biweight" or "offset"
+        line = f"  method arm ({capsule}); "
+        fit = f"the shape-free hand fit of the take: {h * 1000:.2f} +- {ci * 1000:.2f} ms, {st:.0%} of its draws agree"
         if biased and h == h:
-            line = (f"  method arm ({capsule}); the shape-free hand fit of the take ({h * 1000:.2f} ms) was "
-                    f"refused as biased by the {biased} gate, so it was not checked against it")
+            line += (f"the shape-free hand fit of the take ({h * 1000:.2f} ms) was refused as biased by the {biased} "
+                     f"gate, so it was not checked against it")
         elif h == h and ci == ci and e.get("arm_outside_hand"):
-            line = (f"  method arm ({capsule}); the shape-free hand fit of the take: {h * 1000:.2f} +- "
-                    f"{ci * 1000:.2f} ms, {st:.0%} of its draws agree; the arm's shift lies outside that interval but "
-                    f"inside it widened {ARM_CHECK_WIDEN:g}x (+- {ci * ARM_CHECK_WIDEN * 1000:.2f} ms, as much as such "
-                    f"hand fits' intervals are too narrow on the test zoo), so it is no evidence either way and the "
-                    f"arm stands alone")
+            line += (f"{fit}; the arm's shift lies outside that interval but inside it widened {ARM_CHECK_WIDEN:g}x "
+                     f"(+- {ci * ARM_CHECK_WIDEN * 1000:.2f} ms, as much as such hand fits' intervals are too narrow on "
+                     f"the test zoo), so it is no evidence either way and the arm stands alone")
         elif h == h and ci == ci and e.get("arm_alone"):
-            line = (f"  method arm ({capsule}); the shape-free hand fit of the take: {h * 1000:.2f} +- "
-                    f"{ci * 1000:.2f} ms, {st:.0%} of its draws agree; its draws disagree or its peak lies on its grid's "
-                    f"edge, so it is no evidence either way and the arm stands alone")
+            line += (f"{fit}; its draws disagree or its peak lies on its grid's edge, so it is no evidence either way "
+                     f"and the arm stands alone")
         elif h == h and ci == ci:
-            line = (f"  method arm ({capsule}); the shape-free hand fit of the take: {h * 1000:.2f} +- "
-                    f"{ci * 1000:.2f} ms, {st:.0%} of its draws agree (the arm's shift must lie inside it, widened "
-                    f"{ARM_CHECK_WIDEN:g}x, when they do)")
+            line += f"{fit} (the arm's shift must lie inside it, widened {ARM_CHECK_WIDEN:g}x, when they do)"
         else:
-            line = f"  method arm ({capsule}); no shape-free hand fit to check it against"
+            line += "no shape-free hand fit to check it against"
         jack = e.get("jackknife_ci_s", nan)
         if jack == jack:
             gated = e.get("arm_alone") and e.get("motion_s", nan) < JACKKNIFE_MOTION_S

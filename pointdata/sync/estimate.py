@@ -178,8 +178,6 @@ class Take:
     hand_biased: str = ""  # the hand gate that found that fit biased ("biweight", "offset"): then it is no reference
     hand_candidate: tuple | None = None  # the hand method's fine candidate of that fit (JOINT_MAX_CI_S) ...
     hand_peak_ok: bool = False  # ... and whether it passed the edge, fit and ambiguity gates
-    arm_outside_hand: bool = False  # the arm's shift outside the hand fit's own interval, inside it widened
-    # (ARM_CHECK_WIDEN): the arm stood alone
 
     @property
     def hand_inside(self) -> bool:
@@ -594,7 +592,7 @@ def _joint(take: Take, arm: tuple) -> tuple | None:
     return combine_bands(h, arm, different_evidence=True)
 
 
-def _check_shape_free(take: Take, f: _Fit, combined: bool = False) -> bool:
+def _check_shape_free(take: Take, f: _Fit, combined: bool = False) -> str:
     """The arm method's cross-check (``ARM_CROSS_CHECK``): its capsule model assumes an arm's shape, and its bootstrap
     half-width cannot see the bias of a wrong shape (a bent arm, a sleeve that matches the background), so where the
     shape-free hand fit of the same take (refused by the hand method's own gates, typically for precision) is
@@ -608,17 +606,16 @@ def _check_shape_free(take: Take, f: _Fit, combined: bool = False) -> bool:
     evidence either way and the arm method stands alone, as before (on the zoos looked at, every arm estimate in that
     case was right: docs/sync.md "How the gates were set"). So it does where the hand fit was refused as biased
     (``take.hand_biased``: its frames under the biweight, or with the offset taken as 0, put its shift elsewhere): its
-    interval is then no reference for the shift (issue 12's tenth round). Returns whether it was checked (False: it
-    stands alone, and :func:`_check_arm_jackknife` judges it); ``take.arm_outside_hand`` says whether it lay between
-    the two intervals."""
+    interval is then no reference for the shift (issue 12's tenth round). Returns "checked" (inside the hand fit's own
+    interval), "alone" (no hand fit to check it against) or "between" (between the two intervals: it stands alone
+    too); where it stands alone :func:`_check_arm_jackknife` judges it."""
     h = take.hand_fit
-    take.arm_outside_hand = False
     if not ARM_CROSS_CHECK or h is None or take.hand_biased or \
             not (h.stable >= MIN_STABLE and take.hand_inside and np.isfinite(h.ci)):
-        return False
+        return "alone"
     off = abs(f.shift - h.shift)
     if off <= h.ci:
-        return True
+        return "checked"
     wide = h.ci * (1.0 if combined else ARM_CHECK_WIDEN)
     if not off <= wide:
         within = "" if combined or ARM_CHECK_WIDEN == 1 else f", nor inside it widened {ARM_CHECK_WIDEN:g}x (+- " \
@@ -627,16 +624,15 @@ def _check_shape_free(take: Take, f: _Fit, combined: bool = False) -> bool:
         raise take.refuse(f"the arm method's estimate {f.shift * 1000:.1f} ms{what} lies outside the 95 % interval "
                           f"{h.shift * 1000:.1f} +- {h.ci * 1000:.1f} ms of the shape-free hand fit, whose draws agree "
                           f"({h.stable:.0%}){within}: the arm's assumed shape, or the hand fit, is biased")
-    take.arm_outside_hand = True
-    return False
+    return "between"
 
 
-def _check_arm_jackknife(take: Take, c: tuple, f: _Fit, alone: bool) -> float:
+def _check_arm_jackknife(take: Take, c: tuple, f: _Fit, check: str) -> float:
     """The arm method's jackknife (``ARM_JACKKNIFE``): 1.96 jackknife standard errors of its shift with each 0.5 s
     piece with informative motion left out in turn (the pieces' Pearson sums without it: no pass over the frames
-    again). Where the arm stands alone (:func:`_check_shape_free` had no hand fit to check it against, or the arm's
-    shift lay between that fit's interval and the widened one) on a take with
-    under ``JACKKNIFE_MOTION_S`` of motion it must be within ``ARM_MAX_CI_S``: its bootstrap half-width, from a few
+    again). Where the arm stands alone (``check``, :func:`_check_shape_free`'s answer: "alone", no hand fit to check it
+    against, or "between", its shift between that fit's interval and the widened one) on a take with under
+    ``JACKKNIFE_MOTION_S`` of motion it must be within ``ARM_MAX_CI_S``: its bootstrap half-width, from a few
     moves of the hand, is too narrow where one move's change lies to one side of the drawn arm (issue 12's
     seventeenth round). A piece without which the fit peaks on its grid's edge makes it infinite (refused where it
     is gated), as in the hand method's. Returns the half-width (NaN with a drift applied, whose fit is on the drifting
@@ -647,11 +643,11 @@ def _check_arm_jackknife(take: Take, c: tuple, f: _Fit, alone: bool) -> float:
     loo = [interior_peak(fit.grid, score(np.delete(present, i))) for i in range(len(present))]  # NaN on the edge
     half = 1.96 * jackknife(loo)  # infinite with such a piece, or with fewer than 2 pieces
     need = max_ci_s("arm")
-    if ARM_JACKKNIFE and alone and take.motion_s < JACKKNIFE_MOTION_S and not half <= need:
+    if ARM_JACKKNIFE and check != "checked" and take.motion_s < JACKKNIFE_MOTION_S and not half <= need:
         why = (f"outside the shape-free hand fit's 95 % interval but inside it widened {ARM_CHECK_WIDEN:g}x, so "
-               f"standing alone," if take.arm_outside_hand else "with no shape-free hand fit to check it against,")
-        raise take.refuse(f"the arm method's estimate {f.shift * 1000:.1f} ms, {why} is not precise enough with each {BLOCK_S:g} s piece of the take left out in "
-                          f"turn (95 % +-{half * 1000:.1f} ms, jackknife over {len(present)} pieces; need "
+               f"standing alone," if check == "between" else "with no shape-free hand fit to check it against,")
+        raise take.refuse(f"the arm method's estimate {f.shift * 1000:.1f} ms, {why} is not precise enough with each "
+                          f"{BLOCK_S:g} s piece of the take left out in turn (95 % +-{half * 1000:.1f} ms, jackknife over {len(present)} pieces; need "
                           f"+-{need * 1000:.0f} ms with under {JACKKNIFE_MOTION_S:g} s of motion, here "
                           f"{take.motion_s:.1f} s): it rests on a few moves of the hand")
     return float(half)
@@ -873,11 +869,11 @@ def _estimate_with(take: Take, name: str, window_s: float) -> tuple[SyncEstimate
     robust = _check_robust(take, fit, r, f) if method == "centroid" else float("nan")
     free, offset = _check_offset(take, fit, f) if method == "centroid" else (float("nan"), float("nan"))
     jack = _check_jackknife(take, fit, f, present) if method == "centroid" else float("nan")
-    alone = False
+    check = "checked"
     if method in ("arm", "hand+arm"):
-        alone = not _check_shape_free(take, arm_own or f, combined=arm_own is not None)  # the arm's own shift
+        check = _check_shape_free(take, arm_own or f, combined=arm_own is not None)  # the arm's own shift
     if method == "arm":
-        jack = _check_arm_jackknife(take, c, f, alone)
+        jack = _check_arm_jackknife(take, c, f, check)
     # the evidence: image change in the ROI at the hand, and the MoCap hand motion, at the estimate
     ev = measure_evidence(take.frames(), take.hand, take.keep, take.t0, f.shift, f.drift_ppm * 1e-6 if f.applied else 0.0)
     est = SyncEstimate(
@@ -907,8 +903,8 @@ def _estimate_with(take: Take, name: str, window_s: float) -> tuple[SyncEstimate
         offset_free_shift_s=free,
         offset_px=offset,
         jackknife_ci_s=jack,
-        arm_alone=method == "arm" and alone,
-        arm_outside_hand=method == "arm" and take.arm_outside_hand,
+        arm_alone=method == "arm" and check != "checked",
+        arm_outside_hand=method == "arm" and check == "between",
         **({"hand_shift_s": take.hand_fit.shift, "hand_ci_s": take.hand_fit.ci, "hand_stable": take.hand_fit.stable,
             "hand_biased": take.hand_biased} if method in ("arm", "hand+arm") and take.hand_fit is not None else {}),
         **({"arm_shift_s": arm_own.shift, "arm_ci_s": arm_own.ci} if arm_own is not None else {}),

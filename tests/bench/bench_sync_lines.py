@@ -76,8 +76,8 @@ if __name__ == "__main__":
     for r in rows:
         tail = (f"{r['error_ms']:+.2f} ms +-{r['ci_ms']:.2f} {r['method']}" if r["outcome"] != "refused"
                 else r["reason"][:160])
-        print(f"| {r['name']} | {r['width_px']} px {r['arm_tone']} | {r['drift']} | {r['fps']:g} fps | {r['latency_s'] * 1000:.0f} ms "
-              f"| {r['outcome']} | {tail} |")
+        print(f"| {r['name']} | {r['width_px']} px {r['arm_tone']} | {r['drift']} | {r['fps']:g} fps | "
+              f"{r['latency_s'] * 1000:.0f} ms | {r['outcome']} | {tail} |")
     print(json.dumps(summary(rows)))
     if a.json:
         a.json.write_text(json.dumps(rows, indent=1))
