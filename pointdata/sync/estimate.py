@@ -73,6 +73,8 @@ from .gates import (
     MIN_STABLE,
     MIN_WINDOW_BLOCKS,
     PRECISE_MIN_STABLE,
+    RECENTRE_PASSES,
+    RECENTRE_TOL_S,
     OFFSET_AGREE_S,
     ROBUST_AGREE_S,
     SECOND_PEAK_RATIO,
@@ -772,6 +774,23 @@ def combine_bands(a: tuple, b: tuple, different_evidence: bool = False) -> tuple
 
 
 def _fine_pass(take: Take, meth, s1: float) -> tuple:
+    """Pass 2 (:func:`_fine_pass_at`) around the wide pass's ``s1``; the hand method's, where its fit (or combination)
+    passes the precision gate, drawn again around its own shift until it moves by at most ``RECENTRE_TOL_S`` (at most
+    ``RECENTRE_PASSES`` times): change in the band that is not the arm's has its centroid near the line the band is drawn
+    around, and pulls the fit towards that line's shift. Returns the last fit, which the gates judge."""
+    c = _fine_pass_at(take, meth, s1)
+    if getattr(meth, "check_band", None) is None:
+        return c
+    need = max(max_ci_s(meth.name), COMBINED_MAX_CI_S)
+    for _ in range(RECENTRE_PASSES):
+        if not _passes(c, need) or abs(c[3] - s1) <= RECENTRE_TOL_S:
+            break
+        s1 = c[3]
+        c = _fine_pass_at(take, meth, s1)
+    return c
+
+
+def _fine_pass_at(take: Take, meth, s1: float) -> tuple:
     """Pass 2 around ``s1``: each of the method's fine fits, its peak and its block bootstrap (over the blocks with
     informative motion); the fit kept is the most precise (smallest 95 % half-width) of those whose draws agree
     (``MIN_STABLE``) and whose peak is inside its grid, else the most precise of all. The hand method, when that fit

@@ -42,6 +42,14 @@ RETRIM_MADS = 0.0  # hand method, fine pass (0: off, the default): after the fir
 # of a second person in the band during fast motion. Tried at 4 in issue 12's eighth round (docs/sync.md): it moved the
 # three wrong estimates of z5000/z6000 within 2.5 ms and zoo 0 to 52 / 12 / 0, but on the unseen z7000 it made one
 # refusal wrong (z7002, 6.6 ms off with +-4.7 ms): not the default
+RECENTRE_PASSES = 4  # hand method (0: off, the rounds before the nineteenth): the fine band is drawn around the hand's
+# line at the first estimate (the wide pass's, within +-CENTROID_HALF_RANGE_S), so change in it that is not the arm's
+# (a second person, the body, the band's edges cutting the arm) has its centroid near that line and pulls the fitted
+# shift towards the first estimate by its share of the change: the fine fit is drawn again around its own shift, up to
+# this many times, until it moves by at most RECENTRE_TOL_S. On the three wrong hand estimates of the twenty-six zoos
+# the wide pass was 14-21 ms off, the fine fit 5.0-6.3 ms, all its windows on the same side (issue 12's nineteenth
+# round, docs/sync.md "How the gates were set")
+RECENTRE_TOL_S = 0.001  # hand method: the re-centring stops when the fine fit moves by at most this (the grid's step)
 ROBUST_AGREE_S = 0.003  # hand method (0: off): the accepted shift and the shift of the main fit's frames under Tukey's
 # biweight (TUKEY_C) may differ by at most this. Least squares weighs a frame pair by its squared distance from the
 # line, so a few pairs with change that is not the arm's (a second person in the band) can carry the fit while its
