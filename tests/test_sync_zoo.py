@@ -368,3 +368,31 @@ def test_the_arms_cross_check_calibration_is_recomputed_from_the_rows():
     assert [(round(e, 3), ci) for e, ci, _ in fits] == [(2.0, 4.0), (6.0, 5.0), (8.0, 5.0)]
     text = check_calibration(rows, widen=(1.0, 1.5))
     assert "checked against: 3;" in text and "| 1x | 33.3% | 2 |" in text and "| 1.5x | 66.7% | 1 |" in text
+
+
+def test_the_hand_fit_is_drawn_again_around_its_own_shift(tmp_path, monkeypatch):
+    # z27057 (issue 12's nineteenth round): a 10 s sweeps take at 30 fps, a straight arm, a second person and 12 cm of
+    # whole-body sway. The wide pass put the shift 14.1 ms off; the fine band drawn around it let in change that is not
+    # the arm's, whose centroid lies near the line the band is drawn around, and the fit (one fit, 0.14 m band) was
+    # pulled 6.26 ms off with +-2.33 ms, every window on the same side: confidently wrong. Drawn again around its own
+    # shift (gates.RECENTRE_PASSES) it settles 4.3 ms off, inside its interval of the truth
+    cfg = next(c for c in zoo.zoo_configs(58, 27000) if c.seed == 27057)
+    assert cfg.motion == "sweeps" and cfg.second_person and cfg.sway_m == 0.12
+    d = zoo.generate(tmp_path / cfg.name, cfg)
+    truth = zoo.truth(d)["latency_s"]
+    res = _ingest(d, tmp_path / "ds")
+    assert res.exit_code == 0, res.output + str(res.exception or "")
+    est = DatasetInfo.load(tmp_path / "ds").sessions[d.name]["sync_estimate"]
+    assert abs(est["shift_s"] - truth) <= 0.005 and est["method"] == "hand", est
+    assert abs(est["wide_shift_s"] - truth) > 0.010, est  # the first estimate, the band's first centre
+    assert abs(est["band_centre_s"] - est["shift_s"]) <= 0.001, est  # settled: drawn around (nearly) its own shift
+    assert "then the fit's own shift" in res.output, res.output
+    from pointdata.sync import estimate as E
+    from pointdata.sync import estimate_shift
+
+    monkeypatch.setattr(E, "RECENTRE_PASSES", 0)  # the estimator before: the band drawn around the first estimate only
+    s = load_session(d)
+    rec = open_recording(s)
+    old = estimate_shift(s, rec.pose_track("camera"), rec.pose_track("finger"), rec.frames)[0]
+    assert abs(old.shift_s - truth) > 0.005 and old.ci_s < 0.004  # confidently wrong without it
+    assert old.band_centre_s == old.wide_shift_s

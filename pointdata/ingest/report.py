@@ -101,6 +101,12 @@ def _method_line(e: dict) -> str:
             b = 0.0 if abs(b) < 0.05 else b  # no "-0.0 px"
             line += (f"; with the arm's offset from the finger axis ({b:+.1f} px) taken as 0: {free * 1000:.2f} ms "
                      f"(must lie within {OFFSET_AGREE_S * 1000:.0f} ms)")
+        centre, wide = e.get("band_centre_s", nan), e.get("wide_shift_s", nan)
+        if centre == centre and wide == wide:
+            line += (f"; the band drawn around {centre * 1000:.2f} ms" + (
+                f" (the whole range's first estimate {wide * 1000:.2f} ms, then the fit's own shift: change in the band "
+                f"that is not the arm's pulls the fit towards the shift the band is drawn around)"
+                if abs(centre - wide) > 1e-9 else " (the whole range's first estimate)"))
         jack = e.get("jackknife_ci_s", nan)
         if jack == jack:
             line += (f"; with each 0.5 s piece left out in turn: +- {jack * 1000:.2f} ms (jackknife, 95 %; must be within "

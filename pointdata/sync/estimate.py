@@ -142,6 +142,11 @@ class SyncEstimate:
     arm_shift_s: float = float("nan")  # method "hand+arm": the arm method's own shift and 95 % half-width, combined with
     arm_ci_s: float = float("nan")  # the hand fit's (hand_shift_s, hand_ci_s) (JOINT_MAX_CI_S)
     arm_radius_m: float = float("nan")  # arm and hand+arm: the radius of the arm method's capsule (ARM_RADII_M)
+    wide_shift_s: float = float("nan")  # the wide pass's shift over the whole search range, around which the fine pass
+    # was first drawn
+    band_centre_s: float = float("nan")  # hand method: the shift the kept fit's band was drawn around (the wide pass's,
+    # or after RECENTRE_PASSES the fit's own shift of the pass before, within RECENTRE_TOL_S of the estimate's when
+    # the re-centring settled)
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -913,6 +918,8 @@ def _estimate_with(take: Take, name: str, window_s: float) -> tuple[SyncEstimate
         stable=f.stable,
         motion_s=take.motion_s,
         second_peak_ratio=second,
+        wide_shift_s=float(s1),
+        band_centre_s=fit.centre_s,
         method={"centroid": "hand"}.get(method, method),
         drift_se_ppm=f.drift_se_ppm,
         band_m=fit.band_m,

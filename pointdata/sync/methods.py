@@ -59,6 +59,7 @@ class FineFit:
     split: bool = False  # the hand method: the split centroid (mean of the brightening and darkening change's centroids)
     combined_split: bool = False  # the hand method: combined with the split-centroid fit of the same band
     parts: tuple = ()  # the hand method, a combination of two fits: ((fit, weight), (fit, weight)), for its jackknife
+    centre_s: float = float("nan")  # the hand method: the shift its band was drawn around (gates.RECENTRE_PASSES)
 
 
 def _blocks(t_cur: np.ndarray, t0: int) -> tuple[np.ndarray, int]:
@@ -123,7 +124,8 @@ class CentroidMethod:
             if j >= 0:
                 cfit.retrim(s_fit, RETRIM_MADS)
         return FineFit(grid, blk, nb, int(cfit.use.sum()), prepare,
-                       lambda at, blocks, slope, dev: 1.96 * cfit.standard_error(at, blocks, slope), cfit, radius_m)
+                       lambda at, blocks, slope, dev: 1.96 * cfit.standard_error(at, blocks, slope), cfit, radius_m,
+                       centre_s=float(s1))
 
 
 class _OneFineFit:

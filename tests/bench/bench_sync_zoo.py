@@ -19,6 +19,8 @@ estimator (or one tried and not kept):
 - ZOO_NO_ARM_JACKKNIFE=1: the arm's jackknife gate where it stands alone off (seventeenth round);
 - ZOO_ARM_CHECK_WIDEN=1: the arm's cross-check against the hand fit's own 95 % interval, the rounds before the
   eighteenth (1.38 since: that interval widened, the arm standing alone between the two);
+- ZOO_RECENTRE=0: the hand method's fine band drawn only around the wide pass's shift, the rounds before the
+  nineteenth (4 since: drawn again around the fit's own shift, up to 4 times, where it passes the precision gate);
 - ZOO_NO_JOINT=1: the hand+arm combination off (eleventh round; ZOO_JOINT_MAX_CI=0.006 sets its half-width);
 - ZOO_ARM_RADII=0.045: the arm method's one capsule of the rounds before the twelfth (0.045,0.09: the twelfth round's
   two; 0.03,0.045,0.0675,0.09: four, tried in the thirteenth);
@@ -104,6 +106,8 @@ def run_one(session_dir: str | Path, estimator: str = "new", window: tuple[float
                 from pointdata.sync import gates as G  # widened this much (1: before the eighteenth round)
 
                 E.ARM_CHECK_WIDEN = G.ARM_CHECK_WIDEN = float(os.environ["ZOO_ARM_CHECK_WIDEN"])
+            if os.environ.get("ZOO_RECENTRE"):  # the fine band re-centred on the fit this many times at most (issue
+                E.RECENTRE_PASSES = int(os.environ["ZOO_RECENTRE"])  # 12's nineteenth round; 0: the rounds before)
             if os.environ.get("ZOO_NO_JOINT"):  # before issue 12's eleventh round: no hand+arm combination
                 E.JOINT_MAX_CI_S = 0.0
             if os.environ.get("ZOO_JOINT_MAX_CI"):  # the hand+arm combination's half-width (s), e.g. looser, to
@@ -157,7 +161,9 @@ def run_one(session_dir: str | Path, estimator: str = "new", window: tuple[float
                        jackknife_ci_ms=getattr(est, "jackknife_ci_s", np.nan) * 1000,
                        arm_shift_s=getattr(est, "arm_shift_s", np.nan), arm_ci_ms=getattr(est, "arm_ci_s", np.nan) * 1000,
                        arm_radius_m=getattr(est, "arm_radius_m", np.nan), arm_alone=getattr(est, "arm_alone", None),
-                       arm_outside_hand=getattr(est, "arm_outside_hand", None))
+                       arm_outside_hand=getattr(est, "arm_outside_hand", None),
+                       wide_ms=(getattr(est, "wide_shift_s", np.nan) - truth["latency_s"]) * 1000,
+                       band_centre_ms=(getattr(est, "band_centre_s", np.nan) - truth["latency_s"]) * 1000)
     except SyncError as e:
         row.update(outcome="refused", reason=str(e).split("shift: ", 1)[-1][:400])
     row["cpu_s"] = time.perf_counter() - t0
