@@ -56,6 +56,8 @@ from .gates import (
     ARM_STEP_S,
     BLOCK_S,
     BAND_AGREE_SIGMAS,
+    BAND_SLOPE_MAX,
+    BAND_SLOPE_STEP_S,
     BAND_CHECK,
     COMBINED_MAX_CI_S,
     JACKKNIFE_MOTION_S,
@@ -144,6 +146,8 @@ class SyncEstimate:
     arm_radius_m: float = float("nan")  # arm and hand+arm: the radius of the arm method's capsule (ARM_RADII_M)
     wide_shift_s: float = float("nan")  # the wide pass's shift over the whole search range, around which the fine pass
     # was first drawn
+    band_slope: float = float("nan")  # hand method: how far the fit's shift moves per unit its band's centre moves
+    # (BAND_SLOPE_STEP_S; ci_s and jackknife_ci_s are widened by 1 / (1 - this)); NaN where not measured
     band_centre_s: float = float("nan")  # hand method: the shift the kept fit's band was drawn around (the wide pass's,
     # or after RECENTRE_PASSES the fit's own shift of the pass before, within RECENTRE_TOL_S of the estimate's when
     # the re-centring settled)
@@ -525,7 +529,7 @@ def _jackknife_half(fit: FineFit, f: _Fit, present: np.ndarray) -> float:
         grid, slope = _gate_grid(fit, f)
         return 1.96 * fit.cfit.jackknife_se(grid, present, slope)
     loo = sum(w * part.cfit.loo_shifts(part.grid, present) for part, w in (fit.parts or ((fit, 1.0),)))
-    return 1.96 * jackknife(loo)
+    return 1.96 * jackknife(loo) / (1.0 - fit.band_slope)  # the band's pull (BAND_SLOPE_STEP_S) taken in
 
 
 def _jackknife_need(fit: FineFit) -> float:
@@ -792,7 +796,27 @@ def _fine_pass(take: Take, meth, s1: float) -> tuple:
             break
         s1 = c[3]
         c = _fine_pass_at(take, meth, s1)
+    if BAND_SLOPE_STEP_S > 0 and _passes(c, need):
+        a = _band_slope(take, meth, c[0])
+        c = (replace(c[0], band_slope=a),) + c[1:7] + (c[7] / (1.0 - a),) + c[8:]
     return c
+
+
+def _band_slope(take: Take, meth, fit: FineFit) -> float:
+    """How far the hand method's shift moves per unit its band's centre moves: each fit of ``fit`` (its parts, for a
+    combination; their weights) made again with the band drawn ``BAND_SLOPE_STEP_S`` before and after its centre, the
+    slope of the two shifts, in [0, ``BAND_SLOPE_MAX``] (``BAND_SLOPE_MAX`` where a fit has no peak inside its grid).
+    Change in the band that is not the arm's has its centroid near the line the band is drawn around, so its share of
+    the change is how much the fit follows the band (``gates.BAND_SLOPE_STEP_S``)."""
+    total = 0.0
+    for part, w in fit.parts or ((fit, 1.0),):
+        shifts = []
+        for d in (-BAND_SLOPE_STEP_S, BAND_SLOPE_STEP_S):
+            f = meth.fine(take, part.centre_s + d, part.band_m, split=part.split)
+            shifts.append(interior_peak(f.grid, f.prepare(f.grid)()))
+        a = (shifts[1] - shifts[0]) / (2 * BAND_SLOPE_STEP_S)
+        total += w * (a if np.isfinite(a) else BAND_SLOPE_MAX)
+    return float(np.clip(total, 0.0, BAND_SLOPE_MAX))
 
 
 def _fine_pass_at(take: Take, meth, s1: float) -> tuple:
@@ -889,6 +913,10 @@ def _estimate_with(take: Take, name: str, window_s: float) -> tuple[SyncEstimate
             tried = (f" (the arm's fit combined with the take's hand fit: {both.shift * 1000:.1f} ms "
                      f"+-{both.ci * 1000:.1f} ms, {both.stable:.0%} of its draws at its peak; need "
                      f"+-{max_ci_s('hand+arm') * 1000:.0f} ms and {PRECISE_MIN_STABLE:.0%})")
+    if method == "centroid" and fit.band_slope > 0:
+        tried += (f" (widened {1 / (1 - fit.band_slope):.2f}x: the fit moves {fit.band_slope:.2f} ms per ms its band "
+                  f"is drawn off, change in the band that is not the arm's; keep other people and moving things away "
+                  f"from the pointing hand)")
     _check_constant(take, method, f, wins.n, tried)
     robust = _check_robust(take, fit, r, f) if method == "centroid" else float("nan")
     free, offset = _check_offset(take, fit, f) if method == "centroid" else (float("nan"), float("nan"))
@@ -920,6 +948,7 @@ def _estimate_with(take: Take, name: str, window_s: float) -> tuple[SyncEstimate
         second_peak_ratio=second,
         wide_shift_s=float(s1),
         band_centre_s=fit.centre_s,
+        band_slope=fit.band_slope if method == "centroid" and BAND_SLOPE_STEP_S > 0 else float("nan"),
         method={"centroid": "hand"}.get(method, method),
         drift_se_ppm=f.drift_se_ppm,
         band_m=fit.band_m,

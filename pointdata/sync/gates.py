@@ -49,6 +49,13 @@ RECENTRE_PASSES = 4  # hand method (0: off, the rounds before the nineteenth): t
 # this many times, until it moves by at most RECENTRE_TOL_S. On the three wrong hand estimates of the twenty-six zoos
 # the wide pass was 14-21 ms off, the fine fit 5.0-6.3 ms, all its windows on the same side (issue 12's nineteenth
 # round, docs/sync.md "How the gates were set")
+BAND_SLOPE_STEP_S = 0.010  # hand method (0: off): where the fit passes the precision gate, it is made again with the
+# band drawn this much earlier and later; the slope a of its shift against the band's centre is the share of the change
+# in the band that follows the band rather than the arm, and at the re-centred fit (a fixed point, s = s_true +
+# (b + e) / (1 - a)) the fit's noise e and bias b are 1 / (1 - a) times what a fixed band shows, so its 95 %
+# half-widths (the precision gate's and the jackknife's) are widened by that (a taken in [0, 0.9]; issue 12's
+# nineteenth round, docs/sync.md "How the gates were set")
+BAND_SLOPE_MAX = 0.9  # a band slope at or beyond this counts as this (the half-width widened tenfold: refused)
 RECENTRE_TOL_S = 0.001  # hand method: the re-centring stops when the fine fit moves by at most this (the grid's step)
 ROBUST_AGREE_S = 0.003  # hand method (0: off): the accepted shift and the shift of the main fit's frames under Tukey's
 # biweight (TUKEY_C) may differ by at most this. Least squares weighs a frame pair by its squared distance from the

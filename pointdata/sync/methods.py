@@ -60,6 +60,8 @@ class FineFit:
     combined_split: bool = False  # the hand method: combined with the split-centroid fit of the same band
     parts: tuple = ()  # the hand method, a combination of two fits: ((fit, weight), (fit, weight)), for its jackknife
     centre_s: float = float("nan")  # the hand method: the shift its band was drawn around (gates.RECENTRE_PASSES)
+    band_slope: float = 0.0  # the hand method: how far its shift moves per unit the band's centre moves (measured
+    # where it passes the precision gate, gates.BAND_SLOPE_STEP_S; its half-widths are widened by 1 / (1 - this))
 
 
 def _blocks(t_cur: np.ndarray, t0: int) -> tuple[np.ndarray, int]:
