@@ -21,6 +21,8 @@ estimator (or one tried and not kept):
   eighteenth (1.38 since: that interval widened, the arm standing alone between the two);
 - ZOO_RECENTRE=0: the hand method's fine band drawn only around the wide pass's shift, the rounds before the
   nineteenth (4 since: drawn again around the fit's own shift, up to 4 times, where it passes the precision gate);
+- ZOO_BAND_SLOPE=0: the hand fit's half-widths not widened by its band's slope (nineteenth round; the step in s, 0.01
+  by default);
 - ZOO_NO_JOINT=1: the hand+arm combination off (eleventh round; ZOO_JOINT_MAX_CI=0.006 sets its half-width);
 - ZOO_ARM_RADII=0.045: the arm method's one capsule of the rounds before the twelfth (0.045,0.09: the twelfth round's
   two; 0.03,0.045,0.0675,0.09: four, tried in the thirteenth);
@@ -108,6 +110,8 @@ def run_one(session_dir: str | Path, estimator: str = "new", window: tuple[float
                 E.ARM_CHECK_WIDEN = G.ARM_CHECK_WIDEN = float(os.environ["ZOO_ARM_CHECK_WIDEN"])
             if os.environ.get("ZOO_RECENTRE"):  # the fine band re-centred on the fit this many times at most (issue
                 E.RECENTRE_PASSES = int(os.environ["ZOO_RECENTRE"])  # 12's nineteenth round; 0: the rounds before)
+            if os.environ.get("ZOO_BAND_SLOPE"):  # the band slope's step (s; 0: its widening off, nineteenth round)
+                E.BAND_SLOPE_STEP_S = float(os.environ["ZOO_BAND_SLOPE"])
             if os.environ.get("ZOO_NO_JOINT"):  # before issue 12's eleventh round: no hand+arm combination
                 E.JOINT_MAX_CI_S = 0.0
             if os.environ.get("ZOO_JOINT_MAX_CI"):  # the hand+arm combination's half-width (s), e.g. looser, to
@@ -163,7 +167,8 @@ def run_one(session_dir: str | Path, estimator: str = "new", window: tuple[float
                        arm_radius_m=getattr(est, "arm_radius_m", np.nan), arm_alone=getattr(est, "arm_alone", None),
                        arm_outside_hand=getattr(est, "arm_outside_hand", None),
                        wide_ms=(getattr(est, "wide_shift_s", np.nan) - truth["latency_s"]) * 1000,
-                       band_centre_ms=(getattr(est, "band_centre_s", np.nan) - truth["latency_s"]) * 1000)
+                       band_centre_ms=(getattr(est, "band_centre_s", np.nan) - truth["latency_s"]) * 1000,
+                       band_slope=getattr(est, "band_slope", np.nan))
     except SyncError as e:
         row.update(outcome="refused", reason=str(e).split("shift: ", 1)[-1][:400])
     row["cpu_s"] = time.perf_counter() - t0
