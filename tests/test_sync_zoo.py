@@ -217,16 +217,21 @@ def test_a_hand_fit_over_4_ms_goes_on_to_the_other_checks(tmp_path, monkeypatch)
     # z12008 (issue 12's fourteenth round): 20 s of sweeps at 30 fps, only the hand visible (1.4x the forearm), a second
     # person, 12 cm sway, 100 Hz MoCap. Its hand fit in the 0.14 m band is 5.1 ms off with +-4.48 ms: under the hand
     # method's precision gate before this round (5 ms) it was accepted, confidently wrong. At 4 ms it goes on to the
-    # band check, whose combination the biweight refuses, and the arm method, right within 0.1 ms with +-0.44 ms
+    # band check, whose combination the biweight refuses, and the arm method, right within 0.1 ms with +-0.44 ms. Since
+    # the nineteenth round the hand fit's band is drawn again around its own shift (gates.RECENTRE_PASSES), and the
+    # hand method's own estimate is right
     cfg = next(c for c in zoo.zoo_configs(9, 12000) if c.seed == 12008)
     assert cfg.motion == "sweeps" and cfg.arm_style == "hand" and cfg.second_person
     d = zoo.generate(tmp_path / cfg.name, cfg)
     est = _right_or_refused_by(d, tmp_path)
-    assert est is not None and est["method"] == "arm" and est["hand_biased"] == "biweight", est
+    assert est is not None and (est["method"] == "hand" or est["hand_biased"] == "biweight"), est
+    from pointdata.sync import estimate as E
     from pointdata.sync import estimate_shift
     from pointdata.sync import gates as G
 
-    monkeypatch.setattr(G, "MAX_CI_S", 0.005)  # the gate before (a record of why it went)
+    monkeypatch.setattr(G, "MAX_CI_S", 0.005)  # the gate before (a record of why it went), in the fourteenth round's
+    monkeypatch.setattr(E, "RECENTRE_PASSES", 0)  # estimator: the band drawn around the wide pass's shift only,
+    monkeypatch.setattr(E, "BAND_SLOPE_STEP_S", 0.0)  # its half-width not widened
     s = load_session(d)
     rec = open_recording(s)
     old, _ = estimate_shift(s, rec.pose_track("camera"), rec.pose_track("finger"), rec.frames)
@@ -261,15 +266,21 @@ def test_the_split_centroids_combination_comes_before_the_two_bands(tmp_path, mo
     # z7054 (issue 12's sixteenth round): 10 s of holds at 15 fps, JPEG 40, 5 exposure steps, a straight arm 1.43x
     # the forearm. Its 0.14 m fit is +-4.25 ms; the two bands' combination (the 0.07 m fit with all the weight: the two
     # read nearly the same pixels) is 5.28 ms off with +-3.16 ms, and its jackknife +-3.36 ms passes. The split
-    # centroid's combination with the 0.14 m fit, tried first since this round, is right
+    # centroid's combination with the 0.14 m fit, tried first since this round, is right. (Since the nineteenth round
+    # the hand fit's band is re-centred on its own shift and its half-width widened by the band's slope; the split
+    # centroid's combination then fails the precision gate and the arm method is right. The order is checked with the
+    # band drawn around the wide pass's shift only, the sixteenth round's fit.)
     cfg = next(c for c in zoo.zoo_configs(55, 7000) if c.seed == 7054)
     assert cfg.motion == "holds" and cfg.fps == 15.0 and cfg.jpeg_quality == 40
     d = zoo.generate(tmp_path / cfg.name, cfg)
-    est = _right_or_refused_by(d, tmp_path)
-    assert est is not None and est["method"] == "hand" and est["combined_split"], est
+    assert _right_or_refused_by(d, tmp_path / "default") is not None
     from pointdata.sync import estimate as E
     from pointdata.sync import estimate_shift
 
+    monkeypatch.setattr(E, "RECENTRE_PASSES", 0)
+    monkeypatch.setattr(E, "BAND_SLOPE_STEP_S", 0.0)
+    est = _right_or_refused_by(d, tmp_path)
+    assert est is not None and est["method"] == "hand" and est["combined_split"], est
     monkeypatch.setattr(E, "SPLIT_FIRST", False)  # the order before (a record of why it changed)
     s = load_session(d)
     rec = open_recording(s)
@@ -305,10 +316,18 @@ def test_an_arm_estimate_just_outside_a_refused_hand_fits_interval_stands_alone(
     # person. The hand fit (3.2 ms off, +-2.8 ms) is refused: only 94 % of its draws stay at its peak. The arm's
     # estimate (0.1 ms off) lies 3.1 ms from it: outside the hand fit's own interval, so refused until this round, but
     # inside it widened 1.38x (gates.ARM_CHECK_WIDEN: the refused hand fits' intervals are that much too narrow on the
-    # zoos), where the hand fit is no evidence either way and the arm stands alone
+    # zoos), where the hand fit is no evidence either way and the arm stands alone. (Since the nineteenth round the hand
+    # fit's band is re-centred on its own shift, and the hand method is right itself; the check is exercised with the
+    # band drawn around the wide pass's shift only, the eighteenth round's fit.)
     cfg = next(c for c in zoo.zoo_configs(58, 25000) if c.seed == 25057)
     assert cfg.motion == "sweeps" and cfg.fps == 15.0 and cfg.second_person
     d = zoo.generate(tmp_path / cfg.name, cfg)
+    assert _right_or_refused_by(d, tmp_path / "default") is not None
+    from pointdata.sync import estimate as E
+    from pointdata.sync import estimate_shift
+
+    monkeypatch.setattr(E, "RECENTRE_PASSES", 0)
+    monkeypatch.setattr(E, "BAND_SLOPE_STEP_S", 0.0)
     res = _ingest(d, tmp_path / "ds")
     assert res.exit_code == 0, res.output + str(res.exception or "")
     est = DatasetInfo.load(tmp_path / "ds").sessions[d.name]["sync_estimate"]
@@ -316,9 +335,6 @@ def test_an_arm_estimate_just_outside_a_refused_hand_fits_interval_stands_alone(
     assert est["method"] == "arm" and est["arm_outside_hand"] and est["arm_alone"], est
     assert est["hand_ci_s"] < abs(est["shift_s"] - est["hand_shift_s"]) <= 1.38 * est["hand_ci_s"], est
     assert "inside it widened 1.38x" in res.output and "the arm stands alone" in res.output, res.output
-    from pointdata.sync import estimate as E
-    from pointdata.sync import estimate_shift
-
     monkeypatch.setattr(E, "ARM_CHECK_WIDEN", 1.0)  # the estimator before: the hand fit's own interval
     s = load_session(d)
     rec = open_recording(s)
@@ -387,12 +403,35 @@ def test_the_hand_fit_is_drawn_again_around_its_own_shift(tmp_path, monkeypatch)
     assert abs(est["wide_shift_s"] - truth) > 0.010, est  # the first estimate, the band's first centre
     assert abs(est["band_centre_s"] - est["shift_s"]) <= 0.001, est  # settled: drawn around (nearly) its own shift
     assert "then the fit's own shift" in res.output, res.output
+    assert 0.0 < est["band_slope"] < 0.5 and est["ci_s"] <= 0.004, est  # its half-width widened by 1 / (1 - slope)
     from pointdata.sync import estimate as E
     from pointdata.sync import estimate_shift
 
-    monkeypatch.setattr(E, "RECENTRE_PASSES", 0)  # the estimator before: the band drawn around the first estimate only
+    monkeypatch.setattr(E, "RECENTRE_PASSES", 0)  # the estimator before: the band drawn around the first estimate only,
+    monkeypatch.setattr(E, "BAND_SLOPE_STEP_S", 0.0)  # its half-width as that one band shows it
     s = load_session(d)
     rec = open_recording(s)
     old = estimate_shift(s, rec.pose_track("camera"), rec.pose_track("finger"), rec.frames)[0]
     assert abs(old.shift_s - truth) > 0.005 and old.ci_s < 0.004  # confidently wrong without it
     assert old.band_centre_s == old.wide_shift_s
+
+
+def test_a_hand_fit_that_follows_its_band_has_its_half_width_widened(tmp_path, monkeypatch):
+    # z9001 (issue 12's nineteenth round): a 10 s sweeps take at 30 fps, JPEG 40, a bent arm, a second person. In the
+    # 0.07 m band its fit moves 0.30 ms per ms the band is drawn off (gates.BAND_SLOPE_STEP_S): change in the band that
+    # is not the arm's. Re-centred on its own shift it settles 5.7 ms off with +-2.85 ms, confidently wrong; that
+    # half-width, from one band, is (1 - 0.30) times what the re-centred fit's noise is, and widened by the slope it
+    # fails the precision gate
+    cfg = next(c for c in zoo.zoo_configs(2, 9000) if c.seed == 9001)
+    assert cfg.motion == "sweeps" and cfg.second_person and cfg.jpeg_quality == 40
+    d = zoo.generate(tmp_path / cfg.name, cfg)
+    assert _right_or_refused_by(d, tmp_path, "widened", "per ms its band is drawn off") is None
+    from pointdata.sync import estimate as E
+    from pointdata.sync import estimate_shift
+
+    monkeypatch.setattr(E, "BAND_SLOPE_STEP_S", 0.0)  # re-centred, not widened
+    s = load_session(d)
+    rec = open_recording(s)
+    old = estimate_shift(s, rec.pose_track("camera"), rec.pose_track("finger"), rec.frames)[0]
+    assert old.method == "hand" and old.ci_s <= 0.004, old
+    assert abs(old.shift_s - zoo.truth(d)["latency_s"]) > 0.005  # confidently wrong without the widening

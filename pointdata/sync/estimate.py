@@ -425,9 +425,19 @@ def _drift(take: Take, method: str, fit: FineFit, wins: _Windows, present: np.nd
                    drift_se_ppm=se * 1e6, applied=True)
 
 
-def _check_constant(take: Take, method: str, f: _Fit, n_windows: int, tried: str = "") -> None:
+def _widened(fit: FineFit) -> str:
+    """What a hand fit's precision refusal adds where its half-widths were widened by its band's slope."""
+    if not fit.band_slope > 0:
+        return ""
+    return (f" (widened {1 / (1 - fit.band_slope):.2f}x: the fit moves {fit.band_slope:.2f} ms per ms its band is drawn "
+            f"off, so change in the band that is not the arm's pulls it; keep other people and moving things away "
+            f"from the pointing hand)")
+
+
+def _check_constant(take: Take, method: str, f: _Fit, n_windows: int, tried: str = "", widened: str = "") -> None:
     """The agreement and precision gates; with clock_drift_ppm = "auto", a drift must have been claimed. ``tried``
-    (what a combination that did not pass gave) follows the agreement and precision refusals."""
+    (what a combination that did not pass gave) follows the agreement and precision refusals, ``widened`` (the hand
+    fit's half-width widened by its band's slope, :func:`_widened`) the precision refusal."""
     hint = ""
     if f.detected and not f.applied:
         hint = (f"; the shift drifts ({f.drift_ppm:+.0f} +- {f.drift_se_ppm:.0f} ppm over the take): set "
@@ -440,7 +450,7 @@ def _check_constant(take: Take, method: str, f: _Fit, n_windows: int, tried: str
     need = max_ci_s(method)
     if not f.ci <= need:
         raise take.refuse(f"the estimate {f.shift * 1000:.1f} ms is not precise enough (95 % "
-                          f"+-{f.ci * 1000:.1f} ms, need +-{need * 1000:.0f} ms){hint}")
+                          f"+-{f.ci * 1000:.1f} ms, need +-{need * 1000:.0f} ms){widened}{hint}")
     if not f.stable >= PRECISE_MIN_STABLE:
         raise take.refuse(f"the estimate {f.shift * 1000:.1f} ms is +-{f.ci * 1000:.1f} ms only at the peak where "
                           f"{f.stable:.0%} of the bootstrap draws stay, and a 95 % interval needs "
@@ -571,8 +581,8 @@ def _check_jackknife(take: Take, fit: FineFit, f: _Fit, present: np.ndarray) -> 
         raise take.refuse(f"the estimate {f.shift * 1000:.1f} ms is not precise enough with each {BLOCK_S:g} s piece "
                           f"of the take left out in turn (95 % +-{half * 1000:.1f} ms, jackknife over "
                           f"{len(present)} pieces; need +-{need * 1000:.0f} ms with under "
-                          f"{JACKKNIFE_MOTION_S:g} s of motion, here {take.motion_s:.1f} s): it rests on a few moves "
-                          f"of the hand")
+                          f"{JACKKNIFE_MOTION_S:g} s of motion, here {take.motion_s:.1f} s){_widened(fit)}: it rests "
+                          f"on a few moves of the hand")
     return float(half)
 
 
@@ -913,11 +923,7 @@ def _estimate_with(take: Take, name: str, window_s: float) -> tuple[SyncEstimate
             tried = (f" (the arm's fit combined with the take's hand fit: {both.shift * 1000:.1f} ms "
                      f"+-{both.ci * 1000:.1f} ms, {both.stable:.0%} of its draws at its peak; need "
                      f"+-{max_ci_s('hand+arm') * 1000:.0f} ms and {PRECISE_MIN_STABLE:.0%})")
-    if method == "centroid" and fit.band_slope > 0:
-        tried += (f" (widened {1 / (1 - fit.band_slope):.2f}x: the fit moves {fit.band_slope:.2f} ms per ms its band "
-                  f"is drawn off, change in the band that is not the arm's; keep other people and moving things away "
-                  f"from the pointing hand)")
-    _check_constant(take, method, f, wins.n, tried)
+    _check_constant(take, method, f, wins.n, tried, _widened(fit) if method == "centroid" else "")
     robust = _check_robust(take, fit, r, f) if method == "centroid" else float("nan")
     free, offset = _check_offset(take, fit, f) if method == "centroid" else (float("nan"), float("nan"))
     jack = _check_jackknife(take, fit, f, present) if method == "centroid" else float("nan")
