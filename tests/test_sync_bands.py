@@ -1,5 +1,5 @@
 """The hand method's combinations of two fits (pointdata.sync.estimate.combine_bands: two bands; the split centroid
-with the ordinary one in pointdata.sync.estimate._fine_pass), and the arm method's cross-check against the hand fit
+with the ordinary one in pointdata.sync.estimate._fine_pass_at; the fine pass drawn again around its own shift, _fine_pass), and the arm method's cross-check against the hand fit
 (_check_shape_free), the precision gate's share of draws at the peak (_check_constant), and the method line of
 ``--sync-report``, on hand-made fits: per-block sums
 of the distances across the hand's line, d = b + v * (s - s0) + noise, as pointdata.sync.centroid keeps them."""
@@ -15,7 +15,7 @@ import pytest
 from pointdata.errors import SyncError
 from pointdata.sync.centroid import centroid_score
 from pointdata.sync.correlation import peak
-from pointdata.sync.estimate import _check_constant, _check_shape_free, _Fit, _fine_pass, combine_bands
+from pointdata.sync.estimate import _check_constant, _check_shape_free, _Fit, _fine_pass, _fine_pass_at, combine_bands
 from pointdata.sync.gates import COMBINED_MAX_CI_S, MAX_CI_S
 from pointdata.sync.methods import FineFit
 
@@ -69,7 +69,7 @@ def test_a_band_whose_draws_jump_is_not_combined():
 
 
 class _Take:
-    """What pointdata.sync.estimate._fine_pass reads of a take: the blocks with motion, its seconds of informative
+    """What pointdata.sync.estimate._fine_pass_at reads of a take: the blocks with motion, its seconds of informative
     motion (over gates.JACKKNIFE_MOTION_S: the jackknife gate is not what these tests look at), and the refusal."""
 
     motion_s = 10.0
@@ -114,13 +114,13 @@ class _Hand:
 
 
 def test_a_split_centroid_that_agrees_makes_an_imprecise_fit_precise():
-    c = _fine_pass(_Take(), _Hand(0.0803), 0.08)
+    c = _fine_pass_at(_Take(), _Hand(0.0803), 0.08)
     assert c[0].combined_split and c[7] <= COMBINED_MAX_CI_S
     assert abs(c[3] - 0.0803) < 0.001
 
 
 def test_a_split_centroid_that_disagrees_is_not_used():
-    c = _fine_pass(_Take(), _Hand(0.0880), 0.08)  # 8 ms from the ordinary fits: a bias, not a gain in precision
+    c = _fine_pass_at(_Take(), _Hand(0.0880), 0.08)  # 8 ms from the ordinary fits: a bias, not a gain in precision
     assert not c[0].combined_split and c[7] > MAX_CI_S  # the 0.14 m fit, which the precision gate then refuses
 
 
@@ -144,7 +144,7 @@ def test_a_fit_that_fails_its_jackknife_goes_on_to_the_combinations(monkeypatch,
     take.motion_s = 2.0
     # CentroidMethod's 3 ms fit, as the precision gate sees it: passes, and without the jackknife it is kept
     monkeypatch.setattr(estimate, "_jackknife_ok", lambda take, c: True)
-    kept = _fine_pass(take, hand, 0.08)
+    kept = _fine_pass_at(take, hand, 0.08)
     assert kept[0] is hand.f14 and not kept[0].parts
 
     def is_split(c):
@@ -153,19 +153,19 @@ def test_a_fit_that_fails_its_jackknife_goes_on_to_the_combinations(monkeypatch,
     # the single fits fail their jackknife, the combinations pass theirs: the first combination of the order is kept
     seen = []
     monkeypatch.setattr(estimate, "_jackknife_ok", lambda take, c: seen.append(c[0]) or bool(c[0].parts))
-    c = _fine_pass(take, hand, 0.08)
+    c = _fine_pass_at(take, hand, 0.08)
     assert seen[0] is hand.f14  # the kept fit was judged first
     assert c[0].parts and c[7] <= COMBINED_MAX_CI_S and is_split(c) == split_first
     assert c[0].combined_split == split_first and (split_first or c[0].combined_band_m in (0.07, 0.14))
     # the first kind fails its jackknife too: the other is kept
     monkeypatch.setattr(estimate, "_jackknife_ok", lambda take, c: bool(c[0].parts) and is_split(c) != split_first)
-    c = _fine_pass(take, hand, 0.08)
+    c = _fine_pass_at(take, hand, 0.08)
     assert c[0].parts and c[7] <= COMBINED_MAX_CI_S and c[0].combined_split != split_first
     if c[0].combined_split:
         assert abs(c[3] - 0.0803) < 0.001
     # nothing passes its jackknife: the most precise single fit comes back, for the gates to refuse
     monkeypatch.setattr(estimate, "_jackknife_ok", lambda take, c: False)
-    assert _fine_pass(take, hand, 0.08)[0] is hand.f14
+    assert _fine_pass_at(take, hand, 0.08)[0] is hand.f14
 
 
 class _BandsHand(_Hand):
@@ -182,13 +182,13 @@ def test_the_split_centroids_combination_comes_before_the_bands(monkeypatch):
 
     hand = _BandsHand(0.0803)
     monkeypatch.setattr(estimate, "SPLIT_FIRST", False)
-    c = _fine_pass(_Take(), hand, 0.08)  # the rounds before the sixteenth: the two bands' combination first
+    c = _fine_pass_at(_Take(), hand, 0.08)  # the rounds before the sixteenth: the two bands' combination first
     assert c[0].parts and not c[0].combined_split and c[0].combined_band_m in (0.07, 0.14)
     monkeypatch.setattr(estimate, "SPLIT_FIRST", True)  # the default
-    c = _fine_pass(_Take(), hand, 0.08)  # the split centroid's, which reads other evidence, first
+    c = _fine_pass_at(_Take(), hand, 0.08)  # the split centroid's, which reads other evidence, first
     assert c[0].combined_split and c[7] <= COMBINED_MAX_CI_S and abs(c[3] - 0.0803) < 0.001
     # a split centroid that disagrees is not used: the bands' combination follows, as before
-    c = _fine_pass(_Take(), _BandsHand(0.0880), 0.08)
+    c = _fine_pass_at(_Take(), _BandsHand(0.0880), 0.08)
     assert c[0].parts and not c[0].combined_split
 
 
@@ -203,7 +203,7 @@ def test_without_the_bands_combination_only_the_split_centroids_are_tried(monkey
     monkeypatch.setattr(estimate, "BAND_CHECK", False)
     hand = _BandsHand(0.0880)  # the split centroid disagrees (8 ms): with the bands, their combination would be kept
     hand.split_check = lambda take, s1, radius_m: hand.s14  # ... in both bands
-    c = _fine_pass(_Take(), hand, 0.08)
+    c = _fine_pass_at(_Take(), hand, 0.08)
     assert not c[0].parts and c[0] is hand.f14  # nothing combined: the 0.14 m fit, for the gates to refuse
     assert all(a.split for a, _ in made)  # only split centroid's combinations were made, in both bands
     assert {b.band_m for _, b in made} == {0.14, 0.07}
@@ -493,3 +493,62 @@ def test_joint_needs_a_hand_fit_past_its_gates_and_leaves_the_cross_check_as_it_
              arm_radius_m=0.09))
     assert ("arm method's fit (a drawn capsule of 9.0 cm radius; 80.00 +- 4.30 ms) and the shape-free hand fit of the "
             "take (81.00 +- 11.40 ms)") in line
+
+
+class _FollowingHand:
+    """A hand method whose fine fit follows its band: drawn around ``c`` its shift is truth + slope * (c - truth) (the
+    change in the band that is not the arm's has its centroid on the band's line), with a fixed 95 % half-width."""
+
+    name = "centroid"
+
+    def __init__(self, truth: float, slope: float, ci: float = 0.002):
+        self.truth, self.slope, self.ci, self.centres = truth, slope, ci, []
+
+    def fine(self, take, s1, radius_m=0.14, split=False):
+        self.centres.append(s1)
+        grid = np.arange(s1 - 0.040, s1 + 0.0405, 0.001)
+        s0 = self.truth + self.slope * (s1 - self.truth)
+        d = 2.0 + V[:, None] * (grid[None, :] - s0)
+        blk = np.repeat(np.arange(N_BLOCKS), PER_BLOCK)
+        sums = np.zeros((N_BLOCKS, len(grid), 3))
+        np.add.at(sums, blk, np.stack([np.ones_like(d), d, d * d], axis=-1))
+        return FineFit(grid, blk, N_BLOCKS, len(blk), lambda g, slope=0.0: (lambda bl=None: centroid_score(sums, bl)),
+                       lambda at, blocks, slope, dev: self.ci, band_m=radius_m, split=split, centre_s=float(s1))
+
+    def fines(self, take, s1):
+        return [self.fine(take, s1)]
+
+    def check_band(self, take, s1):
+        return self.fine(take, s1, 0.07)
+
+    def split_check(self, take, s1, radius_m):
+        return self.fine(take, s1, radius_m, split=True)
+
+
+def test_the_fine_pass_is_drawn_again_around_its_own_shift_and_widened_by_its_bands_slope(monkeypatch):
+    # issue 12's nineteenth round: a fit that moves 0.3 ms per ms its band is drawn off, first drawn 20 ms off the
+    # truth (the wide pass's shift), is 6 ms off; drawn again around its own shift until it moves by at most 1 ms
+    # (gates.RECENTRE_TOL_S), it settles within 0.5 ms; its half-width is divided by 1 - 0.3 (gates.BAND_SLOPE_STEP_S)
+    from pointdata.sync import estimate
+
+    truth = 0.080
+    hand = _FollowingHand(truth, 0.3)
+    first = _fine_pass_at(_Take(), hand, truth + 0.020)
+    assert abs(first[3] - (truth + 0.006)) < 0.0006 and first[7] == pytest.approx(0.002)
+    hand = _FollowingHand(truth, 0.3)
+    c = _fine_pass(_Take(), hand, truth + 0.020)
+    assert abs(c[3] - truth) < 0.0006
+    assert abs(c[0].centre_s - c[3]) <= 0.001 and c[0].centre_s != truth + 0.020  # drawn around its own shift
+    assert c[0].band_slope == pytest.approx(0.3, abs=0.05) and c[7] == pytest.approx(0.002 / (1 - c[0].band_slope))
+    assert len(hand.centres) <= 1 + estimate.RECENTRE_PASSES + 2  # the passes, and the slope's two
+    # off: the band drawn around the first shift only, the half-width as the one band shows it
+    monkeypatch.setattr(estimate, "RECENTRE_PASSES", 0)
+    monkeypatch.setattr(estimate, "BAND_SLOPE_STEP_S", 0.0)
+    c = _fine_pass(_Take(), _FollowingHand(truth, 0.3), truth + 0.020)
+    assert abs(c[3] - (truth + 0.006)) < 0.0006 and c[7] == pytest.approx(0.002)
+
+
+def test_a_fit_that_does_not_follow_its_band_is_not_widened():
+    c = _fine_pass(_Take(), _FollowingHand(0.080, 0.0), 0.085)
+    assert abs(c[3] - 0.080) < 0.0006 and c[0].band_slope == pytest.approx(0.0, abs=0.01)
+    assert c[7] == pytest.approx(0.002, rel=0.02)
