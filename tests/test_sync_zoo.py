@@ -402,7 +402,7 @@ def test_the_hand_fit_is_drawn_again_around_its_own_shift(tmp_path, monkeypatch)
     assert abs(est["shift_s"] - truth) <= 0.005 and est["method"] == "hand", est
     assert abs(est["wide_shift_s"] - truth) > 0.010, est  # the first estimate, the band's first centre
     assert abs(est["band_centre_s"] - est["shift_s"]) <= 0.001, est  # settled: drawn around (nearly) its own shift
-    assert "then the fit's own shift" in res.output, res.output
+    assert "then the fit's own shift" in res.output and "its half-widths widened" in res.output, res.output
     assert 0.0 < est["band_slope"] < 0.5 and est["ci_s"] <= 0.004, est  # its half-width widened by 1 / (1 - slope)
     from pointdata.sync import estimate as E
     from pointdata.sync import estimate_shift

@@ -107,6 +107,10 @@ def _method_line(e: dict) -> str:
                 f" (the whole range's first estimate {wide * 1000:.2f} ms, then the fit's own shift: change in the band "
                 f"that is not the arm's pulls the fit towards the shift the band is drawn around)"
                 if abs(centre - wide) > 1e-9 else " (the whole range's first estimate)"))
+        slope = e.get("band_slope", nan)
+        if slope == slope and slope > 0:
+            line += (f"; its half-widths widened {1 / (1 - slope):.2f}x: the fit moves {slope:.2f} ms per ms its band is "
+                     f"drawn off")
         jack = e.get("jackknife_ci_s", nan)
         if jack == jack:
             line += (f"; with each 0.5 s piece left out in turn: +- {jack * 1000:.2f} ms (jackknife, 95 %; must be within "
