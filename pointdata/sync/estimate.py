@@ -796,7 +796,10 @@ def _fine_pass(take: Take, meth, s1: float) -> tuple:
     """Pass 2 (:func:`_fine_pass_at`) around the wide pass's ``s1``; the hand method's, where its fit (or combination)
     passes the precision gate, drawn again around its own shift until it moves by at most ``RECENTRE_TOL_S`` (at most
     ``RECENTRE_PASSES`` times): change in the band that is not the arm's has its centroid near the line the band is drawn
-    around, and pulls the fit towards that line's shift. Returns the last fit, which the gates judge."""
+    around, and pulls the fit towards that line's shift. Where the last fit passes the precision gate, its half-width
+    is then divided by 1 - its band's slope (:func:`_band_slope`, ``BAND_SLOPE_STEP_S``): at that fixed point its noise
+    is that much larger than one band shows (the windows' standard errors and, with a drift applied, the drifting
+    model's half-width are not widened). Returns the last fit, which the gates judge."""
     c = _fine_pass_at(take, meth, s1)
     if getattr(meth, "check_band", None) is None:
         return c
