@@ -24,16 +24,17 @@ N_BLOCKS, PER_BLOCK = 20, 15
 V = 300.0 * np.sin(np.linspace(0, 12 * np.pi, N_BLOCKS * PER_BLOCK))  # the hand's speed across its line, px/s, both ways
 
 
-def _candidate(s0: float, noise: np.ndarray, v: np.ndarray, ci: float, band_m: float, stable: float = 1.0) -> tuple:
+def _candidate(s0: float, noise: np.ndarray, v: np.ndarray, ci: float, band_m: float, stable: float = 1.0,
+               grid: np.ndarray = GRID) -> tuple:
     """A fine candidate as fine_candidate returns it: the fit, its score, curve, peak, blocks, agreement, half-width."""
-    d = 2.0 + v[:, None] * (GRID[None, :] - s0) + noise[:, None]  # (frames, candidates) px
+    d = 2.0 + v[:, None] * (grid[None, :] - s0) + noise[:, None]  # (frames, candidates) px
     blk = np.repeat(np.arange(N_BLOCKS), PER_BLOCK)
-    sums = np.zeros((N_BLOCKS, len(GRID), 3))
+    sums = np.zeros((N_BLOCKS, len(grid), 3))
     np.add.at(sums, blk, np.stack([np.ones_like(d), d, d * d], axis=-1))
     score = lambda bl=None: centroid_score(sums, bl)  # noqa: E731
     r = score()
-    shift, j = peak(GRID, r)
-    fit = FineFit(GRID, blk, N_BLOCKS, len(blk), None, None, band_m=band_m)
+    shift, j = peak(grid, r)
+    fit = FineFit(grid, blk, N_BLOCKS, len(blk), None, None, band_m=band_m)
     return fit, score, r, shift, j, np.arange(N_BLOCKS), stable, ci, None
 
 
@@ -81,10 +82,10 @@ class _Take:
         raise AssertionError(why)
 
 
-def _fit(s0: float, noise: np.ndarray, v: np.ndarray, ci: float, band_m: float) -> FineFit:
+def _fit(s0: float, noise: np.ndarray, v: np.ndarray, ci: float, band_m: float, grid: np.ndarray = GRID) -> FineFit:
     """A hand-made fine fit as CentroidMethod.fine gives it: its sums per block, and a fixed 95 % half-width."""
-    c = _candidate(s0, noise, v, ci, band_m)
-    return FineFit(GRID, c[0].blocks, N_BLOCKS, len(c[0].blocks), lambda g, slope=0.0: c[1],
+    c = _candidate(s0, noise, v, ci, band_m, grid=grid)
+    return FineFit(grid, c[0].blocks, N_BLOCKS, len(c[0].blocks), lambda g, slope=0.0: c[1],
                    lambda at, blocks, slope, dev: ci, band_m=band_m)
 
 
@@ -506,14 +507,9 @@ class _FollowingHand:
 
     def fine(self, take, s1, radius_m=0.14, split=False):
         self.centres.append(s1)
-        grid = np.arange(s1 - 0.040, s1 + 0.0405, 0.001)
         s0 = self.truth + self.slope * (s1 - self.truth)
-        d = 2.0 + V[:, None] * (grid[None, :] - s0)
-        blk = np.repeat(np.arange(N_BLOCKS), PER_BLOCK)
-        sums = np.zeros((N_BLOCKS, len(grid), 3))
-        np.add.at(sums, blk, np.stack([np.ones_like(d), d, d * d], axis=-1))
-        return FineFit(grid, blk, N_BLOCKS, len(blk), lambda g, slope=0.0: (lambda bl=None: centroid_score(sums, bl)),
-                       lambda at, blocks, slope, dev: self.ci, band_m=radius_m, split=split, centre_s=float(s1))
+        fit = _fit(s0, np.zeros(len(V)), V, self.ci, radius_m, grid=np.arange(s1 - 0.040, s1 + 0.0405, 0.001))
+        return replace(fit, split=split, centre_s=float(s1))
 
     def fines(self, take, s1):
         return [self.fine(take, s1)]
