@@ -548,3 +548,40 @@ def test_a_fit_that_does_not_follow_its_band_is_not_widened():
     c = _fine_pass(_Take(), _FollowingHand(0.080, 0.0), 0.085)
     assert abs(c[3] - 0.080) < 0.0006 and c[0].band_slope == pytest.approx(0.0, abs=0.01)
     assert c[7] == pytest.approx(0.002, rel=0.02)
+
+
+class _BandsFollowingHand(_FollowingHand):
+    """A hand method whose fits follow their band by a slope that depends on the band's radius: a second person in
+    the 0.14 m band, less of them in the 0.07 m one."""
+
+    def __init__(self, truth: float, slopes: dict, ci: float = 0.002):
+        super().__init__(truth, slopes[0.14], ci)
+        self.slopes = slopes
+
+    def fine(self, take, s1, radius_m=0.14, split=False):
+        self.slope = self.slopes[radius_m]
+        return super().fine(take, s1, radius_m, split)
+
+
+def test_a_fit_widened_past_the_gate_goes_on_to_the_checks_judged_widened(monkeypatch):
+    # issue 12's twentieth round: the 0.14 m fit passes the precision gate (+-2 ms) but moves 0.6 ms per ms its band is
+    # drawn off, so widened (2 / 0.4 = 5 ms) it fails; the checks are made around its band's centre, each judged by its
+    # own band's slope: the split centroid's in 0.14 m fails so (5 ms), the two bands' combination (weights 0.5 and
+    # 0.5, slope 0.325) passes
+    from pointdata.sync import estimate
+
+    truth = 0.080
+    slopes = {0.14: 0.6, 0.07: 0.05}
+    c = _fine_pass(_Take(), _BandsFollowingHand(truth, slopes), truth + 0.020)
+    assert c[0].parts and {p.band_m for p, _ in c[0].parts} == {0.07, 0.14} and not c[0].combined_split
+    assert c[0].band_slope == pytest.approx(sum(w * slopes[p.band_m] for p, w in c[0].parts), abs=0.02)
+    assert c[7] <= 0.004 and c[7] > 0.002  # widened, and past the gate
+    assert abs(c[3] - truth) < 0.001 and abs(c[0].centre_s - c[3]) <= 0.001  # re-centred on its own shift
+    # off (the nineteenth round): the widened 0.14 m fit, which the precision gate refuses
+    monkeypatch.setattr(estimate, "WIDENED_CHECKS", False)
+    c = _fine_pass(_Take(), _BandsFollowingHand(truth, {0.14: 0.6, 0.07: 0.05}), truth + 0.020)
+    assert not c[0].parts and c[0].band_m == 0.14 and c[7] > 0.004
+    # where every check is widened past the gate too, the widened 0.14 m fit is kept, and refused
+    monkeypatch.setattr(estimate, "WIDENED_CHECKS", True)
+    c = _fine_pass(_Take(), _BandsFollowingHand(truth, {0.14: 0.6, 0.07: 0.6}), truth + 0.020)
+    assert not c[0].parts and c[0].band_m == 0.14 and c[7] > 0.004

@@ -435,3 +435,21 @@ def test_a_hand_fit_that_follows_its_band_has_its_half_width_widened(tmp_path, m
     old = estimate_shift(s, rec.pose_track("camera"), rec.pose_track("finger"), rec.frames)[0]
     assert old.method == "hand" and old.ci_s <= 0.004, old
     assert abs(old.shift_s - zoo.truth(d)["latency_s"]) > 0.005  # confidently wrong without the widening
+
+
+def test_a_hand_fit_widened_past_the_gate_goes_on_to_the_narrower_bands_check(tmp_path, monkeypatch):
+    # z16012 (issue 12's twentieth round): a 10 s sweeps take at 30 fps, a straight arm, a second person. Its 0.14 m fit
+    # passes the precision gate as one band shows it, but follows its band (0.24 ms per ms it is drawn off), and widened
+    # by that (1.31x, +-4.8 ms) the gate refused it. Made again around that fit's band, the two bands' combination (the
+    # 0.07 m band weighs most, and lets in less of the second person) is judged widened by its own slope, and passes
+    cfg = next(c for c in zoo.zoo_configs(13, 16000) if c.seed == 16012)
+    assert cfg.motion == "sweeps" and cfg.second_person and cfg.arm_style == "straight"
+    d = zoo.generate(tmp_path / cfg.name, cfg)
+    est = _right_or_refused_by(d, tmp_path / "default")
+    assert est is not None and est["method"] == "hand", est
+    assert est["band_m"] == CHECK_BAND_RADIUS_M and est["combined_band_m"] == 0.14, est  # the two bands' combination
+    assert 0.0 < est["band_slope"] < 0.24 and est["ci_s"] <= 0.004, est  # widened by its own slope, and past the gate
+    from pointdata.sync import estimate as E
+
+    monkeypatch.setattr(E, "WIDENED_CHECKS", False)  # the nineteenth round: the widened 0.14 m fit, refused
+    assert _right_or_refused_by(d, tmp_path / "before", "need +-4 ms", "widened", "per ms its band is drawn off") is None

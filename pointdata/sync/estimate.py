@@ -76,6 +76,7 @@ from .gates import (
     MIN_WINDOW_BLOCKS,
     PRECISE_MIN_STABLE,
     RECENTRE_PASSES,
+    WIDENED_CHECKS,
     RECENTRE_TOL_S,
     OFFSET_AGREE_S,
     ROBUST_AGREE_S,
@@ -799,20 +800,47 @@ def _fine_pass(take: Take, meth, s1: float) -> tuple:
     around, and pulls the fit towards that line's shift. Where the last fit passes the precision gate, its half-width
     is then divided by 1 - its band's slope (:func:`_band_slope`, ``BAND_SLOPE_STEP_S``): at that fixed point its noise
     is that much larger than one band shows (the windows' standard errors and, with a drift applied, the drifting
-    model's half-width are not widened). Returns the last fit, which the gates judge."""
+    model's half-width are not widened). Where that widening makes it fail the gate (``WIDENED_CHECKS``), the checks
+    that a fit refused for precision goes on to (the split centroid, the narrower band) are made around its band's
+    centre, each combination judged widened by its own band's slope (:func:`_fine_pass_at` with ``checks``), and the
+    first that passes, re-centred in the same way, is kept. Returns the last fit, which the gates judge."""
     c = _fine_pass_at(take, meth, s1)
     if getattr(meth, "check_band", None) is None:
         return c
     need = max(max_ci_s(meth.name), COMBINED_MAX_CI_S)
+    c = _recentre(take, meth, s1, c, need, checks=False)
+    if BAND_SLOPE_STEP_S <= 0 or not _passes(c, need):
+        return c
+    c = _widen(take, meth, c)
+    if _passes(c, need) or not WIDENED_CHECKS:
+        return c
+    alt = _fine_pass_at(take, meth, c[0].centre_s, checks=True)
+    if not alt[0].parts:  # no check passes
+        return c
+    alt = _recentre(take, meth, c[0].centre_s, alt, need, checks=True)
+    return alt if alt[0].parts and _passes(alt, need) and _jackknife_ok(take, alt) else c
+
+
+def _recentre(take: Take, meth, s1: float, c: tuple, need: float, checks: bool) -> tuple:
+    """The fit ``c`` made around ``s1`` drawn again around its own shift while it passes the precision gate, until it
+    moves by at most ``RECENTRE_TOL_S`` (at most ``RECENTRE_PASSES`` times) (:func:`_fine_pass`). ``checks``: a
+    combination of the checks, judged widened (:func:`_fine_pass_at`); the last that passes is kept where one drawn
+    again has none."""
     for _ in range(RECENTRE_PASSES):
         if not _passes(c, need) or abs(c[3] - s1) <= RECENTRE_TOL_S:
             break
         s1 = c[3]
-        c = _fine_pass_at(take, meth, s1)
-    if BAND_SLOPE_STEP_S > 0 and _passes(c, need):
-        a = _band_slope(take, meth, c[0])
-        c = (replace(c[0], band_slope=a),) + c[1:7] + (c[7] / (1.0 - a),) + c[8:]
+        nxt = _fine_pass_at(take, meth, s1, checks)
+        if checks and not nxt[0].parts:
+            break
+        c = nxt
     return c
+
+
+def _widen(take: Take, meth, c: tuple) -> tuple:
+    """A hand fit (or combination) with its band's slope (:func:`_band_slope`) and its half-width divided by 1 - it."""
+    a = _band_slope(take, meth, c[0])
+    return (replace(c[0], band_slope=a),) + c[1:7] + (c[7] / (1.0 - a),) + c[8:]
 
 
 def _band_slope(take: Take, meth, fit: FineFit) -> float:
@@ -832,7 +860,7 @@ def _band_slope(take: Take, meth, fit: FineFit) -> float:
     return float(np.clip(total, 0.0, BAND_SLOPE_MAX))
 
 
-def _fine_pass_at(take: Take, meth, s1: float) -> tuple:
+def _fine_pass_at(take: Take, meth, s1: float, checks: bool = False) -> tuple:
     """Pass 2 around ``s1``: each of the method's fine fits, its peak and its block bootstrap (over the blocks with
     informative motion); the fit kept is the most precise (smallest 95 % half-width) of those whose draws agree
     (``MIN_STABLE``) and whose peak is inside its grid, else the most precise of all. The hand method, when that fit
@@ -844,17 +872,23 @@ def _fine_pass_at(take: Take, meth, s1: float) -> tuple:
     split centroid in the 0.14 m band and in the 0.07 m one, the order until issue 12's sixteenth round.) On a take
     with under ``JACKKNIFE_MOTION_S`` of informative motion a fit or combination passes only with its jackknife too
     (:func:`_jackknife_ok`), so a fit that rests on a few moves goes on to the other bands and the split centroid as a
-    fit refused for precision does. Returns (fit, score, curve, shift, index, blocks, stable, ci, rng)."""
+    fit refused for precision does. ``checks``: the checks are made even where the fit passes (:func:`_fine_pass`: a fit
+    that its band's slope widens past the gate). Returns (fit, score, curve, shift, index, blocks, stable, ci, rng)."""
     out = [c for c in (fine_candidate(take, fit) for fit in meth.fines(take, s1)) if c is not None]
     if not out:
         raise take.refuse(NO_CHANGE)
     best = min(out, key=lambda c: (not c[6] >= MIN_STABLE, not 0 < c[4] < len(c[0].grid) - 1,
                                    c[7] if np.isfinite(c[7]) else np.inf))
     check = getattr(meth, "check_band", None)
-    if check is None or COMBINED_MAX_CI_S <= 0 or (_passes(best, max_ci_s(meth.name)) and _jackknife_ok(take, best)):
+    if check is None or COMBINED_MAX_CI_S <= 0 or (not checks and _passes(best, max_ci_s(meth.name))
+                                                   and _jackknife_ok(take, best)):
         return best
     split = getattr(meth, "split_check", None)
     split = split if SPLIT_CHECK else None
+
+    def judged(c: tuple | None) -> tuple | None:
+        """A combination as the gate judges it: with ``checks``, widened by its band's slope."""
+        return _widen(take, meth, c) if checks and c is not None and BAND_SLOPE_STEP_S > 0 else c
 
     def ok(c: tuple | None) -> bool:
         return c is not None and c[7] <= COMBINED_MAX_CI_S and _jackknife_ok(take, c)
@@ -865,12 +899,16 @@ def _fine_pass_at(take: Take, meth, s1: float) -> tuple:
             return None
         sp = fine_candidate(take, split(take, s1, c[0].band_m))
         comb = combine_bands(sp, c) if sp is not None else None
-        return (replace(comb[0], combined_band_m=float("nan"), combined_split=True),) + comb[1:] if ok(comb) else None
+        if comb is None or comb[7] > COMBINED_MAX_CI_S:  # (its slope only where it can pass)
+            return None
+        comb = judged((replace(comb[0], combined_band_m=float("nan"), combined_split=True),) + comb[1:])
+        return comb if ok(comb) else None
 
     if SPLIT_FIRST and (comb := with_split(best)) is not None:
         return comb
     other = fine_candidate(take, check(take, s1))
     both = combine_bands(other, best) if BAND_CHECK and other is not None else None
+    both = judged(both) if both is not None and both[7] <= COMBINED_MAX_CI_S else both
     if ok(both):
         return both
     # the split centroid checked against the ordinary one: the 0.14 m band, then 0.07 m

@@ -55,6 +55,10 @@ BAND_SLOPE_STEP_S = 0.010  # hand method (0: off): where the fit passes the prec
 # (b + e) / (1 - a)) the fit's noise e and bias b are 1 / (1 - a) times what a fixed band shows, so its 95 %
 # half-widths (the precision gate's and the jackknife's) are widened by that (a taken in [0, 0.9]; issue 12's
 # nineteenth round, docs/sync.md "How the gates were set")
+WIDENED_CHECKS = True  # hand method (False: the nineteenth round): where the widening makes a fit that passed the
+# precision gate fail it, the checks of a fit refused for precision (the split centroid, the narrower band) are made
+# around its band's centre, re-centred and widened in the same way, and kept when they pass: a narrower band lets in
+# less change that is not the arm's (issue 12's twentieth round, docs/sync.md "How the gates were set")
 BAND_SLOPE_MAX = 0.9  # a band slope at or beyond this counts as this (the half-width widened tenfold: refused)
 RECENTRE_TOL_S = 0.001  # hand method: the re-centring stops when the fine fit moves by at most this (the grid's step)
 ROBUST_AGREE_S = 0.003  # hand method (0: off): the accepted shift and the shift of the main fit's frames under Tukey's

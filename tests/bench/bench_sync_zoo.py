@@ -23,6 +23,8 @@ estimator (or one tried and not kept):
   nineteenth (4 since: drawn again around the fit's own shift, up to 4 times, where it passes the precision gate);
 - ZOO_BAND_SLOPE=0: the hand fit's half-widths not widened by its band's slope (nineteenth round; the step in s, 0.01
   by default);
+- ZOO_WIDENED_CHECKS=0: a hand fit that the band slope's widening makes fail the precision gate not checked again with
+  the split centroid and the narrower band (twentieth round);
 - ZOO_NO_JOINT=1: the hand+arm combination off (eleventh round; ZOO_JOINT_MAX_CI=0.006 sets its half-width);
 - ZOO_ARM_RADII=0.045: the arm method's one capsule of the rounds before the twelfth (0.045,0.09: the twelfth round's
   two; 0.03,0.045,0.0675,0.09: four, tried in the thirteenth);
@@ -112,6 +114,8 @@ def run_one(session_dir: str | Path, estimator: str = "new", window: tuple[float
                 E.RECENTRE_PASSES = int(os.environ["ZOO_RECENTRE"])  # 12's nineteenth round; 0: the rounds before)
             if os.environ.get("ZOO_BAND_SLOPE"):  # the band slope's step (s; 0: its widening off, nineteenth round)
                 E.BAND_SLOPE_STEP_S = float(os.environ["ZOO_BAND_SLOPE"])
+            if os.environ.get("ZOO_WIDENED_CHECKS"):  # 0: a fit widened past the gate not checked again (the
+                E.WIDENED_CHECKS = os.environ["ZOO_WIDENED_CHECKS"] != "0"  # nineteenth round)
             if os.environ.get("ZOO_NO_JOINT"):  # before issue 12's eleventh round: no hand+arm combination
                 E.JOINT_MAX_CI_S = 0.0
             if os.environ.get("ZOO_JOINT_MAX_CI"):  # the hand+arm combination's half-width (s), e.g. looser, to
