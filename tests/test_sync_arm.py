@@ -148,8 +148,9 @@ class _Take:
 
 def test_an_arm_fit_that_stands_alone_on_a_few_moves_is_refused_by_its_jackknife(monkeypatch):
     # issue 12's seventeenth round (gates.ARM_JACKKNIFE): three pieces of motion, one of which puts the peak 12 ms
-    # from the others'. The jackknife (each piece's sums left out in turn) sees it; standing alone on 1.1 s of motion
-    # the arm is refused, checked against a hand fit or on a take with 4 s of motion it is reported, not gated
+    # from the others'. The jackknife (each piece's sums left out in turn) sees it; standing alone the arm is refused
+    # (on 1.1 s of motion, and since the twentieth round on 12 s too), checked against a hand fit it is reported, not
+    # gated
     from pointdata.sync.centroid import jackknife
 
     c = _arm_candidate([0.0, 0.001, 0.012])
@@ -165,7 +166,13 @@ def test_an_arm_fit_that_stands_alone_on_a_few_moves_is_refused_by_its_jackknife
                                           r"1\.38x, so standing alone, is not precise enough.*3 pieces"):
         E._check_arm_jackknife(_Take(1.1), c, f, "between")
     assert E._check_arm_jackknife(_Take(1.1), c, f, "checked") == pytest.approx(half)
+    with pytest.raises(E.SyncError, match=r"where it stands alone, here 12\.0 s of motion"):  # every take (twentieth
+        E._check_arm_jackknife(_Take(12.0), c, f, "alone")  # round)
+    monkeypatch.setattr(E, "ARM_JACKKNIFE_MOTION_S", E.JACKKNIFE_MOTION_S)  # the rounds before: under 4 s only
     assert E._check_arm_jackknife(_Take(E.JACKKNIFE_MOTION_S), c, f, "alone") == pytest.approx(half)
+    with pytest.raises(E.SyncError, match=r"with under 4 s of motion, here 1\.1 s of motion"):
+        E._check_arm_jackknife(_Take(1.1), c, f, "alone")
+    monkeypatch.setattr(E, "ARM_JACKKNIFE_MOTION_S", float("inf"))
     monkeypatch.setattr(E, "ARM_JACKKNIFE", False)  # the rounds before: reported only
     assert E._check_arm_jackknife(_Take(1.1), c, f, "alone") == pytest.approx(half)
     monkeypatch.setattr(E, "ARM_JACKKNIFE", True)

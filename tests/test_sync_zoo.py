@@ -453,3 +453,25 @@ def test_a_hand_fit_widened_past_the_gate_goes_on_to_the_narrower_bands_check(tm
 
     monkeypatch.setattr(E, "WIDENED_CHECKS", False)  # the nineteenth round: the widened 0.14 m fit, refused
     assert _right_or_refused_by(d, tmp_path / "before", "need +-4 ms", "widened", "per ms its band is drawn off") is None
+
+
+def test_an_arm_estimate_that_stands_alone_on_a_long_take_is_judged_by_its_jackknife_too(tmp_path, monkeypatch):
+    # z31022 (issue 12's twentieth round, a fresh zoo): a 12 s holds take at 30 fps, a bent arm 1.86x the forearm,
+    # 12 cm of whole-body sway, a turning camera, JPEG 40; 4.2 s of informative motion. The hand fit's draws do not
+    # agree, so the arm stands alone: the 4.5 cm capsule is 7.0 ms off with +-3.0 ms, confidently wrong while its
+    # jackknife gate judged only takes with under 4 s of motion. With each piece left out in turn it is +-13 ms
+    cfg = next(c for c in zoo.zoo_configs(23, 31000) if c.seed == 31022)
+    assert cfg.motion == "holds" and cfg.arm_style == "bent" and cfg.sway_m == 0.12
+    d = zoo.generate(tmp_path / cfg.name, cfg)
+    assert _right_or_refused_by(d, tmp_path / "default", "arm method's estimate", "no shape-free hand fit",
+                                "where it stands alone") is None
+    from pointdata.sync import estimate as E
+    from pointdata.sync import estimate_shift
+
+    monkeypatch.setattr(E, "ARM_JACKKNIFE_MOTION_S", E.JACKKNIFE_MOTION_S)  # the rounds before: under 4 s only
+    s = load_session(d)
+    rec = open_recording(s)
+    old = estimate_shift(s, rec.pose_track("camera"), rec.pose_track("finger"), rec.frames)[0]
+    assert old.method == "arm" and old.arm_alone and old.motion_s >= E.JACKKNIFE_MOTION_S, old
+    assert old.ci_s <= 0.004 and old.jackknife_ci_s > 0.004, old
+    assert abs(old.shift_s - zoo.truth(d)["latency_s"]) > 0.005  # confidently wrong with the gate under 4 s only

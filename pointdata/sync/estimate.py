@@ -53,6 +53,7 @@ from .gates import (
     ARM_CHECK_WIDEN,
     ARM_CROSS_CHECK,
     ARM_JACKKNIFE,
+    ARM_JACKKNIFE_MOTION_S,
     ARM_STEP_S,
     BLOCK_S,
     BAND_AGREE_SIGMAS,
@@ -654,9 +655,9 @@ def _check_arm_jackknife(take: Take, c: tuple, f: _Fit, check: str) -> float:
     piece with informative motion left out in turn (the pieces' Pearson sums without it: no pass over the frames
     again). Where the arm stands alone (``check``, :func:`_check_shape_free`'s answer: "alone", no hand fit to check it
     against, or "between", its shift between that fit's interval and the widened one) on a take with under
-    ``JACKKNIFE_MOTION_S`` of motion it must be within ``ARM_MAX_CI_S``: its bootstrap half-width, from a few
-    moves of the hand, is too narrow where one move's change lies to one side of the drawn arm (issue 12's
-    seventeenth round). A piece without which the fit peaks on its grid's edge makes it infinite (refused where it
+    ``ARM_JACKKNIFE_MOTION_S`` of motion (every take since the twentieth round) it must be within ``ARM_MAX_CI_S``:
+    its bootstrap half-width, from a few moves of the hand, is too narrow where one move's change lies to one side of
+    the drawn arm (issue 12's seventeenth round). A piece without which the fit peaks on its grid's edge makes it infinite (refused where it
     is gated), as in the hand method's. Returns the half-width (NaN with a drift applied, whose fit is on the drifting
     model's grid, or with ``JACKKNIFE_MOTION_S`` 0)."""
     if JACKKNIFE_MOTION_S <= 0 or f.applied:
@@ -665,13 +666,15 @@ def _check_arm_jackknife(take: Take, c: tuple, f: _Fit, check: str) -> float:
     loo = [interior_peak(fit.grid, score(np.delete(present, i))) for i in range(len(present))]  # NaN on the edge
     half = 1.96 * jackknife(loo)  # infinite with such a piece, or with fewer than 2 pieces
     need = max_ci_s("arm")
-    if ARM_JACKKNIFE and check != "checked" and take.motion_s < JACKKNIFE_MOTION_S and not half <= need:
+    if ARM_JACKKNIFE and check != "checked" and take.motion_s < ARM_JACKKNIFE_MOTION_S and not half <= need:
         why = (f"outside the shape-free hand fit's 95 % interval but inside it widened {ARM_CHECK_WIDEN:g}x, so "
                f"standing alone," if check == "between" else "with no shape-free hand fit to check it against,")
+        scope = (f" with under {ARM_JACKKNIFE_MOTION_S:g} s of motion" if np.isfinite(ARM_JACKKNIFE_MOTION_S) else
+                 " where it stands alone")
         raise take.refuse(f"the arm method's estimate {f.shift * 1000:.1f} ms, {why} is not precise enough with each "
                           f"{BLOCK_S:g} s piece of the take left out in turn (95 % +-{half * 1000:.1f} ms, jackknife over {len(present)} pieces; need "
-                          f"+-{need * 1000:.0f} ms with under {JACKKNIFE_MOTION_S:g} s of motion, here "
-                          f"{take.motion_s:.1f} s): it rests on a few moves of the hand")
+                          f"+-{need * 1000:.0f} ms{scope}, here {take.motion_s:.1f} s of motion): it rests on a few "
+                          f"moves of the hand")
     return float(half)
 
 

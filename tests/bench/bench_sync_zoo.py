@@ -17,6 +17,7 @@ estimator (or one tried and not kept):
 - ZOO_NO_ROBUST=1: the biweight agreement gate off (ninth round); ZOO_NO_OFFSET=1: the offset gate off (tenth);
 - ZOO_JACKKNIFE_MOTION=0: the jackknife gate off (fifteenth round; 1e9: on every take, not only under 4 s of motion);
 - ZOO_NO_ARM_JACKKNIFE=1: the arm's jackknife gate where it stands alone off (seventeenth round);
+- ZOO_ARM_JACKKNIFE_MOTION=4: that gate only on takes with under 4 s of motion (the rounds before the twentieth);
 - ZOO_ARM_CHECK_WIDEN=1: the arm's cross-check against the hand fit's own 95 % interval, the rounds before the
   eighteenth (1.38 since: that interval widened, the arm standing alone between the two);
 - ZOO_RECENTRE=0: the hand method's fine band drawn only around the wide pass's shift, the rounds before the
@@ -104,6 +105,8 @@ def run_one(session_dir: str | Path, estimator: str = "new", window: tuple[float
                 E.SPLIT_FIRST = os.environ["ZOO_SPLIT_FIRST"] == "1"  # sixteenth round; 0: the rounds before)
             if os.environ.get("ZOO_NO_BANDS"):  # no bands' combination, the split centroid's only (sixteenth round)
                 E.BAND_CHECK = os.environ["ZOO_NO_BANDS"] != "1"
+            if os.environ.get("ZOO_ARM_JACKKNIFE_MOTION"):  # the arm's jackknife gate under this much motion only (s;
+                E.ARM_JACKKNIFE_MOTION_S = float(os.environ["ZOO_ARM_JACKKNIFE_MOTION"])  # 4: before the twentieth)
             if os.environ.get("ZOO_NO_ARM_JACKKNIFE"):  # before issue 12's seventeenth round: an arm estimate that
                 E.ARM_JACKKNIFE = False  # stands alone is not gated on its jackknife (it is still reported)
             if os.environ.get("ZOO_ARM_CHECK_WIDEN"):  # the arm's cross-check against the hand fit's interval
