@@ -471,7 +471,8 @@ def test_an_arm_estimate_that_stands_alone_on_a_long_take_is_judged_by_its_jackk
     monkeypatch.setattr(E, "ARM_JACKKNIFE_MOTION_S", E.JACKKNIFE_MOTION_S)  # the rounds before: under 4 s only
     s = load_session(d)
     rec = open_recording(s)
-    old = estimate_shift(s, rec.pose_track("camera"), rec.pose_track("finger"), rec.frames)[0]
+    # the arm method alone: the same fit, alone as with the hand fit whose draws do not agree (and half the time)
+    old = estimate_shift(s, rec.pose_track("camera"), rec.pose_track("finger"), rec.frames, method="arm")[0]
     assert old.method == "arm" and old.arm_alone and old.motion_s >= E.JACKKNIFE_MOTION_S, old
     assert old.ci_s <= 0.004 and old.jackknife_ci_s > 0.004, old
     assert abs(old.shift_s - zoo.truth(d)["latency_s"]) > 0.005  # confidently wrong with the gate under 4 s only
