@@ -820,8 +820,8 @@ def _fine_pass(take: Take, meth, s1: float) -> tuple:
     alt = _fine_pass_at(take, meth, c[0].centre_s, checks=True)
     if not alt[0].parts:  # no check passes
         return c
-    alt = _recentre(take, meth, c[0].centre_s, alt, need, checks=True)
-    return alt if alt[0].parts and _passes(alt, need) and _jackknife_ok(take, alt) else c
+    alt = _recentre(take, meth, c[0].centre_s, alt, need, checks=True)  # keeps a combination
+    return alt if _passes(alt, need) and _jackknife_ok(take, alt) else c
 
 
 def _recentre(take: Take, meth, s1: float, c: tuple, need: float, checks: bool) -> tuple:
@@ -889,10 +889,6 @@ def _fine_pass_at(take: Take, meth, s1: float, checks: bool = False) -> tuple:
     split = getattr(meth, "split_check", None)
     split = split if SPLIT_CHECK else None
 
-    def judged(c: tuple | None) -> tuple | None:
-        """A combination as the gate judges it: with ``checks``, widened by its band's slope."""
-        return _widen(take, meth, c) if checks and c is not None and BAND_SLOPE_STEP_S > 0 else c
-
     def ok(c: tuple | None) -> bool:
         return c is not None and c[7] <= COMBINED_MAX_CI_S and _jackknife_ok(take, c)
 
@@ -904,14 +900,17 @@ def _fine_pass_at(take: Take, meth, s1: float, checks: bool = False) -> tuple:
         comb = combine_bands(sp, c) if sp is not None else None
         if comb is None or comb[7] > COMBINED_MAX_CI_S:  # (its slope only where it can pass)
             return None
-        comb = judged((replace(comb[0], combined_band_m=float("nan"), combined_split=True),) + comb[1:])
+        comb = (replace(comb[0], combined_band_m=float("nan"), combined_split=True),) + comb[1:]
+        if checks:  # judged as the gate will judge it: widened by its band's slope
+            comb = _widen(take, meth, comb)
         return comb if ok(comb) else None
 
     if SPLIT_FIRST and (comb := with_split(best)) is not None:
         return comb
     other = fine_candidate(take, check(take, s1))
     both = combine_bands(other, best) if BAND_CHECK and other is not None else None
-    both = judged(both) if both is not None and both[7] <= COMBINED_MAX_CI_S else both
+    if checks and both is not None and both[7] <= COMBINED_MAX_CI_S:  # likewise
+        both = _widen(take, meth, both)
     if ok(both):
         return both
     # the split centroid checked against the ordinary one: the 0.14 m band, then 0.07 m
