@@ -12,6 +12,7 @@ import re
 from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
 import pytest
 from typer.testing import CliRunner
 
@@ -334,6 +335,7 @@ def test_an_arm_estimate_just_outside_a_refused_hand_fits_interval_stands_alone(
     assert abs(est["shift_s"] - zoo.truth(d)["latency_s"]) <= 0.005, est["shift_s"]
     assert est["method"] == "arm" and est["arm_outside_hand"] and est["arm_alone"], est
     assert est["hand_ci_s"] < abs(est["shift_s"] - est["hand_shift_s"]) <= 1.38 * est["hand_ci_s"], est
+    assert "hand_band_slope" in est and est["hand_band_slope"] != est["hand_band_slope"], est  # NaN: widening off
     assert "inside it widened 1.38x" in res.output and "the arm stands alone" in res.output, res.output
     monkeypatch.setattr(E, "ARM_CHECK_WIDEN", 1.0)  # the estimator before: the hand fit's own interval
     s = load_session(d)
@@ -445,7 +447,24 @@ def test_a_hand_fit_widened_past_the_gate_goes_on_to_the_narrower_bands_check(tm
     cfg = next(c for c in zoo.zoo_configs(13, 16000) if c.seed == 16012)
     assert cfg.motion == "sweeps" and cfg.second_person and cfg.arm_style == "straight"
     d = zoo.generate(tmp_path / cfg.name, cfg)
+    from pointdata.sync import methods as M
+
+    fits, passes = [], []  # the widened checks draw the 0.14 m band again at its centre: one centroid pass (the memo)
+    real_fine, real_pass = M.CentroidMethod.fine, M.centroid_pass
+
+    def fine(self, take, s1, radius_m=0.14, point=None, split=False):
+        fits.append((s1, radius_m, split))
+        return real_fine(self, take, s1, radius_m, point, split)
+
+    def centroid_pass(frames, hand, keep, shifts, radius_m=0.14, saturate=None, split=False):
+        passes.append((len(shifts), float(np.mean(shifts)), radius_m, split))
+        return real_pass(frames, hand, keep, shifts, radius_m, saturate, split)
+
+    monkeypatch.setattr(M.CentroidMethod, "fine", fine)
+    monkeypatch.setattr(M, "centroid_pass", centroid_pass)
     est = _right_or_refused_by(d, tmp_path / "default")
+    monkeypatch.undo()
+    assert len(set(fits)) < len(fits) and len(set(passes)) == len(passes), (fits, passes)
     assert est is not None and est["method"] == "hand", est
     assert est["band_m"] == CHECK_BAND_RADIUS_M and est["combined_band_m"] == 0.14, est  # the two bands' combination
     assert 0.0 < est["band_slope"] < 0.24 and est["ci_s"] <= 0.004, est  # widened by its own slope, and past the gate
@@ -476,3 +495,38 @@ def test_an_arm_estimate_that_stands_alone_on_a_long_take_is_judged_by_its_jackk
     assert old.method == "arm" and old.arm_alone and old.motion_s >= E.JACKKNIFE_MOTION_S, old
     assert old.ci_s <= 0.004 and old.jackknife_ci_s > 0.004, old
     assert abs(old.shift_s - zoo.truth(d)["latency_s"]) > 0.005  # confidently wrong with the gate under 4 s only
+
+
+def test_sweeping_out_of_the_frame_is_not_counted_as_sweeping_in_view(tmp_path, monkeypatch):
+    # the zoo's goal counts sessions with 3 s of sweeping (docs/sync.md); sweep_s counts the hand faster than 0.5 m/s
+    # wherever it is, sweep_view_s only where it is in the image. z5057 sweeps for 5 s, nearly all of it out of the
+    # frame: the estimator, which reads the MoCap and the calibration, not the zoo's geometry, finds the same and
+    # refuses for too little motion in view
+    cfg = next(c for c in zoo.zoo_configs(58, 5000) if c.seed == 5057)
+    d = zoo.generate(tmp_path / cfg.name, cfg)
+    t = zoo.truth(d)
+    assert t["sweep_s"] > 4.5 and t["sweep_view_s"] < 0.2
+    assert zoo.sweep_seconds_in_view(zoo.config_from(t)) == t["sweep_view_s"]  # replayed from a bench row's fields
+    res = _ingest(d, tmp_path / "ds")
+    assert res.exit_code != 0 and "too little finger motion in view" in res.output
+    from pointdata.sync import estimate as E
+    from pointdata.sync import methods as M
+    from tests.bench.bench_sync_zoo import run_one
+
+    monkeypatch.setenv("ZOO_WIDENED_CHECKS", "0")  # the bench's row: both seconds; its knobs' constants put back
+    monkeypatch.setenv("ZOO_NO_CENTROID_MEMO", "1")
+    row = run_one(d)
+    assert row["outcome"] == "refused" and (row["sweep_s"], row["sweep_view_s"]) == (t["sweep_s"], t["sweep_view_s"])
+    assert E.WIDENED_CHECKS is True and M.MEMO_CENTROIDS is True
+    repo = Path(__file__).resolve().parents[1]
+    if (repo / ".git").exists():  # the row names the code it was made with (a clean clone: no "+")
+        import subprocess
+
+        head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=repo, capture_output=True, text=True).stdout.strip()
+        assert re.fullmatch(re.escape(head) + r"\+?", row["commit"]), row["commit"]
+    both = []
+    for c in zoo.zoo_configs(5, 5000):  # 10 s and 20 s takes
+        sc = zoo._scene(c)
+        both.append((zoo._sweep_seconds(sc), zoo.sweep_seconds_in_view(c)))
+    assert all(v <= s + 1e-9 for s, v in both)  # never more than sweep_s
+    assert sum(v == s for s, v in both) >= 2 and sum(v < s - 1 for s, v in both) >= 2  # z5002: in view; z5004: not

@@ -2,7 +2,8 @@
 
 This is a TEST GENERATOR (not part of the package): it writes ordinary session folders
 (session.toml with ``latency_s = "auto"``, recording.mcap in the ROS 2 format that ``pointdata synth``
-writes, reusing only its MCAP message helpers) and ``zoo.json`` with the true latency. Its renderer
+writes, reusing only its MCAP message helpers) and ``zoo.json`` with the true latency and the seconds of sweeping
+(``sweep_s``; ``sweep_view_s``: those with the hand in the image). Its renderer
 is written from CONVENTIONS.md alone and shares nothing with pointdata.synth's renderer or with the
 estimator: people are drawn as flat 2D shapes (torso ellipse, head, arm polylines of some pixel
 width) over a textured background, with the nuisances real recordings have:
@@ -245,13 +246,29 @@ class _Painter:
         return img
 
 
-def generate(out: Path, cfg: ZooConfig) -> Path:
-    """Write one zoo session folder ``out`` (replaced if incomplete). Returns it."""
-    done = out / "zoo.json"
-    if done.is_file():
-        return out
-    if out.exists():
-        shutil.rmtree(out)
+@dataclass
+class _Scene:
+    """What a session's motion is made of, drawn from its seed in a fixed order (``generate`` goes on from here,
+    ``sweep_seconds_in_view`` needs no more)."""
+
+    rng: np.random.Generator
+    cam: CameraIntrinsics
+    person: _Person
+    painter: _Painter
+    oic_q: Rotation
+    oic_t: np.ndarray
+    mount: Rotation
+    axis: np.ndarray
+    offset: np.ndarray
+    world_from_rest: Rotation
+    world_t: np.ndarray
+    t_exp: np.ndarray
+    mocap_t: np.ndarray
+    dense_t: np.ndarray
+    parts: dict
+
+
+def _scene(cfg: ZooConfig) -> _Scene:
     rng = np.random.default_rng(cfg.seed)
     f = 0.95 * cfg.width
     cam = CameraIntrinsics(cfg.width, cfg.height, f, f, cfg.width / 2 - 0.5, cfg.height / 2 - 0.5, (0.0,) * 5)
@@ -274,10 +291,33 @@ def generate(out: Path, cfg: ZooConfig) -> Path:
     dense_t = np.arange(0, cfg.seconds + 1.0 + 0.01, 0.002)
     yp = _pointing_track(cfg, dense_t, rng)
     parts = person.parts(dense_t, yp)
+    return _Scene(rng, cam, person, painter, oic_q, oic_t, mount, axis, offset, world_from_rest, world_t, t_exp, mocap_t,
+                  dense_t, parts)
+
+
+def _cam_rot(cfg: ZooConfig, tq: np.ndarray) -> Rotation:
+    """The camera's rotation from its rest pose (optical frame) at times ``tq``: a slow wobble with camera_motion."""
+    if not cfg.camera_motion:
+        return Rotation.identity(len(tq))
+    e = np.column_stack([1.5 * np.sin(2 * np.pi * 0.11 * tq), 2.0 * np.sin(2 * np.pi * 0.07 * tq + 1), np.zeros_like(tq)])
+    return Rotation.from_euler("xyz", e, degrees=True)
+
+
+def generate(out: Path, cfg: ZooConfig) -> Path:
+    """Write one zoo session folder ``out`` (replaced if incomplete). Returns it."""
+    done = out / "zoo.json"
+    if done.is_file():
+        return out
+    if out.exists():
+        shutil.rmtree(out)
+    sc = _scene(cfg)
+    rng, cam, k, person, painter = sc.rng, sc.cam, sc.cam.matrix, sc.person, sc.painter
+    oic_q, oic_t, mount, axis, offset = sc.oic_q, sc.oic_t, sc.mount, sc.axis, sc.offset
+    world_from_rest, world_t, t_exp, mocap_t, dense_t, parts = (sc.world_from_rest, sc.world_t, sc.t_exp, sc.mocap_t,
+                                                                  sc.dense_t, sc.parts)
+    n_frames = len(t_exp)
     roll = 30 * np.sin(2 * np.pi * 0.2 * dense_t + rng.uniform(0, 6))
-    cam_rot_dense = Rotation.from_euler("xyz", np.column_stack([
-        1.5 * np.sin(2 * np.pi * 0.11 * dense_t), 2.0 * np.sin(2 * np.pi * 0.07 * dense_t + 1), np.zeros_like(dense_t)]),
-        degrees=True) if cfg.camera_motion else Rotation.identity(len(dense_t))
+    cam_rot_dense = _cam_rot(cfg, dense_t)
     other = None
     if cfg.second_person:  # walks across the room behind or beside, waving
         o_yp = np.column_stack([40 * np.sin(2 * np.pi * 0.7 * dense_t), 30 * np.sin(2 * np.pi * 0.45 * dense_t)])
@@ -300,15 +340,8 @@ def generate(out: Path, cfg: ZooConfig) -> Path:
                                                                                      degrees=True)
         return r
 
-    def cam_rot_at(tq: np.ndarray) -> Rotation:
-        if not cfg.camera_motion:
-            return Rotation.identity(len(tq))
-        e = np.column_stack([1.5 * np.sin(2 * np.pi * 0.11 * tq), 2.0 * np.sin(2 * np.pi * 0.07 * tq + 1),
-                             np.zeros_like(tq)])
-        return Rotation.from_euler("xyz", e, degrees=True)
-
     # MoCap samples (world frame): camera body and finger body
-    r_opt = world_from_rest * cam_rot_at(mocap_t)  # optical -> world
+    r_opt = world_from_rest * _cam_rot(cfg, mocap_t)  # optical -> world
     t_opt = np.repeat(world_t[None], len(mocap_t), 0)
     r_cb = r_opt * oic_q.inv()
     t_cb = t_opt - r_cb.apply(oic_t)
@@ -368,18 +401,39 @@ def generate(out: Path, cfg: ZooConfig) -> Path:
         w.finish()
     toml = session_toml(session).replace("latency_s = 0.0", 'latency_s = "auto"', 1)
     (tmp / "session.toml").write_text(toml + "\n# written by tests/zoo.py (a test generator)\n", encoding="utf-8")
-    moving = _sweep_seconds(parts, dense_t, t_exp, k)
-    (tmp / "zoo.json").write_text(json.dumps({**asdict(cfg), "sweep_s": moving}, indent=1))
+    sweep = {"sweep_s": _sweep_seconds(sc), "sweep_view_s": sweep_seconds_in_view(cfg, sc)}
+    (tmp / "zoo.json").write_text(json.dumps({**asdict(cfg), **sweep}, indent=1))
     tmp.rename(out)
     return out
 
 
-def _sweep_seconds(parts: dict, dense_t: np.ndarray, t_exp: np.ndarray, k: np.ndarray) -> float:
-    """Seconds of the take in which the hand moves faster than 0.5 m/s (the truth's sweeping time)."""
-    tip = parts["tip"]
-    v = np.linalg.norm(np.gradient(tip, dense_t, axis=0), axis=1)
-    inside = (dense_t >= t_exp[0]) & (dense_t <= t_exp[-1])
-    return float(np.sum((v > 0.5) & inside) * (dense_t[1] - dense_t[0]))
+def _sweeping(sc: _Scene) -> np.ndarray:
+    """The samples of the dense timeline inside the take (first to last exposure) in which the tip moves faster than
+    0.5 m/s."""
+    v = np.linalg.norm(np.gradient(sc.parts["tip"], sc.dense_t, axis=0), axis=1)
+    return (v > 0.5) & (sc.dense_t >= sc.t_exp[0]) & (sc.dense_t <= sc.t_exp[-1])
+
+
+def _sweep_seconds(sc: _Scene) -> float:
+    """Seconds of the take in which the hand moves faster than 0.5 m/s (the truth's sweeping time, ``sweep_s``)."""
+    return float(np.sum(_sweeping(sc)) * (sc.dense_t[1] - sc.dense_t[0]))
+
+
+def sweep_seconds_in_view(cfg: ZooConfig, sc: _Scene | None = None) -> float:
+    """Seconds of sweeping (as ``sweep_s``) in which the hand is in the image: its tip, its wrist or the middle of the
+    two projects inside the frame in front of the camera. A sweep out of the frame is in no image; ``sweep_s`` counts
+    it. Without the session's scene ``sc``, replays its seed (no image drawn)."""
+    sc = sc if sc is not None else _scene(cfg)
+    k, dense_t, parts = sc.cam.matrix, sc.dense_t, sc.parts
+    rinv = _cam_rot(cfg, dense_t).inv()
+    seen = np.zeros(len(dense_t), bool)
+    for p in (parts["tip"], parts["wrist"], 0.5 * (parts["tip"] + parts["wrist"])):
+        q = rinv.apply(p)
+        z = q[:, 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            u, w = k[0, 0] * q[:, 0] / z + k[0, 2], k[1, 1] * q[:, 1] / z + k[1, 2]
+        seen |= (z > 0.2) & (u >= 0) & (u < cfg.width) & (w >= 0) & (w < cfg.height)
+    return float(np.sum(_sweeping(sc) & seen) * (dense_t[1] - dense_t[0]))
 
 
 def replace_cfg(cfg: ZooConfig, **kw) -> ZooConfig:
@@ -399,7 +453,20 @@ def build(root: Path, configs: list[ZooConfig], jobs: int = 1) -> list[Path]:
 
 
 def truth(session_dir: Path) -> dict:
-    return json.loads((Path(session_dir) / "zoo.json").read_text())
+    """The session's zoo.json: its ZooConfig, ``sweep_s`` and ``sweep_view_s`` (computed here where a session was
+    rendered before the zoo wrote it)."""
+    t = json.loads((Path(session_dir) / "zoo.json").read_text())
+    if "sweep_view_s" not in t:
+        t["sweep_view_s"] = sweep_seconds_in_view(config_from(t))
+    return t
+
+
+def config_from(fields: dict) -> ZooConfig:
+    """The ZooConfig in a zoo.json or a bench row (a row has no height: the zoo's frames are 4:3)."""
+    names = ZooConfig.__dataclass_fields__
+    kw = {k: fields[k] for k in names if k in fields}
+    kw.setdefault("height", int(fields["width"]) * 3 // 4)
+    return ZooConfig(**kw)
 
 
 if __name__ == "__main__":

@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..sync import Evidence
+from ..sync.estimate import band_slope_words
 from ..sync.gates import ARM_CHECK_WIDEN, ARM_MAX_CI_S, JACKKNIFE_MOTION_S, MAX_CI_S, OFFSET_AGREE_S, ROBUST_AGREE_S
 
 
@@ -109,8 +110,7 @@ def _method_line(e: dict) -> str:
                 if abs(centre - wide) > 1e-9 else " (the whole range's first estimate)"))
         slope = e.get("band_slope", nan)
         if slope == slope and slope > 0:
-            line += (f"; its half-widths widened {1 / (1 - slope):.2f}x: the fit moves {slope:.2f} ms per ms its band is "
-                     f"drawn off")
+            line += f"; its half-widths {band_slope_words(slope)}"
         jack = e.get("jackknife_ci_s", nan)
         if jack == jack:
             line += (f"; with each 0.5 s piece left out in turn: +- {jack * 1000:.2f} ms (jackknife, 95 %; must be within "

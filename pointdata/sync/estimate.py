@@ -129,7 +129,9 @@ class SyncEstimate:
     hand_shift_s: float = float("nan")  # arm and hand+arm: the refused hand fit checked against (ARM_CROSS_CHECK) or
     # combined with (JOINT_MAX_CI_S) ...
     hand_ci_s: float = float("nan")  # ... its 95 % half-width ...
-    hand_stable: float = float("nan")  # ... and its share of agreeing bootstrap draws
+    hand_stable: float = float("nan")  # ... and its share of agreeing bootstrap draws ...
+    hand_band_slope: float = float("nan")  # ... and its band slope (as band_slope: 0 where its half-width was not
+    # widened, for it failed the precision gate before; NaN with BAND_SLOPE_STEP_S 0)
     robust_shift_s: float = float("nan")  # hand method: the same frames' shift under Tukey's biweight (ROBUST_AGREE_S)
     offset_free_shift_s: float = float("nan")  # hand method: the same frames' shift with the arm's offset from the
     # finger axis taken as 0 (OFFSET_AGREE_S)
@@ -191,6 +193,9 @@ class Take:
     hand_biased: str = ""  # the hand gate that found that fit biased ("biweight", "offset"): then it is no reference
     hand_candidate: tuple | None = None  # the hand method's fine candidate of that fit (JOINT_MAX_CI_S) ...
     hand_peak_ok: bool = False  # ... and whether it passed the edge, fit and ambiguity gates
+    centroids: dict = field(default_factory=dict, init=False, repr=False, compare=False)  # the hand method's centroid
+    # passes made on this take, by (centre, band, split): the re-centring, the band slope and the widened checks draw
+    # the same band again (CentroidMethod.fine); a new take (another window) starts empty
 
     @property
     def hand_inside(self) -> bool:
@@ -427,13 +432,18 @@ def _drift(take: Take, method: str, fit: FineFit, wins: _Windows, present: np.nd
                    drift_se_ppm=se * 1e6, applied=True)
 
 
+def band_slope_words(slope: float) -> str:
+    """How a hand fit's half-widths were widened by its band's slope (gates.BAND_SLOPE_STEP_S), in the words of its
+    precision refusal (:func:`_widened`) and of the ingest report's method line."""
+    return f"widened {1 / (1 - slope):.2f}x: the fit moves {slope:.2f} ms per ms its band is drawn off"
+
+
 def _widened(fit: FineFit) -> str:
     """What a hand fit's precision refusal adds where its half-widths were widened by its band's slope."""
     if not fit.band_slope > 0:
         return ""
-    return (f" (widened {1 / (1 - fit.band_slope):.2f}x: the fit moves {fit.band_slope:.2f} ms per ms its band is drawn "
-            f"off, so change in the band that is not the arm's pulls it; keep other people and moving things away "
-            f"from the pointing hand)")
+    return (f" ({band_slope_words(fit.band_slope)}, so change in the band that is not the arm's pulls it; keep other "
+            f"people and moving things away from the pointing hand)")
 
 
 def _check_constant(take: Take, method: str, f: _Fit, n_windows: int, tried: str = "", widened: str = "") -> None:
@@ -657,8 +667,8 @@ def _check_arm_jackknife(take: Take, c: tuple, f: _Fit, check: str) -> float:
     against, or "between", its shift between that fit's interval and the widened one) on a take with under
     ``ARM_JACKKNIFE_MOTION_S`` of motion (every take since the twentieth round) it must be within ``ARM_MAX_CI_S``:
     its bootstrap half-width, from a few moves of the hand, is too narrow where one move's change lies to one side of
-    the drawn arm (issue 12's seventeenth round). A piece without which the fit peaks on its grid's edge makes it infinite (refused where it
-    is gated), as in the hand method's. Returns the half-width (NaN with a drift applied, whose fit is on the drifting
+    the drawn arm (issue 12's seventeenth round). A piece without which the fit peaks on its grid's edge makes it
+    infinite (refused where it is gated), as in the hand method's. Returns the half-width (NaN with a drift applied, whose fit is on the drifting
     model's grid, or with ``JACKKNIFE_MOTION_S`` 0)."""
     if JACKKNIFE_MOTION_S <= 0 or f.applied:
         return float("nan")
@@ -1011,6 +1021,8 @@ def _estimate_with(take: Take, name: str, window_s: float) -> tuple[SyncEstimate
         arm_outside_hand=method == "arm" and check == "between",
         **({"hand_shift_s": take.hand_fit.shift, "hand_ci_s": take.hand_fit.ci, "hand_stable": take.hand_fit.stable,
             "hand_biased": take.hand_biased} if method in ("arm", "hand+arm") and take.hand_fit is not None else {}),
+        **({"hand_band_slope": take.hand_candidate[0].band_slope if BAND_SLOPE_STEP_S > 0 else float("nan")}
+           if method in ("arm", "hand+arm") and take.hand_candidate is not None else {}),
         **({"arm_shift_s": arm_own.shift, "arm_ci_s": arm_own.ci} if arm_own is not None else {}),
         **({"arm_radius_m": meth.radius_m} if method in ("arm", "hand+arm") else {}),
     )

@@ -89,8 +89,9 @@ ARM_JACKKNIFE_MOTION_S = float("inf")  # ARM_JACKKNIFE judges an arm estimate th
 # many seconds of informative motion: on every take since issue 12's twentieth round (JACKKNIFE_MOTION_S, 4 s, before).
 # Its only evidence that it does not rest on a few moves is its jackknife, however long the take: the fresh zoo z31000
 # had an arm estimate alone on a 12 s holds take with 4.2 s of motion 7.0 ms off with +-3.0 ms, its jackknife
-# +-13.0 ms. Over the twenty-nine zoos, of the 43 arm estimates alone on 4 s of motion or more, it refuses that one
-# and 5 right ones (3 on sweeping takes; docs/sync.md "How the gates were set")
+# +-13.0 ms. Over the twenty-nine zoos it refuses that one and 13 right ones (7 on sweeping takes: 5 read off the rows
+# in the twentieth round, 8 more from rows that had no jackknife, run again in the twenty-first; docs/sync.md "How the
+# gates were set")
 TUKEY_C = 4.685  # the biweight's cut-off in scales (1.4826 MAD): 95 % efficiency on Gaussian residuals
 CLIP_FRACTION = 0.03  # wide search: a centroid farther than this (x image width) from the line counts as this far
 ARM_STEP_S = 0.002  # arm method: candidate spacing of its fine pass

@@ -31,6 +31,9 @@ if TYPE_CHECKING:
 
 Score = Callable[..., np.ndarray]  # score(blocks=None) -> curve over a grid (higher is better)
 
+MEMO_CENTROIDS = True  # CentroidMethod.fine reuses a take's centroid pass for the same centre, band and split (the outcome
+# is the same either way; tests/bench/bench_sync_side_by_side.py ZOO_NO_CENTROID_MEMO=1 measures what it saves)
+
 
 @dataclass
 class WideCurve:
@@ -105,9 +108,12 @@ class CentroidMethod:
 
     def fine(self, take: Take, s1: float, radius_m: float = HAND_RADIUS_M, point: float | None = None,
              split: bool = False) -> FineFit:
-        near = s1 + np.linspace(-CENTROID_HALF_RANGE_S, CENTROID_HALF_RANGE_S, 7)
-        fit = self.fine_from(take, s1, centroid_pass(take.frames(), take.hand, take.keep, near, radius_m, split=split),
-                             radius_m, point)
+        key = (float(s1), float(radius_m), bool(split))  # the pass depends on nothing else of the call
+        cen = take.centroids.get(key) if MEMO_CENTROIDS else None
+        if cen is None:  # the frames decoded and the band drawn once per take (Take.centroids)
+            near = s1 + np.linspace(-CENTROID_HALF_RANGE_S, CENTROID_HALF_RANGE_S, 7)
+            cen = take.centroids[key] = centroid_pass(take.frames(), take.hand, take.keep, near, radius_m, split=split)
+        fit = self.fine_from(take, s1, cen, radius_m, point)
         return replace(fit, split=split)
 
     def fine_from(self, take: Take, s1: float, centroids: tuple, radius_m: float, point: float | None) -> FineFit:

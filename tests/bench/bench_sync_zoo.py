@@ -30,6 +30,8 @@ estimator (or one tried and not kept):
 - ZOO_ARM_RADII=0.045: the arm method's one capsule of the rounds before the twelfth (0.045,0.09: the twelfth round's
   two; 0.03,0.045,0.0675,0.09: four, tried in the thirteenth);
 - ZOO_MAX_CI=0.005: the hand method's precision gate before the fourteenth round (4 ms since);
+- ZOO_NO_CENTROID_MEMO=1: every centroid pass of the hand method made again where the same band was drawn before on
+  the take (the rounds before the twenty-first; the same outcomes, to measure the memo's saving);
 - ZOO_RETRIM_MADS=4: the hand method's second trim at the fitted shift (eighth round, not the default).
 
 Each row lists the ``combinations`` that ``combine_bands`` made (weights, half-width, the two fits' errors); ``--rows``
@@ -41,12 +43,15 @@ processes.
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import math
 import sys
 import os
 import re
+import subprocess
 import time
+from collections import Counter
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
@@ -63,8 +68,40 @@ from tests import zoo
 TOLERANCE_S = 0.005
 
 
+def estimator_constants() -> dict:
+    """The estimator's module constants (UPPER_CASE names), which the knobs below set: :func:`run_one` puts them back
+    after each session, so that a long-lived process whose knobs change runs each session as its knobs say."""
+    from pointdata.sync import estimate, gates, methods
+
+    return {m: {k: v for k, v in vars(m).items() if k.isupper()} for m in (estimate, gates, methods)}
+
+
 def run_one(session_dir: str | Path, estimator: str = "new", window: tuple[float, float] | None = None,
             method: str | None = None) -> dict:
+    saved = estimator_constants()
+    try:
+        return _run_one(session_dir, estimator, window, method)
+    finally:
+        for m, consts in saved.items():
+            vars(m).update(consts)
+
+
+@functools.cache
+def code_commit() -> str | None:
+    """The commit of the estimator the rows are made with (``git rev-parse HEAD`` in this checkout, "+" appended where
+    pointdata/ has uncommitted changes; None outside a git checkout): a round can then run again every row older than
+    the fields or the code it relies on."""
+    root = Path(__file__).resolve().parents[2]
+    try:
+        head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, check=True)
+        dirty = subprocess.run(["git", "status", "--porcelain", "--", "pointdata"], cwd=root, capture_output=True,
+                               text=True, check=True)
+    except (OSError, subprocess.CalledProcessError):
+        return None
+    return head.stdout.strip() + ("+" if dirty.stdout.strip() else "")
+
+
+def _run_one(session_dir: str | Path, estimator: str, window: tuple[float, float] | None, method: str | None) -> dict:
     d = Path(session_dir)
     truth = zoo.truth(d)
     s = load_session(d)
@@ -72,7 +109,9 @@ def run_one(session_dir: str | Path, estimator: str = "new", window: tuple[float
     cam, fin = rec.pose_track("camera"), rec.pose_track("finger")
     row = {k: truth[k] for k in ("seed", "seconds", "fps", "mocap_hz", "latency_s", "width", "arm_scale", "arm_style",
                                  "sleeve_matches_background", "second_person", "sway_m", "exposure_steps", "motion_blur",
-                                 "jpeg_quality", "motion", "camera_motion", "sweep_s", "drift_ppm")}
+                                 "jpeg_quality", "motion", "camera_motion", "sweep_s", "sweep_view_s",
+                                 "drift_ppm")}
+    row["commit"] = code_commit()
     t0 = time.perf_counter()
     try:
         if estimator == "legacy":
@@ -133,6 +172,10 @@ def run_one(session_dir: str | Path, estimator: str = "new", window: tuple[float
                 from pointdata.sync import methods as M  # before issue 12's twelfth round
 
                 M.ARM_RADII_M = tuple(float(x) for x in os.environ["ZOO_ARM_RADII"].split(","))
+            if os.environ.get("ZOO_NO_CENTROID_MEMO"):  # every centroid pass made again, as before issue 12's
+                from pointdata.sync import methods as M  # twenty-first round (the same outcomes; its cost)
+
+                M.MEMO_CENTROIDS = False
             if os.environ.get("ZOO_RETRIM_MADS"):  # issue 12's eighth round (not the default): a second trim at the
                 from pointdata.sync import methods as M  # fitted shift, frames beyond this many MADs dropped
 
@@ -166,6 +209,7 @@ def run_one(session_dir: str | Path, estimator: str = "new", window: tuple[float
                        combined_split=getattr(est, "combined_split", None),
                        hand_shift_s=getattr(est, "hand_shift_s", None), hand_ci_ms=getattr(est, "hand_ci_s", np.nan) * 1000,
                        hand_stable=getattr(est, "hand_stable", None), hand_biased=getattr(est, "hand_biased", ""),
+                       hand_band_slope=getattr(est, "hand_band_slope", np.nan),
                        robust_ms=(getattr(est, "robust_shift_s", np.nan) - truth["latency_s"]) * 1000,
                        offset_free_ms=(getattr(est, "offset_free_shift_s", np.nan) - truth["latency_s"]) * 1000,
                        offset_px=getattr(est, "offset_px", np.nan),
@@ -189,8 +233,9 @@ def run_one(session_dir: str | Path, estimator: str = "new", window: tuple[float
 def run(root: Path, count: int, estimator: str, jobs: int = 1, only: set[int] | None = None,
         seed_offset: int = 0, method: str | None = None) -> list[dict]:
     cfgs = [c for c in zoo.zoo_configs(count, seed_offset) if only is None or c.seed in only]
-    dirs = zoo.build(root, cfgs, jobs)
-    dirs.sort(key=lambda d: -zoo.truth(d)["seconds"])  # long sessions first: the parallel run ends together
+    built = zoo.build(root, cfgs, jobs)  # (in the order of cfgs)
+    dirs = [d for _, d in sorted(zip(cfgs, built), key=lambda cd: -cd[0].seconds)]  # long sessions first: the parallel
+    # run ends together (read from the configs: zoo.truth would replay old sessions' scenes for sweep_view_s)
     if jobs <= 1:
         return [run_one(d, estimator, None, method) for d in dirs]
     with ProcessPoolExecutor(jobs) as ex:
@@ -201,10 +246,21 @@ def summary(rows: list[dict]) -> dict:
     n = len(rows)
     c = {k: sum(r["outcome"] == k for r in rows) for k in ("right", "refused", "wrong")}
     swept = [r for r in rows if r["sweep_s"] >= 3.0]
+    seen = [r for r in rows if view_sweep_s(r) >= 3.0]
     return {"sessions": n, **c, "right_pct": 100 * c["right"] / n, "refused_pct": 100 * c["refused"] / n,
             "wrong_pct": 100 * c["wrong"] / n, "swept_sessions": len(swept),
             "swept_refused_pct": 100 * sum(r["outcome"] == "refused" for r in swept) / max(1, len(swept)),
+            "view_swept_sessions": len(seen),
+            "view_swept_refused_pct": 100 * sum(r["outcome"] == "refused" for r in seen) / max(1, len(seen)),
             "drift_claims": sum(bool(r.get("drift_claimed")) for r in rows)}
+
+
+def view_sweep_s(row: dict) -> float:
+    """The row's seconds of sweeping with the hand in the image (``zoo.sweep_seconds_in_view``; replayed from the
+    row's config for rows written before the bench recorded it)."""
+    if "sweep_view_s" not in row:
+        row["sweep_view_s"] = zoo.sweep_seconds_in_view(zoo.config_from(row))
+    return row["sweep_view_s"]
 
 
 def table(rows: list[dict]) -> str:
@@ -386,6 +442,8 @@ if __name__ == "__main__":
     if a.rows:
         rows = read_rows(a.rows)
         print(json.dumps(summary(rows)))
+        made = Counter(r.get("commit") or "unrecorded" for r in rows)
+        print("rows by the commit they were made with: " + ", ".join(f"{k[:12]} {v}" for k, v in made.items()))
         print(refusals(rows))
         print("\n" + calibration(rows))
         print("\n" + check_calibration(rows))
