@@ -530,3 +530,44 @@ def test_sweeping_out_of_the_frame_is_not_counted_as_sweeping_in_view(tmp_path, 
         both.append((zoo._sweep_seconds(sc), zoo.sweep_seconds_in_view(c)))
     assert all(v <= s + 1e-9 for s, v in both)  # never more than sweep_s
     assert sum(v == s for s, v in both) >= 2 and sum(v < s - 1 for s, v in both) >= 2  # z5002: in view; z5004: not
+
+
+KEPT_ROWS = Path(__file__).resolve().parent / "bench" / "zoo_rows"
+
+
+def test_the_kept_zoo_rows_give_the_figures_docs_quote():
+    # tests/bench/zoo_rows: the bench's rows behind docs/sync.md's zoo figures (from the twenty-second round on), each
+    # outcome recomputed from the row's estimate and its truth, not read off its "outcome" field
+    from tests.bench.bench_sync_zoo import TOLERANCE_S, read_rows, summary
+
+    quoted = json.loads((KEPT_ROWS / "figures.json").read_text())
+    files = sorted(KEPT_ROWS.glob("*.jsonl.gz"))
+    assert sorted(f.name for f in files) == sorted(quoted["zoos"])
+    every = []
+    for f in files:
+        rows = read_rows([f])
+        assert len({r["seed"] for r in rows}) == len(rows) == 64, f.name
+        for r in rows:
+            est = r.get("estimate_s")
+            if est is None or est != est:
+                assert r["outcome"] == "refused" and r["reason"], (f.name, r["seed"])
+            else:
+                assert r["outcome"] == ("right" if abs(est - r["latency_s"]) <= TOLERANCE_S else "wrong"), r["seed"]
+            assert re.fullmatch(r"[0-9a-f]{40}", r["commit"]), (f.name, r["seed"], r["commit"])  # clean code, named
+        every += rows
+        s = summary(rows)
+        assert {k: s[k] for k in quoted["zoos"][f.name]} == quoted["zoos"][f.name], f.name
+    s = summary(every)
+    assert {k: s[k] for k in quoted["all"]} == quoted["all"]
+
+
+def test_read_rows_takes_gzipped_and_plain_rows_the_later_replacing_the_earlier(tmp_path):
+    import gzip
+
+    from tests.bench.bench_sync_zoo import read_rows
+
+    with gzip.open(tmp_path / "a.jsonl.gz", "wt") as f:
+        f.write('{"seed": 1, "outcome": "refused"}\n{"seed": 2, "outcome": "right"}\n')
+    (tmp_path / "b.json").write_text(json.dumps([{"seed": 1, "outcome": "right"}]))
+    rows = read_rows([tmp_path / "a.jsonl.gz", tmp_path / "b.json"])
+    assert [(r["seed"], r["outcome"]) for r in rows] == [(1, "right"), (2, "right")]

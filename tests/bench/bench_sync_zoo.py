@@ -44,6 +44,7 @@ from __future__ import annotations
 
 import argparse
 import functools
+import gzip
 import json
 import math
 import sys
@@ -247,11 +248,13 @@ def summary(rows: list[dict]) -> dict:
     c = {k: sum(r["outcome"] == k for r in rows) for k in ("right", "refused", "wrong")}
     swept = [r for r in rows if r["sweep_s"] >= 3.0]
     seen = [r for r in rows if view_sweep_s(r) >= 3.0]
+    swept_refused = sum(r["outcome"] == "refused" for r in swept)
+    seen_refused = sum(r["outcome"] == "refused" for r in seen)
     return {"sessions": n, **c, "right_pct": 100 * c["right"] / n, "refused_pct": 100 * c["refused"] / n,
-            "wrong_pct": 100 * c["wrong"] / n, "swept_sessions": len(swept),
-            "swept_refused_pct": 100 * sum(r["outcome"] == "refused" for r in swept) / max(1, len(swept)),
-            "view_swept_sessions": len(seen),
-            "view_swept_refused_pct": 100 * sum(r["outcome"] == "refused" for r in seen) / max(1, len(seen)),
+            "wrong_pct": 100 * c["wrong"] / n, "swept_sessions": len(swept), "swept_refused": swept_refused,
+            "swept_refused_pct": 100 * swept_refused / max(1, len(swept)),
+            "view_swept_sessions": len(seen), "view_swept_refused": seen_refused,
+            "view_swept_refused_pct": 100 * seen_refused / max(1, len(seen)),
             "drift_claims": sum(bool(r.get("drift_claimed")) for r in rows)}
 
 
@@ -406,10 +409,11 @@ def check_calibration(rows: list[dict], widen=(1.0, 1.25, 1.37, 1.38, 1.5, 1.75,
 
 
 def read_rows(paths: list[Path]) -> list[dict]:
-    """Rows written by ``--json`` (a list) or ``ZOO_ROWS`` (JSON lines); a later row of a seed replaces an earlier."""
+    """Rows written by ``--json`` (a list) or ``ZOO_ROWS`` (JSON lines), either gzipped (``.gz``: the rows kept in
+    tests/bench/zoo_rows/); a later row of a seed replaces an earlier."""
     by_seed: dict[int, dict] = {}
     for p in paths:
-        text = p.read_text()
+        text = gzip.decompress(p.read_bytes()).decode() if p.suffix == ".gz" else p.read_text()
         rows = json.loads(text) if text.lstrip().startswith("[") else [json.loads(x) for x in text.splitlines() if x]
         by_seed.update({r["seed"]: r for r in rows})
     return [by_seed[k] for k in sorted(by_seed)]
