@@ -538,12 +538,11 @@ KEPT_ROWS = Path(__file__).resolve().parent / "bench" / "zoo_rows"
 def test_the_kept_zoo_rows_give_the_figures_docs_quote():
     # tests/bench/zoo_rows: the bench's rows behind docs/sync.md's zoo figures (from the twenty-second round on), each
     # outcome recomputed from the row's estimate and its truth, not read off its "outcome" field
-    from tests.bench.bench_sync_zoo import TOLERANCE_S, read_rows, summary
+    from tests.bench.bench_sync_zoo import TOLERANCE_S, figures, read_rows
 
     quoted = json.loads((KEPT_ROWS / "figures.json").read_text())
     files = sorted(KEPT_ROWS.glob("*.jsonl.gz"))
     assert sorted(f.name for f in files) == sorted(quoted["zoos"])
-    every = []
     for f in files:
         rows = read_rows([f])
         assert len({r["seed"] for r in rows}) == len(rows) == 64, f.name
@@ -554,11 +553,7 @@ def test_the_kept_zoo_rows_give_the_figures_docs_quote():
             else:
                 assert r["outcome"] == ("right" if abs(est - r["latency_s"]) <= TOLERANCE_S else "wrong"), r["seed"]
             assert re.fullmatch(r"[0-9a-f]{40}", r["commit"]), (f.name, r["seed"], r["commit"])  # clean code, named
-        every += rows
-        s = summary(rows)
-        assert {k: s[k] for k in quoted["zoos"][f.name]} == quoted["zoos"][f.name], f.name
-    s = summary(every)
-    assert {k: s[k] for k in quoted["all"]} == quoted["all"]
+    assert figures(files) == quoted
 
 
 def test_read_rows_takes_gzipped_and_plain_rows_the_later_replacing_the_earlier(tmp_path):

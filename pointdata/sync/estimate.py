@@ -668,8 +668,8 @@ def _check_arm_jackknife(take: Take, c: tuple, f: _Fit, check: str) -> float:
     ``ARM_JACKKNIFE_MOTION_S`` of motion (every take since the twentieth round) it must be within ``ARM_MAX_CI_S``:
     its bootstrap half-width, from a few moves of the hand, is too narrow where one move's change lies to one side of
     the drawn arm (issue 12's seventeenth round). A piece without which the fit peaks on its grid's edge makes it
-    infinite (refused where it is gated), as in the hand method's. Returns the half-width (NaN with a drift applied, whose fit is on the drifting
-    model's grid, or with ``JACKKNIFE_MOTION_S`` 0)."""
+    infinite (refused where it is gated), as in the hand method's. Returns the half-width (NaN with a drift applied,
+    whose fit is on the drifting model's grid, or with ``JACKKNIFE_MOTION_S`` 0)."""
     if JACKKNIFE_MOTION_S <= 0 or f.applied:
         return float("nan")
     fit, score, present = c[0], c[1], c[5]

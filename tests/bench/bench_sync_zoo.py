@@ -408,6 +408,18 @@ def check_calibration(rows: list[dict], widen=(1.0, 1.25, 1.37, 1.38, 1.5, 1.75,
     return "\n".join(out)
 
 
+FIGURES = ("sessions", "right", "refused", "wrong", "swept_sessions", "swept_refused", "view_swept_sessions",
+           "view_swept_refused")  # the counts tests/bench/zoo_rows/figures.json quotes
+
+
+def figures(paths: list[Path]) -> dict:
+    """The counts (``FIGURES``) of each rows file and of them all: what ``--rows ... --figures`` writes as
+    tests/bench/zoo_rows/figures.json, and what tests/test_sync_zoo.py checks the kept rows against."""
+    per = {p.name: read_rows([p]) for p in paths}
+    pick = lambda rows: {k: summary(rows)[k] for k in FIGURES}  # noqa: E731
+    return {"zoos": {name: pick(rows) for name, rows in per.items()}, "all": pick([r for v in per.values() for r in v])}
+
+
 def read_rows(paths: list[Path]) -> list[dict]:
     """Rows written by ``--json`` (a list) or ``ZOO_ROWS`` (JSON lines), either gzipped (``.gz``: the rows kept in
     tests/bench/zoo_rows/); a later row of a seed replaces an earlier."""
@@ -442,6 +454,8 @@ if __name__ == "__main__":
                     help="summarise rows written before (--json or ZOO_ROWS files; later files replace a seed's row) "
                          "instead of running: the summary, the refusals table, the calibration table and the arm's "
                          "cross-check's (check_calibration)")
+    ap.add_argument("--figures", type=Path, default=None,
+                    help="with --rows: also write each file's counts and their sum here (tests/bench/zoo_rows/figures.json)")
     a = ap.parse_args()
     if a.rows:
         rows = read_rows(a.rows)
@@ -451,6 +465,8 @@ if __name__ == "__main__":
         print(refusals(rows))
         print("\n" + calibration(rows))
         print("\n" + check_calibration(rows))
+        if a.figures:
+            a.figures.write_text(json.dumps(figures(a.rows), indent=1) + "\n")
         sys.exit(0)
     only = {int(x) for x in a.only.split(",")} if a.only else None
     rows = run(a.root, a.count, a.estimator, a.jobs, only, a.seed_offset, a.method)
