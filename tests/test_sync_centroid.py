@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from pointdata.sources.base import Frame
-from pointdata.sync.images import centroid_pass
+from pointdata.sync.images import _connected_to_line, centroid_pass
 
 W, H, FX, Z = 320, 240, 300.0, 2.0  # image, focal length (px), hand depth (m): 1 cm = 1.5 px
 
@@ -44,6 +44,31 @@ def test_the_fine_band_keeps_out_motion_beside_the_hand():
     _, _, narrow, _ = centroid_pass(frames, _StillHand(), keep, shifts, radius_m=0.06)
     assert abs(narrow[0, 0] - 101.0) < 0.6  # only the arm's change: half-way between its two positions
     assert wide[0, 0] - 101.0 > 2.0  # the wider band takes the blob's change in too
+
+
+def test_the_connected_change_keeps_out_motion_apart_from_the_hand_in_the_same_band():
+    # the blob 16 cm (24 px) beside the hand's line: in the 0.14 m band (+-21 px) its change pulls the centroid;
+    # counting only the change connected to the hand's line (drawn half the band's width, +-10.5 px) leaves the arm's
+    frames = [_frame(0, 98, 120), _frame(1, 104, 126)]
+    keep = lambda t: True  # noqa: E731
+    _, _, plain, w_plain = centroid_pass(frames, _StillHand(), keep, np.array([0.0]), radius_m=0.14)
+    _, _, conn, w_conn = centroid_pass(frames, _StillHand(), keep, np.array([0.0]), radius_m=0.14, connected=True)
+    assert plain[0, 0] - 101.0 > 2.0
+    assert abs(conn[0, 0] - 101.0) < 0.6
+    assert 0 < w_conn[0] < w_plain[0]
+
+
+def test_the_connected_change_keeps_all_of_a_part_that_touches_the_hand():
+    # the filter drops parts apart from the hand's line, never pieces of a part on it: an L-shaped change that crosses
+    # the line (x = 20, drawn 10 px wide) and runs 30 px away from it is kept whole, a part 15 px off is dropped
+    wgt = np.zeros((60, 80))
+    wgt[10:50, 18:23] = 1.0  # on the line
+    wgt[45:50, 23:55] = 2.0  # the same part, running away from the line
+    wgt[10:30, 35:40] = 3.0  # apart from it
+    seg = np.array([[[20.0, 5.0], [20.0, 55.0]]])
+    out = _connected_to_line(wgt, seg, np.array([10.0]))
+    assert np.array_equal(out[:, :35], wgt[:, :35]) and np.array_equal(out[45:50], wgt[45:50])
+    assert not out[10:30, 35:40].any()
 
 
 def _wide_bar_frame(i: int, bar_x: int) -> Frame:

@@ -86,9 +86,11 @@ def _method_line(e: dict) -> str:
     """Which method made the estimate and what it was checked against (docs/sync.md "How the estimate works")."""
     nan = float("nan")
     method = e.get("method", "")
-    if method == "hand":
+    if method in ("hand", "hand-connected"):
         band, other = e.get("band_m", nan), e.get("combined_band_m", nan)
-        line = f"  method hand (shape-free), {band:.2f} m band" if band == band else "  method hand (shape-free)"
+        kind = ("hand-connected (shape-free; only the image change connected to the hand's predicted line, where the "
+                "whole band's fit and the arm method were refused)" if method == "hand-connected" else "hand (shape-free)")
+        line = f"  method {kind}, {band:.2f} m band" if band == band else f"  method {kind}"
         if e.get("combined_split"):
             line += ": combined with the split centroid's fit of the same band (the two agree)"
         elif other == other:

@@ -96,9 +96,11 @@ from .methods import FineFit, WideCurve, method_named
 
 NO_CHANGE = ("no image change stands out from the noise where the MoCap puts the hand (the arm about as bright as "
              "what is behind it, hidden, or still)")  # (the take has informative motion in view: _open_take)
-METHOD = "hand,arm"  # methods tried in turn: "hand" (centroid across the hand's line), "arm" (drawn arm, or where it
-# is too imprecise, combined with the hand fit: the estimate's method then reads "hand+arm"); for the
-# comparison in docs/sync.md also "diff", "flow", "flow+diff" (correlation of ROI motion with MoCap motion)
+METHOD = "hand,arm,hand-connected"  # methods tried in turn: "hand" (centroid across the hand's line), "arm" (drawn arm,
+# or where it is too imprecise, combined with the hand fit: the estimate's method then reads "hand+arm"),
+# "hand-connected" (the hand method on only the change connected to the hand's line, gates.CONNECTED_LINE_SHARE; issue
+# 12's twenty-third round); for the comparison in docs/sync.md also "diff", "flow", "flow+diff" (correlation of ROI
+# motion with MoCap motion)
 
 @dataclass(frozen=True)
 class SyncEstimate:
@@ -1008,7 +1010,7 @@ def _estimate_with(take: Take, name: str, window_s: float) -> tuple[SyncEstimate
         wide_shift_s=float(s1),
         band_centre_s=fit.centre_s,
         band_slope=fit.band_slope if method == "centroid" and BAND_SLOPE_STEP_S > 0 else float("nan"),
-        method={"centroid": "hand"}.get(method, method),
+        method=meth.public if method == "centroid" else method,
         drift_se_ppm=f.drift_se_ppm,
         band_m=fit.band_m,
         combined_band_m=fit.combined_band_m,

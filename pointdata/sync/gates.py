@@ -19,6 +19,10 @@ HAND_RADIUS_M = 0.14  # the band / ROI around the hand points (in the image, at 
 FINE_BAND_RADII_M = (HAND_RADIUS_M,)  # hand method, fine pass: one fit per band radius, the most precise one whose draws agree is
 # kept. (0.07, 0.14) met the refusal goal on zoo 0 without a wrong estimate but was 5.3 ms off on held-out z1010 (a
 # holds take, +-4.1 ms): not the default (docs/sync.md "How the gates were set")
+CONNECTED_LINE_SHARE = 0.5  # the third method, "hand-connected" (tried where the hand and arm methods both refused): only
+# the change of the band's connected parts that touch the hand's predicted segments drawn this share of the band's width
+# counts (images.centroid_pass(connected=True)), so that a second person or another moving thing inside the band but
+# apart from the pointing arm does not pull the centroid (issue 12's twenty-third round, docs/sync.md)
 CHECK_BAND_RADIUS_M = 0.07  # hand method: when the fit in the 0.14 m band fails the precision gate, a second fit in this
 # narrower band (less clutter beside a thin arm, but biased on wide ones); the two are combined only when they agree
 # (BAND_AGREE_SIGMAS) and the combination is precise (COMBINED_MAX_CI_S) (docs/sync.md "How the gates were set")

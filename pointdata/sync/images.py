@@ -15,7 +15,7 @@ import cv2
 import numpy as np
 
 from ..sources.base import Frame
-from .gates import HAND_RADIUS_M
+from .gates import CONNECTED_LINE_SHARE, HAND_RADIUS_M
 from .hand_track import HandTrack
 
 WORK_WIDTH = 320  # frames are analysed at about this width (JPEG decodes directly at 1/2, 1/4, 1/8)
@@ -103,8 +103,8 @@ def roi_pass(frames: Iterable[Frame], hand: HandTrack, centre_of: Callable[[int,
 
 
 def centroid_pass(frames: Iterable[Frame], hand: HandTrack, keep: Callable[[int], bool], shifts: np.ndarray,
-                   radius_m: float = HAND_RADIUS_M, saturate: float | None = None, split: bool = False
-                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+                   radius_m: float = HAND_RADIUS_M, saturate: float | None = None, split: bool = False,
+                   connected: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """One streaming pass: per frame pair, the centroid (full-resolution px) of the image change inside a band
     of ``radius_m`` (in the image at the hand's depth) along the hand segments predicted at ``shifts``, and the
     change's total weight.
@@ -117,6 +117,10 @@ def centroid_pass(frames: Iterable[Frame], hand: HandTrack, keep: Callable[[int]
     darker (or brighter) than the background makes one sign at its leading edge and the other at its trailing edge,
     so the mean lies half-way between the edges however unequal their contrast against a textured background: the
     weight of the change no longer pulls the centroid towards one edge by up to half the arm's width.
+    ``connected``: only the change in the connected parts (8-neighbours) of the band's thresholded change that touch
+    the hand segments drawn :data:`~pointdata.sync.gates.CONNECTED_LINE_SHARE` of the band's width: the pointing arm's
+    change lies on its predicted line, while a second person or another moving thing that enters the band apart from it
+    makes a part of its own, which then does not pull the centroid.
     ``saturate``: each pixel's weight capped at this (the change's extent rather than its contrast; the bench only,
     docs/sync.md "Approaches compared")."""
     tp, tc, cen, wts = [], [], [], []
@@ -147,6 +151,8 @@ def centroid_pass(frames: Iterable[Frame], hand: HandTrack, keep: Callable[[int]
                 ad = np.abs(change)
                 thr = 3.0 * float(np.median(ad[::2, ::2])) + 0.02
                 wgt = np.maximum(ad[y0:y1, x0:x1] - thr, 0.0) * (mask > 0)
+                if connected:
+                    wgt = _connected_to_line(wgt, seg - (x0, y0), rad)
                 if saturate is not None:
                     wgt = np.minimum(wgt, saturate)
                 tot = float(wgt.sum())
@@ -167,6 +173,20 @@ def centroid_pass(frames: Iterable[Frame], hand: HandTrack, keep: Callable[[int]
         wts.append(w_val)
     return (np.asarray(tp, np.int64), np.asarray(tc, np.int64), np.asarray(cen, float).reshape(-1, 2),
             np.asarray(wts, float))
+
+
+def _connected_to_line(wgt: np.ndarray, seg: np.ndarray, rad: np.ndarray) -> np.ndarray:
+    """``wgt`` without its connected parts (8-neighbours of the non-zero change) that do not touch the segments ``seg``
+    ((m, 2 points, 2) px in ``wgt``'s frame) drawn ``CONNECTED_LINE_SHARE`` of their band's width ``2 rad``."""
+    n_parts, parts = cv2.connectedComponents((wgt > 0).astype(np.uint8), connectivity=8)
+    if n_parts <= 2:  # the background and at most one part: nothing to drop
+        return wgt
+    line = np.zeros(wgt.shape, np.uint8)
+    for (p, q), r in zip(np.round(seg * 4).astype(np.int64), rad):
+        cv2.line(line, (int(p[0]), int(p[1])), (int(q[0]), int(q[1])), 255,
+                 max(1, int(round(2 * r * CONNECTED_LINE_SHARE))), cv2.LINE_8, 2)
+    touching = np.unique(parts[(line > 0) & (parts > 0)])
+    return wgt * np.isin(parts, touching)
 
 
 def hand_roi(hand: HandTrack, shifts: np.ndarray) -> Callable[[int, int], tuple[np.ndarray, np.ndarray] | None]:

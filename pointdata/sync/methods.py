@@ -78,16 +78,23 @@ def _draw_spread(dev: np.ndarray) -> float:
 
 
 class CentroidMethod:
+    """The hand method. ``connected``: its third form, "hand-connected", which counts only the change connected to the
+    hand's predicted segments (:func:`pointdata.sync.images.centroid_pass`); the estimator tries it where the hand and
+    the arm methods both refused, with the hand method's gates."""
+
     name = "centroid"
 
-    def __init__(self, fine_radii_m: tuple[float, ...] = FINE_BAND_RADII_M) -> None:
+    def __init__(self, fine_radii_m: tuple[float, ...] = FINE_BAND_RADII_M, connected: bool = False) -> None:
         self.fine_radii_m = fine_radii_m  # the fine passes' bands around the hand segments
+        self.connected = connected
+        self.public = "hand-connected" if connected else "hand"  # the estimate's method
 
     def wide(self, take: Take) -> WideCurve:
         grid = np.arange(take.lo, take.hi + GRID_STEP_S / 2, GRID_STEP_S)
         clip_px = CLIP_FRACTION * take.hand.width
         probe = np.linspace(take.lo, take.hi, int(np.ceil((take.hi - take.lo) / 0.02)) + 1)
-        tp, tc, cen, wts = centroid_pass(take.frames(), take.hand, take.keep, probe, HAND_RADIUS_M)
+        tp, tc, cen, wts = centroid_pass(take.frames(), take.hand, take.keep, probe, HAND_RADIUS_M,
+                                         connected=self.connected)
         blk, nb = _blocks(tc, take.t0)
         coarse = CentroidFit(take.hand, tp, tc, cen, wts, take.t0, None, nb).coarse_sums(grid, clip_px)
         return WideCurve(grid, coarse_score(coarse, clip_px), blk, lambda bl: coarse_score(coarse, clip_px, bl))
@@ -108,11 +115,12 @@ class CentroidMethod:
 
     def fine(self, take: Take, s1: float, radius_m: float = HAND_RADIUS_M, point: float | None = None,
              split: bool = False) -> FineFit:
-        key = (float(s1), float(radius_m), bool(split))  # the pass depends on nothing else of the call
+        key = (float(s1), float(radius_m), bool(split), self.connected)  # the pass depends on nothing else of the call
         cen = take.centroids.get(key) if MEMO_CENTROIDS else None
         if cen is None:  # the frames decoded and the band drawn once per take (Take.centroids)
             near = s1 + np.linspace(-CENTROID_HALF_RANGE_S, CENTROID_HALF_RANGE_S, 7)
-            cen = take.centroids[key] = centroid_pass(take.frames(), take.hand, take.keep, near, radius_m, split=split)
+            cen = take.centroids[key] = centroid_pass(take.frames(), take.hand, take.keep, near, radius_m, split=split,
+                                                      connected=self.connected)
         fit = self.fine_from(take, s1, cen, radius_m, point)
         return replace(fit, split=split)
 
@@ -217,9 +225,11 @@ class CorrelationMethod(_OneFineFit):
 
 
 def method_named(name: str):
-    """"centroid" (or its public name "hand"), "arm", "diff", "flow", "flow+diff"."""
+    """"centroid" (or its public name "hand"), "hand-connected", "arm", "diff", "flow", "flow+diff"."""
     if name in ("centroid", "hand"):
         return CentroidMethod()
+    if name == "hand-connected":
+        return CentroidMethod(connected=True)
     if name == "arm":
         return ArmMethod()
     return CorrelationMethod(name)
