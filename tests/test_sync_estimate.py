@@ -142,3 +142,46 @@ def test_drift_is_estimated_and_applied(tmp_path):
     rec = open_recording(s)
     with pytest.raises(SyncError, match=r'drifts \(\+\d+ \+- \d+ ppm over the take\): set clock_drift_ppm = "auto"'):
         estimate_shift(s, rec.pose_track("camera"), rec.pose_track("finger"), rec.frames)
+
+
+def test_the_methods_are_tried_in_turn_and_the_third_only_where_the_first_two_refused(tmp_path, monkeypatch):
+    # pointdata.sync.METHOD: "hand", then "arm", then "hand-connected" (issue 12's twenty-third round); an estimate that
+    # a method gives ends the chain, so a take the hand or the arm method estimates is estimated exactly as before
+    from pointdata.sync import METHOD
+    from pointdata.sync import estimate as E
+
+    assert METHOD.split(",") == ["hand", "arm", "hand-connected"]
+    d = _auto(make_session(tmp_path, "s", seconds=6.0, seed=2, latency_s=0.06), latency_s='"auto"')
+    s = load_session(d)
+    rec = open_recording(s)
+    tried: list[str] = []
+
+    def fake(take, name, window_s, refuse=()):
+        tried.append(name)
+        if name in refuse:
+            raise take.refuse(f"{name} refused")
+        return name, None
+
+    for refuse, used in [((), "hand"), (("hand",), "arm"), (("hand", "arm"), "hand-connected")]:
+        tried.clear()
+        monkeypatch.setattr(E, "_estimate_with", lambda t, n, w, r=refuse: fake(t, n, w, r))
+        assert E.estimate_shift(s, rec.pose_track("camera"), rec.pose_track("finger"), rec.frames)[0] == used
+        assert tried == METHOD.split(",")[:len(refuse) + 1]
+    tried.clear()
+    monkeypatch.setattr(E, "_estimate_with", lambda t, n, w: fake(t, n, w, ("hand", "arm", "hand-connected")))
+    with pytest.raises(SyncError) as err:
+        E.estimate_shift(s, rec.pose_track("camera"), rec.pose_track("finger"), rec.frames)
+    assert "hand refused; arm refused; hand-connected refused" in str(err.value)
+
+
+def test_hand_connected_estimates_a_synthetic_take_as_the_hand_method_does(tmp_path):
+    # one arm and nothing else moving: every part of the change touches the hand's line, and the third method reads
+    # the same shift as the first
+    d = _auto(make_session(tmp_path, "s", seconds=6.0, seed=2, latency_s=0.062), latency_s='"auto"')
+    s = load_session(d)
+    rec = open_recording(s)
+    args = (s, rec.pose_track("camera"), rec.pose_track("finger"), rec.frames)
+    hand, _ = estimate_shift(*args, method="hand")
+    conn, _ = estimate_shift(*args, method="hand-connected")
+    assert hand.method == "hand" and conn.method == "hand-connected"
+    assert abs(conn.shift_s - 0.062) < 0.005 and abs(conn.shift_s - hand.shift_s) < 0.002, (hand.shift_s, conn.shift_s)

@@ -151,8 +151,26 @@ def test_a_hand_fit_and_an_arm_fit_too_imprecise_alone_are_combined(tmp_path, mo
     with pytest.raises(SyncError) as err:
         E.estimate_shift(s, rec.pose_track("camera"), rec.pose_track("finger"), rec.frames)
     assert (f"(the arm's fit combined with the take's hand fit: {est['shift_s'] * 1000:.1f} ms "
-            f"+-{est['ci_s'] * 1000:.1f} ms, 100% of its draws at its peak; need +-4 ms and 95%); record"
-            in str(err.value)), str(err.value)
+            f"+-{est['ci_s'] * 1000:.1f} ms, 100% of its draws at its peak; need +-4 ms and 95%); "
+            in str(err.value)), str(err.value)  # (then the third method's refusal, hand-connected: not precise either)
+
+
+def test_the_change_connected_to_the_hand_estimates_a_take_the_first_two_methods_refuse(tmp_path, monkeypatch):
+    # zoo 0's z36 (issue 12's twenty-third round): 10 s of sweeps at 30 fps, a straight arm, 5.6 s of sweeping (3.4 s
+    # in view). The hand and the arm methods both refuse it; the hand method on only the change connected to the
+    # hand's line ("hand-connected") is 1.8 ms off, and the method line of --sync-report says which method it was
+    cfg = next(c for c in zoo.zoo_configs(37) if c.seed == 36)
+    assert cfg.motion == "sweeps" and cfg.seconds == 10.0 and cfg.arm_style == "straight"
+    d = zoo.generate(tmp_path / cfg.name, cfg)
+    res = _ingest(d, tmp_path / "ds")
+    assert res.exit_code == 0, res.output
+    est = DatasetInfo.load(tmp_path / "ds").sessions[d.name]["sync_estimate"]
+    assert est["method"] == "hand-connected" and abs(est["shift_s"] - zoo.truth(d)["latency_s"]) <= 0.005, est
+    assert "method hand-connected (shape-free; only the image change connected to the hand's predicted line" in res.output
+    from pointdata.sync import estimate as E
+
+    monkeypatch.setattr(E, "METHOD", "hand,arm")  # the estimator before: a refusal
+    assert _right_or_refused_by(d, tmp_path / "two") is None
 
 
 def test_a_wide_arm_is_read_with_the_wider_capsule(tmp_path, monkeypatch):
@@ -456,9 +474,9 @@ def test_a_hand_fit_widened_past_the_gate_goes_on_to_the_narrower_bands_check(tm
         fits.append((s1, radius_m, split))
         return real_fine(self, take, s1, radius_m, point, split)
 
-    def centroid_pass(frames, hand, keep, shifts, radius_m=0.14, saturate=None, split=False):
-        passes.append((len(shifts), float(np.mean(shifts)), radius_m, split))
-        return real_pass(frames, hand, keep, shifts, radius_m, saturate, split)
+    def centroid_pass(frames, hand, keep, shifts, radius_m=0.14, saturate=None, split=False, connected=False):
+        passes.append((len(shifts), float(np.mean(shifts)), radius_m, split, connected))
+        return real_pass(frames, hand, keep, shifts, radius_m, saturate, split, connected)
 
     monkeypatch.setattr(M.CentroidMethod, "fine", fine)
     monkeypatch.setattr(M, "centroid_pass", centroid_pass)
@@ -553,7 +571,29 @@ def test_the_kept_zoo_rows_give_the_figures_docs_quote():
             else:
                 assert r["outcome"] == ("right" if abs(est - r["latency_s"]) <= TOLERANCE_S else "wrong"), r["seed"]
             assert re.fullmatch(r"[0-9a-f]{40}", r["commit"]), (f.name, r["seed"], r["commit"])  # clean code, named
+            if r["outcome"] == "refused" or r.get("method") == "hand-connected":  # the third method was tried on it
+                assert _has_third_method(r["commit"]), (f.name, r["seed"], r["commit"])
     assert figures(files) == quoted
+
+
+THIRD_METHOD = "1ae6d7d06859dc0fda2c948fd645e41a69efef6a"  # the commit that made "hand-connected" the third method
+
+
+def _has_third_method(commit: str) -> bool:
+    """Whether ``commit`` is THIRD_METHOD or comes after it (True outside a git checkout with the history: a user's
+    copy of the files cannot tell). A row the hand or arm method estimated is the same at any commit since the
+    twenty-second round (the third method is tried only after both refused); a refused row must have tried it."""
+    import subprocess
+
+    root = Path(__file__).resolve().parents[1]
+    try:
+        known = subprocess.run(["git", "cat-file", "-e", f"{THIRD_METHOD}^{{commit}}"], cwd=root, capture_output=True)
+        if known.returncode != 0:
+            return True
+        res = subprocess.run(["git", "merge-base", "--is-ancestor", THIRD_METHOD, commit], cwd=root, capture_output=True)
+    except OSError:
+        return True
+    return res.returncode == 0
 
 
 def test_read_rows_takes_gzipped_and_plain_rows_the_later_replacing_the_earlier(tmp_path):
