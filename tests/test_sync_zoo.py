@@ -7,6 +7,7 @@ here a small fixed subset keeps the zero-wrong bound through the CLI, plus the s
 
 from __future__ import annotations
 
+import functools
 import json
 import re
 from dataclasses import replace
@@ -579,6 +580,7 @@ def test_the_kept_zoo_rows_give_the_figures_docs_quote():
 THIRD_METHOD = "1ae6d7d06859dc0fda2c948fd645e41a69efef6a"  # the commit that made "hand-connected" the third method
 
 
+@functools.cache  # a few commits name hundreds of rows
 def _has_third_method(commit: str) -> bool:
     """Whether ``commit`` is THIRD_METHOD or comes after it (True outside a git checkout with the history: a user's
     copy of the files cannot tell). A row the hand or arm method estimated is the same at any commit since the

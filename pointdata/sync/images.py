@@ -143,16 +143,14 @@ def centroid_pass(frames: Iterable[Frame], hand: HandTrack, keep: Callable[[int]
             y0 = int(max(0, np.floor(seg[..., 1].min() - rad.max())))
             y1 = int(min(h, np.ceil(seg[..., 1].max() + rad.max()) + 1))
             if x1 - x0 >= 4 and y1 - y0 >= 4:
-                mask = np.zeros((y1 - y0, x1 - x0), np.uint8)
-                for (p, q), r in zip(np.round((seg - (x0, y0)) * 4).astype(np.int64), rad):
-                    cv2.line(mask, (int(p[0]), int(p[1])), (int(q[0]), int(q[1])), 255, max(1, int(round(2 * r))),
-                             cv2.LINE_8, 2)
+                local = seg - (x0, y0)
+                mask = _segments((y1 - y0, x1 - x0), local, 2 * rad)
                 change = norm - prev
                 ad = np.abs(change)
                 thr = 3.0 * float(np.median(ad[::2, ::2])) + 0.02
                 wgt = np.maximum(ad[y0:y1, x0:x1] - thr, 0.0) * (mask > 0)
                 if connected:
-                    wgt = _connected_to_line(wgt, seg - (x0, y0), rad)
+                    wgt = _connected_to_line(wgt, local, rad)
                 if saturate is not None:
                     wgt = np.minimum(wgt, saturate)
                 tot = float(wgt.sum())
@@ -175,16 +173,22 @@ def centroid_pass(frames: Iterable[Frame], hand: HandTrack, keep: Callable[[int]
             np.asarray(wts, float))
 
 
+def _segments(shape: tuple[int, int], seg: np.ndarray, widths: np.ndarray) -> np.ndarray:
+    """A uint8 mask of ``shape`` with the segments ``seg`` ((m, 2 points, 2) px, quarter-pixel precision) drawn
+    ``widths`` (m,) px wide (at least 1)."""
+    mask = np.zeros(shape, np.uint8)
+    for (p, q), wd in zip(np.round(seg * 4).astype(np.int64), widths):
+        cv2.line(mask, (int(p[0]), int(p[1])), (int(q[0]), int(q[1])), 255, max(1, int(round(wd))), cv2.LINE_8, 2)
+    return mask
+
+
 def _connected_to_line(wgt: np.ndarray, seg: np.ndarray, rad: np.ndarray) -> np.ndarray:
     """``wgt`` without its connected parts (8-neighbours of the non-zero change) that do not touch the segments ``seg``
     ((m, 2 points, 2) px in ``wgt``'s frame) drawn ``CONNECTED_LINE_SHARE`` of their band's width ``2 rad``."""
     n_parts, parts = cv2.connectedComponents((wgt > 0).astype(np.uint8), connectivity=8)
     if n_parts <= 2:  # the background and at most one part: nothing to drop
         return wgt
-    line = np.zeros(wgt.shape, np.uint8)
-    for (p, q), r in zip(np.round(seg * 4).astype(np.int64), rad):
-        cv2.line(line, (int(p[0]), int(p[1])), (int(q[0]), int(q[1])), 255,
-                 max(1, int(round(2 * r * CONNECTED_LINE_SHARE))), cv2.LINE_8, 2)
+    line = _segments(wgt.shape, seg, 2 * rad * CONNECTED_LINE_SHARE)
     touching = np.unique(parts[(line > 0) & (parts > 0)])
     return wgt * np.isin(parts, touching)
 

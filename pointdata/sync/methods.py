@@ -87,7 +87,11 @@ class CentroidMethod:
     def __init__(self, fine_radii_m: tuple[float, ...] = FINE_BAND_RADII_M, connected: bool = False) -> None:
         self.fine_radii_m = fine_radii_m  # the fine passes' bands around the hand segments
         self.connected = connected
-        self.public = "hand-connected" if connected else "hand"  # the estimate's method
+
+    @property
+    def public(self) -> str:
+        """The estimate's method."""
+        return "hand-connected" if self.connected else "hand"
 
     def wide(self, take: Take) -> WideCurve:
         grid = np.arange(take.lo, take.hi + GRID_STEP_S / 2, GRID_STEP_S)

@@ -416,7 +416,11 @@ def figures(paths: list[Path]) -> dict:
     """The counts (``FIGURES``) of each rows file and of them all: what ``--rows ... --figures`` writes as
     tests/bench/zoo_rows/figures.json, and what tests/test_sync_zoo.py checks the kept rows against."""
     per = {p.name: read_rows([p]) for p in paths}
-    pick = lambda rows: {k: summary(rows)[k] for k in FIGURES}  # noqa: E731
+
+    def pick(rows: list[dict]) -> dict:
+        s = summary(rows)
+        return {k: s[k] for k in FIGURES}
+
     return {"zoos": {name: pick(rows) for name, rows in per.items()}, "all": pick([r for v in per.values() for r in v])}
 
 
